@@ -1,0 +1,46 @@
+# CognitiveReality. Two commands do everything on a fresh machine:
+#   make demo   -- install everything, then run the main job on the embedded default
+#   make test   -- install what is missing, then run the whole test suite
+# GPU machines: make demo TORCH_SPEC="torch==2.13.0" TORCH_INDEX="<your CUDA wheel index>"
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+# The CPU wheel: on this project's machines pip finds it on disk (no CUDA build is pulled).
+TORCH_SPEC ?= torch==2.13.0
+TORCH_INDEX ?=
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint typecheck bench clean
+
+$(STAMP): pyproject.toml Makefile
+	@if command -v apt-get >/dev/null && ! ldconfig -p | grep -q libusb-1.0.so.0; then \
+		echo "installing libusb-1.0-0 (Open3D needs it)"; \
+		(apt-get install -y -q libusb-1.0-0 || (apt-get update -q && apt-get install -y -q libusb-1.0-0)) >/dev/null; fi
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(PIP) install -q -e ".[dev]"
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(VENV)/bin/cogreal demo
+
+test: setup
+	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: setup
+	$(VENV)/bin/mypy
+
+bench: setup
+	$(PY) bench/store.py --backend sqlite --out out/bench_store_sqlite.json
+
+clean:
+	rm -rf $(VENV) out

@@ -1,0 +1,1 @@
+"""CognitiveReality: eval_corpus."""

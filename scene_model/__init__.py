@@ -1,0 +1,71 @@
+"""The Scene Model: typed, versioned map state, its SQL store and merge lineage."""
+
+from ._api import SceneStoreAPI
+from ._errors import (
+    LineageError,
+    SceneModelError,
+    SnapshotValidationError,
+    StoreRuntimeError,
+    StoreUnavailableError,
+    UnknownObjectError,
+    UnknownVersionError,
+    VersionConflictError,
+    WriterConflictError,
+)
+from ._layout import LAYOUT_SCHEMA_VERSION, LayoutObject, NamedPlace, Primitive, SceneLayout
+from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
+from ._models import (
+    AABB,
+    OBB,
+    SCHEMA_VERSION,
+    LabelCandidate,
+    MapperStats,
+    MergeEvent,
+    ObjectQuality,
+    ObjectStatus,
+    RobotPose,
+    SceneBounds,
+    SceneModel,
+    SceneObject,
+    SplitEvent,
+    Vec3,
+)
+from ._resolve import Resolution, ResolveMode, ResolveStatus
+
+__all__ = [
+    "AABB",
+    "LAYOUT_SCHEMA_VERSION",
+    "OBB",
+    "SCHEMA_VERSION",
+    "LabelCandidate",
+    "LayoutObject",
+    "LineageError",
+    "MapperStats",
+    "MemoryKind",
+    "MemoryRecord",
+    "MemoryRecordIn",
+    "MergeEvent",
+    "NamedPlace",
+    "ObjectQuality",
+    "ObjectStatus",
+    "Primitive",
+    "Resolution",
+    "ResolveMode",
+    "ResolveStatus",
+    "RobotPose",
+    "SceneBounds",
+    "SceneLayout",
+    "SceneModel",
+    "SceneModelError",
+    "SceneObject",
+    "SceneStoreAPI",
+    "SnapshotValidationError",
+    "SplitEvent",
+    "StoreRuntimeError",
+    "StoreUnavailableError",
+    "UnknownObjectError",
+    "UnknownVersionError",
+    "Vec3",
+    "VersionConflictError",
+    "WriterConflictError",
+]

@@ -1,0 +1,223 @@
+"""The Scene Model: the versioned, symbolic map that the mapper publishes every ~2 s.
+
+These classes are the on-disk / on-wire JSON format (``SceneModel.model_dump_json()``) that the
+headset and the agent read. Storage rows and API models are separate classes elsewhere.
+
+Frames: every coordinate is in the ``map`` frame, metres, z up (gravity along -z). The floor is
+the plane ``z = bounds.floor_z``. Yaw is the rotation about +z, radians, counter-clockwise from +x.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+SCHEMA_VERSION: Literal["1.0"] = "1.0"
+
+Vec3 = tuple[float, float, float]
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+def _finite(v: Vec3, name: str) -> Vec3:
+    if not all(math.isfinite(c) for c in v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return v
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class AABB(_Frozen):
+    """Axis-aligned box in the map frame."""
+
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> AABB:
+        _finite(self.min, "min")
+        _finite(self.max, "max")
+        if any(lo > hi for lo, hi in zip(self.min, self.max, strict=True)):
+            raise ValueError(f"min {self.min} must be <= max {self.max} on every axis")
+        return self
+
+    @property
+    def center(self) -> Vec3:
+        return (
+            (self.min[0] + self.max[0]) / 2,
+            (self.min[1] + self.max[1]) / 2,
+            (self.min[2] + self.max[2]) / 2,
+        )
+
+    @property
+    def size(self) -> Vec3:
+        return (self.max[0] - self.min[0], self.max[1] - self.min[1], self.max[2] - self.min[2])
+
+
+class OBB(_Frozen):
+    """Oriented box: ``center``, full side lengths ``extent``, and ``rotation`` R_map_box (row-major 3x3)."""
+
+    center: Vec3
+    extent: Vec3
+    rotation: tuple[Vec3, Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @field_validator("extent")
+    @classmethod
+    def _non_negative(cls, v: Vec3) -> Vec3:
+        if any(c < 0 or not math.isfinite(c) for c in v):
+            raise ValueError(f"extent must be finite and >= 0, got {v}")
+        return v
+
+
+class LabelCandidate(_Frozen):
+    label: str = Field(min_length=1)
+    confidence: Unit
+
+
+class ObjectStatus(StrEnum):
+    ACTIVE = "active"
+    ABSORBED = "absorbed"  # merged into another id (see MergeEvent)
+    REMOVED = "removed"  # no longer in the map (false positive, object taken away)
+
+
+class ObjectQuality(_Frozen):
+    """Rendering quality of the object: PSNR over its pixels in its recent views."""
+
+    psnr_db: float | None = Field(
+        default=None, description="PSNR (dB) over the object's pixels; None if never rendered"
+    )
+    views: int = Field(default=0, ge=0, description="number of views the PSNR was computed from")
+    pixels: int = Field(default=0, ge=0, description="number of object pixels those views contained")
+    last_observed: float | None = Field(default=None, description="timestamp (s) of the newest view")
+
+
+class SceneObject(_Frozen):
+    """One persistent object instance."""
+
+    id: int = Field(ge=0, description="persistent integer id")
+    label: str = Field(min_length=1)
+    label_confidence: Unit
+    candidate_labels: tuple[LabelCandidate, ...] = ()
+    centroid: Vec3
+    aabb: AABB
+    obb: OBB | None = None
+    coverage: Unit = Field(description="fraction of the object's surface observed")
+    quality: ObjectQuality = ObjectQuality()
+    first_seen: float = Field(ge=0.0, description="timestamp (s)")
+    last_seen: float = Field(ge=0.0, description="timestamp (s)")
+    status: ObjectStatus = ObjectStatus.ACTIVE
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SceneObject:
+        _finite(self.centroid, "centroid")
+        if self.last_seen < self.first_seen:
+            raise ValueError(f"last_seen {self.last_seen} < first_seen {self.first_seen}")
+        return self
+
+
+class MergeEvent(_Frozen):
+    """``absorbed_id`` turned out to be ``survivor_id``; published at ``version``."""
+
+    absorbed_id: int = Field(ge=0)
+    survivor_id: int = Field(ge=0)
+    version: int = Field(ge=1)
+    evidence: Unit = Field(description="association score that justified the merge")
+
+    @model_validator(mode="after")
+    def _distinct(self) -> MergeEvent:
+        if self.absorbed_id == self.survivor_id:
+            raise ValueError(f"object {self.absorbed_id} cannot merge into itself")
+        return self
+
+
+class SplitEvent(_Frozen):
+    """``source_id`` turned out to be several objects ``result_ids``; published at ``version``."""
+
+    source_id: int = Field(ge=0)
+    result_ids: tuple[int, ...] = Field(min_length=2)
+    version: int = Field(ge=1)
+    evidence: Unit
+
+    @model_validator(mode="after")
+    def _distinct(self) -> SplitEvent:
+        if len(set(self.result_ids)) != len(self.result_ids):
+            raise ValueError(f"result_ids must be distinct, got {self.result_ids}")
+        return self
+
+
+class MapperStats(_Frozen):
+    frames: int = Field(default=0, ge=0)
+    fps: float = Field(default=0.0, ge=0.0)
+    pose_source: str = "external"
+
+
+class RobotPose(_Frozen):
+    """The robot base pose in the map frame."""
+
+    position: Vec3
+    yaw: float = 0.0
+    timestamp: float = Field(default=0.0, ge=0.0)
+
+
+class SceneBounds(_Frozen):
+    aabb: AABB
+    floor_z: float = 0.0
+
+    @property
+    def size(self) -> Vec3:
+        return self.aabb.size
+
+
+class SceneModel(_Frozen):
+    """One published version of the map.
+
+    ``merges``/``splits`` are the cumulative lineage: every event published at or before
+    ``version``. Objects that were absorbed or removed stay listed with that ``status`` so that
+    old references can be explained.
+    """
+
+    schema_version: Literal["1.0"] = SCHEMA_VERSION
+    scene_id: str = Field(default="default", min_length=1)
+    version: int = Field(ge=1)
+    timestamp: float = Field(ge=0.0, description="publish time, seconds (wall clock or dataset clock)")
+    frame_id: Literal["map"] = "map"
+    bounds: SceneBounds
+    gaussian_count: int = Field(default=0, ge=0)
+    mapper: MapperStats = MapperStats()
+    robot: RobotPose | None = None
+    objects: tuple[SceneObject, ...] = ()
+    merges: tuple[MergeEvent, ...] = ()
+    splits: tuple[SplitEvent, ...] = ()
+
+    @model_validator(mode="after")
+    def _unique_ids(self) -> SceneModel:
+        seen: set[int] = set()
+        for i, obj in enumerate(self.objects):
+            if obj.id in seen:
+                raise ValueError(f"objects[{i}].id: duplicate object id {obj.id}")
+            seen.add(obj.id)
+        for i, m in enumerate(self.merges):
+            if m.version > self.version:
+                raise ValueError(
+                    f"merges[{i}].version: {m.version} is after the snapshot version {self.version}"
+                )
+        for i, s in enumerate(self.splits):
+            if s.version > self.version:
+                raise ValueError(
+                    f"splits[{i}].version: {s.version} is after the snapshot version {self.version}"
+                )
+        return self
+
+    def object(self, object_id: int) -> SceneObject | None:
+        for obj in self.objects:
+            if obj.id == object_id:
+                return obj
+        return None
+
+    @property
+    def active_objects(self) -> tuple[SceneObject, ...]:
+        return tuple(o for o in self.objects if o.status is ObjectStatus.ACTIVE)

@@ -1,0 +1,60 @@
+"""``cogreal``: the one console script. Each subcommand lives in the package that owns it and is
+imported only when called, so ``cogreal scene`` never pays for torch or Open3D.
+
+A subcommand module exposes ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
+``run(args: argparse.Namespace) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from collections.abc import Sequence
+
+# name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": (
+        "server.demo_cli",
+        "map the bundled scene, publish versions and serve the tools on the live store",
+    ),
+    "serve": ("server.serve_cli", "run the HTTP/JSON + MCP tool server"),
+    "mcp": ("server.mcp_cli", "run the MCP server on stdio"),
+    "ask": ("router.cli", "route one utterance offline and print the decision"),
+    "map": ("mapper.cli", "map a recorded RGB-D dataset"),
+    "bench": ("sandbox.cli", "offline benchmarks: 'bench agent', 'bench compare'"),
+    "scene": ("scene_model.cli", "inspect, generate, publish and validate Scene Models"),
+}
+
+
+def _available() -> dict[str, tuple[str, str]]:
+    out = {}
+    for name, (module, help_) in SUBCOMMANDS.items():
+        if importlib.util.find_spec(module) is not None:
+            out[name] = (module, help_)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cogreal", description="CognitiveReality: talk to a robot through its live 3D map."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_) in _available().items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    mod = importlib.import_module(args._module)
+    rc: int = mod.run(args)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
