@@ -1,1 +1,83 @@
-"""CognitiveReality: router."""
+"""CognitiveReality: the router turns words and rays into typed decisions.
+
+``Router(config).route(RouterInput(...))`` is the one entry point: pre-router, rules or LLM router,
+post-validator; robot-directed decisions are staged by the ``ConfirmationGate``.
+"""
+
+from ._decisions import (
+    DECISION_KINDS,
+    MISSION_NAMES,
+    ClarifyDecision,
+    ClarifyReason,
+    ConfirmDecision,
+    Decision,
+    MissionArguments,
+    MissionDecision,
+    NoCallDecision,
+    RefuseDecision,
+    ToolCallDecision,
+    decision_json_schema,
+    is_robot_directed,
+    parse_decision,
+)
+from ._errors import (
+    ASRError,
+    LLMError,
+    LLMResponseError,
+    LLMTimeoutError,
+    RouterError,
+    RouterInputError,
+    RouterRuntimeError,
+    UnknownProposalError,
+)
+from ._gate import (
+    ConfirmationGate,
+    GateConfig,
+    GateOutcome,
+    GateStatus,
+    InMemoryProposalBook,
+    NavigationGoal,
+    Proposal,
+    ProposalBook,
+    ProposalStatus,
+    Redirect,
+    RobotExecutor,
+)
+from ._geometry import GeometryConfig
+
+__all__ = [
+    "DECISION_KINDS",
+    "MISSION_NAMES",
+    "ASRError",
+    "ClarifyDecision",
+    "ClarifyReason",
+    "ConfirmDecision",
+    "ConfirmationGate",
+    "Decision",
+    "GateConfig",
+    "GateOutcome",
+    "GateStatus",
+    "GeometryConfig",
+    "InMemoryProposalBook",
+    "LLMError",
+    "LLMResponseError",
+    "LLMTimeoutError",
+    "MissionArguments",
+    "MissionDecision",
+    "NavigationGoal",
+    "NoCallDecision",
+    "Proposal",
+    "ProposalBook",
+    "ProposalStatus",
+    "Redirect",
+    "RefuseDecision",
+    "RobotExecutor",
+    "RouterError",
+    "RouterInputError",
+    "RouterRuntimeError",
+    "ToolCallDecision",
+    "UnknownProposalError",
+    "decision_json_schema",
+    "is_robot_directed",
+    "parse_decision",
+]
