@@ -1,0 +1,1 @@
+"""Package data: bundled synthetic layouts and mapper presets (JSON)."""

@@ -1,0 +1,42 @@
+"""RGB-D inputs: one frame model and loaders for Redwood/Open3D, TUM, Replica (NICE-SLAM), ROS bags,
+and the procedural synthetic renderer."""
+
+from ._frame import Dataset, Frame, Intrinsics, PoseSample, SequenceDataset
+from ._io import read_log, write_log
+from ._redwood import PRIMESENSE, RedwoodDataset
+from ._replica import REPLICA, ReplicaDataset
+from ._rosbag import RosbagDataset, RosbagTopics
+from ._synthetic import (
+    DEFAULT_LAYOUT,
+    DepthNoise,
+    OrbitTrajectory,
+    SyntheticDataset,
+    SyntheticRenderer,
+    bundled_layout,
+)
+from ._tum import TUM_DEFAULT, TUMDataset, associate
+
+__all__ = [
+    "DEFAULT_LAYOUT",
+    "PRIMESENSE",
+    "REPLICA",
+    "TUM_DEFAULT",
+    "Dataset",
+    "DepthNoise",
+    "Frame",
+    "Intrinsics",
+    "OrbitTrajectory",
+    "PoseSample",
+    "RedwoodDataset",
+    "ReplicaDataset",
+    "RosbagDataset",
+    "RosbagTopics",
+    "SequenceDataset",
+    "SyntheticDataset",
+    "SyntheticRenderer",
+    "TUMDataset",
+    "associate",
+    "bundled_layout",
+    "read_log",
+    "write_log",
+]
