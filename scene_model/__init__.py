@@ -1,6 +1,7 @@
 """The Scene Model: typed, versioned map state, its SQL store and merge lineage."""
 
 from ._api import SceneStoreAPI
+from ._codec import canonical_snapshot
 from ._errors import (
     LineageError,
     SceneModelError,
@@ -31,12 +32,18 @@ from ._models import (
     Vec3,
 )
 from ._resolve import Resolution, ResolveMode, ResolveStatus
+from ._schema import scene_model_json_schema
+from ._store import DEFAULT_URL, SceneStore, open_store, parse_snapshot
+from ._synthetic import evolve_snapshot, make_snapshot
+from ._tables import STORE_SCHEMA_VERSION
 
 __all__ = [
     "AABB",
+    "DEFAULT_URL",
     "LAYOUT_SCHEMA_VERSION",
     "OBB",
     "SCHEMA_VERSION",
+    "STORE_SCHEMA_VERSION",
     "LabelCandidate",
     "LayoutObject",
     "LineageError",
@@ -58,6 +65,7 @@ __all__ = [
     "SceneModel",
     "SceneModelError",
     "SceneObject",
+    "SceneStore",
     "SceneStoreAPI",
     "SnapshotValidationError",
     "SplitEvent",
@@ -68,4 +76,10 @@ __all__ = [
     "Vec3",
     "VersionConflictError",
     "WriterConflictError",
+    "canonical_snapshot",
+    "evolve_snapshot",
+    "make_snapshot",
+    "open_store",
+    "parse_snapshot",
+    "scene_model_json_schema",
 ]

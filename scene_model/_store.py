@@ -1,0 +1,772 @@
+"""``SceneStore``: the versioned Scene Model store over SQLAlchemy 2 (SQLite file or PostgreSQL).
+
+Writing: ``publish`` runs in one transaction under the writer lock (SQLite ``BEGIN IMMEDIATE``;
+PostgreSQL ``pg_advisory_xact_lock`` with ``lock_timeout``). It closes the rows of objects that
+changed or disappeared (``valid_to = v``), inserts rows only for new or changed objects (their
+canonical JSON hash differs from the open row's), appends lineage, and inserts the
+``scene_version`` row last. Readers only read versions that have a committed ``scene_version``
+row, and a version's rows are selected by ``valid_from <= v < valid_to``, which a later publish
+never changes for ``v`` - so no reader sees half a version.
+
+Reading: ``latest()`` costs one indexed query (the newest version) when the materialized latest
+snapshot is cached in this process; object rows are immutable, so decoded rows are cached by
+row id and reading another version only decodes rows not seen before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import pydantic
+from sqlalchemy import Connection, Engine, create_engine, delete, event, func, insert, select, text, update
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError, SQLAlchemyError
+
+from ._codec import (
+    assemble_snapshot,
+    decode_object,
+    header_json,
+    object_json,
+    state_hash,
+)
+from ._errors import (
+    SceneModelError,
+    SnapshotValidationError,
+    StoreRuntimeError,
+    StoreUnavailableError,
+    UnknownObjectError,
+    UnknownVersionError,
+    VersionConflictError,
+    WriterConflictError,
+)
+from ._lineage import LineageIndex, follow_causal, validate_new_lineage
+from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
+from ._migrate import ensure_schema
+from ._models import MergeEvent, ObjectStatus, SceneModel, SceneObject, SplitEvent
+from ._resolve import Resolution, ResolveMode, ResolveStatus
+from ._tables import (
+    OPEN_END,
+    MemoryRow,
+    MergeRow,
+    ObjectIdentityRow,
+    ObjectStateRow,
+    SplitRow,
+    VersionRow,
+    table_of,
+)
+
+DEFAULT_URL = "sqlite:///cogreal.db"
+_CHUNK = 500  # ids per IN (...) list
+_ROW_CACHE_MAX = 200_000
+
+OS = table_of(ObjectStateRow).c
+V = table_of(VersionRow).c
+ID = table_of(ObjectIdentityRow).c
+MR = table_of(MergeRow).c
+SR = table_of(SplitRow).c
+MEM = table_of(MemoryRow).c
+
+
+def parse_snapshot(data: SceneModel | Mapping[str, Any] | str | bytes) -> SceneModel:
+    """Validate a snapshot given as a model, a mapping or JSON text.
+
+    Raises ``SnapshotValidationError`` whose ``field`` is the dotted path of the first error.
+    """
+    if isinstance(data, SceneModel):
+        return data
+    try:
+        if isinstance(data, str | bytes):
+            return SceneModel.model_validate_json(data)
+        return SceneModel.model_validate(data)
+    except pydantic.ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in err["loc"]).replace(".[", "[")
+        msg = str(err["msg"])
+        # model validators report "field: reason" themselves
+        if ": " in msg and msg.startswith("Value error, "):
+            inner = msg.removeprefix("Value error, ")
+            head, _, reason = inner.partition(": ")
+            if head and " " not in head:
+                loc = f"{loc}.{head}" if loc else head
+                msg = reason
+        raise SnapshotValidationError(msg, field=loc or "snapshot") from exc
+
+
+@contextlib.contextmanager
+def _mapped_db_errors(what: str) -> Iterator[None]:
+    """Turn SQLAlchemy/DBAPI exceptions into the store's error tree."""
+    try:
+        yield
+    except SceneModelError:
+        raise
+    except OperationalError as exc:
+        msg = str(exc.orig) if exc.orig is not None else str(exc)
+        low = msg.lower()
+        if "locked" in low or "busy" in low or "lock timeout" in low or "lock_timeout" in low:
+            raise WriterConflictError(f"{what}: another writer holds the lock ({msg})") from exc
+        raise StoreUnavailableError(f"{what}: {msg}") from exc
+    except IntegrityError as exc:
+        raise StoreRuntimeError(f"{what}: integrity violation {exc.orig}") from exc
+    except DBAPIError as exc:
+        sqlstate = getattr(exc.orig, "sqlstate", None)
+        if sqlstate in ("55P03", "40001", "40P01"):
+            raise WriterConflictError(f"{what}: another writer holds the lock ({exc.orig})") from exc
+        raise StoreUnavailableError(f"{what}: {exc.orig}") from exc
+    except SQLAlchemyError as exc:
+        raise StoreUnavailableError(f"{what}: {exc}") from exc
+
+
+@dataclass
+class _SceneCache:
+    """Per-scene in-process state, valid for ``version``."""
+
+    version: int
+    snapshot: SceneModel | None = None
+    by_id: dict[int, SceneObject] | None = None
+
+
+@dataclass
+class _LineageCache:
+    index: LineageIndex
+    upto: int  # every event/identity with version <= upto is loaded
+
+
+class SceneStore:
+    """The SQL implementation of ``SceneStoreAPI`` (see ``_api.py`` for the contract)."""
+
+    def __init__(self, url: str, *, writer_timeout_s: float = 5.0, echo: bool = False) -> None:
+        self.url = url
+        self._writer_timeout_s = writer_timeout_s
+        try:
+            parsed = make_url(url)
+        except Exception as exc:  # sqlalchemy raises ArgumentError for malformed URLs
+            raise StoreUnavailableError(f"not a database URL: {url!r}", field="url") from exc
+        self.backend = parsed.get_backend_name()
+        if self.backend not in ("sqlite", "postgresql"):
+            raise StoreUnavailableError(
+                f"unsupported backend {self.backend!r}: use sqlite:///FILE.db or postgresql+psycopg://...",
+                field="url",
+            )
+        self._lock = threading.Lock()
+        self._scene_cache: dict[str, _SceneCache] = {}
+        self._lineage: dict[str, _LineageCache] = {}
+        self._open_hashes: dict[str, tuple[int, dict[int, str]]] = {}
+        self._rows: dict[int, SceneObject] = {}
+        with _mapped_db_errors("open"):
+            self._reader, self._writer = self._make_engines(url, echo)
+            with self._write_tx() as conn:
+                ensure_schema(conn, self.backend)
+
+    # -- engines and transactions -------------------------------------------------------------
+    def _make_engines(self, url: str, echo: bool) -> tuple[Engine, Engine]:
+        if self.backend == "sqlite":
+            busy_ms = int(self._writer_timeout_s * 1000)
+
+            def sqlite_engine(begin: str) -> Engine:
+                eng = create_engine(url, echo=echo, connect_args={"check_same_thread": False, "timeout": 0})
+
+                @event.listens_for(eng, "connect")
+                def _on_connect(dbapi_conn: Any, _rec: Any) -> None:
+                    dbapi_conn.isolation_level = None  # transactions are begun below
+                    cur = dbapi_conn.cursor()
+                    cur.execute("PRAGMA journal_mode=WAL")
+                    cur.execute(f"PRAGMA busy_timeout={busy_ms}")
+                    cur.execute("PRAGMA foreign_keys=ON")
+                    cur.execute("PRAGMA synchronous=NORMAL")
+                    cur.close()
+
+                @event.listens_for(eng, "begin")
+                def _on_begin(conn: Connection) -> None:
+                    conn.exec_driver_sql(begin)
+
+                return eng
+
+            return sqlite_engine("BEGIN"), sqlite_engine("BEGIN IMMEDIATE")
+        connect_args = {"connect_timeout": 5}
+        reader = create_engine(
+            url, echo=echo, isolation_level="REPEATABLE READ", connect_args=connect_args, pool_pre_ping=True
+        )
+        writer = create_engine(url, echo=echo, connect_args=connect_args, pool_pre_ping=True)
+        return reader, writer
+
+    @contextlib.contextmanager
+    def _write_tx(self, scene_id: str = "") -> Iterator[Connection]:
+        with self._writer.begin() as conn:
+            if self.backend == "postgresql":
+                ms = max(1, int(self._writer_timeout_s * 1000))
+                conn.exec_driver_sql(f"SET LOCAL lock_timeout = '{ms}ms'")
+                conn.execute(
+                    text("SELECT pg_advisory_xact_lock(hashtext(current_schema() || ':cogreal:' || :s))"),
+                    {"s": scene_id},
+                )
+            yield conn
+
+    @contextlib.contextmanager
+    def _read_tx(self) -> Iterator[Connection]:
+        with self._reader.begin() as conn:
+            yield conn
+
+    def close(self) -> None:
+        self._reader.dispose()
+        self._writer.dispose()
+
+    def __enter__(self) -> SceneStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- publish --------------------------------------------------------------------------------
+    def publish(
+        self,
+        snapshot: SceneModel | Mapping[str, Any] | str | bytes,
+        *,
+        on_rows_written: Callable[[], None] | None = None,
+    ) -> int:
+        """Store ``snapshot`` as one new version (see ``SceneStoreAPI.publish``).
+
+        ``on_rows_written`` is a fault-injection hook for tests: it is called inside the
+        transaction after every row except the version row has been written.
+        """
+        snap = parse_snapshot(snapshot)
+        seen: set[int] = set()
+        for i, obj in enumerate(snap.objects):  # also guards model_construct'ed snapshots
+            if obj.id in seen:
+                raise SnapshotValidationError(f"duplicate object id {obj.id}", field=f"objects[{i}].id")
+            seen.add(obj.id)
+        sid, v = snap.scene_id, snap.version
+        with _mapped_db_errors("publish"), self._write_tx(sid) as conn:
+            latest = self._latest_version(conn, sid)
+            if latest is not None and v <= latest:
+                raise VersionConflictError(
+                    f"version {v} is not greater than the latest stored version {latest}", field="version"
+                )
+            lin = self._lineage_index(conn, sid, latest or 0)
+            new_merges, new_splits = validate_new_lineage(snap, lin.index)
+
+            open_hashes = self._load_open_hashes(conn, sid, latest)
+            rows: list[dict[str, Any]] = []
+            new_hashes: dict[int, str] = {}
+            for obj in snap.objects:
+                js = object_json(obj)
+                h = state_hash(js)
+                new_hashes[obj.id] = h
+                if open_hashes.get(obj.id) != h:
+                    rows.append(
+                        {
+                            "scene_id": sid,
+                            "object_id": obj.id,
+                            "valid_from": v,
+                            "valid_to": OPEN_END,
+                            "state_hash": h,
+                            "state_json": js,
+                        }
+                    )
+            to_close = [oid for oid, h in open_hashes.items() if new_hashes.get(oid) != h]
+            new_ids = [oid for oid in new_hashes if oid not in lin.index.first_version]
+            if new_ids:
+                conn.execute(
+                    insert(ObjectIdentityRow),
+                    [{"scene_id": sid, "object_id": oid, "first_version": v} for oid in new_ids],
+                )
+            for k in range(0, len(to_close), _CHUNK):
+                conn.execute(
+                    update(ObjectStateRow)
+                    .where(
+                        OS.scene_id == sid,
+                        OS.object_id.in_(to_close[k : k + _CHUNK]),
+                        OS.valid_to == OPEN_END,
+                    )
+                    .values(valid_to=v)
+                )
+            if rows:
+                conn.execute(insert(ObjectStateRow), rows)
+            if new_merges:
+                conn.execute(
+                    insert(MergeRow),
+                    [
+                        {
+                            "scene_id": sid,
+                            "absorbed_id": m.absorbed_id,
+                            "survivor_id": m.survivor_id,
+                            "version": m.version,
+                            "evidence": m.evidence,
+                        }
+                        for m in new_merges
+                    ],
+                )
+            if new_splits:
+                conn.execute(
+                    insert(SplitRow),
+                    [
+                        {
+                            "scene_id": sid,
+                            "source_id": s.source_id,
+                            "result_ids_json": json.dumps(list(s.result_ids)),
+                            "version": s.version,
+                            "evidence": s.evidence,
+                        }
+                        for s in new_splits
+                    ],
+                )
+            if on_rows_written is not None:
+                on_rows_written()
+            conn.execute(
+                insert(VersionRow),
+                [
+                    {
+                        "scene_id": sid,
+                        "version": v,
+                        "timestamp": snap.timestamp,
+                        "header_json": header_json(snap),
+                        "n_objects": len(snap.objects),
+                        "n_written": len(rows),
+                        "created_at": time.time(),
+                    }
+                ],
+            )
+        # committed: advance this process's caches
+        with self._lock:
+            self._open_hashes[sid] = (v, new_hashes)
+            idx = lin.index.copy()
+            for m in new_merges:
+                idx.add_merge(m)
+            for s in new_splits:
+                idx.add_split(s)
+            for oid in new_ids:
+                idx.add_identity(oid, v)
+            self._lineage[sid] = _LineageCache(idx, v)
+        return v
+
+    def _load_open_hashes(self, conn: Connection, sid: str, latest: int | None) -> dict[int, str]:
+        if latest is None:
+            return {}
+        cached = self._open_hashes.get(sid)
+        if cached is not None and cached[0] == latest:
+            return cached[1]
+        res = conn.execute(
+            select(OS.object_id, OS.state_hash).where(OS.scene_id == sid, OS.valid_to == OPEN_END)
+        )
+        return {int(oid): str(h) for oid, h in res}
+
+    # -- lineage cache --------------------------------------------------------------------------
+    def _lineage_index(self, conn: Connection, sid: str, upto: int) -> _LineageCache:
+        """The lineage index with every event of versions ``<= upto`` (loaded incrementally)."""
+        with self._lock:
+            cached = self._lineage.get(sid)
+        if cached is not None and cached.upto == upto:
+            return cached
+        if cached is None or cached.upto > upto:
+            cached = _LineageCache(LineageIndex(), 0)
+        idx = cached.index.copy()
+        lo = cached.upto
+        for row in conn.execute(
+            select(MR.absorbed_id, MR.survivor_id, MR.version, MR.evidence)
+            .where(MR.scene_id == sid, MR.version > lo, MR.version <= upto)
+            .order_by(MR.version, MR.id)
+        ):
+            idx.add_merge(
+                MergeEvent.model_construct(
+                    absorbed_id=int(row[0]), survivor_id=int(row[1]), version=int(row[2]), evidence=row[3]
+                )
+            )
+        for row in conn.execute(
+            select(SR.source_id, SR.result_ids_json, SR.version, SR.evidence)
+            .where(SR.scene_id == sid, SR.version > lo, SR.version <= upto)
+            .order_by(SR.version, SR.id)
+        ):
+            idx.add_split(
+                SplitEvent.model_construct(
+                    source_id=int(row[0]),
+                    result_ids=tuple(int(r) for r in json.loads(row[1])),
+                    version=int(row[2]),
+                    evidence=row[3],
+                )
+            )
+        for oid, fv in conn.execute(
+            select(ID.object_id, ID.first_version).where(
+                ID.scene_id == sid, ID.first_version > lo, ID.first_version <= upto
+            )
+        ):
+            idx.add_identity(int(oid), int(fv))
+        fresh = _LineageCache(idx, upto)
+        with self._lock:
+            cur = self._lineage.get(sid)
+            if cur is None or cur.upto <= upto:
+                self._lineage[sid] = fresh
+        return fresh
+
+    # -- reading --------------------------------------------------------------------------------
+    @staticmethod
+    def _latest_version(conn: Connection, sid: str) -> int | None:
+        v = conn.execute(select(func.max(V.version)).where(V.scene_id == sid)).scalar()
+        return None if v is None else int(v)
+
+    def latest_version(self, scene_id: str = "default") -> int | None:
+        with _mapped_db_errors("latest_version"), self._read_tx() as conn:
+            return self._latest_version(conn, scene_id)
+
+    def latest(self, scene_id: str = "default") -> SceneModel:
+        with _mapped_db_errors("latest"), self._read_tx() as conn:
+            v = self._latest_version(conn, scene_id)
+            if v is None:
+                raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
+            with self._lock:
+                cached = self._scene_cache.get(scene_id)
+            if cached is not None and cached.version == v and cached.snapshot is not None:
+                return cached.snapshot
+            snap = self._materialize(conn, scene_id, v)
+        with self._lock:
+            cur = self._scene_cache.get(scene_id)
+            if cur is None or cur.version <= v:
+                self._scene_cache[scene_id] = _SceneCache(v, snap)
+        return snap
+
+    def at_version(self, version: int, scene_id: str = "default") -> SceneModel:
+        with self._lock:
+            cached = self._scene_cache.get(scene_id)
+        with _mapped_db_errors("at_version"), self._read_tx() as conn:
+            if cached is not None and cached.version == version and cached.snapshot is not None:
+                return cached.snapshot
+            return self._materialize(conn, scene_id, version)
+
+    def _materialize(self, conn: Connection, sid: str, v: int) -> SceneModel:
+        hdr = conn.execute(select(V.header_json).where(V.scene_id == sid, V.version == v)).scalar()
+        if hdr is None:
+            raise UnknownVersionError(
+                f"version {v} of scene {sid!r} does not exist (not published or compacted)", field="version"
+            )
+        res = conn.execute(
+            select(OS.id, OS.state_json)
+            .where(OS.scene_id == sid, OS.valid_from <= v, OS.valid_to > v)
+            .order_by(OS.object_id)
+        )
+        rows = self._rows
+        objs: list[SceneObject] = []
+        for rid, js in res:
+            obj = rows.get(rid)
+            if obj is None:
+                obj = decode_object(js)
+                if len(rows) >= _ROW_CACHE_MAX:
+                    rows.clear()
+                rows[rid] = obj
+            objs.append(obj)
+        lin = self._lineage_index(conn, sid, self._latest_version(conn, sid) or v)
+        return assemble_snapshot(str(hdr), tuple(objs), lin.index.merges_upto(v), lin.index.splits_upto(v))
+
+    def versions(self, scene_id: str = "default") -> Sequence[int]:
+        with _mapped_db_errors("versions"), self._read_tx() as conn:
+            res = conn.execute(select(V.version).where(V.scene_id == scene_id).order_by(V.version))
+            return [int(r[0]) for r in res]
+
+    def _object_at(self, conn: Connection, sid: str, object_id: int, v: int) -> SceneObject | None:
+        with self._lock:
+            cached = self._scene_cache.get(sid)
+        if cached is not None and cached.version == v and cached.snapshot is not None:
+            if cached.by_id is None:
+                cached.by_id = {o.id: o for o in cached.snapshot.objects}
+            return cached.by_id.get(object_id)
+        row = conn.execute(
+            select(OS.id, OS.state_json).where(
+                OS.scene_id == sid, OS.object_id == object_id, OS.valid_from <= v, OS.valid_to > v
+            )
+        ).first()
+        if row is None:
+            return None
+        obj = self._rows.get(row[0])
+        return obj if obj is not None else decode_object(row[1])
+
+    def _require_version(self, conn: Connection, sid: str, v: int, field: str) -> None:
+        ok = conn.execute(select(V.version).where(V.scene_id == sid, V.version == v)).first()
+        if ok is None:
+            raise UnknownVersionError(
+                f"version {v} of scene {sid!r} does not exist (not published or compacted)", field=field
+            )
+
+    def get_object(
+        self, object_id: int, version: int | None = None, scene_id: str = "default"
+    ) -> SceneObject:
+        with _mapped_db_errors("get_object"), self._read_tx() as conn:
+            v = self._latest_version(conn, scene_id) if version is None else version
+            if v is None:
+                raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
+            if version is not None:
+                self._require_version(conn, scene_id, v, "version")
+            obj = self._object_at(conn, scene_id, object_id, v)
+            if obj is None:
+                raise UnknownObjectError(
+                    f"object {object_id} is not in version {v} of scene {scene_id!r}", field="object_id"
+                )
+            return obj
+
+    def object_history(
+        self, object_id: int, scene_id: str = "default"
+    ) -> Sequence[tuple[int, int | None, SceneObject]]:
+        with _mapped_db_errors("object_history"), self._read_tx() as conn:
+            latest = self._latest_version(conn, scene_id) or 0
+            res = conn.execute(
+                select(OS.valid_from, OS.valid_to, OS.state_json)
+                .where(OS.scene_id == scene_id, OS.object_id == object_id, OS.valid_from <= latest)
+                .order_by(OS.valid_from)
+            )
+            out = [(int(f), None if int(t) == OPEN_END else int(t), decode_object(js)) for f, t, js in res]
+        if not out:
+            raise UnknownObjectError(f"object {object_id} has no stored state", field="object_id")
+        return out
+
+    def merges_since(self, version: int, scene_id: str = "default") -> Sequence[MergeEvent]:
+        with _mapped_db_errors("merges_since"), self._read_tx() as conn:
+            latest = self._latest_version(conn, scene_id) or 0
+            idx = self._lineage_index(conn, scene_id, latest).index
+        return [m for m in idx.merges if m.version > version]
+
+    def splits_since(self, version: int, scene_id: str = "default") -> Sequence[SplitEvent]:
+        with _mapped_db_errors("splits_since"), self._read_tx() as conn:
+            latest = self._latest_version(conn, scene_id) or 0
+            idx = self._lineage_index(conn, scene_id, latest).index
+        return [s for s in idx.splits if s.version > version]
+
+    # -- resolve --------------------------------------------------------------------------------
+    def resolve(
+        self,
+        object_id: int,
+        at_version: int,
+        mode: ResolveMode | str,
+        against_version: int | None = None,
+        scene_id: str = "default",
+    ) -> Resolution:
+        try:
+            mode = ResolveMode(mode)
+        except ValueError as exc:
+            raise SnapshotValidationError(
+                f"unknown mode {mode!r}; use one of {[m.value for m in ResolveMode]}", field="mode"
+            ) from exc
+        with _mapped_db_errors("resolve"), self._read_tx() as conn:
+            latest = self._latest_version(conn, scene_id)
+            if latest is None:
+                raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
+            a = latest if against_version is None else against_version
+            if against_version is not None and a != latest:
+                if a > latest:
+                    raise UnknownVersionError(
+                        f"version {a} is newer than the latest version {latest}", field="against_version"
+                    )
+                self._require_version(conn, scene_id, a, "against_version")
+            if at_version < 1 or at_version > a:
+                raise UnknownVersionError(
+                    f"reference version {at_version} must be in [1, {a}] (the version resolved against)",
+                    field="at_version",
+                )
+            idx = self._lineage_index(conn, scene_id, latest).index
+            base = {"requested_id": object_id, "mode": mode, "reference_version": at_version}
+            first = idx.first_version.get(object_id)
+            if first is None or first > at_version:
+                return Resolution(
+                    **base,
+                    read_version=at_version if mode is ResolveMode.FROZEN else a,
+                    status=ResolveStatus.UNKNOWN,
+                    chain=(object_id,),
+                    reason=f"id {object_id} did not exist at or before version {at_version}",
+                )
+            if mode is ResolveMode.FROZEN:
+                self._require_version(conn, scene_id, at_version, "at_version")
+                obj = self._object_at(conn, scene_id, object_id, at_version)
+                if obj is None:
+                    return Resolution(
+                        **base,
+                        read_version=at_version,
+                        status=ResolveStatus.DANGLING,
+                        chain=(object_id,),
+                        reason=f"id {object_id} is not in the snapshot of version {at_version}",
+                    )
+                return Resolution(
+                    **base,
+                    read_version=at_version,
+                    status=ResolveStatus.RESOLVED,
+                    resolved_id=object_id,
+                    chain=(object_id,),
+                    object=obj,
+                    reason=f"as it was at version {at_version} (status {obj.status.value})",
+                )
+            if mode is ResolveMode.LATEST:
+                obj = self._object_at(conn, scene_id, object_id, a)
+                if obj is None or obj.status is not ObjectStatus.ACTIVE:
+                    why = "not in" if obj is None else f"{obj.status.value} in"
+                    return Resolution(
+                        **base,
+                        read_version=a,
+                        status=ResolveStatus.DANGLING,
+                        chain=(object_id,),
+                        object=obj,
+                        reason=f"id {object_id} is {why} version {a}",
+                    )
+                return Resolution(
+                    **base,
+                    read_version=a,
+                    status=ResolveStatus.RESOLVED,
+                    resolved_id=object_id,
+                    chain=(object_id,),
+                    object=obj,
+                )
+            path = follow_causal(idx, object_id, at_version, a)
+            if len(path.terminals) > 1:
+                return Resolution(
+                    **base,
+                    read_version=a,
+                    status=ResolveStatus.AMBIGUOUS,
+                    via_merge=path.via_merge,
+                    chain=path.chain,
+                    candidates=path.terminals,
+                    reason=f"id {object_id} was split; candidates {list(path.terminals)}",
+                )
+            (tid,) = path.terminals
+            obj = self._object_at(conn, scene_id, tid, a)
+            if obj is None or obj.status is not ObjectStatus.ACTIVE:
+                why = "not in" if obj is None else f"{obj.status.value} in"
+                return Resolution(
+                    **base,
+                    read_version=a,
+                    status=ResolveStatus.DANGLING,
+                    via_merge=path.via_merge,
+                    chain=path.chain,
+                    object=obj,
+                    reason=f"lineage ends at id {tid}, which is {why} version {a}",
+                )
+            return Resolution(
+                **base,
+                read_version=a,
+                status=ResolveStatus.RESOLVED,
+                resolved_id=tid,
+                via_merge=path.via_merge,
+                chain=path.chain,
+                object=obj,
+                reason=f"followed merges {' -> '.join(map(str, path.chain))}" if path.via_merge else "",
+            )
+
+    # -- memory ---------------------------------------------------------------------------------
+    def remember(self, record: MemoryRecordIn) -> MemoryRecord:
+        now = time.time()
+        with _mapped_db_errors("remember"), self._writer.begin() as conn:
+            rid = conn.execute(
+                insert(MemoryRow)
+                .values(
+                    session_id=record.session_id,
+                    kind=record.kind.value,
+                    text=record.text,
+                    object_id=record.object_id,
+                    point_json=None if record.point is None else json.dumps(list(record.point)),
+                    name=record.name,
+                    scene_version=record.scene_version,
+                    created_at=now,
+                )
+                .returning(MEM.id)
+            ).scalar_one()
+        return MemoryRecord(**record.model_dump(), id=int(rid), created_at=now)
+
+    def recall(
+        self, session_id: str | None = None, object_id: int | None = None, text: str | None = None
+    ) -> Sequence[MemoryRecord]:
+        q = select(
+            MEM.id,
+            MEM.session_id,
+            MEM.kind,
+            MEM.text,
+            MEM.object_id,
+            MEM.point_json,
+            MEM.name,
+            MEM.scene_version,
+            MEM.created_at,
+        ).order_by(MEM.id)
+        if session_id is not None:
+            q = q.where(MEM.session_id == session_id)
+        if object_id is not None:
+            q = q.where(MEM.object_id == object_id)
+        if text:
+            like = "%" + text.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+            q = q.where(
+                func.lower(MEM.text).like(like, escape="\\") | func.lower(MEM.name).like(like, escape="\\")
+            )
+        with _mapped_db_errors("recall"), self._read_tx() as conn:
+            rows = list(conn.execute(q))
+        return [
+            MemoryRecord(
+                id=int(r[0]),
+                session_id=r[1],
+                kind=MemoryKind(r[2]),
+                text=r[3],
+                object_id=r[4],
+                point=None if r[5] is None else tuple(json.loads(r[5])),
+                name=r[6],
+                scene_version=int(r[7]),
+                created_at=float(r[8]),
+            )
+            for r in rows
+        ]
+
+    def forget(self, memory_id: int) -> bool:
+        with _mapped_db_errors("forget"), self._writer.begin() as conn:
+            n = conn.execute(delete(MemoryRow).where(MEM.id == memory_id)).rowcount
+        return bool(n)
+
+    # -- retention ------------------------------------------------------------------------------
+    def compact(self, keep_last: int, scene_id: str = "default") -> int:
+        if keep_last < 1:
+            raise SnapshotValidationError(f"keep_last must be >= 1, got {keep_last}", field="keep_last")
+        with _mapped_db_errors("compact"), self._write_tx(scene_id) as conn:
+            vs = [
+                int(r[0])
+                for r in conn.execute(
+                    select(V.version)
+                    .where(V.scene_id == scene_id)
+                    .order_by(V.version.desc())
+                    .limit(keep_last)
+                )
+            ]
+            if len(vs) < keep_last:
+                return 0
+            oldest = vs[-1]
+            n_obj = conn.execute(
+                delete(ObjectStateRow).where(OS.scene_id == scene_id, OS.valid_to <= oldest)
+            ).rowcount
+            n_ver = conn.execute(
+                delete(VersionRow).where(V.scene_id == scene_id, V.version < oldest)
+            ).rowcount
+        return int(n_obj) + int(n_ver)
+
+    # -- introspection (bench, CLI) -------------------------------------------------------------
+    def storage_bytes(self) -> int:
+        """Bytes the database occupies (SQLite: file pages after a WAL checkpoint; PG: table sizes)."""
+        with _mapped_db_errors("storage_bytes"):
+            if self.backend == "sqlite":
+                with self._writer.connect() as conn:
+                    conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+                    pages = conn.exec_driver_sql("PRAGMA page_count").scalar() or 0
+                    size = conn.exec_driver_sql("PRAGMA page_size").scalar() or 0
+                    conn.rollback()
+                    return int(pages) * int(size)
+            with self._reader.connect() as conn:
+                total = conn.execute(
+                    text(
+                        "SELECT coalesce(sum(pg_total_relation_size(c.oid)), 0) FROM pg_class c "
+                        "JOIN pg_namespace n ON n.oid = c.relnamespace "
+                        "WHERE n.nspname = current_schema() AND c.relkind = 'r'"
+                    )
+                ).scalar()
+                return int(total or 0)
+
+
+def open_store(url: str = DEFAULT_URL, *, writer_timeout_s: float = 5.0) -> SceneStore:
+    """Open (creating or migrating the layout) the store at ``url``.
+
+    ``sqlite:///path.db`` (the embedded default; WAL, busy timeout, foreign keys) or
+    ``postgresql+psycopg://user@host:port/db`` (add ``?options=-csearch_path%3DSCHEMA`` to use a
+    schema). ``writer_timeout_s`` is how long a publish waits for another writer before
+    ``WriterConflictError``.
+    """
+    return SceneStore(url, writer_timeout_s=writer_timeout_s)
