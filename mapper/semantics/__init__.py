@@ -1,0 +1,90 @@
+"""Online instance semantics: segmentation beside the mapper, 3D instances with merge/split lineage,
+Label Splats, per-object quality, open/closed vocabulary, and Scene Model publishing."""
+
+from ._errors import (
+    AuditorError,
+    AuditorResponseError,
+    AuditorUnavailableError,
+    EmbeddingError,
+    SegmenterError,
+    SegmenterResponseError,
+    SegmenterUnavailableError,
+    SemanticsError,
+    SemanticsInputError,
+)
+from ._geometry import aabb, centroid, obb_pca, obb_pca_reference, surface_coverage
+from ._instances import Assignment, Instance, InstanceConfig, InstanceMap, PendingMerge, PendingSplit
+from ._label_splats import LabelSplatConfig, LabelSplats
+from ._lift import backproject, backproject_reference, key_centers, voxel_keys
+from ._publish import PublishConfig, ScenePublisher
+from ._quality import QualityTracker, masked_sse, psnr_from_sse
+from ._runner import RunnerStats, SegmenterRunner
+from ._segmenter import (
+    ColorKeySegmenter,
+    Detection,
+    GroundTruthSegmenter,
+    HttpSegmenter,
+    Segmentation,
+    Segmenter,
+    SegmentInput,
+    SegmentRequest,
+    SegmentResponse,
+    WireMask,
+    decode_png_b64,
+    encode_png_b64,
+    segmentation_response,
+)
+from ._semantic_mapper import MapHooks, ObjectState, SemanticMapper, SemanticsConfig
+
+__all__ = [
+    "Assignment",
+    "AuditorError",
+    "AuditorResponseError",
+    "AuditorUnavailableError",
+    "ColorKeySegmenter",
+    "Detection",
+    "EmbeddingError",
+    "GroundTruthSegmenter",
+    "HttpSegmenter",
+    "Instance",
+    "InstanceConfig",
+    "InstanceMap",
+    "LabelSplatConfig",
+    "LabelSplats",
+    "MapHooks",
+    "ObjectState",
+    "PendingMerge",
+    "PendingSplit",
+    "PublishConfig",
+    "QualityTracker",
+    "RunnerStats",
+    "ScenePublisher",
+    "SegmentInput",
+    "SegmentRequest",
+    "SegmentResponse",
+    "Segmentation",
+    "Segmenter",
+    "SegmenterError",
+    "SegmenterResponseError",
+    "SegmenterRunner",
+    "SegmenterUnavailableError",
+    "SemanticMapper",
+    "SemanticsConfig",
+    "SemanticsError",
+    "SemanticsInputError",
+    "WireMask",
+    "aabb",
+    "backproject",
+    "backproject_reference",
+    "centroid",
+    "decode_png_b64",
+    "encode_png_b64",
+    "key_centers",
+    "masked_sse",
+    "obb_pca",
+    "obb_pca_reference",
+    "psnr_from_sse",
+    "segmentation_response",
+    "surface_coverage",
+    "voxel_keys",
+]

@@ -1,0 +1,402 @@
+"""Online 3D instances: 2D detections lifted through depth + pose, associated by voxel overlap and
+label agreement, created, merged and split with lineage.
+
+Association score of a detection ``D`` (its lifted voxel set) against an instance ``I``::
+
+    overlap = |D & I| / min(|D|, |I|)          # a partial view of a big object still matches
+    score   = overlap * (1 if label(D) == label(I) else label_mismatch_factor)
+
+Greedy one-to-one assignment per frame by descending score (>= ``match_score``). A detection whose
+candidates include two instances with the same label above the threshold merges them (evidence =
+the lower score); two instances that come to overlap by ``merge_overlap`` with the same label merge
+too. Two disjoint detections of one frame that both fall mostly inside one instance are split
+evidence; after ``split_min_frames`` such frames the instance splits into one new id per part.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import ObjectStatus
+
+from ._errors import SemanticsInputError
+from ._lift import backproject, key_centers, voxel_keys
+from ._segmenter import Detection
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+
+
+class InstanceConfig(BaseModel):
+    """How masks become 3D instances."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    voxel_size: float = Field(default=0.05, gt=0, description="association voxel, metres")
+    stride: int = Field(default=2, ge=1, description="pixel stride when lifting masks")
+    erode_px: int = Field(default=2, ge=0, description="mask erosion before lifting (depth-edge bleeding)")
+    min_mask_pixels: int = Field(default=30, ge=1)
+    min_voxels: int = Field(default=3, ge=1, description="detections lifting to fewer voxels are ignored")
+    max_depth: float = Field(default=8.0, gt=0)
+    match_score: float = Field(default=0.3, gt=0, le=1)
+    label_mismatch_factor: float = Field(default=0.5, ge=0, le=1)
+    merge_overlap: float = Field(default=0.5, gt=0, le=1)
+    split_overlap: float = Field(default=0.6, gt=0, le=1)
+    split_min_frames: int = Field(default=2, ge=1)
+
+
+@dataclass
+class Instance:
+    """Runtime state of one instance (not a wire type: see ``publish`` for the Scene Model)."""
+
+    id: int
+    first_seen: float
+    last_seen: float
+    voxels: dict[int, int] = field(default_factory=dict)  # voxel key -> hit count
+    label_votes: dict[str, float] = field(default_factory=dict)
+    views: int = 0
+    status: ObjectStatus = ObjectStatus.ACTIVE
+    absorbed_into: int | None = None
+    split_into: tuple[int, ...] = ()
+    split_evidence: int = 0
+
+    @property
+    def label(self) -> str:
+        return (
+            max(self.label_votes.items(), key=lambda kv: (kv[1], kv[0]))[0] if self.label_votes else "object"
+        )
+
+    @property
+    def label_confidence(self) -> float:
+        total = sum(self.label_votes.values())
+        return max(self.label_votes.values()) / total if total > 0 else 0.0
+
+    def key_array(self) -> I64:
+        return np.fromiter(self.voxels.keys(), dtype=np.int64, count=len(self.voxels))
+
+
+class PendingMerge(BaseModel):
+    model_config = ConfigDict(frozen=True)
+    absorbed_id: int
+    survivor_id: int
+    evidence: float = Field(ge=0, le=1)
+    timestamp: float
+
+
+class PendingSplit(BaseModel):
+    model_config = ConfigDict(frozen=True)
+    source_id: int
+    result_ids: tuple[int, ...]
+    evidence: float = Field(ge=0, le=1)
+    timestamp: float
+
+
+class Assignment(BaseModel):
+    """Which instance a detection of a frame went to (``instance_id`` None: not used)."""
+
+    model_config = ConfigDict(frozen=True)
+    detection: int
+    instance_id: int | None
+    score: float
+    created: bool = False
+
+
+class _Lifted:
+    __slots__ = ("det", "keys", "label", "points", "score")
+
+    def __init__(self, det: Detection, points: F64, keys: I64) -> None:
+        self.det, self.points, self.keys = det, points, keys
+        self.label, self.score = det.label, det.score
+
+
+def _erode(mask: npt.NDArray[np.bool_], px: int) -> npt.NDArray[np.bool_]:
+    if px <= 0:
+        return mask
+    import cv2
+
+    k = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    out: npt.NDArray[np.bool_] = cv2.erode(mask.astype(np.uint8), k) > 0
+    return out
+
+
+def overlap(a: I64, b: I64) -> float:
+    """|a & b| / min(|a|, |b|) for two unique key arrays."""
+    if a.size == 0 or b.size == 0:
+        return 0.0
+    inter = np.intersect1d(a, b, assume_unique=True).size
+    return float(inter) / float(min(a.size, b.size))
+
+
+class InstanceMap:
+    """All instances seen so far, with pending lineage events for the publisher."""
+
+    def __init__(self, config: InstanceConfig | None = None) -> None:
+        self.config = config or InstanceConfig()
+        self.instances: dict[int, Instance] = {}
+        self._next_id = 0
+        self.pending_merges: list[PendingMerge] = []
+        self.pending_splits: list[PendingSplit] = []
+        self._no_merge: set[tuple[int, int]] = set()
+        self._revision = 0
+        self._lookup_cache: tuple[int, dict[int, int]] | None = None
+
+    # -- queries --------------------------------------------------------------------------
+    def active(self) -> list[Instance]:
+        return [i for i in self.instances.values() if i.status is ObjectStatus.ACTIVE]
+
+    def resolve(self, instance_id: int) -> int:
+        """Follow merges to the surviving id (split sources stay as they are)."""
+        seen = set()
+        while True:
+            inst = self.instances[instance_id]
+            if inst.absorbed_into is None or instance_id in seen:
+                return instance_id
+            seen.add(instance_id)
+            instance_id = inst.absorbed_into
+
+    def instance_ids_at(self, points: F64) -> I64:
+        """``[N] int64`` the active instance whose voxel holds each point, -1 for none.
+
+        This is the column the Gaussian model carries (``instance_id``); call it on the Gaussian means
+        after each semantic update (see ``gaussian_instance_ids``)."""
+        if self._lookup_cache is None or self._lookup_cache[0] != self._revision:
+            table: dict[int, int] = {}
+            best: dict[int, int] = {}
+            for inst in self.active():
+                for k, n in inst.voxels.items():
+                    if n > best.get(k, 0):
+                        best[k] = n
+                        table[k] = inst.id
+            self._lookup_cache = (self._revision, table)
+        table = self._lookup_cache[1]
+        keys = voxel_keys(np.asarray(points, dtype=np.float64).reshape(-1, 3), self.config.voxel_size)
+        return np.fromiter((table.get(int(k), -1) for k in keys), dtype=np.int64, count=keys.size)
+
+    # -- update ---------------------------------------------------------------------------
+    def lift(
+        self, detections: Sequence[Detection], depth: npt.NDArray[np.floating], K: F64, T_world_cam: F64
+    ) -> list[_Lifted | None]:
+        out: list[_Lifted | None] = []
+        cfg = self.config
+        for det in detections:
+            if det.mask.shape != depth.shape:
+                raise SemanticsInputError("mask", f"shape {det.mask.shape} differs from depth {depth.shape}")
+            m = _erode(det.mask, cfg.erode_px)
+            if int(m.sum()) < cfg.min_mask_pixels:
+                out.append(None)
+                continue
+            pts, _ = backproject(depth, K, T_world_cam, m, stride=cfg.stride, max_depth=cfg.max_depth)
+            keys = np.unique(voxel_keys(pts, cfg.voxel_size))
+            out.append(_Lifted(det, pts, keys) if keys.size >= cfg.min_voxels else None)
+        return out
+
+    def integrate(
+        self,
+        detections: Sequence[Detection],
+        depth: npt.NDArray[np.floating],
+        K: F64,
+        T_world_cam: F64,
+        timestamp: float,
+    ) -> list[Assignment]:
+        """Associate one frame's detections; returns one ``Assignment`` per detection."""
+        lifted = self.lift(detections, depth, K, T_world_cam)
+        return self.integrate_lifted(lifted, timestamp)
+
+    def integrate_lifted(self, lifted: Sequence[_Lifted | None], timestamp: float) -> list[Assignment]:
+        cfg = self.config
+        active = self.active()
+        arrays = {inst.id: inst.key_array() for inst in active}
+        labels = {inst.id: inst.label for inst in active}
+        # score matrix (sparse)
+        cand: list[list[tuple[float, int, float]]] = []  # per detection: (score, id, overlap)
+        for lf in lifted:
+            row: list[tuple[float, int, float]] = []
+            if lf is not None:
+                for iid, arr in arrays.items():
+                    ov = overlap(lf.keys, arr)
+                    if ov <= 0:
+                        continue
+                    s = ov * (1.0 if labels[iid] == lf.label else cfg.label_mismatch_factor)
+                    if s >= cfg.match_score:
+                        row.append((s, iid, ov))
+                row.sort(reverse=True)
+            cand.append(row)
+
+        # merges: one detection strongly on two same-label instances
+        for i, row in enumerate(cand):
+            lf = lifted[i]
+            same = [(s, iid) for s, iid, _ in row if lf is not None and labels[iid] == lf.label]
+            if len(same) >= 2:
+                ids = sorted(iid for _, iid in same)
+                survivor = ids[0]
+                for other in ids[1:]:
+                    if (survivor, other) in self._no_merge:
+                        continue
+                    ev = min(s for s, iid in same if iid in (survivor, other))
+                    self._merge(other, survivor, ev, timestamp)
+        if self.pending_merges and any(m.timestamp == timestamp for m in self.pending_merges):
+            # ids changed: re-resolve candidates
+            for row_i, row in enumerate(cand):
+                merged: dict[int, tuple[float, int, float]] = {}
+                for s, iid, ov in row:
+                    r = self.resolve(iid)
+                    if r not in merged or merged[r][0] < s:
+                        merged[r] = (s, r, ov)
+                cand[row_i] = sorted(merged.values(), reverse=True)
+
+        # split evidence: >= 2 disjoint detections mostly inside one instance
+        best_of: dict[int, list[int]] = {}
+        for i, row in enumerate(cand):
+            if row and row[0][2] >= cfg.split_overlap:
+                best_of.setdefault(row[0][1], []).append(i)
+        split_done: set[int] = set()
+        for iid, dets in best_of.items():
+            if len(dets) < 2:
+                continue
+            parts = [lifted[d] for d in dets]
+            disjoint = all(
+                overlap(parts[a].keys, parts[b].keys) < 0.2  # type: ignore[union-attr]
+                for a in range(len(parts))
+                for b in range(a + 1, len(parts))
+            )
+            if not disjoint:
+                continue
+            inst = self.instances[iid]
+            inst.split_evidence += 1
+            if inst.split_evidence >= cfg.split_min_frames:
+                new_ids = self._split(inst, [p for p in parts if p is not None], timestamp)
+                split_done.add(iid)
+                for d, nid in zip(dets, new_ids, strict=True):
+                    cand[d] = [(1.0, nid, 1.0)]
+
+        # greedy one-to-one
+        order = sorted(
+            ((row[0][0] if row else 0.0, i) for i, row in enumerate(cand) if lifted[i] is not None),
+            reverse=True,
+        )
+        taken: set[int] = set()
+        out: list[Assignment | None] = [None] * len(lifted)
+        for _, i in order:
+            lf = lifted[i]
+            assert lf is not None
+            chosen: tuple[float, int] | None = None
+            contested = False
+            for s, iid, _ov in cand[i]:
+                if iid in taken:
+                    contested = contested or (iid in best_of and iid not in split_done)
+                    continue
+                chosen = (s, iid)
+                break
+            if chosen is None and contested:
+                out[i] = Assignment(detection=i, instance_id=None, score=0.0)  # possible split: wait
+                continue
+            if chosen is None:
+                inst = self._new(timestamp)
+                chosen = (1.0, inst.id)
+                created = True
+            else:
+                created = False
+            taken.add(chosen[1])
+            self._observe(self.instances[chosen[1]], lf, timestamp)
+            out[i] = Assignment(detection=i, instance_id=chosen[1], score=chosen[0], created=created)
+        for i in range(len(lifted)):
+            if out[i] is None:
+                out[i] = Assignment(detection=i, instance_id=None, score=0.0)
+
+        self._merge_overlapping(timestamp)
+        self._revision += 1
+        return [a for a in out if a is not None]
+
+    # -- lineage --------------------------------------------------------------------------
+    def _new(self, timestamp: float) -> Instance:
+        inst = Instance(id=self._next_id, first_seen=timestamp, last_seen=timestamp)
+        self._next_id += 1
+        self.instances[inst.id] = inst
+        return inst
+
+    def _observe(self, inst: Instance, lf: _Lifted, timestamp: float) -> None:
+        for k in lf.keys.tolist():
+            inst.voxels[k] = inst.voxels.get(k, 0) + 1
+        inst.label_votes[lf.label] = inst.label_votes.get(lf.label, 0.0) + lf.score
+        inst.views += 1
+        inst.last_seen = max(inst.last_seen, timestamp)
+
+    def _merge(self, absorbed_id: int, survivor_id: int, evidence: float, timestamp: float) -> None:
+        a, s = self.instances[absorbed_id], self.instances[survivor_id]
+        if a.status is not ObjectStatus.ACTIVE or s.status is not ObjectStatus.ACTIVE:
+            return
+        for k, n in a.voxels.items():
+            s.voxels[k] = s.voxels.get(k, 0) + n
+        for lab, v in a.label_votes.items():
+            s.label_votes[lab] = s.label_votes.get(lab, 0.0) + v
+        s.views += a.views
+        s.first_seen = min(s.first_seen, a.first_seen)
+        s.last_seen = max(s.last_seen, a.last_seen)
+        a.status = ObjectStatus.ABSORBED
+        a.absorbed_into = survivor_id
+        self.pending_merges.append(
+            PendingMerge(
+                absorbed_id=absorbed_id,
+                survivor_id=survivor_id,
+                evidence=float(min(1.0, evidence)),
+                timestamp=timestamp,
+            )
+        )
+        self._revision += 1
+
+    def merge(self, absorbed_id: int, survivor_id: int, evidence: float, timestamp: float) -> None:
+        """Merge two instances explicitly (e.g. an auditor found them to be one object)."""
+        for name, iid in (("absorbed_id", absorbed_id), ("survivor_id", survivor_id)):
+            if iid not in self.instances or self.instances[iid].status is not ObjectStatus.ACTIVE:
+                raise SemanticsInputError(name, f"{iid} is not an active instance")
+        if absorbed_id == survivor_id:
+            raise SemanticsInputError("absorbed_id", "cannot merge an instance into itself")
+        self._merge(absorbed_id, survivor_id, evidence, timestamp)
+
+    def _merge_overlapping(self, timestamp: float) -> None:
+        cfg = self.config
+        act = sorted(self.active(), key=lambda i: i.id)
+        arrays = {i.id: i.key_array() for i in act}
+        for x in range(len(act)):
+            for y in range(x + 1, len(act)):
+                a, b = act[x], act[y]
+                if a.status is not ObjectStatus.ACTIVE or b.status is not ObjectStatus.ACTIVE:
+                    continue
+                if a.label != b.label or (a.id, b.id) in self._no_merge:
+                    continue
+                ov = overlap(arrays[a.id], arrays[b.id])
+                if ov >= cfg.merge_overlap:
+                    self._merge(b.id, a.id, ov, timestamp)
+                    arrays[a.id] = a.key_array()
+
+    def _split(self, inst: Instance, parts: Sequence[_Lifted], timestamp: float) -> list[int]:
+        keys = inst.key_array()
+        centers = key_centers(keys, self.config.voxel_size)
+        part_centroids = np.stack([p.points.mean(axis=0) for p in parts])
+        nearest = np.argmin(((centers[:, None, :] - part_centroids[None]) ** 2).sum(-1), axis=1)
+        new: list[Instance] = []
+        for j, p in enumerate(parts):
+            child = self._new(timestamp)
+            child.first_seen = inst.first_seen
+            sel = keys[nearest == j]
+            child.voxels = {int(k): inst.voxels[int(k)] for k in sel}
+            child.label_votes = {p.label: p.score}
+            child.views = inst.views
+            new.append(child)
+        inst.status = ObjectStatus.REMOVED
+        inst.split_into = tuple(c.id for c in new)
+        ids = [c.id for c in new]
+        for a in ids:
+            for b in ids:
+                if a < b:
+                    self._no_merge.add((a, b))
+        self.pending_splits.append(
+            PendingSplit(source_id=inst.id, result_ids=tuple(ids), evidence=1.0, timestamp=timestamp)
+        )
+        self._revision += 1
+        return ids

@@ -1,0 +1,191 @@
+"""Publishing: instances + mapper state -> ``scene_model.SceneModel`` versions in the store.
+
+``ScenePublisher.maybe_publish(now, ...)`` publishes when ``interval_s`` has passed on the chosen
+clock (the dataset clock for recorded data, the wall clock live). Versions continue from the
+store's latest one; lineage is cumulative: a merge or split is stamped with the version it is first
+published at, and every later snapshot repeats it. Absorbed and removed instances stay listed with
+their last published state and status, so references to them can be explained.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import (
+    AABB,
+    MapperStats,
+    MergeEvent,
+    ObjectStatus,
+    RobotPose,
+    SceneBounds,
+    SceneModel,
+    SceneObject,
+    SceneStoreAPI,
+    SplitEvent,
+)
+
+from ._semantic_mapper import ObjectState, SemanticMapper
+
+
+class PublishConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    interval_s: float = Field(default=2.0, gt=0, description="seconds between published versions")
+    clock: Literal["dataset", "wall"] = "dataset"
+    scene_id: str = Field(default="default", min_length=1)
+    use_label_splats: bool = True
+
+
+def _scene_object(o: ObjectState, status: ObjectStatus | None = None) -> SceneObject:
+    return SceneObject(
+        id=o.id,
+        label=o.label,
+        label_confidence=o.label_confidence,
+        candidate_labels=o.candidates,
+        centroid=o.centroid,
+        aabb=o.aabb,
+        obb=o.obb,
+        coverage=min(1.0, max(0.0, o.coverage)),
+        quality=o.quality,
+        first_seen=max(0.0, o.first_seen),
+        last_seen=max(0.0, o.last_seen),
+        status=status or o.status,
+    )
+
+
+class ScenePublisher:
+    """Turns a ``SemanticMapper``'s state into Scene Model versions."""
+
+    def __init__(self, store: SceneStoreAPI, config: PublishConfig | None = None) -> None:
+        self.store = store
+        self.config = config or PublishConfig()
+        latest = store.latest_version(self.config.scene_id)
+        self.version = latest or 0
+        self._last_publish: float | None = None
+        self._published: dict[int, SceneObject] = {}
+        self._merges: list[MergeEvent] = []
+        self._splits: list[SplitEvent] = []
+        self._merges_done = 0
+        self._splits_done = 0
+        self.published_versions: list[int] = []
+
+    def _now(self, dataset_time: float) -> float:
+        return dataset_time if self.config.clock == "dataset" else time.monotonic()
+
+    def due(self, dataset_time: float) -> bool:
+        now = self._now(dataset_time)
+        return self._last_publish is None or now - self._last_publish >= self.config.interval_s
+
+    def maybe_publish(
+        self,
+        sem: SemanticMapper,
+        dataset_time: float,
+        *,
+        bounds: AABB,
+        gaussian_count: int = 0,
+        stats: MapperStats | None = None,
+        robot: RobotPose | None = None,
+        force: bool = False,
+    ) -> int | None:
+        """Publish when due (or ``force``); returns the new version or None."""
+        if not force and not self.due(dataset_time):
+            return None
+        self._last_publish = self._now(dataset_time)
+        snap, commit = self._prepare(
+            sem, dataset_time, bounds=bounds, gaussian_count=gaussian_count, stats=stats, robot=robot
+        )
+        v = self.store.publish(snap)  # raises: nothing below runs, our lineage state is unchanged
+        self._merges, self._splits, self._merges_done, self._splits_done, self._published = commit
+        self.version = v
+        self.published_versions.append(v)
+        return v
+
+    def build(
+        self,
+        sem: SemanticMapper,
+        dataset_time: float,
+        *,
+        bounds: AABB,
+        gaussian_count: int = 0,
+        stats: MapperStats | None = None,
+        robot: RobotPose | None = None,
+    ) -> SceneModel:
+        """The next snapshot, without publishing it or changing the publisher's state."""
+        return self._prepare(
+            sem, dataset_time, bounds=bounds, gaussian_count=gaussian_count, stats=stats, robot=robot
+        )[0]
+
+    def _prepare(
+        self,
+        sem: SemanticMapper,
+        dataset_time: float,
+        *,
+        bounds: AABB,
+        gaussian_count: int,
+        stats: MapperStats | None,
+        robot: RobotPose | None,
+    ) -> tuple[
+        SceneModel,
+        tuple[list[MergeEvent], list[SplitEvent], int, int, dict[int, SceneObject]],
+    ]:
+        version = self.version + 1
+        merges, splits = list(self._merges), list(self._splits)
+        merges_done, splits_done = self._merges_done, self._splits_done
+        inst = sem.instances
+        current = {o.id: o for o in sem.objects(self.config.use_label_splats)}
+        objects: dict[int, SceneObject] = {}
+        # lineage first: an event is published only once both ends have a published state
+        for m in inst.pending_merges[merges_done:]:
+            if m.survivor_id not in current and m.survivor_id not in self._published:
+                break
+            if m.absorbed_id not in self._published:
+                merges_done += 1  # never published: nothing to explain
+                continue
+            merges.append(
+                MergeEvent(
+                    absorbed_id=m.absorbed_id, survivor_id=m.survivor_id, version=version, evidence=m.evidence
+                )
+            )
+            merges_done += 1
+        for s in inst.pending_splits[splits_done:]:
+            if s.source_id not in self._published or any(r not in current for r in s.result_ids):
+                if any(r not in current for r in s.result_ids):
+                    break
+                splits_done += 1
+                continue
+            splits.append(
+                SplitEvent(
+                    source_id=s.source_id, result_ids=s.result_ids, version=version, evidence=s.evidence
+                )
+            )
+            splits_done += 1
+        for oid, o in current.items():
+            objects[oid] = _scene_object(o)
+        for oid, prev in self._published.items():
+            if oid in objects:
+                continue
+            state = inst.instances[oid].status if oid in inst.instances else ObjectStatus.REMOVED
+            if state is ObjectStatus.ACTIVE:
+                state = ObjectStatus.REMOVED  # no longer has semantic points
+            objects[oid] = prev.model_copy(update={"status": state})
+        # an absorbed id whose merge is not published yet stays as it was last published
+        published_merge_ids = {m.absorbed_id for m in merges}
+        for oid, obj in list(objects.items()):
+            if obj.status is ObjectStatus.ABSORBED and oid not in published_merge_ids:
+                objects[oid] = obj.model_copy(update={"status": ObjectStatus.REMOVED})
+        snap = SceneModel(
+            scene_id=self.config.scene_id,
+            version=version,
+            timestamp=max(0.0, dataset_time),
+            bounds=SceneBounds(aabb=bounds, floor_z=bounds.min[2]),
+            gaussian_count=gaussian_count,
+            mapper=stats or MapperStats(),
+            robot=robot,
+            objects=tuple(objects[k] for k in sorted(objects)),
+            merges=tuple(merges),
+            splits=tuple(splits),
+        )
+        return snap, (merges, splits, merges_done, splits_done, dict(objects))

@@ -1,0 +1,158 @@
+"""A rate-limited segmentation runner beside the mapper.
+
+The mapper calls ``offer()`` once per frame; it never waits. A request is *due* when ``1 / rate_hz``
+seconds (dataset clock or wall clock) have passed since the previous due request. A due request is
+handed to the single background worker when the worker is idle; when the worker is still busy with
+the previous request, the due request is *dropped* and counted (``stats().dropped``), exactly the
+loss the paper measures at 3 Hz. Results are collected with ``poll()``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ._errors import SegmenterError, SemanticsInputError
+from ._segmenter import Segmentation, Segmenter, SegmentInput
+
+Clock = Literal["dataset", "wall"]
+
+
+class RunnerStats(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    offered: int = Field(description="frames offered by the mapper")
+    requested: int = Field(description="due requests handed to the worker")
+    dropped: int = Field(description="due requests dropped because the worker was busy")
+    completed: int
+    errors: int
+    last_error: str | None = None
+    mean_latency_s: float
+
+
+class SegmenterRunner:
+    """Runs ``segmenter`` at ``rate_hz`` in one daemon thread. Use as a context manager or ``close()``."""
+
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        *,
+        rate_hz: float = 2.0,
+        clock: Clock = "dataset",
+        max_results: int = 64,
+    ) -> None:
+        if not rate_hz > 0:
+            raise SemanticsInputError("rate_hz", f"must be > 0, got {rate_hz}")
+        if clock not in ("dataset", "wall"):
+            raise SemanticsInputError("clock", f"must be 'dataset' or 'wall', got {clock!r}")
+        self._segmenter = segmenter
+        self._period = 1.0 / rate_hz
+        self._clock = clock
+        self._cv = threading.Condition()
+        self._pending: SegmentInput | None = None
+        self._busy = False
+        self._closed = False
+        self._results: deque[Segmentation] = deque(maxlen=max_results)
+        self._next_due: float | None = None
+        self._offered = self._requested = self._dropped = self._completed = self._errors = 0
+        self._latency_sum = 0.0
+        self._last_error: str | None = None
+        self._thread = threading.Thread(target=self._work, name="segmenter-runner", daemon=True)
+        self._thread.start()
+
+    # -- mapper side (never blocks on the segmenter) --------------------------------------------
+    def offer(self, request: SegmentInput) -> bool:
+        """Offer one frame; True when it was handed to the worker."""
+        now = request.timestamp if self._clock == "dataset" else time.monotonic()
+        with self._cv:
+            if self._closed:
+                return False
+            self._offered += 1
+            if self._next_due is not None and now < self._next_due:
+                return False
+            # schedule the next slot from this one (no catch-up bursts after a stall)
+            self._next_due = now + self._period
+            if self._busy or self._pending is not None:
+                self._dropped += 1
+                return False
+            self._pending = request
+            self._requested += 1
+            self._cv.notify()
+            return True
+
+    def poll(self) -> list[Segmentation]:
+        """Every result finished since the last poll, oldest first."""
+        with self._cv:
+            out = list(self._results)
+            self._results.clear()
+            return out
+
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """Block until the worker has nothing pending (for tests and for the end of a run)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while self._busy or self._pending is not None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(left)
+            return True
+
+    def stats(self) -> RunnerStats:
+        with self._cv:
+            return RunnerStats(
+                offered=self._offered,
+                requested=self._requested,
+                dropped=self._dropped,
+                completed=self._completed,
+                errors=self._errors,
+                last_error=self._last_error,
+                mean_latency_s=self._latency_sum / self._completed if self._completed else 0.0,
+            )
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+        self._thread.join(timeout_s)
+
+    def __enter__(self) -> SegmenterRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- worker ---------------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._closed:
+                    self._cv.wait()
+                if self._closed and self._pending is None:
+                    return
+                req = self._pending
+                self._pending = None
+                self._busy = True
+            assert req is not None
+            result: Segmentation | None = None
+            error: str | None = None
+            t0 = time.perf_counter()
+            try:
+                result = self._segmenter.segment(req)
+            except (SegmenterError, SemanticsInputError) as exc:
+                error = f"{type(exc).__name__}: {exc}"
+            dt = time.perf_counter() - t0
+            with self._cv:
+                self._busy = False
+                if result is not None:
+                    self._results.append(result)
+                    self._completed += 1
+                    self._latency_sum += dt
+                else:
+                    self._errors += 1
+                    self._last_error = error
+                self._cv.notify_all()

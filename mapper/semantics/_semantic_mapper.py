@@ -1,0 +1,305 @@
+"""The semantic layer beside the geometric mapper: segmentation at a fixed rate, 3D instances,
+Label Splats and per-object quality, reduced to ``ObjectState`` records for the publisher.
+
+The geometric mapper calls ``add_frame(...)`` once per frame (never blocked: segmentation runs in
+the ``SegmenterRunner`` thread) and the semantic results are integrated when they arrive. Two
+optional hooks connect the TSDF/Gaussian map: ``surface_depth`` (the TSDF raycast depth at a pose,
+so Label Splats land on the SDF surface) and ``render_color`` (the map's rendering at a pose, for
+per-object PSNR).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import AABB, OBB, LabelCandidate, ObjectQuality, ObjectStatus
+
+from ._errors import SemanticsInputError
+from ._geometry import aabb, centroid, obb_pca, surface_coverage
+from ._instances import Assignment, InstanceConfig, InstanceMap, _erode
+from ._label_splats import LabelSplatConfig, LabelSplats
+from ._lift import backproject, key_centers
+from ._quality import QualityTracker
+from ._runner import Clock, RunnerStats, SegmenterRunner
+from ._segmenter import Detection, Segmentation, Segmenter, SegmentInput
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+I32 = npt.NDArray[np.int32]
+I64 = npt.NDArray[np.int64]
+
+
+class SemanticsConfig(BaseModel):
+    """Everything the semantic layer reads; presets are plain instances of this."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    rate_hz: float = Field(default=2.0, gt=0, description="segmentation requests per second")
+    clock: Clock = Field(default="dataset", description="which clock rate_hz counts in")
+    synchronous: bool = Field(
+        default=False, description="wait for each due segmentation (evaluation only: blocks the mapper)"
+    )
+    instances: InstanceConfig = InstanceConfig()
+    label_splats: LabelSplatConfig = LabelSplatConfig()
+    splat_stride: int = Field(default=1, ge=1, description="pixel stride for Label Splat candidates")
+    quality_window: int = Field(default=8, ge=1)
+    min_points: int = Field(
+        default=10, ge=1, description="objects with fewer semantic points are not published"
+    )
+    buffer_frames: int = Field(default=8, ge=1, description="frames kept until their segmentation returns")
+
+
+class MapHooks(Protocol):
+    """What the geometric mapper offers the semantic layer (both may return None)."""
+
+    def surface_depth(self, T_world_cam: F64, K: F64, width: int, height: int) -> F32 | None: ...
+
+    def render_color(self, T_world_cam: F64, K: F64, width: int, height: int) -> U8 | None: ...
+
+
+class VocabularyLike(Protocol):
+    def classes(self) -> tuple[str, ...]: ...
+
+    def canonical(self, label: str, timestamp: float, T_world_cam: F64 | None = None) -> str | None: ...
+
+
+class _View:
+    __slots__ = ("K", "T", "color", "depth", "index", "instance", "timestamp")
+
+    def __init__(
+        self, index: int, timestamp: float, color: U8, depth: F32, K: F64, T: F64, instance: I32 | None
+    ) -> None:
+        self.index, self.timestamp, self.color, self.depth = index, timestamp, color, depth
+        self.K, self.T, self.instance = K, T, instance
+
+
+class ObjectState(BaseModel):
+    """One active instance, reduced for publishing (geometry from Label Splats when it has them)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    id: int
+    label: str
+    label_confidence: float
+    candidates: tuple[LabelCandidate, ...]
+    centroid: tuple[float, float, float]
+    aabb: AABB
+    obb: OBB
+    coverage: float
+    quality: ObjectQuality
+    first_seen: float
+    last_seen: float
+    status: ObjectStatus
+    points: int = Field(description="semantic points the geometry came from")
+    from_label_splats: bool
+
+
+class SemanticMapper:
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        config: SemanticsConfig | None = None,
+        *,
+        hooks: MapHooks | None = None,
+        vocabulary: VocabularyLike | None = None,
+    ) -> None:
+        self.config = config or SemanticsConfig()
+        self.hooks = hooks
+        self.vocabulary = vocabulary
+        self.instances = InstanceMap(self.config.instances)
+        self.splats = LabelSplats(self.config.label_splats)
+        self.quality = QualityTracker(self.config.quality_window)
+        self._runner = SegmenterRunner(segmenter, rate_hz=self.config.rate_hz, clock=self.config.clock)
+        self._views: OrderedDict[int, _View] = OrderedDict()
+        self._merges_seen = 0
+        self.frames = 0
+        self.segmentations = 0
+        self.unmatched_pixels = 0  # semantic pixels whose detection went to no instance
+
+    # -- ingest ---------------------------------------------------------------------------
+    def add_frame(
+        self,
+        index: int,
+        timestamp: float,
+        color: U8,
+        depth: F32,
+        K: F64,
+        T_world_cam: F64,
+        instance: I32 | None = None,
+    ) -> bool:
+        """Offer one frame; returns True when it was sent for segmentation. Never waits (unless
+        ``config.synchronous``)."""
+        if depth.shape != color.shape[:2]:
+            raise SemanticsInputError("depth", f"shape {depth.shape} differs from colour {color.shape[:2]}")
+        self.frames += 1
+        vocab = self.vocabulary.classes() if self.vocabulary is not None else ()
+        req = SegmentInput(
+            frame_index=index, timestamp=timestamp, color=color, instance=instance, vocabulary=vocab
+        )
+        sent = self._runner.offer(req)
+        if sent:
+            self._views[index] = _View(
+                index,
+                timestamp,
+                color,
+                depth,
+                np.asarray(K, np.float64),
+                np.asarray(T_world_cam, np.float64),
+                instance,
+            )
+            while len(self._views) > self.config.buffer_frames:
+                self._views.popitem(last=False)
+            if self.config.synchronous:
+                self._runner.wait_idle(60.0)
+        self.process_ready()
+        return sent
+
+    def add(self, frame: object) -> bool:
+        """``add_frame`` for a ``mapper.datasets.Frame`` (duck-typed: needs a pose)."""
+        T = getattr(frame, "T_world_cam", None)
+        if T is None:
+            raise SemanticsInputError("T_world_cam", "the semantic layer needs a posed frame")
+        return self.add_frame(
+            frame.index,  # type: ignore[attr-defined]
+            frame.timestamp,  # type: ignore[attr-defined]
+            frame.color,  # type: ignore[attr-defined]
+            frame.depth,  # type: ignore[attr-defined]
+            frame.intrinsics.matrix(),  # type: ignore[attr-defined]
+            T,
+            getattr(frame, "instance", None),
+        )
+
+    def process_ready(self) -> int:
+        n = 0
+        for seg in self._runner.poll():
+            view = self._views.pop(seg.frame_index, None)
+            if view is not None:
+                self._integrate(seg, view)
+                n += 1
+        return n
+
+    def finish(self, timeout_s: float = 30.0) -> None:
+        """Wait for the in-flight segmentation and integrate it (end of a run)."""
+        self._runner.wait_idle(timeout_s)
+        self.process_ready()
+
+    def close(self) -> None:
+        self._runner.close()
+
+    def stats(self) -> RunnerStats:
+        return self._runner.stats()
+
+    # -- integration ----------------------------------------------------------------------
+    def _detections(self, seg: Segmentation, view: _View) -> list[Detection]:
+        if self.vocabulary is None:
+            return list(seg.detections)
+        out = []
+        for d in seg.detections:
+            lab = self.vocabulary.canonical(d.label, view.timestamp, view.T)
+            if lab is not None:
+                out.append(d if lab == d.label else Detection(label=lab, score=d.score, mask=d.mask))
+        return out
+
+    def integrate(self, seg: Segmentation, view: _View) -> list[Assignment]:
+        return self._integrate(seg, view)
+
+    def _integrate(self, seg: Segmentation, view: _View) -> list[Assignment]:
+        self.segmentations += 1
+        dets = self._detections(seg, view)
+        assigns = self.instances.integrate(dets, view.depth, view.K, view.T, view.timestamp)
+        for m in self.instances.pending_merges[self._merges_seen :]:
+            self.quality.merge(m.absorbed_id, m.survivor_id)
+        self._merges_seen = len(self.instances.pending_merges)
+        h, w = view.depth.shape
+        surface: F32 | None = None
+        rendered: U8 | None = None
+        if self.hooks is not None:
+            surface = self.hooks.surface_depth(view.T, view.K, w, h)
+            rendered = self.hooks.render_color(view.T, view.K, w, h)
+        sdepth = surface if surface is not None else view.depth
+        cfg = self.config
+        pts_all: list[F64] = []
+        ids_all: list[I64] = []
+        for a in assigns:
+            det = dets[a.detection]
+            if a.instance_id is None:
+                self.unmatched_pixels += int(det.mask.sum())
+                continue
+            inner = _erode(det.mask, 1)
+            pts, _ = backproject(
+                sdepth, view.K, view.T, inner, stride=cfg.splat_stride, max_depth=cfg.instances.max_depth
+            )
+            pts_all.append(pts)
+            ids_all.append(np.full(pts.shape[0], a.instance_id, dtype=np.int64))
+            if rendered is not None:
+                self.quality.add_view(a.instance_id, rendered, view.color, det.mask, view.timestamp)
+        if pts_all:
+            self.splats.observe(np.concatenate(pts_all), np.concatenate(ids_all), view.index, view.T)
+        return assigns
+
+    # -- read-out -------------------------------------------------------------------------
+    def object_points(self, instance_id: int, use_label_splats: bool = True) -> tuple[F64, bool]:
+        """Semantic points of an instance: its Label Splats, else its association voxel centres."""
+        if use_label_splats and self.config.label_splats.enabled:
+            p = self.splats.points_of(instance_id, self.instances.resolve)
+            if p.shape[0] >= self.config.min_points:
+                return p, True
+        inst = self.instances.instances[instance_id]
+        return key_centers(inst.key_array(), self.config.instances.voxel_size), False
+
+    def objects(self, use_label_splats: bool = True) -> list[ObjectState]:
+        out: list[ObjectState] = []
+        cell = self.config.label_splats.splat_voxel
+        for inst in self.instances.active():
+            pts, from_splats = self.object_points(inst.id, use_label_splats)
+            if pts.shape[0] < 1:
+                continue
+            box = obb_pca(pts)
+            total = sum(inst.label_votes.values()) or 1.0
+            cands = tuple(
+                LabelCandidate(label=lab, confidence=min(1.0, v / total))
+                for lab, v in sorted(inst.label_votes.items(), key=lambda kv: -kv[1])[:3]
+            )
+            out.append(
+                ObjectState(
+                    id=inst.id,
+                    label=inst.label,
+                    label_confidence=min(1.0, inst.label_confidence),
+                    candidates=cands,
+                    centroid=centroid(pts),
+                    aabb=aabb(pts),
+                    obb=box,
+                    coverage=surface_coverage(pts, box, cell) if from_splats else 0.0,
+                    quality=self.quality.quality(inst.id),
+                    first_seen=inst.first_seen,
+                    last_seen=inst.last_seen,
+                    status=inst.status,
+                    points=int(pts.shape[0]),
+                    from_label_splats=from_splats,
+                )
+            )
+        return out
+
+    def instance_ids_at(self, points: F64) -> I64:
+        """Instance id per 3D point (-1 none): Label Splats first (nearest within one cell), then voxels."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        ids = self.instances.instance_ids_at(p)
+        if len(self.splats):
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(self.splats.positions)
+            d, j = tree.query(p, k=1, distance_upper_bound=self.config.label_splats.splat_voxel * 1.5)
+            sid = self.splats.instance_ids(self.instances.resolve)
+            hit = np.isfinite(d)
+            ids = np.where(hit, sid[np.minimum(j, len(sid) - 1)], ids)
+        return ids
+
+    def detections_seen(self) -> Sequence[int]:
+        return [i.id for i in self.instances.active()]
