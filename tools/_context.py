@@ -1,0 +1,375 @@
+"""The execution context of the tools: the store, the sessions, the proposals and the robot."""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from collections.abc import Sequence
+from functools import cached_property
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import (
+    MemoryKind,
+    MemoryRecord,
+    ObjectStatus,
+    ResolveMode,
+    ResolveStatus,
+    SceneModel,
+    SceneModelError,
+    SceneObject,
+    SceneStoreAPI,
+    StoreRuntimeError,
+    UnknownObjectError,
+    UnknownVersionError,
+)
+
+from ._errors import (
+    ProposalStateError,
+    SceneEmptyError,
+    StoreFailureError,
+    UnknownObjectIdError,
+    UnknownPlaceError,
+    UnknownSceneVersionError,
+    UnresolvableObjectError,
+    ViewpointUnavailableError,
+)
+from ._events import Clock, EventBus, SimClock
+from ._results import MissionInfo, Proposal
+from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
+from ._types import Pose2D, ResolvedRef
+from ._vlm import VLMConfig
+
+
+class SearchConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    embeddings: bool = Field(default=True, description="use the MiniLM text embeddings (loaded lazily, once)")
+    min_embedding_score: float = Field(default=0.45, ge=0.0, le=1.0)
+    min_fuzzy_score: float = Field(default=80.0, ge=0.0, le=100.0)
+
+
+class ToolConfig(BaseModel):
+    """Everything the tools are configured with (data, not state)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    scene_id: str = "default"
+    proposal_ttl_s: float = Field(default=60.0, gt=0.0)
+    default_standoff_m: float = 1.2
+    near_radius_m: float = 1.5
+    place_radius_m: float = Field(default=2.0, description="list_objects(region=...) radius around a place")
+    obstacle_height_m: float = Field(
+        default=1.2, description="boxes starting below this height block the robot"
+    )
+    history_limit: int = 200
+    robot: SimRobotConfig = SimRobotConfig()
+    search: SearchConfig = SearchConfig()
+    vlm: VLMConfig = VLMConfig()
+
+
+class DialogueTurn(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    role: Literal["operator", "agent", "tool"]
+    text: str
+    timestamp: float
+    tool: str | None = None
+    arguments: dict[str, Any] | None = None
+    ok: bool | None = None
+
+
+class SessionState:
+    """One operator session: shared by every client (headset, browser, agent) that names it."""
+
+    def __init__(self, session_id: str, history_limit: int) -> None:
+        self.session_id = session_id
+        self.highlights: list[int] = []
+        self.look_at: list[float] | None = None
+        self.look_at_object: int | None = None
+        self.operator_pose: Pose2D | None = None
+        self.history: deque[DialogueTurn] = deque(maxlen=history_limit)
+        self.lock = threading.RLock()
+
+    def add_turn(self, turn: DialogueTurn) -> None:
+        with self.lock:
+            self.history.append(turn)
+
+
+class SceneView:
+    """One snapshot plus the indexes the tools use (built once per version)."""
+
+    def __init__(self, scene: SceneModel) -> None:
+        self.scene = scene
+        self.version = scene.version
+        self.by_id: dict[int, SceneObject] = {o.id: o for o in scene.objects}
+        self.active: tuple[SceneObject, ...] = scene.active_objects
+
+    @cached_property
+    def labels(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for o in self.active:
+            out[o.label] = out.get(o.label, 0) + 1
+        return dict(sorted(out.items()))
+
+
+class ToolContext:
+    """The long-lived state the tools run against. Thread-safe; one per server process.
+
+    ``ToolContext(store)`` uses a simulated clock and the simulated robot; the server passes a
+    ``WallClock`` and steps ``advance()`` from a timer.
+    """
+
+    def __init__(
+        self,
+        store: SceneStoreAPI,
+        config: ToolConfig | None = None,
+        *,
+        robot: RobotGateway | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        from ._proposals import ProposalBook
+
+        self.store = store
+        self.config = config or ToolConfig()
+        self.clock: Clock = clock or SimClock()
+        self.robot: RobotGateway = robot or SimulatedRobot(self.config.robot)
+        self.events = EventBus(self.clock)
+        self.proposals = ProposalBook(self.clock.now, self.config.proposal_ttl_s, self._proposal_changed)
+        self._sessions: dict[str, SessionState] = {}
+        self._lock = threading.RLock()
+        self._view: SceneView | None = None
+        self._last_announced: int | None = None
+        self.robot.on_update(self._mission_changed)
+
+    # -- sessions -----------------------------------------------------------------------------
+    def session(self, session_id: str = "default") -> SessionState:
+        with self._lock:
+            s = self._sessions.get(session_id)
+            if s is None:
+                s = self._sessions[session_id] = SessionState(session_id, self.config.history_limit)
+            return s
+
+    # -- scene --------------------------------------------------------------------------------
+    def view(self, version: int | None = None) -> SceneView:
+        """The latest snapshot (cached per version), or the one at ``version``."""
+        sid = self.config.scene_id
+        try:
+            if version is not None:
+                if self._view is not None and self._view.version == version:
+                    return self._view
+                return SceneView(self.store.at_version(version, sid))
+            latest = self.store.latest_version(sid)
+            if latest is None:
+                raise SceneEmptyError("nothing has been published to the scene yet")
+            cached = self._view
+            if cached is not None and cached.version == latest:
+                return cached
+            view = SceneView(self.store.latest(sid))
+        except UnknownVersionError as exc:
+            raise UnknownSceneVersionError(exc.reason, field="version") from exc
+        except StoreRuntimeError as exc:
+            raise StoreFailureError(f"the scene store failed: {exc.reason}") from exc
+        with self._lock:
+            if self._view is None or view.version > self._view.version:
+                self._view = view
+        self._ensure_robot_pose(view)
+        return view
+
+    def scene_with_robot(self, version: int | None = None) -> SceneModel:
+        """The snapshot with the robot gateway's current pose filled in (the simulated robot's pose)."""
+        from scene_model import RobotPose
+
+        scene = self.view(version).scene
+        pose = self.robot.pose()
+        if pose is None:
+            return scene
+        z = scene.bounds.floor_z
+        rp = RobotPose(position=(pose.x, pose.y, z), yaw=pose.yaw, timestamp=max(0.0, self.clock.now()))
+        return scene.model_copy(update={"robot": rp})
+
+    def _ensure_robot_pose(self, view: SceneView) -> None:
+        if self.robot.pose() is not None:
+            return
+        from ._geometry import initial_robot_pose
+
+        self.robot.set_pose(initial_robot_pose(view, self.config))
+
+    def resolve(
+        self, view: SceneView, object_id: int, field: str = "object_id"
+    ) -> tuple[SceneObject, ResolvedRef]:
+        """Resolve ``object_id`` through the store's merge lineage (causal mode, against ``view``)."""
+        obj = view.by_id.get(object_id)
+        if obj is not None and obj.status is ObjectStatus.ACTIVE:
+            return obj, ResolvedRef(
+                requested_id=object_id,
+                resolved_id=object_id,
+                via_merge=False,
+                scene_version=view.version,
+                chain=[object_id],
+            )
+        try:
+            res = self.store.resolve(
+                object_id,
+                view.version,
+                ResolveMode.CAUSAL,
+                against_version=view.version,
+                scene_id=view.scene.scene_id,
+            )
+        except UnknownObjectError as exc:
+            raise UnknownObjectIdError(
+                f"object {object_id} does not exist in scene version {view.version}", field=field
+            ) from exc
+        except StoreRuntimeError as exc:
+            raise StoreFailureError(f"the scene store failed: {exc.reason}") from exc
+        except SceneModelError as exc:
+            raise UnknownObjectIdError(exc.reason, field=field) from exc
+        if res.status is ResolveStatus.UNKNOWN:
+            raise UnknownObjectIdError(
+                f"object {object_id} does not exist in scene version {view.version}", field=field
+            )
+        if res.status is ResolveStatus.AMBIGUOUS:
+            raise UnresolvableObjectError(
+                f"object {object_id} was split into {list(res.candidates)}; say which one",
+                field=field,
+                candidates=res.candidates,
+            )
+        if res.status is ResolveStatus.DANGLING or res.resolved_id is None:
+            raise UnresolvableObjectError(
+                f"object {object_id} is no longer in the map ({res.reason or 'removed'})", field=field
+            )
+        survivor = view.by_id.get(res.resolved_id) or res.object
+        if survivor is None:
+            raise UnresolvableObjectError(
+                f"object {object_id} resolved to {res.resolved_id}, which is absent", field=field
+            )
+        return survivor, ResolvedRef(
+            requested_id=object_id,
+            resolved_id=res.resolved_id,
+            via_merge=res.via_merge,
+            scene_version=view.version,
+            chain=list(res.chain) or [object_id, res.resolved_id],
+        )
+
+    # -- places and memory --------------------------------------------------------------------
+    def places(self) -> dict[str, MemoryRecord]:
+        """Named places (memory records of kind ``place``), newest per name, by lower-case name."""
+        out: dict[str, MemoryRecord] = {}
+        for rec in self._recall():
+            if rec.kind is MemoryKind.PLACE and rec.name:
+                key = rec.name.strip().lower()
+                if key not in out or rec.created_at >= out[key].created_at:
+                    out[key] = rec
+        return out
+
+    def place_point(self, name: str, field: str = "place") -> list[float]:
+        rec = self.places().get(name.strip().lower())
+        if rec is None:
+            known = ", ".join(sorted(self.places())) or "none"
+            raise UnknownPlaceError(f"no place named {name!r} (known: {known})", field=field)
+        if rec.point is not None:
+            return list(rec.point)
+        if rec.object_id is not None:
+            obj, _ = self.resolve(self.view(), rec.object_id, field=field)
+            return list(obj.centroid)
+        raise UnknownPlaceError(f"place {name!r} has neither a point nor an object", field=field)
+
+    def _recall(self, **kw: Any) -> Sequence[MemoryRecord]:
+        try:
+            return self.store.recall(**kw)
+        except StoreRuntimeError as exc:
+            raise StoreFailureError(f"the memory store failed: {exc.reason}") from exc
+
+    # -- viewpoints ---------------------------------------------------------------------------
+    def viewpoint_pose(self, which: Literal["robot", "operator"], session_id: str) -> Pose2D:
+        if which == "robot":
+            self.view()
+            pose = self.robot.pose()
+            if pose is None:
+                raise ViewpointUnavailableError("the robot's pose is unknown", field="viewpoint")
+            return pose
+        s = self.session(session_id)
+        if s.operator_pose is None:
+            raise ViewpointUnavailableError(
+                "the operator's pose is unknown in this session (the headset reports it); use viewpoint 'robot'",
+                field="viewpoint",
+            )
+        return s.operator_pose
+
+    def set_operator_pose(self, session_id: str, pose: Pose2D) -> None:
+        self.session(session_id).operator_pose = pose
+
+    # -- execution ----------------------------------------------------------------------------
+    def execute(self, name: str, arguments: dict[str, Any] | None, session_id: str = "default") -> BaseModel:
+        """Validate and run one tool call (see ``tools.execute``)."""
+        from ._execute import execute
+
+        return execute(self, name, arguments, session_id=session_id)
+
+    def execute_proposal(self, proposal_id: str) -> MissionInfo:
+        """Release an ACCEPTED proposal to the robot; at most once (a second call returns the same mission).
+
+        The gate (router/gate.py) calls this after marking the proposal accepted and re-validating it.
+        """
+        with self._lock:
+            p = self.proposals.get(proposal_id)
+            if p.status != "accepted":
+                raise ProposalStateError(
+                    f"proposal {proposal_id} is {p.status}; only an accepted proposal is released",
+                    field="proposal_id",
+                )
+            if p.mission_id is not None:
+                return self.robot.mission(p.mission_id)
+            info = self.robot.start(p, self.clock.now())
+            self.proposals.set_mission(proposal_id, info.mission_id)
+            return info
+
+    def revalidate_proposal(self, proposal_id: str) -> tuple[Proposal, list[str]]:
+        """Re-plan a pending proposal against the newest Scene Model (for the gate).
+
+        Targets absorbed by a merge are redirected to their survivor (reported in the returned
+        notes) and the goal poses are recomputed. A removed target or a goal that is no longer
+        free raises the matching ``ToolError``; the proposal is then left unchanged.
+        """
+        from ._impl_robot import replan
+
+        p = self.proposals.get(proposal_id)
+        if p.status != "pending":
+            raise ProposalStateError(f"proposal {proposal_id} is {p.status}", field="proposal_id")
+        waypoints, targets, notes, version = replan(self, p)
+        updated = self.proposals.update(
+            proposal_id, waypoints=waypoints, targets=targets, scene_version=version
+        )
+        return updated, notes
+
+    def cancel_all(self, mission_id: str | None = None) -> list[str]:
+        return self.robot.cancel(mission_id, self.clock.now())
+
+    def advance(self, dt: float | None = None) -> None:
+        """Step the simulated clock by ``dt`` (SimClock only), then the robot, expiries and scene polling."""
+        if dt is not None:
+            if not isinstance(self.clock, SimClock):
+                raise TypeError("advance(dt) needs a SimClock; with a wall clock call advance()")
+            self.clock.advance(dt)
+        self.robot.advance(self.clock.now())
+        self.proposals.expire_due()
+        self.poll_scene()
+
+    def poll_scene(self) -> int | None:
+        """Announce a new scene version on the event bus (called from the server's timer)."""
+        try:
+            latest = self.store.latest_version(self.config.scene_id)
+        except StoreRuntimeError:
+            return None
+        if latest is not None and latest != self._last_announced:
+            self._last_announced = latest
+            self.events.publish("scene_version", {"version": latest})
+        return latest
+
+    # -- events -------------------------------------------------------------------------------
+    def _proposal_changed(self, p: Proposal) -> None:
+        self.events.publish("proposal", p.model_dump(mode="json"), session_id=p.session_id)
+
+    def _mission_changed(self, info: MissionInfo) -> None:
+        self.events.publish("mission", info.model_dump(mode="json"))

@@ -1,0 +1,89 @@
+"""Session events (new scene versions, highlights, proposals, mission updates) and the clock."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Literal, Protocol
+
+from pydantic import BaseModel, ConfigDict
+
+EventType = Literal["scene_version", "highlights", "viewpoint", "memory", "proposal", "mission", "robot"]
+
+
+class Event(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    seq: int
+    type: EventType
+    session_id: str | None
+    timestamp: float
+    data: dict[str, object]
+
+
+class EventBus:
+    """Thread-safe fan-out of ``Event``s to subscribers, with a short replay buffer."""
+
+    def __init__(self, clock: Clock, keep: int = 1000) -> None:
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._recent: deque[Event] = deque(maxlen=keep)
+        self._subscribers: dict[int, Callable[[Event], None]] = {}
+        self._next_sub = 0
+
+    def publish(self, type_: EventType, data: dict[str, object], session_id: str | None = None) -> Event:
+        with self._lock:
+            self._seq += 1
+            event = Event(
+                seq=self._seq, type=type_, session_id=session_id, timestamp=self._clock.now(), data=data
+            )
+            self._recent.append(event)
+            subscribers = list(self._subscribers.values())
+        for callback in subscribers:
+            callback(event)
+        return event
+
+    def subscribe(self, callback: Callable[[Event], None]) -> int:
+        """Call ``callback(event)`` for each new event (from the publishing thread); returns a handle."""
+        with self._lock:
+            self._next_sub += 1
+            self._subscribers[self._next_sub] = callback
+            return self._next_sub
+
+    def unsubscribe(self, handle: int) -> None:
+        with self._lock:
+            self._subscribers.pop(handle, None)
+
+    def since(self, seq: int) -> list[Event]:
+        with self._lock:
+            return [e for e in self._recent if e.seq > seq]
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+
+
+class SimClock:
+    """A clock that only moves when told to: tests step it instead of sleeping."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self._t = start
+        self._lock = threading.Lock()
+
+    def now(self) -> float:
+        return self._t
+
+    def advance(self, dt: float) -> float:
+        if dt < 0:
+            raise ValueError(f"dt must be >= 0, got {dt}")
+        with self._lock:
+            self._t += dt
+            return self._t
+
+
+class WallClock:
+    def now(self) -> float:
+        return time.time()

@@ -1,0 +1,158 @@
+"""Plain-Python geometry on the Scene Model's axis-aligned boxes (map frame, metres, z up)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+from scene_model import AABB, SceneObject
+
+from ._errors import NoFreeGoalError, OutOfBoundsError
+from ._types import Pose2D
+
+if TYPE_CHECKING:
+    from ._context import SceneView, ToolConfig
+
+Vec = tuple[float, float, float]
+
+
+def box_gap(a: AABB, b: AABB) -> float:
+    """Euclidean gap between two boxes (0 when they touch or overlap)."""
+    d2 = 0.0
+    for i in range(3):
+        g = max(0.0, a.min[i] - b.max[i], b.min[i] - a.max[i])
+        d2 += g * g
+    return math.sqrt(d2)
+
+
+def point_box_distance(p: Vec | list[float], b: AABB) -> float:
+    d2 = 0.0
+    for i in range(3):
+        g = max(0.0, b.min[i] - p[i], p[i] - b.max[i])
+        d2 += g * g
+    return math.sqrt(d2)
+
+
+def dist(a: Vec | list[float], b: Vec | list[float]) -> float:
+    return math.sqrt(sum((a[i] - b[i]) ** 2 for i in range(3)))
+
+
+def footprint_overlap(a: AABB, b: AABB) -> float:
+    """Overlap area of the xy footprints divided by the smaller footprint's area (0..1)."""
+    ox = min(a.max[0], b.max[0]) - max(a.min[0], b.min[0])
+    oy = min(a.max[1], b.max[1]) - max(a.min[1], b.min[1])
+    if ox <= 0 or oy <= 0:
+        return 0.0
+    area_a = max((a.max[0] - a.min[0]) * (a.max[1] - a.min[1]), 1e-9)
+    area_b = max((b.max[0] - b.min[0]) * (b.max[1] - b.min[1]), 1e-9)
+    return (ox * oy) / min(area_a, area_b)
+
+
+def obstacles(view: SceneView, config: ToolConfig) -> list[SceneObject]:
+    floor = view.scene.bounds.floor_z
+    return [o for o in view.active if o.aabb.min[2] < floor + config.obstacle_height_m]
+
+
+def blocking_object(x: float, y: float, obs: Iterable[SceneObject], clearance: float) -> SceneObject | None:
+    """The first obstacle whose footprint, grown by ``clearance``, contains (x, y)."""
+    for o in obs:
+        b = o.aabb
+        if (
+            b.min[0] - clearance <= x <= b.max[0] + clearance
+            and b.min[1] - clearance <= y <= b.max[1] + clearance
+        ):
+            return o
+    return None
+
+
+def inside_bounds(x: float, y: float, view: SceneView, margin: float = 0.0) -> bool:
+    b = view.scene.bounds.aabb
+    return b.min[0] + margin <= x <= b.max[0] - margin and b.min[1] + margin <= y <= b.max[1] - margin
+
+
+def initial_robot_pose(view: SceneView, config: ToolConfig) -> Pose2D:
+    """The scene's published robot pose, else the free floor cell nearest the map centre."""
+    if view.scene.robot is not None:
+        p = view.scene.robot.position
+        return Pose2D(x=p[0], y=p[1], yaw=view.scene.robot.yaw)
+    b = view.scene.bounds.aabb
+    cx, cy = (b.min[0] + b.max[0]) / 2, (b.min[1] + b.max[1]) / 2
+    obs = obstacles(view, config)
+    r = config.robot.radius_m
+    step = 0.25
+    for ring in range(0, 200):
+        for k in range(max(1, 8 * ring)):
+            a = 2 * math.pi * k / max(1, 8 * ring)
+            x, y = cx + ring * step * math.cos(a), cy + ring * step * math.sin(a)
+            if inside_bounds(x, y, view, r) and blocking_object(x, y, obs, r) is None:
+                return Pose2D(x=x, y=y, yaw=0.0)
+    return Pose2D(x=cx, y=cy, yaw=0.0)
+
+
+def check_floor_point(point: list[float], view: SceneView, config: ToolConfig, field: str = "point") -> None:
+    """A floor goal must be inside the map (with the robot's radius) and not inside an obstacle."""
+    x, y = point[0], point[1]
+    b = view.scene.bounds.aabb
+    if not inside_bounds(x, y, view):
+        raise OutOfBoundsError(
+            f"({x:.2f}, {y:.2f}) is outside the map: x in [{b.min[0]:.2f}, {b.max[0]:.2f}], "
+            f"y in [{b.min[1]:.2f}, {b.max[1]:.2f}]",
+            field=field,
+        )
+    r = config.robot.radius_m
+    if not inside_bounds(x, y, view, r):
+        raise OutOfBoundsError(
+            f"({x:.2f}, {y:.2f}) is closer than the robot radius {r} m to the map edge", field=field
+        )
+    hit = blocking_object(x, y, obstacles(view, config), r)
+    if hit is not None:
+        raise OutOfBoundsError(
+            f"({x:.2f}, {y:.2f}) is inside (or within {r} m of) object {hit.id} ({hit.label})", field=field
+        )
+
+
+def _exit_distance(b: AABB, cx: float, cy: float, ux: float, uy: float) -> float:
+    """Distance from (cx, cy) along unit (ux, uy) to the border of the box footprint."""
+    t = math.inf
+    for lo, hi, c, u in ((b.min[0], b.max[0], cx, ux), (b.min[1], b.max[1], cy, uy)):
+        if abs(u) > 1e-12:
+            t = min(t, max((lo - c) / u, (hi - c) / u))
+    return max(0.0, t if math.isfinite(t) else 0.0)
+
+
+def standoff_goal(
+    target: SceneObject,
+    standoff_m: float,
+    view: SceneView,
+    config: ToolConfig,
+    start: Pose2D | None,
+    *,
+    angles: int = 24,
+    field: str = "object_id",
+) -> Pose2D:
+    """A free floor pose ``standoff_m`` from the target's footprint, facing its centroid.
+
+    Tries ``angles`` directions, starting with the one towards ``start`` (the shortest approach),
+    then alternating either side of it.
+    """
+    cx, cy = target.centroid[0], target.centroid[1]
+    base = math.atan2(start.y - cy, start.x - cx) if start is not None else 0.0
+    obs = obstacles(view, config)
+    r = config.robot.radius_m
+    order = [0] + [s * k for k in range(1, angles // 2 + 1) for s in (1, -1)]
+    for k in order[:angles]:
+        a = base + 2 * math.pi * k / angles
+        ux, uy = math.cos(a), math.sin(a)
+        d = _exit_distance(target.aabb, cx, cy, ux, uy) + standoff_m
+        x, y = cx + d * ux, cy + d * uy
+        if not inside_bounds(x, y, view, r):
+            continue
+        if blocking_object(x, y, obs, r) is not None:
+            continue
+        return Pose2D(x=x, y=y, yaw=math.atan2(cy - y, cx - x))
+    raise NoFreeGoalError(
+        f"no free floor pose {standoff_m} m from object {target.id} ({target.label}) in {angles} directions; "
+        "try a smaller standoff_m",
+        field=field,
+    )

@@ -1,0 +1,139 @@
+"""The tool registry: name -> ``ToolSpec`` (argument model, result model, docstring, annotations).
+
+The JSON Schemas (Draft 2020-12) are generated from the pydantic models, never written by hand;
+``tests/tools/snapshots/schemas.json`` pins them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+from pydantic import BaseModel, ConfigDict
+
+from ._types import ArgsModel, ResultModel
+
+if TYPE_CHECKING:
+    from ._execute import CallScope
+
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+A = TypeVar("A", bound=ArgsModel)
+R = TypeVar("R", bound=ResultModel)
+
+
+class ToolKind(StrEnum):
+    READ = "read"  # reads the Scene Model, the memory or the robot state; changes nothing
+    SESSION = "session"  # changes session state (highlights, viewpoint) or the memory
+    ROBOT = "robot"  # directs the robot: creates a pending proposal (cancel acts at once)
+
+
+class ToolAnnotations(BaseModel):
+    """What a tool may do. ``needs_confirmation``: its effect waits for an operator's acceptance."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    read_only: bool
+    session: bool
+    robot: bool
+    needs_confirmation: bool
+    idempotent: bool
+
+    def mcp_hints(self) -> dict[str, bool]:
+        """The MCP ``ToolAnnotations`` hints (readOnlyHint, destructiveHint, ...)."""
+        return {
+            "readOnlyHint": self.read_only,
+            "destructiveHint": self.robot,
+            "idempotentHint": self.idempotent,
+            "openWorldHint": self.robot,
+        }
+
+
+@dataclass(frozen=True)
+class ToolSpec(Generic[A, R]):
+    """One tool: its models (the JSON Schemas), its description (the docstring) and what it may do."""
+
+    name: str
+    kind: ToolKind
+    args_model: type[A]
+    result_model: type[R]
+    description: str
+    annotations: ToolAnnotations
+    fn: Callable[[CallScope, A], R] = field(repr=False)
+
+    def input_schema(self) -> dict[str, Any]:
+        return _schema(self.args_model)
+
+    def output_schema(self) -> dict[str, Any]:
+        return _schema(self.result_model)
+
+    def describe(self) -> dict[str, Any]:
+        """The wire description served by ``GET /v1/tools``."""
+        return {
+            "name": self.name,
+            "kind": self.kind.value,
+            "description": self.description,
+            "annotations": self.annotations.model_dump(),
+            "input_schema": self.input_schema(),
+            "output_schema": self.output_schema(),
+        }
+
+
+def _schema(model: type[BaseModel]) -> dict[str, Any]:
+    schema = model.model_json_schema(mode="validation" if issubclass(model, ArgsModel) else "serialization")
+    return {"$schema": JSON_SCHEMA_DIALECT, **schema}
+
+
+_REGISTRY: dict[str, ToolSpec[Any, Any]] = {}
+
+
+def tool(
+    kind: ToolKind, args: type[A], result: type[R], *, idempotent: bool | None = None
+) -> Callable[[Callable[[CallScope, A], R]], Callable[[CallScope, A], R]]:
+    """Register ``fn`` as a tool named after the function; its docstring is the description."""
+
+    def decorator(fn: Callable[[CallScope, A], R]) -> Callable[[CallScope, A], R]:
+        name = fn.__name__
+        if name in _REGISTRY:
+            raise RuntimeError(f"tool {name!r} registered twice")
+        doc = (fn.__doc__ or "").strip()
+        if not doc:
+            raise RuntimeError(f"tool {name!r} needs a docstring: it is the description the model reads")
+        ann = ToolAnnotations(
+            read_only=kind is ToolKind.READ,
+            session=kind is ToolKind.SESSION,
+            robot=kind is ToolKind.ROBOT,
+            needs_confirmation=kind is ToolKind.ROBOT and name != "cancel_mission",
+            idempotent=(kind is ToolKind.READ) if idempotent is None else idempotent,
+        )
+        _REGISTRY[name] = ToolSpec(
+            name=name,
+            kind=kind,
+            args_model=args,
+            result_model=result,
+            description=" ".join(doc.split()),
+            annotations=ann,
+            fn=fn,
+        )
+        return fn
+
+    return decorator
+
+
+def get_registry() -> dict[str, ToolSpec[Any, Any]]:
+    """Every registered tool, by name (read tools first, then session, then robot)."""
+    from . import _impl_read, _impl_robot, _impl_session  # noqa: F401  (registration side effect)
+
+    order = {ToolKind.READ: 0, ToolKind.SESSION: 1, ToolKind.ROBOT: 2}
+    if list(_REGISTRY) != sorted(_REGISTRY, key=lambda n: order[_REGISTRY[n].kind]):
+        items = sorted(_REGISTRY.items(), key=lambda kv: order[kv[1].kind])
+        _REGISTRY.clear()
+        _REGISTRY.update(items)
+    return _REGISTRY
+
+
+def tool_schemas() -> dict[str, dict[str, Any]]:
+    """name -> {input_schema, output_schema, annotations, description}: what the snapshot test pins."""
+    return {name: spec.describe() for name, spec in get_registry().items()}
