@@ -124,12 +124,35 @@ def _erode(mask: npt.NDArray[np.bool_], px: int) -> npt.NDArray[np.bool_]:
     return out
 
 
+_NEIGHBOURS = np.array(
+    [(di << 42) + (dj << 21) + dk for di in (-1, 0, 1) for dj in (-1, 0, 1) for dk in (-1, 0, 1)],
+    dtype=np.int64,
+)
+
+
 def overlap(a: I64, b: I64) -> float:
-    """|a & b| / min(|a|, |b|) for two unique key arrays."""
+    """Overlap of two unique voxel-key sets: the keys of ``a`` with a ``b`` voxel among their 26
+    neighbours or themselves, over ``min(|a|, |b|)``. The one-voxel tolerance keeps a surface that
+    lies on a voxel boundary from flickering between two cells."""
     if a.size == 0 or b.size == 0:
         return 0.0
-    inter = np.intersect1d(a, b, assume_unique=True).size
-    return float(inter) / float(min(a.size, b.size))
+    near = np.isin(a[:, None] + _NEIGHBOURS[None, :], b).any(axis=1)
+    return min(1.0, float(near.sum()) / float(min(a.size, b.size)))
+
+
+def overlap_reference(a: I64, b: I64) -> float:
+    """Slow oracle for ``overlap`` on unpacked voxel indices."""
+    from ._lift import key_centers
+
+    if a.size == 0 or b.size == 0:
+        return 0.0
+    ca = np.round(key_centers(a, 1.0) - 0.5).astype(np.int64)
+    cb = {tuple(v) for v in np.round(key_centers(b, 1.0) - 0.5).astype(np.int64).tolist()}
+    hits = 0
+    for i, j, k in ca.tolist():
+        if any((i + di, j + dj, k + dk) in cb for di in (-1, 0, 1) for dj in (-1, 0, 1) for dk in (-1, 0, 1)):
+            hits += 1
+    return min(1.0, hits / min(a.size, b.size))
 
 
 class InstanceMap:
@@ -143,7 +166,7 @@ class InstanceMap:
         self.pending_splits: list[PendingSplit] = []
         self._no_merge: set[tuple[int, int]] = set()
         self._revision = 0
-        self._lookup_cache: tuple[int, dict[int, int]] | None = None
+        self._lookup_cache: tuple[int, tuple[I64, I64]] | None = None
 
     # -- queries --------------------------------------------------------------------------
     def active(self) -> list[Instance]:
@@ -160,22 +183,35 @@ class InstanceMap:
             instance_id = inst.absorbed_into
 
     def instance_ids_at(self, points: F64) -> I64:
-        """``[N] int64`` the active instance whose voxel holds each point, -1 for none.
-
-        This is the column the Gaussian model carries (``instance_id``); call it on the Gaussian means
-        after each semantic update (see ``gaussian_instance_ids``)."""
+        """``[N] int64`` the active instance whose voxel (or, failing that, a neighbouring voxel) holds
+        each point, -1 for none. This is the column the Gaussian model carries (``instance_id``)."""
         if self._lookup_cache is None or self._lookup_cache[0] != self._revision:
-            table: dict[int, int] = {}
-            best: dict[int, int] = {}
+            best: dict[int, tuple[int, int]] = {}
             for inst in self.active():
                 for k, n in inst.voxels.items():
-                    if n > best.get(k, 0):
-                        best[k] = n
-                        table[k] = inst.id
-            self._lookup_cache = (self._revision, table)
-        table = self._lookup_cache[1]
-        keys = voxel_keys(np.asarray(points, dtype=np.float64).reshape(-1, 3), self.config.voxel_size)
-        return np.fromiter((table.get(int(k), -1) for k in keys), dtype=np.int64, count=keys.size)
+                    if n > best.get(k, (0, -1))[0]:
+                        best[k] = (n, inst.id)
+            keys = np.fromiter(best.keys(), dtype=np.int64, count=len(best))
+            ids = np.fromiter((v[1] for v in best.values()), dtype=np.int64, count=len(best))
+            order = np.argsort(keys)
+            self._lookup_cache = (self._revision, (keys[order], ids[order]))
+        table_keys, table_ids = self._lookup_cache[1]
+        q = voxel_keys(np.asarray(points, dtype=np.float64).reshape(-1, 3), self.config.voxel_size)
+        out = np.full(q.size, -1, dtype=np.int64)
+        if table_keys.size == 0 or q.size == 0:
+            return out
+        # the own voxel first (offset 0 is the centre of _NEIGHBOURS), then the 26 neighbours
+        for off in (0, *(int(o) for o in _NEIGHBOURS if o != 0)):
+            miss = out < 0
+            if not miss.any():
+                break
+            qk = q[miss] + off
+            pos = np.clip(np.searchsorted(table_keys, qk), 0, table_keys.size - 1)
+            found = table_keys[pos] == qk
+            sub = out[miss]
+            sub[found] = table_ids[pos[found]]
+            out[miss] = sub
+        return out
 
     # -- update ---------------------------------------------------------------------------
     def lift(

@@ -1,0 +1,108 @@
+"""Label Splats (two-view rule), object geometry (AABB, PCA OBB vs its reference, coverage)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mapper.semantics import (
+    GroundTruthSegmenter,
+    LabelSplatConfig,
+    LabelSplats,
+    SemanticMapper,
+    SemanticsConfig,
+    obb_pca,
+    obb_pca_reference,
+    surface_coverage,
+)
+from scene_model import OBB
+
+
+def _T(x: float) -> np.ndarray:
+    T = np.eye(4)
+    T[0, 3] = x
+    return T
+
+
+def test_two_view_rule() -> None:
+    ls = LabelSplats(LabelSplatConfig(splat_voxel=0.05, min_baseline_m=0.1))
+    pts = np.array([[0.01, 0.01, 1.0], [0.51, 0.01, 1.0], [1.01, 0.0, 1.0]])
+    ids = np.array([3, 3, 4])
+    assert ls.observe(pts, ids, 0, _T(0.0)) == 0  # one view: candidates only
+    assert ls.observe(pts, ids, 0, _T(0.0)) == 0  # the same frame again is not a second view
+    assert ls.observe(pts, ids, 1, _T(0.02)) == 0  # camera barely moved: not independent
+    other = np.array([3, 9, 4])  # the second point disagrees
+    assert ls.observe(pts + 0.005, other, 2, _T(0.5)) == 2
+    assert len(ls) == 2 and ls.conflicts == 1
+    np.testing.assert_allclose(ls.points_of(3), [[0.0125, 0.0125, 1.0025]])
+    assert ls.instance_ids(lambda i: 30 if i == 3 else i).tolist() == [30, 4]
+    assert ls.observe(pts, ids, 3, _T(1.0)) == 0  # cells already hold splats
+    off = LabelSplats(LabelSplatConfig(enabled=False))
+    off.observe(pts, ids, 0, _T(0))
+    assert off.observe(pts, ids, 1, _T(1)) == 0
+
+
+def test_obb_pca_matches_reference_and_recovers_yaw() -> None:
+    rng = np.random.default_rng(2)
+    yaw = 0.6
+    local = rng.uniform([-1.0, -0.3, 0.0], [1.0, 0.3, 0.8], size=(3000, 3))
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    pts = local @ R.T + np.array([2.0, 1.0, 0.0])
+    fast, ref = obb_pca(pts), obb_pca_reference(pts)
+    np.testing.assert_allclose(fast.center, ref.center, atol=1e-6)
+    np.testing.assert_allclose(fast.extent, ref.extent, atol=1e-6)
+    np.testing.assert_allclose(np.abs(fast.rotation), np.abs(ref.rotation), atol=1e-6)
+    assert abs(math.atan2(fast.rotation[1][0], fast.rotation[0][0]) - yaw) < 0.02
+    np.testing.assert_allclose(fast.extent, [2.0, 0.6, 0.8], atol=0.02)
+    np.testing.assert_allclose(fast.center, [2.0, 1.0, 0.4], atol=0.02)
+
+
+def test_surface_coverage_of_a_box_face() -> None:
+    g = np.linspace(0.0, 0.999, 100)
+    x, y = np.meshgrid(g, g)
+    top = np.stack([x.ravel(), y.ravel(), np.full(x.size, 0.51)], 1)
+    box = OBB(center=(0.5, 0.5, 0.25), extent=(1.0, 1.0, 0.5))
+    # the top face is 1 m2 of the 3 m2 without the bottom
+    assert abs(surface_coverage(top, box, 0.05) - 1 / 3) < 0.01
+    assert surface_coverage(top, OBB(center=(0.5, 0.5, 0.5), extent=(1.0, 1.0, 0.0)), 0.05) == 1.0
+
+
+def test_label_splats_on_synthetic_scene(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    sm = SemanticMapper(GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=5.0, synchronous=True))
+    try:
+        for i in range(0, 40, 2):
+            sm.add(ds[i])
+        sm.finish()
+    finally:
+        sm.close()
+    assert len(sm.splats) > 1000
+    objs = sm.objects()
+    # seen in several views -> geometry from Label Splats; one view only -> no splat (two-view rule)
+    views = {i.id: i.views for i in sm.instances.active()}
+    assert all(o.from_label_splats for o in objs if views[o.id] >= 4)
+    assert not any(o.from_label_splats for o in objs if views[o.id] == 1)
+    gt = {o.label: o for o in ds.layout.objects}
+    # splat centroids sit on the object (the visible surface of it): within its box grown by 5 cm
+    inside = 0
+    for o in objs:
+        g = next(
+            x
+            for x in ds.layout.objects
+            if x.label == o.label and np.linalg.norm(np.subtract(x.center, o.centroid)) < 1.5
+        )
+        b = g.aabb()
+        inside += all(b.min[k] - 0.05 <= o.centroid[k] <= b.max[k] + 0.05 for k in range(3))
+    assert inside >= len(objs) - 1, (inside, len(objs))
+    assert len(gt) >= 5
+    # every splat carries an active instance id; the highlight set of an object is its splats
+    ids = sm.splats.instance_ids(sm.instances.resolve)
+    active = {i.id for i in sm.instances.active()}
+    assert set(ids.tolist()) <= active
+    some = objs[0].id
+    assert np.array_equal(
+        sm.instance_ids_at(sm.splats.points_of(some, sm.instances.resolve)),
+        np.full(len(sm.splats.points_of(some, sm.instances.resolve)), some),
+    )
