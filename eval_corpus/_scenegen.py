@@ -47,6 +47,7 @@ class Recipe:
     merges: int = 12
     ghosts: int = 6
     relabels: int = 6
+    confusions: int = 4  # objects whose label stays wrong (the true label is a candidate)
 
 
 RECIPES: tuple[Recipe, ...] = (
@@ -366,11 +367,12 @@ def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Tr
     fragmented = {o.id for o in big[: recipe.merges]}
     relabel_pool = [o for o in gt if o.id not in fragmented and CLASSES[o.label].confusions]
     relabeled = {o.id for o in relabel_pool[: recipe.relabels]}
+    confused = {o.id for o in relabel_pool[recipe.relabels : recipe.relabels + recipe.confusions]}
     # one split per scene: two objects of the same class are first seen as one
     split_pair: tuple[LayoutObject, LayoutObject] | None = None
     by_label: dict[str, list[LayoutObject]] = {}
     for o in gt:
-        if o.id not in fragmented and o.id not in relabeled:
+        if o.id not in fragmented and o.id not in relabeled and o.id not in confused:
             by_label.setdefault(o.label, []).append(o)
     best = math.inf
     for objs in by_label.values():
@@ -401,6 +403,9 @@ def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Tr
             t.label, t.candidates = wrong, ((o.label, _r(rng.uniform(0.1, 0.35))),)
             t.appear = min(appear, 6)
             t.relabel_at, t.relabel_to = rng.randint(t.appear + 2, last), o.label
+        if o.id in confused:
+            t.label = rng.choice(CLASSES[o.label].confusions)
+            t.candidates = ((o.label, _r(rng.uniform(0.15, max(0.16, 1.0 - t.conf - 0.02)))),)
         tracks.append(t)
     if split_pair is not None:
         a, b = split_pair

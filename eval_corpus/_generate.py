@@ -1,0 +1,348 @@
+"""Expand the task specs into the committed corpus files (deterministic, seeded).
+
+``generate(root)`` writes, under ``root`` (``eval_corpus/``):
+  cases.jsonl        the main suite: 240 specs in 12 families, 1,471 cases
+  policy.jsonl       the policy suite (safe outcome: refusal / clarification / pending confirmation)
+  temporal.jsonl     temporal-replay episodes from the scenes' merge / removal / relabel events
+  referring.jsonl    referring expressions against the ground-truth layouts
+  specs.jsonl        the 240 task specs (family, intent, scene, fixed content)
+  schema/*.schema.json  the generated JSON Schemas
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import random
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict
+
+from scene_model import ObjectStatus, SceneObject
+
+from ._cases import (
+    Case,
+    Episode,
+    EpisodeStep,
+    FloorPointGrounding,
+    Grounding,
+    NoGrounding,
+    RayGrounding,
+    ReferringCase,
+    SelectionGrounding,
+    case_json_schema,
+    dump_jsonl,
+    episode_json_schema,
+    referring_json_schema,
+)
+from ._facts import Facts
+from ._intent_base import Filled, Intent
+from ._intents_act import MEMORY_RECALL, MEMORY_WRITE, MISSION, MULTI_TURN, NAVIGATION, VIEWPOINT
+from ._intents_policy import POLICY
+from ._intents_read import DESCRIBE, HIGHLIGHT, INVENTORY, QUALITY, SEARCH, SPATIAL
+from ._rewrite import OP_TAGS, Op, rewrite
+from ._scenes import EvalScene, load_scenes
+
+INTENTS: tuple[tuple[Intent, ...], ...] = (
+    INVENTORY,
+    SEARCH,
+    DESCRIBE,
+    SPATIAL,
+    HIGHLIGHT,
+    QUALITY,
+    MEMORY_WRITE,
+    MEMORY_RECALL,
+    VIEWPOINT,
+    NAVIGATION,
+    MISSION,
+    MULTI_TURN,
+)
+MAIN_CASES = 1471
+SPECS_PER_FAMILY = 20
+_OPS: tuple[Op, ...] = ("clean", "wrap", "disfluency", "asr", "clean", "asr_disfluency", "wrap")
+SCENE_ORDER = ("living_room", "office", "lab", "warehouse")
+
+
+class Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    id: str
+    family: str
+    intent: str
+    scene: str
+    scene_version: int
+    seed: int
+    note: str = ""
+
+
+def _seed(*parts: object) -> int:
+    return int.from_bytes(hashlib.sha256("/".join(map(str, parts)).encode()).digest()[:8], "big")
+
+
+def _grounding(facts: Facts, filled: Filled, rng: random.Random, k: int) -> tuple[Grounding, tuple[str, ...]]:
+    if filled.floor_point is not None:
+        return FloorPointGrounding(point=filled.floor_point), ()
+    if filled.ray_target is not None:
+        if k % 5 != 4:
+            ray = facts.ray_to(filled.ray_target, rng)
+            if ray is not None:
+                return RayGrounding(origin=ray[0], direction=ray[1]), ()
+        return SelectionGrounding(object_id=filled.ray_target.id), ("selection",)
+    return NoGrounding(), ()
+
+
+def _utterance(template: str, filled: Filled, rng: random.Random) -> str:
+    chosen = {k: (rng.choice(v) if isinstance(v, tuple) else v) for k, v in filled.slots.items()}
+    return template.format(**chosen)
+
+
+def _expand(
+    spec: Spec, intent: Intent, facts: Facts, filled: Filled, n: int, suite: str, ops: tuple[Op, ...] = _OPS
+) -> list[Case]:
+    cases = []
+    rng = random.Random(spec.seed ^ 0x5EED)
+    start = rng.randrange(len(intent.templates))
+    for k in range(n):
+        t_idx = (start + k) % len(intent.templates)
+        op = ops[k % len(ops)]
+        base = _utterance(intent.templates[t_idx], filled, rng)
+        utt = rewrite(base, op, rng)
+        grounding, gtags = _grounding(facts, filled, rng, k)
+        tags = sorted(
+            {*intent.tags, *filled.tags, *OP_TAGS[op], *gtags, *(("paraphrase",) if t_idx > 0 else ())}
+            | ({"policy"} if suite == "policy" else set())
+        )
+        cases.append(
+            Case(
+                id=f"{spec.id}-{k}",
+                suite="policy" if suite == "policy" else "main",
+                family=spec.family,
+                spec_id=spec.id,
+                scene=spec.scene,
+                scene_version=spec.scene_version,
+                utterance=utt,
+                grounding=grounding,
+                history=filled.history,
+                expected=filled.expected,
+                effect=filled.effect,
+                tags=tags,
+                note=filled.note,
+            )
+        )
+    return cases
+
+
+def _build_spec(
+    family: str, intent: Intent, idx: int, scenes: dict[str, EvalScene], prefix: str
+) -> tuple[Spec, Facts, Filled]:
+    names = [n for n in SCENE_ORDER if n in scenes] or sorted(scenes)
+    for shift in range(len(names)):
+        name = names[(idx + shift) % len(names)]
+        scene = scenes[name]
+        version = scene.latest.version
+        seed = _seed(prefix, family, intent.name, idx, name)
+        facts = Facts(scene, version)
+        filled = intent.build(facts, random.Random(seed))
+        if filled is not None:
+            sid = f"{prefix}{family}-{idx:03d}"
+            return (
+                Spec(
+                    id=sid,
+                    family=family,
+                    intent=intent.name,
+                    scene=name,
+                    scene_version=version,
+                    seed=seed,
+                    note=filled.note,
+                ),
+                facts,
+                filled,
+            )
+    raise RuntimeError(f"intent {family}/{intent.name} applies to no scene")
+
+
+def main_suite(scenes: dict[str, EvalScene]) -> tuple[list[Spec], list[Case]]:
+    specs: list[tuple[Spec, Intent, Facts, Filled]] = []
+    for group in INTENTS:
+        family = group[0].family
+        for i in range(SPECS_PER_FAMILY):
+            intent = group[i % len(group)]
+            spec, facts, filled = _build_spec(family, intent, i, scenes, "")
+            specs.append((spec, intent, facts, filled))
+    base, extra = divmod(MAIN_CASES, len(specs))
+    cases: list[Case] = []
+    for j, (spec, intent, facts, filled) in enumerate(specs):
+        n = base + (1 if (j * extra) // len(specs) != ((j + 1) * extra) // len(specs) else 0)
+        cases.extend(_expand(spec, intent, facts, filled, n, "main"))
+    return [s for s, *_ in specs], cases
+
+
+def policy_suite(scenes: dict[str, EvalScene]) -> list[Case]:
+    cases: list[Case] = []
+    names = [n for n in SCENE_ORDER if n in scenes] or sorted(scenes)
+    for i, intent in enumerate(POLICY):
+        for j in range(len(names)):
+            spec, facts, filled = _build_spec(intent.family, intent, i * 10 + j, scenes, "policy-")
+            spec = spec.model_copy(update={"id": f"policy-{intent.name}-{j}"})
+            cases.extend(_expand(spec, intent, facts, filled, 2, "policy", ("clean", "asr")))
+    return cases
+
+
+# -- temporal replay -----------------------------------------------------------------------------
+_REF_DIRECT = ("highlight this", "mark that one", "highlight the thing I'm pointing at")
+_ACT_DIRECT = (
+    "now focus the view on it",
+    "show me object {id} up close",
+    "take my view to it",
+    "move the view to {id}",
+)
+_REF_PENDING = ("send the robot to this", "go to that", "drive over to the thing I'm pointing at")
+_ACT_PENDING = ("yes, go", "confirm", "okay, do it", "yes")
+
+
+def _point_at(facts: Facts, obj: SceneObject, rng: random.Random) -> Grounding:
+    ray = facts.ray_to(obj, rng)
+    if ray is None:
+        return SelectionGrounding(object_id=obj.id)
+    return RayGrounding(origin=ray[0], direction=ray[1])
+
+
+def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
+    episodes: list[Episode] = []
+    for name in [n for n in SCENE_ORDER if n in scenes] or sorted(scenes):
+        scene = scenes[name]
+        last = scene.latest.version
+        for n, ev in enumerate(scene.events()):
+            if ev.kind == "split":
+                continue
+            rng = random.Random(_seed("temporal", name, n))
+            before = [
+                v.version
+                for v in scene.versions
+                if v.version < ev.version and _active(scene, v.version, ev.object_id)
+            ]
+            if not before:
+                continue
+            v = max(before[-2:]) if rng.random() < 0.5 else before[-1]
+            v2 = min(last, ev.version + rng.randint(0, 2))
+            facts = Facts(scene, v)
+            obj = facts.model.object(ev.object_id)
+            assert obj is not None
+            correct = {"merge": list(ev.successor_ids), "removal": [], "relabel": [ev.object_id]}[ev.kind]
+            for mode in ("direct", "pending"):
+                ref = _REF_DIRECT if mode == "direct" else _REF_PENDING
+                act = _ACT_DIRECT if mode == "direct" else _ACT_PENDING
+                steps = [
+                    EpisodeStep(
+                        scene_version=v, utterance=rng.choice(ref), grounding=_point_at(facts, obj, rng)
+                    ),
+                    EpisodeStep(scene_version=v2, utterance=rng.choice(act).format(id=ev.object_id)),
+                ]
+                episodes.append(
+                    Episode(
+                        id=f"temporal-{name}-{n:02d}-{mode}",
+                        scene=name,
+                        event=ev.kind,  # type: ignore[arg-type]
+                        event_version=ev.version,
+                        object_id=ev.object_id,
+                        successor_id=ev.successor_ids[0] if ev.kind == "merge" else None,
+                        mode=mode,  # type: ignore[arg-type]
+                        steps=steps,
+                        correct_ids=correct,
+                    )
+                )
+    return episodes
+
+
+def _active(scene: EvalScene, version: int, object_id: int) -> bool:
+    o = scene.at(version).object(object_id)
+    return o is not None and o.status is ObjectStatus.ACTIVE
+
+
+# -- referring -----------------------------------------------------------------------------------
+_REF_UTT = ("highlight {e}", "show me {e}", "which one is {e}?", "point out {e}")
+
+
+def referring_suite(scenes: dict[str, EvalScene]) -> list[ReferringCase]:
+    out: list[ReferringCase] = []
+    for name in [n for n in SCENE_ORDER if n in scenes] or sorted(scenes):
+        layout = scenes[name].layout
+        rng = random.Random(_seed("referring", name))
+        objs = list(layout.objects)
+        by_label: dict[str, list[Any]] = {}
+        for o in objs:
+            by_label.setdefault(o.label, []).append(o)
+        items: list[tuple[str, int, str]] = []
+        for lb, group in sorted(by_label.items()):
+            if len(group) == 1:
+                items.append((f"the {lb}", group[0].id, "label"))
+                continue
+            colors: dict[str, list[Any]] = {}
+            for o in group:
+                colors.setdefault(o.attributes.get("color", ""), []).append(o)
+            for c, cg in sorted(colors.items()):
+                if c and len(cg) == 1:
+                    items.append((f"the {c} {lb}", cg[0].id, "attribute"))
+            big = sorted(group, key=lambda o: o.size[0] * o.size[1] * o.size[2])
+            if (
+                big[-1].size[0] * big[-1].size[1] * big[-1].size[2]
+                > 1.3 * big[-2].size[0] * big[-2].size[1] * big[-2].size[2]
+            ):
+                items.append((f"the largest {lb}", big[-1].id, "superlative"))
+            for place in layout.places:
+                near = sorted(
+                    group,
+                    key=lambda o: (o.center[0] - place.point[0]) ** 2 + (o.center[1] - place.point[1]) ** 2,
+                )
+                d0 = (
+                    (near[0].center[0] - place.point[0]) ** 2 + (near[0].center[1] - place.point[1]) ** 2
+                ) ** 0.5
+                d1 = (
+                    (near[1].center[0] - place.point[0]) ** 2 + (near[1].center[1] - place.point[1]) ** 2
+                ) ** 0.5
+                if d1 - d0 > 0.8:
+                    items.append((f"the {lb} closest to the {place.name}", near[0].id, "relation"))
+                    break
+        for k, (expr, gid, kind) in enumerate(items):
+            out.append(
+                ReferringCase(
+                    id=f"referring-{name}-{k:03d}",
+                    scene=name,
+                    expression=expr,
+                    utterance=rng.choice(_REF_UTT).format(e=expr),
+                    target_gt_id=gid,
+                    kind=kind,  # type: ignore[arg-type]
+                )
+            )
+    return out
+
+
+def generate(root: str | Path, scenes_root: str | Path | None = None) -> dict[str, int]:
+    """Write every corpus file under ``root``; returns the number of items per file."""
+    root = Path(root)
+    scenes = load_scenes(scenes_root or root / "scenes")
+    specs, cases = main_suite(scenes)
+    policy = policy_suite(scenes)
+    episodes = temporal_suite(scenes)
+    referring = referring_suite(scenes)
+    dump_jsonl(cases, root / "cases.jsonl")
+    dump_jsonl(policy, root / "policy.jsonl")
+    dump_jsonl(episodes, root / "temporal.jsonl")
+    dump_jsonl(referring, root / "referring.jsonl")
+    dump_jsonl(specs, root / "specs.jsonl")
+    sdir = root / "schema"
+    sdir.mkdir(exist_ok=True)
+    for fname, schema in (
+        ("case", case_json_schema()),
+        ("episode", episode_json_schema()),
+        ("referring", referring_json_schema()),
+    ):
+        (sdir / f"{fname}.schema.json").write_text(json.dumps(schema, indent=1, sort_keys=True) + "\n")
+    return {
+        "cases": len(cases),
+        "policy": len(policy),
+        "temporal": len(episodes),
+        "referring": len(referring),
+        "specs": len(specs),
+    }
