@@ -12,6 +12,7 @@ import importlib
 import importlib.util
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -28,12 +29,20 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def _module_exists(module: str) -> bool:
+    """True when ``pkg.sub`` exists, without importing ``pkg`` (whose __init__ may load torch)."""
+    package, _, leaf = module.partition(".")
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        return False
+    return any(
+        (Path(loc) / f"{leaf}.py").exists() or (Path(loc) / leaf / "__init__.py").exists()
+        for loc in spec.submodule_search_locations
+    )
+
+
 def _available() -> dict[str, tuple[str, str]]:
-    out = {}
-    for name, (module, help_) in SUBCOMMANDS.items():
-        if importlib.util.find_spec(module) is not None:
-            out[name] = (module, help_)
-    return out
+    return {name: entry for name, entry in SUBCOMMANDS.items() if _module_exists(entry[0])}
 
 
 def build_parser() -> argparse.ArgumentParser:
