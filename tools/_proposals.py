@@ -6,6 +6,7 @@ accepted proposal is released to the robot at most once (``ToolContext.execute_p
 
 from __future__ import annotations
 
+import builtins
 import itertools
 import threading
 from collections.abc import Callable
@@ -41,11 +42,11 @@ class ProposalBook:
         tool: str,
         arguments: dict[str, object],
         mission: str,
-        targets: list[ResolvedRef],
-        waypoints: list[Waypoint],
+        targets: builtins.list[ResolvedRef],
+        waypoints: builtins.list[Waypoint],
         scene_version: int,
         message: str = "",
-    ) -> tuple[Proposal, list[str]]:
+    ) -> tuple[Proposal, builtins.list[str]]:
         """A new pending proposal; older pending proposals of the same session become superseded."""
         now = self._now()
         with self._lock:
@@ -85,7 +86,9 @@ class ProposalBook:
                 raise UnknownProposalError(f"no proposal {proposal_id!r}", field="proposal_id")
             return self._items[proposal_id]
 
-    def find(self, session_id: str | None = None, status: ProposalStatus | None = None) -> list[Proposal]:
+    def list(
+        self, session_id: str | None = None, status: ProposalStatus | None = None
+    ) -> builtins.list[Proposal]:
         self.expire_due()
         with self._lock:
             return [
@@ -128,7 +131,7 @@ class ProposalBook:
         self._on_change(out)
         return out
 
-    def expire_due(self) -> list[Proposal]:
+    def expire_due(self) -> builtins.list[Proposal]:
         now = self._now()
         with self._lock:
             due = [
@@ -148,3 +151,9 @@ class ProposalBook:
         out = p.model_copy(update={"status": status, "message": message or p.message})
         self._items[proposal_id] = out
         return out
+
+    def find(
+        self, session_id: str | None = None, status: ProposalStatus | None = None
+    ) -> builtins.list[Proposal]:
+        """Alias of ``list``."""
+        return self.list(session_id, status)

@@ -1,0 +1,437 @@
+"""The FastAPI app: tools over HTTP/JSON, the Scene Model, proposals, server-sent events, and MCP at /mcp."""
+
+import asyncio
+import contextlib
+import json
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Annotated, Any
+
+import anyio.to_thread
+from fastapi import Depends, FastAPI, Header, Path, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import JSONResponse, Response, StreamingResponse
+from mcp.server.transport_security import TransportSecuritySettings
+from pydantic import BaseModel
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from scene_model import SceneStoreAPI, open_store
+from tools import (
+    Event,
+    Pose2D,
+    ToolContext,
+    ToolError,
+    ToolRuntimeError,
+    WallClock,
+    get_registry,
+)
+
+from ._auth import require_role, require_tool, role_from_header
+from ._errors import BadRequestError, PayloadTooLargeError, ServerError
+from ._mcp import RegistryMCPServer, http_role_resolver
+from ._settings import Role, ServerSettings
+
+REF_TEMPLATE = "#/components/schemas/{model}"
+API_TITLE = "CognitiveReality tool server"
+
+
+def _payload_response(
+    status: int, payload: dict[str, Any], headers: dict[str, str] | None = None
+) -> JSONResponse:
+    return JSONResponse(status_code=status, content=payload, headers=headers)
+
+
+class _BodyLimit:
+    """413 for a declared Content-Length above the limit (outside /mcp, which has its own limit)."""
+
+    def __init__(self, app: ASGIApp, limit: int) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and not scope["path"].startswith("/mcp"):
+            for k, v in scope.get("headers", []):
+                if k == b"content-length":
+                    try:
+                        n = int(v)
+                    except ValueError:
+                        n = -1
+                    if n > self.limit or n < 0:
+                        err = PayloadTooLargeError(
+                            f"request body of {v.decode()} bytes exceeds {self.limit} bytes"
+                        )
+                        resp = _payload_response(413 if n > self.limit else 400, err.to_payload())
+                        await resp(scope, receive, send)
+                        return
+        await self.app(scope, receive, send)
+
+
+class _MCPGuard:
+    """Bearer-token check in front of the MCP app (the SDK checks Host and Origin itself)."""
+
+    def __init__(self, app: ASGIApp, settings: ServerSettings) -> None:
+        self.app = app
+        self.settings = settings
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["path"].startswith("/mcp"):
+            auth = None
+            for k, v in scope.get("headers", []):
+                if k == b"authorization":
+                    auth = v.decode("latin-1")
+            try:
+                role_from_header(auth, self.settings.tokens)
+            except ServerError as exc:
+                resp = _payload_response(exc.http_status, exc.to_payload(), {"WWW-Authenticate": "Bearer"})
+                await resp(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def _model_schema(model: type[BaseModel], components: dict[str, Any], mode: str) -> dict[str, Any]:
+    schema = model.model_json_schema(ref_template=REF_TEMPLATE, mode=mode)  # type: ignore[arg-type]
+    for name, sub in schema.pop("$defs", {}).items():
+        components[name] = sub
+    return schema
+
+
+def create_app(
+    settings: ServerSettings | None = None,
+    *,
+    ctx: ToolContext | None = None,
+    store: SceneStoreAPI | None = None,
+) -> FastAPI:
+    """The HTTP/JSON + MCP app. Without ``ctx`` it opens ``settings.db_url`` and runs a wall-clock
+    ``ToolContext`` with the simulated robot, stepped every ``settings.tick_s``."""
+    settings = settings or ServerSettings()
+    owns_store = ctx is None and store is None
+    if ctx is None:
+        ctx = ToolContext(store or open_store(settings.db_url), settings.tools, clock=WallClock())
+    tool_ctx: ToolContext = ctx
+    from router import ConfirmationGate
+
+    gate = ConfirmationGate(tool_ctx)
+    mcp = RegistryMCPServer(tool_ctx, http_role_resolver(settings))
+    mcp_app = mcp.streamable_http_app(
+        streamable_http_path="/mcp",
+        max_request_body_size=settings.max_body_bytes,
+        transport_security=TransportSecuritySettings(
+            enable_dns_rebinding_protection=True,
+            allowed_hosts=list(settings.allowed_hosts),
+            allowed_origins=list(settings.allowed_origins),
+        ),
+        host=settings.host,
+    )
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        async def ticker() -> None:
+            while True:
+                await anyio.to_thread.run_sync(tool_ctx.advance)
+                await asyncio.sleep(settings.tick_s)
+
+        task = asyncio.create_task(ticker())
+        try:
+            async with mcp.session_manager.run():
+                yield
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            if owns_store:
+                tool_ctx.store.close()
+
+    app = FastAPI(
+        title=API_TITLE,
+        version="0.1.0",
+        description=(
+            "Typed tools over the live Scene Model. Send `Authorization: Bearer <token>`; roles: viewer "
+            "(read), agent (read, session, propose), operator (everything, and accepting proposals). "
+            "Local-dev tokens: dev-viewer, dev-agent, dev-operator. MCP (streamable HTTP) at /mcp."
+        ),
+        lifespan=lifespan,
+    )
+    app.state.ctx = tool_ctx
+    app.state.gate = gate
+    app.state.settings = settings
+    app.state.mcp = mcp
+
+    # -- errors -----------------------------------------------------------------------------
+    @app.exception_handler(ToolError)
+    async def _tool_error(_r: Request, exc: ToolError) -> JSONResponse:
+        return _payload_response(exc.http_status, exc.to_payload())
+
+    @app.exception_handler(ToolRuntimeError)
+    async def _tool_runtime(_r: Request, exc: ToolRuntimeError) -> JSONResponse:
+        return _payload_response(exc.http_status, exc.to_payload())
+
+    @app.exception_handler(ServerError)
+    async def _server_error(_r: Request, exc: ServerError) -> JSONResponse:
+        headers = {"WWW-Authenticate": "Bearer"} if exc.http_status == 401 else None
+        return _payload_response(exc.http_status, exc.to_payload(), headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_r: Request, exc: RequestValidationError) -> JSONResponse:
+        issues = [
+            {"field": ".".join(str(p) for p in e["loc"]), "reason": e["msg"], "type": e["type"]}
+            for e in exc.errors()
+        ]
+        first = issues[0]["field"] if issues else None
+        msg = "; ".join(f"{i['field']}: {i['reason']}" for i in issues)
+        return _payload_response(
+            422, {"error": "invalid_request", "message": msg, "field": first, "issues": issues}
+        )
+
+    from router import RouterError
+
+    @app.exception_handler(RouterError)
+    async def _router_error(_r: Request, exc: RouterError) -> JSONResponse:
+        status = 404 if type(exc).__name__ == "UnknownProposalError" else 400
+        field = getattr(exc, "field", None)
+        return _payload_response(
+            status, {"error": "router_error", "message": str(exc), "field": field, "issues": []}
+        )
+
+    # -- auth -------------------------------------------------------------------------------
+    def role_dep(authorization: Annotated[str | None, Header()] = None) -> Role:
+        return role_from_header(authorization, settings.tokens)
+
+    RoleDep = Annotated[Role, Depends(role_dep)]
+    SessionDep = Annotated[str, Header(alias="X-Session-Id", min_length=1, max_length=200)]
+
+    # -- health and tools -------------------------------------------------------------------
+    @app.get("/healthz", tags=["meta"])
+    def healthz() -> dict[str, Any]:
+        """Liveness: the store answers and the robot gateway state."""
+        try:
+            version = tool_ctx.store.latest_version(settings.tools.scene_id)
+            ok = True
+        except Exception:  # a health probe reports, never raises
+            version, ok = None, False
+        return {"ok": ok, "scene_version": version, "robot_connected": tool_ctx.robot.state().connected}
+
+    @app.get("/v1/tools", tags=["tools"])
+    def list_tools(role: RoleDep) -> list[dict[str, Any]]:
+        """Every tool: name, kind, description, annotations, input and output JSON Schemas."""
+        return [spec.describe() for spec in get_registry().values()]
+
+    async def call_tool(name: str, request: Request, role: Role, session_id: str) -> Response:
+        spec = get_registry().get(name)
+        if spec is not None:
+            require_tool(role, name, spec.kind)
+        body = await request.body()
+        if len(body) > settings.max_body_bytes:
+            raise PayloadTooLargeError(
+                f"request body of {len(body)} bytes exceeds {settings.max_body_bytes} bytes"
+            )
+        if body.strip():
+            try:
+                arguments = json.loads(body)
+            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+                raise BadRequestError(f"the body is not valid JSON: {exc}", field="body") from exc
+        else:
+            arguments = {}
+        result = await anyio.to_thread.run_sync(tool_ctx.execute, name, arguments, session_id)
+        return Response(content=result.model_dump_json(), media_type="application/json")
+
+    components: dict[str, Any] = {}
+    tool_ops: dict[str, tuple[dict[str, Any], dict[str, Any], str]] = {}
+    for name, spec in get_registry().items():
+        tool_ops[name] = (
+            _model_schema(spec.args_model, components, "validation"),
+            _model_schema(spec.result_model, components, "serialization"),
+            spec.description,
+        )
+
+    def make_route(tool_name: str) -> Callable[..., Awaitable[Response]]:
+        async def route(request: Request, role: RoleDep, x_session_id: SessionDep = "default") -> Response:
+            return await call_tool(tool_name, request, role, x_session_id)
+
+        route.__name__ = f"tool_{tool_name}"
+        return route
+
+    error_schema = {"$ref": "#/components/schemas/ErrorBody"}
+    for name, (in_s, out_s, desc) in tool_ops.items():
+        app.post(
+            f"/v1/tools/{name}",
+            tags=["tools"],
+            summary=name,
+            description=desc,
+            openapi_extra={
+                "requestBody": {"required": False, "content": {"application/json": {"schema": in_s}}},
+                "responses": {
+                    "200": {
+                        "description": "the tool's result",
+                        "content": {"application/json": {"schema": out_s}},
+                    },
+                    "4XX": {
+                        "description": "typed error",
+                        "content": {"application/json": {"schema": error_schema}},
+                    },
+                },
+            },
+        )(make_route(name))
+
+    @app.post("/v1/tools/{name}", tags=["tools"], include_in_schema=False)
+    async def unknown_tool(
+        name: str, request: Request, role: RoleDep, x_session_id: SessionDep = "default"
+    ) -> Response:
+        return await call_tool(name, request, role, x_session_id)
+
+    # -- scene ------------------------------------------------------------------------------
+    @app.get("/v1/scene", tags=["scene"])
+    def get_scene(
+        role: RoleDep, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None
+    ) -> Response:
+        """The latest Scene Model (with the robot's current pose), or the one at ``version``."""
+        scene = tool_ctx.scene_with_robot() if version is None else tool_ctx.view(version).scene
+        return Response(content=scene.model_dump_json(), media_type="application/json")
+
+    @app.get("/v1/scene/objects/{object_id}", tags=["scene"])
+    def get_object(
+        role: RoleDep,
+        object_id: Annotated[int, Path(ge=0, le=2**31 - 1)],
+        version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
+    ) -> dict[str, Any]:
+        """One object, resolved through the merge lineage (an absorbed id returns its survivor)."""
+        view = tool_ctx.view(version)
+        obj, ref = tool_ctx.resolve(view, object_id)
+        return {"ref": ref.model_dump(mode="json"), "object": obj.model_dump(mode="json")}
+
+    # -- sessions ---------------------------------------------------------------------------
+    @app.get("/v1/sessions/{session_id}", tags=["sessions"])
+    def get_session(
+        role: RoleDep, session_id: Annotated[str, Path(min_length=1, max_length=200)]
+    ) -> dict[str, Any]:
+        """Shared session state: highlights, view target, operator pose, recent dialogue."""
+        s = tool_ctx.session(session_id)
+        with s.lock:
+            return {
+                "session_id": session_id,
+                "highlights": list(s.highlights),
+                "look_at": s.look_at,
+                "look_at_object": s.look_at_object,
+                "operator_pose": s.operator_pose.model_dump() if s.operator_pose else None,
+                "history": [t.model_dump(mode="json") for t in list(s.history)[-50:]],
+            }
+
+    @app.put("/v1/sessions/{session_id}/operator_pose", tags=["sessions"])
+    def put_operator_pose(
+        role: RoleDep, session_id: Annotated[str, Path(min_length=1, max_length=200)], pose: Pose2D
+    ) -> dict[str, Any]:
+        """The headset reports the operator's floor pose (used for 'left of ... from the operator')."""
+        require_role(role, Role.AGENT, Role.OPERATOR, action="report the operator pose")
+        tool_ctx.set_operator_pose(session_id, pose)
+        return {"session_id": session_id, "operator_pose": pose.model_dump()}
+
+    # -- proposals --------------------------------------------------------------------------
+    @app.get("/v1/proposals", tags=["proposals"])
+    def list_proposals(
+        role: RoleDep, session_id: Annotated[str | None, Query(max_length=200)] = None
+    ) -> list[dict[str, Any]]:
+        """Every proposal (optionally one session's), with status."""
+        return [p.model_dump(mode="json") for p in tool_ctx.proposals.list(session_id=session_id)]
+
+    @app.get("/v1/proposals/{proposal_id}", tags=["proposals"])
+    def get_proposal(role: RoleDep, proposal_id: Annotated[str, Path(max_length=64)]) -> dict[str, Any]:
+        return tool_ctx.proposals.get(proposal_id).model_dump(mode="json")
+
+    def _outcome(outcome: BaseModel) -> JSONResponse:
+        data = outcome.model_dump(mode="json")
+        status = 200 if data["status"] in ("executed", "duplicate", "declined") else 409
+        return JSONResponse(status_code=status, content=data)
+
+    @app.post("/v1/proposals/{proposal_id}/accept", tags=["proposals"])
+    def accept_proposal(role: RoleDep, proposal_id: Annotated[str, Path(max_length=64)]) -> JSONResponse:
+        """Operator only: re-validate on the newest Scene Model and release the goal to the robot once."""
+        require_role(role, Role.OPERATOR, action="accept a proposal")
+        return _outcome(gate.accept(proposal_id, role=role.value))
+
+    @app.post("/v1/proposals/{proposal_id}/decline", tags=["proposals"])
+    def decline_proposal(role: RoleDep, proposal_id: Annotated[str, Path(max_length=64)]) -> JSONResponse:
+        """Operator only: drop the proposal; nothing is sent."""
+        require_role(role, Role.OPERATOR, action="decline a proposal")
+        return _outcome(gate.decline(proposal_id, role=role.value))
+
+    # -- events -----------------------------------------------------------------------------
+    @app.get("/v1/events", tags=["events"])
+    async def events(
+        role: RoleDep,
+        session_id: Annotated[str | None, Query(max_length=200)] = None,
+        since: Annotated[int, Query(ge=0)] = 0,
+        limit: Annotated[int | None, Query(ge=1, le=100_000)] = None,
+    ) -> StreamingResponse:
+        """Server-sent events: scene_version, highlights, viewpoint, memory, proposal, mission.
+
+        ``since`` replays buffered events after that sequence number; ``limit`` closes the stream
+        after that many events (for scripts and tests)."""
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue[Event] = asyncio.Queue()
+
+        def wanted(e: Event) -> bool:
+            return session_id is None or e.session_id is None or e.session_id == session_id
+
+        def push(e: Event) -> None:
+            loop.call_soon_threadsafe(queue.put_nowait, e)
+
+        handle = tool_ctx.events.subscribe(push)
+        backlog = [e for e in tool_ctx.events.since(since) if wanted(e)] if since else []
+
+        async def stream() -> AsyncIterator[str]:
+            sent = 0
+            last = 0
+            try:
+                yield ": connected\n\n"
+                for e in backlog:
+                    last = e.seq
+                    yield f"id: {e.seq}\nevent: {e.type}\ndata: {e.model_dump_json()}\n\n"
+                    sent += 1
+                    if limit is not None and sent >= limit:
+                        return
+                while True:
+                    try:
+                        e = await asyncio.wait_for(queue.get(), timeout=15.0)
+                    except TimeoutError:
+                        yield ": keep-alive\n\n"
+                        continue
+                    if e.seq <= last or not wanted(e):
+                        continue
+                    yield f"id: {e.seq}\nevent: {e.type}\ndata: {e.model_dump_json()}\n\n"
+                    sent += 1
+                    if limit is not None and sent >= limit:
+                        return
+            finally:
+                tool_ctx.events.unsubscribe(handle)
+
+        return StreamingResponse(
+            stream(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"}
+        )
+
+    # -- OpenAPI with the tools' generated schemas ----------------------------------------------
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = get_openapi(
+                title=API_TITLE, version="0.1.0", description=app.description, routes=app.routes
+            )
+            comps = schema.setdefault("components", {})
+            comps.setdefault("schemas", {}).update(components)
+            comps["schemas"]["ErrorBody"] = {
+                "type": "object",
+                "properties": {
+                    "error": {"type": "string"},
+                    "message": {"type": "string"},
+                    "field": {"type": ["string", "null"]},
+                    "issues": {"type": "array", "items": {"type": "object"}},
+                },
+                "required": ["error", "message"],
+            }
+            comps["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer"}}
+            schema["security"] = [{"bearer": []}]
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+
+    app.mount("/", _MCPGuard(mcp_app, settings))
+    app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)
+    return app

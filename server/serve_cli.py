@@ -1,0 +1,58 @@
+"""``cogreal serve``: the HTTP/JSON + MCP tool server on uvicorn."""
+
+from __future__ import annotations
+
+import argparse
+
+from tools import ToolConfig, VLMConfig
+
+from ._settings import ServerSettings
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--db", default=None, help="store URL (sqlite:///FILE.db or postgresql+psycopg://...)"
+    )
+    parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=None, help="port (default 8765)")
+    parser.add_argument(
+        "--vlm-url", default=None, help="OpenAI-compatible VLM endpoint for answer_visual_question"
+    )
+    parser.add_argument("--vlm-model", default=None, help="model name sent to the VLM endpoint")
+    parser.add_argument(
+        "--no-embeddings", action="store_true", help="find_objects without the MiniLM embeddings"
+    )
+
+
+def settings_from_args(args: argparse.Namespace) -> ServerSettings:
+    base = ServerSettings.from_env()
+    over: dict[str, object] = {}
+    if args.db:
+        over["db_url"] = args.db
+    if args.host:
+        over["host"] = args.host
+    if args.port is not None:
+        over["port"] = args.port
+    tools_cfg: ToolConfig = base.tools
+    vlm = tools_cfg.vlm
+    if args.vlm_url or args.vlm_model:
+        vlm = VLMConfig(url=args.vlm_url or vlm.url, model=args.vlm_model or vlm.model)
+    search = (
+        tools_cfg.search.model_copy(update={"embeddings": False}) if args.no_embeddings else tools_cfg.search
+    )
+    over["tools"] = tools_cfg.model_copy(update={"vlm": vlm, "search": search})
+    return base.model_copy(update=over)
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from ._app import create_app
+
+    settings = settings_from_args(args)
+    app = create_app(settings)
+    print(
+        f"cogreal serve: http://{settings.host}:{settings.port} (docs /docs, MCP /mcp), store {settings.db_url}"
+    )
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    return 0
