@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from scene_model import AABB, OBB, LabelCandidate, ObjectQuality, ObjectStatus
 
+from ._auditor import AuditorLoops, AuditRequest
 from ._errors import SemanticsInputError
 from ._geometry import aabb, centroid, obb_pca, surface_coverage
 from ._instances import Assignment, InstanceConfig, InstanceMap, _erode
@@ -109,8 +110,10 @@ class SemanticMapper:
         *,
         hooks: MapHooks | None = None,
         vocabulary: VocabularyLike | None = None,
+        auditor: AuditorLoops | None = None,
     ) -> None:
         self.config = config or SemanticsConfig()
+        self.auditor = auditor
         self.hooks = hooks
         self.vocabulary = vocabulary
         self.instances = InstanceMap(self.config.instances)
@@ -212,6 +215,18 @@ class SemanticMapper:
 
     def _integrate(self, seg: Segmentation, view: _View) -> list[Assignment]:
         self.segmentations += 1
+        if self.auditor is not None:
+            self.auditor.offer(
+                AuditRequest(
+                    frame_index=view.index,
+                    timestamp=view.timestamp,
+                    color=view.color,
+                    detections=seg.detections,
+                    vocabulary=self.vocabulary.classes() if self.vocabulary is not None else (),
+                    T_world_cam=view.T,
+                    instance=view.instance,
+                )
+            )
         dets = self._detections(seg, view)
         assigns = self.instances.integrate(dets, view.depth, view.K, view.T, view.timestamp)
         for m in self.instances.pending_merges[self._merges_seen :]:
