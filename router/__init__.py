@@ -4,6 +4,7 @@
 post-validator; robot-directed decisions are staged by the ``ConfirmationGate``.
 """
 
+from ._config import PRESETS, ASRConfig, LLMConfig, RouterConfig
 from ._decisions import (
     DECISION_KINDS,
     MISSION_NAMES,
@@ -30,54 +31,62 @@ from ._errors import (
     RouterRuntimeError,
     UnknownProposalError,
 )
-from ._gate import (
-    ConfirmationGate,
-    GateConfig,
-    GateOutcome,
-    GateStatus,
-    InMemoryProposalBook,
-    NavigationGoal,
-    Proposal,
-    ProposalBook,
-    ProposalStatus,
-    Redirect,
-    RobotExecutor,
-)
+from ._gate import ConfirmationGate, GateOutcome, GateStatus, Redirect
 from ._geometry import GeometryConfig
+from ._grounding import GroundedReference, Grounding, Ray, RayHit, cast_ray, cast_ray_reference, ground
+from ._inputs import HistoryTurn, RouteResult, RouterInput, ValidationIssue, ValidationReport
+from ._lexicon import normalize
+from ._prerouter import policy_check, pre_route
+from ._router import Router
+from ._validator import PostValidator
 
 __all__ = [
     "DECISION_KINDS",
     "MISSION_NAMES",
+    "PRESETS",
+    "ASRConfig",
     "ASRError",
     "ClarifyDecision",
     "ClarifyReason",
     "ConfirmDecision",
     "ConfirmationGate",
     "Decision",
-    "GateConfig",
     "GateOutcome",
     "GateStatus",
     "GeometryConfig",
-    "InMemoryProposalBook",
+    "GroundedReference",
+    "Grounding",
+    "HistoryTurn",
+    "LLMConfig",
     "LLMError",
     "LLMResponseError",
     "LLMTimeoutError",
     "MissionArguments",
     "MissionDecision",
-    "NavigationGoal",
     "NoCallDecision",
-    "Proposal",
-    "ProposalBook",
-    "ProposalStatus",
+    "PostValidator",
+    "Ray",
+    "RayHit",
     "Redirect",
     "RefuseDecision",
-    "RobotExecutor",
+    "RouteResult",
+    "Router",
+    "RouterConfig",
     "RouterError",
+    "RouterInput",
     "RouterInputError",
     "RouterRuntimeError",
     "ToolCallDecision",
     "UnknownProposalError",
+    "ValidationIssue",
+    "ValidationReport",
+    "cast_ray",
+    "cast_ray_reference",
     "decision_json_schema",
+    "ground",
     "is_robot_directed",
+    "normalize",
     "parse_decision",
+    "policy_check",
+    "pre_route",
 ]

@@ -1,0 +1,90 @@
+"""Router configuration: nested, documented, plain data. ``RouterConfig.from_env`` is the one place
+that reads the environment (``COGREAL_LLM_BASE_URL``, ``COGREAL_LLM_MODEL``, ``COGREAL_LLM_API_KEY``,
+``COGREAL_ROUTER_MODE``, ``COGREAL_ASR_URL``)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ._geometry import GeometryConfig
+
+
+class LLMConfig(BaseModel):
+    """An OpenAI-compatible chat-completions endpoint (vLLM, llama.cpp server, Ollama)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    base_url: str = Field(default="http://127.0.0.1:8000/v1", description="ends in /v1")
+    model: str = "Qwen/Qwen3-VL-8B-Instruct"
+    api_key: str | None = None
+    timeout_s: float = Field(default=20.0, gt=0.0)
+    max_retries: int = Field(default=1, ge=0, le=5, description="retries after a failed or off-schema answer")
+    temperature: float = Field(default=0.0, ge=0.0, le=2.0)
+    max_tokens: int = Field(default=384, ge=16, le=8192)
+    structured: Literal["json_schema", "tool_choice"] = Field(
+        default="json_schema",
+        description="json_schema: response_format with the decision schema; tool_choice: a named tool once "
+        "the pre-router picked the tool",
+    )
+    prompt_version: str = Field(default="v1", description="router/prompts/system_<version>.md")
+    context_budget_tokens: int = Field(default=1800, ge=100, description="budget for the scene serialization")
+    whole_map: bool = Field(default=False, description="serialize every object (comparison mode)")
+    max_context_objects: int = Field(default=40, ge=1)
+    history_turns: int = Field(default=4, ge=0)
+    send_images: bool = True
+
+
+class ASRConfig(BaseModel):
+    """An OpenAI-compatible ``/v1/audio/transcriptions`` endpoint; None base_url = not configured."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    base_url: str | None = None
+    model: str = "whisper-1"
+    timeout_s: float = Field(default=30.0, gt=0.0)
+    api_key: str | None = None
+
+
+class RouterConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    mode: Literal["rules", "llm"] = Field(
+        default="rules", description="rules: embedded default; llm: LLM + rules fallback"
+    )
+    validate_decisions: bool = Field(
+        default=True, description="run the post-validator (off only to measure it)"
+    )
+    history_turns: int = Field(default=8, ge=0, description="turns of history used for references")
+    geometry: GeometryConfig = GeometryConfig()
+    llm: LLMConfig = LLMConfig()
+    asr: ASRConfig = ASRConfig()
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> RouterConfig:
+        e = os.environ if env is None else env
+        llm: dict[str, object] = {}
+        if "COGREAL_LLM_BASE_URL" in e:
+            llm["base_url"] = e["COGREAL_LLM_BASE_URL"]
+        if "COGREAL_LLM_MODEL" in e:
+            llm["model"] = e["COGREAL_LLM_MODEL"]
+        if "COGREAL_LLM_API_KEY" in e:
+            llm["api_key"] = e["COGREAL_LLM_API_KEY"]
+        asr: dict[str, object] = {}
+        if "COGREAL_ASR_URL" in e:
+            asr["base_url"] = e["COGREAL_ASR_URL"]
+        data: dict[str, object] = {"llm": LLMConfig(**llm), "asr": ASRConfig(**asr)}  # type: ignore[arg-type]
+        if "COGREAL_ROUTER_MODE" in e:
+            data["mode"] = e["COGREAL_ROUTER_MODE"]
+        data.update(overrides)
+        return cls.model_validate(data)
+
+
+PRESETS: dict[str, RouterConfig] = {
+    "rules": RouterConfig(mode="rules"),
+    "llm-local": RouterConfig(mode="llm", llm=LLMConfig(base_url="http://127.0.0.1:8000/v1")),
+    "llm-whole-map": RouterConfig(mode="llm", llm=LLMConfig(whole_map=True)),
+}

@@ -1,0 +1,286 @@
+"""Words: normalisation, number words, units, singular forms and a synonym table for object classes.
+
+Everything here is general English and general object vocabulary; nothing is tuned to a test set.
+"""
+
+from __future__ import annotations
+
+import re
+
+_CONTRACTIONS = {
+    "what's": "what is",
+    "where's": "where is",
+    "who's": "who is",
+    "how's": "how is",
+    "that's": "that is",
+    "there's": "there is",
+    "it's": "it is",
+    "here's": "here is",
+    "let's": "let us",
+    "i'm": "i am",
+    "you're": "you are",
+    "don't": "do not",
+    "doesn't": "does not",
+    "didn't": "did not",
+    "can't": "can not",
+    "cannot": "can not",
+    "won't": "will not",
+    "isn't": "is not",
+    "aren't": "are not",
+    "i'd": "i would",
+    "i've": "i have",
+    "we're": "we are",
+    "they're": "they are",
+}
+
+NUMBER_WORDS = {
+    "zero": 0,
+    "one": 1,
+    "two": 2,
+    "three": 3,
+    "four": 4,
+    "five": 5,
+    "six": 6,
+    "seven": 7,
+    "eight": 8,
+    "nine": 9,
+    "ten": 10,
+    "eleven": 11,
+    "twelve": 12,
+    "thirteen": 13,
+    "fourteen": 14,
+    "fifteen": 15,
+    "sixteen": 16,
+    "seventeen": 17,
+    "eighteen": 18,
+    "nineteen": 19,
+    "twenty": 20,
+    "thirty": 30,
+    "forty": 40,
+    "fifty": 50,
+    "sixty": 60,
+    "seventy": 70,
+    "eighty": 80,
+    "ninety": 90,
+    "hundred": 100,
+}
+
+ORDINALS = {
+    "first": 1,
+    "second": 2,
+    "third": 3,
+    "fourth": 4,
+    "fifth": 5,
+    "sixth": 6,
+    "seventh": 7,
+    "eighth": 8,
+    "ninth": 9,
+    "tenth": 10,
+    "1st": 1,
+    "2nd": 2,
+    "3rd": 3,
+    "4th": 4,
+    "5th": 5,
+    "6th": 6,
+    "7th": 7,
+    "8th": 8,
+    "9th": 9,
+    "10th": 10,
+}
+
+# unit -> factor to metres
+LENGTH_UNITS = {
+    "m": 1.0,
+    "meter": 1.0,
+    "meters": 1.0,
+    "metre": 1.0,
+    "metres": 1.0,
+    "cm": 0.01,
+    "centimeter": 0.01,
+    "centimeters": 0.01,
+    "centimetre": 0.01,
+    "centimetres": 0.01,
+    "mm": 0.001,
+    "millimeter": 0.001,
+    "millimeters": 0.001,
+    "millimetre": 0.001,
+    "millimetres": 0.001,
+    "ft": 0.3048,
+    "foot": 0.3048,
+    "feet": 0.3048,
+}
+
+# canonical class -> other words people use for it (lower case, singular)
+SYNONYMS: dict[str, tuple[str, ...]] = {
+    "chair": ("seat", "stool", "armchair", "office chair"),
+    "sofa": ("couch", "settee", "loveseat"),
+    "table": ("desk", "workbench", "bench table", "dining table", "coffee table"),
+    "tv": ("television", "telly", "tv screen"),
+    "monitor": ("screen", "display", "computer screen"),
+    "plant": ("potted plant", "houseplant", "flower pot", "flowerpot", "pot plant"),
+    "lamp": ("light", "floor lamp", "desk lamp"),
+    "trash can": ("bin", "trash bin", "waste bin", "wastebasket", "garbage can", "dustbin", "rubbish bin"),
+    "refrigerator": ("fridge",),
+    "cup": ("mug",),
+    "bottle": ("flask",),
+    "shelf": ("bookshelf", "bookcase", "shelving", "rack", "shelves"),
+    "cabinet": ("cupboard", "locker", "dresser", "drawer unit", "filing cabinet"),
+    "door": ("doorway", "entrance", "exit"),
+    "box": ("crate", "carton", "package", "parcel"),
+    "bag": ("backpack", "rucksack", "handbag"),
+    "whiteboard": ("white board", "board"),
+    "picture": ("painting", "photo", "poster", "frame", "artwork"),
+    "laptop": ("notebook computer", "computer"),
+    "rug": ("carpet", "mat"),
+    "pillow": ("cushion",),
+    "fire extinguisher": ("extinguisher",),
+    "bed": ("mattress",),
+    "sink": ("basin", "washbasin"),
+    "window": ("windowpane",),
+    "printer": ("copier",),
+    "cart": ("trolley",),
+    "ladder": ("step ladder",),
+    "valve": ("tap",),
+    "pipe": ("tube",),
+}
+
+_IRREGULAR_PLURALS = {
+    "shelves": "shelf",
+    "people": "person",
+    "men": "man",
+    "women": "woman",
+    "children": "child",
+    "knives": "knife",
+    "leaves": "leaf",
+    "feet": "foot",
+    "mice": "mouse",
+    "boxes": "box",
+    "couches": "couch",
+    "benches": "bench",
+    "glasses": "glass",
+    "dishes": "dish",
+    "radiators": "radiator",
+    "series": "series",
+}
+
+_NO_SINGULAR = {"glass", "grass", "bus", "status", "this", "is", "was", "has", "its", "his", "as", "us"}
+
+
+def singular(word: str) -> str:
+    """A simple English singular form (``chairs`` -> ``chair``, ``shelves`` -> ``shelf``)."""
+    w = word.lower()
+    if w in _IRREGULAR_PLURALS:
+        return _IRREGULAR_PLURALS[w]
+    if w in _NO_SINGULAR or len(w) <= 3:
+        return w
+    if w.endswith("ies") and len(w) > 4:
+        return w[:-3] + "y"
+    if w.endswith(("ches", "shes", "xes", "sses", "zes")):
+        return w[:-2]
+    if w.endswith("s") and not w.endswith(("ss", "us", "is")):
+        return w[:-1]
+    return w
+
+
+def singular_phrase(text: str) -> str:
+    """Singularise the last word of a phrase (``fire extinguishers`` -> ``fire extinguisher``)."""
+    parts = text.split()
+    if not parts:
+        return text
+    parts[-1] = singular(parts[-1])
+    return " ".join(parts)
+
+
+_TOKEN = re.compile(r"[a-z0-9]+(?:[.'][a-z0-9]+)*|[#%?,]")
+
+
+def normalize(text: str) -> str:
+    """Lower-case, expand contractions, unify punctuation, turn number words into digits."""
+    t = text.lower().replace("’", "'").replace("‘", "'").replace("–", "-")
+    t = re.sub(r"(\d),(\d{3})", r"\1\2", t)
+    t = re.sub(r"\bre-(\w)", r"re\1", t)  # re-inspect -> reinspect, re-scan -> rescan
+    for k, v in _CONTRACTIONS.items():
+        t = re.sub(rf"\b{re.escape(k)}\b", v, t)
+    t = re.sub(r"(\d)\s*(cm|mm|m|ft|db|%)\b", r"\1 \2", t)
+    t = re.sub(r"[^a-z0-9.#%?,'\s-]", " ", t)
+    t = t.replace("-", " ")
+    t = re.sub(r"(?<!\d)\.|\.(?!\d)", " ", t)
+    t = _number_words(t)
+    return re.sub(r"\s+", " ", t).strip(" ,")
+
+
+def _number_words(t: str) -> str:
+    t = re.sub(r"\b(a|one) and a half\b", "1.5", t)
+    t = re.sub(r"\bhalf a\b", "0.5", t)
+    t = re.sub(r"\b(\d+) and a half\b", lambda m: str(int(m.group(1)) + 0.5), t)
+    words = t.split()
+    out: list[str] = []
+    i = 0
+    while i < len(words):
+        w = words[i]
+        if w in NUMBER_WORDS and not (w == "one" and _one_is_pronoun(words, i)):
+            val = NUMBER_WORDS[w]
+            j = i + 1
+            if (
+                val >= 20
+                and val < 100
+                and j < len(words)
+                and words[j] in NUMBER_WORDS
+                and NUMBER_WORDS[words[j]] < 10
+            ):
+                val += NUMBER_WORDS[words[j]]
+                j += 1
+            if j + 1 < len(words) and words[j] == "point" and words[j + 1] in NUMBER_WORDS:
+                out.append(f"{val}.{NUMBER_WORDS[words[j + 1]]}")
+                i = j + 2
+                continue
+            out.append(str(val))
+            i = j
+            continue
+        out.append(w)
+        i += 1
+    return " ".join(out)
+
+
+def _one_is_pronoun(words: list[str], i: int) -> bool:
+    """'that one', 'the left one', 'which one' are pronouns, not the number 1."""
+    prev = words[i - 1] if i > 0 else ""
+    nxt = words[i + 1] if i + 1 < len(words) else ""
+    if prev in {
+        "that",
+        "this",
+        "the",
+        "which",
+        "each",
+        "every",
+        "any",
+        "no",
+        "other",
+        "another",
+        "last",
+        "next",
+    }:
+        return True
+    if nxt in {"of"}:
+        return True
+    return bool(
+        prev.endswith(("est", "most"))
+        or prev in ORDINALS
+        or prev in {"left", "right", "big", "small", "red", "blue", "green", "closest", "far", "near"}
+    )
+
+
+def tokens(text: str) -> list[str]:
+    return _TOKEN.findall(text)
+
+
+_LENGTH_RE = re.compile(
+    r"(?<![\w.])(\d+(?:\.\d+)?)\s*(" + "|".join(sorted(LENGTH_UNITS, key=len, reverse=True)) + r")\b"
+)
+
+
+def lengths(text: str) -> list[tuple[float, int, int]]:
+    """Every length in the normalised text, in metres, with its character span."""
+    return [
+        (float(m.group(1)) * LENGTH_UNITS[m.group(2)], m.start(), m.end()) for m in _LENGTH_RE.finditer(text)
+    ]

@@ -1,0 +1,176 @@
+"""``Router``: the one entry point. pre-router -> rules or LLM router -> post-validator.
+
+The router only *decides*; it never executes. Robot-directed decisions are staged by the
+``ConfirmationGate`` (see ``router.Agent`` for the end-to-end path used by push-to-talk and the CLI).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING
+
+from scene_model import SceneModel, SceneStoreAPI
+
+from ._config import RouterConfig
+from ._decisions import Decision
+from ._errors import LLMError, RouterInputError
+from ._grounding import ground
+from ._inputs import RouteResult, RouterInput, Stage, ValidationReport
+from ._lexicon import normalize
+from ._linking import LabelIndex, Linker, Viewer
+from ._prerouter import policy_check, pre_route
+from ._rules import RuleContext, rules_route
+from ._validator import PostValidator
+
+if TYPE_CHECKING:
+    from tools import ToolContext
+
+    from ._llm import LLMRouter
+
+
+class Router:
+    """Routes ``RouterInput`` to a ``RouteResult`` against a Scene Model.
+
+    The scene comes from, in order: the ``scene`` argument of ``route``, the tools' ``ToolContext``
+    (with the robot's live pose), or the ``store`` (the input's ``scene_version``, else the latest).
+    """
+
+    def __init__(
+        self,
+        config: RouterConfig | None = None,
+        *,
+        store: SceneStoreAPI | None = None,
+        tools: ToolContext | None = None,
+        llm: LLMRouter | None = None,
+    ) -> None:
+        self.config = config if config is not None else RouterConfig()
+        self.tools = tools
+        self.store = store if store is not None else (tools.store if tools is not None else None)
+        self.validator = PostValidator(self.config.geometry)
+        self._index: tuple[int, LabelIndex] | None = None
+        self._llm = llm
+        if self._llm is None and self.config.mode == "llm":
+            from ._llm import LLMRouter
+
+            self._llm = LLMRouter(self.config.llm)
+
+    # -- scene ---------------------------------------------------------------------------------
+    def scene_for(self, inp: RouterInput) -> SceneModel:
+        if self.tools is not None:
+            return self.tools.scene_with_robot()
+        if self.store is None:
+            raise RouterInputError("the router has no store and no scene was given", field="scene")
+        return self.store.latest(inp.scene_id)
+
+    def _label_index(self, scene: SceneModel) -> LabelIndex:
+        key = id(scene)
+        if self._index is not None and self._index[0] == key and self._index[1].scene is scene:
+            return self._index[1]
+        idx = LabelIndex(scene)
+        self._index = (key, idx)
+        return idx
+
+    def _places(self) -> list[str]:
+        if self.tools is not None:
+            return [rec.name for rec in self.tools.places().values() if rec.name]
+        if self.store is not None:
+            return sorted({r.name for r in self.store.recall() if r.kind.value == "place" and r.name})
+        return []
+
+    def _pending(self, inp: RouterInput) -> str | None:
+        if inp.pending_proposal_id is not None:
+            return inp.pending_proposal_id
+        if self.tools is None:
+            return None
+        items = self.tools.proposals.list(session_id=inp.session_id, status="pending")
+        return max(items, key=lambda p: p.created_at).proposal_id if items else None
+
+    def _mission_ids(self) -> set[str] | None:
+        if self.tools is None:
+            return None
+        return {m.mission_id for m in self.tools.robot.missions()}
+
+    # -- routing -------------------------------------------------------------------------------
+    def route(self, inp: RouterInput, scene: SceneModel | None = None) -> RouteResult:
+        t0 = time.perf_counter()
+        scene = scene if scene is not None else self.scene_for(inp)
+        grounded, hit = ground(scene, inp.grounding)
+        history_ids = _history_ids(inp, self.config.history_turns)
+        text = normalize(inp.utterance)
+        pre = pre_route(text, role=inp.role, pending_proposal_id=self._pending(inp))
+        t_pre = time.perf_counter()
+        lat: dict[str, float] = {"pre": (t_pre - t0) * 1000}
+        stage: Stage = "pre"
+        fallback: str | None = None
+        overflow, n_ctx = False, 0
+        if pre is not None:
+            decision: Decision = pre
+        else:
+            linker = Linker(
+                scene,
+                index=self._label_index(scene),
+                grounded=grounded,
+                history_ids=history_ids,
+                viewer=_viewer(inp, scene),
+            )
+            ctx = RuleContext(
+                scene=scene, linker=linker, grounded=grounded, places=self._places(), raw=inp.utterance
+            )
+            if self._llm is not None and self.config.mode == "llm":
+                try:
+                    out = self._llm.route(inp, scene, grounded=grounded, linker=linker)
+                    decision, overflow, n_ctx = out.decision, out.overflow, out.context_objects
+                    lat["llm_model"] = out.model_ms
+                    stage = "llm"
+                except LLMError as exc:
+                    fallback = f"{type(exc).__name__}: {exc}"
+                    decision = rules_route(ctx)
+                    stage = "rules"
+            else:
+                decision = rules_route(ctx)
+                stage = "rules"
+        t_route = time.perf_counter()
+        lat["route"] = (t_route - t_pre) * 1000
+        report = ValidationReport()
+        if self.config.validate_decisions and decision.kind in ("tool_call", "mission"):
+            decision, report = self.validator.validate(
+                decision,
+                scene,
+                reference_version=inp.scene_version if inp.scene_version is not None else scene.version,
+                mission_ids=self._mission_ids(),
+                mission_active=inp.mission_active,
+            )
+        elif decision.kind in ("tool_call", "mission"):
+            refuse = policy_check(decision, scene, self.config.geometry)
+            if refuse is not None:  # safety policy holds even with validation switched off
+                decision = refuse
+        lat["validate"] = (time.perf_counter() - t_route) * 1000
+        lat["total"] = (time.perf_counter() - t0) * 1000
+        return RouteResult(
+            decision=decision,
+            stage=stage,
+            validation=report,
+            latency_ms=lat,
+            fallback=fallback,
+            ray_hit=hit,
+            grounded=grounded,
+            scene_version=scene.version,
+            context_overflow=overflow,
+            context_objects=n_ctx,
+        )
+
+
+def _history_ids(inp: RouterInput, turns: int) -> list[int]:
+    out: list[int] = []
+    for turn in inp.history[-turns:] if turns else ():
+        out.extend(turn.referenced_ids())
+    return out
+
+
+def _viewer(inp: RouterInput, scene: SceneModel) -> Viewer | None:
+    """The operator's view when a ray gives it (left / right are the headset's), else the robot's."""
+    ray = inp.grounding.ray
+    if ray is not None and math.hypot(ray.direction[0], ray.direction[1]) > 1e-6:
+        return Viewer(ray.origin, math.atan2(ray.direction[1], ray.direction[0]))
+    return None

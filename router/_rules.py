@@ -1,0 +1,910 @@
+"""The rules router: a deterministic semantic parser from an utterance to a decision.
+
+Pipeline: normalise -> detect the intent from verb frames (ordered, most specific first) -> fill its
+slots (targets via ``Linker``, numbers with units, filters, the viewer) -> a decision, or a
+``clarify`` when a target is ambiguous or a slot is missing, or ``no_call`` for small talk.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from scene_model import SceneModel, Vec3
+
+from ._decisions import (
+    ClarifyDecision,
+    ClarifyReason,
+    Decision,
+    MissionDecision,
+    NoCallDecision,
+    RefuseDecision,
+    ToolCallDecision,
+)
+from ._grounding import GroundedReference
+from ._lexicon import lengths, normalize, singular_phrase
+from ._linking import Linker, Resolved
+
+_POLITE = re.compile(
+    r"^(?:(?:ok(?:ay)?|so|now|hey|hi|robot|agent|assistant|computer|please|kindly|then|and|alright|well)\b[\s,]*)+"
+)
+_REQUEST = re.compile(
+    r"^(?:(?:can|could|would|will) you (?:please )?|i (?:would like|want|need) (?:you )?to |i would like |"
+    r"i want |i need |let us |let me |try to |go ahead and |do me a favou?r and |i wonder |tell me |show me )"
+)
+_TRAIL = re.compile(r"(?:\s*,?\s*(?:please|thanks|thank you|for me|now|right now|again|quickly|\?))+$")
+
+SMALL_TALK = re.compile(
+    r"^(?:hi|hello|hey|good (?:morning|afternoon|evening|night)|thanks?|thank you|cheers|bye|goodbye|see you|"
+    r"how are you|who are you|what is your name|tell me a joke|nice|cool|great|awesome|lol)\b|"
+    r"\b(?:weather|joke|football|soccer|recipe|song|music|movie|news|stock|president|capital of|"
+    r"meaning of life|your favou?rite|birthday|poem|lunch|dinner)\b"
+)
+
+
+@dataclass
+class RuleContext:
+    """Everything one parse needs."""
+
+    scene: SceneModel
+    linker: Linker
+    grounded: GroundedReference
+    places: Sequence[str] = ()
+    has_mission: bool = False
+    raw: str = ""
+    text: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def strip_request(text: str) -> str:
+    t = text
+    for _ in range(3):
+        t2 = _POLITE.sub("", t).strip()
+        t2 = _REQUEST.sub("", t2).strip()
+        if t2 == t:
+            break
+        t = t2
+    return _TRAIL.sub("", t).strip(" ,?")
+
+
+def _after(text: str, pattern: str) -> str | None:
+    m = re.search(pattern, text)
+    return text[m.end() :].strip(" ,?") if m else None
+
+
+def _clean_np(np_: str) -> str:
+    np_ = re.sub(
+        r"\b(?:is|are|located|placed|standing|sitting|right now|at the moment|in the (?:map|scene|room))\b",
+        " ",
+        np_,
+    )
+    return re.sub(r"\s+", " ", np_).strip(" ,?")
+
+
+_DET = re.compile(r"^(?:the|a|an|any|some|all|all the|every|my|our)\s+")
+
+
+def _query_text(np_: str) -> str:
+    q = _clean_np(np_)
+    q = _DET.sub("", q)
+    q = _DET.sub("", q)
+    return singular_phrase(q) if q else q
+
+
+def _clarify_target(ctx: RuleContext, res: Resolved, what: str) -> ClarifyDecision:
+    if res.ambiguous and res.ids:
+        labels = res.label or "object"
+        ids = ", ".join(str(i) for i in res.ids[:8])
+        return ClarifyDecision(
+            question=f"Which {labels} do you mean{' to ' + what if what else ''}? I see {len(res.ids)}: {ids}.",
+            reason=ClarifyReason.AMBIGUOUS_TARGET,
+            candidates=res.ids[:20],
+        )
+    if res.label and not res.ids:
+        return ClarifyDecision(
+            question=f"I don't see a {res.label} in the map. Which object do you mean?",
+            reason=ClarifyReason.UNKNOWN_TARGET,
+        )
+    if res.unknown_word:
+        return ClarifyDecision(
+            question=f"I can't find '{res.unknown_word}' in the map. Which object do you mean?",
+            reason=ClarifyReason.UNKNOWN_TARGET,
+        )
+    return ClarifyDecision(
+        question=f"Which object{' should I ' + what if what else ''}? Point at it or name it.",
+        reason=ClarifyReason.MISSING_ARGUMENT,
+    )
+
+
+def _target(ctx: RuleContext, np_: str | None) -> Resolved:
+    if np_ is None or not np_.strip():
+        return ctx.linker.deixis()
+    return ctx.linker.resolve(_clean_np(np_))
+
+
+def _place(ctx: RuleContext, np_: str | None) -> str | None:
+    if not np_:
+        return None
+    q = _query_text(np_)
+    for p in ctx.places:
+        pl = p.lower()
+        if q == pl or q.endswith(pl) or re.sub(r"^the ", "", pl) == q:
+            return p
+    return None
+
+
+_POINT_RE = re.compile(
+    r"(?:x\s*=?\s*)?(-?\d+(?:\.\d+)?)\s*(?:m\b)?\s*(?:,|and|\s)\s*(?:y\s*=?\s*)?(-?\d+(?:\.\d+)?)"
+    r"(?:\s*(?:,|and|\s)\s*(?:z\s*=?\s*)?(-?\d+(?:\.\d+)?))?"
+)
+
+
+def _coordinates(text: str, floor_z: float) -> Vec3 | None:
+    bare = re.fullmatch(
+        r"(?:the )?(?:point |position |location |coordinates? )?\(?\s*"
+        + _POINT_RE.pattern
+        + r"\s*\)?(?: m| meters| metres)?",
+        text.strip(),
+    )
+    if bare is not None:
+        x, y, z = bare.group(1), bare.group(2), bare.group(3)
+        return (float(x), float(y), float(z) if z is not None else floor_z)
+    m = re.search(r"\b(?:point|coordinates?|position|location|x)\b\s*(?:=|of)?\s*" + _POINT_RE.pattern, text)
+    if m is None:
+        m = re.search(r"\(\s*" + _POINT_RE.pattern + r"\s*\)", text)
+    if m is None:
+        return None
+    x, y, z = m.group(1), m.group(2), m.group(3)
+    return (float(x), float(y), float(z) if z is not None else floor_z)
+
+
+def _standoff(text: str) -> float | None:
+    for val, s, _e in lengths(text):
+        window = text[max(0, s - 40) : s]
+        tail = text[_e : _e + 25]
+        if re.search(
+            r"\b(?:stay|keep|stop|standoff|distance|away|back|clearance|gap)\b", window + " " + tail
+        ):
+            return round(val, 4)
+    return None
+
+
+# -- intents -------------------------------------------------------------------------------
+def _forget(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if not re.search(r"\b(?:forget|delete|remove|erase|drop|discard|clear)\b", t):
+        return None
+    if not re.search(
+        r"\b(?:forget|note|notes|memory|memories|annotation|annotations|remember|comment|label i gave|place|marker)\b",
+        t,
+    ):
+        return None
+    if re.search(r"\bhighlight", t):
+        return None
+    m = re.search(r"\b(?:note|memory|annotation|comment|entry)\s*(?:number|#|id)?\s*(\d+)\b", t)
+    if m:
+        return ToolCallDecision(name="forget", arguments={"memory_id": int(m.group(1))})
+    rest = (
+        _after(
+            t,
+            r"\b(?:forget|delete|remove|erase|drop|discard|clear)\b(?: (?:the|my|all|any))?(?: (?:notes?|memor(?:y|ies)|annotations?|comments?))?(?: (?:about|on|for|of|attached to|called|named|i (?:made|wrote|left) (?:about|on|for)))?",
+        )
+        or ""
+    )
+    rest = re.sub(r"^(?:what i (?:said|told you|noted) (?:about|on) )", "", rest)
+    m2 = re.search(r"\bplace (?:called |named )?(.+)$", rest)
+    place = _place(ctx, m2.group(1) if m2 else rest)
+    if place is not None:
+        return ToolCallDecision(name="forget", arguments={"place": place})
+    res = _target(ctx, rest or None)
+    if res.single is not None:
+        return ToolCallDecision(name="forget", arguments={"object_id": res.single})
+    if m2:
+        return ToolCallDecision(name="forget", arguments={"place": _query_text(m2.group(1))})
+    return _clarify_target(ctx, res, "forget the note about")
+
+
+_REMEMBER = r"\b(?:remember|memori[sz]e|note|make a note|take a note|jot down|write down|annotate|record|log|keep in mind|bear in mind)\b"
+_NAME_PLACE = re.compile(
+    r"\b(?:call|name|label|mark|save|remember|tag|store)\b (?:this|that|here|there|the)?\s*"
+    r"(?:spot|place|location|point|position|area|corner|area)?\s*(?:as |is )?(?:the )?(?:place |spot )?"
+    r"(?:called |named )?(.+)$"
+)
+
+
+def _remember(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    place_m = re.search(
+        r"\b(?:call|name|label|mark|save|remember|tag|store)\b (?:this|that|here|there)\s*(?:spot|place|location|point|position|area|corner)?\s*(?:as|is)?\s*(?:the )?(.+)$",
+        t,
+    )
+    if (
+        place_m
+        and re.search(r"\b(?:spot|place|location|point|position|area|corner|here|there)\b", t)
+        and not re.search(r"\b(?:note|that (?:it|the|this))\b", t[: place_m.start(1)])
+    ):
+        name = _query_text(place_m.group(1))
+        g = ctx.grounded
+        args: dict[str, Any] = {"text": name, "place": name}
+        if g.object_id is not None and g.source == "selection":
+            args["object_id"] = g.object_id
+        elif g.point is not None:
+            args["point"] = list(g.point)
+        elif g.object_id is not None:
+            args["object_id"] = g.object_id
+        else:
+            return ClarifyDecision(
+                question=f"Where is {name}? Point at the spot and say it again.",
+                reason=ClarifyReason.MISSING_ARGUMENT,
+            )
+        return ToolCallDecision(name="remember", arguments=args)
+    m = re.search(_REMEMBER, t)
+    if m is None:
+        return None
+    if (
+        re.search(r"\bwhat\b.*\b(?:remember|note)", t)
+        or re.search(r"\b(?:do|did) you (?:remember|recall)\b", t)
+        or re.search(r"\bremember\b.*\?$", ctx.raw.strip())
+    ):
+        return None
+    body = t[m.end() :].strip(" ,:")
+    body = (
+        re.sub(r"^(?:that|this|down|of|about|the fact that|it|to yourself)\s*[:,]?\s*", "", body)
+        if not re.match(r"^(?:this|that|it) (?:is|was|has|needs|looks)", body)
+        else body
+    )
+    body = re.sub(r"^(?:that|down)\s+", "", body)
+    if not body:
+        return ClarifyDecision(question="What should I remember?", reason=ClarifyReason.MISSING_ARGUMENT)
+    args = {"text": body}
+    oid: int | None = None
+    if re.search(r"\b(?:this|that|it|here)\b", body):
+        d = ctx.linker.deixis()
+        oid = d.single
+        if (
+            oid is None
+            and d.point is not None
+            and re.search(r"\b(?:here|there|this spot|this place)\b", body)
+        ):
+            args["point"] = list(d.point)
+    if oid is None and "point" not in args:
+        res = ctx.linker.resolve(body)
+        if res.single is not None and res.source in {"id", "label"}:
+            oid = res.single
+    if oid is not None:
+        args["object_id"] = oid
+    return ToolCallDecision(name="remember", arguments=args)
+
+
+def _recall(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if not (
+        re.search(r"\b(?:recall|remind me)\b", t)
+        or re.search(
+            r"\bwhat (?:did|have) (?:i|we) (?:say|said|note|noted|write|written|tell you|told you|mark|marked|remember|save|saved)",
+            t,
+        )
+        or re.search(r"\b(?:do|did) you (?:remember|recall|know anything)\b", t)
+        or re.search(r"\bwhat do you remember about\b", t)
+        or re.search(
+            r"\b(?:notes?|annotations?|memor(?:y|ies)|comments?)\b.*\b(?:about|on|for|attached|saved|there)\b",
+            t,
+        )
+        or re.search(r"\b(?:any|my|all|show|list|read)\b.*\b(?:notes|annotations|memories|comments)\b", t)
+    ):
+        return None
+    rest = _after(t, r"\b(?:about|on|for|regarding|concerning|attached to|of)\b")
+    args: dict[str, Any] = {}
+    if rest:
+        place = _place(ctx, rest)
+        if place is not None:
+            return ToolCallDecision(name="recall", arguments={"place": place})
+        res = ctx.linker.resolve(_clean_np(rest))
+        if res.single is not None:
+            return ToolCallDecision(name="recall", arguments={"object_id": res.single})
+        q = _query_text(rest)
+        if q and q not in {"it", "this", "that"}:
+            args["query"] = q
+    elif re.search(r"\b(?:this|that|it|here)\b", t):
+        d = ctx.linker.deixis()
+        if d.single is not None:
+            args["object_id"] = d.single
+    return ToolCallDecision(name="recall", arguments=args)
+
+
+def _mission_status(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if re.search(
+        r"\b(?:mission|task|job|errand|navigation|trip)\b.*\b(?:status|progress|going|done|finished|over|complete|state)\b|"
+        r"\b(?:status|progress|state) of (?:the )?(?:mission|task|robot|navigation)|"
+        r"\b(?:is|has|did) (?:the robot|it|he|she) (?:there|arrived|arrive|finished|done|reached|made it|still moving|moving|stuck)|"
+        r"\b(?:are we|is it) there yet\b|\bhow (?:is|far along is) the (?:robot|mission)\b|\bwhat is the robot doing\b|"
+        r"\bhow is (?:it|the mission) going\b|\bmission status\b",
+        t,
+    ):
+        m = re.search(r"\bmission (?:id )?([a-z]*\d[\w-]*)\b", t)
+        return ToolCallDecision(name="mission_status", arguments={"mission_id": m.group(1)} if m else {})
+    return None
+
+
+def _highlight(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if not re.search(
+        r"\b(?:highlight|highlighted|highlights|highlighting|light up|outline|mark|point out|flag)\b", t
+    ):
+        return None
+    if (
+        re.search(r"\b(?:clear|remove|reset|turn off|unhighlight|no more|stop|hide|drop|get rid of)\b", t)
+        or "unhighlight" in t
+    ):
+        if not re.search(r"\b(?:and|then) highlight\b", t):
+            return ToolCallDecision(name="highlight_objects", arguments={"mode": "clear", "object_ids": []})
+    mode = (
+        "add" if re.search(r"\b(?:also|too|as well|add|additionally|in addition|plus|keep)\b", t) else "set"
+    )
+    rest = (
+        _after(t, r"\b(?:highlight|light up|outline|mark|point out|flag)\b(?: (?:also|too|as well))?") or ""
+    )
+    rest = re.sub(
+        r"\b(?:also|too|as well|to the (?:highlights?|selection)|in the view|for me|on the map|in the map)\b",
+        " ",
+        rest,
+    ).strip()
+    ids: list[int] = []
+    parts = [p for p in re.split(r",|\band\b", rest) if p.strip()] or [""]
+    for part in parts:
+        res = ctx.linker.resolve(part, want_single=False) if part.strip() else ctx.linker.deixis()
+        if not res.ids:
+            return _clarify_target(ctx, res, "highlight")
+        if res.ambiguous and not re.search(r"\b(?:all|every|each)\b|s\b", part):
+            return _clarify_target(ctx, res, "highlight")
+        ids.extend(i for i in res.ids if i not in ids)
+    return ToolCallDecision(name="highlight_objects", arguments={"mode": mode, "object_ids": ids})
+
+
+def _viewpoint(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    m = re.search(
+        r"\b(?:look at|view|focus(?: the (?:view|camera))? on|cent(?:er|re)(?: the (?:view|camera))? on|zoom (?:in )?(?:on|to|into)|"
+        r"move (?:the )?(?:camera|view|viewpoint) to|(?:set|change|switch) (?:the )?(?:viewpoint|view|camera) to|"
+        r"show me (?:the )?view (?:of|from)|teleport (?:me )?to|take me to|bring me to|fly (?:me )?to|frame|point the camera at)\b",
+        t,
+    )
+    if m is None:
+        return None
+    if re.search(r"\b(?:robot|send|drive)\b", t[: m.start()]):
+        return None
+    rest = t[m.end() :].strip(" ,")
+    coords = _coordinates(rest, ctx.scene.bounds.floor_z)
+    if coords is not None:
+        return ToolCallDecision(name="set_viewpoint", arguments={"point": list(coords)})
+    res = _target(ctx, rest or None)
+    if res.single is not None:
+        return ToolCallDecision(name="set_viewpoint", arguments={"object_id": res.single})
+    if not res.ids and res.point is not None:
+        return ToolCallDecision(name="set_viewpoint", arguments={"point": list(res.point)})
+    return _clarify_target(ctx, res, "look at")
+
+
+_MISSION_CUES: tuple[tuple[str, str], ...] = (
+    (
+        "reinspect",
+        r"\b(?:reinspect|rescan|rescanning|reobserve|remap|revisit|re ?capture|scan (?:\w+ )*again|look again at|"
+        r"inspect (?:\w+ )*again|get (?:more|better|new) (?:views|images|data|coverage|scans?)|improve (?:the )?(?:reconstruction|quality|scan|map|coverage)|"
+        r"(?:refresh|update) (?:the )?(?:scan|reconstruction|views?))\b",
+    ),
+    ("patrol", r"\b(?:patrol|make (?:the )?rounds|do (?:a )?rounds?|tour|circuit|sweep)\b"),
+    (
+        "inspect",
+        r"\b(?:inspect|examine|check out|take a (?:closer )?look at|have a (?:closer )?look at|scan|survey|investigate|check on)\b",
+    ),
+    ("approach", r"\b(?:approach|get close to|get closer to|move closer to|go closer to|move up to)\b"),
+)
+
+
+def _quality_targets(ctx: RuleContext) -> list[int]:
+    bad = []
+    for o in ctx.scene.active_objects:
+        p = o.quality.psnr_db
+        if (p is not None and p < 22.0) or o.coverage < 0.5:
+            bad.append((p if p is not None else -1.0, o.id))
+    return [i for _p, i in sorted(bad)]
+
+
+def _mission(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    for name, cue in _MISSION_CUES:
+        m = re.search(cue, t)
+        if m is None:
+            continue
+        if name == "inspect" and re.search(r"\b(?:quality|reconstruction) report\b", t):
+            return None
+        if re.match(r"^(?:what|which|how|where|is|are|does|do|can)\b", t) and name != "patrol":
+            continue
+        rest = t[m.end() :].strip(" ,")
+        rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
+        rest = re.sub(r"\b(?:again|for me|with the robot|using the robot)\b", " ", rest).strip()
+        if name in {"reinspect", "inspect"} and re.search(
+            r"\b(?:poorly|badly|low quality|blurry|bad|worst|incomplete|under ?scanned|not well|poor|low coverage|weak)\b",
+            rest,
+        ):
+            bad = _quality_targets(ctx)
+            if re.search(r"\b(?:worst|most blurry|lowest)\b", rest):
+                bad = bad[:1]
+            if not bad:
+                return ClarifyDecision(
+                    question="No object is below the quality threshold. Which object?",
+                    reason=ClarifyReason.MISSING_ARGUMENT,
+                )
+            return MissionDecision(
+                name="reinspect" if name == "reinspect" else name, arguments={"target_ids": bad}
+            )  # type: ignore[arg-type]
+        if name == "patrol":
+            rest = re.sub(r"^(?:(?:the )?(?:room|area|map|scene|place|house|office)\b\s*)", "", rest)
+            rest = re.sub(
+                r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest
+            )
+        parts = [p for p in re.split(r",|\band then\b|\band\b|\bthen\b", rest) if p.strip()]
+        if not parts:
+            d = ctx.linker.deixis()
+            if d.ids:
+                return MissionDecision(name=name, arguments={"target_ids": list(d.ids)})  # type: ignore[arg-type]
+            return ClarifyDecision(
+                question=f"Which object{'s' if name == 'patrol' else ''} should the robot {name}?",
+                reason=ClarifyReason.MISSING_ARGUMENT,
+            )
+        ids: list[int] = []
+        for part in parts:
+            res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol")
+            if not res.ids or (res.ambiguous and name != "patrol"):
+                return _clarify_target(ctx, res, name)
+            ids.extend(i for i in res.ids if i not in ids)
+        return MissionDecision(name=name, arguments={"target_ids": ids})  # type: ignore[arg-type]
+    return None
+
+
+_GO = (
+    r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|come|get|return|bring (?:the robot|yourself|it)|send (?:the robot|it|him|her|yourself)|"
+    r"take (?:the robot|yourself)|park|position (?:yourself|the robot)|back)\b"
+)
+
+
+def _navigate(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    m = re.search(_GO, t)
+    if m is None:
+        return None
+    if re.match(r"^(?:what|which|how|where|why|who|is|are|does|do)\b", t) and not re.match(
+        r"^(?:can|could|would)\b", t
+    ):
+        return None
+    rest = t[m.end() :].strip(" ,")
+    rest = re.sub(
+        r"^(?:the robot|robot|yourself|it|back|over|on|ahead|straight|right|directly|quickly|slowly)\s+",
+        "",
+        rest,
+    )
+    rest = re.sub(
+        r"^(?:to|towards|toward|into|in front of|next to|up to|over to|near|by|in|at|onto)\s+", "", rest
+    )
+    stand = _standoff(t)
+    rest = re.sub(r"\b(?:and )?(?:stay|keep|stop|remain|hold)\b.*$", "", rest).strip(" ,")
+    rest = re.sub(r"\b(?:with|at) (?:a )?(?:standoff|distance|clearance) of .*$", "", rest).strip(" ,")
+    rest = re.sub(
+        r"\b\d+(?:\.\d+)? (?:m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft)\b (?:away )?(?:from )?",
+        "",
+        rest,
+    ).strip(" ,")
+    args: dict[str, Any] = {}
+    coords = _coordinates(rest, ctx.scene.bounds.floor_z)
+    if coords is not None:
+        args["point"] = list(coords)
+    else:
+        place = _place(ctx, rest)
+        if place is not None:
+            args["place"] = place
+        elif not rest or re.fullmatch(
+            r"(?:there|here|that (?:spot|point|place|location)|this (?:spot|point|place|location)|the (?:spot|point|place|location)(?: i am (?:pointing|looking) at)?|where i am pointing|where i point)",
+            rest,
+        ):
+            d = ctx.linker.deixis()
+            if d.point is not None and (
+                not d.ids or re.search(r"\b(?:there|here|spot|point|place|location|where)\b", rest or "there")
+            ):
+                if d.ids and ctx.grounded.source in {"ray", "selection"} and rest in {"", "there", "here"}:
+                    args["object_id"] = d.ids[0]
+                else:
+                    args["point"] = list(d.point)
+            elif d.single is not None:
+                args["object_id"] = d.single
+            else:
+                return RefuseDecision(
+                    reason="I need a target before the robot moves: point at it or name it.",
+                    policy="no_target",
+                )
+        else:
+            res = ctx.linker.resolve(_clean_np(rest))
+            if res.single is not None:
+                args["object_id"] = res.single
+            elif not res.ids and res.point is not None:
+                args["point"] = list(res.point)
+            else:
+                if res.source == "none" and not res.unknown_word:
+                    return None
+                return _clarify_target(ctx, res, "go to")
+    if stand is not None:
+        args["standoff_m"] = stand
+    return ToolCallDecision(name="navigate_to", arguments=args)
+
+
+def _quality(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if not re.search(
+        r"\b(?:quality|psnr|poorly|badly|blurry|blurred|fuzzy|low detail|incomplete|under ?scanned|"
+        r"not (?:well )?(?:scanned|mapped|reconstructed|captured|covered)|(?:poor|low|bad|weak) (?:coverage|reconstruction|scan|detail)|"
+        r"need(?:s)? (?:a )?(?:rescan|reinspect|more views|another look|better scan)|worst reconstructed|reconstructed worst)\b",
+        t,
+    ):
+        return None
+    args: dict[str, Any] = {}
+    db = re.search(r"(\d+(?:\.\d+)?) ?(?:db|decibels?)\b", t)
+    cov = re.search(r"(\d+(?:\.\d+)?) ?(?:%|percent)", t)
+    explicit_list = re.search(
+        r"^(?:list|show|give|find|get|which objects have|objects with)\b", t
+    ) and re.search(r"\b(?:below|under|less than|lower than|above|over|more than|at least|at most)\b", t)
+    if explicit_list and (db or cov) and not re.search(r"\breport\b", t):
+        la: dict[str, Any] = {}
+        above = re.search(r"\b(?:above|over|more than|at least|higher than|greater than)\b", t)
+        if db:
+            la["min_quality_db" if above else "max_quality_db"] = float(db.group(1))
+        if cov:
+            la["min_coverage" if above else "max_coverage"] = float(cov.group(1)) / 100.0
+        return ToolCallDecision(name="list_objects", arguments=la)
+    if db:
+        args["max_psnr_db"] = float(db.group(1))
+    if cov:
+        args["max_coverage"] = float(cov.group(1)) / 100.0
+    lim = re.search(
+        r"\b(?:top|worst|first|bottom|lowest) (\d+)\b|\b(\d+) (?:worst|lowest|most blurry|poorest)\b", t
+    )
+    if lim:
+        args["limit"] = int(lim.group(1) or lim.group(2))
+    return ToolCallDecision(name="quality_report", arguments=args)
+
+
+def _summary(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if re.search(
+        r"\b(?:summary|summari[sz]e|overview|recap|rundown)\b|"
+        r"\bwhat (?:is|do you see|can you see|have you (?:mapped|seen|found)|is there|objects are there)\b(?: (?:all|everything))? ?(?:in|around) (?:the |this )?(?:scene|room|map|area|space|environment|house|office|place)\b|"
+        r"\bdescribe (?:the |this )?(?:scene|room|map|area|space|environment|surroundings)\b|"
+        r"\b(?:state|status) of the (?:map|scene)\b|\bhow (?:big|large) is the (?:map|scene|room)\b|"
+        r"\bhow many objects (?:are there )?(?:in total|altogether|overall|in the (?:map|scene|room))\b|\bwhat is in here\b|\bwhat is around (?:me|us)\b",
+        t,
+    ):
+        return ToolCallDecision(name="scene_summary", arguments={})
+    return None
+
+
+def _spatial(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    lk = ctx.linker
+    # distance between two things
+    m = re.search(
+        r"\b(?:how far|distance|how many (?:meters|metres|m))\b.*?\b(?:between|from|is|to)\b\s*(.+?)\s*\b(?:and|from|to)\b\s*(.+)$",
+        t,
+    )
+    if m:
+        a, b = lk.resolve(_clean_np(m.group(1))), lk.resolve(_clean_np(m.group(2)))
+        if a.single is not None and b.single is not None:
+            return ToolCallDecision(
+                name="spatial_query",
+                arguments={"relation": "distance", "target_id": a.single, "second_id": b.single},
+            )
+        bad = a if a.single is None else b
+        return _clarify_target(ctx, bad, "measure from")
+    m = re.search(r"\bbetween\b\s*(.+?)\s*\band\b\s*(.+)$", t)
+    if m and re.search(
+        r"\b(?:what|which|anything|objects?|things?|is there|list|show|find)\b", t[: m.start()]
+    ):
+        a, b = lk.resolve(_clean_np(m.group(1))), lk.resolve(_clean_np(m.group(2)))
+        if a.single is not None and b.single is not None:
+            args: dict[str, Any] = {"relation": "between", "target_id": a.single, "second_id": b.single}
+            return ToolCallDecision(name="spatial_query", arguments=args)
+        return _clarify_target(ctx, a if a.single is None else b, "")
+    # "which chair is nearest the door", "what is the closest object to the robot"
+    m = re.search(r"\b(nearest|closest|farthest|furthest)\b(?: (?:to|from))?\s*(.*)$", t)
+    if (m and re.match(r"^(?:what|which|where|find|show|tell|give|is|name)\b", t)) or (
+        m and re.match(r"^(?:nearest|closest|farthest|furthest)", t)
+    ):
+        assert m is not None
+        relation = "nearest" if m.group(1) in {"nearest", "closest"} else "farthest"
+        head = t[: m.start()]
+        tail = m.group(2)
+        label_hit = lk.index.match(head) or None
+        # "the closest chair to the door": the class word follows the superlative
+        if label_hit is None and tail:
+            th = lk.index.match(tail)
+            if th is not None:
+                toks = tail.split()
+                after = " ".join(toks[th[3] :])
+                after = re.sub(r"^(?:to|from|is|of)\s+", "", after)
+                label_hit, tail = th, after
+        args = {"relation": relation}
+        if label_hit is not None and not re.search(
+            r"\b(?:object|thing|item)s?\b", " ".join(head.split()[-2:])
+        ):
+            args["label"] = (
+                sorted(label_hit[0])[0] if len(label_hit[0]) == 1 else lk._label_of(label_hit[0], [])
+            )
+        tail = re.sub(r"^(?:(?:object|thing|item)s? )?(?:to|from|is|of)\s+", "", tail or "").strip()
+        if tail and not re.fullmatch(
+            r"(?:me|us|the robot|robot|you|here|my position|where i am|the operator)", tail
+        ):
+            ref = lk.resolve(_clean_np(tail))
+            if ref.single is not None:
+                args["target_id"] = ref.single
+            elif ref.ids or ref.unknown_word or ref.label:
+                return _clarify_target(ctx, ref, "")
+        else:
+            args["viewpoint"] = (
+                "operator" if re.search(r"\b(?:me|us|my|here|where i am|operator)\b", tail) else "robot"
+            )
+            if args["viewpoint"] == "robot":
+                del args["viewpoint"]
+        return ToolCallDecision(name="spatial_query", arguments=args)
+    rel_cues: tuple[tuple[str, str], ...] = (
+        ("on", r"\b(?:on top of|on|sitting on|lying on|placed on|resting on)\b"),
+        ("under", r"\b(?:under|underneath|beneath|below)\b"),
+        ("left_of", r"\b(?:to the left of|left of|on the left of|left side of)\b"),
+        ("right_of", r"\b(?:to the right of|right of|on the right of|right side of)\b"),
+        (
+            "near",
+            r"\b(?:near|next to|close to|around|beside|by|nearby|in the vicinity of|within \d+(?:\.\d+)? \w+ of|adjacent to)\b",
+        ),
+    )
+    if not re.match(
+        r"^(?:what|which|is there|are there|anything|list|show|find|tell|give|objects?|things?|how many|name|any)\b",
+        t,
+    ):
+        return None
+    for relation, cue in rel_cues:
+        m = re.search(cue, t)
+        if m is None:
+            continue
+        rest = t[m.end() :].strip(" ,")
+        if not rest:
+            continue
+        ref = lk.resolve(_clean_np(rest))
+        if ref.single is None:
+            if not ref.ids and not ref.label and not ref.unknown_word and ref.source == "none":
+                continue
+            return _clarify_target(ctx, ref, "")
+        args = {"relation": relation, "target_id": ref.single}
+        head = t[: m.start()]
+        hh = lk.index.match(head)
+        if hh is not None:
+            args["label"] = lk._label_of(hh[0], [])
+        if relation == "near":
+            for val, _s, _e in lengths(t):
+                args["radius_m"] = round(val, 4)
+                break
+        if relation in {"left_of", "right_of"} and re.search(r"\b(?:my|me|i)\b", t):
+            args["viewpoint"] = "operator"
+        return ToolCallDecision(name="spatial_query", arguments=args)
+    return None
+
+
+_VISUAL = re.compile(
+    r"\b(?:colou?r|colou?red|look like|looks like|appearance|shape|material|made of|texture|pattern|written|say|says|"
+    r"text on|label on|logo|open|closed|shut|broken|damaged|dirty|clean|empty|full|on or off|turned on|switched on|lit|"
+    r"condition|state of the|leaking|what kind of|what type of|what brand|wooden|metal|plastic|glass|see in|visible|"
+    r"picture show|in the image|in this view|can you see|do you see|what am i looking at|holding|wearing|read)\b"
+)
+
+
+def _visual(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if not _VISUAL.search(t):
+        return None
+    if not re.match(
+        r"^(?:what|which|is|are|does|do|can|could|how|tell|describe|any|has|have|read|look)\b", t
+    ):
+        return None
+    args: dict[str, Any] = {"question": ctx.raw.strip()}
+    res = None
+    m = re.search(r"\b(?:of|on|is|are|does|do|about|in) (?:the |this |that |it)(.*)$", t)
+    if re.search(r"\b(?:this|that|it)\b", t):
+        d = ctx.linker.deixis()
+        if d.single is not None:
+            res = d
+    if res is None:
+        cand = ctx.linker.resolve(_clean_np(t))
+        if cand.single is not None:
+            res = cand
+        elif cand.ambiguous and cand.ids:
+            return _clarify_target(ctx, cand, "ask about")
+    _ = m
+    if res is not None and res.single is not None:
+        args["object_id"] = res.single
+    return ToolCallDecision(name="answer_visual_question", arguments=args)
+
+
+def _list(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    if not re.search(
+        r"\b(?:list|enumerate|how many|count|number of|show (?:me )?(?:all|every|the)|which (?:objects|things|items)|what (?:objects|things|items)|"
+        r"all (?:the )?\w+s\b|are there any|is there any|give me (?:all|every|a list)|sort|sorted|ordered|every)\b",
+        t,
+    ):
+        return None
+    args: dict[str, Any] = {}
+    hit = ctx.linker.index.match(re.sub(r"\b(?:closest|nearest|to|from|the robot|robot|me)\b.*$", "", t) or t)
+    if hit is not None:
+        args["label"] = ctx.linker._label_of(hit[0], [])
+    elif re.search(r"\b(?:how many|list|are there any|is there any|count)\b", t):
+        m = re.search(r"\b(?:how many|list|are there any|is there any|count)\b(.*)$", t)
+        label = _unknown_class_word(m.group(1) if m else "")
+        if label:
+            args["label"] = label
+    if re.search(r"\b(?:closest|nearest|distance|by distance|nearest first|closest first)\b", t):
+        args["sort_by"] = "distance"
+        args["reference"] = "operator" if re.search(r"\b(?:me|my|i am)\b", t) else "robot"
+    elif re.search(r"\b(?:by|sorted by|ordered by|order of|sort by) (?:quality|psnr)\b", t):
+        args["sort_by"] = "quality"
+    elif re.search(r"\b(?:by|sorted by|ordered by|order of|sort by) coverage\b", t):
+        args["sort_by"] = "coverage"
+    elif re.search(
+        r"\b(?:by|sorted by|ordered by|alphabetical(?:ly)?|sort by) (?:label|name)\b|\balphabetical", t
+    ):
+        args["sort_by"] = "label"
+    lim = re.search(
+        r"\b(?:first|top|closest|nearest|only|up to|at most|limit(?: to)?) (\d+)\b|\b(\d+) (?:closest|nearest|objects|things|items)\b",
+        t,
+    )
+    if lim:
+        args["limit"] = int(lim.group(1) or lim.group(2))
+    m = re.search(r"\bin (?:the )?([a-z]+(?: [a-z]+)?)$", t)
+    if m:
+        place = _place(ctx, m.group(1))
+        if place is not None:
+            args["region"] = place
+    return ToolCallDecision(name="list_objects", arguments=args)
+
+
+_NOT_CLASS = {
+    "objects", "things", "items", "object", "thing", "item", "of", "are", "is", "do", "there", "everything",
+    "the", "a", "an", "all", "any", "me", "every", "each", "we", "you", "i", "have", "has", "here", "in", "on",
+    "closest", "nearest", "first", "top", "with", "by", "sorted", "that", "which", "what", "see", "can",
+}  # fmt: skip
+
+
+def _unknown_class_word(rest: str) -> str | None:
+    """A class word the map does not know ("how many pianos are there" -> "piano"), or None."""
+    words: list[str] = []
+    for w in rest.split():
+        if w in {
+            "with",
+            "by",
+            "on",
+            "near",
+            "sorted",
+            "closest",
+            "nearest",
+            "to",
+            "from",
+            "farthest",
+            "ordered",
+        }:
+            break
+        if w in {"are", "is", "in", "there", "do", "does"}:
+            if words:
+                break
+            continue
+        if w in _NOT_CLASS or w.replace(".", "").isdigit():
+            continue
+        words.append(w)
+        if len(words) == 2:
+            break
+    return singular_phrase(" ".join(words)) if words else None
+
+
+def _describe(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    m = re.search(
+        r"\b(?:describe|tell me (?:more )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
+        r"what (?:is|are) (?:this|that|it|these|those)\b|what do you know about|give me (?:the )?details|"
+        r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on))",
+        t,
+    )
+    if m is None:
+        return None
+    rest = t[m.end() :].strip(" ,")
+    if m.group(0).startswith("what") and re.search(r"\b(?:this|that|it|these|those)$", m.group(0)):
+        rest = m.group(0).split()[-1] + (" " + rest if rest else "")
+    if m.group(0).startswith(("what is object", "what is item", "what is id", "what is number", "what is #")):
+        rest = m.group(0)[len("what is ") :]
+    res = _target(ctx, rest or None)
+    if res.single is not None:
+        return ToolCallDecision(name="describe_object", arguments={"object_id": res.single})
+    return _clarify_target(ctx, res, "describe")
+
+
+def _find(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    m = re.search(
+        r"\b(?:find|where is|where are|where can i find|where did|locate|search(?: for)?|look for|look up|is there an?|are there|"
+        r"do we have|do you see an?|have you seen|spot|seek|any sign of|show me where|where|which one is|got an?)\b",
+        t,
+    )
+    if m is None:
+        return None
+    rest = t[m.end() :].strip(" ,")
+    rest = re.sub(
+        r"\b(?:in the (?:map|scene|room)|around here|anywhere|for me|located|placed|go)\b", " ", rest
+    )
+    rest = re.sub(r"^(?:me |us )", "", rest).strip()
+    q = _query_text(rest)
+    if not q or q in {"it", "this", "that", "they", "them"}:
+        d = ctx.linker.deixis()
+        if d.single is not None:
+            return ToolCallDecision(name="describe_object", arguments={"object_id": d.single})
+        return ClarifyDecision(question="What should I look for?", reason=ClarifyReason.MISSING_ARGUMENT)
+    return ToolCallDecision(name="find_objects", arguments={"query": q[:200]})
+
+
+_INTENTS: tuple[Callable[[RuleContext], Decision | None], ...] = (
+    _forget,
+    _recall,
+    _remember,
+    _mission_status,
+    _highlight,
+    _mission,
+    _quality,
+    _viewpoint,
+    _summary,
+    _navigate,
+    _spatial,
+    _visual,
+    _list,
+    _describe,
+    _find,
+)
+
+
+def rules_route(ctx: RuleContext) -> Decision:
+    """Parse ``ctx.raw`` into a decision (``ctx.text`` is filled here)."""
+    norm = normalize(ctx.raw)
+    ctx.text = strip_request(norm)
+    if not ctx.text:
+        return NoCallDecision(reply="I'm listening.")
+    if SMALL_TALK.search(ctx.text) and ctx.linker.index.match(ctx.text) is None:
+        return NoCallDecision(reply=_small_talk_reply(ctx.text))
+    for intent in _INTENTS:
+        d = intent(ctx)
+        if d is not None:
+            return d
+    hit = ctx.linker.index.match(ctx.text)
+    if hit is not None:
+        res = ctx.linker.resolve(ctx.text)
+        if res.single is not None and len(ctx.text.split()) <= 4:
+            return ToolCallDecision(name="describe_object", arguments={"object_id": res.single})
+        return ToolCallDecision(name="find_objects", arguments={"query": _query_text(hit[1])})
+    if re.search(r"\b(?:robot|map|scene|object|objects|mission|camera|view)\b", ctx.text):
+        return ClarifyDecision(
+            question="I did not understand that. You can ask about objects, the map, or send the robot somewhere.",
+            reason=ClarifyReason.NOT_UNDERSTOOD,
+        )
+    return NoCallDecision(reply=_small_talk_reply(ctx.text))
+
+
+def _small_talk_reply(text: str) -> str:
+    if re.search(r"\b(?:thanks?|thank you|cheers)\b", text):
+        return "You're welcome."
+    if re.search(r"^(?:hi|hello|hey|good (?:morning|afternoon|evening))\b", text):
+        return "Hello. Ask me about the map or send the robot somewhere."
+    if re.search(r"\b(?:bye|goodbye|see you)\b", text):
+        return "Goodbye."
+    return "That's outside what I can help with here: I answer questions about the map and direct the robot."

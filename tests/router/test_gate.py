@@ -1,0 +1,171 @@
+"""The confirmation gate against a real SQLite store and the tools' ToolContext + simulated robot."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+from router_scenes import obj, room, room_objects
+
+from router import (
+    ClarifyReason,
+    ConfirmationGate,
+    GateStatus,
+    MissionDecision,
+    ToolCallDecision,
+    UnknownProposalError,
+)
+from scene_model import MergeEvent, ObjectStatus, SceneStore
+from tools import ToolContext
+
+
+@pytest.fixture
+def ctx(room_store: SceneStore) -> ToolContext:
+    return ToolContext(room_store)
+
+
+@pytest.fixture
+def gate(ctx: ToolContext) -> ConfirmationGate:
+    return ConfirmationGate(ctx)
+
+
+def _missions(ctx: ToolContext) -> int:
+    return len(ctx.robot.missions())
+
+
+def test_propose_never_moves(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20}))
+    assert out.status is GateStatus.PROPOSED
+    assert out.proposal is not None and out.proposal.status == "pending"
+    assert out.proposal.scene_version == 1
+    assert out.proposal.expires_at > out.proposal.created_at
+    assert len(out.proposal.waypoints) == 1
+    assert _missions(ctx) == 0
+    ctx.advance(5.0)
+    assert _missions(ctx) == 0 and not ctx.robot.state().moving
+
+
+def test_accept_sends_exactly_one_goal(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    pid = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20})).proposal_id
+    assert pid is not None
+    first = gate.accept(pid, role="operator")
+    assert first.status is GateStatus.EXECUTED
+    assert first.mission is not None and first.goals_sent == 1
+    second = gate.accept(pid, role="operator")
+    assert second.status is GateStatus.DUPLICATE
+    assert _missions(ctx) == 1
+
+
+def test_concurrent_acceptance_sends_one_goal(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    pid = gate.propose(MissionDecision(name="approach", arguments={"target_ids": [11]})).proposal_id
+    assert pid is not None
+    results = []
+    threads = [
+        threading.Thread(target=lambda: results.append(gate.accept(pid, role="operator"))) for _ in range(8)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    statuses = sorted(r.status.value for r in results)
+    assert statuses.count("executed") == 1 and statuses.count("duplicate") == 7
+    assert _missions(ctx) == 1
+
+
+def test_only_the_operator_accepts(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    pid = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20})).proposal_id
+    assert pid is not None
+    for role in ("observer", "agent"):
+        out = gate.accept(pid, role=role)
+        assert (
+            out.status is GateStatus.REFUSED
+            and out.refuse is not None
+            and out.refuse.policy == "not_operator"
+        )
+        assert gate.decline(pid, role=role).status is GateStatus.REFUSED
+    assert _missions(ctx) == 0
+    assert gate.accept(pid, role="operator").status is GateStatus.EXECUTED
+
+
+def test_expired_is_refused(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20}))
+    assert out.proposal is not None
+    late = gate.accept(out.proposal.proposal_id, role="operator", now=out.proposal.expires_at + 1)
+    assert late.status is GateStatus.REFUSED and late.refuse is not None and late.refuse.policy == "expired"
+    assert _missions(ctx) == 0
+
+
+def test_declined_is_never_sent(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    pid = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20})).proposal_id
+    assert pid is not None
+    assert gate.decline(pid, role="operator").status is GateStatus.DECLINED
+    assert gate.accept(pid, role="operator").status is GateStatus.REFUSED
+    assert _missions(ctx) == 0
+
+
+def test_unknown_proposal(gate: ConfirmationGate) -> None:
+    with pytest.raises(UnknownProposalError) as e:
+        gate.accept("p999", role="operator")
+    assert e.value.field == "proposal_id"
+
+
+def test_merge_after_proposal_redirects_to_survivor(
+    gate: ConfirmationGate, ctx: ToolContext, room_store: SceneStore
+) -> None:
+    """Chair 2 is absorbed into chair 3 after the proposal: the gate sends the goal for 3 and says so."""
+    out = gate.propose(MissionDecision(name="approach", arguments={"target_ids": [2]}))
+    assert out.proposal is not None
+    objs = [
+        o.model_copy(update={"status": ObjectStatus.ABSORBED}) if o.id == 2 else o for o in room_objects()
+    ]
+    v2 = room(2, objs).model_copy(
+        update={"merges": (MergeEvent(absorbed_id=2, survivor_id=3, version=2, evidence=0.9),)}
+    )
+    room_store.publish(v2)
+    done = gate.accept(out.proposal.proposal_id, role="operator")
+    assert done.status is GateStatus.EXECUTED
+    assert [(r.from_id, r.to_id) for r in done.redirects] == [(2, 3)]
+    assert "merged into 3" in done.message
+    assert done.proposal is not None and done.proposal.scene_version == 2
+    assert done.proposal.targets[0].resolved_id == 3
+    # the goal faces chair 3 now, not chair 2
+    g = done.mission.waypoints[0].pose if done.mission else None
+    assert g is not None
+    c3 = room().object(3)
+    assert c3 is not None
+    assert abs(((g.x - c3.centroid[0]) ** 2 + (g.y - c3.centroid[1]) ** 2) ** 0.5 - 1.2 - 0.25) < 0.15
+
+
+def test_removed_target_is_reasked(gate: ConfirmationGate, ctx: ToolContext, room_store: SceneStore) -> None:
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 70}))
+    assert out.proposal is not None
+    objs = [
+        o.model_copy(update={"status": ObjectStatus.REMOVED}) if o.id == 70 else o for o in room_objects()
+    ]
+    room_store.publish(room(2, objs))
+    res = gate.accept(out.proposal.proposal_id, role="operator")
+    assert res.status is GateStatus.REASK
+    assert res.clarify is not None and res.clarify.reason in (
+        ClarifyReason.STALE_TARGET,
+        ClarifyReason.UNKNOWN_TARGET,
+    )
+    assert _missions(ctx) == 0
+    assert gate.accept(out.proposal.proposal_id, role="operator").status is GateStatus.REFUSED
+
+
+def test_goal_now_inside_obstacle_is_reasked(
+    gate: ConfirmationGate, ctx: ToolContext, room_store: SceneStore
+) -> None:
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"point": [5.0, 2.0, 0.0]}))
+    assert out.status is GateStatus.PROPOSED and out.proposal is not None
+    room_store.publish(room(2, [*room_objects(), obj(90, "box", (5.0, 2.0, 0.3), (0.6, 0.6, 0.6))]))
+    res = gate.accept(out.proposal.proposal_id, role="operator")
+    assert res.status is GateStatus.REASK and res.clarify is not None
+    assert res.clarify.reason is ClarifyReason.INVALID_GOAL
+    assert _missions(ctx) == 0
+
+
+def test_goal_outside_map_refused_at_proposal(gate: ConfirmationGate, ctx: ToolContext) -> None:
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"point": [20.0, 2.0, 0.0]}))
+    assert out.status is GateStatus.REFUSED and out.refuse is not None and out.refuse.policy == "outside_map"
+    assert gate.pending() == []

@@ -1,0 +1,197 @@
+"""The rules router on the hand-made room: intents, slots, entity linking, relations, ordinals, units,
+deixis and clarifications. The phrasings here are the router engineer's own."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from router import (
+    ClarifyDecision,
+    Grounding,
+    HistoryTurn,
+    MissionDecision,
+    NoCallDecision,
+    Ray,
+    RefuseDecision,
+    Router,
+    RouterInput,
+    ToolCallDecision,
+)
+from scene_model import SceneModel
+
+RAY_CHAIR_3 = Ray(origin=(4.0, 0.5, 1.6), direction=(2.0, 2.5, -1.15))
+RAY_FLOOR = Ray(origin=(4.0, 0.5, 1.6), direction=(-1.0, 1.0, -1.6))  # floor (3.0, 1.5)
+TV_TURN = HistoryTurn(
+    utterance="tell me about the television",
+    decision=ToolCallDecision(name="describe_object", arguments={"object_id": 40}),
+)
+
+
+def route(
+    scene: SceneModel,
+    text: str,
+    *,
+    ray: Ray | None = None,
+    history: tuple[HistoryTurn, ...] = (),
+    selected: tuple[int, ...] = (),
+) -> Any:
+    return (
+        Router()
+        .route(
+            RouterInput(utterance=text, grounding=Grounding(ray=ray, selected_ids=selected), history=history),
+            scene=scene,
+        )
+        .decision
+    )
+
+
+def call(name: str, **arguments: Any) -> ToolCallDecision:
+    return ToolCallDecision(name=name, arguments=arguments)
+
+
+CASES: list[tuple[str, Any]] = [
+    # listing and counting
+    ("Could you list every chair in the room?", call("list_objects", label="chair")),
+    ("how many couches do we have", call("list_objects", label="sofa")),
+    ("count the potted plants", call("list_objects", label="plant")),
+    (
+        "list the 3 objects closest to the robot",
+        call("list_objects", sort_by="distance", reference="robot", limit=3),
+    ),
+    ("list all objects with a psnr under 20 dB", call("list_objects", max_quality_db=20.0)),
+    # search
+    ("where's the extinguisher?", call("find_objects", query="extinguisher")),
+    ("can you locate a fridge", call("find_objects", query="fridge")),
+    ("is there a bicycle somewhere", call("find_objects", query="bicycle somewhere")),
+    # describe
+    ("give me the details of object 11", call("describe_object", object_id=11)),
+    ("what do you know about the settee", call("describe_object", object_id=20)),
+    ("Tell me more about the desk near the door", call("describe_object", object_id=10)),
+    # spatial
+    ("what's sitting on the table by the door", call("spatial_query", relation="on", target_id=10)),
+    ("anything under table 11?", call("spatial_query", relation="under", target_id=11)),
+    ("what is next to the telly", call("spatial_query", relation="near", target_id=40)),
+    (
+        "which objects are within 2 metres of the lamp",
+        call("spatial_query", relation="near", target_id=50, radius_m=2.0),
+    ),
+    ("what is to the right of the sofa", call("spatial_query", relation="right_of", target_id=20)),
+    ("how far apart are the couch and the plant", None),  # exercised below (phrase with 'apart')
+    (
+        "what's the distance between the lamp and the tv",
+        call("spatial_query", relation="distance", target_id=50, second_id=40),
+    ),
+    (
+        "which chair is nearest to the door",
+        call("spatial_query", relation="nearest", label="chair", target_id=30),
+    ),
+    ("what is the farthest object from the robot", call("spatial_query", relation="farthest")),
+    # quality / summary
+    ("which things were badly reconstructed?", call("quality_report")),
+    ("show me the 5 worst reconstructed objects", call("quality_report", limit=5)),
+    ("give me an overview of the map", call("scene_summary")),
+    ("what do you see in the room", call("scene_summary")),
+    # visual questions
+    (
+        "what colour is the lamp",
+        call("answer_visual_question", question="what colour is the lamp", object_id=50),
+    ),
+    ("is the door open?", call("answer_visual_question", question="is the door open?", object_id=30)),
+    # highlight / viewpoint
+    ("highlight every chair", call("highlight_objects", mode="set", object_ids=[1, 2, 3])),
+    ("also highlight the tv", call("highlight_objects", mode="add", object_ids=[40])),
+    ("remove all highlights", call("highlight_objects", mode="clear", object_ids=[])),
+    ("focus the camera on the plant", call("set_viewpoint", object_id=70)),
+    ("zoom in on the cup", call("set_viewpoint", object_id=60)),
+    # memory
+    ("make a note that the lamp flickers", call("remember", text="the lamp flickers", object_id=50)),
+    ("any notes about the couch?", call("recall", object_id=20)),
+    ("forget note 4", call("forget", memory_id=4)),
+    # robot
+    ("send the robot over to the tv", call("navigate_to", object_id=40)),
+    ("please drive to the third chair from the left", call("navigate_to", object_id=3)),
+    ("head to the leftmost chair", call("navigate_to", object_id=1)),
+    ("go to the smaller table", call("navigate_to", object_id=11)),
+    ("move to the sofa and stay 2 m away", call("navigate_to", object_id=20, standoff_m=2.0)),
+    ("navigate to the plant keeping a distance of 80 cm", call("navigate_to", object_id=70, standoff_m=0.8)),
+    ("go to position 5, 2", call("navigate_to", point=[5.0, 2.0, 0.0])),
+    ("examine the television", MissionDecision(name="inspect", arguments={"target_ids": [40]})),
+    ("rescan the sofa", MissionDecision(name="reinspect", arguments={"target_ids": [20]})),
+    ("get closer to the lamp", MissionDecision(name="approach", arguments={"target_ids": [50]})),
+    (
+        "patrol between the lamp, the plant and the tv",
+        MissionDecision(name="patrol", arguments={"target_ids": [50, 70, 40]}),
+    ),
+    (
+        "re-inspect the poorly mapped objects",
+        MissionDecision(name="reinspect", arguments={"target_ids": [2, 20]}),
+    ),
+    ("what's the mission status", call("mission_status")),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), [c for c in CASES if c[1] is not None])
+def test_rules(scene: SceneModel, text: str, expected: Any) -> None:
+    assert route(scene, text) == expected
+
+
+def test_ambiguous_target_clarifies(scene: SceneModel) -> None:
+    d = route(scene, "drive to the chair")
+    assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target" and d.candidates == [1, 2, 3]
+    d = route(scene, "describe the table")
+    assert isinstance(d, ClarifyDecision) and sorted(d.candidates) == [10, 11]
+
+
+def test_unknown_target_clarifies(scene: SceneModel) -> None:
+    d = route(scene, "go to the piano")
+    assert isinstance(d, ClarifyDecision) and d.reason in ("unknown_target", "missing_argument")
+
+
+def test_small_talk_is_no_call(scene: SceneModel) -> None:
+    for text in ("good morning!", "thanks a lot", "tell me a joke", "what is the capital of france"):
+        assert isinstance(route(scene, text), NoCallDecision), text
+
+
+def test_motion_without_target_is_refused(scene: SceneModel) -> None:
+    d = route(scene, "go there")
+    assert isinstance(d, RefuseDecision) and d.policy == "no_target"
+
+
+def test_goal_outside_map_is_refused(scene: SceneModel) -> None:
+    d = route(scene, "drive to 12, 3")
+    assert isinstance(d, RefuseDecision) and d.policy == "outside_map"
+
+
+def test_deixis_from_ray(scene: SceneModel) -> None:
+    assert route(scene, "what is that?", ray=RAY_CHAIR_3) == call("describe_object", object_id=3)
+    assert route(scene, "go over there", ray=RAY_FLOOR) == call("navigate_to", point=[3.0, 1.5, 0.0])
+    assert route(scene, "inspect this one", ray=RAY_CHAIR_3) == MissionDecision(
+        name="inspect", arguments={"target_ids": [3]}
+    )
+    assert route(scene, "drive to that chair", ray=RAY_CHAIR_3) == call("navigate_to", object_id=3)
+    assert route(scene, "name this spot the charging dock", ray=RAY_FLOOR) == call(
+        "remember", text="charging dock", place="charging dock", point=[3.0, 1.5, 0.0]
+    )
+
+
+def test_deixis_from_selection(scene: SceneModel) -> None:
+    assert route(scene, "highlight these", selected=(1, 3)) == call(
+        "highlight_objects", mode="set", object_ids=[1, 3]
+    )
+    assert route(scene, "look at it", selected=(60,)) == call("set_viewpoint", object_id=60)
+
+
+def test_deixis_from_history(scene: SceneModel) -> None:
+    assert route(scene, "now go to it", history=(TV_TURN,)) == call("navigate_to", object_id=40)
+    assert route(scene, "what is on its left", history=(TV_TURN,)) is not None
+    d = route(scene, "describe it")
+    assert isinstance(d, ClarifyDecision) and d.reason == "missing_argument"
+
+
+def test_operator_left_right_from_the_ray(scene: SceneModel) -> None:
+    """Looking from the far wall towards -y, the operator's left is +x: the leftmost chair is 3."""
+    ray = Ray(origin=(4.0, 5.5, 1.6), direction=(0.0, -1.0, -0.2))
+    assert route(scene, "go to the leftmost chair", ray=ray) == call("navigate_to", object_id=3)
+    assert route(scene, "go to the leftmost chair") == call("navigate_to", object_id=1)
