@@ -121,6 +121,29 @@ def _exit_distance(b: AABB, cx: float, cy: float, ux: float, uy: float) -> float
     return max(0.0, t if math.isfinite(t) else 0.0)
 
 
+def footprint_distance(b: AABB, x: float, y: float) -> float:
+    """Horizontal distance from (x, y) to the box footprint (0 inside)."""
+    dx = max(0.0, b.min[0] - x, x - b.max[0])
+    dy = max(0.0, b.min[1] - y, y - b.max[1])
+    return math.hypot(dx, dy)
+
+
+def _standoff_distance(b: AABB, cx: float, cy: float, ux: float, uy: float, standoff: float) -> float:
+    """t along (ux, uy) from (cx, cy) where the footprint distance equals ``standoff`` (bisection;
+    the distance grows monotonically once the ray has left the footprint)."""
+    lo = _exit_distance(b, cx, cy, ux, uy)
+    hi = lo + standoff
+    while footprint_distance(b, cx + hi * ux, cy + hi * uy) < standoff:
+        hi += standoff
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        if footprint_distance(b, cx + mid * ux, cy + mid * uy) < standoff:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
 def standoff_goal(
     target: SceneObject,
     standoff_m: float,
@@ -131,7 +154,7 @@ def standoff_goal(
     angles: int = 24,
     field: str = "object_id",
 ) -> Pose2D:
-    """A free floor pose ``standoff_m`` from the target's footprint, facing its centroid.
+    """A free floor pose ``standoff_m`` from the target's footprint (nearest point), facing its centroid.
 
     Tries ``angles`` directions, starting with the one towards ``start`` (the shortest approach),
     then alternating either side of it.
@@ -144,7 +167,7 @@ def standoff_goal(
     for k in order[:angles]:
         a = base + 2 * math.pi * k / angles
         ux, uy = math.cos(a), math.sin(a)
-        d = _exit_distance(target.aabb, cx, cy, ux, uy) + standoff_m
+        d = _standoff_distance(target.aabb, cx, cy, ux, uy, standoff_m)
         x, y = cx + d * ux, cy + d * uy
         if not inside_bounds(x, y, view, r):
             continue
