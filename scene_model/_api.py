@@ -22,8 +22,9 @@ class SceneStoreAPI(Protocol):
         """Store ``snapshot`` as one new version in one transaction and return its version.
 
         ``snapshot.version`` must be strictly greater than the latest stored version
-        (``VersionConflictError``). Lineage events with ``version == snapshot.version`` are new;
-        older ones must equal what is stored (``LineageError`` otherwise). Merges into an unknown
+        (``VersionConflictError``). Lineage events newer than the latest stored version are new
+        (normally ``version == snapshot.version``); older ones must equal what is stored
+        (``LineageError`` otherwise). Merges into an unknown
         id, merge cycles and duplicate ids are refused; on any error nothing is written.
         """
         ...

@@ -6,7 +6,9 @@ refreshed incrementally) and the tests use the same rules:
 * an id is absorbed at most once, into an id that is present and active in the snapshot that
   publishes the merge; an absorbed id never comes back as active;
 * a split's results are present and active; its source is known and not absorbed;
-* new events carry the snapshot's version; older events must equal what is stored.
+* events newer than the latest stored version are new (normally they carry the snapshot's
+  version; a snapshot published after a gap may carry events of the skipped versions); events at
+  or before the latest stored version must equal what is stored.
 
 Causal resolution of a reference to ``c`` made at version ``r`` against version ``a`` follows
 events with ``version <= a`` only. Events at or before ``r`` are followed only when they had
@@ -66,13 +68,13 @@ class LineageIndex:
 
 
 def validate_new_lineage(
-    snapshot: SceneModel, index: LineageIndex
+    snapshot: SceneModel, index: LineageIndex, latest: int = 0
 ) -> tuple[list[MergeEvent], list[SplitEvent]]:
-    """Check ``snapshot``'s lineage against the stored ``index``; return the new events.
+    """Check ``snapshot``'s lineage against the stored ``index`` (complete up to the stored
+    version ``latest``); return the new events.
 
     Raises ``LineageError`` naming the offending field. ``index`` is not modified.
     """
-    v = snapshot.version
     in_snapshot = {o.id: o for o in snapshot.objects}
     known = set(index.first_version) | set(in_snapshot)
 
@@ -89,11 +91,11 @@ def validate_new_lineage(
     merge_of = dict(index.merge_of)
     for i, m in enumerate(snapshot.merges):
         f = f"merges[{i}]"
-        if m.version != v:
+        if m.version <= latest:
             if index.merge_of.get(m.absorbed_id) != m:
                 raise LineageError(
-                    f"event at version {m.version} is not in the stored history (new events carry "
-                    f"the snapshot version {v}; older ones must equal what is stored)",
+                    f"event at version {m.version} is not in the stored history (events at or "
+                    f"before the latest stored version {latest} must equal what is stored)",
                     field=f,
                 )
             continue
@@ -112,7 +114,7 @@ def validate_new_lineage(
 
     # cycles over the whole merge graph (stored + new): every id has at most one outgoing edge
     for i, m in enumerate(snapshot.merges):
-        if m.version != v:
+        if m.version <= latest:
             continue
         path = [m.absorbed_id]
         cur = m.survivor_id
@@ -126,7 +128,7 @@ def validate_new_lineage(
             cur = nxt.survivor_id
 
     for i, m in enumerate(snapshot.merges):
-        if m.version != v:
+        if m.version <= latest:
             continue
         f = f"merges[{i}]"
         surv = in_snapshot.get(m.survivor_id)
@@ -150,11 +152,11 @@ def validate_new_lineage(
     split_now: set[int] = set()
     for i, s in enumerate(snapshot.splits):
         f = f"splits[{i}]"
-        if s.version != v:
+        if s.version <= latest:
             if s not in index.splits_of.get(s.source_id, []):
                 raise LineageError(
-                    f"event at version {s.version} is not in the stored history (new events carry "
-                    f"the snapshot version {v}; older ones must equal what is stored)",
+                    f"event at version {s.version} is not in the stored history (events at or "
+                    f"before the latest stored version {latest} must equal what is stored)",
                     field=f,
                 )
             continue

@@ -47,11 +47,12 @@ from ._errors import (
 )
 from ._lineage import LineageIndex, follow_causal, validate_new_lineage
 from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
-from ._migrate import ensure_schema
+from ._migrate import ensure_schema, stored_schema_version
 from ._models import MergeEvent, ObjectStatus, SceneModel, SceneObject, SplitEvent
 from ._resolve import Resolution, ResolveMode, ResolveStatus
 from ._tables import (
     OPEN_END,
+    STORE_SCHEMA_VERSION,
     MemoryRow,
     MergeRow,
     ObjectIdentityRow,
@@ -160,8 +161,11 @@ class SceneStore:
         self._rows: dict[int, SceneObject] = {}
         with _mapped_db_errors("open"):
             self._reader, self._writer = self._make_engines(url, echo)
-            with self._write_tx() as conn:
-                ensure_schema(conn, self.backend)
+            with self._read_tx() as conn:
+                current = stored_schema_version(conn) == STORE_SCHEMA_VERSION
+            if not current:  # create or migrate under the writer lock (re-checked there)
+                with self._write_tx() as conn:
+                    ensure_schema(conn, self.backend)
 
     # -- engines and transactions -------------------------------------------------------------
     def _make_engines(self, url: str, echo: bool) -> tuple[Engine, Engine]:
@@ -248,7 +252,7 @@ class SceneStore:
                     f"version {v} is not greater than the latest stored version {latest}", field="version"
                 )
             lin = self._lineage_index(conn, sid, latest or 0)
-            new_merges, new_splits = validate_new_lineage(snap, lin.index)
+            new_merges, new_splits = validate_new_lineage(snap, lin.index, latest or 0)
 
             open_hashes = self._load_open_hashes(conn, sid, latest)
             rows: list[dict[str, Any]] = []
