@@ -4,6 +4,8 @@
 post-validator; robot-directed decisions are staged by the ``ConfirmationGate``.
 """
 
+from ._agent import Agent, AgentResult
+from ._asr import ASRNotConfiguredError, transcribe
 from ._config import PRESETS, ASRConfig, LLMConfig, RouterConfig
 from ._decisions import (
     DECISION_KINDS,
@@ -46,6 +48,9 @@ __all__ = [
     "PRESETS",
     "ASRConfig",
     "ASRError",
+    "ASRNotConfiguredError",
+    "Agent",
+    "AgentResult",
     "ClarifyDecision",
     "ClarifyReason",
     "ConfirmDecision",
@@ -89,4 +94,5 @@ __all__ = [
     "parse_decision",
     "policy_check",
     "pre_route",
+    "transcribe",
 ]

@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ._decisions import Decision
 from ._grounding import GroundedReference, Grounding, RayHit
 
-Role = Literal["operator", "observer", "agent"]
+Role = Literal["operator", "agent", "viewer", "observer"]
 Stage = Literal["pre", "rules", "llm"]
 
 

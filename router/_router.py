@@ -164,7 +164,7 @@ class Router:
 def _history_ids(inp: RouterInput, turns: int) -> list[int]:
     out: list[int] = []
     for turn in inp.history[-turns:] if turns else ():
-        out.extend(turn.referenced_ids())
+        out.extend(reversed(turn.referenced_ids()))  # the turn's most salient id ends up last
     return out
 
 

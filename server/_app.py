@@ -155,6 +155,9 @@ def create_app(
     app.state.gate = gate
     app.state.settings = settings
     app.state.mcp = mcp
+    from .ptt import router as ptt_router  # POST /v1/ptt (router engineer)
+
+    app.include_router(ptt_router)
 
     # -- errors -----------------------------------------------------------------------------
     @app.exception_handler(ToolError)

@@ -1,0 +1,209 @@
+"""``Agent``: route one request and carry out its effect through the tools and the gate.
+
+Read and session tools run at once; ``navigate_to`` and missions become pending proposals (the gate);
+a ``confirm`` accepts or declines the pending proposal (operator only); ``cancel_mission`` acts at
+once; ``clarify`` / ``refuse`` / ``no_call`` only reply. Push-to-talk and ``cogreal ask`` use this.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tools import Proposal, ToolContext, ToolError, ToolRuntimeError
+
+from ._decisions import (
+    ClarifyDecision,
+    ConfirmDecision,
+    Decision,
+    NoCallDecision,
+    RefuseDecision,
+    ToolCallDecision,
+    is_robot_directed,
+)
+from ._gate import ConfirmationGate, GateOutcome, GateStatus
+from ._inputs import HistoryTurn, RouteResult, RouterInput
+from ._router import Router
+
+
+class AgentResult(BaseModel):
+    """What one request did: the decision, its effect or pending proposal, a reply, per-stage latency."""
+
+    model_config = ConfigDict(frozen=True)
+
+    decision: Decision
+    route: RouteResult
+    effect: dict[str, Any] | None = Field(
+        default=None, description="the tool's result (read / session tools)"
+    )
+    error: dict[str, Any] | None = Field(default=None, description="a tool's typed refusal, if it refused")
+    proposal: Proposal | None = Field(default=None, description="the pending (or released) proposal")
+    gate: GateOutcome | None = None
+    reply: str = Field(description="short text to show or speak")
+    latency_ms: dict[str, float] = Field(
+        default_factory=dict, description="asr, route, validate, execute, total"
+    )
+
+
+def _ids_in(data: Any, out: list[int], limit: int = 5) -> None:
+    """Object ids in a tool result, most salient first: ``object_id`` / ``resolved_id`` keys and the
+    ``id`` of anything that has a ``label`` (an object brief or detail)."""
+    if len(out) >= limit:
+        return
+    if isinstance(data, dict):
+        found = [data.get("object_id"), data.get("resolved_id")]
+        if "label" in data:
+            found.append(data.get("id"))
+        for v in found:
+            if isinstance(v, int) and not isinstance(v, bool) and v not in out and len(out) < limit:
+                out.append(v)
+        for v in data.values():
+            _ids_in(v, out, limit)
+    elif isinstance(data, list):
+        for v in data:
+            _ids_in(v, out, limit)
+
+
+class Agent:
+    """Router + tools + gate, with a per-session dialogue history."""
+
+    def __init__(
+        self, router: Router, ctx: ToolContext, gate: ConfirmationGate | None = None, history: int = 16
+    ) -> None:
+        self.router = router
+        self.ctx = ctx
+        self.gate = gate if gate is not None else ConfirmationGate(ctx)
+        self._history: dict[str, deque[HistoryTurn]] = {}
+        self._lock = threading.Lock()
+        self._max = history
+
+    def history(self, session_id: str) -> tuple[HistoryTurn, ...]:
+        with self._lock:
+            return tuple(self._history.get(session_id, ()))
+
+    def _remember_turn(self, session_id: str, turn: HistoryTurn) -> None:
+        with self._lock:
+            self._history.setdefault(session_id, deque(maxlen=self._max)).append(turn)
+
+    def handle(self, inp: RouterInput, *, asr_ms: float | None = None) -> AgentResult:
+        t0 = time.perf_counter()
+        if not inp.history:
+            inp = inp.model_copy(update={"history": self.history(inp.session_id)})
+        routed = self.router.route(inp)
+        t1 = time.perf_counter()
+        d = routed.decision
+        effect: dict[str, Any] | None = None
+        error: dict[str, Any] | None = None
+        proposal: Proposal | None = None
+        outcome: GateOutcome | None = None
+        ids: list[int] = []
+        if isinstance(d, ConfirmDecision):
+            pid = d.proposal_id or (
+                p.proposal_id if (p := self.gate.newest_pending(inp.session_id)) else None
+            )
+            if pid is None:
+                reply = "There is nothing waiting for confirmation."
+            else:
+                outcome = (
+                    self.gate.accept(pid, role=inp.role)
+                    if d.accept
+                    else self.gate.decline(pid, role=inp.role)
+                )
+                proposal, reply = outcome.proposal, outcome.message
+        elif is_robot_directed(d):
+            outcome = self.gate.propose(d, session_id=inp.session_id)
+            proposal, reply = outcome.proposal, outcome.message
+            if outcome.status is GateStatus.PROPOSED and proposal is not None:
+                ids = [t.resolved_id for t in proposal.targets]
+        elif isinstance(d, ToolCallDecision):
+            args = dict(d.arguments)
+            if d.name == "answer_visual_question" and inp.image is not None and "image" not in args:
+                args["image"] = inp.image
+            try:
+                result = self.ctx.execute(d.name, args, session_id=inp.session_id)
+                effect = result.model_dump(mode="json")
+                _ids_in(effect, ids)
+                reply = _reply_for(d.name, effect)
+            except ToolError as exc:
+                error = exc.to_payload()
+                reply = f"I couldn't do that: {exc.reason}"
+            except ToolRuntimeError as exc:
+                error = {"error": type(exc).__name__, "message": str(exc)}
+                reply = f"That failed: {exc}"
+        elif isinstance(d, ClarifyDecision):
+            reply = d.question
+        elif isinstance(d, RefuseDecision):
+            reply = d.reason
+        elif isinstance(d, NoCallDecision):
+            reply = d.reply
+        else:  # pragma: no cover - the union is closed
+            reply = ""
+        t2 = time.perf_counter()
+        self._remember_turn(
+            inp.session_id,
+            HistoryTurn(
+                utterance=inp.utterance,
+                decision=d,
+                object_ids=tuple(ids),
+                proposal_id=proposal.proposal_id if proposal is not None else None,
+            ),
+        )
+        lat = {
+            "asr": asr_ms if asr_ms is not None else 0.0,
+            "route": routed.latency_ms.get("pre", 0.0) + routed.latency_ms.get("route", 0.0),
+            "validate": routed.latency_ms.get("validate", 0.0),
+            "execute": (t2 - t1) * 1000,
+        }
+        lat["total"] = lat["asr"] + (t2 - t0) * 1000
+        return AgentResult(
+            decision=d,
+            route=routed,
+            effect=effect,
+            error=error,
+            proposal=proposal,
+            gate=outcome,
+            reply=reply,
+            latency_ms=lat,
+        )
+
+
+def _reply_for(name: str, effect: dict[str, Any]) -> str:
+    """A one-line reply from a tool result."""
+    if name in ("list_objects", "find_objects"):
+        items = effect.get("objects") or effect.get("matches") or effect.get("results") or []
+        if not items:
+            return "I found nothing matching."
+        head = ", ".join(
+            f"{o.get('label', 'object')} {o.get('id', o.get('object_id', '?'))}"
+            for o in items[:5]
+            if isinstance(o, dict)
+        )
+        more = f" and {len(items) - 5} more" if len(items) > 5 else ""
+        return f"{len(items)} found: {head}{more}."
+    if name == "describe_object":
+        o = effect.get("object") or effect
+        if isinstance(o, dict) and "label" in o:
+            return f"{o['label']} {o.get('id')}: at {_fmt(o.get('centroid'))}, coverage {o.get('coverage', 0):.0%}."
+    if name == "highlight_objects":
+        return f"Highlighted {effect.get('highlighted', effect.get('object_ids', []))}."
+    if name == "set_viewpoint":
+        return "View moved."
+    if name == "remember":
+        return "Noted."
+    if name == "forget":
+        return "Forgotten."
+    if name == "cancel_mission":
+        return "Stopped."
+    if name == "answer_visual_question":
+        return str(effect.get("answer", "Done."))
+    return "Done."
+
+
+def _fmt(p: Any) -> str:
+    if isinstance(p, list) and len(p) >= 2:
+        return f"({p[0]:.1f}, {p[1]:.1f})"
+    return "?"

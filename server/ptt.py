@@ -1,0 +1,227 @@
+"""Push-to-talk: ``POST /v1/ptt``, one spoken or typed request -> decision, effect, reply, latency.
+
+Two body forms:
+
+* JSON (``application/json``): ``PTTRequest`` (transcript, ray, selection, image, session id);
+* multipart form (``multipart/form-data``): fields ``transcript`` or a file ``audio``; ``ray`` as
+  ``ox,oy,oz,dx,dy,dz``; ``selected_ids`` as ``1,2``; ``session_id``; an optional ``image`` file.
+
+Audio goes to the configured OpenAI-compatible ``/v1/audio/transcriptions`` endpoint
+(``COGREAL_ASR_URL``); without one the answer is a 422 ``asr_not_configured``. The bearer token's
+role decides whether a spoken "yes" may release a proposal (operator only).
+"""
+
+from __future__ import annotations
+
+import base64
+import time
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from starlette.datastructures import UploadFile
+
+from router import (
+    Agent,
+    AgentResult,
+    ASRError,
+    ASRNotConfiguredError,
+    Grounding,
+    Ray,
+    Router,
+    RouterConfig,
+    RouterInput,
+    transcribe,
+)
+
+from ._auth import role_from_header
+
+router = APIRouter(tags=["push-to-talk"])
+
+
+class PTTRequest(BaseModel):
+    """The JSON body of ``POST /v1/ptt``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    transcript: str = Field(min_length=1, max_length=4000)
+    ray: Ray | None = Field(default=None, description="controller ray, map frame")
+    selected_ids: list[int] = Field(default_factory=list, max_length=500)
+    point: tuple[float, float, float] | None = None
+    image: str | None = Field(
+        default=None, max_length=4_000_000, description="viewport image, data URL or base64"
+    )
+    session_id: str = Field(default="default", min_length=1, max_length=200)
+    scene_version: int | None = Field(default=None, ge=1)
+
+
+class PTTResponse(BaseModel):
+    transcript: str
+    decision: dict[str, Any]
+    stage: str
+    fallback: str | None
+    effect: dict[str, Any] | None
+    error: dict[str, Any] | None
+    proposal: dict[str, Any] | None
+    gate: dict[str, Any] | None
+    validation: dict[str, Any]
+    reply: str
+    latency_ms: dict[str, float] = Field(description="asr, route, validate, execute, total")
+
+
+def _error(status: int, code: str, message: str, field: str | None = None) -> JSONResponse:
+    return JSONResponse(
+        status_code=status, content={"error": code, "message": message, "field": field, "issues": []}
+    )
+
+
+def _agent(request: Request) -> Agent:
+    state = request.app.state
+    agent: Agent | None = getattr(state, "ptt_agent", None)
+    if agent is None:
+        cfg: RouterConfig = getattr(state, "router_config", None) or RouterConfig.from_env()
+        agent = Agent(Router(cfg, tools=state.ctx), state.ctx, gate=state.gate)
+        state.ptt_agent = agent
+    return agent
+
+
+def _parse_ray(text: str) -> Ray:
+    parts = [float(p) for p in text.replace(" ", "").split(",") if p]
+    if len(parts) != 6:
+        raise ValueError("ray must be six numbers 'ox,oy,oz,dx,dy,dz'")
+    return Ray(origin=(parts[0], parts[1], parts[2]), direction=(parts[3], parts[4], parts[5]))
+
+
+async def _from_form(
+    request: Request, agent: Agent
+) -> tuple[PTTRequest | None, float | None, JSONResponse | None]:
+    form = await request.form()
+    try:
+        return await _parse_form(form, agent)
+    finally:
+        await form.close()
+
+
+async def _parse_form(form: Any, agent: Agent) -> tuple[PTTRequest | None, float | None, JSONResponse | None]:
+    transcript = form.get("transcript")
+    audio = form.get("audio")
+    asr_ms: float | None = None
+    if isinstance(audio, UploadFile):
+        data = await audio.read()
+        try:
+            text, asr_ms = transcribe(
+                data,
+                audio.filename or "audio.wav",
+                agent.router.config.asr,
+                content_type=audio.content_type or "audio/wav",
+            )
+        except ASRNotConfiguredError as exc:
+            return None, None, _error(422, "asr_not_configured", exc.reason, "audio")
+        except ASRError as exc:
+            return None, None, _error(502, "asr_failed", exc.reason, "audio")
+        transcript = text
+    if not isinstance(transcript, str) or not transcript.strip():
+        return (
+            None,
+            None,
+            _error(422, "invalid_request", "send a 'transcript' field or an 'audio' file", "transcript"),
+        )
+    image = form.get("image")
+    image_s: str | None = None
+    if isinstance(image, UploadFile):
+        raw = await image.read()
+        image_s = f"data:{image.content_type or 'image/png'};base64," + base64.b64encode(raw).decode()
+    elif isinstance(image, str) and image:
+        image_s = image
+    try:
+        ray_s = form.get("ray")
+        sel = form.get("selected_ids")
+        body = PTTRequest(
+            transcript=transcript,
+            ray=_parse_ray(ray_s) if isinstance(ray_s, str) and ray_s.strip() else None,
+            selected_ids=[int(s) for s in sel.split(",") if s.strip()] if isinstance(sel, str) else [],
+            image=image_s,
+            session_id=str(form.get("session_id") or "default"),
+        )
+    except (ValueError, ValidationError) as exc:
+        return None, None, _error(422, "invalid_request", str(exc), "ray")
+    return body, asr_ms, None
+
+
+@router.post(
+    "/v1/ptt",
+    response_model=PTTResponse,
+    openapi_extra={
+        "requestBody": {
+            "content": {
+                "application/json": {"schema": PTTRequest.model_json_schema()},
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "properties": {
+                            "transcript": {"type": "string"},
+                            "audio": {"type": "string", "format": "binary"},
+                            "ray": {"type": "string", "description": "ox,oy,oz,dx,dy,dz"},
+                            "selected_ids": {"type": "string", "description": "comma-separated ids"},
+                            "image": {"type": "string", "format": "binary"},
+                            "session_id": {"type": "string"},
+                        },
+                    }
+                },
+            },
+            "required": True,
+        }
+    },
+)
+async def ptt(request: Request) -> JSONResponse:
+    """Route one push-to-talk request (text or audio) and carry out its effect. Robot motion is only
+    ever proposed; an operator's "yes" (or the proposals endpoint) releases it."""
+    t0 = time.perf_counter()
+    role = role_from_header(request.headers.get("authorization"), request.app.state.settings.tokens)
+    agent = _agent(request)
+    ctype = request.headers.get("content-type", "")
+    asr_ms: float | None = None
+    if ctype.startswith("multipart/form-data") or ctype.startswith("application/x-www-form-urlencoded"):
+        body, asr_ms, err = await _from_form(request, agent)
+        if err is not None:
+            return err
+        assert body is not None
+    else:
+        try:
+            body = PTTRequest.model_validate_json(await request.body())
+        except ValidationError as exc:
+            e = exc.errors(include_url=False)[0]
+            return _error(
+                422,
+                "invalid_request",
+                f"{'.'.join(map(str, e['loc']))}: {e['msg']}",
+                ".".join(map(str, e["loc"])),
+            )
+    inp = RouterInput(
+        utterance=body.transcript,
+        grounding=Grounding(ray=body.ray, selected_ids=tuple(body.selected_ids), point=body.point),
+        session_id=body.session_id,
+        role=role.value,  # type: ignore[arg-type]
+        image=body.image,
+        scene_version=body.scene_version,
+    )
+    import anyio.to_thread
+
+    result: AgentResult = await anyio.to_thread.run_sync(lambda: agent.handle(inp, asr_ms=asr_ms))
+    lat = dict(result.latency_ms)
+    lat["total"] = (time.perf_counter() - t0) * 1000
+    out = PTTResponse(
+        transcript=body.transcript,
+        decision=result.decision.model_dump(mode="json"),
+        stage=result.route.stage,
+        fallback=result.route.fallback,
+        effect=result.effect,
+        error=result.error,
+        proposal=result.proposal.model_dump(mode="json") if result.proposal is not None else None,
+        gate=result.gate.model_dump(mode="json") if result.gate is not None else None,
+        validation=result.route.validation.model_dump(mode="json"),
+        reply=result.reply,
+        latency_ms=lat,
+    )
+    return JSONResponse(content=out.model_dump(mode="json"))

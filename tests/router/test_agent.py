@@ -1,0 +1,57 @@
+"""End to end through the tools: route, execute, stage, confirm; history carries references."""
+
+from __future__ import annotations
+
+from router import Agent, GateStatus, Router, RouterInput
+from scene_model import SceneStore
+from tools import SearchConfig, ToolConfig, ToolContext
+
+
+def make_agent(store: SceneStore) -> Agent:
+    ctx = ToolContext(store, ToolConfig(search=SearchConfig(embeddings=False)))
+    return Agent(Router(tools=ctx), ctx)
+
+
+def test_read_tool_runs_and_feeds_history(room_store: SceneStore) -> None:
+    agent = make_agent(room_store)
+    r = agent.handle(RouterInput(utterance="where is the lamp?"))
+    assert r.decision.kind == "tool_call" and r.effect is not None
+    assert r.effect["matches"][0]["object"]["id"] == 50
+    go = agent.handle(RouterInput(utterance="drive over to it"))
+    assert go.decision.kind == "tool_call" and go.decision.arguments == {"object_id": 50}
+    assert go.proposal is not None and go.proposal.status == "pending"
+    assert agent.ctx.robot.missions() == []
+    assert set(r.latency_ms) >= {"asr", "route", "validate", "execute", "total"}
+
+
+def test_voice_yes_from_the_operator_releases_once(room_store: SceneStore) -> None:
+    agent = make_agent(room_store)
+    p = agent.handle(RouterInput(utterance="go to the sofa")).proposal
+    assert p is not None
+    refused = agent.handle(RouterInput(utterance="yes", role="viewer"))
+    assert refused.decision.kind == "refuse" and agent.ctx.robot.missions() == []
+    ok = agent.handle(RouterInput(utterance="yes, go ahead"))
+    assert ok.gate is not None and ok.gate.status is GateStatus.EXECUTED
+    assert len(agent.ctx.robot.missions()) == 1
+    again = agent.handle(RouterInput(utterance="yes", pending_proposal_id=p.proposal_id))
+    assert again.gate is not None and again.gate.status is GateStatus.DUPLICATE
+    assert len(agent.ctx.robot.missions()) == 1
+
+
+def test_no_declines_and_stop_cancels(room_store: SceneStore) -> None:
+    agent = make_agent(room_store)
+    agent.handle(RouterInput(utterance="inspect the television"))
+    no = agent.handle(RouterInput(utterance="no"))
+    assert no.gate is not None and no.gate.status is GateStatus.DECLINED
+    agent.handle(RouterInput(utterance="approach the plant"))
+    agent.handle(RouterInput(utterance="yes"))
+    stop = agent.handle(RouterInput(utterance="stop!"))
+    assert stop.decision.kind == "tool_call" and stop.decision.name == "cancel_mission"
+    assert stop.effect is not None and len(stop.effect["cancelled"]) == 1
+
+
+def test_refusal_never_reaches_the_tools(room_store: SceneStore) -> None:
+    agent = make_agent(room_store)
+    r = agent.handle(RouterInput(utterance="go to 30, 40"))
+    assert r.decision.kind == "refuse" and r.proposal is None
+    assert agent.ctx.proposals.list() == []

@@ -1,0 +1,158 @@
+"""POST /v1/ptt on a real uvicorn server on loopback, with a real loopback ASR endpoint."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+import uvicorn
+from fastapi import FastAPI, UploadFile
+from router_scenes import room
+
+from router import ASRConfig, RouterConfig
+from scene_model import open_store
+from server._app import create_app
+from server._settings import ServerSettings
+from tools import SearchConfig, ToolConfig
+
+OP = {"Authorization": "Bearer dev-operator"}
+VIEWER = {"Authorization": "Bearer dev-viewer"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _Server:
+    def __init__(self, app: FastAPI) -> None:
+        self.port = _free_port()
+        cfg = uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on")
+        self.server = uvicorn.Server(cfg)
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self) -> str:
+        self.thread.start()
+        deadline = time.time() + 10
+        while not self.server.started:
+            if time.time() > deadline:
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return f"http://127.0.0.1:{self.port}"
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=10)
+
+
+def asr_app(heard: list[bytes]) -> FastAPI:
+    app = FastAPI()
+
+    @app.post("/v1/audio/transcriptions")
+    async def transcriptions(file: UploadFile) -> dict[str, str]:
+        heard.append(await file.read())
+        return {"text": " Drive to the TV. "}
+
+    return app
+
+
+@pytest.fixture
+def asr() -> Iterator[tuple[str, list[bytes]]]:
+    heard: list[bytes] = []
+    with _Server(asr_app(heard)) as url:
+        yield url + "/v1", heard
+
+
+def _app(tmp_path: Path, asr_url: str | None) -> FastAPI:
+    store = open_store(f"sqlite:///{tmp_path / 'ptt.db'}")
+    store.publish(room())
+    settings = ServerSettings(tools=ToolConfig(search=SearchConfig(embeddings=False)))
+    app = create_app(settings, store=store)
+    app.state.router_config = RouterConfig(asr=ASRConfig(base_url=asr_url))
+    return app
+
+
+def test_text_ptt_proposes_and_voice_yes_releases(tmp_path: Path) -> None:
+    with _Server(_app(tmp_path, None)) as base, httpx.Client(base_url=base, timeout=10) as c:
+        r = c.post(
+            "/v1/ptt",
+            json={
+                "transcript": "go over there",
+                "session_id": "s1",
+                "ray": {"origin": [4.0, 0.5, 1.6], "direction": [2.0, 2.5, -1.15]},
+            },
+            headers=OP,
+        )
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["decision"] == {"kind": "tool_call", "name": "navigate_to", "arguments": {"object_id": 3}}
+        assert body["proposal"]["status"] == "pending"
+        assert set(body["latency_ms"]) >= {"asr", "route", "validate", "execute", "total"}
+        pid = body["proposal"]["proposal_id"]
+        # a viewer's "yes" is refused; the operator's releases the goal once
+        assert (
+            c.post("/v1/ptt", json={"transcript": "yes", "session_id": "s1"}, headers=VIEWER).json()[
+                "decision"
+            ]["kind"]
+            == "refuse"
+        )
+        assert c.get(f"/v1/proposals/{pid}", headers=OP).json()["status"] == "pending"
+        yes = c.post("/v1/ptt", json={"transcript": "yes", "session_id": "s1"}, headers=OP).json()
+        assert yes["decision"]["kind"] == "confirm" and yes["gate"]["status"] == "executed"
+        assert c.get(f"/v1/proposals/{pid}", headers=OP).json()["status"] == "accepted"
+        # the accept endpoint afterwards is a duplicate, not a second goal
+        dup = c.post(f"/v1/proposals/{pid}/accept", headers=OP).json()
+        assert dup["status"] == "duplicate"
+
+
+def test_multipart_text_with_ray_string(tmp_path: Path) -> None:
+    with _Server(_app(tmp_path, None)) as base, httpx.Client(base_url=base, timeout=10) as c:
+        r = c.post(
+            "/v1/ptt", data={"transcript": "what is this?", "ray": "4,0.5,1.6,2,2.5,-1.15"}, headers=OP
+        )
+        assert r.status_code == 200, r.text
+        assert r.json()["decision"] == {
+            "kind": "tool_call",
+            "name": "describe_object",
+            "arguments": {"object_id": 3},
+        }
+        assert r.json()["effect"]["object"]["id"] == 3
+
+
+def test_audio_without_asr_is_a_clear_422(tmp_path: Path) -> None:
+    with _Server(_app(tmp_path, None)) as base, httpx.Client(base_url=base, timeout=10) as c:
+        r = c.post("/v1/ptt", files={"audio": ("a.wav", b"RIFF....", "audio/wav")}, headers=OP)
+        assert r.status_code == 422
+        assert r.json()["error"] == "asr_not_configured" and r.json()["field"] == "audio"
+
+
+def test_audio_goes_to_the_asr_endpoint(tmp_path: Path, asr: tuple[str, list[bytes]]) -> None:
+    url, heard = asr
+    with _Server(_app(tmp_path, url)) as base, httpx.Client(base_url=base, timeout=10) as c:
+        r = c.post(
+            "/v1/ptt",
+            files={"audio": ("a.wav", b"RIFFfake", "audio/wav")},
+            data={"session_id": "s2"},
+            headers=OP,
+        )
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert heard == [b"RIFFfake"]
+        assert body["transcript"] == "Drive to the TV."
+        assert body["decision"]["arguments"] == {"object_id": 40}
+        assert body["latency_ms"]["asr"] > 0
+
+
+def test_bad_requests(tmp_path: Path) -> None:
+    with _Server(_app(tmp_path, None)) as base, httpx.Client(base_url=base, timeout=10) as c:
+        assert c.post("/v1/ptt", json={"transcript": "hi"}).status_code == 401
+        r = c.post("/v1/ptt", json={"transcript": ""}, headers=OP)
+        assert r.status_code == 422 and r.json()["field"] == "transcript"
+        r = c.post("/v1/ptt", data={"transcript": "go there", "ray": "1,2,3"}, headers=OP)
+        assert r.status_code == 422
