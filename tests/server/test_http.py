@@ -1,0 +1,152 @@
+"""HTTP/JSON against a real uvicorn on loopback: tools, roles, proposals, scene, events, bad input."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+from conftest import AGENT, OPERATOR, VIEWER, Live
+
+import tools
+
+
+def test_health_and_tool_listing(live: Live) -> None:
+    with live.client() as c:
+        assert c.get("/healthz").json() == {"ok": True, "scene_version": 2, "robot_connected": True}
+        r = c.get("/v1/tools")
+        assert r.status_code == 401 and r.json()["error"] == "unauthenticated"
+        assert r.headers["www-authenticate"] == "Bearer"
+        assert c.get("/v1/tools", headers={"Authorization": "Bearer nope"}).status_code == 401
+        listed = c.get("/v1/tools", headers=VIEWER).json()
+    assert [t["name"] for t in listed] == list(tools.get_registry())
+    nav = next(t for t in listed if t["name"] == "navigate_to")
+    assert nav["annotations"]["needs_confirmation"] and nav["kind"] == "robot"
+    assert nav["input_schema"] == tools.get_registry()["navigate_to"].input_schema()
+
+
+def test_tool_calls_and_roles(live: Live) -> None:
+    with live.client(VIEWER) as viewer, live.client(AGENT) as agent:
+        r = viewer.post("/v1/tools/list_objects", json={"label": "chair"})
+        assert r.status_code == 200 and [o["id"] for o in r.json()["objects"]] == [3, 4]
+        r = viewer.post("/v1/tools/remember", json={"text": "x", "object_id": 1})
+        assert r.status_code == 403 and "viewer" in r.json()["message"]
+        r = viewer.post("/v1/tools/navigate_to", json={"object_id": 1})
+        assert r.status_code == 403
+        r = agent.post("/v1/tools/describe_object", json={"object_id": 9})
+        assert r.json()["ref"] == {
+            "requested_id": 9,
+            "resolved_id": 3,
+            "via_merge": True,
+            "scene_version": 2,
+            "chain": [9, 3],
+        }
+        r = agent.post("/v1/tools/scene_summary")  # no body = no arguments
+        assert r.status_code == 200 and r.json()["active_objects"] == 8
+
+
+def test_proposal_accept_is_operator_only_and_sends_one_goal(live: Live) -> None:
+    with live.client(AGENT) as agent, live.client(OPERATOR) as op, live.client(VIEWER) as viewer:
+        p = agent.post("/v1/tools/navigate_to", json={"object_id": 1}).json()
+        assert p["requires_confirmation"] and p["proposal"]["status"] == "pending"
+        pid = p["proposal"]["proposal_id"]
+        r = agent.post(f"/v1/proposals/{pid}/accept")
+        assert r.status_code == 403 and "operator" in r.json()["message"]
+        assert viewer.post(f"/v1/proposals/{pid}/decline").status_code == 403
+        assert live.ctx.robot.missions() == []
+        r = op.post(f"/v1/proposals/{pid}/accept")
+        assert r.status_code == 200 and r.json()["status"] == "executed"
+        r2 = op.post(f"/v1/proposals/{pid}/accept")
+        assert r2.json()["status"] == "duplicate"
+        assert len(live.ctx.robot.missions()) == 1
+        p2 = agent.post("/v1/tools/start_mission", json={"mission": "approach", "target_ids": [5]}).json()
+        r = op.post(f"/v1/proposals/{p2['proposal']['proposal_id']}/decline")
+        assert r.json()["status"] == "declined"
+        assert op.post("/v1/proposals/p999/accept").status_code == 404
+        assert agent.get(f"/v1/proposals/{pid}").json()["status"] == "accepted"
+        assert agent.post("/v1/tools/mission_status").json()["missions"][0]["status"] == "accepted"
+        assert agent.post("/v1/tools/cancel_mission").json()["cancelled"] == ["m1"]
+
+
+def test_scene_endpoints(live: Live) -> None:
+    with live.client(VIEWER) as c:
+        s = c.get("/v1/scene").json()
+        assert s["version"] == 2 and s["robot"]["position"][:2] == [6.0, 1.0]
+        assert c.get("/v1/scene", params={"version": 1}).json()["version"] == 1
+        r = c.get("/v1/scene", params={"version": 7})
+        assert r.status_code == 404 and r.json()["field"] == "version"
+        assert c.get("/v1/scene", params={"version": "x"}).status_code == 422
+        o = c.get("/v1/scene/objects/9").json()
+        assert o["ref"]["resolved_id"] == 3 and o["object"]["label"] == "chair"
+        assert c.get("/v1/scene/objects/9", params={"version": 1}).json()["ref"]["via_merge"] is False
+        assert c.get("/v1/scene/objects/999").status_code == 404
+        assert c.get("/v1/scene/objects/10").status_code == 409
+
+
+def test_bad_input_is_typed_and_executes_nothing(live: Live) -> None:
+    with live.client(AGENT) as c:
+        r = c.post("/v1/tools/fly")
+        assert r.status_code == 404 and r.json()["error"] == "unknown_tool"
+        r = c.post("/v1/tools/navigate_to", json={"object_id": "one", "speed": 9})
+        assert r.status_code == 422
+        fields = {i["field"] for i in r.json()["issues"]}
+        assert fields == {"object_id", "speed"}
+        r = c.post("/v1/tools/navigate_to", json={"point": [30.0, 1.0, 0.0]})
+        assert r.status_code == 422 and r.json()["error"] == "out_of_bounds" and r.json()["field"] == "point"
+        r = c.post("/v1/tools/navigate_to", json={"object_id": 10})
+        assert r.status_code == 409 and r.json()["error"] == "unresolvable_object"
+        r = c.post(
+            "/v1/tools/navigate_to", content=b"{not json", headers={"Content-Type": "application/json"}
+        )
+        assert r.status_code == 400 and r.json()["field"] == "body"
+        r = c.post("/v1/tools/navigate_to", json=[1, 2])
+        assert r.status_code == 422
+        big = json.dumps({"text": "x" * 200_000, "object_id": 1})
+        r = c.post("/v1/tools/remember", content=big, headers={"Content-Type": "application/json"})
+        assert r.status_code == 413 and r.json()["error"] == "payload_too_large"
+        r = c.post("/v1/tools/answer_visual_question", json={"question": "what colour?"})
+        assert r.status_code == 503 and r.json()["error"] == "vlm_not_configured"
+    assert live.ctx.proposals.list() == [] and live.ctx.store.recall() == []
+
+
+def test_highlights_shared_across_clients_and_streamed_as_events(live: Live) -> None:
+    got: list[dict[str, object]] = []
+
+    def listen() -> None:
+        with (
+            live.client(VIEWER) as c,
+            c.stream("GET", "/v1/events", params={"session_id": "vr", "limit": 2}) as r,
+        ):
+            event = None
+            for line in r.iter_lines():
+                if line.startswith("event: "):
+                    event = line[7:]
+                elif line.startswith("data: "):
+                    got.append({"event": event, **json.loads(line[6:])})
+
+    th = threading.Thread(target=listen)
+    th.start()
+    time.sleep(0.5)
+    with (
+        live.client({**AGENT, "X-Session-Id": "vr"}) as a,
+        live.client({**VIEWER, "X-Session-Id": "vr"}) as b,
+    ):
+        a.post("/v1/tools/highlight_objects", json={"mode": "set", "object_ids": [1, 2]})
+        assert b.get("/v1/sessions/vr").json()["highlights"] == [1, 2]
+        assert b.get("/v1/sessions/other").json()["highlights"] == []
+        a.post("/v1/tools/navigate_to", json={"object_id": 5})
+    th.join(10)
+    assert [g["event"] for g in got] == ["highlights", "proposal"]
+    assert got[0]["data"] == {"object_ids": [1, 2], "scene_version": 2}
+    assert got[1]["session_id"] == "vr"
+
+
+def test_openapi_has_every_tool_with_its_schema(live: Live) -> None:
+    with live.client() as c:
+        spec = c.get("/openapi.json").json()
+        assert c.get("/docs").status_code == 200
+    paths = spec["paths"]
+    for name in tools.get_registry():
+        op = paths[f"/v1/tools/{name}"]["post"]
+        assert "requestBody" in op and "200" in op["responses"]
+    assert "Box" in spec["components"]["schemas"]
