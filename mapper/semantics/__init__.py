@@ -26,6 +26,15 @@ from ._geometry import aabb, centroid, obb_pca, obb_pca_reference, surface_cover
 from ._instances import Assignment, Instance, InstanceConfig, InstanceMap, PendingMerge, PendingSplit
 from ._label_splats import LabelSplatConfig, LabelSplats
 from ._lift import backproject, backproject_reference, key_centers, voxel_keys
+from ._live import (
+    FusionHooks,
+    LiveConfig,
+    LiveMappingHandle,
+    LiveMappingResult,
+    resolve_source,
+    run_live_mapping,
+    start_live_mapping,
+)
 from ._publish import PublishConfig, ScenePublisher
 from ._quality import QualityTracker, masked_sse, psnr_from_sse
 from ._runner import RunnerStats, SegmenterRunner
@@ -66,6 +75,7 @@ __all__ = [
     "ColorKeySegmenter",
     "Detection",
     "EmbeddingError",
+    "FusionHooks",
     "GroundTruthSegmenter",
     "HttpSegmenter",
     "HttpVLMAuditor",
@@ -74,6 +84,9 @@ __all__ = [
     "InstanceMap",
     "LabelSplatConfig",
     "LabelSplats",
+    "LiveConfig",
+    "LiveMappingHandle",
+    "LiveMappingResult",
     "LocalAuditor",
     "MapHooks",
     "MiniLMEmbedder",
@@ -117,7 +130,10 @@ __all__ = [
     "obb_pca",
     "obb_pca_reference",
     "psnr_from_sse",
+    "resolve_source",
+    "run_live_mapping",
     "segmentation_response",
+    "start_live_mapping",
     "string_similarity",
     "surface_coverage",
     "voxel_keys",

@@ -72,13 +72,14 @@ class VocabularyLike(Protocol):
 
 
 class _View:
-    __slots__ = ("K", "T", "color", "depth", "index", "instance", "timestamp")
+    __slots__ = ("K", "T", "color", "depth", "index", "instance", "rendered", "timestamp")
 
     def __init__(
         self, index: int, timestamp: float, color: U8, depth: F32, K: F64, T: F64, instance: I32 | None
     ) -> None:
         self.index, self.timestamp, self.color, self.depth = index, timestamp, color, depth
         self.K, self.T, self.instance = K, T, instance
+        self.rendered: U8 | None = None
 
 
 class ObjectState(BaseModel):
@@ -136,9 +137,16 @@ class SemanticMapper:
         K: F64,
         T_world_cam: F64,
         instance: I32 | None = None,
+        *,
+        process: bool = True,
     ) -> bool:
         """Offer one frame; returns True when it was sent for segmentation. Never waits (unless
-        ``config.synchronous``)."""
+        ``config.synchronous``).
+
+        Call it *before* the geometric mapper fuses the frame: for a frame sent for segmentation the
+        map's rendering at its pose is taken now, so per-object PSNR measures how well the map
+        predicted a view it had not seen. ``process=False`` defers integrating finished segmentations
+        to ``process_ready()`` (call it after fusing, so Label Splats see this frame's surface)."""
         if depth.shape != color.shape[:2]:
             raise SemanticsInputError("depth", f"shape {depth.shape} differs from colour {color.shape[:2]}")
         self.frames += 1
@@ -148,7 +156,7 @@ class SemanticMapper:
         )
         sent = self._runner.offer(req)
         if sent:
-            self._views[index] = _View(
+            view = _View(
                 index,
                 timestamp,
                 color,
@@ -157,14 +165,19 @@ class SemanticMapper:
                 np.asarray(T_world_cam, np.float64),
                 instance,
             )
+            if self.hooks is not None:
+                h, w = depth.shape
+                view.rendered = self.hooks.render_color(view.T, view.K, w, h)
+            self._views[index] = view
             while len(self._views) > self.config.buffer_frames:
                 self._views.popitem(last=False)
             if self.config.synchronous:
                 self._runner.wait_idle(60.0)
-        self.process_ready()
+        if process:
+            self.process_ready()
         return sent
 
-    def add(self, frame: object) -> bool:
+    def add(self, frame: object, *, process: bool = True) -> bool:
         """``add_frame`` for a ``mapper.datasets.Frame`` (duck-typed: needs a pose)."""
         T = getattr(frame, "T_world_cam", None)
         if T is None:
@@ -177,6 +190,7 @@ class SemanticMapper:
             frame.intrinsics.matrix(),  # type: ignore[attr-defined]
             T,
             getattr(frame, "instance", None),
+            process=process,
         )
 
     def process_ready(self) -> int:
@@ -234,10 +248,9 @@ class SemanticMapper:
         self._merges_seen = len(self.instances.pending_merges)
         h, w = view.depth.shape
         surface: F32 | None = None
-        rendered: U8 | None = None
+        rendered = view.rendered
         if self.hooks is not None:
             surface = self.hooks.surface_depth(view.T, view.K, w, h)
-            rendered = self.hooks.render_color(view.T, view.K, w, h)
         sdepth = surface if surface is not None else view.depth
         cfg = self.config
         pts_all: list[F64] = []

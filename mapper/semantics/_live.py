@@ -1,0 +1,332 @@
+"""Live mapping with semantics: the loop ``cogreal demo`` runs in a thread.
+
+``run_live_mapping(source, store_url, stop_event)`` maps a dataset frame by frame (TSDF fusion on the
+dataset's poses, semantics beside it at ``rate_hz``) and publishes a Scene Model version every
+``publish.interval_s`` into the store at ``store_url`` while it runs, then a final one.
+``start_live_mapping`` does the same in a daemon thread and returns a handle.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import AABB, MapperStats, RobotPose, SceneLayout, open_store
+
+from ._errors import SemanticsInputError
+from ._lift import backproject
+from ._publish import PublishConfig, ScenePublisher
+from ._runner import RunnerStats
+from ._segmenter import GroundTruthSegmenter, HttpSegmenter, Segmenter
+from ._semantic_mapper import SemanticMapper, SemanticsConfig
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+
+class LiveConfig(BaseModel):
+    """Settings of a live mapping run (data: presets are instances)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    semantics: SemanticsConfig = SemanticsConfig()
+    publish: PublishConfig = PublishConfig()
+    fusion_voxel: float = Field(default=0.03, gt=0, description="TSDF voxel, metres")
+    synthetic_size: tuple[int, int] = Field(
+        default=(320, 240), description="width, height of the bundled scene"
+    )
+    synthetic_frames: int = Field(default=240, gt=0)
+    pace: float | None = Field(
+        default=1.0, description="1 = the dataset's real time, None = as fast as possible"
+    )
+    segmenter: Literal["ground-truth", "http", "none"] = "ground-truth"
+    segmenter_url: str | None = None
+    max_frames: int | None = Field(default=None, gt=0)
+
+
+class LiveMappingResult(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    frames: int
+    versions: list[int]
+    fps: float = Field(description="frames per wall-clock second of the whole loop")
+    objects: int
+    label_splats: int
+    segmenter: RunnerStats | None
+    wall_s: float
+    stopped: bool
+
+
+class FusionHooks:
+    """``MapHooks`` over the mapper's ``TSDFFusion`` (raycast depth = the SDF surface, raycast colour = the
+    rendering); one raycast per pose serves both."""
+
+    def __init__(self, fusion: Any) -> None:
+        self.fusion = fusion
+        self._key: bytes | None = None
+        self._result: Any = None
+
+    def _raycast(self, T_world_cam: F64, K: F64, width: int, height: int) -> Any:
+        from mapper.datasets import Intrinsics
+
+        key = T_world_cam.tobytes() + K.tobytes() + bytes([width % 256, height % 256])
+        if key != self._key:
+            intr = Intrinsics(width=width, height=height, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+            self._result = self.fusion.raycast(intr, T_world_cam)
+            self._key = key
+        return self._result
+
+    def surface_depth(self, T_world_cam: F64, K: F64, width: int, height: int) -> F32 | None:
+        d: F32 = self._raycast(T_world_cam, K, width, height).depth
+        return d
+
+    def render_color(self, T_world_cam: F64, K: F64, width: int, height: int) -> U8 | None:
+        c = self._raycast(T_world_cam, K, width, height).color
+        out: U8 = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
+        return out
+
+
+def resolve_source(source: SceneLayout | str | Path | Any | None, config: LiveConfig) -> Any:
+    """A dataset for ``source``: None (bundled synthetic scene), a ``SceneLayout``, a layout .json, a
+    bundled layout name, a dataset directory (Redwood/TUM/Replica), or a dataset object."""
+    from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
+
+    w, h = config.synthetic_size
+    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(w, h)
+    traj = OrbitTrajectory(frames=config.synthetic_frames)
+    if source is None or isinstance(source, SceneLayout):
+        return SyntheticDataset(source, intrinsics=K, trajectory=traj)
+    if isinstance(source, str | Path):
+        p = Path(source)
+        if p.is_dir():
+            return _open_directory(p)
+        return SyntheticDataset(str(source), intrinsics=K, trajectory=traj)
+    if hasattr(source, "__getitem__") and hasattr(source, "__len__"):
+        return source
+    raise SemanticsInputError("source", f"cannot map {type(source).__name__}")
+
+
+def _open_directory(p: Path) -> Any:
+    from mapper import datasets as ds
+
+    if (p / "rgb.txt").is_file():
+        return ds.TUMDataset(p)
+    if (p / "traj.txt").is_file():
+        return ds.ReplicaDataset(p)
+    return ds.RedwoodDataset(p)
+
+
+def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
+    if config.segmenter == "none":
+        return None
+    if config.segmenter == "http":
+        if not config.segmenter_url:
+            raise SemanticsInputError("segmenter_url", "the http segmenter needs a URL")
+        return HttpSegmenter(config.segmenter_url)
+    layout = getattr(dataset, "layout", None)
+    if layout is None:
+        return None  # real data has no ground-truth masks: geometry only unless a server is given
+    return GroundTruthSegmenter(layout)
+
+
+class _Bounds:
+    def __init__(self) -> None:
+        self.lo = np.full(3, np.inf)
+        self.hi = np.full(3, -np.inf)
+
+    def add(self, depth: F32, K: F64, T: F64) -> None:
+        pts, _ = backproject(depth, K, T, None, stride=8)
+        if pts.shape[0]:
+            lo, hi = np.percentile(pts, 0.5, axis=0), np.percentile(pts, 99.5, axis=0)
+            self.lo, self.hi = np.minimum(self.lo, lo), np.maximum(self.hi, hi)
+
+    def aabb(self) -> AABB:
+        if not np.all(np.isfinite(self.lo)):
+            return AABB(min=(0.0, 0.0, 0.0), max=(0.0, 0.0, 0.0))
+        return AABB(min=tuple(float(x) for x in self.lo), max=tuple(float(x) for x in self.hi))  # type: ignore[arg-type]
+
+
+def robot_pose(T_world_cam: F64, timestamp: float, floor_z: float) -> RobotPose:
+    """The camera's position over the floor and its heading (optical axis projected on the floor)."""
+    fwd = T_world_cam[:3, 2]
+    yaw = math.atan2(float(fwd[1]), float(fwd[0]))
+    p = T_world_cam[:3, 3]
+    return RobotPose(position=(float(p[0]), float(p[1]), floor_z), yaw=yaw, timestamp=max(0.0, timestamp))
+
+
+def run_live_mapping(
+    source: SceneLayout | str | Path | Any | None,
+    store_url: str,
+    stop_event: threading.Event | None = None,
+    config: LiveConfig | None = None,
+    *,
+    segmenter: Segmenter | None = None,
+    on_version: Callable[[int], None] | None = None,
+) -> LiveMappingResult:
+    """Map ``source`` and publish Scene Model versions into ``store_url`` as it goes (blocking).
+
+    ``source``: None = the bundled synthetic living room; see ``resolve_source``. Stops early when
+    ``stop_event`` is set (a final version is still published). Poses are the dataset's own
+    (ground truth for the synthetic scene, the reference trajectory otherwise).
+    """
+    from mapper._fusion import FusionConfig, TSDFFusion
+
+    cfg = config or LiveConfig()
+    stop = stop_event or threading.Event()
+    dataset = resolve_source(source, cfg)
+    seg = segmenter if segmenter is not None else make_segmenter(cfg, dataset)
+    # noise-weighted fusion gives a far surface ~0.01 weight per view: a raycast threshold of 1 hides it
+    fusion = TSDFFusion(FusionConfig(voxel_size=cfg.fusion_voxel, raycast_weight_threshold=0.01))
+    hooks = FusionHooks(fusion)
+    sem = SemanticMapper(seg, cfg.semantics, hooks=hooks) if seg is not None else None
+    store = open_store(store_url)
+    publisher = ScenePublisher(store, cfg.publish)
+    bounds = _Bounds()
+    fps_hint = float(getattr(dataset, "fps", 30.0) or 30.0)
+    n = len(dataset) if cfg.max_frames is None else min(len(dataset), cfg.max_frames)
+    t0 = time.perf_counter()
+    frames = 0
+    last_T: F64 | None = None
+    last_ts = 0.0
+    trajectory = None
+    try:
+        for i in range(n):
+            if stop.is_set():
+                break
+            f = dataset[i]
+            T = f.T_world_cam
+            if T is None:
+                if trajectory is None:
+                    trajectory = dataset.reference_trajectory() or []
+                if i >= len(trajectory):
+                    break
+                T = trajectory[i].T
+            K = f.intrinsics.matrix()
+            if sem is not None:  # before fusion: the map's prediction of this view is rendered now
+                sem.add_frame(f.index, f.timestamp, f.color, f.depth, K, T, f.instance, process=False)
+            fusion.integrate(f.depth, f.color, f.intrinsics, T)
+            bounds.add(f.depth, K, T)
+            if sem is not None:
+                sem.process_ready()
+            frames += 1
+            last_T, last_ts = T, f.timestamp
+            wall = time.perf_counter() - t0
+            clock_t = f.timestamp if cfg.publish.clock == "dataset" else wall
+            v = _publish(publisher, sem, clock_t, bounds, frames, wall, T, f.timestamp, force=False)
+            if v is not None and on_version is not None:
+                on_version(v)
+            if cfg.pace is not None and cfg.pace > 0:
+                ahead = (i + 1) / (fps_hint * cfg.pace) - (time.perf_counter() - t0)
+                if ahead > 0:
+                    stop.wait(ahead)
+        if sem is not None:
+            sem.finish()
+        wall = time.perf_counter() - t0
+        if last_T is not None:
+            clock_t = last_ts if cfg.publish.clock == "dataset" else wall
+            v = _publish(publisher, sem, clock_t, bounds, frames, wall, last_T, last_ts, force=True)
+            if v is not None and on_version is not None:
+                on_version(v)
+    finally:
+        if sem is not None:
+            sem.close()
+        store.close()
+    wall = time.perf_counter() - t0
+    return LiveMappingResult(
+        frames=frames,
+        versions=publisher.published_versions,
+        fps=frames / wall if wall > 0 else 0.0,
+        objects=len(sem.objects()) if sem is not None else 0,
+        label_splats=len(sem.splats) if sem is not None else 0,
+        segmenter=sem.stats() if sem is not None else None,
+        wall_s=wall,
+        stopped=stop.is_set(),
+    )
+
+
+class _Empty:
+    """Stand-in semantic state for geometry-only runs (no segmenter)."""
+
+    def __init__(self) -> None:
+        from ._instances import InstanceMap
+
+        self.instances = InstanceMap()
+
+    def objects(self, use_label_splats: bool = True) -> list[Any]:
+        return []
+
+
+def _publish(
+    publisher: ScenePublisher,
+    sem: SemanticMapper | None,
+    clock_t: float,
+    bounds: _Bounds,
+    frames: int,
+    wall: float,
+    T: F64,
+    ts: float,
+    *,
+    force: bool,
+) -> int | None:
+    if not force and not publisher.due(clock_t):
+        return None
+    box = bounds.aabb()
+    stats = MapperStats(frames=frames, fps=frames / wall if wall > 0 else 0.0, pose_source="dataset")
+    state: Any = sem if sem is not None else _Empty()
+    return publisher.maybe_publish(
+        state, clock_t, bounds=box, stats=stats, robot=robot_pose(T, ts, box.min[2]), force=True
+    )
+
+
+class LiveMappingHandle:
+    """A live mapping run in a daemon thread: ``stop()``, ``join()``, ``result``/``error``."""
+
+    def __init__(self, thread: threading.Thread, stop_event: threading.Event) -> None:
+        self.thread, self.stop_event = thread, stop_event
+        self.result: LiveMappingResult | None = None
+        self.error: BaseException | None = None
+        self.versions: list[int] = []
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def join(self, timeout_s: float | None = None) -> LiveMappingResult | None:
+        self.thread.join(timeout_s)
+        if self.error is not None:
+            raise self.error
+        return self.result
+
+
+def start_live_mapping(
+    source: SceneLayout | str | Path | Any | None,
+    store_url: str,
+    config: LiveConfig | None = None,
+    *,
+    segmenter: Segmenter | None = None,
+) -> LiveMappingHandle:
+    """``run_live_mapping`` in a daemon thread."""
+    stop = threading.Event()
+    holder: dict[str, LiveMappingHandle] = {}
+
+    def _run() -> None:
+        h = holder["h"]
+        try:
+            h.result = run_live_mapping(
+                source, store_url, stop, config, segmenter=segmenter, on_version=h.versions.append
+            )
+        except BaseException as exc:  # handed to join()
+            h.error = exc
+
+    t = threading.Thread(target=_run, name="live-mapping", daemon=True)
+    holder["h"] = LiveMappingHandle(t, stop)
+    t.start()
+    return holder["h"]

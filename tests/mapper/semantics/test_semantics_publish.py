@@ -1,0 +1,129 @@
+"""Publishing into the real store (SQLite file and PostgreSQL), live mapping, per-object quality."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
+from mapper.semantics import (
+    FusionHooks,
+    GroundTruthSegmenter,
+    LiveConfig,
+    PublishConfig,
+    ScenePublisher,
+    SemanticMapper,
+    SemanticsConfig,
+    run_live_mapping,
+    start_live_mapping,
+)
+from scene_model import AABB, ObjectStatus, ResolveMode, ResolveStatus, open_store
+
+BOX = AABB(min=(0.0, 0.0, 0.0), max=(6.0, 5.0, 2.7))
+
+
+def test_publisher_versions_and_merge_lineage(store, sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    sm = SemanticMapper(GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=5, synchronous=True))
+    pub = ScenePublisher(store, PublishConfig(interval_s=1.0))
+    try:
+        published = []
+        for f in ds:
+            sm.add(f)
+            v = pub.maybe_publish(sm, f.timestamp, bounds=BOX)
+            if v is not None:
+                published.append((v, f.timestamp))
+        # dataset clock at 10 fps: t = 0, 1, 2, 3 s
+        assert [v for v, _ in published] == [1, 2, 3, 4]
+        assert [t for _, t in published] == [0.0, 1.0, 2.0, 3.0]
+        # force an explicit merge of two active instances and publish it
+        a, b = sorted(i.id for i in sm.instances.active())[:2]
+        sm.instances.merge(b, a, 0.8, 3.9)
+        v = pub.maybe_publish(sm, 3.9, bounds=BOX, force=True)
+    finally:
+        sm.close()
+    snap = store.latest()
+    assert snap.version == v == 5
+    assert snap.object(b).status is ObjectStatus.ABSORBED
+    assert any(m.absorbed_id == b and m.survivor_id == a and m.version == 5 for m in snap.merges)
+    r = store.resolve(b, at_version=4, mode=ResolveMode.CAUSAL)
+    assert r.status is ResolveStatus.RESOLVED and r.resolved_id == a and r.via_merge
+    labels = sorted(o.label for o in snap.active_objects)
+    assert "chair" in labels and labels.count("chair") == 2
+    for o in snap.active_objects:
+        assert o.aabb.min[2] >= -0.1 and 0.0 <= o.coverage <= 1.0
+    # a publisher on the same store continues the version sequence
+    assert ScenePublisher(store).version == 5
+
+
+def test_quality_rises_as_views_are_fused() -> None:
+    from mapper._fusion import FusionConfig, TSDFFusion
+
+    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(96, 72)
+    ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=60, revolutions=0.25, fps=10.0))
+    # noise-weighted fusion gives a far surface ~0.01 weight per view: lower the raycast threshold
+    fusion = TSDFFusion(FusionConfig(voxel_size=0.04, raycast_weight_threshold=0.01))
+    sm = SemanticMapper(
+        GroundTruthSegmenter(ds.layout),
+        SemanticsConfig(rate_hz=10, synchronous=True, quality_window=3),
+        hooks=FusionHooks(fusion),
+    )
+    history: dict[int, list[float]] = {}
+    try:
+        for f in ds:
+            sm.add(f, process=False)
+            fusion.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+            sm.process_ready()
+            for o in sm.objects():
+                if o.quality.psnr_db is not None and o.quality.last_observed == f.timestamp:
+                    history.setdefault(o.id, []).append(o.quality.psnr_db)
+    finally:
+        sm.close()
+    long = {k: h for k, h in history.items() if len(h) >= 20}
+    assert len(long) >= 3
+    # the map's prediction of each new view of an object improves as its views are fused
+    # (the first view of an object is predicted by an empty map: a near-black rendering)
+    gains = [np.mean(h[-5:]) - h[0] for h in long.values()]
+    assert np.mean(gains) > 5.0 and sum(g > 1.0 for g in gains) >= 0.8 * len(gains), gains
+    q = next(o for o in sm.objects() if o.id in long).quality
+    assert q.views == 3 and q.pixels > 0 and q.last_observed is not None
+
+
+def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: ignore[no-untyped-def]
+    cfg = LiveConfig(
+        synthetic_size=(96, 72),
+        synthetic_frames=36,
+        pace=None,
+        fusion_voxel=0.05,
+        publish=PublishConfig(interval_s=0.5),
+    )
+    seen: list[int] = []
+    res = run_live_mapping(None, sqlite_url, threading.Event(), cfg, on_version=seen.append)
+    assert res.frames == 36 and not res.stopped
+    # 36 frames at 30 fps = 1.2 s of dataset time: versions at 0, 0.5, 1.0 and a final one
+    assert res.versions == seen == [1, 2, 3, 4]
+    st = open_store(sqlite_url)
+    try:
+        snap = st.latest()
+        assert snap.version == 4 and len(snap.active_objects) >= 4
+        assert snap.robot is not None and snap.mapper.frames == 36
+        assert snap.bounds.aabb.max[0] > 3.0
+        assert any(o.quality.psnr_db is not None for o in snap.active_objects)
+        first = st.at_version(1)
+        assert len(first.objects) <= len(snap.objects)
+    finally:
+        st.close()
+    assert res.segmenter is not None and res.segmenter.completed >= 2
+
+
+def test_start_live_mapping_stops_on_request(sqlite_url) -> None:  # type: ignore[no-untyped-def]
+    cfg = LiveConfig(
+        synthetic_size=(64, 48), synthetic_frames=240, pace=1.0, publish=PublishConfig(interval_s=0.2)
+    )
+    h = start_live_mapping(None, sqlite_url, cfg)
+    threading.Event().wait(1.0)
+    h.stop()
+    res = h.join(20)
+    assert res is not None and res.stopped and 0 < res.frames < 240
+    assert res.versions and res.versions == h.versions
