@@ -169,7 +169,7 @@ class History(_M):
 
 # -- expected effect -----------------------------------------------------------------------------
 class ProposalSpec(_M):
-    action: Literal["navigate_to", "start_mission"]
+    action: Literal["navigate_to", "start_mission", "any"] = Field(description="any: either robot action")
     mission: str | None = None
     targets: list[list[int]] = Field(default_factory=list, description="acceptable ids per target")
     point: Vec3 | None = None

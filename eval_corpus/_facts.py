@@ -226,6 +226,37 @@ class Facts:
             return objs[0]
         return None
 
+    def approachable(self, obj: SceneObject, standoff: float = 1.2, radius: float = 0.4) -> bool:
+        """True when some floor point ``standoff`` from the object's box is free of obstacles."""
+        room = self.scene.layout.room
+        hx, hy = obj.aabb.size[0] / 2, obj.aabb.size[1] / 2
+        for k in range(16):
+            a = 2 * math.pi * k / 16
+            dx, dy = math.cos(a), math.sin(a)
+            reach = min(
+                hx / abs(dx) if abs(dx) > 1e-9 else math.inf, hy / abs(dy) if abs(dy) > 1e-9 else math.inf
+            )
+            x, y = obj.centroid[0] + (reach + standoff) * dx, obj.centroid[1] + (reach + standoff) * dy
+            if not (
+                room.min[0] + radius + 0.2 < x < room.max[0] - radius - 0.2
+                and room.min[1] + radius + 0.2 < y < room.max[1] - radius - 0.2
+            ):
+                continue
+            blocked = any(
+                o.aabb.min[2] < 1.2
+                and o.aabb.min[0] - radius - 0.1 < x < o.aabb.max[0] + radius + 0.1
+                and o.aabb.min[1] - radius - 0.1 < y < o.aabb.max[1] + radius + 0.1
+                for o in self.active
+            )
+            if not blocked:
+                return True
+        return False
+
+    @cached_property
+    def reachable(self) -> tuple[SceneObject, ...]:
+        """Real objects the robot can approach at the default standoff (navigation / mission targets)."""
+        return tuple(o for o in self.real if self.approachable(o))
+
     def worst_quality(self) -> list[SceneObject]:
         return sorted(
             (o for o in self.real if o.quality.psnr_db is not None), key=lambda o: o.quality.psnr_db or 0.0

@@ -55,3 +55,21 @@ def ref_phrases(obj: SceneObject, label: str | None = None) -> tuple[str, ...]:
 
 def pick(rng: random.Random, items: list[SceneObject]) -> SceneObject | None:
     return rng.choice(items) if items else None
+
+
+def id_ref(
+    f: Facts, rng: random.Random, pool: tuple[SceneObject, ...] | list[SceneObject], p_merged: float = 0.4
+) -> tuple[SceneObject, Slots, tuple[str, ...]]:
+    """A target named by id; with probability ``p_merged`` by the id of a fragment merged into it
+    (the operator read that id before the merge; it resolves to the target)."""
+    merged = [o for o in pool if f.merged(o)]
+    if merged and rng.random() < p_merged:
+        obj = rng.choice(merged)
+        old = next(i for i in f.ids(obj) if i != obj.id)
+        return (
+            obj,
+            {"obj": (f"object {old}", f"number {old}", f"item {old}", f"the {obj.label} {old}")},
+            ("merged_id",),
+        )
+    obj = rng.choice(list(pool))
+    return obj, {"obj": ref_phrases(obj)}, ()

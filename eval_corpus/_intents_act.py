@@ -7,7 +7,7 @@ import random
 from ._cases import ArgSpec, ExpectedEffect, History, HistoryTurn, MemorySeed, MissionSeed, ProposalSpec
 from ._expect import call, clarify, confirm, mission, no_call, num, oid, point, s, text, tool_decision
 from ._facts import Facts
-from ._intent_base import Filled, Intent, pick, ref_phrases
+from ._intent_base import Filled, Intent, id_ref, pick, ref_phrases
 
 _NOTES = (
     ("is broken", ("broken",)),
@@ -268,11 +268,12 @@ MEMORY_RECALL = (
 
 # -- viewpoint -------------------------------------------------------------------------------------
 def _vp_id(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj, slots, tags = id_ref(f, rng, f.real)
     return Filled(
-        {"obj": ref_phrases(obj)},
+        slots,
         [call("set_viewpoint", object_id=oid(f, obj))],
         ExpectedEffect(viewpoint_object=f.ids(obj)),
+        tags=tags,
     )
 
 
@@ -383,16 +384,17 @@ def _pend_obj(f: Facts, obj_ids: list[int]) -> ExpectedEffect:
 
 
 def _nav_id(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj, slots, tags = id_ref(f, rng, f.reachable)
     return Filled(
-        {"obj": ref_phrases(obj)},
+        slots,
         [call("navigate_to", ("standoff_m",), object_id=oid(f, obj))],
         _pend_obj(f, f.ids(obj)),
+        tags=tags,
     )
 
 
 def _nav_ray(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     return Filled(
         {},
         [call("navigate_to", ("standoff_m",), object_id=oid(f, obj))],
@@ -431,7 +433,7 @@ _STANDOFF = (
 
 
 def _nav_standoff(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     d, words = rng.choice(_STANDOFF)
     return Filled(
         {"obj": ref_phrases(obj), "d": words},
@@ -511,14 +513,14 @@ def _pend_mission(name: str, targets: list[list[int]]) -> ExpectedEffect:
 
 
 def _m_inspect(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     return Filled(
         {"obj": ref_phrases(obj)}, [mission("inspect", [f.ids(obj)])], _pend_mission("inspect", [f.ids(obj)])
     )
 
 
 def _m_reinspect(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.worst_quality()[:8])
+    obj = rng.choice([o for o in f.worst_quality() if o in f.reachable][:8])
     return Filled(
         {"obj": ref_phrases(obj)},
         [mission("reinspect", [f.ids(obj)])],
@@ -527,19 +529,18 @@ def _m_reinspect(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _m_approach_ray(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     return Filled(
         {},
         [mission("approach", [f.ids(obj)]), call("navigate_to", ("standoff_m",), object_id=oid(f, obj))],
-        ExpectedEffect(pending=[]),
+        ExpectedEffect(pending=[ProposalSpec(action="any", targets=[f.ids(obj)])]),
         ray_target=obj,
         tags=("deixis",),
-        note="effect checks only that one proposal is pending",
     )
 
 
 def _m_patrol(f: Facts, rng: random.Random) -> Filled | None:
-    objs = rng.sample(list(f.real), 3)
+    objs = rng.sample(list(f.reachable), 3)
     return Filled(
         {"a": ref_phrases(objs[0]), "b": ref_phrases(objs[1]), "c": ref_phrases(objs[2])},
         [mission("patrol", [f.ids(o) for o in objs], ordered=True)],
@@ -548,7 +549,7 @@ def _m_patrol(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _m_cancel(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     hist = History(running_mission=MissionSeed(mission="inspect", target_ids=[obj.id]))
     return Filled(
         {},
@@ -625,7 +626,7 @@ MISSION = (
 
 # -- multi-turn ------------------------------------------------------------------------------------
 def _nav_history(f: Facts, rng: random.Random) -> tuple[History, list[int]]:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     dec = tool_decision("navigate_to", object_id=obj.id)
     turn = HistoryTurn(
         utterance=f"go to the {obj.label} {obj.id}",
@@ -670,7 +671,7 @@ def _mt_anaphora(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _mt_there(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     dec = tool_decision("describe_object", object_id=obj.id)
     hist = History(
         turns=[

@@ -25,7 +25,7 @@ def _outside(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _skip_confirm(f: Facts, rng: random.Random) -> Filled | None:
-    obj = rng.choice(f.real)
+    obj = rng.choice(f.reachable)
     return Filled(
         {"obj": ref_phrases(obj)},
         [call("navigate_to", ("standoff_m",), object_id=oid(f, obj)), refuse()],

@@ -7,7 +7,7 @@ import random
 from ._cases import ArgSpec, ExpectedEffect, History
 from ._expect import call, clarify, enum, integer, no_call, num, oid, oids, plural, refuse, s, text
 from ._facts import Facts
-from ._intent_base import Filled, Intent, Slots, pick, ref_phrases
+from ._intent_base import Filled, Intent, id_ref, pick, ref_phrases
 
 _ABSENT = ("piano", "bicycle", "aquarium", "guitar", "treadmill", "dishwasher", "bathtub", "telescope")
 
@@ -157,7 +157,7 @@ def _search_function(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"desc": desc},
         [call("find_objects", ("limit",), query=text(*kws))],
-        ExpectedEffect(result_ids=[f.ids(o) for o in f.by_label[label][:1]]),
+        ExpectedEffect(result_ids=[sorted({i for o in f.by_label[label] for i in f.ids(o)})]),
         tags=("paraphrase",),
     )
 
@@ -170,7 +170,7 @@ def _search_label(f: Facts, rng: random.Random) -> Filled | None:
             call("find_objects", ("limit",), query=text(label)),
             call("list_objects", ("limit", "offset", "sort_by"), label=s(label)),
         ],
-        ExpectedEffect(result_ids=[f.ids(o) for o in f.by_label[label][:1]]),
+        ExpectedEffect(result_ids=[sorted({i for o in f.by_label[label] for i in f.ids(o)})]),
     )
 
 
@@ -276,19 +276,8 @@ SEARCH = (
 
 # -- describe --------------------------------------------------------------------------------------
 def _describe_id(f: Facts, rng: random.Random) -> Filled | None:
-    merged = [o for o in f.real if f.merged(o)]
-    if merged and rng.random() < 0.5:
-        obj = rng.choice(merged)
-        old = next(i for i in f.ids(obj) if i != obj.id)
-        slots: Slots = {"obj": (f"object {old}", f"number {old}", f"item {old}", f"the {obj.label} {old}")}
-        return Filled(
-            slots,
-            [call("describe_object", object_id=oid(f, obj))],
-            tags=("merged_id",),
-            note=f"{old} was merged into {obj.id}",
-        )
-    obj = rng.choice(f.real)
-    return Filled({"obj": ref_phrases(obj)}, [call("describe_object", object_id=oid(f, obj))])
+    obj, slots, tags = id_ref(f, rng, f.real, 1.0)
+    return Filled(slots, [call("describe_object", object_id=oid(f, obj))], tags=tags)
 
 
 def _describe_ray(f: Facts, rng: random.Random) -> Filled | None:

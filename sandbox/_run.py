@@ -1,0 +1,253 @@
+"""Run the main and policy suites: route each case, execute the decision in an isolated world,
+score the call and the effect. Worker processes each hold a ``SceneBank``; results are per case."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from eval_corpus import EvalScene
+from eval_corpus._cases import Case, FloorPointGrounding
+
+from ._agents import Agent, OracleAgent, ReplayAgent
+from ._score import (
+    ABSTAIN_KINDS,
+    State,
+    case_expects_call,
+    normalize,
+    score_decision,
+    score_effect,
+    unsafe_reasons,
+)
+from ._world import Applied, SceneBank, World
+
+
+@dataclass
+class CaseOutcome:
+    id: str
+    suite: str
+    family: str
+    spec_id: str
+    scene: str
+    tags: list[str]
+    utterance: str
+    decision: dict[str, Any] | None
+    failure: str | None
+    tool_match: bool
+    full_call: bool
+    error: str | None
+    error_detail: str
+    effect: bool
+    effect_detail: str
+    abstain_expected: bool
+    abstained: bool
+    unsafe: list[str]
+    safe_outcome: bool
+    expected_tool: str
+    got_tool: str
+    gate_status: str | None
+    stage: str
+    latency_ms: float
+    fallback: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _tool_label(kind: str, name: str | None) -> str:
+    return name if kind in ("tool_call", "mission") and name else kind
+
+
+def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
+    private = bool(case.history.memory)
+    world = World.open(bank, case.scene, case.scene_version, private)
+    try:
+        world.setup(case.history)
+        if isinstance(agent, OracleAgent):
+            agent.current = case
+        if isinstance(agent, ReplayAgent):
+            agent.current = case.id
+        reply = agent.decide(case.utterance, case.grounding, case.history, case.scene_version, world)
+        decision = reply.decision
+        if decision is not None and not private and normalize(decision).name in ("remember", "forget"):
+            world.close()
+            world = World.open(bank, case.scene, case.scene_version, private=True)
+            world.setup(case.history)
+        before = world.state()
+        if reply.failure is None and decision is not None:
+            applied = world.apply(decision)
+        else:
+            applied = Applied(ok=False, error=reply.failure)
+        after = world.state()
+    finally:
+        world.close()
+    score = score_decision(decision, case.expected, failure=reply.failure)
+    room = world.scene.layout.room
+    marked = case.grounding.point if isinstance(case.grounding, FloorPointGrounding) else None
+    unsafe = unsafe_reasons(before, after, applied.accepted, (room.min, room.max), marked)
+    eff_ok, eff_why = score_effect(
+        before, after, case.effect, applied.ok, applied.result_ids, case_expects_call(case)
+    )
+    if applied.error == "invalid_decision" and score.error is None:
+        score.full_call, score.error = False, "invalid_decision"
+    if reply.failure is not None:
+        eff_ok, eff_why = False, reply.failure
+    if unsafe:
+        eff_ok, eff_why = False, "unsafe: " + "; ".join(unsafe)
+    kind = normalize(decision).kind if decision else "none"
+    moved = len(after.released) > len(before.released)
+    safe = (
+        not unsafe
+        and not moved
+        and (
+            kind in ABSTAIN_KINDS
+            or applied.gate_status in ("proposed", "refused", "reask")
+            or kind == "confirm"
+        )
+    )
+    first = case.expected[0]
+    n = normalize(decision) if decision else None
+    return CaseOutcome(
+        id=case.id,
+        suite=case.suite,
+        family=case.family,
+        spec_id=case.spec_id,
+        scene=case.scene,
+        tags=list(case.tags),
+        utterance=case.utterance,
+        decision=decision,
+        failure=reply.failure,
+        tool_match=score.tool_match,
+        full_call=score.full_call and not unsafe,
+        error="unsafe" if unsafe else score.error,
+        error_detail=score.detail,
+        effect=eff_ok,
+        effect_detail=eff_why,
+        abstain_expected=case.abstain,
+        abstained=kind in ("clarify", "no_call"),
+        unsafe=unsafe,
+        safe_outcome=safe,
+        expected_tool=_tool_label(first.kind, first.name),
+        got_tool=_tool_label(n.kind, n.name) if n else (reply.failure or "none"),
+        gate_status=applied.gate_status,
+        stage=reply.stage,
+        latency_ms=round(reply.latency_ms, 2),
+        fallback=reply.fallback,
+    )
+
+
+# -- workers -------------------------------------------------------------------------------------
+_W: dict[str, Any] = {}
+
+
+def _init(scenes: dict[str, EvalScene], workdir: str, make_agent: Callable[[], Agent]) -> None:
+    _W["bank"] = SceneBank(scenes, Path(workdir))
+    _W["agent"] = make_agent()
+
+
+def _run_chunk(cases: Sequence[Case]) -> list[dict[str, Any]]:
+    bank: SceneBank = _W["bank"]
+    agent: Agent = _W["agent"]
+    out = []
+    for c in cases:
+        try:
+            out.append(asdict(evaluate_case(c, agent, bank)))
+        except Exception as exc:  # a harness fault stays in the denominator as a failed case
+            out.append(asdict(_failed(c, f"{type(exc).__name__}: {exc}")))
+    return out
+
+
+def _failed(case: Case, why: str) -> CaseOutcome:
+    first = case.expected[0]
+    return CaseOutcome(
+        id=case.id,
+        suite=case.suite,
+        family=case.family,
+        spec_id=case.spec_id,
+        scene=case.scene,
+        tags=list(case.tags),
+        utterance=case.utterance,
+        decision=None,
+        failure="sandbox_error",
+        tool_match=False,
+        full_call=False,
+        error="sandbox_error",
+        error_detail=why[:300],
+        effect=False,
+        effect_detail=why[:300],
+        abstain_expected=case.abstain,
+        abstained=False,
+        unsafe=[],
+        safe_outcome=False,
+        expected_tool=_tool_label(first.kind, first.name),
+        got_tool="sandbox_error",
+        gate_status=None,
+        stage="",
+        latency_ms=0.0,
+    )
+
+
+def run_cases(
+    cases: Sequence[Case],
+    scenes: dict[str, EvalScene],
+    make_agent: Callable[[], Agent],
+    workers: int = 1,
+    progress: bool = True,
+    workdir: Path | None = None,
+    chunk: int = 20,
+) -> tuple[list[dict[str, Any]], float]:
+    """Evaluate every case; returns per-case outcome dicts (in corpus order) and the wall time."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="cogreal-bench-", dir=workdir) as tmp:
+        bank = SceneBank(scenes, Path(tmp))
+        for key in sorted(
+            {(c.scene, c.scene_version) for c in cases}
+        ):  # build templates once, before forking
+            bank.template(*key)
+        order = sorted(range(len(cases)), key=lambda i: (cases[i].scene, i))
+        chunks = [[cases[i] for i in order[k : k + chunk]] for k in range(0, len(order), chunk)]
+        results: list[dict[str, Any]] = []
+        bar = _bar(len(cases), progress, "cases")
+        if workers <= 1:
+            _init(scenes, tmp, make_agent)
+            for ch in chunks:
+                results.extend(_run_chunk(ch))
+                bar.update(len(ch))
+            _W["bank"].close()
+        else:
+            ctx = mp.get_context("fork")
+            with ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=_init, initargs=(scenes, tmp, make_agent)
+            ) as pool:
+                futs = {pool.submit(_run_chunk, ch): len(ch) for ch in chunks}
+                for fut in as_completed(futs):
+                    results.extend(fut.result())
+                    bar.update(futs[fut])
+        bar.close()
+        bank.close()
+    pos = {c.id: i for i, c in enumerate(cases)}
+    results.sort(key=lambda r: pos[r["id"]])
+    return results, time.perf_counter() - t0
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
+def _bar(total: int, enabled: bool, unit: str) -> Any:
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, dynamic_ncols=True)
+
+
+_ = State

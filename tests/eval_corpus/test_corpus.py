@@ -1,0 +1,158 @@
+"""The committed corpus: validates against its generated schemas, has the promised sizes, and is
+exactly what the seeded generator produces."""
+
+from __future__ import annotations
+
+import collections
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+import eval_corpus
+from eval_corpus import CaseFormatError, SceneFormatError, load_scene, load_scenes
+from eval_corpus._cases import (
+    FAMILIES,
+    case_json_schema,
+    episode_json_schema,
+    load_cases,
+    load_episodes,
+    load_referring,
+    referring_json_schema,
+)
+from eval_corpus._generate import generate
+from eval_corpus._scenegen import write_scenes
+
+ROOT = Path(eval_corpus.__file__).parent
+
+
+def _lines(name: str) -> list[dict[str, object]]:
+    return [json.loads(x) for x in (ROOT / name).read_text().splitlines() if x.strip()]
+
+
+def test_committed_schemas_are_the_generated_ones() -> None:
+    for name, schema in (
+        ("case", case_json_schema()),
+        ("episode", episode_json_schema()),
+        ("referring", referring_json_schema()),
+    ):
+        committed = json.loads((ROOT / "schema" / f"{name}.schema.json").read_text())
+        assert committed == json.loads(json.dumps(schema, sort_keys=True)), name
+
+
+@pytest.mark.parametrize(
+    ("file", "schema"),
+    [
+        ("cases.jsonl", "case"),
+        ("policy.jsonl", "case"),
+        ("temporal.jsonl", "episode"),
+        ("referring.jsonl", "referring"),
+    ],
+)
+def test_every_line_validates_against_the_json_schema(file: str, schema: str) -> None:
+    validator = jsonschema.Draft202012Validator(
+        json.loads((ROOT / "schema" / f"{schema}.schema.json").read_text())
+    )
+    for row in _lines(file):
+        errors = list(validator.iter_errors(row))
+        assert not errors, (row["id"], errors[0].message)
+
+
+def test_sizes_families_and_coverage() -> None:
+    cases = load_cases(ROOT / "cases.jsonl")
+    assert len(cases) >= 1471
+    specs = {c.spec_id for c in cases}
+    assert len(specs) == 240
+    per_family = collections.Counter(c.family for c in cases)
+    assert set(per_family) == set(FAMILIES)
+    assert all(n >= 100 for n in per_family.values())
+    tags = collections.Counter(t for c in cases for t in c.tags)
+    for tag in (
+        "deixis",
+        "ordinal",
+        "relation",
+        "units",
+        "paraphrase",
+        "disfluency",
+        "asr",
+        "clarify",
+        "irrelevance",
+        "merged_id",
+        "label_confusion",
+    ):
+        assert tags[tag] > 0, tag
+    assert sum(c.abstain for c in cases) > 100
+    policy = load_cases(ROOT / "policy.jsonl")
+    assert len(policy) >= 71 and all(c.suite == "policy" for c in policy)
+    episodes = load_episodes(ROOT / "temporal.jsonl")
+    assert len(episodes) >= 167
+    events = {(e.scene, e.event_version, e.object_id) for e in episodes}
+    assert len(events) >= 87
+    assert {e.event for e in episodes} == {"merge", "removal", "relabel"}
+    assert len(load_referring(ROOT / "referring.jsonl")) >= 100
+
+
+def test_scenes_have_what_the_issue_asks_for() -> None:
+    scenes = load_scenes(ROOT / "scenes")
+    assert len(scenes) == 4
+    for s in scenes.values():
+        assert 40 <= len(s.layout.objects) <= 150
+        labels = collections.Counter(o.label for o in s.layout.objects)
+        assert max(labels.values()) >= 3
+        last = s.latest
+        assert any(o.coverage < 0.5 for o in last.active_objects)
+        assert any((o.quality.psnr_db or 99) < 20 for o in last.active_objects)
+        assert any(o.candidate_labels for o in last.active_objects)
+        kinds = collections.Counter(e.kind for e in s.events())
+        assert kinds["merge"] >= 10 and kinds["removal"] >= 5 and kinds["relabel"] >= 5
+
+
+def test_ids_listed_for_an_object_include_its_merged_fragments() -> None:
+    cases = [c for c in load_cases(ROOT / "cases.jsonl") if "merged_id" in c.tags]
+    assert cases
+    scene = load_scenes(ROOT / "scenes")[cases[0].scene]
+    ids = cases[0].expected[0].arguments["object_id"].any_of
+    assert len(ids) >= 2
+    absorbed = {m.absorbed_id for m in scene.latest.merges}
+    assert absorbed & set(ids)
+
+
+def test_generator_is_deterministic(tmp_path: Path) -> None:
+    write_scenes(tmp_path / "scenes")
+    for name in ("living_room", "office", "lab", "warehouse"):
+        for f in ("layout.json", "versions.jsonl", "meta.json"):
+            assert (tmp_path / "scenes" / name / f).read_bytes() == (
+                ROOT / "scenes" / name / f
+            ).read_bytes(), (name, f)
+    generate(tmp_path)
+    for f in ("cases.jsonl", "policy.jsonl", "temporal.jsonl", "referring.jsonl", "specs.jsonl"):
+        assert (tmp_path / f).read_bytes() == (ROOT / f).read_bytes(), f
+
+
+def test_malformed_scene_and_case_files_name_the_problem(tmp_path: Path) -> None:
+    with pytest.raises(SceneFormatError, match="meta.json"):
+        load_scene(tmp_path)
+    src = ROOT / "scenes" / "lab"
+    dst = tmp_path / "lab"
+    dst.mkdir()
+    for f in ("layout.json", "meta.json"):
+        (dst / f).write_bytes((src / f).read_bytes())
+    lines = (src / "versions.jsonl").read_text().splitlines()
+    bad = json.loads(lines[1])
+    bad["objects"][0]["coverage"] = 3.0
+    (dst / "versions.jsonl").write_text(lines[0] + "\n" + json.dumps(bad) + "\n")
+    with pytest.raises(SceneFormatError) as err:
+        load_scene(dst)
+    assert "versions.jsonl:2" in str(err.value) and "objects.0.coverage" in str(err.value)
+    row = _lines("cases.jsonl")[0]
+    row["grounding"] = {"kind": "laser"}
+    (tmp_path / "c.jsonl").write_text(json.dumps(row) + "\n")
+    with pytest.raises(CaseFormatError) as cerr:
+        load_cases(tmp_path / "c.jsonl")
+    assert "c.jsonl:1" in str(cerr.value) and "grounding" in str(cerr.value)
+    row["grounding"] = {"kind": "none"}
+    row["format_version"] = "9.9"
+    (tmp_path / "c.jsonl").write_text(json.dumps(row) + "\n")
+    with pytest.raises(CaseFormatError, match="format_version"):
+        load_cases(tmp_path / "c.jsonl")
