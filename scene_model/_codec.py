@@ -1,29 +1,19 @@
-"""Canonical JSON of objects and snapshots, and the trusted fast decoder used by the store.
+"""Canonical JSON of objects and snapshots, and the decoder used by the store.
 
 ``object_json`` is the canonical form the store hashes to decide whether an object changed
-(pydantic dumps fields in declaration order, so equal objects give equal bytes). Rows read back
-from the store were validated when they were published, so ``decode_object`` rebuilds them with
-``model_construct`` instead of re-running every validator; ``decode_object_validated`` is the slow
-readable reference that tests compare it against.
+(pydantic dumps fields in declaration order, so equal objects give equal bytes). ``decode_object``
+turns a stored row back into a ``SceneObject``.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
-from typing import Any
 
 from ._models import (
-    AABB,
-    OBB,
-    LabelCandidate,
     MergeEvent,
-    ObjectQuality,
-    ObjectStatus,
     SceneModel,
     SceneObject,
     SplitEvent,
-    Vec3,
 )
 
 HEADER_EXCLUDE = frozenset({"objects", "merges", "splits"})
@@ -44,44 +34,18 @@ def header_json(snapshot: SceneModel) -> str:
     return snapshot.model_dump_json(exclude=set(HEADER_EXCLUDE))
 
 
-def _vec(v: Any) -> Vec3:
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
 def decode_object(state_json: str) -> SceneObject:
-    """Fast trusted decode of a stored object row (no validators run)."""
-    d = json.loads(state_json)
-    obb = d.get("obb")
-    q = d["quality"]
-    return SceneObject.model_construct(
-        id=d["id"],
-        label=d["label"],
-        label_confidence=d["label_confidence"],
-        candidate_labels=tuple(
-            LabelCandidate.model_construct(label=c["label"], confidence=c["confidence"])
-            for c in d["candidate_labels"]
-        ),
-        centroid=_vec(d["centroid"]),
-        aabb=AABB.model_construct(min=_vec(d["aabb"]["min"]), max=_vec(d["aabb"]["max"])),
-        obb=None
-        if obb is None
-        else OBB.model_construct(
-            center=_vec(obb["center"]),
-            extent=_vec(obb["extent"]),
-            rotation=(_vec(obb["rotation"][0]), _vec(obb["rotation"][1]), _vec(obb["rotation"][2])),
-        ),
-        coverage=d["coverage"],
-        quality=ObjectQuality.model_construct(
-            psnr_db=q["psnr_db"], views=q["views"], pixels=q["pixels"], last_observed=q["last_observed"]
-        ),
-        first_seen=d["first_seen"],
-        last_seen=d["last_seen"],
-        status=ObjectStatus(d["status"]),
-    )
+    """Decode a stored object row (pydantic's Rust JSON parser plus the model's validators).
+
+    A hand-rolled trusted constructor over ``json.loads`` was measured slower than this on the
+    2-core machine, so rows are validated on the way out too; the store caches decoded rows by
+    row id (rows are immutable), which is what makes repeated reads cheap.
+    """
+    return SceneObject.model_validate_json(state_json)
 
 
 def decode_object_validated(state_json: str) -> SceneObject:
-    """The slow reference decoder: full pydantic validation."""
+    """The reference decoder (same as ``decode_object`` today; kept as the oracle if that changes)."""
     return SceneObject.model_validate_json(state_json)
 
 

@@ -74,6 +74,15 @@ SR = table_of(SplitRow).c
 MEM = table_of(MemoryRow).c
 
 
+# hot read statements, built once (statement construction dominates a cached read otherwise)
+_Q_LATEST = text("SELECT max(version) FROM scene_version WHERE scene_id = :s")
+_Q_HAS_VERSION = text("SELECT version FROM scene_version WHERE scene_id = :s AND version = :v")
+_Q_OBJECT_AT = text(
+    "SELECT id, state_json FROM object_state "
+    "WHERE scene_id = :s AND object_id = :o AND valid_from <= :v AND valid_to > :v"
+)
+
+
 def parse_snapshot(data: SceneModel | Mapping[str, Any] | str | bytes) -> SceneModel:
     """Validate a snapshot given as a model, a mapping or JSON text.
 
@@ -159,6 +168,7 @@ class SceneStore:
         self._lineage: dict[str, _LineageCache] = {}
         self._open_hashes: dict[str, tuple[int, dict[int, str]]] = {}
         self._rows: dict[int, SceneObject] = {}
+        self._dumped: dict[str, dict[int, tuple[SceneObject, str, str]]] = {}
         with _mapped_db_errors("open"):
             self._reader, self._writer = self._make_engines(url, echo)
             with self._read_tx() as conn:
@@ -216,6 +226,15 @@ class SceneStore:
         with self._reader.begin() as conn:
             yield conn
 
+    def clear_caches(self) -> None:
+        """Drop every in-process cache (materialized latest snapshots, decoded rows, lineage)."""
+        with self._lock:
+            self._scene_cache.clear()
+            self._lineage.clear()
+            self._open_hashes.clear()
+            self._rows.clear()
+            self._dumped.clear()
+
     def close(self) -> None:
         self._reader.dispose()
         self._writer.dispose()
@@ -257,9 +276,17 @@ class SceneStore:
             open_hashes = self._load_open_hashes(conn, sid, latest)
             rows: list[dict[str, Any]] = []
             new_hashes: dict[int, str] = {}
+            # objects are immutable: an instance published last time has the same JSON
+            dumped = self._dumped.get(sid, {})
+            new_dumped: dict[int, tuple[SceneObject, str, str]] = {}
             for obj in snap.objects:
-                js = object_json(obj)
-                h = state_hash(js)
+                hit = dumped.get(id(obj))
+                if hit is not None and hit[0] is obj:
+                    js, h = hit[1], hit[2]
+                else:
+                    js = object_json(obj)
+                    h = state_hash(js)
+                new_dumped[id(obj)] = (obj, js, h)
                 new_hashes[obj.id] = h
                 if open_hashes.get(obj.id) != h:
                     rows.append(
@@ -338,6 +365,7 @@ class SceneStore:
         # committed: advance this process's caches
         with self._lock:
             self._open_hashes[sid] = (v, new_hashes)
+            self._dumped[sid] = new_dumped
             idx = lin.index.copy()
             for m in new_merges:
                 idx.add_merge(m)
@@ -409,7 +437,7 @@ class SceneStore:
     # -- reading --------------------------------------------------------------------------------
     @staticmethod
     def _latest_version(conn: Connection, sid: str) -> int | None:
-        v = conn.execute(select(func.max(V.version)).where(V.scene_id == sid)).scalar()
+        v = conn.execute(_Q_LATEST, {"s": sid}).scalar()
         return None if v is None else int(v)
 
     def latest_version(self, scene_id: str = "default") -> int | None:
@@ -476,18 +504,14 @@ class SceneStore:
             if cached.by_id is None:
                 cached.by_id = {o.id: o for o in cached.snapshot.objects}
             return cached.by_id.get(object_id)
-        row = conn.execute(
-            select(OS.id, OS.state_json).where(
-                OS.scene_id == sid, OS.object_id == object_id, OS.valid_from <= v, OS.valid_to > v
-            )
-        ).first()
+        row = conn.execute(_Q_OBJECT_AT, {"s": sid, "o": object_id, "v": v}).first()
         if row is None:
             return None
         obj = self._rows.get(row[0])
         return obj if obj is not None else decode_object(row[1])
 
     def _require_version(self, conn: Connection, sid: str, v: int, field: str) -> None:
-        ok = conn.execute(select(V.version).where(V.scene_id == sid, V.version == v)).first()
+        ok = conn.execute(_Q_HAS_VERSION, {"s": sid, "v": v}).first()
         if ok is None:
             raise UnknownVersionError(
                 f"version {v} of scene {sid!r} does not exist (not published or compacted)", field=field
@@ -748,12 +772,16 @@ class SceneStore:
         """Bytes the database occupies (SQLite: file pages after a WAL checkpoint; PG: table sizes)."""
         with _mapped_db_errors("storage_bytes"):
             if self.backend == "sqlite":
-                with self._writer.connect() as conn:
-                    conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
-                    pages = conn.exec_driver_sql("PRAGMA page_count").scalar() or 0
-                    size = conn.exec_driver_sql("PRAGMA page_size").scalar() or 0
-                    conn.rollback()
-                    return int(pages) * int(size)
+                raw = self._writer.raw_connection()  # autocommit: a checkpoint needs no transaction
+                try:
+                    cur = raw.cursor()
+                    cur.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+                    pages = cur.execute("PRAGMA page_count").fetchone()[0]
+                    size = cur.execute("PRAGMA page_size").fetchone()[0]
+                    cur.close()
+                finally:
+                    raw.close()
+                return int(pages) * int(size)
             with self._reader.connect() as conn:
                 total = conn.execute(
                     text(
