@@ -38,8 +38,10 @@ from ._geometry import GeometryConfig
 from ._grounding import GroundedReference, Grounding, Ray, RayHit, cast_ray, cast_ray_reference, ground
 from ._inputs import HistoryTurn, RouteResult, RouterInput, ValidationIssue, ValidationReport
 from ._lexicon import normalize
+from ._llm import LLMOutput, LLMRouter, load_prompt
 from ._prerouter import policy_check, pre_route
 from ._router import Router
+from ._serialize import SceneContext, serialize_scene
 from ._validator import PostValidator
 
 __all__ = [
@@ -64,7 +66,9 @@ __all__ = [
     "HistoryTurn",
     "LLMConfig",
     "LLMError",
+    "LLMOutput",
     "LLMResponseError",
+    "LLMRouter",
     "LLMTimeoutError",
     "MissionArguments",
     "MissionDecision",
@@ -81,6 +85,7 @@ __all__ = [
     "RouterInput",
     "RouterInputError",
     "RouterRuntimeError",
+    "SceneContext",
     "ToolCallDecision",
     "UnknownProposalError",
     "ValidationIssue",
@@ -90,9 +95,11 @@ __all__ = [
     "decision_json_schema",
     "ground",
     "is_robot_directed",
+    "load_prompt",
     "normalize",
     "parse_decision",
     "policy_check",
     "pre_route",
+    "serialize_scene",
     "transcribe",
 ]

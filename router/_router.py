@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from scene_model import SceneModel, SceneStoreAPI
 
 from ._config import RouterConfig
-from ._decisions import Decision
+from ._decisions import Decision, ToolCallDecision
 from ._errors import LLMError, RouterInputError
 from ._grounding import ground
 from ._inputs import RouteResult, RouterInput, Stage, ValidationReport
@@ -54,6 +54,17 @@ class Router:
             from ._llm import LLMRouter
 
             self._llm = LLMRouter(self.config.llm)
+
+    def close(self) -> None:
+        """Close the LLM client (if any)."""
+        if self._llm is not None:
+            self._llm.close()
+
+    def __enter__(self) -> Router:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # -- scene ---------------------------------------------------------------------------------
     def scene_for(self, inp: RouterInput) -> SceneModel:
@@ -118,10 +129,18 @@ class Router:
                 scene=scene, linker=linker, grounded=grounded, places=self._places(), raw=inp.utterance
             )
             if self._llm is not None and self.config.mode == "llm":
+                tool: str | None = None
+                if self.config.llm.structured == "tool_choice":
+                    guess = rules_route(ctx)  # the rules pick the tool; the model fills its arguments
+                    if isinstance(guess, ToolCallDecision):
+                        tool = guess.name
                 try:
-                    out = self._llm.route(inp, scene, grounded=grounded, linker=linker)
+                    out = self._llm.route(
+                        inp, scene, grounded=grounded, linker=linker, places=tuple(ctx.places), tool=tool
+                    )
                     decision, overflow, n_ctx = out.decision, out.overflow, out.context_objects
                     lat["llm_model"] = out.model_ms
+                    lat["llm_overhead"] = out.request_ms - out.model_ms
                     stage = "llm"
                 except LLMError as exc:
                     fallback = f"{type(exc).__name__}: {exc}"
