@@ -1,0 +1,160 @@
+"""``cogreal demo``: the main job on the embedded default.
+
+Maps the bundled synthetic living room (or ``--data DIR``, e.g. ../shared/data/icl_livingroom1_micro)
+in a background thread, publishing a Scene Model version every ~2 s into a SQLite file; serves the
+HTTP/JSON + MCP tool server on that live store; and plays a short scripted conversation through the
+rules router (inventory, search, quality, a navigation proposal, the operator's "yes", the robot's
+arrival) so a first run shows the whole loop. It keeps serving until ``--duration`` runs out or Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+DEFAULT_SCRIPT = (
+    "what objects are in the scene?",
+    "find something to sit on",
+    "which objects are poorly reconstructed?",
+    "highlight the sofa",
+    "go to the sofa",
+    "yes",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--db", default="sqlite:///var/demo.db", help="store URL (default: a fresh SQLite file)"
+    )
+    parser.add_argument(
+        "--data", default=None, help="a recorded RGB-D dataset directory instead of the bundled scene"
+    )
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=8765, help="HTTP port (0 = any free port)")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many seconds (default: serve until Ctrl-C)",
+    )
+    parser.add_argument("--fast", action="store_true", help="map as fast as possible instead of in real time")
+    parser.add_argument("--frames", type=int, default=None, help="map at most this many frames")
+    parser.add_argument("--keep", action="store_true", help="keep an existing SQLite demo file")
+    parser.add_argument(
+        "--say", action="append", default=None, help="utterance for the scripted conversation (repeat)"
+    )
+
+
+def _fresh_sqlite(url: str, keep: bool) -> None:
+    if not url.startswith("sqlite:///"):
+        return
+    path = Path(url.removeprefix("sqlite:///"))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not keep:
+        for suffix in ("", "-wal", "-shm"):
+            Path(f"{path}{suffix}").unlink(missing_ok=True)
+
+
+def _serve(app: Any, host: str, port: int) -> tuple[Any, threading.Thread]:
+    import uvicorn
+
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", loop="asyncio"))
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("the tool server did not start")
+        time.sleep(0.05)
+    return server, thread
+
+
+def _bound_port(server: Any) -> int:
+    for srv in getattr(server, "servers", []):
+        for sock in srv.sockets:
+            return int(sock.getsockname()[1])
+    return int(server.config.port)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mapper.semantics import LiveConfig, start_live_mapping
+    from router import Agent, Router, RouterConfig, RouterInput
+    from scene_model import open_store
+
+    from ._app import create_app
+    from ._settings import ServerSettings
+
+    t_start = time.monotonic()
+    _fresh_sqlite(args.db, args.keep)
+    cfg = LiveConfig(pace=None if args.fast else 1.0, max_frames=args.frames)
+    handle = start_live_mapping(args.data, args.db, cfg)
+    print(
+        f"cogreal demo: mapping {'the bundled living room' if args.data is None else args.data} -> {args.db}"
+    )
+
+    store = open_store(args.db)
+    while store.latest_version() is None:
+        if handle.error is not None:
+            raise handle.error
+        if not handle.thread.is_alive():
+            raise RuntimeError("the mapper stopped before publishing a version")
+        time.sleep(0.1)
+    print(f"  first Scene Model version published after {time.monotonic() - t_start:.1f} s")
+
+    settings = ServerSettings.from_env(db_url=args.db, host=args.host, port=args.port)
+    app = create_app(settings, store=store)
+    server, thread = _serve(app, args.host, args.port)
+    port = _bound_port(server)
+    print(f"  tool server: http://{args.host}:{port}  (docs /docs, MCP /mcp, PTT /v1/ptt)")
+    print("  local-dev tokens: dev-viewer, dev-agent, dev-operator (Authorization: Bearer ...)")
+
+    ctx, gate = app.state.ctx, app.state.gate
+    # load the text-embedding model while the map grows, so the first search does not wait for it
+    threading.Thread(
+        target=lambda: ctx.execute("find_objects", {"query": "chair"}, session_id="warm-up"), daemon=True
+    ).start()
+    seen = 0
+    while handle.thread.is_alive() and (
+        args.duration is None or time.monotonic() - t_start < args.duration / 2
+    ):
+        v = store.latest_version() or 0
+        if v != seen:
+            seen = v
+            snap = store.latest()
+            print(
+                f"  v{v}: {len(snap.active_objects)} objects, {snap.mapper.frames} frames, {snap.gaussian_count} Gaussians"
+            )
+        time.sleep(0.2)
+    if handle.error is not None:
+        raise handle.error
+    agent = Agent(Router(RouterConfig(), tools=ctx), ctx, gate=gate)
+    for utterance in args.say or DEFAULT_SCRIPT:
+        result = agent.handle(RouterInput(utterance=utterance, session_id="demo", role="operator"))
+        d = result.decision
+        name = getattr(d, "name", None)
+        kind = d.kind + (f" {name}" if name else "")
+        ms = result.latency_ms.get("total", 0.0)
+        print(f"  you> {utterance}\n  cr > [{kind}, v{store.latest_version()}, {ms:.1f} ms] {result.reply}")
+
+    told = False
+    try:
+        while args.duration is None or time.monotonic() - t_start < args.duration:
+            if handle.error is not None:
+                raise handle.error
+            time.sleep(0.5)
+            if not told and not handle.thread.is_alive():
+                told = True
+                print(f"  mapping finished at version {store.latest_version()}; still serving")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        handle.stop()
+        handle.thread.join(timeout=30)
+        server.should_exit = True
+        thread.join(timeout=10)
+    print(f"cogreal demo: done; latest version {store.latest_version()}; robot pose {ctx.robot.pose()}")
+    store.close()
+    return 0
