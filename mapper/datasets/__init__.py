@@ -3,6 +3,7 @@ and the procedural synthetic renderer."""
 
 from ._frame import Dataset, Frame, Intrinsics, PoseSample, SequenceDataset
 from ._io import read_log, write_log
+from ._open import detect_kind, open_dataset
 from ._redwood import PRIMESENSE, RedwoodDataset
 from ._replica import REPLICA, ReplicaDataset
 from ._rosbag import RosbagDataset, RosbagTopics
@@ -37,6 +38,8 @@ __all__ = [
     "TUMDataset",
     "associate",
     "bundled_layout",
+    "detect_kind",
+    "open_dataset",
     "read_log",
     "write_log",
 ]

@@ -1,0 +1,307 @@
+"""TSDF fusion on Open3D's ``t.geometry.VoxelBlockGrid`` with depth weighted by a sensor noise model.
+
+Two integration paths share one grid layout (``tsdf`` [-1, 1], ``weight``, ``color`` RGB 0..255 as Open3D stores it):
+
+- ``weighting="noise"`` (default): our integration written on the grid's own buffers through DLPack
+  (torch), weighting each observation by ``w(z) = (sigma(z_ref) / sigma(z))^2`` with the D455-like
+  ``sigma(z) = sigma0 + k2 z^2``;
+- ``weighting="uniform"``: Open3D's native ``integrate`` (weight 1 per observation).
+
+With the noise weight forced to 1 the torch path reproduces Open3D's native update (tested), which is its
+reference. Raycasting returns depth, colour and the trilinearly interpolated TSDF weight (confidence).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Literal
+
+import numpy as np
+import open3d as o3d
+import open3d.core as o3c
+import torch
+import torch.utils.dlpack
+from pydantic import BaseModel, ConfigDict, Field
+
+from ._errors import ConfigError, FusionError
+from .datasets._frame import F32, F64, U8, Intrinsics
+
+
+class NoiseModel(BaseModel):
+    """Depth noise ``sigma(z) = sigma0 + k2 * z^2`` metres (defaults: D455-like, ~2% at 4 m)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sigma0: float = Field(default=0.001, gt=0)
+    k2: float = Field(default=0.0025, ge=0)
+    z_ref: float = Field(default=1.0, gt=0, description="depth at which the weight is 1")
+
+    def sigma(self, z: F64 | F32 | float) -> F64:
+        return np.asarray(self.sigma0 + self.k2 * np.asarray(z, dtype=np.float64) ** 2)
+
+    def weight(self, z: F64 | F32 | float) -> F64:
+        return np.asarray((self.sigma(self.z_ref) / self.sigma(z)) ** 2)
+
+
+class FusionConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    voxel_size: float = Field(default=0.02, gt=0, description="metres")
+    block_resolution: int = Field(default=8, ge=4)
+    block_count: int = Field(default=40000, gt=0, description="initial hash-map capacity (grows)")
+    trunc_voxels: float = Field(default=4.0, gt=0, description="truncation distance in voxels")
+    depth_min: float = Field(default=0.1, ge=0)
+    depth_max: float = Field(default=5.0, gt=0)
+    weighting: Literal["noise", "uniform"] = "noise"
+    noise: NoiseModel = NoiseModel()
+    device: str = Field(default="auto", description="'auto' (CUDA:0 when present), 'CPU:0' or 'CUDA:0'")
+    raycast_weight_threshold: float = Field(default=1.0, ge=0, description="min TSDF weight for a surface")
+
+
+def resolve_device(name: str) -> o3c.Device:
+    if name == "auto":
+        return o3c.Device("CUDA:0") if o3d.core.cuda.is_available() else o3c.Device("CPU:0")
+    try:
+        dev = o3c.Device(name)
+    except RuntimeError as exc:
+        raise ConfigError("fusion.device", f"Open3D does not know device {name!r}") from exc
+    if dev.get_type() == o3c.Device.DeviceType.CUDA and not o3d.core.cuda.is_available():
+        raise ConfigError("fusion.device", f"{name} requested but this Open3D build has no CUDA device")
+    return dev
+
+
+def _torch(t: o3c.Tensor) -> torch.Tensor:
+    return torch.utils.dlpack.from_dlpack(t.to_dlpack())  # type: ignore[no-untyped-call]
+
+
+def o3d_tensor(a: np.ndarray) -> o3c.Tensor:
+    """A float64/float32 numpy array as an Open3D CPU tensor (copied, contiguous)."""
+    return o3c.Tensor.from_numpy(np.ascontiguousarray(a))
+
+
+class RaycastResult(BaseModel):
+    model_config = ConfigDict(arbitrary_types_allowed=True, frozen=True)
+
+    depth: F32  # [H, W] float32 metres, 0 = no surface
+    color: F32  # [H, W, 3] float32 RGB in [0, 1]
+    weight: F32  # [H, W] float32 interpolated TSDF weight (confidence), 0 = no surface
+
+
+class TSDFFusion:
+    """A thread-safe TSDF volume. All poses are ``T_world_cam`` (OpenCV camera)."""
+
+    def __init__(self, config: FusionConfig | None = None) -> None:
+        self.config = config or FusionConfig()
+        self.device = resolve_device(self.config.device)
+        c = self.config
+        self.vbg = o3d.t.geometry.VoxelBlockGrid(
+            attr_names=("tsdf", "weight", "color"),
+            attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
+            attr_channels=((1), (1), (3)),  # type: ignore[arg-type]
+            voxel_size=c.voxel_size,
+            block_resolution=c.block_resolution,
+            block_count=c.block_count,
+            device=self.device,
+        )
+        self.lock = threading.RLock()
+        self.frames = 0
+        self._tdev = "cuda" if self.device.get_type() == o3c.Device.DeviceType.CUDA else "cpu"
+        if self._tdev == "cuda" and not torch.cuda.is_available() and c.weighting == "noise":
+            raise ConfigError("fusion.weighting", "noise weighting on CUDA needs a CUDA build of torch")
+
+    @property
+    def trunc(self) -> float:
+        return self.config.trunc_voxels * self.config.voxel_size
+
+    def _K(self, K: Intrinsics) -> o3c.Tensor:
+        return o3d_tensor(K.matrix())
+
+    @staticmethod
+    def _extrinsic(T_world_cam: F64) -> o3c.Tensor:
+        return o3d_tensor(np.linalg.inv(T_world_cam).astype(np.float64))
+
+    def integrate(self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64) -> None:
+        """Fuse one frame: ``depth`` [H, W] float32 metres, ``color`` [H, W, 3] uint8."""
+        if depth.dtype != np.float32 or depth.shape != (K.height, K.width):
+            raise FusionError(
+                f"depth must be [{K.height}, {K.width}] float32, got {depth.shape} {depth.dtype}"
+            )
+        if color.dtype != np.uint8 or color.shape != (K.height, K.width, 3):
+            raise FusionError(
+                f"color must be [{K.height}, {K.width}, 3] uint8, got {color.shape} {color.dtype}"
+            )
+        c = self.config
+        try:
+            with self.lock:
+                d_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth))).to(
+                    self.device
+                )
+                Kt, ext = self._K(K), self._extrinsic(T_world_cam)
+                blocks = self.vbg.compute_unique_block_coordinates(
+                    d_img, Kt, ext, 1.0, c.depth_max, c.trunc_voxels
+                )
+                if c.weighting == "uniform":
+                    c01 = np.ascontiguousarray(color, dtype=np.float32) / np.float32(255.0)
+                    c_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(c01)).to(self.device)
+                    self.vbg.integrate(blocks, d_img, c_img, Kt, Kt, ext, 1.0, c.depth_max, c.trunc_voxels)
+                else:
+                    self._integrate_weighted(blocks, depth, color, K, T_world_cam, None)
+                self.frames += 1
+        except RuntimeError as exc:
+            raise FusionError(f"Open3D integration failed: {exc}") from exc
+
+    def _integrate_weighted(
+        self,
+        blocks: o3c.Tensor,
+        depth: F32,
+        color: U8,
+        K: Intrinsics,
+        T_world_cam: F64,
+        fixed_weight: float | None,
+    ) -> None:
+        c = self.config
+        hm = self.vbg.hashmap()
+        hm.activate(blocks)
+        buf, _ = hm.find(blocks)
+        vox_xyz, vox_idx = self.vbg.voxel_coordinates_and_flattened_indices(buf)
+        tsdf = _torch(self.vbg.attribute("tsdf")).view(-1)
+        wgt = _torch(self.vbg.attribute("weight")).view(-1)
+        col = _torch(self.vbg.attribute("color")).view(-1, 3)
+        with torch.no_grad():
+            x = _torch(vox_xyz)  # [M, 3] float32 world
+            idx = _torch(vox_idx)  # [M] int64 flattened voxel index
+            T_cam_world = np.linalg.inv(T_world_cam)
+            R = T_cam_world[:3, :3].astype(np.float32)
+            t = T_cam_world[:3, 3].astype(np.float32)
+            x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+            xc = x0 * float(R[0, 0]) + x1 * float(R[0, 1]) + x2 * float(R[0, 2]) + float(t[0])
+            yc = x0 * float(R[1, 0]) + x1 * float(R[1, 1]) + x2 * float(R[1, 2]) + float(t[1])
+            z = x0 * float(R[2, 0]) + x1 * float(R[2, 1]) + x2 * float(R[2, 2]) + float(t[2])
+            u = xc.div_(z).mul_(K.fx).add_(K.cx)
+            v = yc.div_(z).mul_(K.fy).add_(K.cy)
+            inside = (z > 0) & (u >= 0) & (v >= 0) & (u <= K.width - 1) & (v <= K.height - 1)
+            pix = torch.where(inside, v.long() * K.width + u.long(), 0)
+            dt = torch.from_numpy(np.ascontiguousarray(depth)).view(-1).to(x.device)
+            D = dt.take(pix)
+            sdf = D - z
+            ok = inside & (D > 0) & (D <= c.depth_max) & (sdf >= -self.trunc)
+            sel = ok.nonzero().squeeze(1)
+            vi = idx.index_select(0, sel)
+            Dm = D.index_select(0, sel)
+            s = sdf.index_select(0, sel).clamp_(max=self.trunc).div_(self.trunc)
+            pm = pix.index_select(0, sel)
+            if fixed_weight is not None:
+                w = torch.full_like(Dm, fixed_weight)
+            else:
+                n = c.noise
+                sref = n.sigma0 + n.k2 * n.z_ref**2
+                w = (sref / (n.sigma0 + n.k2 * Dm * Dm)) ** 2
+            ct = torch.from_numpy(np.ascontiguousarray(color)).view(-1, 3).to(x.device)
+            C = ct.index_select(0, pm).float()  # Open3D stores colour as 0..255
+            W = wgt.index_select(0, vi)
+            Wn = W + w
+            tsdf.index_copy_(0, vi, (tsdf.index_select(0, vi) * W + s * w) / Wn)
+            a = (W / Wn).unsqueeze(1)
+            col.index_copy_(0, vi, col.index_select(0, vi) * a + C * (1 - a))
+            wgt.index_copy_(0, vi, Wn)
+
+    def integrate_reference_uniform(self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64) -> None:
+        """The torch path with weight 1: must equal Open3D's native ``integrate`` (test oracle)."""
+        c = self.config
+        with self.lock:
+            d_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth))).to(self.device)
+            blocks = self.vbg.compute_unique_block_coordinates(
+                d_img, self._K(K), self._extrinsic(T_world_cam), 1.0, c.depth_max, c.trunc_voxels
+            )
+            self._integrate_weighted(blocks, depth, color, K, T_world_cam, 1.0)
+            self.frames += 1
+
+    def raycast(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
+        """Depth, colour and TSDF weight of the fused surface seen from ``T_world_cam`` at ``K``'s size."""
+        c = self.config
+        try:
+            with self.lock:
+                keys = self._active_keys()
+                if keys.shape[0] == 0:
+                    z = np.zeros((K.height, K.width), np.float32)
+                    return RaycastResult(depth=z, color=np.zeros((*z.shape, 3), np.float32), weight=z)
+                r = self.vbg.ray_cast(
+                    keys,
+                    self._K(K),
+                    self._extrinsic(T_world_cam),
+                    K.width,
+                    K.height,
+                    ["depth", "color", "index", "interp_ratio", "mask"],
+                    1.0,
+                    c.depth_min,
+                    c.depth_max,
+                    c.raycast_weight_threshold,
+                    c.trunc_voxels,
+                    8,
+                )
+                w_all = _torch(self.vbg.attribute("weight")).reshape(-1)
+                idx = _torch(r["index"]).reshape(-1)
+                wv = w_all[idx].reshape(tuple(r["index"].shape)).cpu().numpy()
+                ratio = r["interp_ratio"].cpu().numpy()
+                mask = r["mask"].cpu().numpy()
+                depth = r["depth"].cpu().numpy()[:, :, 0].astype(np.float32)
+                color = np.clip(r["color"].cpu().numpy(), 0, 1).astype(np.float32)
+        except RuntimeError as exc:
+            raise FusionError(f"Open3D raycast failed: {exc}") from exc
+        weight = np.sum(np.where(mask, ratio * wv, 0), axis=2).astype(np.float32)
+        valid = np.isfinite(depth) & (depth > 0)
+        depth = np.where(valid, depth, 0).astype(np.float32)
+        return RaycastResult(
+            depth=depth, color=np.where(valid[..., None], color, 0).astype(np.float32), weight=weight * valid
+        )
+
+    def extract_mesh(self) -> o3d.geometry.TriangleMesh:
+        with self.lock:
+            try:
+                mesh = self.vbg.extract_triangle_mesh(self.config.raycast_weight_threshold)
+            except RuntimeError as exc:
+                raise FusionError(f"Open3D mesh extraction failed: {exc}") from exc
+        legacy: o3d.geometry.TriangleMesh = mesh.to_legacy()
+        return legacy
+
+    def surface_points(self) -> tuple[F64, F64]:
+        """Points [N, 3] and colours [N, 3] of the zero crossing (for bounds and seeding)."""
+        with self.lock:
+            pc = self.vbg.extract_point_cloud(self.config.raycast_weight_threshold)
+        if "positions" not in pc.point or pc.point.positions.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        pts = pc.point.positions.cpu().numpy().astype(np.float64)
+        cols = (
+            pc.point.colors.cpu().numpy().astype(np.float64) if "colors" in pc.point else np.zeros_like(pts)
+        )
+        return pts, cols
+
+    def sdf_at(self, points: F32) -> tuple[F32, F32]:
+        """TSDF value (in units of the truncation, [-1, 1]) and weight at the voxel nearest to each of
+        ``points`` [M, 3] (world). Unallocated voxels give (1, 0)."""
+        c = self.config
+        R = c.block_resolution
+        vox = np.round(np.asarray(points, dtype=np.float64) / c.voxel_size).astype(np.int64)
+        block = np.floor_divide(vox, R)
+        local = vox - block * R
+        with self.lock:
+            buf, found = self.vbg.hashmap().find(
+                o3c.Tensor.from_numpy(block.astype(np.int32)).to(self.device)
+            )
+            b = buf.cpu().numpy().astype(np.int64)
+            ok = found.cpu().numpy().astype(bool)
+            flat = b * R**3 + local[:, 0] + local[:, 1] * R + local[:, 2] * R * R
+            tsdf = _torch(self.vbg.attribute("tsdf")).reshape(-1).cpu().numpy()
+            wgt = _torch(self.vbg.attribute("weight")).reshape(-1).cpu().numpy()
+            flat = np.where(ok, flat, 0)
+            t = np.where(ok, tsdf[flat], 1.0).astype(np.float32)
+            w = np.where(ok, wgt[flat], 0.0).astype(np.float32)
+        return t, w
+
+    def _active_keys(self) -> o3c.Tensor:
+        hm = self.vbg.hashmap()
+        return hm.key_tensor()[hm.active_buf_indices()]
+
+    def active_blocks(self) -> int:
+        with self.lock:
+            return int(self.vbg.hashmap().size())

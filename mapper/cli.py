@@ -1,0 +1,182 @@
+"""``cogreal map DATASET --preset NAME [--pose-source external|tracker|auto] --out DIR``.
+
+Writes ``mesh.ply`` (TSDF), ``gaussians.ply`` (3DGS), ``trajectory.txt`` (TUM format), comparison images
+``compare_<frame>.png`` (observed | TSDF colour | Gaussians over TSDF) and ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._config import MapperConfig, load_preset, preset_names
+from ._errors import MapperError
+from ._geometry import tq_from_pose
+from ._mapper import EvalResult, Mapper
+from ._poses import ExternalPoses, PoseSourceKind
+from .datasets import SequenceDataset, open_dataset
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", help="dataset folder or bag, a layout .json, or 'synthetic'")
+    parser.add_argument(
+        "--preset", default=None, help=f"one of {', '.join(preset_names())} (default: by kind)"
+    )
+    parser.add_argument("--pose-source", choices=[k.value for k in PoseSourceKind], default=None)
+    parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--max-frames", type=int, default=None)
+    parser.add_argument("--stride", type=int, default=None)
+    parser.add_argument("--optimise-seconds", type=float, default=None, help="optimisation after ingest")
+    parser.add_argument("--voxel-size", type=float, default=None)
+    parser.add_argument("--weighting", choices=["noise", "uniform"], default=None)
+    parser.add_argument("--no-gaussians", action="store_true")
+    parser.add_argument("--time-offset", type=float, default=None, help="external pose time offset, s")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def _config(args: argparse.Namespace) -> MapperConfig:
+    name = args.preset
+    if name is None:
+        from .datasets import detect_kind
+
+        spec = str(args.dataset)
+        kind = "synthetic" if spec.startswith("synthetic") else detect_kind(Path(spec))
+        name = {"redwood": "icl"}.get(kind, kind if kind in preset_names() else "icl")
+    over: dict[str, Any] = {}
+    if args.pose_source:
+        over.setdefault("pose", {})["source"] = args.pose_source
+    if args.time_offset is not None:
+        over.setdefault("pose", {})["time_offset"] = args.time_offset
+    if args.max_frames:
+        over.setdefault("dataset", {})["max_frames"] = args.max_frames
+    if args.stride:
+        over.setdefault("dataset", {})["stride"] = args.stride
+    if args.optimise_seconds is not None:
+        over.setdefault("eval", {})["final_optimise_seconds"] = args.optimise_seconds
+    if args.voxel_size:
+        over.setdefault("fusion", {})["voxel_size"] = args.voxel_size
+    if args.weighting:
+        over.setdefault("fusion", {})["weighting"] = args.weighting
+    if args.no_gaussians:
+        over.setdefault("gaussians", {})["enabled"] = False
+    return load_preset(name, over)
+
+
+def build(spec: str, config: MapperConfig) -> tuple[SequenceDataset, Mapper]:
+    d = config.dataset
+    ds = open_dataset(
+        spec,
+        kind=d.kind,
+        intrinsics=config.camera.intrinsics,
+        synthetic_frames=d.synthetic_frames,
+        synthetic_size=(d.synthetic_width, d.synthetic_height),
+        synthetic_noise=d.synthetic_noise,
+    )
+    external = None
+    ref = ds.reference_trajectory()
+    if config.pose.external_file:
+        external = ExternalPoses.from_file(
+            config.pose.external_file,
+            time_offset=config.pose.time_offset,
+            max_gap=config.pose.max_gap,
+            T_x_cam=np.array(config.camera.T_body_cam),
+        )
+    elif ref and config.pose.source is not PoseSourceKind.TRACKER:
+        external = ExternalPoses(list(ref), config.pose.time_offset, config.pose.max_gap)
+    return ds, Mapper(config, ds.intrinsics, external)
+
+
+def frame_indices(n: int, config: MapperConfig) -> list[int]:
+    idx = list(range(0, n, config.dataset.stride))
+    return idx[: config.dataset.max_frames] if config.dataset.max_frames else idx
+
+
+def save_comparison(path: Path, obs: np.ndarray, tsdf: np.ndarray, gs: np.ndarray) -> None:
+    import cv2
+
+    row = np.concatenate([obs, tsdf, gs], axis=1)
+    img = (np.clip(row, 0, 1) * 255).round().astype(np.uint8)
+    img = cv2.resize(img, (img.shape[1] * 2, img.shape[0] * 2), interpolation=cv2.INTER_NEAREST)
+    cv2.imwrite(str(path), img[:, :, ::-1])
+
+
+def map_dataset(spec: str, config: MapperConfig, out: Path, progress: bool = True) -> dict[str, Any]:
+    """Run the whole pipeline and write the outputs; returns the metrics written to ``metrics.json``."""
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    ds, mapper = build(spec, config)
+    idx = frame_indices(len(ds), config)
+    wall0 = time.perf_counter()
+    mapper.start()
+    t0 = time.perf_counter()
+    for i in tqdm(idx, desc=f"map {ds.name}", unit="frame", disable=not progress):
+        mapper.ingest(ds[i])
+    mapper.timings.ingest_s = time.perf_counter() - t0
+    mapper.stop()
+    steps_online = mapper.gaussians.stats.steps if mapper.gaussians else 0
+    t_opt = time.perf_counter()
+    if mapper.gaussians is not None:
+        mapper.gaussians.optimise_for(config.eval.final_optimise_seconds)
+    final_opt_s = time.perf_counter() - t_opt
+    ev: EvalResult | None = mapper.evaluate(images=config.eval.comparison_images)
+    triangles = mapper.save_mesh(out / "mesh.ply")
+    n_gauss = mapper.save_gaussians(out / "gaussians.ply")
+    with open(out / "trajectory.txt", "w") as fh:
+        for _, t, T in mapper.trajectory:
+            tt, q = tq_from_pose(T)
+            fh.write(f"{t:.6f} " + " ".join(f"{v:.7f}" for v in [*tt, *q]) + "\n")
+    if ev is not None:
+        for index, obs, base, gs in ev.images:
+            save_comparison(out / f"compare_{index:05d}.png", obs, base, gs)
+    fps = mapper.fps()
+    gs_stats = mapper.gaussians.stats if mapper.gaussians else None
+    metrics: dict[str, Any] = {
+        "dataset": ds.name,
+        "preset": config.preset,
+        "frames": mapper.timings.frames,
+        "frames_skipped": mapper.timings.skipped,
+        "fps": {"ingest": round(fps["ingest"], 2), "tracking_fusion": round(fps["tracking_fusion"], 2)},
+        "tracking_ms": round(fps["tracking_ms"], 2),
+        "fusion_ms": round(fps["fusion_ms"], 2),
+        "pose_source": config.pose.source.value,
+        "pose_counts": mapper.poses.counts,
+        "psnr": None if ev is None else round(ev.psnr, 3),
+        "ssim": None if ev is None else round(ev.ssim, 4),
+        "psnr_tsdf_baseline": None if ev is None else round(ev.psnr_tsdf_baseline, 3),
+        "ssim_tsdf_baseline": None if ev is None else round(ev.ssim_tsdf_baseline, 4),
+        "heldout_views": 0 if ev is None else ev.views,
+        "eval_resolution": [config.gaussians.render_width, config.gaussians.render_height],
+        "gaussians": n_gauss,
+        "gaussian_steps": 0 if gs_stats is None else gs_stats.steps,
+        "gaussian_steps_during_ingest": steps_online,
+        "gaussian_dropped_frames": 0 if gs_stats is None else gs_stats.dropped_frames,
+        "gaussian_pruned": 0 if gs_stats is None else gs_stats.pruned,
+        "final_optimise_s": round(final_opt_s, 2),
+        "wall_s": round(time.perf_counter() - wall0, 2),
+        "ate_cm": None if (a := mapper.ate_cm()) is None else round(a, 3),
+        "mesh_triangles": triangles,
+        "voxel_size": config.fusion.voxel_size,
+        "weighting": config.fusion.weighting,
+        "peak_memory_mb": round(mapper.peak_memory_mb(), 1),
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = _config(args)
+        metrics = map_dataset(str(args.dataset), config, args.out, progress=not args.no_progress)
+    except MapperError as exc:
+        print(f"cogreal map: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: metrics[k] for k in ("frames", "fps", "psnr", "psnr_tsdf_baseline", "gaussians",
+                                               "ate_cm")}))  # fmt: skip
+    return 0

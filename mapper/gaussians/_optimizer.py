@@ -1,0 +1,332 @@
+"""Online Gaussian mapping over the TSDF (GPS-SLAM style).
+
+Frames are handed over with :meth:`GaussianMapper.submit` (a non-blocking append; ingest never waits).
+A background thread raycasts the TSDF at each new view (base colour, depth, confidence), seeds Gaussians
+on the surface where the current render's photometric error is high and the TSDF is confident, and runs
+optimisation steps over the recent frames and the keyframes. Rendering composites the Gaussians over the
+TSDF base colour. Pruning removes transparent, oversized and geometrically inconsistent Gaussians
+(far from the fused surface: in observed free space or deep behind it).
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from .._fusion import TSDFFusion
+from ..datasets._frame import F32, F64, U8, Intrinsics
+from ._model import GaussianModel
+from ._rasterize import Camera, Rasterizer, RenderOutput, default_rasterizer
+
+
+class GaussianConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    enabled: bool = True
+    render_width: int = Field(default=160, gt=0)
+    render_height: int = Field(default=120, gt=0)
+    sh_degree: int = Field(default=0, ge=0, le=3)
+    seed_error: float = Field(default=0.06, gt=0, description="mean |RGB| error (0..1) that seeds")
+    seed_min_weight: float = Field(default=2.0, ge=0, description="TSDF weight a seed pixel needs")
+    seed_stride: int = Field(default=1, ge=1)
+    max_new_per_view: int = Field(default=1500, gt=0)
+    max_gaussians: int = Field(default=40000, gt=0)
+    init_opacity: float = Field(default=0.6, gt=0, lt=1)
+    init_scale_px: float = Field(default=0.8, gt=0, description="seed sigma in render pixels")
+    lr_means: float = 2e-4
+    lr_log_scales: float = 5e-3
+    lr_quats: float = 1e-3
+    lr_opacity: float = 3e-2
+    lr_sh_dc: float = 5e-3
+    lr_sh_rest: float = 2.5e-4
+    recent_window: int = Field(default=4, gt=0)
+    keyframe_every: int = Field(default=5, gt=0, description="every n-th supervision frame is kept")
+    max_keyframes: int = Field(default=60, gt=0)
+    reseed_every: int = Field(default=40, gt=0, description="optimisation steps between seeding passes")
+    prune_every: int = Field(default=50, gt=0)
+    min_opacity: float = Field(default=0.02, ge=0)
+    max_scale: float = Field(default=0.15, gt=0, description="metres")
+    prune_min_tsdf_weight: float = Field(default=3.0, ge=0)
+    threads: int = Field(default=1, gt=0, description="torch threads of the optimisation thread")
+    max_pending: int = Field(default=8, gt=0, description="frames waiting for the thread; oldest dropped")
+
+
+@dataclass
+class TrainView:
+    index: int
+    timestamp: float
+    T_world_cam: F64
+    color: torch.Tensor  # [h, w, 3] float32 observed, 0..1
+    valid: torch.Tensor  # [h, w] bool observed depth valid
+    base: torch.Tensor | None = None  # [h, w, 3] TSDF raycast colour
+    depth: torch.Tensor | None = None  # [h, w] TSDF raycast depth
+    weight: torch.Tensor | None = None  # [h, w] TSDF weight
+    steps: int = 0
+
+
+@dataclass
+class GaussianStats:
+    steps: int = 0
+    seeded: int = 0
+    pruned: int = 0
+    dropped_frames: int = 0
+    views: int = 0
+    optimise_seconds: float = 0.0
+    last_loss: float = float("nan")
+    losses: list[float] = field(default_factory=list)
+
+
+def downsample(color: U8, depth: F32, w: int, h: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Area-average colour (0..1) and a validity mask at ``w x h``."""
+    import cv2
+
+    c = cv2.resize(color, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+    d = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST)
+    return torch.from_numpy(c), torch.from_numpy(d > 0)
+
+
+def camera(K: Intrinsics, T_world_cam: F64) -> Camera:
+    return Camera(K=K, T_cam_world=torch.from_numpy(np.linalg.inv(T_world_cam).astype(np.float32)))
+
+
+class GaussianMapper:
+    def __init__(
+        self,
+        fusion: TSDFFusion,
+        K_full: Intrinsics,
+        config: GaussianConfig | None = None,
+        rasterizer: Rasterizer | None = None,
+        device: str = "cpu",
+        seed: int = 0,
+    ) -> None:
+        self.config = c = config or GaussianConfig()
+        self.fusion = fusion
+        self.K = K_full.scaled(c.render_width, c.render_height)
+        self.model = GaussianModel(c.sh_degree, device)
+        self.rasterizer = rasterizer or default_rasterizer(device)
+        self.stats = GaussianStats()
+        self.lock = threading.RLock()
+        self._pending: deque[TrainView] = deque()
+        self._pending_lock = threading.Lock()
+        self.recent: deque[TrainView] = deque(maxlen=c.recent_window)
+        self.keyframes: list[TrainView] = []
+        self._opt: torch.optim.Adam | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._rng = random.Random(seed)
+        self._gen = torch.Generator().manual_seed(seed)
+        self._since_kf = 0
+
+    # ---- ingest side (non-blocking) ---------------------------------------------------------------
+    def submit(self, index: int, timestamp: float, color: U8, depth: F32, T_world_cam: F64) -> None:
+        c = self.config
+        col, valid = downsample(color, depth, c.render_width, c.render_height)
+        view = TrainView(index, timestamp, T_world_cam.copy(), col, valid)
+        with self._pending_lock:
+            self._pending.append(view)
+            while len(self._pending) > c.max_pending:
+                self._pending.popleft()
+                self.stats.dropped_frames += 1
+        self._wake.set()
+
+    # ---- thread -------------------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="gaussian-optimiser", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+
+    def _run(self) -> None:
+        torch.set_num_threads(self.config.threads)
+        while not self._stop.is_set():
+            did = self.process_pending()
+            if self.keyframes or self.recent:
+                self.step()
+            elif not did:
+                self._wake.wait(0.05)
+                self._wake.clear()
+
+    def optimise_for(self, seconds: float, max_steps: int | None = None) -> int:
+        """Synchronous optimisation (after ingest, or in tests); returns the steps taken."""
+        torch.set_num_threads(self.config.threads)
+        self.process_pending()
+        t_end = time.perf_counter() + seconds
+        n = 0
+        while time.perf_counter() < t_end and (max_steps is None or n < max_steps):
+            if not self.step():
+                break
+            n += 1
+        return n
+
+    def process_pending(self) -> bool:
+        did = False
+        while True:
+            with self._pending_lock:
+                if not self._pending:
+                    return did
+                view = self._pending.popleft()
+            self._prepare(view)
+            with self.lock:
+                self._seed(view)
+                self.recent.append(view)
+                self._since_kf += 1
+                if not self.keyframes or self._since_kf >= self.config.keyframe_every:
+                    self.keyframes.append(view)
+                    self._since_kf = 0
+                    if len(self.keyframes) > self.config.max_keyframes:
+                        # keep the first, thin the rest evenly
+                        self.keyframes.pop(1 + self._rng.randrange(len(self.keyframes) - 1))
+                self.stats.views += 1
+            did = True
+
+    def _prepare(self, view: TrainView) -> None:
+        r = self.fusion.raycast(self.K, view.T_world_cam)
+        view.base = torch.from_numpy(r.color)
+        view.depth = torch.from_numpy(r.depth)
+        view.weight = torch.from_numpy(r.weight)
+
+    # ---- rendering ----------------------------------------------------------------------------------
+    def render(self, view_T_world_cam: F64, base: torch.Tensor, K: Intrinsics | None = None) -> RenderOutput:
+        K = K or self.K
+        with self.lock:
+            if len(self.model) == 0:
+                z = torch.zeros(K.height, K.width)
+                return RenderOutput(
+                    color=base, alpha=z, depth=z, visible=torch.zeros(0, dtype=torch.bool),
+                    radii=torch.zeros(0, dtype=torch.long),
+                )  # fmt: skip
+            with torch.no_grad():
+                return self.rasterizer.render(self.model.activated(), camera(K, view_T_world_cam), base)
+
+    # ---- seeding ------------------------------------------------------------------------------------
+    def _seed(self, view: TrainView) -> int:
+        c = self.config
+        if view.base is None or view.depth is None or view.weight is None:
+            return 0
+        room = c.max_gaussians - len(self.model)
+        if room <= 0:
+            return 0
+        with torch.no_grad():
+            render = self.render(view.T_world_cam, view.base).color
+            err = (render - view.color).abs().mean(-1)
+            cand = (err > c.seed_error) & (view.depth > 0) & (view.weight >= c.seed_min_weight) & view.valid
+            if c.seed_stride > 1:
+                grid = torch.zeros_like(cand)
+                grid[:: c.seed_stride, :: c.seed_stride] = True
+                cand &= grid
+            idx = torch.nonzero(cand.reshape(-1)).squeeze(1)
+            n = min(len(idx), c.max_new_per_view, room)
+            if n == 0:
+                return 0
+            # the highest-error pixels first, then a random subset of ties
+            e = err.reshape(-1)[idx]
+            idx = idx[torch.argsort(e, descending=True)[:n]]
+            v = torch.div(idx, self.K.width, rounding_mode="floor").float()
+            u = (idx % self.K.width).float()
+            z = view.depth.reshape(-1)[idx]
+            xc = (u - self.K.cx) / self.K.fx * z
+            yc = (v - self.K.cy) / self.K.fy * z
+            pc = torch.stack([xc, yc, z], 1)
+            T = torch.from_numpy(view.T_world_cam.astype(np.float32))
+            pw = pc @ T[:3, :3].T + T[:3, 3]
+            scale = z / self.K.fx * c.init_scale_px * c.seed_stride
+            rgb = view.color.reshape(-1, 3)[idx]
+        self.model.append(pw, scale, rgb, c.init_opacity)
+        self._opt = None  # parameters changed: rebuild the optimiser (Adam state is reset for all)
+        self.stats.seeded += n
+        return n
+
+    # ---- optimisation -------------------------------------------------------------------------------
+    def _optimizer(self) -> torch.optim.Adam:
+        if self._opt is None:
+            c = self.config
+            m = self.model
+            for t in m.tensors().values():
+                t.requires_grad_(True)
+            groups = [
+                {"params": [m.means], "lr": c.lr_means},
+                {"params": [m.log_scales], "lr": c.lr_log_scales},
+                {"params": [m.quats], "lr": c.lr_quats},
+                {"params": [m.opacity_logits], "lr": c.lr_opacity},
+                {"params": [m.sh_dc], "lr": c.lr_sh_dc},
+                {"params": [m.sh_rest], "lr": c.lr_sh_rest},
+            ]
+            self._opt = torch.optim.Adam(groups, eps=1e-15)
+        return self._opt
+
+    def _pick(self) -> TrainView | None:
+        pool = list(self.recent) + self.keyframes
+        if not pool:
+            return None
+        # half the steps on the recent window, half on keyframes (spread over the whole history)
+        if self.recent and (not self.keyframes or self._rng.random() < 0.5):
+            return self._rng.choice(list(self.recent))
+        return self._rng.choice(self.keyframes)
+
+    def step(self) -> bool:
+        with self.lock:
+            view = self._pick()
+            if view is None or len(self.model) == 0 or view.base is None:
+                return False
+            t0 = time.perf_counter()
+            opt = self._optimizer()
+            out = self.rasterizer.render(self.model.activated(), camera(self.K, view.T_world_cam), view.base)
+            mask = view.valid[..., None].to(out.color.dtype)
+            loss = ((out.color - view.color).abs() * mask).sum() / (mask.sum() * 3).clamp(min=1)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()  # type: ignore[no-untyped-call]
+            opt.step()
+            view.steps += 1
+            self.stats.steps += 1
+            self.stats.last_loss = float(loss.detach())
+            if self.stats.steps % 10 == 0:
+                self.stats.losses.append(self.stats.last_loss)
+            if self.stats.steps % self.config.prune_every == 0:
+                self.prune()
+            if self.stats.steps % self.config.reseed_every == 0:
+                self._refresh_and_reseed()
+            self.stats.optimise_seconds += time.perf_counter() - t0
+            return True
+
+    def _refresh_and_reseed(self) -> None:
+        """Refresh one keyframe's TSDF base (the volume keeps growing) and seed where it is still wrong."""
+        if not self.keyframes:
+            return
+        kf = self._rng.choice(self.keyframes)
+        self._prepare(kf)
+        self._seed(kf)
+
+    def prune(self) -> int:
+        """Drop transparent, oversized and geometrically inconsistent Gaussians; returns how many."""
+        c = self.config
+        with self.lock, torch.no_grad():
+            m = self.model
+            if len(m) == 0:
+                return 0
+            opa = torch.sigmoid(m.opacity_logits)
+            big = torch.exp(m.log_scales).max(dim=1).values
+            tsdf, w = self.fusion.sdf_at(m.means.detach().cpu().numpy())
+            far = torch.from_numpy((np.abs(tsdf) >= 0.999) & (w >= c.prune_min_tsdf_weight))
+            keep = (opa >= c.min_opacity) & (big <= c.max_scale) & ~far.to(m.means.device)
+            n = int((~keep).sum())
+            if n:
+                m.keep(keep)
+                self._opt = None
+                self.stats.pruned += n
+            return n
