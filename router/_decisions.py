@@ -15,7 +15,9 @@ The JSON Schema of ``Decision`` is generated (``decision_json_schema``), handed 
 
 from __future__ import annotations
 
+import json
 from enum import StrEnum
+from functools import lru_cache
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
@@ -112,9 +114,14 @@ DECISION_ADAPTER: TypeAdapter[Decision] = TypeAdapter(Decision)
 DECISION_KINDS: tuple[str, ...] = ("tool_call", "mission", "clarify", "refuse", "confirm", "no_call")
 
 
+@lru_cache(maxsize=1)
+def _schema_text() -> str:
+    return json.dumps(DECISION_ADAPTER.json_schema())
+
+
 def decision_json_schema() -> dict[str, Any]:
-    """The generated JSON Schema of ``Decision`` (what the LLM's ``response_format`` carries)."""
-    schema: dict[str, Any] = DECISION_ADAPTER.json_schema()
+    """The generated JSON Schema of ``Decision`` (what the LLM's ``response_format`` carries); a fresh copy."""
+    schema: dict[str, Any] = json.loads(_schema_text())
     return schema
 
 

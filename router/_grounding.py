@@ -9,6 +9,7 @@ is the readable per-object loop that the tests compare it against.
 from __future__ import annotations
 
 import math
+import threading
 from typing import Literal
 
 import numpy as np
@@ -153,18 +154,22 @@ class _BoxArrays:
                 self.rot[i] = np.array(o.obb.rotation)
 
 
-_CACHE: dict[int, tuple[SceneModel, _BoxArrays]] = {}
+_CACHE: dict[int, tuple[tuple[SceneObject, ...], _BoxArrays]] = {}
+_CACHE_LOCK = threading.Lock()
 
 
 def _arrays(scene: SceneModel) -> _BoxArrays:
-    key = id(scene)
-    hit = _CACHE.get(key)
-    if hit is not None and hit[0] is scene:
-        return hit[1]
-    if len(_CACHE) > 8:
-        _CACHE.clear()
+    """Box arrays per object tuple (copies of a snapshot that only change the robot pose share them)."""
+    key = id(scene.objects)
+    with _CACHE_LOCK:
+        hit = _CACHE.get(key)
+        if hit is not None and hit[0] is scene.objects:
+            return hit[1]
     arr = _BoxArrays(scene)
-    _CACHE[key] = (scene, arr)
+    with _CACHE_LOCK:
+        if len(_CACHE) > 8:
+            _CACHE.clear()
+        _CACHE[key] = (scene.objects, arr)
     return arr
 
 

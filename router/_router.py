@@ -75,8 +75,13 @@ class Router:
         return self.store.latest(inp.scene_id)
 
     def _label_index(self, scene: SceneModel) -> LabelIndex:
-        key = id(scene)
-        if self._index is not None and self._index[0] == key and self._index[1].scene is scene:
+        """One index per object tuple: ``scene_with_robot`` copies share it, a new version does not."""
+        key = id(scene.objects)
+        if (
+            self._index is not None
+            and self._index[0] == key
+            and self._index[1].scene.objects is scene.objects
+        ):
             return self._index[1]
         idx = LabelIndex(scene)
         self._index = (key, idx)

@@ -17,6 +17,7 @@ import re
 from collections import Counter
 from collections.abc import Sequence
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from scene_model import SceneModel, SceneObject
@@ -101,15 +102,19 @@ def _relevance(
                 bump(o.id, 60.0, True)
     for k, oid in enumerate(reversed(list(history_ids))):
         bump(oid, 50.0 - 5.0 * k)
-    anchors = [active[i].centroid for i in score if i in active][:10]
+    anchors = [active[i].centroid for i in list(score)[:10] if i in active]
     if grounded.point is not None:
         anchors.append(grounded.point)
     if scene.robot is not None:
         anchors.append(scene.robot.position)
-    for o in active.values():
-        if anchors and o.id not in score:
-            d = min(math.dist(o.centroid, a) for a in anchors)
-            score[o.id] = max(0.0, 20.0 - 4.0 * d)
+    if anchors:
+        objs = list(active.values())
+        cents = np.array([o.centroid for o in objs])  # [N, 3] map frame
+        d = np.linalg.norm(cents[:, None, :] - np.array(anchors)[None, :, :], axis=2).min(axis=1)  # [N]
+        near = np.maximum(0.0, 20.0 - 4.0 * d)
+        for o, v in zip(objs, near.tolist(), strict=True):
+            if o.id not in score and v > 0.0:
+                score[o.id] = v
     return score, must
 
 
@@ -127,31 +132,37 @@ def serialize_scene(
 ) -> SceneContext:
     """The scene as compact text under ``budget_tokens`` (see the module docstring)."""
     idx = index if index is not None else LabelIndex(scene)
+    active = scene.active_objects
     head = header(scene, places)
     used = estimate_tokens(head) + 8
     if whole_map:
-        order = sorted(scene.active_objects, key=lambda o: o.id)
+        order = sorted(active, key=lambda o: o.id)
         must = {o.id for o in order}
         limit = len(order)
     else:
         score, must = _relevance(scene, text, grounded, history_ids, idx)
-        by_id = {o.id: o for o in scene.active_objects}
+        by_id = {o.id: o for o in active}
         order = [by_id[i] for i, _s in sorted(score.items(), key=lambda kv: (-kv[1], kv[0]))]
         limit = max(max_objects, len(must))
     lines: list[str] = []
     ids: list[int] = []
     omitted_must = 0
+    full = False
     for o in order:
+        if full:
+            omitted_must += o.id in must
+            continue
         line = object_line(o)
         cost = estimate_tokens(line) + 1
-        if len(ids) >= limit or used + cost > budget_tokens:
-            if o.id in must:
-                omitted_must += 1
+        if used + cost > budget_tokens:
+            omitted_must += o.id in must
+            full = used > budget_tokens - 24  # no line fits any more
             continue
         lines.append(line)
         ids.append(o.id)
         used += cost
-    omitted = len(scene.active_objects) - len(ids)
+        full = len(ids) >= limit
+    omitted = len(active) - len(ids)
     overflow = omitted_must > 0
     parts = [head, "objects (id label (confidence) at x,y,z size dx x dy x dz psnr dB cov):", *lines]
     if overflow:

@@ -60,12 +60,13 @@ def scene_resolver(scene: SceneModel) -> Resolver:
     """Causal resolution from the snapshot's own cumulative merge / split lineage (no store round trip)."""
     merges = {m.absorbed_id: m.survivor_id for m in scene.merges}
     splits = {s.source_id: s.result_ids for s in scene.splits}
+    by_id = {o.id: o for o in scene.objects}
 
     def resolve(oid: int, _at: int) -> tuple[str, int | None, tuple[int, ...]]:
         seen = {oid}
         cur = oid
         while True:
-            obj = scene.object(cur)
+            obj = by_id.get(cur)
             if obj is not None and obj.status is ObjectStatus.ACTIVE:
                 return "resolved", cur, ()
             if cur in merges and merges[cur] not in seen:
