@@ -58,8 +58,9 @@ def run(args: argparse.Namespace) -> int:
     from scene_model import SceneModel, SceneModelError, open_store
     from tools import ToolContext
 
-    overrides: dict[str, object] = {"mode": args.mode} if args.mode else {}
-    config = RouterConfig.from_env(**overrides)
+    config = RouterConfig.from_env()
+    if args.mode:
+        config = config.model_copy(update={"mode": args.mode})
     tmp: tempfile.TemporaryDirectory[str] | None = None
     try:
         if args.scene_json is not None:
