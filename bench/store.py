@@ -191,7 +191,37 @@ def print_table(r: dict[str, Any]) -> None:
             print(f"{k:<34} {v:>14.3f}  {tgt}")
 
 
+MD_ROWS = (
+    ("publish_ms_p50", "publish p50 (ms)", 1.0),
+    ("publish_ms_p99", "publish p99 (ms)", 1.0),
+    ("read_latest_ms_p50", "read latest, cached (ms)", 1.0),
+    ("read_latest_uncached_ms_p50", "read latest, cold (ms)", 1.0),
+    ("read_at_version_ms_p50", "read at a random version (ms)", 1.0),
+    ("read_at_version_uncached_ms_p50", "read at a version, cold (ms)", 1.0),
+    ("resolve_us_p50", "resolve causal p50 (us)", 1.0),
+    ("resolve_us_p99", "resolve causal p99 (us)", 1.0),
+    ("bytes_per_version", "bytes/version on disk (KiB)", 1 / 1024),
+    ("payload_bytes_per_version", "JSON payload/version (KiB)", 1 / 1024),
+)
+
+
+def markdown_table(results: list[dict[str, Any]]) -> str:
+    """A markdown table with one column per result file."""
+    head = "| metric | " + " | ".join(
+        f"{r['backend']} {r['objects']} obj, {r['changed_per_version']} changed" for r in results
+    )
+    lines = [head + " |", "|---" * (len(results) + 1) + "|"]
+    for key, name, scale in MD_ROWS:
+        lines.append(f"| {name} | " + " | ".join(f"{r[key] * scale:.2f}" for r in results) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv and argv[0] == "--markdown":  # bench/store.py --markdown A.json B.json ...
+        print(markdown_table([json.loads(Path(f).read_text()) for f in argv[1:]]))
+        return 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--backend", choices=("sqlite", "postgres"), default="sqlite")
     p.add_argument("--url", default=None, help="use this database instead of a temporary one")

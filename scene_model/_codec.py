@@ -44,11 +44,6 @@ def decode_object(state_json: str) -> SceneObject:
     return SceneObject.model_validate_json(state_json)
 
 
-def decode_object_validated(state_json: str) -> SceneObject:
-    """The reference decoder (same as ``decode_object`` today; kept as the oracle if that changes)."""
-    return SceneObject.model_validate_json(state_json)
-
-
 def assemble_snapshot(
     header: str,
     objects: tuple[SceneObject, ...],

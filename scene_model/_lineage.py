@@ -19,11 +19,11 @@ One terminal id is a resolution; several (a split) are an ambiguity, never a sil
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from ._errors import LineageError
-from ._models import MergeEvent, ObjectStatus, SceneModel, SplitEvent
+from ._models import MergeEvent, ObjectStatus, SceneModel, SceneObject, SplitEvent
 
 MAX_STEPS = 100_000
 
@@ -67,20 +67,35 @@ class LineageIndex:
         return tuple(s for s in self.splits if s.version <= version)
 
 
+class _Known:
+    """Membership in "stored ids or ids of this snapshot" without building the union."""
+
+    def __init__(self, stored: Mapping[int, int], current: Mapping[int, SceneObject]) -> None:
+        self._stored, self._current = stored, current
+
+    def __contains__(self, oid: object) -> bool:
+        return oid in self._stored or oid in self._current
+
+
 def validate_new_lineage(
-    snapshot: SceneModel, index: LineageIndex, latest: int = 0
+    snapshot: SceneModel,
+    index: LineageIndex,
+    latest: int = 0,
+    by_id: Mapping[int, SceneObject] | None = None,
 ) -> tuple[list[MergeEvent], list[SplitEvent]]:
     """Check ``snapshot``'s lineage against the stored ``index`` (complete up to the stored
-    version ``latest``); return the new events.
+    version ``latest``); return the new events. ``by_id`` is ``snapshot``'s objects by id (built
+    when not given).
 
     Raises ``LineageError`` naming the offending field. ``index`` is not modified.
     """
-    in_snapshot = {o.id: o for o in snapshot.objects}
-    known = set(index.first_version) | set(in_snapshot)
+    in_snapshot = {o.id: o for o in snapshot.objects} if by_id is None else by_id
+    known = _Known(index.first_version, in_snapshot)
 
-    for i, obj in enumerate(snapshot.objects):
-        old = index.merge_of.get(obj.id)
-        if old is not None and obj.status is ObjectStatus.ACTIVE:
+    for oid, old in index.merge_of.items():  # few merges, many objects: walk the merges
+        obj = in_snapshot.get(oid)
+        if obj is not None and obj.status is ObjectStatus.ACTIVE:
+            i = next(k for k, o in enumerate(snapshot.objects) if o.id == oid)
             raise LineageError(
                 f"id {obj.id} was absorbed into {old.survivor_id} at version {old.version}; "
                 "an absorbed id cannot become active again",

@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import Connection, insert, inspect, select, text, update
 from sqlmodel import SQLModel
 
-from ._codec import decode_object_validated, object_json, state_hash
+from ._codec import decode_object, object_json, state_hash
 from ._errors import StoreRuntimeError
 from ._tables import STORE_SCHEMA_VERSION, TABLES, ObjectIdentityRow, SchemaMetaRow, table_of
 
@@ -49,6 +49,9 @@ def ensure_schema(conn: Connection, backend: str) -> int:
     if v == 1:
         _migrate_1_to_2(conn, backend)
         v = 2
+    if v == 2:
+        conn.execute(text("CREATE INDEX ix_object_state_from ON object_state (scene_id, valid_from)"))
+        v = 3
     if v != found:
         conn.execute(update(SchemaMetaRow).where(_M.key == _KEY).values(value=str(v)))
     return found
@@ -71,6 +74,6 @@ def _migrate_1_to_2(conn: Connection, backend: str) -> None:
     conn.execute(text("ALTER TABLE object_state ADD COLUMN state_hash VARCHAR(32) NOT NULL DEFAULT ''"))
     rows = list(conn.execute(text("SELECT id, state_json FROM object_state")))
     for rid, js in rows:
-        h = state_hash(object_json(decode_object_validated(js)))
+        h = state_hash(object_json(decode_object(js)))
         conn.execute(text("UPDATE object_state SET state_hash = :h WHERE id = :i"), {"h": h, "i": rid})
     del backend

@@ -19,7 +19,7 @@ import contextlib
 import json
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -77,6 +77,13 @@ MEM = table_of(MemoryRow).c
 # hot read statements, built once (statement construction dominates a cached read otherwise)
 _Q_LATEST = text("SELECT max(version) FROM scene_version WHERE scene_id = :s")
 _Q_HAS_VERSION = text("SELECT version FROM scene_version WHERE scene_id = :s AND version = :v")
+_Q_ENDED_BETWEEN = text(
+    "SELECT object_id FROM object_state WHERE scene_id = :s AND valid_to > :b AND valid_to <= :v"
+)
+_Q_STARTED_BETWEEN = text(
+    "SELECT id, state_json FROM object_state "
+    "WHERE scene_id = :s AND valid_from > :b AND valid_from <= :v AND valid_to > :v"
+)
 _Q_OBJECT_AT = text(
     "SELECT id, state_json FROM object_state "
     "WHERE scene_id = :s AND object_id = :o AND valid_from <= :v AND valid_to > :v"
@@ -134,11 +141,21 @@ def _mapped_db_errors(what: str) -> Iterator[None]:
 
 @dataclass
 class _SceneCache:
-    """Per-scene in-process state, valid for ``version``."""
+    """The materialized latest snapshot of a scene in this process."""
 
     version: int
-    snapshot: SceneModel | None = None
+    snapshot: SceneModel
     by_id: dict[int, SceneObject] | None = None
+
+
+@dataclass
+class _OpenState:
+    """What the open rows of a scene hold at ``version``: object id -> hash, and the objects
+    this process published then (empty when the hashes were loaded from the database)."""
+
+    version: int
+    hashes: dict[int, str]
+    objects: tuple[SceneObject, ...]
 
 
 @dataclass
@@ -166,11 +183,10 @@ class SceneStore:
         self._lock = threading.Lock()
         self._scene_cache: dict[str, _SceneCache] = {}
         self._lineage: dict[str, _LineageCache] = {}
-        self._open_hashes: dict[str, tuple[int, dict[int, str]]] = {}
+        self._open: dict[str, _OpenState] = {}
         self._rows: dict[int, SceneObject] = {}
-        self._dumped: dict[str, dict[int, tuple[SceneObject, str, str]]] = {}
         with _mapped_db_errors("open"):
-            self._reader, self._writer = self._make_engines(url, echo)
+            self._reader, self._writer, self._fast = self._make_engines(url, echo)
             with self._read_tx() as conn:
                 current = stored_schema_version(conn) == STORE_SCHEMA_VERSION
             if not current:  # create or migrate under the writer lock (re-checked there)
@@ -178,11 +194,13 @@ class SceneStore:
                     ensure_schema(conn, self.backend)
 
     # -- engines and transactions -------------------------------------------------------------
-    def _make_engines(self, url: str, echo: bool) -> tuple[Engine, Engine]:
+    def _make_engines(self, url: str, echo: bool) -> tuple[Engine, Engine, Engine]:
+        """(reader, writer, fast): snapshot-isolated reads, locked writes, and single statements
+        in autocommit (the cache-hit path of ``latest``/``resolve``: one round trip)."""
         if self.backend == "sqlite":
             busy_ms = int(self._writer_timeout_s * 1000)
 
-            def sqlite_engine(begin: str) -> Engine:
+            def sqlite_engine(begin: str | None) -> Engine:
                 eng = create_engine(url, echo=echo, connect_args={"check_same_thread": False, "timeout": 0})
 
                 @event.listens_for(eng, "connect")
@@ -195,19 +213,22 @@ class SceneStore:
                     cur.execute("PRAGMA synchronous=NORMAL")
                     cur.close()
 
-                @event.listens_for(eng, "begin")
-                def _on_begin(conn: Connection) -> None:
-                    conn.exec_driver_sql(begin)
+                if begin is not None:
+
+                    @event.listens_for(eng, "begin")
+                    def _on_begin(conn: Connection) -> None:
+                        conn.exec_driver_sql(begin)
 
                 return eng
 
-            return sqlite_engine("BEGIN"), sqlite_engine("BEGIN IMMEDIATE")
+            return sqlite_engine("BEGIN"), sqlite_engine("BEGIN IMMEDIATE"), sqlite_engine(None)
+        # no pool_pre_ping: it costs a round trip per checkout; a dropped connection surfaces as
+        # StoreUnavailableError once and the pool replaces it
         connect_args = {"connect_timeout": 5}
-        reader = create_engine(
-            url, echo=echo, isolation_level="REPEATABLE READ", connect_args=connect_args, pool_pre_ping=True
-        )
-        writer = create_engine(url, echo=echo, connect_args=connect_args, pool_pre_ping=True)
-        return reader, writer
+        reader = create_engine(url, echo=echo, isolation_level="REPEATABLE READ", connect_args=connect_args)
+        writer = create_engine(url, echo=echo, connect_args=connect_args)
+        fast = create_engine(url, echo=echo, isolation_level="AUTOCOMMIT", connect_args=connect_args)
+        return reader, writer, fast
 
     @contextlib.contextmanager
     def _write_tx(self, scene_id: str = "") -> Iterator[Connection]:
@@ -226,18 +247,24 @@ class SceneStore:
         with self._reader.begin() as conn:
             yield conn
 
+    @contextlib.contextmanager
+    def _fast_conn(self) -> Iterator[Connection]:
+        """A connection for single independent statements (no transaction)."""
+        with self._fast.connect() as conn:
+            yield conn
+
     def clear_caches(self) -> None:
         """Drop every in-process cache (materialized latest snapshots, decoded rows, lineage)."""
         with self._lock:
             self._scene_cache.clear()
             self._lineage.clear()
-            self._open_hashes.clear()
+            self._open.clear()
             self._rows.clear()
-            self._dumped.clear()
 
     def close(self) -> None:
         self._reader.dispose()
         self._writer.dispose()
+        self._fast.dispose()
 
     def __enter__(self) -> SceneStore:
         return self
@@ -258,11 +285,14 @@ class SceneStore:
         transaction after every row except the version row has been written.
         """
         snap = parse_snapshot(snapshot)
-        seen: set[int] = set()
-        for i, obj in enumerate(snap.objects):  # also guards model_construct'ed snapshots
-            if obj.id in seen:
-                raise SnapshotValidationError(f"duplicate object id {obj.id}", field=f"objects[{i}].id")
-            seen.add(obj.id)
+        objs = snap.objects
+        by_id = {o.id: o for o in objs}
+        if len(by_id) != len(objs):  # also guards model_construct'ed snapshots
+            seen: set[int] = set()
+            for i, obj in enumerate(objs):
+                if obj.id in seen:
+                    raise SnapshotValidationError(f"duplicate object id {obj.id}", field=f"objects[{i}].id")
+                seen.add(obj.id)
         sid, v = snap.scene_id, snap.version
         with _mapped_db_errors("publish"), self._write_tx(sid) as conn:
             latest = self._latest_version(conn, sid)
@@ -271,24 +301,24 @@ class SceneStore:
                     f"version {v} is not greater than the latest stored version {latest}", field="version"
                 )
             lin = self._lineage_index(conn, sid, latest or 0)
-            new_merges, new_splits = validate_new_lineage(snap, lin.index, latest or 0)
+            new_merges, new_splits = validate_new_lineage(snap, lin.index, latest or 0, by_id)
 
-            open_hashes = self._load_open_hashes(conn, sid, latest)
+            prev = self._open_state(conn, sid, latest)
+            # Objects are immutable: the same instance at the same position as in this process's
+            # previous publish has the hash recorded then. Only other objects are dumped and hashed
+            # (a reordered snapshot is still correct, just slower: its hashes decide).
+            pobjs = prev.objects
+            fresh = [o for o, p in zip(objs, pobjs, strict=False) if o is not p]
+            fresh += objs[len(pobjs) :]
+            hashes = dict(prev.hashes)
+            for oid in prev.hashes.keys() - by_id.keys():
+                del hashes[oid]
             rows: list[dict[str, Any]] = []
-            new_hashes: dict[int, str] = {}
-            # objects are immutable: an instance published last time has the same JSON
-            dumped = self._dumped.get(sid, {})
-            new_dumped: dict[int, tuple[SceneObject, str, str]] = {}
-            for obj in snap.objects:
-                hit = dumped.get(id(obj))
-                if hit is not None and hit[0] is obj:
-                    js, h = hit[1], hit[2]
-                else:
-                    js = object_json(obj)
-                    h = state_hash(js)
-                new_dumped[id(obj)] = (obj, js, h)
-                new_hashes[obj.id] = h
-                if open_hashes.get(obj.id) != h:
+            for obj in fresh:
+                js = object_json(obj)
+                h = state_hash(js)
+                if hashes.get(obj.id) != h:
+                    hashes[obj.id] = h
                     rows.append(
                         {
                             "scene_id": sid,
@@ -299,8 +329,10 @@ class SceneStore:
                             "state_json": js,
                         }
                     )
-            to_close = [oid for oid, h in open_hashes.items() if new_hashes.get(oid) != h]
-            new_ids = [oid for oid in new_hashes if oid not in lin.index.first_version]
+            # close the open rows of objects that changed or vanished
+            to_close = [r["object_id"] for r in rows if r["object_id"] in prev.hashes]
+            to_close += prev.hashes.keys() - by_id.keys()
+            new_ids = sorted(by_id.keys() - lin.index.first_version.keys())
             if new_ids:
                 conn.execute(
                     insert(ObjectIdentityRow),
@@ -364,8 +396,7 @@ class SceneStore:
             )
         # committed: advance this process's caches
         with self._lock:
-            self._open_hashes[sid] = (v, new_hashes)
-            self._dumped[sid] = new_dumped
+            self._open[sid] = _OpenState(v, hashes, objs)
             idx = lin.index.copy()
             for m in new_merges:
                 idx.add_merge(m)
@@ -376,16 +407,17 @@ class SceneStore:
             self._lineage[sid] = _LineageCache(idx, v)
         return v
 
-    def _load_open_hashes(self, conn: Connection, sid: str, latest: int | None) -> dict[int, str]:
+    def _open_state(self, conn: Connection, sid: str, latest: int | None) -> _OpenState:
+        """Hashes of the open rows (cached from this process's last publish when still current)."""
         if latest is None:
-            return {}
-        cached = self._open_hashes.get(sid)
-        if cached is not None and cached[0] == latest:
-            return cached[1]
+            return _OpenState(0, {}, ())
+        cached = self._open.get(sid)
+        if cached is not None and cached.version == latest:
+            return cached
         res = conn.execute(
             select(OS.object_id, OS.state_hash).where(OS.scene_id == sid, OS.valid_to == OPEN_END)
         )
-        return {int(oid): str(h) for oid, h in res}
+        return _OpenState(latest, {int(oid): str(h) for oid, h in res}, ())
 
     # -- lineage cache --------------------------------------------------------------------------
     def _lineage_index(self, conn: Connection, sid: str, upto: int) -> _LineageCache:
@@ -445,15 +477,21 @@ class SceneStore:
             return self._latest_version(conn, scene_id)
 
     def latest(self, scene_id: str = "default") -> SceneModel:
-        with _mapped_db_errors("latest"), self._read_tx() as conn:
-            v = self._latest_version(conn, scene_id)
-            if v is None:
-                raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
-            with self._lock:
-                cached = self._scene_cache.get(scene_id)
-            if cached is not None and cached.version == v and cached.snapshot is not None:
-                return cached.snapshot
-            snap = self._materialize(conn, scene_id, v)
+        with self._lock:
+            cached = self._scene_cache.get(scene_id)
+        with _mapped_db_errors("latest"):
+            if cached is not None:
+                with self._fast_conn() as conn:
+                    v = self._latest_version(conn, scene_id)
+                if v == cached.version:
+                    return cached.snapshot
+            with self._read_tx() as conn:
+                v = self._latest_version(conn, scene_id)
+                if v is None:
+                    raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
+                if cached is not None and cached.version == v:
+                    return cached.snapshot
+                snap = self._materialize(conn, scene_id, v, None if cached is None else cached.snapshot)
         with self._lock:
             cur = self._scene_cache.get(scene_id)
             if cur is None or cur.version <= v:
@@ -464,33 +502,54 @@ class SceneStore:
         with self._lock:
             cached = self._scene_cache.get(scene_id)
         with _mapped_db_errors("at_version"), self._read_tx() as conn:
-            if cached is not None and cached.version == version and cached.snapshot is not None:
+            if cached is not None and cached.version == version:
                 return cached.snapshot
             return self._materialize(conn, scene_id, version)
 
-    def _materialize(self, conn: Connection, sid: str, v: int) -> SceneModel:
+    def _decode_rows(self, res: Iterable[Any]) -> Iterator[SceneObject]:
+        """Decode ``(row id, state_json, ...)`` rows, through the row cache (rows are immutable)."""
+        rows = self._rows
+        for r in res:
+            obj = rows.get(r[0])
+            if obj is None:
+                obj = decode_object(r[1])
+                if len(rows) >= _ROW_CACHE_MAX:
+                    rows.clear()
+                rows[r[0]] = obj
+            yield obj
+
+    def _materialize(self, conn: Connection, sid: str, v: int, base: SceneModel | None = None) -> SceneModel:
+        """The snapshot at ``v``; from ``base`` (an older snapshot still retained) plus the rows
+        that changed since it when given, else from every row valid at ``v``."""
         hdr = conn.execute(select(V.header_json).where(V.scene_id == sid, V.version == v)).scalar()
         if hdr is None:
             raise UnknownVersionError(
                 f"version {v} of scene {sid!r} does not exist (not published or compacted)", field="version"
             )
-        res = conn.execute(
-            select(OS.id, OS.state_json)
-            .where(OS.scene_id == sid, OS.valid_from <= v, OS.valid_to > v)
-            .order_by(OS.object_id)
-        )
-        rows = self._rows
-        objs: list[SceneObject] = []
-        for rid, js in res:
-            obj = rows.get(rid)
-            if obj is None:
-                obj = decode_object(js)
-                if len(rows) >= _ROW_CACHE_MAX:
-                    rows.clear()
-                rows[rid] = obj
-            objs.append(obj)
+        b = base.version if base is not None else None
+        if (
+            base is not None
+            and b is not None
+            and b < v
+            and conn.execute(_Q_HAS_VERSION, {"s": sid, "v": b}).first()
+        ):
+            # rows with valid_to > b survive compaction while b is retained
+            by_id = {o.id: o for o in base.objects}
+            for (oid,) in conn.execute(_Q_ENDED_BETWEEN, {"s": sid, "b": b, "v": v}):
+                by_id.pop(int(oid), None)
+            new = conn.execute(_Q_STARTED_BETWEEN, {"s": sid, "b": b, "v": v})
+            for obj in self._decode_rows(new):
+                by_id[obj.id] = obj
+            objs = tuple(by_id[k] for k in sorted(by_id))
+        else:
+            res = conn.execute(
+                select(OS.id, OS.state_json)
+                .where(OS.scene_id == sid, OS.valid_from <= v, OS.valid_to > v)
+                .order_by(OS.object_id)
+            )
+            objs = tuple(self._decode_rows(res))
         lin = self._lineage_index(conn, sid, self._latest_version(conn, sid) or v)
-        return assemble_snapshot(str(hdr), tuple(objs), lin.index.merges_upto(v), lin.index.splits_upto(v))
+        return assemble_snapshot(str(hdr), objs, lin.index.merges_upto(v), lin.index.splits_upto(v))
 
     def versions(self, scene_id: str = "default") -> Sequence[int]:
         with _mapped_db_errors("versions"), self._read_tx() as conn:
@@ -500,7 +559,7 @@ class SceneStore:
     def _object_at(self, conn: Connection, sid: str, object_id: int, v: int) -> SceneObject | None:
         with self._lock:
             cached = self._scene_cache.get(sid)
-        if cached is not None and cached.version == v and cached.snapshot is not None:
+        if cached is not None and cached.version == v:
             if cached.by_id is None:
                 cached.by_id = {o.id: o for o in cached.snapshot.objects}
             return cached.by_id.get(object_id)
@@ -575,107 +634,136 @@ class SceneStore:
             raise SnapshotValidationError(
                 f"unknown mode {mode!r}; use one of {[m.value for m in ResolveMode]}", field="mode"
             ) from exc
-        with _mapped_db_errors("resolve"), self._read_tx() as conn:
-            latest = self._latest_version(conn, scene_id)
-            if latest is None:
-                raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
-            a = latest if against_version is None else against_version
-            if against_version is not None and a != latest:
-                if a > latest:
-                    raise UnknownVersionError(
-                        f"version {a} is newer than the latest version {latest}", field="against_version"
-                    )
-                self._require_version(conn, scene_id, a, "against_version")
-            if at_version < 1 or at_version > a:
+        with _mapped_db_errors("resolve"):
+            with self._lock:
+                cached = self._scene_cache.get(scene_id)
+                lin = self._lineage.get(scene_id)
+            if cached is not None and lin is not None and lin.upto == cached.version:
+                # everything is in memory if the latest version is still the cached one
+                with self._fast_conn() as conn:
+                    latest = self._latest_version(conn, scene_id)
+                    if (
+                        latest == cached.version
+                        and against_version in (None, latest)
+                        and (mode is not ResolveMode.FROZEN or at_version == latest)
+                    ):
+                        return self._resolve_in(
+                            conn, latest, object_id, at_version, mode, against_version, scene_id
+                        )
+            with self._read_tx() as conn:
+                latest = self._latest_version(conn, scene_id)
+                return self._resolve_in(conn, latest, object_id, at_version, mode, against_version, scene_id)
+
+    def _resolve_in(
+        self,
+        conn: Connection,
+        latest: int | None,
+        object_id: int,
+        at_version: int,
+        mode: ResolveMode,
+        against_version: int | None,
+        scene_id: str,
+    ) -> Resolution:
+        if latest is None:
+            raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
+        a = latest if against_version is None else against_version
+        if against_version is not None and a != latest:
+            if a > latest:
                 raise UnknownVersionError(
-                    f"reference version {at_version} must be in [1, {a}] (the version resolved against)",
-                    field="at_version",
+                    f"version {a} is newer than the latest version {latest}", field="against_version"
                 )
-            idx = self._lineage_index(conn, scene_id, latest).index
-            base = {"requested_id": object_id, "mode": mode, "reference_version": at_version}
-            first = idx.first_version.get(object_id)
-            if first is None or first > at_version:
-                return Resolution(
-                    **base,
-                    read_version=at_version if mode is ResolveMode.FROZEN else a,
-                    status=ResolveStatus.UNKNOWN,
-                    chain=(object_id,),
-                    reason=f"id {object_id} did not exist at or before version {at_version}",
-                )
-            if mode is ResolveMode.FROZEN:
+            self._require_version(conn, scene_id, a, "against_version")
+        if at_version < 1 or at_version > a:
+            raise UnknownVersionError(
+                f"reference version {at_version} must be in [1, {a}] (the version resolved against)",
+                field="at_version",
+            )
+        idx = self._lineage_index(conn, scene_id, latest).index
+        base = {"requested_id": object_id, "mode": mode, "reference_version": at_version}
+        first = idx.first_version.get(object_id)
+        if first is None or first > at_version:
+            return Resolution(
+                **base,
+                read_version=at_version if mode is ResolveMode.FROZEN else a,
+                status=ResolveStatus.UNKNOWN,
+                chain=(object_id,),
+                reason=f"id {object_id} did not exist at or before version {at_version}",
+            )
+        if mode is ResolveMode.FROZEN:
+            if at_version != latest:
                 self._require_version(conn, scene_id, at_version, "at_version")
-                obj = self._object_at(conn, scene_id, object_id, at_version)
-                if obj is None:
-                    return Resolution(
-                        **base,
-                        read_version=at_version,
-                        status=ResolveStatus.DANGLING,
-                        chain=(object_id,),
-                        reason=f"id {object_id} is not in the snapshot of version {at_version}",
-                    )
+            obj = self._object_at(conn, scene_id, object_id, at_version)
+            if obj is None:
                 return Resolution(
                     **base,
                     read_version=at_version,
-                    status=ResolveStatus.RESOLVED,
-                    resolved_id=object_id,
+                    status=ResolveStatus.DANGLING,
                     chain=(object_id,),
-                    object=obj,
-                    reason=f"as it was at version {at_version} (status {obj.status.value})",
+                    reason=f"id {object_id} is not in the snapshot of version {at_version}",
                 )
-            if mode is ResolveMode.LATEST:
-                obj = self._object_at(conn, scene_id, object_id, a)
-                if obj is None or obj.status is not ObjectStatus.ACTIVE:
-                    why = "not in" if obj is None else f"{obj.status.value} in"
-                    return Resolution(
-                        **base,
-                        read_version=a,
-                        status=ResolveStatus.DANGLING,
-                        chain=(object_id,),
-                        object=obj,
-                        reason=f"id {object_id} is {why} version {a}",
-                    )
-                return Resolution(
-                    **base,
-                    read_version=a,
-                    status=ResolveStatus.RESOLVED,
-                    resolved_id=object_id,
-                    chain=(object_id,),
-                    object=obj,
-                )
-            path = follow_causal(idx, object_id, at_version, a)
-            if len(path.terminals) > 1:
-                return Resolution(
-                    **base,
-                    read_version=a,
-                    status=ResolveStatus.AMBIGUOUS,
-                    via_merge=path.via_merge,
-                    chain=path.chain,
-                    candidates=path.terminals,
-                    reason=f"id {object_id} was split; candidates {list(path.terminals)}",
-                )
-            (tid,) = path.terminals
-            obj = self._object_at(conn, scene_id, tid, a)
+            return Resolution(
+                **base,
+                read_version=at_version,
+                status=ResolveStatus.RESOLVED,
+                resolved_id=object_id,
+                chain=(object_id,),
+                object=obj,
+                reason=f"as it was at version {at_version} (status {obj.status.value})",
+            )
+        if mode is ResolveMode.LATEST:
+            obj = self._object_at(conn, scene_id, object_id, a)
             if obj is None or obj.status is not ObjectStatus.ACTIVE:
                 why = "not in" if obj is None else f"{obj.status.value} in"
                 return Resolution(
                     **base,
                     read_version=a,
                     status=ResolveStatus.DANGLING,
-                    via_merge=path.via_merge,
-                    chain=path.chain,
+                    chain=(object_id,),
                     object=obj,
-                    reason=f"lineage ends at id {tid}, which is {why} version {a}",
+                    reason=f"id {object_id} is {why} version {a}",
                 )
             return Resolution(
                 **base,
                 read_version=a,
                 status=ResolveStatus.RESOLVED,
-                resolved_id=tid,
+                resolved_id=object_id,
+                chain=(object_id,),
+                object=obj,
+            )
+        path = follow_causal(idx, object_id, at_version, a)
+        if len(path.terminals) > 1:
+            return Resolution(
+                **base,
+                read_version=a,
+                status=ResolveStatus.AMBIGUOUS,
+                via_merge=path.via_merge,
+                chain=path.chain,
+                candidates=path.terminals,
+                reason=f"id {object_id} was split; candidates {list(path.terminals)}",
+            )
+        (tid,) = path.terminals
+        obj = self._object_at(conn, scene_id, tid, a)
+        if obj is None or obj.status is not ObjectStatus.ACTIVE:
+            why = "not in" if obj is None else f"{obj.status.value} in"
+            return Resolution(
+                **base,
+                read_version=a,
+                status=ResolveStatus.DANGLING,
                 via_merge=path.via_merge,
                 chain=path.chain,
                 object=obj,
-                reason=f"followed merges {' -> '.join(map(str, path.chain))}" if path.via_merge else "",
+                reason=f"lineage ends at id {tid}, which is {why} version {a}",
             )
+        return Resolution(
+            **base,
+            read_version=a,
+            status=ResolveStatus.RESOLVED,
+            resolved_id=tid,
+            via_merge=path.via_merge,
+            chain=path.chain,
+            object=obj,
+            reason=f"followed merges {' -> '.join(map(str, path.chain))}" if path.via_merge else "",
+        )
 
     # -- memory ---------------------------------------------------------------------------------
     def remember(self, record: MemoryRecordIn) -> MemoryRecord:

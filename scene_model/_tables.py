@@ -9,7 +9,11 @@ Layout versions (``schema_meta.store_schema_version``):
 1. ``scene_version``, ``object_state`` (without ``state_hash``), ``merge_event``, ``split_event``,
    ``memory_record``.
 2. adds ``object_identity`` (first version of every id, kept by compaction) and
-   ``object_state.state_hash``. ``migrate`` upgrades a layout-1 database in place.
+   ``object_state.state_hash``.
+3. adds the index ``ix_object_state_from (scene_id, valid_from)`` (incremental reads of what
+   changed between two versions).
+
+``_migrate.ensure_schema`` upgrades an older database in place, one step at a time.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import cast
 from sqlalchemy import BigInteger, Column, ForeignKeyConstraint, Index, Table, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-STORE_SCHEMA_VERSION = 2
+STORE_SCHEMA_VERSION = 3
 OPEN_END = 2**62  # valid_to of an object state that is still current
 
 
@@ -61,6 +65,7 @@ class ObjectStateRow(SQLModel, table=True):
     __table_args__ = (
         Index("ix_object_state_range", "scene_id", "valid_to", "valid_from"),
         Index("ix_object_state_object", "scene_id", "object_id", "valid_from"),
+        Index("ix_object_state_from", "scene_id", "valid_from"),
         ForeignKeyConstraint(
             ["scene_id", "object_id"], ["object_identity.scene_id", "object_identity.object_id"]
         ),

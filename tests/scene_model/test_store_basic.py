@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from scene_model import (
@@ -105,6 +107,63 @@ def test_a_second_process_sees_new_versions(store_url: str) -> None:
         w.publish(s2)
         assert r.latest() == canonical_snapshot(s2)
         assert r.resolve(0, 1, "causal").resolved_id == 1
+    finally:
+        w.close()
+        r.close()
+
+
+def test_unreachable_databases_are_store_errors(tmp_path: Path) -> None:
+    from scene_model import StoreUnavailableError, open_store
+
+    with pytest.raises(StoreUnavailableError):
+        open_store("postgresql+psycopg://postgres@127.0.0.1:1/test")
+    with pytest.raises(StoreUnavailableError):
+        open_store(f"sqlite:///{tmp_path / 'no' / 'such' / 'dir.db'}")
+    with pytest.raises(StoreUnavailableError) as ei:
+        open_store("mysql://x/y")
+    assert ei.value.field == "url"
+
+
+def test_a_reader_following_the_writer_matches_full_reads(store_url: str) -> None:
+    """latest() in a reading process patches its cached snapshot with the rows changed since;
+    the full materialization (a fresh store, no cache) is the reference."""
+    from scene_model import open_store
+
+    w, r = open_store(store_url), open_store(store_url)
+    try:
+        s = make_snapshot(1, 25, seed=9)
+        w.publish(s)
+        assert r.latest() == canonical_snapshot(s)
+        steps = [
+            {"changed": 5, "merges": [(0, 1)]},
+            {"changed": 0},
+            {"changed": 3, "splits": [(2, (2, 40, 41))], "removed": [3], "added": 2},
+            {"drop": [5, 6]},  # objects that vanish from the snapshot altogether
+            {"changed": 7, "merges": [(4, 7)]},
+            {"compact": True, "changed": 2},  # the reader's cached version gets compacted away
+            {"changed": 4, "added": 1},
+        ]
+        for step in steps:
+            if "drop" in step:
+                s = s.model_copy(
+                    update={
+                        "version": s.version + 1,
+                        "objects": tuple(o for o in s.objects if o.id not in step["drop"]),
+                    }
+                )
+            else:
+                kw = {k: v for k, v in step.items() if k != "compact"}
+                s = evolve_snapshot(s, seed=s.version, **kw)  # type: ignore[arg-type]
+            w.publish(s)
+            if step.get("compact"):
+                w.compact(keep_last=1)
+            got = r.latest()
+            assert got == canonical_snapshot(s)
+            fresh = open_store(store_url)
+            try:
+                assert fresh.at_version(s.version) == got
+            finally:
+                fresh.close()
     finally:
         w.close()
         r.close()
