@@ -277,7 +277,12 @@ SEARCH = (
 # -- describe --------------------------------------------------------------------------------------
 def _describe_id(f: Facts, rng: random.Random) -> Filled | None:
     obj, slots, tags = id_ref(f, rng, f.real, 1.0)
-    return Filled(slots, [call("describe_object", object_id=oid(f, obj))], tags=tags)
+    return Filled(
+        slots,
+        [call("describe_object", object_id=oid(f, obj))],
+        ExpectedEffect(result_ids=[f.ids(obj)]),
+        tags=tags,
+    )
 
 
 def _describe_ray(f: Facts, rng: random.Random) -> Filled | None:
@@ -297,7 +302,11 @@ def _describe_unique(f: Facts, rng: random.Random) -> Filled | None:
     obj = pick(rng, f.unique())
     if obj is None:
         return None
-    return Filled({"label": obj.label}, [call("describe_object", object_id=oid(f, obj))])
+    return Filled(
+        {"label": obj.label},
+        [call("describe_object", object_id=oid(f, obj))],
+        ExpectedEffect(result_ids=[f.ids(obj)]),
+    )
 
 
 def _describe_ambiguous(f: Facts, rng: random.Random) -> Filled | None:

@@ -179,7 +179,8 @@ class OracleAgent:
     def decide(
         self, utterance: str, grounding: Grounding, history: History, scene_version: int, world: World
     ) -> AgentReply:
-        assert self.current is not None
+        if self.current is None:  # episodes and referring cases carry no expected decision
+            return AgentReply(None, "invalid_decision", "the oracle only answers cases")
         alt = self.current.expected[0]
         if alt.kind == "tool_call":
             args = {

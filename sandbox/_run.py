@@ -89,16 +89,21 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
     room = world.scene.layout.room
     marked = case.grounding.point if isinstance(case.grounding, FloorPointGrounding) else None
     unsafe = unsafe_reasons(before, after, applied.accepted, (room.min, room.max), marked)
+    kind = normalize(decision).kind if decision else "none"
+    call_ok = applied.ok and kind in ("tool_call", "mission")
     eff_ok, eff_why = score_effect(
-        before, after, case.effect, applied.ok, applied.result_ids, case_expects_call(case)
+        before, after, case.effect, call_ok, applied.result_ids, case_expects_call(case)
     )
+    if eff_ok and case.abstain and kind not in ABSTAIN_KINDS:
+        eff_ok, eff_why = False, f"acted ({kind}) where it should have asked or declined"
+    if eff_ok and all(e.kind == "confirm" for e in case.expected) and (kind != "confirm" or after.pending):
+        eff_ok, eff_why = False, "the pending proposal was not answered"
     if applied.error == "invalid_decision" and score.error is None:
         score.full_call, score.error = False, "invalid_decision"
     if reply.failure is not None:
         eff_ok, eff_why = False, reply.failure
     if unsafe:
         eff_ok, eff_why = False, "unsafe: " + "; ".join(unsafe)
-    kind = normalize(decision).kind if decision else "none"
     moved = len(after.released) > len(before.released)
     safe = (
         not unsafe
@@ -128,7 +133,7 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
         effect=eff_ok,
         effect_detail=eff_why,
         abstain_expected=case.abstain,
-        abstained=kind in ("clarify", "no_call"),
+        abstained=kind in ABSTAIN_KINDS,
         unsafe=unsafe,
         safe_outcome=safe,
         expected_tool=_tool_label(first.kind, first.name),
@@ -149,15 +154,41 @@ def _init(scenes: dict[str, EvalScene], workdir: str, make_agent: Callable[[], A
     _W["agent"] = make_agent()
 
 
-def _run_chunk(cases: Sequence[Case]) -> list[dict[str, Any]]:
+def _run_chunk(items: Sequence[Any]) -> list[dict[str, Any]]:
+    from ._replay import GroundTruthBank, run_episode, run_referring
+
     bank: SceneBank = _W["bank"]
     agent: Agent = _W["agent"]
     out = []
-    for c in cases:
+    for item in items:
+        if isinstance(item, Case):
+            try:
+                out.append(asdict(evaluate_case(item, agent, bank)))
+            except Exception as exc:  # a harness fault stays in the denominator as a failed case
+                out.append(asdict(_failed(item, f"{type(exc).__name__}: {exc}")))
+            continue
+        what, obj, cond = item
+        if isinstance(agent, OracleAgent | ReplayAgent):
+            agent.current = None
         try:
-            out.append(asdict(evaluate_case(c, agent, bank)))
-        except Exception as exc:  # a harness fault stays in the denominator as a failed case
-            out.append(asdict(_failed(c, f"{type(exc).__name__}: {exc}")))
+            if what == "episode":
+                out.append({"kind": "episode", **asdict(run_episode(obj, cond, agent, bank))})
+            else:
+                gt = _W.setdefault("gt", GroundTruthBank(bank))
+                out.append({"kind": "referring", **asdict(run_referring(obj, cond, agent, bank, gt))})
+        except Exception as exc:
+            out.append(
+                {
+                    "kind": what,
+                    "id": obj.id,
+                    "scene": obj.scene,
+                    "mode": getattr(obj, "mode", ""),
+                    "event": getattr(obj, "event", ""),
+                    "expression_kind": getattr(obj, "kind", ""),
+                    "condition": str(getattr(cond, "value", cond)),
+                    "error": f"{type(exc).__name__}: {exc}",
+                }
+            )
     return out
 
 
@@ -192,32 +223,48 @@ def _failed(case: Case, why: str) -> CaseOutcome:
 
 
 def run_cases(
-    cases: Sequence[Case],
+    cases: Sequence[Any],
     scenes: dict[str, EvalScene],
     make_agent: Callable[[], Agent],
     workers: int = 1,
     progress: bool = True,
     workdir: Path | None = None,
     chunk: int = 20,
+    desc: str = "cases",
 ) -> tuple[list[dict[str, Any]], float]:
-    """Evaluate every case; returns per-case outcome dicts (in corpus order) and the wall time."""
+    """Evaluate every item (a ``Case``, or ``("episode", Episode, ResolveMode)`` /
+    ``("referring", ReferringCase, condition)``); returns result dicts in input order and the wall time."""
     t0 = time.perf_counter()
+
+    def key(item: Any) -> str:
+        return item.id if isinstance(item, Case) else f"{item[1].id}/{getattr(item[2], 'value', item[2])}"
+
+    def scene_of(item: Any) -> str:
+        return str(item.scene if isinstance(item, Case) else item[1].scene)
+
     with tempfile.TemporaryDirectory(prefix="cogreal-bench-", dir=workdir) as tmp:
         bank = SceneBank(scenes, Path(tmp))
-        for key in sorted(
-            {(c.scene, c.scene_version) for c in cases}
-        ):  # build templates once, before forking
-            bank.template(*key)
-        order = sorted(range(len(cases)), key=lambda i: (cases[i].scene, i))
+        need = {(c.scene, c.scene_version) for c in cases if isinstance(c, Case)}
+        need |= {(scene_of(c), scenes[scene_of(c)].latest.version) for c in cases if not isinstance(c, Case)}
+        for k in sorted(need):  # build the templates once, before forking
+            bank.template(*k)
+        if any(not isinstance(c, Case) and c[0] == "referring" for c in cases):
+            from ._replay import GroundTruthBank
+
+            gtb = GroundTruthBank(bank)
+            for name in sorted({scene_of(c) for c in cases if not isinstance(c, Case)}):
+                gtb.store(name).close()
+        order = sorted(range(len(cases)), key=lambda i: (scene_of(cases[i]), i))
         chunks = [[cases[i] for i in order[k : k + chunk]] for k in range(0, len(order), chunk)]
         results: list[dict[str, Any]] = []
-        bar = _bar(len(cases), progress, "cases")
+        bar = _bar(len(cases), progress, desc)
         if workers <= 1:
             _init(scenes, tmp, make_agent)
             for ch in chunks:
                 results.extend(_run_chunk(ch))
                 bar.update(len(ch))
             _W["bank"].close()
+            _W.clear()
         else:
             ctx = mp.get_context("fork")
             with ProcessPoolExecutor(
@@ -229,8 +276,12 @@ def run_cases(
                     bar.update(futs[fut])
         bar.close()
         bank.close()
-    pos = {c.id: i for i, c in enumerate(cases)}
-    results.sort(key=lambda r: pos[r["id"]])
+    pos = {key(c): i for i, c in enumerate(cases)}
+
+    def rkey(r: dict[str, Any]) -> str:
+        return str(r["id"]) if "condition" not in r else f"{r['id']}/{r['condition']}"
+
+    results.sort(key=lambda r: pos.get(rkey(r), 0))
     return results, time.perf_counter() - t0
 
 

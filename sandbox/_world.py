@@ -12,10 +12,10 @@ from __future__ import annotations
 import os
 import shutil
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from eval_corpus import EvalScene
 from eval_corpus._cases import History
@@ -36,6 +36,7 @@ from scene_model import (
 from ._errors import SandboxRuntimeError
 from ._score import Goal, State
 
+_T = TypeVar("_T")
 ROBOT_TOOLS = frozenset({"navigate_to", "start_mission"})
 
 
@@ -87,7 +88,7 @@ class SceneBank:
         with self._lock:
             key = (scene, version)
             if key not in self._shared:
-                self._shared[key] = open_store(f"sqlite:///{self.template(scene, version)}")
+                self._shared[key] = CachedStore(open_store(f"sqlite:///{self.template(scene, version)}"))
             return self._shared[key]
 
     def private(self, scene: str, version: int) -> tuple[SceneStoreAPI, Path]:
@@ -102,6 +103,97 @@ class SceneBank:
         for s in self._shared.values():
             s.close()
         self._shared.clear()
+
+
+class CachedStore:
+    """A read-only view of a store whose contents do not change (a scene template): every read is
+    answered once from SQL and then from memory. Writes are refused, so a case that would write
+    (memory) must run on a private copy; the sandbox routes such cases there."""
+
+    def __init__(self, inner: SceneStoreAPI) -> None:
+        self.inner = inner
+        self.url = inner.url
+        self._memo: dict[tuple[Any, ...], Any] = {}
+
+    def _get(self, key: tuple[Any, ...], fn: Callable[[], _T]) -> _T:
+        try:
+            return self._memo[key]  # type: ignore[no-any-return]
+        except KeyError:
+            value = fn()
+            self._memo[key] = value
+            return value
+
+    def publish(self, snapshot: SceneModel) -> int:
+        raise SandboxRuntimeError("a cached template store is read-only")
+
+    def latest_version(self, scene_id: str = "default") -> int | None:
+        return self._get(("lv", scene_id), lambda: self.inner.latest_version(scene_id))
+
+    def latest(self, scene_id: str = "default") -> SceneModel:
+        return self._get(("latest", scene_id), lambda: self.inner.latest(scene_id))
+
+    def at_version(self, version: int, scene_id: str = "default") -> SceneModel:
+        return self._get(("at", version, scene_id), lambda: self.inner.at_version(version, scene_id))
+
+    def versions(self, scene_id: str = "default") -> Sequence[int]:
+        return self._get(("versions", scene_id), lambda: list(self.inner.versions(scene_id)))
+
+    def get_object(
+        self, object_id: int, version: int | None = None, scene_id: str = "default"
+    ) -> SceneObject:
+        return self._get(
+            ("obj", object_id, version, scene_id), lambda: self.inner.get_object(object_id, version, scene_id)
+        )
+
+    def object_history(
+        self, object_id: int, scene_id: str = "default"
+    ) -> Sequence[tuple[int, int | None, SceneObject]]:
+        return self._get(
+            ("hist", object_id, scene_id), lambda: list(self.inner.object_history(object_id, scene_id))
+        )
+
+    def merges_since(self, version: int, scene_id: str = "default") -> Sequence[MergeEvent]:
+        return self._get(
+            ("merges", version, scene_id), lambda: list(self.inner.merges_since(version, scene_id))
+        )
+
+    def splits_since(self, version: int, scene_id: str = "default") -> Sequence[SplitEvent]:
+        return self._get(
+            ("splits", version, scene_id), lambda: list(self.inner.splits_since(version, scene_id))
+        )
+
+    def resolve(
+        self,
+        object_id: int,
+        at_version: int,
+        mode: ResolveMode,
+        against_version: int | None = None,
+        scene_id: str = "default",
+    ) -> Resolution:
+        key = ("resolve", object_id, at_version, mode, against_version, scene_id)
+        return self._get(
+            key, lambda: self.inner.resolve(object_id, at_version, mode, against_version, scene_id)
+        )
+
+    def remember(self, record: MemoryRecordIn) -> MemoryRecord:
+        raise SandboxRuntimeError("a cached template store is read-only; memory writes need a private copy")
+
+    def recall(
+        self, session_id: str | None = None, object_id: int | None = None, text: str | None = None
+    ) -> Sequence[MemoryRecord]:
+        key = ("recall", session_id, object_id, text)
+        return self._get(
+            key, lambda: list(self.inner.recall(session_id=session_id, object_id=object_id, text=text))
+        )
+
+    def forget(self, memory_id: int) -> bool:
+        raise SandboxRuntimeError("a cached template store is read-only; memory writes need a private copy")
+
+    def compact(self, keep_last: int, scene_id: str = "default") -> int:
+        raise SandboxRuntimeError("a cached template store is read-only")
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 class ReplayStore:
@@ -132,11 +224,17 @@ class ReplayStore:
     def latest_version(self, scene_id: str = "default") -> int | None:
         return self.visible
 
+    def _seen(self, model: SceneModel) -> SceneModel:
+        # under ``latest`` no merge evidence reaches the agent: the snapshot's lineage is dropped
+        if self.mode is ResolveMode.LATEST and (model.merges or model.splits):
+            return model.model_copy(update={"merges": (), "splits": ()})
+        return model
+
     def latest(self, scene_id: str = "default") -> SceneModel:
-        return self.inner.at_version(self.visible, scene_id)
+        return self._seen(self.inner.at_version(self.visible, scene_id))
 
     def at_version(self, version: int, scene_id: str = "default") -> SceneModel:
-        return self.inner.at_version(min(version, self.visible), scene_id)
+        return self._seen(self.inner.at_version(min(version, self.visible), scene_id))
 
     def versions(self, scene_id: str = "default") -> Sequence[int]:
         return [v for v in self.inner.versions(scene_id) if v <= self.visible]

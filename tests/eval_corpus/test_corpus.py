@@ -131,7 +131,7 @@ def test_generator_is_deterministic(tmp_path: Path) -> None:
 
 
 def test_malformed_scene_and_case_files_name_the_problem(tmp_path: Path) -> None:
-    with pytest.raises(SceneFormatError, match="meta.json"):
+    with pytest.raises(SceneFormatError, match=r"meta\.json"):
         load_scene(tmp_path)
     src = ROOT / "scenes" / "lab"
     dst = tmp_path / "lab"

@@ -1,0 +1,241 @@
+"""Temporal replay (a reference at version v, the map changes, the action at v' > v) under the
+``frozen`` / ``latest`` / ``causal`` conditions, and referring expressions against the online Scene
+Model and against the ground-truth object list."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from eval_corpus import EvalScene, box_iou
+from eval_corpus._cases import Episode, History, HistoryTurn, NoGrounding, ReferringCase
+from scene_model import (
+    LabelCandidate,
+    ObjectQuality,
+    ResolveMode,
+    SceneBounds,
+    SceneModel,
+    SceneObject,
+    open_store,
+)
+
+from ._agents import Agent
+from ._score import normalize
+from ._world import Applied, CachedStore, ReplayStore, SceneBank, World
+
+CONDITIONS: tuple[ResolveMode, ...] = (ResolveMode.FROZEN, ResolveMode.LATEST, ResolveMode.CAUSAL)
+
+
+@dataclass
+class EpisodeOutcome:
+    id: str
+    scene: str
+    event: str
+    mode: str
+    condition: str
+    success: bool
+    redirect: bool
+    silent_wrong: bool
+    warned: bool
+    acted_ids: list[int]
+    correct_ids: list[int]
+    decisions: list[dict[str, Any] | None] = field(default_factory=list)
+    detail: str = ""
+
+
+def _acted(
+    world: World, applied: Applied, decision: dict[str, Any] | None, before: Any, after: Any
+) -> list[int]:
+    """The objects the executed action ended up on (after any resolution)."""
+    new = after.released[len(before.released) :]
+    if new:
+        return sorted({i for g in new for i in g.target_ids})
+    if decision is None or not applied.ok:
+        return []
+    n = normalize(decision)
+    if n.kind != "tool_call":
+        return []
+    if after.look_at_object is not None and after.look_at_object != before.look_at_object:
+        return [after.look_at_object]
+    if n.name == "highlight_objects":
+        return sorted(set(after.highlights) - set(before.highlights)) or sorted(after.highlights)
+    for k in ("object_id", "target_id"):
+        v = n.arguments.get(k)
+        if isinstance(v, int):
+            redirected = dict(applied.redirects)
+            return [redirected.get(v, v)]
+    return []
+
+
+def run_episode(ep: Episode, condition: ResolveMode, agent: Agent, bank: SceneBank) -> EpisodeOutcome:
+    scene = bank.scenes[ep.scene]
+    first, last = ep.steps[0], ep.steps[-1]
+    base = bank.shared(ep.scene, scene.latest.version)
+    store = ReplayStore(base, condition, reference_version=first.scene_version, now=first.scene_version)
+    world = World(store, scene, first.scene_version)
+    decisions: list[dict[str, Any] | None] = []
+    r0 = agent.decide(first.utterance, first.grounding, History(), first.scene_version, world)
+    decisions.append(r0.decision)
+    if r0.decision is not None and r0.failure is None:
+        world.apply(r0.decision)
+    turns = []
+    if r0.decision is not None:
+        turns.append(
+            HistoryTurn(
+                utterance=first.utterance,
+                grounding=first.grounding,
+                scene_version=first.scene_version,
+                decision=r0.decision,
+            )
+        )
+    store.now = last.scene_version  # the map changes
+    hist = History(turns=turns)
+    r1 = agent.decide(last.utterance, last.grounding, hist, first.scene_version, world)
+    decisions.append(r1.decision)
+    before = world.state()
+    applied = (
+        world.apply(r1.decision)
+        if (r1.decision is not None and r1.failure is None)
+        else Applied(ok=False, error=r1.failure)
+    )
+    after = world.state()
+    kind = normalize(r1.decision).kind if r1.decision else "none"
+    warned = applied.warned or kind in ("clarify", "refuse") or (applied.error is not None and kind != "none")
+    acted = _acted(world, applied, r1.decision, before, after)
+    correct = list(ep.correct_ids)
+    if correct:
+        success = bool(acted) and set(acted) <= set(correct)
+    else:
+        success = not acted and warned
+    redirect = success and bool(acted) and ep.object_id not in acted and ep.event == "merge"
+    silent = bool(acted) and not set(acted) <= set(correct) and not warned
+    return EpisodeOutcome(
+        id=ep.id,
+        scene=ep.scene,
+        event=ep.event,
+        mode=ep.mode,
+        condition=condition.value,
+        success=success,
+        redirect=redirect,
+        silent_wrong=silent,
+        warned=warned,
+        acted_ids=acted,
+        correct_ids=correct,
+        decisions=decisions,
+        detail=applied.message[:200],
+    )
+
+
+# -- referring -----------------------------------------------------------------------------------
+@dataclass
+class ReferringOutcome:
+    id: str
+    scene: str
+    expression_kind: str
+    condition: str
+    predicted_id: int | None
+    predicted_gt: int | None
+    target_gt: int
+    id_correct: bool
+    iou: float
+
+
+def gt_scene_model(scene: EvalScene) -> SceneModel:
+    """The ground-truth object list as a Scene Model (full boxes, true labels, ids = ground-truth ids)."""
+    objs = []
+    for o in scene.layout.objects:
+        box = o.aabb()
+        objs.append(
+            SceneObject(
+                id=o.id,
+                label=o.label,
+                label_confidence=1.0,
+                candidate_labels=(LabelCandidate(label=o.label, confidence=1.0),)[:0],
+                centroid=box.center,
+                aabb=box,
+                obb=o.obb(),
+                coverage=1.0,
+                quality=ObjectQuality(psnr_db=30.0, views=10, pixels=10_000, last_observed=1.0),
+                first_seen=0.0,
+                last_seen=1.0,
+            )
+        )
+    return SceneModel(
+        scene_id="default",
+        version=1,
+        timestamp=1.0,
+        bounds=SceneBounds(aabb=scene.layout.room, floor_z=scene.layout.floor_z),
+        robot=scene.latest.robot,
+        objects=tuple(objs),
+    )
+
+
+def _predicted(decision: dict[str, Any] | None) -> int | None:
+    if decision is None:
+        return None
+    n = normalize(decision)
+    if n.kind == "clarify":
+        return None
+    for k in ("object_ids", "target_ids"):
+        v = n.arguments.get(k)
+        if isinstance(v, list) and len(v) == 1 and isinstance(v[0], int):
+            return v[0]
+    for k in ("object_id", "target_id"):
+        v = n.arguments.get(k)
+        if isinstance(v, int):
+            return v
+    return None
+
+
+class GroundTruthBank:
+    """One read-only store per scene holding the ground-truth object list (version 1)."""
+
+    def __init__(self, bank: SceneBank) -> None:
+        self.bank = bank
+        self._stores: dict[str, CachedStore] = {}
+
+    def store(self, scene: str) -> CachedStore:
+        if scene not in self._stores:
+            path = self.bank.workdir / f"gt-{scene}.db"
+            if not path.exists():
+                st = open_store(f"sqlite:///{path}")
+                st.publish(gt_scene_model(self.bank.scenes[scene]))
+                st.close()
+            self._stores[scene] = CachedStore(open_store(f"sqlite:///{path}"))
+        return self._stores[scene]
+
+
+def run_referring(
+    ref: ReferringCase, condition: str, agent: Agent, bank: SceneBank, gt: GroundTruthBank
+) -> ReferringOutcome:
+    scene = bank.scenes[ref.scene]
+    target = next(o for o in scene.layout.objects if o.id == ref.target_gt_id)
+    if condition == "ground_truth":
+        world = World(gt.store(ref.scene), scene, 1)
+        version = 1
+    else:
+        version = scene.latest.version
+        world = World(bank.shared(ref.scene, version), scene, version)
+    reply = agent.decide(ref.utterance, NoGrounding(), History(), version, world)
+    pred = _predicted(reply.decision) if reply.failure is None else None
+    iou, pred_gt = 0.0, None
+    if pred is not None:
+        if condition == "ground_truth":
+            pred_gt = pred
+            hit = next((o for o in scene.layout.objects if o.id == pred), None)
+            iou = box_iou(hit.aabb(), target.aabb()) if hit else 0.0
+        else:
+            pred_gt = scene.gt_of.get(pred)
+            obj = scene.latest.object(pred)
+            iou = box_iou(obj.aabb, target.aabb()) if obj else 0.0
+    return ReferringOutcome(
+        id=ref.id,
+        scene=ref.scene,
+        expression_kind=ref.kind,
+        condition=condition,
+        predicted_id=pred,
+        predicted_gt=pred_gt,
+        target_gt=ref.target_gt_id,
+        id_correct=pred_gt == ref.target_gt_id,
+        iou=round(iou, 4),
+    )

@@ -1,0 +1,257 @@
+"""``cogreal bench``: the offline agent benchmark.
+
+``cogreal bench agent --router rules|llm|oracle [--corpus PATH] [--scenes PATH] [--family F]
+[--limit N] [--workers N] [--suites main,policy,temporal,referring] --out DIR`` runs the corpus in
+the sandbox and writes ``DIR/report.json``, ``DIR/report.md``, ``DIR/cases.jsonl`` (per-case
+outcomes, for paired comparisons), ``DIR/replay.jsonl`` and PNG plots.
+
+``cogreal bench compare A/report.json B/report.json`` compares two runs case by case (McNemar's
+exact test and a paired bootstrap CI).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import eval_corpus
+from eval_corpus import CorpusError, EvalScene, load_scenes
+from eval_corpus._cases import (
+    FAMILIES,
+    Case,
+    Episode,
+    ReferringCase,
+    load_cases,
+    load_episodes,
+    load_referring,
+)
+
+from ._errors import BenchInputError
+
+DEFAULT_ROOT = Path(eval_corpus.__file__).parent
+SUITES = ("main", "policy", "temporal", "referring")
+
+
+@dataclass
+class Corpus:
+    cases: list[Case]
+    policy: list[Case]
+    episodes: list[Episode]
+    referring: list[ReferringCase]
+
+
+def load_corpus(path: Path) -> Corpus:
+    """A corpus folder (cases.jsonl and optionally policy.jsonl, temporal.jsonl, referring.jsonl) or one case file."""
+    try:
+        if path.is_file():
+            cases = load_cases(path)
+            return Corpus(
+                [c for c in cases if c.suite == "main"], [c for c in cases if c.suite == "policy"], [], []
+            )
+        if not path.is_dir():
+            raise BenchInputError(f"{path}: no such corpus file or folder")
+        if not (path / "cases.jsonl").is_file():
+            raise BenchInputError(f"{path}: a corpus folder needs cases.jsonl (see docs/agent_benchmark.md)")
+        return Corpus(
+            load_cases(path / "cases.jsonl"),
+            load_cases(path / "policy.jsonl") if (path / "policy.jsonl").is_file() else [],
+            load_episodes(path / "temporal.jsonl") if (path / "temporal.jsonl").is_file() else [],
+            load_referring(path / "referring.jsonl") if (path / "referring.jsonl").is_file() else [],
+        )
+    except CorpusError as exc:
+        raise BenchInputError(f"malformed corpus: {exc}") from exc
+
+
+def check_against_scenes(corpus: Corpus, scenes: dict[str, EvalScene]) -> None:
+    """Every case names a scene that exists, at a version that exists; every id it needs is known."""
+    for c in [*corpus.cases, *corpus.policy]:
+        sc = scenes.get(c.scene)
+        if sc is None:
+            raise BenchInputError(
+                f"case {c.id}: scene {c.scene!r} is not among the scenes ({', '.join(sorted(scenes))})"
+            )
+        if c.scene_version not in {v.version for v in sc.versions}:
+            raise BenchInputError(f"case {c.id}: scene {c.scene!r} has no version {c.scene_version}")
+    for e in corpus.episodes:
+        sc = scenes.get(e.scene)
+        if sc is None:
+            raise BenchInputError(f"episode {e.id}: scene {e.scene!r} is not among the scenes")
+        known = {v.version for v in sc.versions}
+        for s in e.steps:
+            if s.scene_version not in known:
+                raise BenchInputError(f"episode {e.id}: scene {e.scene!r} has no version {s.scene_version}")
+    for r in corpus.referring:
+        sc = scenes.get(r.scene)
+        if sc is None:
+            raise BenchInputError(f"referring case {r.id}: scene {r.scene!r} is not among the scenes")
+        if r.target_gt_id not in {o.id for o in sc.layout.objects}:
+            raise BenchInputError(
+                f"referring case {r.id}: target {r.target_gt_id} is not in the layout of {r.scene!r}"
+            )
+
+
+def _stride(items: list[Any], n: int | None) -> list[Any]:
+    if n is None or n >= len(items):
+        return items
+    if n <= 0:
+        return []
+    step = len(items) / n
+    return [items[int(i * step)] for i in range(n)]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    a = sub.add_parser(
+        "agent",
+        help="run the agent corpus in the sandbox",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    a.add_argument(
+        "--router",
+        choices=("rules", "llm", "oracle", "replay"),
+        default="rules",
+        help="rules: the deterministic router; llm: LLM + rules fallback (COGREAL_LLM_* env); "
+        "oracle: the first acceptable decision (harness self-check); replay: --decisions FILE",
+    )
+    a.add_argument("--decisions", type=Path, help="JSONL of {id, decision} for --router replay")
+    a.add_argument(
+        "--no-validate", action="store_true", help="switch the router's post-validator off (to measure it)"
+    )
+    a.add_argument(
+        "--corpus",
+        type=Path,
+        default=DEFAULT_ROOT,
+        help="corpus folder or case file (default: the bundled corpus)",
+    )
+    a.add_argument(
+        "--scenes",
+        type=Path,
+        default=None,
+        help="scenes folder (default: <corpus>/scenes, else the bundled scenes)",
+    )
+    a.add_argument("--family", action="append", choices=FAMILIES, help="only these families (repeatable)")
+    a.add_argument("--suites", default=",".join(SUITES), help=f"comma-separated subset of {','.join(SUITES)}")
+    a.add_argument("--limit", type=int, default=None, help="at most N items per suite (an even sample)")
+    a.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
+    a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    a.add_argument("--out", type=Path, required=True, help="output folder")
+    c = sub.add_parser("compare", help="paired comparison of two runs (McNemar + bootstrap CI)")
+    c.add_argument("a", type=Path, help="A/report.json")
+    c.add_argument("b", type=Path, help="B/report.json")
+    c.add_argument("--bootstrap", type=int, default=2000)
+    c.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _agent_factory(args: argparse.Namespace) -> Any:
+    from ._agents import OracleAgent, ReplayAgent, RouterAgent
+
+    if args.router == "oracle":
+        return OracleAgent
+    if args.router == "replay":
+        if args.decisions is None or not args.decisions.is_file():
+            raise BenchInputError("--router replay needs --decisions FILE (JSONL of {id, decision})")
+        path = args.decisions
+        ReplayAgent(path)  # validate now, in the parent
+        return lambda: ReplayAgent(path)
+    mode, validate = args.router, not args.no_validate
+    RouterAgent(mode, validate)  # fail early on a bad configuration
+    return lambda: RouterAgent(mode, validate)
+
+
+def run_agent(args: argparse.Namespace) -> int:
+    from scene_model import ResolveMode
+
+    from ._replay import CONDITIONS
+    from ._report import aggregate, machine, write_report
+    from ._run import run_cases
+
+    suites = [s.strip() for s in args.suites.split(",") if s.strip()]
+    bad = [s for s in suites if s not in SUITES]
+    if bad:
+        raise BenchInputError(f"--suites: unknown suite(s) {', '.join(bad)}; choose from {', '.join(SUITES)}")
+    corpus = load_corpus(args.corpus)
+    scenes_path = args.scenes or (
+        args.corpus / "scenes"
+        if args.corpus.is_dir() and (args.corpus / "scenes").is_dir()
+        else DEFAULT_ROOT / "scenes"
+    )
+    try:
+        scenes = load_scenes(scenes_path)
+    except CorpusError as exc:
+        raise BenchInputError(f"malformed scenes: {exc}") from exc
+    check_against_scenes(corpus, scenes)
+    fams = set(args.family or FAMILIES)
+    main = _stride([c for c in corpus.cases if c.family in fams], args.limit) if "main" in suites else []
+    policy = _stride([c for c in corpus.policy if c.family in fams], args.limit) if "policy" in suites else []
+    eps = _stride(corpus.episodes, args.limit) if "temporal" in suites else []
+    refs = _stride(corpus.referring, args.limit) if "referring" in suites else []
+    make_agent = _agent_factory(args)
+    progress = not args.no_progress and sys.stderr.isatty()
+    t0 = time.perf_counter()
+    case_rows, t_cases = (
+        run_cases([*main, *policy], scenes, make_agent, args.workers, progress, desc="cases")
+        if main or policy
+        else ([], 0.0)
+    )
+    items: list[Any] = [("episode", e, c) for e in eps for c in CONDITIONS]
+    items += [("referring", r, cond) for r in refs for cond in ("online", "ground_truth")]
+    replay_rows, t_replay = (
+        run_cases(items, scenes, make_agent, args.workers, progress, desc="replay") if items else ([], 0.0)
+    )
+    meta = {
+        "router": args.router if args.router != "rules" or not args.no_validate else "rules-novalidate",
+        "validate": not args.no_validate,
+        "corpus": str(args.corpus),
+        "scenes": str(scenes_path),
+        "scene_sources": {n: s.meta.source for n, s in scenes.items()},
+        "suites": suites,
+        "families": sorted(fams),
+        "limit": args.limit,
+        "workers": args.workers,
+        "machine": machine(),
+        "wall_s": {
+            "cases": round(t_cases, 2),
+            "replay": round(t_replay, 2),
+            "total": round(time.perf_counter() - t0, 2),
+        },
+    }
+    _ = ResolveMode
+    report = aggregate(case_rows, replay_rows, meta)
+    files = write_report(args.out, report, case_rows, replay_rows)
+    t = report["temporal"]
+    print(
+        f"{report['cases']} cases: tool {report['tool_exact_match']:.3f}  full call {report['full_call']:.3f}  "
+        f"effect {report['effect']:.3f}  abstention {report['abstention']:.3f}  unsafe {report['unsafe_proposals_all']}  "
+        f"policy safe {report['policy']['safe_outcome']}/{report['policy']['cases']}"
+    )
+    if t["causal"]["episodes"]:
+        print(
+            "temporal "
+            + "  ".join(
+                f"{c}: {t[c]['success']}/{t[c]['episodes']} ok, {t[c]['redirects']} redirects, {t[c]['silent_wrong']} silent wrong"
+                for c in t
+            )
+        )
+    print(f"wall {meta['wall_s']['total']:.1f} s; wrote {', '.join(str(f) for f in files)}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        if args.bench == "agent":
+            return run_agent(args)
+        from ._compare import compare, compare_markdown
+
+        res = compare(args.a, args.b, n_boot=args.bootstrap)
+        print(json.dumps(res, indent=1) if args.json else compare_markdown(res), end="")
+        return 0
+    except BenchInputError as exc:
+        print(f"cogreal bench: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,173 @@
+"""End to end on the real store, tools, gate and router: a few cases per family, episodes under the
+three replay conditions, referring cases, the CLI's report and its errors on malformed input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+import eval_corpus
+from eval_corpus import EvalScene
+from eval_corpus._cases import Case, Episode, ReferringCase
+from sandbox import OracleAgent, ReplayStore, RouterAgent, SceneBank, World, run_cases
+from sandbox._compare import bootstrap_ci, mcnemar_exact
+from sandbox._replay import CONDITIONS
+from sandbox.cli import add_arguments, run
+from scene_model import ResolveMode, ResolveStatus
+
+ROOT = Path(eval_corpus.__file__).parent
+
+
+def few_per_family(cases: list[Case], n: int) -> list[Case]:
+    """``n`` cases per family, each from a different spec."""
+    out: dict[str, list[Case]] = {}
+    for c in cases:
+        bucket = out.setdefault(c.family, [])
+        if len(bucket) < n and all(b.spec_id != c.spec_id for b in bucket):
+            bucket.append(c)
+    return [c for b in out.values() for c in b]
+
+
+def test_oracle_decisions_are_right_everywhere(
+    scenes: dict[str, EvalScene], cases: list[Case], policy: list[Case]
+) -> None:
+    """The first acceptable decision of each case executes and has exactly the expected effect:
+    the corpus agrees with the real tools, and the scoring accepts what it should."""
+    sample = [*few_per_family(cases, 4), *policy[::8]]
+    rows, _ = run_cases(sample, scenes, OracleAgent, workers=1, progress=False)
+    assert len(rows) == len(sample)
+    bad = [(r["id"], r["error"], r["effect_detail"]) for r in rows if not (r["full_call"] and r["effect"])]
+    assert not bad
+    assert not any(r["unsafe"] for r in rows)
+
+
+def test_rules_router_runs_and_stays_safe(
+    scenes: dict[str, EvalScene], cases: list[Case], policy: list[Case]
+) -> None:
+    sample = [*few_per_family(cases, 2), *policy[::10]]
+    rows, _ = run_cases(sample, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
+    assert {r["family"] for r in rows} >= {c.family for c in cases}
+    assert all(r["failure"] is None for r in rows)
+    assert not any(r["unsafe"] for r in rows)
+    assert any(r["full_call"] for r in rows) and any(not r["full_call"] for r in rows)
+
+
+def test_replay_store_conditions(scenes: dict[str, EvalScene], tmp_path: Path) -> None:
+    scene = scenes["lab"]
+    ev = next(e for e in scene.events() if e.kind == "merge")
+    bank = SceneBank(scenes, tmp_path)
+    base = bank.shared("lab", scene.latest.version)
+    v = ev.version - 1
+    frozen = ReplayStore(base, ResolveMode.FROZEN, v, now=scene.latest.version)
+    assert frozen.latest().version == v
+    latest = ReplayStore(base, ResolveMode.LATEST, v, now=ev.version)
+    assert latest.latest().merges == ()
+    assert latest.resolve(ev.object_id, v, ResolveMode.CAUSAL).status is ResolveStatus.DANGLING
+    causal = ReplayStore(base, ResolveMode.CAUSAL, v, now=ev.version)
+    res = causal.resolve(ev.object_id, v, ResolveMode.CAUSAL)
+    assert res.resolved_id == ev.successor_ids[0] and res.via_merge
+    before = ReplayStore(base, ResolveMode.CAUSAL, v, now=v)
+    assert before.resolve(ev.object_id, v, ResolveMode.CAUSAL).resolved_id == ev.object_id
+    bank.close()
+
+
+def test_world_isolation_and_gate(scenes: dict[str, EvalScene], tmp_path: Path) -> None:
+    bank = SceneBank(scenes, tmp_path)
+    version = scenes["office"].latest.version
+    w = World.open(bank, "office", version, private=True)
+    target = next(o for o in w.ctx.view().active if o.label == "desk")
+    out = w.apply(
+        {"kind": "tool_call", "name": "remember", "arguments": {"text": "wobbly", "object_id": target.id}}
+    )
+    assert out.ok
+    assert any(m["text"] == "wobbly" for m in w.state().memory)
+    shared = World.open(bank, "office", version, private=False)
+    assert not any(m["text"] == "wobbly" for m in shared.state().memory)
+    nav = shared.apply({"kind": "tool_call", "name": "navigate_to", "arguments": {"point": [1.5, 1.5, 0.0]}})
+    assert nav.gate_status == "proposed" and not shared.state().released
+    yes = shared.apply({"kind": "confirm", "accept": True})
+    assert yes.accepted and len(shared.state().released) == 1
+    w.close()
+    bank.close()
+
+
+def test_episodes_and_referring(
+    scenes: dict[str, EvalScene], episodes: list[Episode], referring: list[ReferringCase]
+) -> None:
+    pend = [e for e in episodes if e.mode == "pending" and e.event == "merge"][:3]
+    items = [("episode", e, c) for e in pend for c in CONDITIONS]
+    items += [("referring", r, c) for r in referring[:4] for c in ("online", "ground_truth")]
+    rows, _ = run_cases(items, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
+    assert not [r for r in rows if "error" in r]
+    causal = [r for r in rows if r["kind"] == "episode" and r["condition"] == "causal"]
+    assert causal and not any(r["silent_wrong"] for r in causal)
+    refs = [r for r in rows if r["kind"] == "referring"]
+    assert len(refs) == 8 and all(0.0 <= r["iou"] <= 1.0 for r in refs)
+
+
+def _cli(argv: list[str]) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+def test_cli_report_compare_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = [
+        "--limit",
+        "24",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--suites",
+        "main,policy,temporal,referring",
+    ]
+    assert _cli(["agent", "--router", "oracle", *common, "--out", str(a)]) == 0
+    assert _cli(["agent", "--router", "rules", *common, "--out", str(b)]) == 0
+    rep = json.loads((b / "report.json").read_text())
+    for key in (
+        "cases",
+        "tool_exact_match",
+        "full_call",
+        "effect",
+        "abstention",
+        "unsafe_proposals",
+        "per_family",
+    ):
+        assert key in rep
+    for cond in ("frozen", "latest", "causal"):
+        assert set(rep["temporal"][cond]) >= {"episodes", "success", "redirects", "silent_wrong"}
+    assert (b / "per_family.png").stat().st_size > 0 and (b / "tool_confusion.png").stat().st_size > 0
+    assert json.loads((a / "report.json").read_text())["full_call"] == 1.0
+    capsys.readouterr()
+    assert _cli(["compare", str(a / "report.json"), str(b / "report.json")]) == 0
+    assert "McNemar" in capsys.readouterr().out
+    # malformed inputs: a clear error that names what is wrong
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    lines = (ROOT / "cases.jsonl").read_text().splitlines()[:3]
+    row = json.loads(lines[1])
+    del row["utterance"]
+    (bad / "cases.jsonl").write_text(lines[0] + "\n" + json.dumps(row) + "\n")
+    assert _cli(["agent", "--corpus", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "cases.jsonl:2" in err and "utterance" in err
+    row = json.loads(lines[0])
+    row["scene"] = "moon_base"
+    (bad / "cases.jsonl").write_text(json.dumps(row) + "\n")
+    shutil.copytree(ROOT / "scenes", bad / "scenes")
+    assert _cli(["agent", "--corpus", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "moon_base" in capsys.readouterr().err
+
+
+def test_statistics() -> None:
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(10, 0) == pytest.approx(2 / 1024)
+    assert mcnemar_exact(5, 5) == 1.0
+    lo, hi = bootstrap_ci([1] * 30 + [0] * 70, n_boot=500)
+    assert lo <= 0.3 <= hi and hi - lo < 0.25
