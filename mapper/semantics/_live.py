@@ -19,10 +19,9 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
-from scene_model import AABB, MapperStats, RobotPose, SceneLayout, open_store
+from scene_model import RobotPose, SceneLayout, open_store
 
 from ._errors import SemanticsInputError
-from ._lift import backproject
 from ._publish import PublishConfig, ScenePublisher
 from ._runner import RunnerStats
 from ._segmenter import GroundTruthSegmenter, HttpSegmenter, Segmenter
@@ -39,12 +38,17 @@ class LiveConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     semantics: SemanticsConfig = SemanticsConfig()
-    publish: PublishConfig = PublishConfig()
-    fusion_voxel: float = Field(default=0.03, gt=0, description="TSDF voxel, metres")
+    publish: PublishConfig = PublishConfig(clock="wall")
+    preset: str | None = Field(default=None, description="mapper preset (default: by dataset kind)")
+    mapper_overrides: dict[str, Any] = Field(
+        default_factory=dict, description="partial MapperConfig merged over the preset"
+    )
+    fusion_voxel: float | None = Field(default=None, gt=0, description="TSDF voxel, metres (preset's)")
     synthetic_size: tuple[int, int] = Field(
         default=(320, 240), description="width, height of the bundled scene"
     )
     synthetic_frames: int = Field(default=240, gt=0)
+    gaussians: bool = Field(default=True, description="run the mapper's Gaussians (background thread)")
     pace: float | None = Field(
         default=1.0, description="1 = the dataset's real time, None = as fast as possible"
     )
@@ -138,29 +142,44 @@ def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
     return GroundTruthSegmenter(layout)
 
 
-class _Bounds:
-    def __init__(self) -> None:
-        self.lo = np.full(3, np.inf)
-        self.hi = np.full(3, -np.inf)
-
-    def add(self, depth: F32, K: F64, T: F64) -> None:
-        pts, _ = backproject(depth, K, T, None, stride=8)
-        if pts.shape[0]:
-            lo, hi = np.percentile(pts, 0.5, axis=0), np.percentile(pts, 99.5, axis=0)
-            self.lo, self.hi = np.minimum(self.lo, lo), np.maximum(self.hi, hi)
-
-    def aabb(self) -> AABB:
-        if not np.all(np.isfinite(self.lo)):
-            return AABB(min=(0.0, 0.0, 0.0), max=(0.0, 0.0, 0.0))
-        return AABB(min=tuple(float(x) for x in self.lo), max=tuple(float(x) for x in self.hi))  # type: ignore[arg-type]
-
-
 def robot_pose(T_world_cam: F64, timestamp: float, floor_z: float) -> RobotPose:
     """The camera's position over the floor and its heading (optical axis projected on the floor)."""
     fwd = T_world_cam[:3, 2]
     yaw = math.atan2(float(fwd[1]), float(fwd[0]))
     p = T_world_cam[:3, 3]
     return RobotPose(position=(float(p[0]), float(p[1]), floor_z), yaw=yaw, timestamp=max(0.0, timestamp))
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def build_mapper(dataset: Any, config: LiveConfig) -> Any:
+    """The mapping engineer's ``Mapper`` for ``dataset`` (its poses as the external source)."""
+    from mapper._config import load_preset, preset_names
+    from mapper._mapper import Mapper
+    from mapper._poses import ExternalPoses
+
+    name = config.preset
+    if name is None:
+        name = "synthetic" if hasattr(dataset, "layout") else "icl"
+        name = name if name in preset_names() else preset_names()[0]
+    over: dict[str, Any] = {
+        # noise-weighted fusion gives a far surface ~0.01 weight per view: a raycast threshold of 1
+        # hides it from the semantic hooks and from the renderer
+        "fusion": {"raycast_weight_threshold": 0.01},
+    }
+    if config.fusion_voxel is not None:
+        over["fusion"]["voxel_size"] = config.fusion_voxel
+    if not config.gaussians:
+        over["gaussians"] = {"enabled": False}
+    mcfg = load_preset(name, _merge(over, config.mapper_overrides))
+    ref = dataset.reference_trajectory()
+    external = ExternalPoses(list(ref), mcfg.pose.time_offset, mcfg.pose.max_gap) if ref else None
+    return Mapper(mcfg, dataset.intrinsics, external)
 
 
 def run_live_mapping(
@@ -174,69 +193,78 @@ def run_live_mapping(
 ) -> LiveMappingResult:
     """Map ``source`` and publish Scene Model versions into ``store_url`` as it goes (blocking).
 
-    ``source``: None = the bundled synthetic living room; see ``resolve_source``. Stops early when
-    ``stop_event`` is set (a final version is still published). Poses are the dataset's own
-    (ground truth for the synthetic scene, the reference trajectory otherwise).
+    ``source``: None = the bundled synthetic living room; see ``resolve_source``. The geometric part is
+    ``mapper.Mapper`` (pose source, TSDF fusion, Gaussians in a background thread); the semantic layer
+    runs beside it at ``config.semantics.rate_hz``. Stops early when ``stop_event`` is set (a final
+    version is still published). Every publish also writes the Gaussians' ``instance`` column.
     """
-    from mapper._fusion import FusionConfig, TSDFFusion
+    import torch
 
     cfg = config or LiveConfig()
     stop = stop_event or threading.Event()
     dataset = resolve_source(source, cfg)
     seg = segmenter if segmenter is not None else make_segmenter(cfg, dataset)
-    # noise-weighted fusion gives a far surface ~0.01 weight per view: a raycast threshold of 1 hides it
-    fusion = TSDFFusion(FusionConfig(voxel_size=cfg.fusion_voxel, raycast_weight_threshold=0.01))
-    hooks = FusionHooks(fusion)
+    mapper = build_mapper(dataset, cfg)
+    hooks = FusionHooks(mapper.fusion)
     sem = SemanticMapper(seg, cfg.semantics, hooks=hooks) if seg is not None else None
     store = open_store(store_url)
     publisher = ScenePublisher(store, cfg.publish)
-    bounds = _Bounds()
     fps_hint = float(getattr(dataset, "fps", 30.0) or 30.0)
     n = len(dataset) if cfg.max_frames is None else min(len(dataset), cfg.max_frames)
     t0 = time.perf_counter()
     frames = 0
-    last_T: F64 | None = None
     last_ts = 0.0
-    trajectory = None
+
+    def publish(clock_t: float, force: bool) -> None:
+        if not force and not publisher.due(clock_t):
+            return
+        base = mapper.scene_model(max(1, publisher.version + 1), timestamp=max(0.0, last_ts))
+        gm = mapper.gaussians
+        if sem is not None and gm is not None and len(gm.model):
+            with gm.lock:
+                means = gm.model.means.detach().cpu().numpy().astype(np.float64)
+                ids = torch.from_numpy(sem.instance_ids_at(means))
+                if len(gm.model) == len(ids):
+                    gm.model.instance = ids  # the Gaussians carry their object's id
+        state: Any = sem if sem is not None else _Empty()
+        v = publisher.maybe_publish(
+            state,
+            clock_t,
+            bounds=base.bounds.aabb,
+            floor_z=base.bounds.floor_z,
+            gaussian_count=base.gaussian_count,
+            stats=base.mapper,
+            robot=base.robot,
+            force=True,
+        )
+        if v is not None and on_version is not None:
+            on_version(v)
+
+    mapper.start()
     try:
         for i in range(n):
             if stop.is_set():
                 break
             f = dataset[i]
-            T = f.T_world_cam
-            if T is None:
-                if trajectory is None:
-                    trajectory = dataset.reference_trajectory() or []
-                if i >= len(trajectory):
-                    break
-                T = trajectory[i].T
-            K = f.intrinsics.matrix()
-            if sem is not None:  # before fusion: the map's prediction of this view is rendered now
-                sem.add_frame(f.index, f.timestamp, f.color, f.depth, K, T, f.instance, process=False)
-            fusion.integrate(f.depth, f.color, f.intrinsics, T)
-            bounds.add(f.depth, K, T)
-            if sem is not None:
-                sem.process_ready()
+            res = mapper.ingest(f)
+            if res.pose is not None and sem is not None:
+                T = res.pose.T_world_cam
+                sem.add_frame(f.index, f.timestamp, f.color, f.depth, f.intrinsics.matrix(), T, f.instance)
             frames += 1
-            last_T, last_ts = T, f.timestamp
+            last_ts = f.timestamp
             wall = time.perf_counter() - t0
-            clock_t = f.timestamp if cfg.publish.clock == "dataset" else wall
-            v = _publish(publisher, sem, clock_t, bounds, frames, wall, T, f.timestamp, force=False)
-            if v is not None and on_version is not None:
-                on_version(v)
+            publish(f.timestamp if cfg.publish.clock == "dataset" else wall, force=False)
             if cfg.pace is not None and cfg.pace > 0:
                 ahead = (i + 1) / (fps_hint * cfg.pace) - (time.perf_counter() - t0)
                 if ahead > 0:
                     stop.wait(ahead)
         if sem is not None:
             sem.finish()
-        wall = time.perf_counter() - t0
-        if last_T is not None:
-            clock_t = last_ts if cfg.publish.clock == "dataset" else wall
-            v = _publish(publisher, sem, clock_t, bounds, frames, wall, last_T, last_ts, force=True)
-            if v is not None and on_version is not None:
-                on_version(v)
+        if frames:
+            wall = time.perf_counter() - t0
+            publish(last_ts if cfg.publish.clock == "dataset" else wall, force=True)
     finally:
+        mapper.stop()
         if sem is not None:
             sem.close()
         store.close()
@@ -263,28 +291,6 @@ class _Empty:
 
     def objects(self, use_label_splats: bool = True) -> list[Any]:
         return []
-
-
-def _publish(
-    publisher: ScenePublisher,
-    sem: SemanticMapper | None,
-    clock_t: float,
-    bounds: _Bounds,
-    frames: int,
-    wall: float,
-    T: F64,
-    ts: float,
-    *,
-    force: bool,
-) -> int | None:
-    if not force and not publisher.due(clock_t):
-        return None
-    box = bounds.aabb()
-    stats = MapperStats(frames=frames, fps=frames / wall if wall > 0 else 0.0, pose_source="dataset")
-    state: Any = sem if sem is not None else _Empty()
-    return publisher.maybe_publish(
-        state, clock_t, bounds=box, stats=stats, robot=robot_pose(T, ts, box.min[2]), force=True
-    )
 
 
 class LiveMappingHandle:

@@ -85,6 +85,7 @@ class ScenePublisher:
         dataset_time: float,
         *,
         bounds: AABB,
+        floor_z: float | None = None,
         gaussian_count: int = 0,
         stats: MapperStats | None = None,
         robot: RobotPose | None = None,
@@ -95,7 +96,13 @@ class ScenePublisher:
             return None
         self._last_publish = self._now(dataset_time)
         snap, commit = self._prepare(
-            sem, dataset_time, bounds=bounds, gaussian_count=gaussian_count, stats=stats, robot=robot
+            sem,
+            dataset_time,
+            bounds=bounds,
+            floor_z=floor_z,
+            gaussian_count=gaussian_count,
+            stats=stats,
+            robot=robot,
         )
         v = self.store.publish(snap)  # raises: nothing below runs, our lineage state is unchanged
         self._merges, self._splits, self._merges_done, self._splits_done, self._published = commit
@@ -109,13 +116,20 @@ class ScenePublisher:
         dataset_time: float,
         *,
         bounds: AABB,
+        floor_z: float | None = None,
         gaussian_count: int = 0,
         stats: MapperStats | None = None,
         robot: RobotPose | None = None,
     ) -> SceneModel:
         """The next snapshot, without publishing it or changing the publisher's state."""
         return self._prepare(
-            sem, dataset_time, bounds=bounds, gaussian_count=gaussian_count, stats=stats, robot=robot
+            sem,
+            dataset_time,
+            bounds=bounds,
+            floor_z=floor_z,
+            gaussian_count=gaussian_count,
+            stats=stats,
+            robot=robot,
         )[0]
 
     def _prepare(
@@ -124,6 +138,7 @@ class ScenePublisher:
         dataset_time: float,
         *,
         bounds: AABB,
+        floor_z: float | None,
         gaussian_count: int,
         stats: MapperStats | None,
         robot: RobotPose | None,
@@ -180,7 +195,7 @@ class ScenePublisher:
             scene_id=self.config.scene_id,
             version=version,
             timestamp=max(0.0, dataset_time),
-            bounds=SceneBounds(aabb=bounds, floor_z=bounds.min[2]),
+            bounds=SceneBounds(aabb=bounds, floor_z=bounds.min[2] if floor_z is None else floor_z),
             gaussian_count=gaussian_count,
             mapper=stats or MapperStats(),
             robot=robot,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Sequence
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -51,6 +51,9 @@ class SemanticsConfig(BaseModel):
     label_splats: LabelSplatConfig = LabelSplatConfig()
     splat_stride: int = Field(default=1, ge=1, description="pixel stride for Label Splat candidates")
     quality_window: int = Field(default=8, ge=1)
+    centroid: Literal["box", "mean"] = Field(
+        default="box", description="object centroid: its PCA box centre, or the mean of its points"
+    )
     min_points: int = Field(
         default=10, ge=1, description="objects with fewer semantic points are not published"
     )
@@ -301,7 +304,7 @@ class SemanticMapper:
                     label=inst.label,
                     label_confidence=min(1.0, inst.label_confidence),
                     candidates=cands,
-                    centroid=centroid(pts),
+                    centroid=box.center if self.config.centroid == "box" else centroid(pts),
                     aabb=aabb(pts),
                     obb=box,
                     coverage=surface_coverage(pts, box, cell) if from_splats else 0.0,

@@ -96,6 +96,7 @@ def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: 
         synthetic_frames=36,
         pace=None,
         fusion_voxel=0.05,
+        gaussians=False,
         publish=PublishConfig(interval_s=0.5),
     )
     seen: list[int] = []
@@ -124,6 +125,13 @@ def test_start_live_mapping_stops_on_request(sqlite_url) -> None:  # type: ignor
     h = start_live_mapping(None, sqlite_url, cfg)
     threading.Event().wait(1.0)
     h.stop()
-    res = h.join(20)
+    res = h.join(30)
     assert res is not None and res.stopped and 0 < res.frames < 240
     assert res.versions and res.versions == h.versions
+    st = open_store(sqlite_url)
+    try:
+        snap = st.latest()
+        # the mapper's Gaussians ran in the background and their count is published
+        assert snap.version == res.versions[-1] and snap.mapper.frames == res.frames
+    finally:
+        st.close()

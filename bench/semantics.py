@@ -1,0 +1,57 @@
+"""Semantic mapping benchmark on the bundled synthetic living room (ground truth from its layout).
+
+    .venv/bin/python bench/semantics.py [--size 160x120] [--frames 240] [--fps 10] [--rate 2] [--out bench/semantics.json]
+
+Prints a table and writes JSON: mIoU/mAcc/f-mIoU/f-Acc (k=5 label transfer to the ground-truth
+surface), semantic coverage with and without Label Splats, centroid error, held-out PSNR with and
+without the semantic layer, ingest fps with semantics at the given rate and without, segmenter drops.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
+from mapper.semantics import GroundTruthSegmenter, LabelSplatConfig, SemanticsConfig
+from mapper.semantics._evaluate import evaluate_semantics
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", default="160x120")
+    ap.add_argument("--frames", type=int, default=240)
+    ap.add_argument("--fps", type=float, default=10.0)
+    ap.add_argument("--rate", type=float, default=2.0)
+    ap.add_argument("--splat-voxel", type=float, default=0.02)
+    ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--out", default="bench/semantics.json")
+    a = ap.parse_args()
+    w, h = (int(x) for x in a.size.split("x"))
+    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(w, h)
+    ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=a.frames, fps=a.fps))
+    cfg = SemanticsConfig(rate_hz=a.rate, label_splats=LabelSplatConfig(splat_voxel=a.splat_voxel))
+    m = evaluate_semantics(ds, GroundTruthSegmenter(ds.layout), cfg, gaussian_steps=a.steps)
+    row = m.model_dump()
+    row["config"] = {
+        "size": a.size,
+        "frames": a.frames,
+        "fps": a.fps,
+        "rate_hz": a.rate,
+        "splat_voxel": a.splat_voxel,
+        "gaussian_steps": a.steps,
+    }
+    for k, v in row.items():
+        if k not in ("per_class_iou", "config"):
+            print(f"{k:36s} {v:.2f}" if isinstance(v, float) else f"{k:36s} {v}")
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(row, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,440 @@
+"""Semantic evaluation on a synthetic scene with ground truth.
+
+Ground truth: points sampled on every layout object's surface (1 per ``gt_spacing``^2), kept where the
+reconstruction saw them (within ``observed_radius`` of the TSDF surface) and not on a face that rests
+on the floor. Labels are transferred from the semantic primitives (Label Splats and the appearance
+Gaussians' ``instance`` column) to each ground-truth point by a k=5 majority among the primitives
+within ``transfer_radius`` (none in reach: "unlabeled", which counts as wrong).
+
+- mIoU / mAcc: class IoU and accuracy averaged over the ground-truth classes; f-mIoU / f-Acc: the same
+  weighted by class frequency (f-Acc is the point accuracy).
+- semantic coverage: the fraction of observed ground-truth object points with a primitive of their own
+  class within ``transfer_radius``; with and without Label Splats.
+- centroid error: each ground-truth object against the published object of its class whose centroid is
+  nearest (cm; the ground truth is the primitive's volumetric centre).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import SceneLayout
+
+from ._semantic_mapper import SemanticMapper, SemanticsConfig
+
+F64 = npt.NDArray[np.float64]
+UNLABELED = "<unlabeled>"
+
+
+class EvalConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    k: int = Field(default=5, ge=1)
+    transfer_radius: float = Field(default=0.05, gt=0)
+    observed_radius: float = Field(default=0.04, gt=0)
+    gt_spacing: float = Field(default=0.02, gt=0)
+
+
+class SemanticScores(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    miou: float
+    macc: float
+    fmiou: float
+    facc: float
+    per_class_iou: dict[str, float]
+    points: int
+
+
+def gt_surface_points(
+    layout: SceneLayout, spacing: float = 0.02, seed: int = 0
+) -> tuple[F64, list[str], npt.NDArray[np.int64]]:
+    """Points on every object's surface, their class labels and layout ids (faces on the floor dropped)."""
+    from mapper.datasets._synthetic import _object_mesh
+
+    pts: list[F64] = []
+    labels: list[str] = []
+    ids: list[npt.NDArray[np.int64]] = []
+    for obj in layout.objects:
+        mesh = _object_mesh(obj)
+        n = max(50, int(mesh.get_surface_area() / (spacing * spacing)))
+        rng = np.random.default_rng(seed + obj.id)
+        p = _sample_mesh(np.asarray(mesh.vertices), np.asarray(mesh.triangles), n, rng)
+        p = p[p[:, 2] > layout.floor_z + 0.002]
+        pts.append(p)
+        labels += [obj.label] * len(p)
+        ids.append(np.full(len(p), obj.id, dtype=np.int64))
+    return np.concatenate(pts), labels, np.concatenate(ids)
+
+
+def _sample_mesh(v: F64, tri: npt.NDArray[np.int32], n: int, rng: np.random.Generator) -> F64:
+    """``n`` points uniformly on a triangle mesh (area-weighted triangles, uniform barycentrics)."""
+    a, b, c = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    t = rng.choice(len(tri), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s1 = np.sqrt(r1)
+    return (1 - s1)[:, None] * a[t] + (s1 * (1 - r2))[:, None] * b[t] + (s1 * r2)[:, None] * c[t]
+
+
+def transfer_labels(
+    query: F64, points: F64, labels: Sequence[str], k: int = 5, radius: float = 0.05
+) -> list[str]:
+    """k-nearest majority label (within ``radius``) per query point; ties -> the nearest's label."""
+    from scipy.spatial import cKDTree
+
+    if len(points) == 0:
+        return [UNLABELED] * len(query)
+    tree = cKDTree(points)
+    kk = min(k, len(points))
+    d, j = tree.query(query, k=kk, distance_upper_bound=radius)
+    if kk == 1:
+        d, j = d[:, None], j[:, None]
+    lab = np.asarray(labels, dtype=object)
+    out: list[str] = []
+    for row_d, row_j in zip(d, j, strict=True):
+        ok = np.isfinite(row_d)
+        if not ok.any():
+            out.append(UNLABELED)
+            continue
+        votes = Counter(lab[row_j[ok]].tolist())
+        top = max(votes.values())
+        nearest = str(lab[row_j[ok][0]])
+        out.append(nearest if votes[nearest] == top else str(max(votes, key=lambda x: (votes[x], x))))
+    return out
+
+
+def transfer_labels_reference(
+    query: F64, points: F64, labels: Sequence[str], k: int = 5, radius: float = 0.05
+) -> list[str]:
+    """Brute-force oracle for ``transfer_labels``."""
+    out = []
+    for q in query:
+        d = np.linalg.norm(points - q, axis=1) if len(points) else np.zeros(0)
+        order = [int(i) for i in np.argsort(d, kind="stable")[:k] if d[i] <= radius]
+        if not order:
+            out.append(UNLABELED)
+            continue
+        votes = Counter(labels[i] for i in order)
+        top = max(votes.values())
+        nearest = labels[order[0]]
+        out.append(nearest if votes[nearest] == top else max(votes, key=lambda x: (votes[x], x)))
+    return out
+
+
+def segmentation_scores(truth: Sequence[str], pred: Sequence[str]) -> SemanticScores:
+    """mIoU, mAcc, f-mIoU, f-Acc over the classes present in ``truth`` (percent)."""
+    t = np.asarray(truth, dtype=object)
+    p = np.asarray(pred, dtype=object)
+    classes = sorted(set(t.tolist()))
+    ious, accs, freqs = [], [], []
+    per: dict[str, float] = {}
+    for c in classes:
+        tc, pc = t == c, p == c
+        tp = float(np.sum(tc & pc))
+        fn = float(np.sum(tc & ~pc))
+        fp = float(np.sum(~tc & pc))
+        iou = tp / (tp + fp + fn) if tp + fp + fn > 0 else 0.0
+        acc = tp / (tp + fn) if tp + fn > 0 else 0.0
+        ious.append(iou)
+        accs.append(acc)
+        freqs.append(float(tc.sum()))
+        per[c] = 100 * iou
+    f = np.asarray(freqs) / max(1.0, float(np.sum(freqs)))
+    return SemanticScores(
+        miou=100 * float(np.mean(ious)) if ious else 0.0,
+        macc=100 * float(np.mean(accs)) if accs else 0.0,
+        fmiou=100 * float(np.sum(f * np.asarray(ious))) if ious else 0.0,
+        facc=100 * float(np.sum(f * np.asarray(accs))) if accs else 0.0,
+        per_class_iou=per,
+        points=len(t),
+    )
+
+
+def coverage(query: F64, truth: Sequence[str], points: F64, labels: Sequence[str], radius: float) -> float:
+    """Fraction of ``query`` points with a primitive of their own class within ``radius``."""
+    from scipy.spatial import cKDTree
+
+    if len(query) == 0:
+        return 0.0
+    if len(points) == 0:
+        return 0.0
+    tree = cKDTree(points)
+    lab = np.asarray(labels, dtype=object)
+    hits = 0
+    for q, t, near in zip(query, truth, tree.query_ball_point(query, radius), strict=True):
+        del q
+        if near and any(lab[j] == t for j in near):
+            hits += 1
+    return hits / len(query)
+
+
+def centroid_error_cm(
+    layout: SceneLayout, objects: Sequence[tuple[str, tuple[float, float, float]]]
+) -> float:
+    """Mean distance (cm) from each ground-truth object's centre to the nearest published object of
+    its class; ground-truth objects without any object of their class are left out."""
+    errs = []
+    for g in layout.objects:
+        cands = [np.linalg.norm(np.subtract(c, g.center)) for lab, c in objects if lab == g.label]
+        if cands:
+            errs.append(100 * float(min(cands)))
+    return float(np.mean(errs)) if errs else math.nan
+
+
+class SemanticRunMetrics(BaseModel):
+    """What ``cogreal map --semantics`` adds to metrics.json (names are the metrics.json keys)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    semantic_miou: float
+    semantic_macc: float
+    semantic_fmiou: float
+    semantic_facc: float
+    semantic_miou_no_label_splats: float
+    semantic_coverage: float
+    semantic_coverage_no_label_splats: float
+    centroid_error_cm: float
+    centroid_error_cm_no_label_splats: float
+    centroid_error_cm_point_mean: float = Field(
+        description="centroid = mean of the Label Splats instead of the box centre"
+    )
+    psnr: float
+    psnr_no_semantics: float
+    fps: float
+    fps_no_semantics: float
+    segmenter_dropped: int
+    segmenter_requests: int
+    semantic_rate_hz: float
+    label_splats: int
+    gaussians: int
+    objects: int
+    frames: int
+    gt_points: int
+    per_class_iou: dict[str, float]
+    wall_s: float
+
+
+def semantic_primitives(
+    sem: SemanticMapper,
+    gaussian_means: F64 | None,
+    gaussian_instance: npt.NDArray[np.int64] | None,
+    use_label_splats: bool,
+) -> tuple[F64, list[str]]:
+    """Positions and class labels of every primitive that carries an instance id."""
+    labels_of = {i.id: i.label for i in sem.instances.active()}
+    pts: list[F64] = []
+    labs: list[str] = []
+    if use_label_splats and len(sem.splats):
+        ids = sem.splats.instance_ids(sem.instances.resolve)
+        keep = np.array([int(i) in labels_of for i in ids], dtype=bool)
+        pts.append(sem.splats.positions[keep])
+        labs += [labels_of[int(i)] for i in ids[keep]]
+    if gaussian_means is not None and gaussian_instance is not None and len(gaussian_means):
+        keep = np.array([int(i) in labels_of for i in gaussian_instance], dtype=bool)
+        pts.append(np.asarray(gaussian_means, dtype=np.float64)[keep])
+        labs += [labels_of[int(i)] for i in gaussian_instance[keep]]
+    return (np.concatenate(pts) if pts else np.zeros((0, 3))), labs
+
+
+def score_semantics(
+    layout: SceneLayout,
+    sem: SemanticMapper,
+    surface_points: F64,
+    gaussian_means: F64 | None,
+    gaussian_instance: npt.NDArray[np.int64] | None,
+    config: EvalConfig | None = None,
+) -> dict[str, Any]:
+    """All semantic scores of one finished run (with and without Label Splats)."""
+    from scipy.spatial import cKDTree
+
+    cfg = config or EvalConfig()
+    gt, gt_labels, _ = gt_surface_points(layout, cfg.gt_spacing)
+    if len(surface_points):
+        d, _ = cKDTree(surface_points).query(gt, k=1, distance_upper_bound=cfg.observed_radius)
+        seen = np.isfinite(d)
+    else:
+        seen = np.zeros(len(gt), dtype=bool)
+    q = gt[seen]
+    truth = [gt_labels[i] for i in np.nonzero(seen)[0]]
+    out: dict[str, Any] = {"gt_points": len(q)}
+    for tag, use in (("", True), ("_no_label_splats", False)):
+        pts, labs = semantic_primitives(sem, gaussian_means, gaussian_instance, use)
+        pred = transfer_labels(q, pts, labs, cfg.k, cfg.transfer_radius)
+        s = segmentation_scores(truth, pred)
+        out[f"semantic_miou{tag}"] = s.miou
+        if not tag:
+            out.update(
+                semantic_macc=s.macc,
+                semantic_fmiou=s.fmiou,
+                semantic_facc=s.facc,
+                per_class_iou=s.per_class_iou,
+            )
+        out[f"semantic_coverage{tag}"] = 100 * coverage(q, truth, pts, labs, cfg.transfer_radius)
+        if use:
+            objs = [(o.label, o.centroid) for o in sem.objects(True)]
+            means = []
+            for o in sem.instances.active():
+                p, _ = sem.object_points(o.id, True)
+                if len(p):
+                    c = p.mean(axis=0)
+                    means.append((o.label, (float(c[0]), float(c[1]), float(c[2]))))
+            out["centroid_error_cm_point_mean"] = centroid_error_cm(layout, means)
+        else:
+            objs = []
+            for o in sem.instances.active():
+                if gaussian_means is not None and gaussian_instance is not None:
+                    m = gaussian_instance == o.id
+                    if m.any():
+                        c = np.asarray(gaussian_means)[m].mean(axis=0)
+                        objs.append((o.label, (float(c[0]), float(c[1]), float(c[2]))))
+        out[f"centroid_error_cm{tag}"] = centroid_error_cm(layout, objs)
+    return out
+
+
+def held_out(index: int, every: int = 8) -> bool:
+    return index % every == every - 1
+
+
+class _Pipeline:
+    """One mapping pipeline over dataset poses: TSDF fusion + Gaussians (+ the semantic layer)."""
+
+    def __init__(
+        self, dataset: Any, segmenter: Any | None, semantics: SemanticsConfig, fusion_voxel: float, seed: int
+    ) -> None:
+        from mapper._fusion import FusionConfig, TSDFFusion
+        from mapper.gaussians._optimizer import GaussianConfig, GaussianMapper
+
+        from ._live import FusionHooks
+
+        self.fusion = TSDFFusion(FusionConfig(voxel_size=fusion_voxel, raycast_weight_threshold=0.01))
+        # the mapper's default seed weight (2.0) is out of reach of noise-weighted far surfaces
+        self.gm = GaussianMapper(
+            self.fusion, dataset.intrinsics, GaussianConfig(seed_min_weight=0.02), seed=seed
+        )
+        self.sem = (
+            SemanticMapper(segmenter, semantics, hooks=FusionHooks(self.fusion))
+            if segmenter is not None
+            else None
+        )
+        self.frames = 0
+        self.t_ingest = 0.0
+
+    def ingest(self, f: Any) -> None:
+        t0 = time.perf_counter()
+        K = f.intrinsics.matrix()
+        if self.sem is not None:
+            self.sem.add_frame(
+                f.index, f.timestamp, f.color, f.depth, K, f.T_world_cam, f.instance, process=False
+            )
+        self.fusion.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+        if self.sem is not None:
+            self.sem.process_ready()
+        self.t_ingest += time.perf_counter() - t0
+        self.frames += 1
+        if not held_out(f.index):
+            self.gm.submit(f.index, f.timestamp, f.color, f.depth, f.T_world_cam)
+
+    def finish(self, dataset: Any, gaussian_steps: int, seed: int) -> dict[str, Any]:
+        import torch
+
+        from mapper.gaussians._optimizer import downsample
+
+        if self.sem is not None:
+            self.sem.finish()
+        torch.manual_seed(seed)
+        self.gm.process_pending()
+        self.gm.optimise_for(1e9, max_steps=gaussian_steps)
+        psnrs = []
+        for f in dataset:
+            if not held_out(f.index):
+                continue
+            r = self.fusion.raycast(self.gm.K, f.T_world_cam)
+            out = self.gm.render(f.T_world_cam, torch.from_numpy(r.color))
+            obs, _valid = downsample(f.color, f.depth, self.gm.K.width, self.gm.K.height)
+            mse = float(((out.color.clamp(0, 1) - obs) ** 2).mean())
+            psnrs.append(10 * math.log10(1 / max(mse, 1e-10)))
+        means = self.gm.model.means.detach().cpu().numpy().astype(np.float64)
+        inst = None
+        if self.sem is not None:
+            inst = self.sem.instance_ids_at(means)
+            self.gm.model.instance = torch.from_numpy(inst)  # the column the Gaussian model carries
+        surface, _ = self.fusion.surface_points()
+        return {
+            "frames": self.frames,
+            "fps": self.frames / self.t_ingest if self.t_ingest > 0 else 0.0,
+            "psnr": float(np.mean(psnrs)) if psnrs else math.nan,
+            "gaussians": len(self.gm.model),
+            "means": means,
+            "instance": inst,
+            "surface": surface,
+            "sem": self.sem,
+        }
+
+    def close(self) -> None:
+        if self.sem is not None:
+            self.sem.close()
+
+
+def evaluate_semantics(
+    dataset: Any,
+    segmenter: Any,
+    semantics: SemanticsConfig | None = None,
+    *,
+    fusion_voxel: float = 0.03,
+    gaussian_steps: int = 150,
+    eval_config: EvalConfig | None = None,
+) -> SemanticRunMetrics:
+    """The issue's semantic benchmark: a pipeline without and one with semantics on the same frames."""
+    t0 = time.perf_counter()
+    sc = semantics or SemanticsConfig()
+    # the two pipelines ingest each frame in turn, so machine load affects both fps figures alike
+    a = _Pipeline(dataset, None, sc, fusion_voxel, seed=0)
+    b = _Pipeline(dataset, segmenter, sc, fusion_voxel, seed=0)
+    try:
+        for i, f in enumerate(dataset):
+            first, second = (a, b) if i % 2 == 0 else (b, a)
+            first.ingest(f)
+            second.ingest(f)
+        base = a.finish(dataset, gaussian_steps, seed=0)
+        run = b.finish(dataset, gaussian_steps, seed=0)
+    finally:
+        a.close()
+        b.close()
+    sem: SemanticMapper = run["sem"]
+    scores = score_semantics(dataset.layout, sem, run["surface"], run["means"], run["instance"], eval_config)
+    st = sem.stats()
+    return SemanticRunMetrics(
+        semantic_miou=scores["semantic_miou"],
+        semantic_macc=scores["semantic_macc"],
+        semantic_fmiou=scores["semantic_fmiou"],
+        semantic_facc=scores["semantic_facc"],
+        semantic_miou_no_label_splats=scores["semantic_miou_no_label_splats"],
+        semantic_coverage=scores["semantic_coverage"],
+        semantic_coverage_no_label_splats=scores["semantic_coverage_no_label_splats"],
+        centroid_error_cm=scores["centroid_error_cm"],
+        centroid_error_cm_no_label_splats=scores["centroid_error_cm_no_label_splats"],
+        centroid_error_cm_point_mean=scores["centroid_error_cm_point_mean"],
+        psnr=run["psnr"],
+        psnr_no_semantics=base["psnr"],
+        fps=run["fps"],
+        fps_no_semantics=base["fps"],
+        segmenter_dropped=st.dropped,
+        segmenter_requests=st.requested,
+        semantic_rate_hz=sc.rate_hz,
+        label_splats=len(sem.splats),
+        gaussians=run["gaussians"],
+        objects=len(sem.objects()),
+        frames=run["frames"],
+        gt_points=scores["gt_points"],
+        per_class_iou=scores["per_class_iou"],
+        wall_s=time.perf_counter() - t0,
+    )
