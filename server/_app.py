@@ -196,7 +196,7 @@ def create_app(
         )
 
     # -- auth -------------------------------------------------------------------------------
-    def role_dep(authorization: Annotated[str | None, Header()] = None) -> Role:
+    async def role_dep(authorization: Annotated[str | None, Header()] = None) -> Role:
         return role_from_header(authorization, settings.tokens)
 
     RoleDep = Annotated[Role, Depends(role_dep)]

@@ -40,7 +40,7 @@ class ServerSettings(BaseModel):
     )
     allowed_hosts: list[str] = Field(default_factory=lambda: ["127.0.0.1:*", "localhost:*", "[::1]:*"])
     tick_s: float = Field(default=0.1, gt=0.0, description="robot / expiry / scene-poll timer period")
-    tools: ToolConfig = ToolConfig()
+    tools: ToolConfig = ToolConfig(version_check_s=0.05)
 
     @classmethod
     def from_env(cls, **overrides: object) -> ServerSettings:

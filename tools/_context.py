@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import threading
+import time
 from collections import deque
 from collections.abc import Sequence
 from functools import cached_property
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -41,6 +43,9 @@ from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
 from ._types import Pose2D, ResolvedRef
 from ._vlm import VLMConfig
 
+if TYPE_CHECKING:
+    from ._inventory import SceneArrays
+
 
 class SearchConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -64,6 +69,11 @@ class ToolConfig(BaseModel):
         default=1.2, description="boxes starting below this height block the robot"
     )
     history_limit: int = 200
+    version_check_s: float = Field(
+        default=0.0,
+        ge=0.0,
+        description="re-use the cached latest version for this long before asking the store again (0: every call)",
+    )
     robot: SimRobotConfig = SimRobotConfig()
     search: SearchConfig = SearchConfig()
     vlm: VLMConfig = VLMConfig()
@@ -107,6 +117,18 @@ class SceneView:
         self.active: tuple[SceneObject, ...] = scene.active_objects
 
     @cached_property
+    def arrays(self) -> SceneArrays:
+        from ._inventory import SceneArrays
+
+        return SceneArrays(self.active)
+
+    @cached_property
+    def search_groups(self) -> dict[Any, list[SceneObject]]:
+        from ._search import group_objects
+
+        return group_objects(self.active)
+
+    @cached_property
     def labels(self) -> dict[str, int]:
         out: dict[str, int] = {}
         for o in self.active:
@@ -140,6 +162,7 @@ class ToolContext:
         self._sessions: dict[str, SessionState] = {}
         self._lock = threading.RLock()
         self._view: SceneView | None = None
+        self._checked_at = -math.inf
         self._last_announced: int | None = None
         self.robot.on_update(self._mission_changed)
 
@@ -160,10 +183,14 @@ class ToolContext:
                 if self._view is not None and self._view.version == version:
                     return self._view
                 return SceneView(self.store.at_version(version, sid))
+            cached = self._view
+            now = time.monotonic()
+            if cached is not None and now - self._checked_at < self.config.version_check_s:
+                return cached
             latest = self.store.latest_version(sid)
+            self._checked_at = now
             if latest is None:
                 raise SceneEmptyError("nothing has been published to the scene yet")
-            cached = self._view
             if cached is not None and cached.version == latest:
                 return cached
             view = SceneView(self.store.latest(sid))
@@ -284,7 +311,8 @@ class ToolContext:
     # -- viewpoints ---------------------------------------------------------------------------
     def viewpoint_pose(self, which: Literal["robot", "operator"], session_id: str) -> Pose2D:
         if which == "robot":
-            self.view()
+            if self.robot.pose() is None:
+                self.view()  # sets the initial pose from the scene
             pose = self.robot.pose()
             if pose is None:
                 raise ViewpointUnavailableError("the robot's pose is unknown", field="viewpoint")

@@ -20,6 +20,7 @@ from ._args import (
 from ._convert import box_out, brief, detail, memory_item
 from ._errors import ToolArgumentError, UnknownMemoryError, VLMNotConfiguredError
 from ._execute import CallScope
+from ._inventory import nearest_fast, select_fast
 from ._registry import ToolKind, tool
 from ._results import (
     DescribeObjectResult,
@@ -69,49 +70,18 @@ def list_objects(scope: CallScope, a: ListObjectsArgs) -> ListObjectsResult:
     or an [x, y, z] point; horizontal distance). Paged with limit/offset; returns the total and the
     counts per label of the matching objects."""
     view = scope.view
-    objs: list[SceneObject] = list(view.active)
-    if a.label is not None:
-        want = a.label.strip().lower()
-        objs = [o for o in objs if o.label.lower() == want]
-    if a.region is not None:
-        c = scope.ctx.place_point(a.region, field="region")
-        r = scope.ctx.config.place_radius_m
-        objs = [o for o in objs if planar(o.centroid, c) <= r]
-    if a.box is not None:
-        lo, hi = a.box.min, a.box.max
-        objs = [o for o in objs if all(lo[i] <= o.centroid[i] <= hi[i] for i in range(3))]
-    if a.min_quality_db is not None:
-        objs = [o for o in objs if o.quality.psnr_db is not None and o.quality.psnr_db >= a.min_quality_db]
-    if a.max_quality_db is not None:
-        objs = [o for o in objs if o.quality.psnr_db is not None and o.quality.psnr_db <= a.max_quality_db]
-    if a.min_coverage is not None:
-        objs = [o for o in objs if o.coverage >= a.min_coverage]
-    if a.max_coverage is not None:
-        objs = [o for o in objs if o.coverage <= a.max_coverage]
+    place = scope.ctx.place_point(a.region, field="region") if a.region is not None else None
     ref = reference_point(scope, a.reference) if a.reference is not None else None
-    dists = {o.id: planar(o.centroid, ref) for o in objs} if ref is not None else {}
-    if a.sort_by == "distance":
-        objs.sort(key=lambda o: (dists[o.id], o.id))
-    elif a.sort_by == "quality":
-        objs.sort(key=lambda o: (o.quality.psnr_db if o.quality.psnr_db is not None else -math.inf, o.id))
-    elif a.sort_by == "coverage":
-        objs.sort(key=lambda o: (o.coverage, o.id))
-    elif a.sort_by == "label":
-        objs.sort(key=lambda o: (o.label, o.id))
-    else:
-        objs.sort(key=lambda o: o.id)
-    counts: dict[str, int] = {}
-    for o in objs:
-        counts[o.label] = counts.get(o.label, 0) + 1
-    page = objs[a.offset : a.offset + a.limit]
+    sel = select_fast(view.arrays, a, ref, place, scope.ctx.config.place_radius_m)
+    page = sel.page(a.offset, a.limit)
     return ListObjectsResult(
         scene_version=view.version,
-        total=len(objs),
+        total=sel.total,
         offset=a.offset,
         returned=len(page),
-        counts_by_label=dict(sorted(counts.items())),
+        counts_by_label=sel.counts,
         reference_point=ref,
-        objects=[brief(o, dists.get(o.id)) for o in page],
+        objects=[brief(o, d) for o, d in page],
     )
 
 
@@ -130,6 +100,7 @@ def find_objects(scope: CallScope, a: FindObjectsArgs) -> FindObjectsResult:
         use_embeddings=cfg.embeddings,
         min_embedding=cfg.min_embedding_score,
         min_fuzzy=cfg.min_fuzzy_score,
+        groups=view.search_groups,
     )
     return FindObjectsResult(
         scene_version=view.version,
@@ -146,11 +117,7 @@ def describe_object(scope: CallScope, a: DescribeObjectArgs) -> DescribeObjectRe
     survivor (via_merge=true)."""
     view = scope.view
     obj, ref = scope.ctx.resolve(view, a.object_id)
-    from ._geometry import box_gap
-
-    others = sorted(
-        ((box_gap(obj.aabb, o.aabb), o) for o in view.active if o.id != obj.id), key=lambda t: (t[0], t[1].id)
-    )[:3]
+    others = nearest_fast(view.arrays, obj, 3)
     pose = scope.ctx.robot.pose()
     notes = [memory_item(r) for r in scope.ctx._recall(object_id=obj.id)]
     if ref.via_merge:

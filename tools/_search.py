@@ -70,6 +70,7 @@ _STOP = {
 }
 
 
+@lru_cache(maxsize=65536)
 def normalize(text: str) -> str:
     text = re.sub(r"[^a-z0-9 ]+", " ", text.lower())
     words = [w for w in text.split() if w not in _STOP]
@@ -147,6 +148,54 @@ class Evidence:
         self.why.append(why)
 
 
+class _Query:
+    def __init__(self, query: str) -> None:
+        self.raw = query
+        self.q = normalize(query)
+        self.words = set(self.q.split())
+        self.canon = _SYNONYM_OF.get(self.q, self.q)
+        self.canon_words = {_SYNONYM_OF.get(w, w) for w in self.words}
+        for phrase, canon in _SYNONYM_OF.items():  # multi-word synonyms inside the query
+            if " " in phrase and re.search(rf"\b{re.escape(phrase)}\b", self.q):
+                self.canon_words.add(canon)
+
+    def label_evidence(self, label: str, min_fuzzy: float) -> list[tuple[float, str]]:
+        q = self.q
+        label_n = normalize(label)
+        label_c = _SYNONYM_OF.get(label_n, label_n)
+        out: list[tuple[float, str]] = []
+        if q == label_n:
+            out.append((1.0, f"label '{label}' matches exactly"))
+        elif self.canon == label_c:
+            out.append((0.95, f"synonym: '{self.raw}' ~ '{label}'"))
+        elif label_n in self.words or (" " in label_n and re.search(rf"\b{re.escape(label_n)}\b", q)):
+            out.append((0.9, f"the query mentions the label '{label}'"))
+        elif label_c in self.canon_words:
+            out.append((0.88, f"the query mentions a synonym of '{label}'"))
+        ratio = max(fuzz.ratio(q, label_n), fuzz.partial_ratio(label_n, q) if len(label_n) >= 4 else 0.0)
+        if ratio >= min_fuzzy and not out:
+            out.append((0.85 * ratio / 100.0, f"fuzzy match '{self.raw}' ~ '{label}' ({ratio:.0f}/100)"))
+        return out
+
+    def candidate_matches(self, cand: str, label: str) -> bool:
+        cn = normalize(cand)
+        return cn != normalize(label) and (
+            cn == self.q or _SYNONYM_OF.get(cn, cn) == self.canon or cn in self.words
+        )
+
+
+Group = tuple[str, tuple[tuple[str, float], ...]]  # (label, ((candidate label, confidence), ...))
+
+
+def group_objects(objects: Iterable[SceneObject]) -> dict[Group, list[SceneObject]]:
+    """Objects that share a label and candidate labels score the same (built once per scene version)."""
+    out: dict[Group, list[SceneObject]] = {}
+    for o in objects:
+        key = (o.label, tuple((c.label, c.confidence) for c in o.candidate_labels))
+        out.setdefault(key, []).append(o)
+    return out
+
+
 def search(
     query: str,
     objects: Iterable[SceneObject],
@@ -155,8 +204,72 @@ def search(
     use_embeddings: bool,
     min_embedding: float,
     min_fuzzy: float,
+    groups: dict[Group, list[SceneObject]] | None = None,
 ) -> list[tuple[SceneObject, float, list[str]]]:
-    """Rank ``objects`` for ``query``; returns (object, score in 0..1, reasons), best first."""
+    """Rank ``objects`` for ``query``; returns (object, score in 0..1, reasons), best first.
+
+    The same ranking as ``search_reference``, with the work done once per group of objects that
+    share label and candidate labels (``groups``, from ``group_objects``) instead of per object."""
+    if groups is None:
+        groups = group_objects(objects)
+    qq = _Query(query)
+    label_sim: dict[str, float] = {}
+    if use_embeddings and groups:
+        texts = sorted({g[0] for g in groups} | {c for g in groups for c, _ in g[1]})
+        qv = _query_embedding(query.strip().lower())
+        sims = Embedder.encode(texts) @ qv
+        label_sim = {t: float(x) for t, x in zip(texts, sims, strict=True)}
+    out: list[tuple[SceneObject, float, list[str]]] = []
+    by_label: dict[str, list[tuple[float, str]]] = {}
+    by_cand: dict[tuple[str, str], bool] = {}
+    for (label, cands), members in groups.items():
+        ev = Evidence()
+        base = by_label.get(label)
+        if base is None:
+            base = by_label[label] = qq.label_evidence(label, min_fuzzy)
+        for score, why in base:
+            ev.add(score, why)
+        for cand, conf in cands:
+            hit = by_cand.get((cand, label))
+            if hit is None:
+                hit = by_cand[(cand, label)] = qq.candidate_matches(cand, label)
+            if hit:
+                ev.add(0.6 + 0.3 * conf, f"candidate label '{cand}' ({conf:.2f})")
+        if label_sim:
+            x = label_sim.get(label, 0.0)
+            if x >= min_embedding:
+                ev.add(0.8 * x, f"embedding similarity {x:.2f} to '{label}'")
+            for cand, conf in cands:
+                cs = label_sim.get(cand, 0.0) * conf
+                if cs >= min_embedding and cand != label:
+                    ev.add(0.7 * cs, f"embedding similarity {cs:.2f} to candidate '{cand}'")
+        for o in members:
+            notes = annotations.get(o.id)
+            if notes:
+                oe = Evidence()
+                oe.score, oe.why = ev.score, list(ev.why)
+                for text in notes:
+                    r = fuzz.token_set_ratio(qq.q, normalize(text))
+                    if r >= min_fuzzy:
+                        oe.add(0.8 * r / 100.0, f"annotation '{text[:60]}' ({r:.0f}/100)")
+            else:
+                oe = ev
+            if oe.why:
+                out.append((o, round(min(1.0, oe.score) * (0.9 + 0.1 * o.label_confidence), 4), list(oe.why)))
+    out.sort(key=lambda t: (-t[1], t[0].id))
+    return out
+
+
+def search_reference(
+    query: str,
+    objects: Iterable[SceneObject],
+    annotations: dict[int, list[str]],
+    *,
+    use_embeddings: bool,
+    min_embedding: float,
+    min_fuzzy: float,
+) -> list[tuple[SceneObject, float, list[str]]]:
+    """The readable per-object version of ``search`` (the oracle its tests compare against)."""
     objs = list(objects)
     q = normalize(query)
     q_words = set(q.split())

@@ -1,71 +1,18 @@
-"""A real uvicorn server on loopback, serving the hand-made room from a real SQLite store."""
+"""Fixtures for the server tests (helpers live in server_fixture.py)."""
 
 from __future__ import annotations
 
-import socket
 import sys
-import threading
-import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
-import httpx
 import pytest
-import uvicorn
-from fastapi import FastAPI
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).parent))
 
-from scene_fixture import publish
-
-from scene_model import open_store
-from server import ServerSettings, create_app
-from tools import SearchConfig, ToolConfig, ToolContext
-
-AGENT = {"Authorization": "Bearer dev-agent"}
-VIEWER = {"Authorization": "Bearer dev-viewer"}
-OPERATOR = {"Authorization": "Bearer dev-operator"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class Live:
-    url: str
-    app: FastAPI
-    ctx: ToolContext
-
-    def client(self, headers: dict[str, str] | None = None) -> httpx.Client:
-        return httpx.Client(base_url=self.url, headers=headers or {}, timeout=10.0)
-
-
-def make_app(tmp_path: Path, **settings: object) -> tuple[FastAPI, ToolContext]:
-    store = open_store(f"sqlite:///{tmp_path / 'server.db'}")
-    publish(store, 2)
-    cfg = ToolConfig(search=SearchConfig(embeddings=False))
-    ctx = ToolContext(store, cfg)  # simulated clock: the robot only moves when a test steps it
-    return create_app(ServerSettings(tools=cfg, max_body_bytes=100_000, **settings), ctx=ctx), ctx  # type: ignore[arg-type]
+from server_fixture import Live, start_live
 
 
 @pytest.fixture
 def live(tmp_path: Path) -> Iterator[Live]:
-    app, ctx = make_app(tmp_path)
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        assert time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.02)
-    try:
-        yield Live(url=f"http://127.0.0.1:{port}", app=app, ctx=ctx)
-    finally:
-        server.should_exit = True
-        th.join(10)
-        ctx.store.close()
+    yield from start_live(tmp_path)

@@ -6,7 +6,7 @@ import json
 import threading
 import time
 
-from conftest import AGENT, OPERATOR, VIEWER, Live
+from server_fixture import AGENT, OPERATOR, VIEWER, Live
 
 import tools
 

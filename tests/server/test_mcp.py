@@ -8,9 +8,9 @@ from typing import Any
 
 import httpx
 import httpx2
-from conftest import AGENT, VIEWER, Live
 from mcp import Client
 from mcp.client.streamable_http import streamable_http_client
+from server_fixture import AGENT, VIEWER, Live
 
 import tools
 

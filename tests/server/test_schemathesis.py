@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import schemathesis
 import uvicorn
-from conftest import OPERATOR, free_port, make_app
 from hypothesis import HealthCheck, given, settings
+from server_fixture import OPERATOR, free_port, make_app
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,7 @@ from scene_model import (
     SceneObject,
     SceneStoreAPI,
 )
+from tools import SearchConfig, ToolConfig
 
 OBJECTS = [
     # id, label, center, size, psnr, coverage
@@ -36,6 +37,7 @@ OBJECTS = [
     (10, "plant", (0.5, 0.5, 0.4), (0.4, 0.4, 0.8), 23.0, 0.5),
 ]
 ROBOT_START = (6.0, 1.0, math.pi / 2)
+FAST = ToolConfig(search=SearchConfig(embeddings=False))  # no embedding model: fast tests
 
 
 def _obj(oid: int, label: str, c: tuple[float, float, float], s: tuple[float, float, float], psnr: float, cov: float,

@@ -24,8 +24,8 @@ from tools._geometry import point_box_distance
 from tools._robot import estimate_duration
 
 sys.path.insert(0, str(Path(__file__).parent))
-from conftest import FAST
-from scene_fixture import scene
+
+from scene_fixture import FAST, scene
 
 
 def propose(ctx: ToolContext, name: str, **args: object) -> ProposalResult:
