@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-gaussians", action="store_true")
     parser.add_argument("--time-offset", type=float, default=None, help="external pose time offset, s")
     parser.add_argument("--no-progress", action="store_true")
+    from .semantics import _cli as semantics_cli
+
+    semantics_cli.add_arguments(parser)
 
 
 def _config(args: argparse.Namespace) -> MapperConfig:
@@ -174,6 +177,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = _config(args)
         metrics = map_dataset(str(args.dataset), config, args.out, progress=not args.no_progress)
+        if getattr(args, "semantics", False):
+            from .semantics import _cli as semantics_cli
+
+            metrics = semantics_cli.run(args, config, args.out, metrics)
     except MapperError as exc:
         print(f"cogreal map: {exc}", file=sys.stderr)
         return 2

@@ -1,6 +1,6 @@
 """The error tree of ``mapper.semantics``.
 
-``SemanticsError``
+``SemanticsError`` (a ``mapper.MapperError``)
  - ``SemanticsInputError`` (``ValueError``): an array with the wrong shape/dtype, a bad config value;
    ``field`` names what, ``reason`` says why -> client mistake, nothing was changed.
  - ``SegmenterError`` (``RuntimeError``): the segmentation backend failed.
@@ -16,9 +16,11 @@ Store errors (``scene_model.SceneModelError``) pass through unchanged: they are 
 
 from __future__ import annotations
 
+from .._errors import MapperError
 
-class SemanticsError(Exception):
-    """Root of every error raised by ``mapper.semantics``."""
+
+class SemanticsError(MapperError):
+    """Root of every error raised by ``mapper.semantics`` (a branch of the mapper's tree)."""
 
 
 class SemanticsInputError(SemanticsError, ValueError):
