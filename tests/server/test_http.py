@@ -150,3 +150,34 @@ def test_openapi_has_every_tool_with_its_schema(live: Live) -> None:
         op = paths[f"/v1/tools/{name}"]["post"]
         assert "requestBody" in op and "200" in op["responses"]
     assert "Box" in spec["components"]["schemas"]
+
+
+def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
+    from scene_fixture import scene
+
+    got: list[tuple[str, dict[str, object]]] = []
+
+    def listen() -> None:
+        with live.client(VIEWER) as c, c.stream("GET", "/v1/events", params={"limit": 6}) as r:
+            event = ""
+            for line in r.iter_lines():
+                if line.startswith("event: "):
+                    event = line[7:]
+                elif line.startswith("data: "):
+                    got.append((event, json.loads(line[6:])))
+
+    time.sleep(0.3)  # the server's timer has announced version 2 by now
+    th = threading.Thread(target=listen)
+    th.start()
+    time.sleep(0.5)
+    live.ctx.store.publish(scene(3))  # the mapper publishes
+    time.sleep(0.5)  # the server's timer polls every 0.1 s
+    with live.client(AGENT) as agent, live.client(OPERATOR) as op:
+        pid = agent.post("/v1/tools/navigate_to", json={"object_id": 1}).json()["proposal"]["proposal_id"]
+        assert op.post(f"/v1/proposals/{pid}/accept").json()["status"] == "executed"
+    th.join(10)
+    kinds = [k for k, _ in got]
+    assert kinds[0] == "scene_version" and got[0][1]["data"] == {"version": 3}
+    assert "proposal" in kinds and "mission" in kinds
+    mission = next(d for k, d in got if k == "mission")
+    assert mission["data"]["status"] == "accepted"  # type: ignore[index]
