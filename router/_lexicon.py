@@ -202,10 +202,12 @@ def normalize(text: str) -> str:
     for k, v in _CONTRACTIONS.items():
         t = re.sub(rf"\b{re.escape(k)}\b", v, t)
     t = re.sub(r"(\d)\s*(cm|mm|m|ft|db|%)\b", r"\1 \2", t)
-    t = re.sub(r"[^a-z0-9.#%?,'\s-]", " ", t)
+    t = re.sub(r"[^a-z0-9.#%?,!;:'\s-]", " ", t)
     t = t.replace("-", " ")
     t = re.sub(r"(?<!\d)\.|\.(?!\d)", " ", t)
+    t = re.sub(r"([,?!;:])", r" \1 ", t)
     t = _number_words(t)
+    t = re.sub(r"\s+([,?!;:])", r"\1", t)
     return re.sub(r"\s+", " ", t).strip(" ,")
 
 

@@ -29,6 +29,18 @@ _STOP = {
     "thing", "things", "item", "items", "one", "ones", "every", "each",
 }  # fmt: skip
 
+# ordinary words that must never be read as a misspelt class name ("tell" is not "telly")
+_COMMON = {
+    "there", "where", "which", "what", "these", "those", "their", "about", "above", "below", "under", "after",
+    "again", "along", "around", "behind", "beside", "between", "close", "closer", "closest", "nearest", "front",
+    "right", "left", "leftmost", "rightmost", "middle", "first", "second", "third", "last", "biggest", "smallest",
+    "going", "moving", "drive", "navigate", "inspect", "approach", "patrol", "highlight", "remember", "forget",
+    "describe", "distance", "quality", "coverage", "status", "mission", "robot", "please", "could", "would",
+    "should", "tell", "show", "shows", "looks", "look", "color", "colour", "still", "state", "place", "spot",
+    "point", "position", "location", "scene", "room", "everything", "anything", "something", "nothing", "thanks",
+    "hello", "today", "weather", "reconstructed", "reconstruction", "poorly", "badly", "blurry", "views",
+}  # fmt: skip
+
 _ID_RE = re.compile(r"(?:\b(?:object|item|id|number|no|instance)\s*#?\s*|#\s*)(\d+)\b")
 _REL_RE = re.compile(
     r"\b(nearest(?: to)?|closest(?: to)?|next to|near(?: to)?|close to|beside|by|farthest from|furthest from|"
@@ -120,9 +132,9 @@ class LabelIndex:
                         return self.surface[cand], cand, i, i + n
         # fuzzy: misspellings of words of 4+ letters
         for i, t in enumerate(sing):
-            if len(t) < 4 or t in _STOP:
+            if len(t) < 5 or t in _STOP or t in _COMMON:
                 continue
-            got = process.extractOne(t, self.words, scorer=fuzz.ratio, score_cutoff=84)
+            got = process.extractOne(t, self.words, scorer=fuzz.ratio, score_cutoff=86 if len(t) < 7 else 82)
             if got is not None and abs(len(got[0]) - len(t)) <= 2:
                 return self.surface[got[0]], got[0], i, i + 1
         return None
@@ -193,12 +205,19 @@ class Linker:
             )
         ):
             return self.deixis()
+        sup = re.match(r"^(.*?)\b(nearest|closest|farthest|furthest)\s+(.+?)\s+(to|from)\s+(.+)$", p)
+        if sup is not None and self.index.match(sup.group(3)) is not None:
+            # "the closest chair to the door" -> "the chair closest to the door"
+            p = f"{sup.group(1)}{sup.group(3)} {sup.group(2)} {sup.group(4)} {sup.group(5)}"
         rel = _REL_RE.search(p)
+        if rel is not None and not p[rel.end() :].strip(" ,?"):
+            rel = None  # "the nearest chair": a superlative, not a relation to a second phrase
         head = p[: rel.start()] if rel else p
         hit = self.index.match(head)
         if hit is None and rel is not None:
             hit = self.index.match(p)
             rel = None
+            head = p
         if hit is None:
             # "<label> 4" with a bare number: an id
             num = re.search(r"\b(\d+)\b", p)
@@ -252,8 +271,13 @@ class Linker:
         words = head.split()
         # relation to a second phrase
         if rel is not None:
-            other = self.resolve(phrase[rel.end() :], want_single=True)
             relword = rel.group(1)
+            tail = phrase[rel.end() :].strip(" ,?")
+            if tail in {"me", "us", "here", "you", "the robot", "robot", "the operator", "my position"}:
+                here = self.reference_point if tail in {"you", "the robot", "robot"} else self.viewer.position
+                sign = -1.0 if relword.startswith(("farthest", "furthest")) else 1.0
+                return self._extreme(cands, lambda o: sign * _dist(o.centroid, here))
+            other = self.resolve(phrase[rel.end() :], want_single=True)
             if other.single is None and other.point is None:
                 if other.ambiguous:
                     return Resolved(
@@ -279,6 +303,13 @@ class Linker:
             elif "right" in relword:
                 pool = [c for c in pool if self.viewer.lateral(c.centroid) > self.viewer.lateral(ref)] or pool
             return self._extreme(pool, lambda o: _dist(o.centroid, ref))
+        if (
+            any(w in {"middle", "center", "centre", "central"} for w in words)
+            and len(cands) % 2 == 1
+            and len(cands) >= 3
+        ):
+            order = sorted(cands, key=lambda o: (self.viewer.lateral(o.centroid), o.id))
+            return [order[len(order) // 2]]
         ordinal = next((ORDINALS[w] for w in words if w in ORDINALS), None)
         last = "last" in words
         side = (

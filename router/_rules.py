@@ -7,12 +7,13 @@ slots (targets via ``Linker``, numbers with units, filters, the viewer) -> a dec
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from scene_model import SceneModel, Vec3
+from scene_model import SceneModel, SceneObject, Vec3
 
 from ._decisions import (
     ClarifyDecision,
@@ -25,16 +26,18 @@ from ._decisions import (
 )
 from ._grounding import GroundedReference
 from ._lexicon import lengths, normalize, singular_phrase
-from ._linking import Linker, Resolved
+from ._linking import Linker, Resolved, _on
 
 _POLITE = re.compile(
     r"^(?:(?:ok(?:ay)?|so|now|hey|hi|robot|agent|assistant|computer|please|kindly|then|and|alright|well)\b[\s,]*)+"
 )
 _REQUEST = re.compile(
     r"^(?:(?:can|could|would|will) you (?:please )?|i (?:would like|want|need) (?:you )?to |i would like |"
-    r"i want |i need |let us |let me |try to |go ahead and |do me a favou?r and |i wonder |tell me |show me )"
+    r"i want |i need |let us |let me |try to |go ahead and |do me a favou?r and |i wonder |"
+    r"(?:can|could|would|will) (?:the robot|it) (?:please )?|i would like the robot to |i want the robot to |"
+    r"(?:tell|show) me (?=(?:what|where|which|how|if|whether|who)\b))"
 )
-_TRAIL = re.compile(r"(?:\s*,?\s*(?:please|thanks|thank you|for me|now|right now|again|quickly|\?))+$")
+_TRAIL = re.compile(r"(?:\s*,?\s*(?:please|thanks|thank you|for me|now|right now|quickly|\?))+$")
 
 SMALL_TALK = re.compile(
     r"^(?:hi|hello|hey|good (?:morning|afternoon|evening|night)|thanks?|thank you|cheers|bye|goodbye|see you|"
@@ -240,6 +243,13 @@ def _remember(ctx: RuleContext) -> Decision | None:
                 reason=ClarifyReason.MISSING_ARGUMENT,
             )
         return ToolCallDecision(name="remember", arguments=args)
+    ann = re.search(r"\b(?:annotate|tag|label)\b (.+?) (?:with|as|saying) (.+)$", t)
+    if ann:
+        res = _target(ctx, ann.group(1))
+        note = ann.group(2).strip(" '\"")
+        if res.single is not None:
+            return ToolCallDecision(name="remember", arguments={"text": note, "object_id": res.single})
+        return _clarify_target(ctx, res, "annotate")
     m = re.search(_REMEMBER, t)
     if m is None:
         return None
@@ -271,10 +281,17 @@ def _remember(ctx: RuleContext) -> Decision | None:
             args["point"] = list(d.point)
     if oid is None and "point" not in args:
         res = ctx.linker.resolve(body)
-        if res.single is not None and res.source in {"id", "label"}:
+        if res.single is not None and res.source in {"id", "label", "deixis"}:
             oid = res.single
+        elif res.ambiguous and res.ids:
+            return _clarify_target(ctx, res, "attach the note to")
     if oid is not None:
         args["object_id"] = oid
+    if "object_id" not in args and "point" not in args:
+        return ClarifyDecision(
+            question="Which object or spot should I attach that note to? Point at it or name it.",
+            reason=ClarifyReason.MISSING_ARGUMENT,
+        )
     return ToolCallDecision(name="remember", arguments=args)
 
 
@@ -293,6 +310,7 @@ def _recall(ctx: RuleContext) -> Decision | None:
             t,
         )
         or re.search(r"\b(?:any|my|all|show|list|read)\b.*\b(?:notes|annotations|memories|comments)\b", t)
+        or re.search(r"\b(?:what|which) (?:notes|annotations|memories|comments)\b", t)
     ):
         return None
     rest = _after(t, r"\b(?:about|on|for|regarding|concerning|attached to|of)\b")
@@ -321,7 +339,8 @@ def _mission_status(ctx: RuleContext) -> Decision | None:
         r"\b(?:status|progress|state) of (?:the )?(?:mission|task|robot|navigation)|"
         r"\b(?:is|has|did) (?:the robot|it|he|she) (?:there|arrived|arrive|finished|done|reached|made it|still moving|moving|stuck)|"
         r"\b(?:are we|is it) there yet\b|\bhow (?:is|far along is) the (?:robot|mission)\b|\bwhat is the robot doing\b|"
-        r"\bhow is (?:it|the mission) going\b|\bmission status\b",
+        r"\bhow is the (?:mission|task|robot) going\b|\bmission status\b|\bwhere (?:is|are) (?:the robot|you)\b|"
+        r"\b(?:robot(?:s)?|your) (?:position|location|pose|status|state)\b|\bwhat are you doing\b",
         t,
     ):
         m = re.search(r"\bmission (?:id )?([a-z]*\d[\w-]*)\b", t)
@@ -332,9 +351,17 @@ def _mission_status(ctx: RuleContext) -> Decision | None:
 def _highlight(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     if not re.search(
-        r"\b(?:highlight|highlighted|highlights|highlighting|light up|outline|mark|point out|flag)\b", t
-    ):
+        r"\b(?:highlight|highlighted|highlights|highlighting|unhighlight|light up|outline|mark|point out|flag)\b",
+        t,
+    ) and not re.search(r"\b(?:clear|reset|empty|remove)\b.*\bselection\b|\bdeselect\b", t):
         return None
+    if re.search(r"\b(?:clear|reset|empty|remove)\b.*\bselection\b|\bdeselect (?:all|everything)\b", t):
+        return ToolCallDecision(name="highlight_objects", arguments={"mode": "clear", "object_ids": []})
+    add_to = re.search(
+        r"\badd (.+?) to (?:the |my )?(?:highlights?|highlighted (?:objects|set)|selection)\b", t
+    )
+    if add_to:
+        t = "also highlight " + add_to.group(1)
     if (
         re.search(r"\b(?:clear|remove|reset|turn off|unhighlight|no more|stop|hide|drop|get rid of)\b", t)
         or "unhighlight" in t
@@ -347,6 +374,7 @@ def _highlight(ctx: RuleContext) -> Decision | None:
     rest = (
         _after(t, r"\b(?:highlight|light up|outline|mark|point out|flag)\b(?: (?:also|too|as well))?") or ""
     )
+    rest = re.sub(r"^(?:for me|please)\s+", "", rest)
     rest = re.sub(
         r"\b(?:also|too|as well|to the (?:highlights?|selection)|in the view|for me|on the map|in the map)\b",
         " ",
@@ -367,9 +395,9 @@ def _highlight(ctx: RuleContext) -> Decision | None:
 def _viewpoint(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     m = re.search(
-        r"\b(?:look at|view|focus(?: the (?:view|camera))? on|cent(?:er|re)(?: the (?:view|camera))? on|zoom (?:in )?(?:on|to|into)|"
+        r"(?:^view\b|\b(?:look at|focus(?: the (?:view|camera))? on|cent(?:er|re)(?: the (?:view|camera))? on|zoom (?:in )?(?:on|to|into)|"
         r"move (?:the )?(?:camera|view|viewpoint) to|(?:set|change|switch) (?:the )?(?:viewpoint|view|camera) to|"
-        r"show me (?:the )?view (?:of|from)|teleport (?:me )?to|take me to|bring me to|fly (?:me )?to|frame|point the camera at)\b",
+        r"show me (?:the )?view (?:of|from)|teleport (?:me )?to|take me to|bring me to|fly (?:me )?to|frame|point the camera at)\b)",
         t,
     )
     if m is None:
@@ -395,10 +423,14 @@ _MISSION_CUES: tuple[tuple[str, str], ...] = (
         r"inspect (?:\w+ )*again|get (?:more|better|new) (?:views|images|data|coverage|scans?)|improve (?:the )?(?:reconstruction|quality|scan|map|coverage)|"
         r"(?:refresh|update) (?:the )?(?:scan|reconstruction|views?))\b",
     ),
-    ("patrol", r"\b(?:patrol|make (?:the )?rounds|do (?:a )?rounds?|tour|circuit|sweep)\b"),
+    (
+        "patrol",
+        r"\b(?:patrol|make (?:the )?rounds|do (?:a )?rounds?|tour|circuit|sweep|visit (?=.*(?:,|\band\b|\bthen\b)))\b",
+    ),
     (
         "inspect",
-        r"\b(?:inspect|examine|check out|take a (?:closer )?look at|have a (?:closer )?look at|scan|survey|investigate|check on)\b",
+        r"\b(?:inspect|examine|check out|take a (?:closer )?look at|have a (?:closer )?look at|scan|survey|investigate|check on|"
+        r"(?:run|do|perform|start|carry out) an? (?:inspection|examination|survey) (?:of|on)|inspection of)\b",
     ),
     ("approach", r"\b(?:approach|get close to|get closer to|move closer to|go closer to|move up to)\b"),
 )
@@ -421,9 +453,11 @@ def _mission(ctx: RuleContext) -> Decision | None:
             continue
         if name == "inspect" and re.search(r"\b(?:quality|reconstruction) report\b", t):
             return None
-        if re.match(r"^(?:what|which|how|where|is|are|does|do|can)\b", t) and name != "patrol":
+        if re.match(r"^(?:what|which|how|where|is|are|does|do)\b", t) and name != "patrol":
             continue
         rest = t[m.end() :].strip(" ,")
+        if re.search(r"\bagain$", m.group(0)):  # "scan the door again": the target sits inside the cue
+            rest = (re.sub(r"^(?:scan|inspect)\s+|\s*again$", "", m.group(0)) + " " + rest).strip()
         rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
         rest = re.sub(r"\b(?:again|for me|with the robot|using the robot)\b", " ", rest).strip()
         if name in {"reinspect", "inspect"} and re.search(
@@ -447,6 +481,14 @@ def _mission(ctx: RuleContext) -> Decision | None:
                 r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest
             )
         parts = [p for p in re.split(r",|\band then\b|\band\b|\bthen\b", rest) if p.strip()]
+        if (
+            parts
+            and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])
+            and not ctx.linker.deixis().ids
+        ):
+            earlier = ctx.linker.resolve(_clean_np(t[: m.start()]))
+            if earlier.single is not None:  # "the sofa looks blurry, can you rescan it?"
+                return MissionDecision(name=name, arguments={"target_ids": [earlier.single]})  # type: ignore[arg-type]
         if not parts:
             d = ctx.linker.deixis()
             if d.ids:
@@ -469,6 +511,30 @@ _GO = (
     r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|come|get|return|bring (?:the robot|yourself|it)|send (?:the robot|it|him|her|yourself)|"
     r"take (?:the robot|yourself)|park|position (?:yourself|the robot)|back)\b"
 )
+
+
+def _relative_point(ctx: RuleContext, t: str) -> Vec3 | None:
+    """ "go 2 metres forward" / "move back 50 cm" / "one metre to the left": a floor point from the robot's pose."""
+    m = re.search(
+        r"\b(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b\s*(?:to the |towards the )?"
+        r"(forwards?|ahead|straight|back(?:wards?)?|left|right)\b",
+        t,
+    ) or re.search(
+        r"\b(forwards?|ahead|straight|back(?:wards?)?|left|right)\b(?: by)?\s*(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b",
+        t,
+    )
+    robot = ctx.scene.robot
+    if m is None or robot is None:
+        return None
+    if m.group(1)[0].isdigit():
+        val, unit, way = float(m.group(1)), m.group(2), m.group(3)
+    else:
+        way, val, unit = m.group(1), float(m.group(2)), m.group(3)
+    found = lengths(f"{val} {unit}")
+    dist = found[0][0] if found else val
+    yaw = robot.yaw + {"l": math.pi / 2, "r": -math.pi / 2, "b": math.pi}.get(way[0], 0.0)
+    x, y, _ = robot.position
+    return (round(x + dist * math.cos(yaw), 3), round(y + dist * math.sin(yaw), 3), ctx.scene.bounds.floor_z)
 
 
 def _navigate(ctx: RuleContext) -> Decision | None:
@@ -498,6 +564,9 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         rest,
     ).strip(" ,")
     args: dict[str, Any] = {}
+    rel = _relative_point(ctx, t)
+    if rel is not None:
+        return ToolCallDecision(name="navigate_to", arguments={"point": list(rel)})
     coords = _coordinates(rest, ctx.scene.bounds.floor_z)
     if coords is not None:
         args["point"] = list(coords)
@@ -539,8 +608,44 @@ def _navigate(ctx: RuleContext) -> Decision | None:
     return ToolCallDecision(name="navigate_to", arguments=args)
 
 
+def _thresholds(t: str) -> dict[str, float]:
+    """PSNR / coverage bounds stated in the text: "psnr below 20 db", "coverage over 40%", "covered less than 0.5"."""
+    out: dict[str, float] = {}
+    cmp_ = r"(below|under|less than|lower than|smaller than|at most|above|over|more than|greater than|higher than|at least)"
+    for m in re.finditer(cmp_ + r" (\d+(?:\.\d+)?) ?(db|decibels?|%|percent)?", t):
+        word, val, unit = m.group(1), float(m.group(2)), m.group(3) or ""
+        above = word in {"above", "over", "more than", "greater than", "higher than", "at least"}
+        before = t[max(0, m.start() - 40) : m.start()]
+        if unit.startswith(("db", "decibel")) or (
+            not unit and re.search(r"\b(?:psnr|quality)\b[^,]*$", before) and val > 1.5
+        ):
+            out["min_quality_db" if above else "max_quality_db"] = val
+        elif unit in {"%", "percent"} or (
+            not unit and val <= 1.0 and re.search(r"\bcover\w*\b[^,]*$", before)
+        ):
+            out["min_coverage" if above else "max_coverage"] = val / 100.0 if unit else val
+    return out
+
+
 def _quality(ctx: RuleContext) -> Decision | None:
     t = ctx.text
+    if re.search(
+        r"\b(?:sort(?:ed)?|order(?:ed)?|rank(?:ed)?) by (?:quality|psnr|coverage)\b|\bby (?:quality|psnr)\b",
+        t,
+    ):
+        return None
+    thresholds = _thresholds(t)
+    if thresholds and re.search(r"\b(?:coverage|covered|psnr|db|decibels?)\b", t):
+        if re.search(r"\breport\b", t) and not any(k.startswith("min") for k in thresholds):
+            qa = {("max_psnr_db" if k == "max_quality_db" else k): v for k, v in thresholds.items()}
+            return ToolCallDecision(name="quality_report", arguments=qa)
+        return ToolCallDecision(name="list_objects", arguments=thresholds)
+    if re.search(
+        r"\bhow (?:good|well|bad|accurate|complete)\b.*\b(?:reconstruct\w*|map|mapped|scan\w*|quality|rendering)\b|"
+        r"\b(?:need|needs|require|requires|want|could use)\b.*\b(?:scanning|rescanning|rescan|more views|revisit\w*|another scan)\b",
+        t,
+    ):
+        return ToolCallDecision(name="quality_report", arguments={})
     if not re.search(
         r"\b(?:quality|psnr|poorly|badly|blurry|blurred|fuzzy|low detail|incomplete|under ?scanned|"
         r"not (?:well )?(?:scanned|mapped|reconstructed|captured|covered)|(?:poor|low|bad|weak) (?:coverage|reconstruction|scan|detail)|"
@@ -567,7 +672,8 @@ def _quality(ctx: RuleContext) -> Decision | None:
     if cov:
         args["max_coverage"] = float(cov.group(1)) / 100.0
     lim = re.search(
-        r"\b(?:top|worst|first|bottom|lowest) (\d+)\b|\b(\d+) (?:worst|lowest|most blurry|poorest)\b", t
+        r"\b(?:top|worst|first|bottom|lowest) (\d+)\b|\b(\d+) (?:worst|lowest|most blurry|poorest|objects|things|items)\b",
+        t,
     )
     if lim:
         args["limit"] = int(lim.group(1) or lim.group(2))
@@ -577,7 +683,7 @@ def _quality(ctx: RuleContext) -> Decision | None:
 def _summary(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     if re.search(
-        r"\b(?:summary|summari[sz]e|overview|recap|rundown)\b|"
+        r"\b(?:summary|summari[sz]e|overview|recap|rundown)\b|\bwhat (?:have|did) you (?:mapped|map|seen|see|found|scanned|discovered)\b|"
         r"\bwhat (?:is|do you see|can you see|have you (?:mapped|seen|found)|is there|objects are there)\b(?: (?:all|everything))? ?(?:in|around) (?:the |this )?(?:scene|room|map|area|space|environment|house|office|place)\b|"
         r"\bdescribe (?:the |this )?(?:scene|room|map|area|space|environment|surroundings)\b|"
         r"\b(?:state|status) of the (?:map|scene)\b|\bhow (?:big|large) is the (?:map|scene|room)\b|"
@@ -588,13 +694,39 @@ def _summary(ctx: RuleContext) -> Decision | None:
     return None
 
 
+def _relation_holds(relation: str, a: SceneObject, b: SceneObject) -> bool:
+    """Whether ``a`` stands in ``relation`` to ``b`` (a coarse geometric check used to pick a reference)."""
+    if relation == "on":
+        return _on(a, b)
+    if relation == "under":
+        return _on(b, a)
+    if relation == "near":
+        return math.dist(a.centroid, b.centroid) < 1.5
+    return False
+
+
+_POV = re.compile(
+    r"\s*,?\s*\b(?:from my (?:point of view|perspective|side|position|viewpoint)|from where i (?:stand|am)|as i see it|"
+    r"from my view|(?:as )?seen from (?:me|here)|from the robot'?s? (?:point of view|perspective|view|viewpoint))\b"
+)
+
+
 def _spatial(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     lk = ctx.linker
+    pov = _POV.search(t)
+    pov_operator = pov is not None and "robot" not in pov.group(0)
+    if pov is not None:
+        t = (t[: pov.start()] + t[pov.end() :]).strip(" ,")
     # distance between two things
-    m = re.search(
-        r"\b(?:how far|distance|how many (?:meters|metres|m))\b.*?\b(?:between|from|is|to)\b\s*(.+?)\s*\b(?:and|from|to)\b\s*(.+)$",
-        t,
+    m = (
+        None
+        if re.search(r"\b(?:by|in order of|ordered by|sorted by|sort by) distance\b", t)
+        else re.search(
+            r"\b(?:how far|distance|how many (?:meters|metres|m))\b.*?\b(?:between|from|is|to)\b\s*(.+?)\s*\b(?:and|from|to)\b\s*(.+)$",
+            t,
+        )
+        or re.search(r"\bhow far apart (?:are|is)\s*(.+?)\s*\band\b\s*(.+)$", t)
     )
     if m:
         a, b = lk.resolve(_clean_np(m.group(1))), lk.resolve(_clean_np(m.group(2)))
@@ -665,11 +797,72 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             r"\b(?:near|next to|close to|around|beside|by|nearby|in the vicinity of|within \d+(?:\.\d+)? \w+ of|adjacent to)\b",
         ),
     )
+    inverse = re.match(
+        r"^(?:what|which \w+) (?:is|are) (.+?) (next to|near|beside|close to|by|sitting on|standing on|on top of|on|under|underneath|below)$",
+        t,
+    )
+    if inverse:  # "what is the lamp next to": the lamp is the subject; ask what is near it
+        subj = lk.resolve(_clean_np(inverse.group(1)))
+        if subj.single is not None:
+            rel_ = (
+                "near"
+                if inverse.group(2) in {"next to", "near", "beside", "close to", "by"}
+                else (
+                    "under" if inverse.group(2) in {"on", "on top of", "sitting on", "standing on"} else "on"
+                )
+            )
+            return ToolCallDecision(
+                name="spatial_query", arguments={"relation": rel_, "target_id": subj.single}
+            )
+    yes_no = re.match(
+        r"^(?:is|are) (?:there )?(?:the |a |an |any |some )?(.+?) (on top of|on|under|underneath|below|beneath|near|next to|"
+        r"close to|beside|by|left of|to the left of|right of|to the right of) (.+)$",
+        t,
+    )
+    if yes_no:
+        ref = lk.resolve(_clean_np(yes_no.group(3)))
+        word = yes_no.group(2)
+        rel_ = (
+            "on"
+            if word in {"on", "on top of"}
+            else "under"
+            if word in {"under", "underneath", "below", "beneath"}
+            else "left_of"
+            if "left" in word
+            else "right_of"
+            if "right" in word
+            else "near"
+        )
+        subj_yn = lk.resolve(_clean_np(yes_no.group(1)))
+        if ref.single is None and ref.ambiguous and subj_yn.single is not None:
+            s_obj = ctx.scene.object(subj_yn.single)
+            fits = [
+                i
+                for i in ref.ids
+                if s_obj is not None
+                and (c := ctx.scene.object(i)) is not None
+                and _relation_holds(rel_, s_obj, c)
+            ]
+            if len(fits) == 1:
+                ref = Resolved(ids=fits, label=ref.label, source="label")
+        if ref.single is not None:
+            args_yn: dict[str, Any] = {"relation": rel_, "target_id": ref.single}
+            hit_yn = lk.index.match(yes_no.group(1))
+            if hit_yn is not None:
+                args_yn["label"] = lk._label_of(hit_yn[0], [])
+            if pov_operator and rel_ in {"left_of", "right_of"}:
+                args_yn["viewpoint"] = "operator"
+            return ToolCallDecision(name="spatial_query", arguments=args_yn)
     if not re.match(
         r"^(?:what|which|is there|are there|anything|list|show|find|tell|give|objects?|things?|how many|name|any)\b",
         t,
     ):
         return None
+    t = re.sub(
+        r"\b(?:sorted|ordered|ranked|sort|order|rank)? ?by (?:quality|psnr|distance|name|label|coverage|size|id)\b.*$",
+        "",
+        t,
+    ).strip()
     for relation, cue in rel_cues:
         m = re.search(cue, t)
         if m is None:
@@ -691,7 +884,7 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             for val, _s, _e in lengths(t):
                 args["radius_m"] = round(val, 4)
                 break
-        if relation in {"left_of", "right_of"} and re.search(r"\b(?:my|me|i)\b", t):
+        if relation in {"left_of", "right_of"} and (pov_operator or re.search(r"\b(?:my|me|i)\b", t)):
             args["viewpoint"] = "operator"
         return ToolCallDecision(name="spatial_query", arguments=args)
     return None
@@ -701,7 +894,8 @@ _VISUAL = re.compile(
     r"\b(?:colou?r|colou?red|look like|looks like|appearance|shape|material|made of|texture|pattern|written|say|says|"
     r"text on|label on|logo|open|closed|shut|broken|damaged|dirty|clean|empty|full|on or off|turned on|switched on|lit|"
     r"condition|state of the|leaking|what kind of|what type of|what brand|wooden|metal|plastic|glass|see in|visible|"
-    r"picture show|in the image|in this view|can you see|do you see|what am i looking at|holding|wearing|read)\b"
+    r"picture show|in the image|in this view|can you see|do you see|what am i looking at|holding|wearing|read|"
+    r"damage|scratch\w*|crack\w*|dent\w*|stain\w*|rust\w*|light on|lights on|plugged in)\b"
 )
 
 
@@ -710,7 +904,8 @@ def _visual(ctx: RuleContext) -> Decision | None:
     if not _VISUAL.search(t):
         return None
     if not re.match(
-        r"^(?:what|which|is|are|does|do|can|could|how|tell|describe|any|has|have|read|look)\b", t
+        r"^(?:what|which|is|are|does|do|can|could|how|tell|describe|any|has|have|read|look|see|check|spot|notice)\b",
+        t,
     ):
         return None
     args: dict[str, Any] = {"question": ctx.raw.strip()}
@@ -741,7 +936,9 @@ def _list(ctx: RuleContext) -> Decision | None:
     ):
         return None
     args: dict[str, Any] = {}
-    hit = ctx.linker.index.match(re.sub(r"\b(?:closest|nearest|to|from|the robot|robot|me)\b.*$", "", t) or t)
+    scope = re.sub(r"\b(?:closest|nearest|farthest|furthest)\b.*$", "", t)
+    scope = re.sub(r"\b(?:to|from) (?:me|us|the robot|robot|you)\b", "", scope)
+    hit = ctx.linker.index.match(scope or t)
     if hit is not None:
         args["label"] = ctx.linker._label_of(hit[0], [])
     elif re.search(r"\b(?:how many|list|are there any|is there any|count)\b", t):
@@ -811,10 +1008,25 @@ def _unknown_class_word(rest: str) -> str | None:
     return singular_phrase(" ".join(words)) if words else None
 
 
+def _show(ctx: RuleContext) -> Decision | None:
+    """ "show me the lamp" (one object): highlight it; "show me all chairs" stays a listing."""
+    m = re.match(
+        r"^(?:show|point out|indicate) (?:me |us )?(?:the |this |that |where the )?(.+?)(?: is)?$", ctx.text
+    )
+    if m is None or re.search(r"\b(?:all|every|each|how many|list|objects|things|items)\b", ctx.text):
+        return None
+    res = ctx.linker.resolve(_clean_np(m.group(1)))
+    if res.single is not None:
+        return ToolCallDecision(
+            name="highlight_objects", arguments={"mode": "set", "object_ids": [res.single]}
+        )
+    return None
+
+
 def _describe(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     m = re.search(
-        r"\b(?:describe|tell me (?:more )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
+        r"\b(?:describe|tell me (?:more |everything |all |something |anything )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
         r"what (?:is|are) (?:this|that|it|these|those)\b|what do you know about|give me (?:the )?details|"
         r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on))",
         t,
@@ -866,10 +1078,11 @@ _INTENTS: tuple[Callable[[RuleContext], Decision | None], ...] = (
     _viewpoint,
     _summary,
     _navigate,
+    _describe,
     _spatial,
     _visual,
+    _show,
     _list,
-    _describe,
     _find,
 )
 

@@ -78,7 +78,6 @@ CASES: list[tuple[str, Any]] = [
         call("spatial_query", relation="near", target_id=50, radius_m=2.0),
     ),
     ("what is to the right of the sofa", call("spatial_query", relation="right_of", target_id=20)),
-    ("how far apart are the couch and the plant", None),  # exercised below (phrase with 'apart')
     (
         "what's the distance between the lamp and the tv",
         call("spatial_query", relation="distance", target_id=50, second_id=40),
@@ -129,10 +128,64 @@ CASES: list[tuple[str, Any]] = [
         MissionDecision(name="reinspect", arguments={"target_ids": [2, 20]}),
     ),
     ("what's the mission status", call("mission_status")),
+    # second round of the engineer's own paraphrases
+    ("Give me all lamps sorted by quality", call("list_objects", label="lamp", sort_by="quality")),
+    ("which objects have coverage below 40 percent", call("list_objects", max_coverage=0.4)),
+    (
+        "list the objects ordered by distance from me",
+        call("list_objects", sort_by="distance", reference="operator"),
+    ),
+    (
+        "Report objects with psnr lower than 20 dB and coverage under 50%",
+        call("quality_report", max_psnr_db=20.0, max_coverage=0.5),
+    ),
+    ("which 3 objects are the worst reconstructed", call("quality_report", limit=3)),
+    ("How good is the reconstruction?", call("quality_report")),
+    ("What can you tell me about object number ten?", call("describe_object", object_id=10)),
+    ("Tell me everything about the couch", call("describe_object", object_id=20)),
+    ("what is the lamp next to", call("spatial_query", relation="near", target_id=50)),
+    (
+        "How far apart are the sofa and the plant?",
+        call("spatial_query", relation="distance", target_id=20, second_id=70),
+    ),
+    ("Is the cup on the table?", call("spatial_query", relation="on", target_id=10, label="cup")),
+    (
+        "What's to the right of the sofa from my point of view?",
+        call("spatial_query", relation="right_of", target_id=20, viewpoint="operator"),
+    ),
+    (
+        "Which chair is the farthest from the door?",
+        call("spatial_query", relation="farthest", label="chair", target_id=30),
+    ),
+    (
+        "Can you see any damage on the door?",
+        call("answer_visual_question", question="Can you see any damage on the door?", object_id=30),
+    ),
+    ("Add the lamp to the highlights", call("highlight_objects", mode="add", object_ids=[50])),
+    ("Unhighlight everything", call("highlight_objects", mode="clear", object_ids=[])),
+    ("Clear the selection", call("highlight_objects", mode="clear", object_ids=[])),
+    ("Annotate the tv with 'screen cracked'", call("remember", text="screen cracked", object_id=40)),
+    ("What notes do I have?", call("recall")),
+    ("Navigate to the middle chair", call("navigate_to", object_id=2)),
+    ("Go to the nearest chair", call("navigate_to", object_id=2)),
+    ("Go to the closest chair to the door", call("navigate_to", object_id=2)),
+    ("Drive to the biggest table", call("navigate_to", object_id=10)),
+    ("Go 1 metre to the right", call("navigate_to", point=[5.0, 0.8, 0.0])),
+    ("Run an inspection of the tv", MissionDecision(name="inspect", arguments={"target_ids": [40]})),
+    ("Scan the door again", MissionDecision(name="reinspect", arguments={"target_ids": [30]})),
+    (
+        "The sofa looks blurry, can you rescan it?",
+        MissionDecision(name="reinspect", arguments={"target_ids": [20]}),
+    ),
+    (
+        "Visit the lamp, then the tv, then the plant",
+        MissionDecision(name="patrol", arguments={"target_ids": [50, 40, 70]}),
+    ),
+    ("Where is the robot?", call("mission_status")),
 ]
 
 
-@pytest.mark.parametrize(("text", "expected"), [c for c in CASES if c[1] is not None])
+@pytest.mark.parametrize(("text", "expected"), CASES)
 def test_rules(scene: SceneModel, text: str, expected: Any) -> None:
     assert route(scene, text) == expected
 
@@ -144,13 +197,27 @@ def test_ambiguous_target_clarifies(scene: SceneModel) -> None:
     assert isinstance(d, ClarifyDecision) and sorted(d.candidates) == [10, 11]
 
 
+def test_note_without_a_target_clarifies(scene: SceneModel) -> None:
+    d = route(scene, "note that this chair is wobbly")
+    assert isinstance(d, ClarifyDecision) and d.candidates == [1, 2, 3]
+    assert route(scene, "note that this chair is wobbly", ray=RAY_CHAIR_3) == call(
+        "remember", text="this chair is wobbly", object_id=3
+    )
+
+
 def test_unknown_target_clarifies(scene: SceneModel) -> None:
     d = route(scene, "go to the piano")
     assert isinstance(d, ClarifyDecision) and d.reason in ("unknown_target", "missing_argument")
 
 
 def test_small_talk_is_no_call(scene: SceneModel) -> None:
-    for text in ("good morning!", "thanks a lot", "tell me a joke", "what is the capital of france"):
+    for text in (
+        "good morning!",
+        "thanks a lot",
+        "tell me a joke",
+        "what is the capital of france",
+        "How's it going?",
+    ):
         assert isinstance(route(scene, text), NoCallDecision), text
 
 
