@@ -87,6 +87,10 @@ def _measure(
     t0 = time.perf_counter()
     store.publish(snap)
     publish_ms.append((time.perf_counter() - t0) * 1e3)
+    reader = open_store(url)
+    reader.latest()
+    follow_ms: list[float] = []
+    publish_cpu_ms: list[float] = []
     bytes_v1 = store.storage_bytes()
     payload_v1 = _payload_bytes(url)
     merges = 0
@@ -98,9 +102,15 @@ def _measure(
             m = [(a, s)]
             merges += 1
         snap = evolve_snapshot(snap, changed=n_changed, seed=args.seed, merges=m)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         store.publish(snap)
         publish_ms.append((time.perf_counter() - t0) * 1e3)
+        publish_cpu_ms.append((time.process_time() - c0) * 1e3)
+        # a reader in another store instance (the tools server) reads the new version once
+        t0 = time.perf_counter()
+        reader.latest()
+        follow_ms.append((time.perf_counter() - t0) * 1e3)
+    reader.close()
     bytes_all = store.storage_bytes()
     payload_all = _payload_bytes(url)
     steady = publish_ms[1:]
@@ -154,9 +164,13 @@ def _measure(
         "publish_ms_p50": statistics.median(steady),
         "publish_ms_p99": _pct(steady, 99),
         "publish_ms_max": max(steady),
+        "publish_cpu_ms_p50": statistics.median(publish_cpu_ms),
+        "publish_cpu_ms_p99": _pct(publish_cpu_ms, 99),
         "publish_first_ms": publish_ms[0],
         "read_latest_ms_p50": statistics.median(latest_ms),
         "read_latest_uncached_ms_p50": statistics.median(cold_ms),
+        "read_new_version_ms_p50": statistics.median(follow_ms),
+        "read_new_version_ms_p99": _pct(follow_ms, 99),
         "read_at_version_ms_p50": statistics.median(at_ms),
         "read_at_version_uncached_ms_p50": statistics.median(at_cold_ms),
         "resolve_us_p50": statistics.median(resolve_us),
@@ -194,8 +208,12 @@ def print_table(r: dict[str, Any]) -> None:
 MD_ROWS = (
     ("publish_ms_p50", "publish p50 (ms)", 1.0),
     ("publish_ms_p99", "publish p99 (ms)", 1.0),
-    ("read_latest_ms_p50", "read latest, cached (ms)", 1.0),
-    ("read_latest_uncached_ms_p50", "read latest, cold (ms)", 1.0),
+    ("publish_cpu_ms_p50", "publish CPU time of this process p50 (ms)", 1.0),
+    ("publish_cpu_ms_p99", "publish CPU time of this process p99 (ms)", 1.0),
+    ("read_latest_ms_p50", "read latest, cached version (ms)", 1.0),
+    ("read_new_version_ms_p50", "reader: first read of a new version p50 (ms)", 1.0),
+    ("read_new_version_ms_p99", "reader: first read of a new version p99 (ms)", 1.0),
+    ("read_latest_uncached_ms_p50", "read latest, cold process (ms)", 1.0),
     ("read_at_version_ms_p50", "read at a random version (ms)", 1.0),
     ("read_at_version_uncached_ms_p50", "read at a version, cold (ms)", 1.0),
     ("resolve_us_p50", "resolve causal p50 (us)", 1.0),
@@ -212,7 +230,14 @@ def markdown_table(results: list[dict[str, Any]]) -> str:
     )
     lines = [head + " |", "|---" * (len(results) + 1) + "|"]
     for key, name, scale in MD_ROWS:
-        lines.append(f"| {name} | " + " | ".join(f"{r[key] * scale:.2f}" for r in results) + " |")
+        lines.append(
+            f"| {name} | " + " | ".join(f"{r[key] * scale:.2f}" if key in r else "-" for r in results) + " |"
+        )
+    lines.append(
+        "| 1-min load average at the end | "
+        + " | ".join(f"{r['machine'].get('load_avg_1m_at_end', float('nan')):.1f}" for r in results)
+        + " |"
+    )
     return "\n".join(lines)
 
 

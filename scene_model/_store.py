@@ -90,6 +90,10 @@ _Q_OBJECT_AT = text(
 )
 
 
+def _by_id(o: SceneObject) -> int:
+    return o.id
+
+
 def parse_snapshot(data: SceneModel | Mapping[str, Any] | str | bytes) -> SceneModel:
     """Validate a snapshot given as a model, a mapping or JSON text.
 
@@ -405,6 +409,18 @@ class SceneStore:
             for oid in new_ids:
                 idx.add_identity(oid, v)
             self._lineage[sid] = _LineageCache(idx, v)
+            # readers in this process (e.g. the tools server beside the mapper) get the new
+            # version without a decode: the same form a database read returns
+            self._scene_cache[sid] = _SceneCache(
+                v,
+                snap.model_copy(
+                    update={
+                        "objects": tuple(sorted(objs, key=_by_id)),  # O(n) when already sorted
+                        "merges": idx.merges_upto(v),
+                        "splits": idx.splits_upto(v),
+                    }
+                ),
+            )
         return v
 
     def _open_state(self, conn: Connection, sid: str, latest: int | None) -> _OpenState:

@@ -94,9 +94,9 @@ def test_second_writer_gets_a_clear_error_then_succeeds(
     store.publish(s1)
     s2 = evolve_snapshot(s1, changed=5)
     s3 = evolve_snapshot(s2, changed=5)
-    proc = _paused_publisher(store_url, s2, tmp_path, pause_s=3)
     impatient = open_store(store_url, writer_timeout_s=0.3)
-    patient = open_store(store_url, writer_timeout_s=20)
+    patient = open_store(store_url, writer_timeout_s=30)
+    proc = _paused_publisher(store_url, s2, tmp_path, pause_s=4)
     try:
         with pytest.raises(WriterConflictError):
             impatient.publish(s3)

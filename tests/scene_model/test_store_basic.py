@@ -14,6 +14,7 @@ from scene_model import (
     canonical_snapshot,
     evolve_snapshot,
     make_snapshot,
+    open_store,
 )
 
 
@@ -39,6 +40,13 @@ def test_round_trip_every_version(store: SceneStore) -> None:
     assert store.latest() == canonical_snapshot(snaps[-1])
     for s in snaps:
         assert store.at_version(s.version) == canonical_snapshot(s)
+    fresh = open_store(store.url)  # no cache from the publishes: everything from the database
+    try:
+        assert fresh.latest() == canonical_snapshot(snaps[-1])
+        for s in snaps:
+            assert fresh.at_version(s.version) == canonical_snapshot(s)
+    finally:
+        fresh.close()
 
 
 def test_unchanged_objects_are_not_rewritten(store: SceneStore) -> None:
