@@ -261,7 +261,7 @@ def _active(scene: EvalScene, version: int, object_id: int) -> bool:
 
 
 # -- referring -----------------------------------------------------------------------------------
-_REF_UTT = ("highlight {e}", "show me {e}", "which one is {e}?", "point out {e}")
+_REF_UTT = ("highlight {e}", "show me {e}", "highlight {e} please", "take me to {e}")
 
 
 def referring_suite(scenes: dict[str, EvalScene]) -> list[ReferringCase]:

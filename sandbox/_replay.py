@@ -138,6 +138,7 @@ class ReferringOutcome:
     target_gt: int
     id_correct: bool
     iou: float
+    decision: dict[str, Any] | None = None
 
 
 def gt_scene_model(scene: EvalScene) -> SceneModel:
@@ -238,4 +239,5 @@ def run_referring(
         target_gt=ref.target_gt_id,
         id_correct=pred_gt == ref.target_gt_id,
         iou=round(iou, 4),
+        decision=reply.decision,
     )
