@@ -88,6 +88,19 @@ class _MCPGuard:
         await self.app(scope, receive, send)
 
 
+def _runs_inline(name: str, settings: ServerSettings) -> bool:
+    """Short tool calls run on the event loop: a thread hop costs more than they do (GIL hand-offs).
+
+    Calls that can wait on the network or load a model run in the thread pool."""
+    if not settings.inline_tools or name == "answer_visual_question":
+        return False
+    if name == "find_objects" and settings.tools.search.embeddings:
+        from tools._search import Embedder
+
+        return Embedder.loaded()
+    return True
+
+
 def _model_schema(model: type[BaseModel], components: dict[str, Any], mode: str) -> dict[str, Any]:
     schema = model.model_json_schema(ref_template=REF_TEMPLATE, mode=mode)  # type: ignore[arg-type]
     for name, sub in schema.pop("$defs", {}).items():
@@ -234,7 +247,10 @@ def create_app(
                 raise BadRequestError(f"the body is not valid JSON: {exc}", field="body") from exc
         else:
             arguments = {}
-        result = await anyio.to_thread.run_sync(tool_ctx.execute, name, arguments, session_id)
+        if _runs_inline(name, settings):
+            result = tool_ctx.execute(name, arguments, session_id)
+        else:
+            result = await anyio.to_thread.run_sync(tool_ctx.execute, name, arguments, session_id)
         return Response(content=result.model_dump_json(), media_type="application/json")
 
     components: dict[str, Any] = {}

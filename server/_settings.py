@@ -39,6 +39,11 @@ class ServerSettings(BaseModel):
         description="Origins allowed on /mcp (DNS-rebinding protection)",
     )
     allowed_hosts: list[str] = Field(default_factory=lambda: ["127.0.0.1:*", "localhost:*", "[::1]:*"])
+    inline_tools: bool = Field(
+        default=False,
+        description="run short tool calls on the event loop instead of the thread pool (lower latency at one "
+        "client, lower throughput at eight: measured on 2 cores)",
+    )
     tick_s: float = Field(default=0.1, gt=0.0, description="robot / expiry / scene-poll timer period")
     tools: ToolConfig = ToolConfig(version_check_s=0.05)
 

@@ -102,6 +102,10 @@ class Embedder:
     _model: Any = None
 
     @classmethod
+    def loaded(cls) -> bool:
+        return cls._model is not None
+
+    @classmethod
     def model(cls) -> Any:
         with cls._lock:
             if cls._model is None:
