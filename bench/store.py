@@ -91,6 +91,7 @@ def _measure(
     reader.latest()
     follow_ms: list[float] = []
     publish_cpu_ms: list[float] = []
+    follow_cpu_ms: list[float] = []
     bytes_v1 = store.storage_bytes()
     payload_v1 = _payload_bytes(url)
     merges = 0
@@ -107,9 +108,10 @@ def _measure(
         publish_ms.append((time.perf_counter() - t0) * 1e3)
         publish_cpu_ms.append((time.process_time() - c0) * 1e3)
         # a reader in another store instance (the tools server) reads the new version once
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         reader.latest()
         follow_ms.append((time.perf_counter() - t0) * 1e3)
+        follow_cpu_ms.append((time.process_time() - c0) * 1e3)
     reader.close()
     bytes_all = store.storage_bytes()
     payload_all = _payload_bytes(url)
@@ -171,6 +173,7 @@ def _measure(
         "read_latest_uncached_ms_p50": statistics.median(cold_ms),
         "read_new_version_ms_p50": statistics.median(follow_ms),
         "read_new_version_ms_p99": _pct(follow_ms, 99),
+        "read_new_version_cpu_ms_p50": statistics.median(follow_cpu_ms),
         "read_at_version_ms_p50": statistics.median(at_ms),
         "read_at_version_uncached_ms_p50": statistics.median(at_cold_ms),
         "resolve_us_p50": statistics.median(resolve_us),
@@ -182,6 +185,7 @@ def _measure(
             "platform": platform.platform(),
             "python": sys.version.split()[0],
             "cpus": os.cpu_count(),
+            "load_avg_1m_at_end": os.getloadavg()[0],
         },
     }
 
@@ -213,6 +217,7 @@ MD_ROWS = (
     ("read_latest_ms_p50", "read latest, cached version (ms)", 1.0),
     ("read_new_version_ms_p50", "reader: first read of a new version p50 (ms)", 1.0),
     ("read_new_version_ms_p99", "reader: first read of a new version p99 (ms)", 1.0),
+    ("read_new_version_cpu_ms_p50", "reader: that read's CPU time p50 (ms)", 1.0),
     ("read_latest_uncached_ms_p50", "read latest, cold process (ms)", 1.0),
     ("read_at_version_ms_p50", "read at a random version (ms)", 1.0),
     ("read_at_version_uncached_ms_p50", "read at a version, cold (ms)", 1.0),

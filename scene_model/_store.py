@@ -28,6 +28,7 @@ from sqlalchemy import Connection, Engine, create_engine, delete, event, func, i
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError, SQLAlchemyError
 
+from ._api import SceneStoreAPI
 from ._codec import (
     assemble_snapshot,
     decode_object,
@@ -906,3 +907,8 @@ def open_store(url: str = DEFAULT_URL, *, writer_timeout_s: float = 5.0) -> Scen
     ``WriterConflictError``.
     """
     return SceneStore(url, writer_timeout_s=writer_timeout_s)
+
+
+def _conforms(store: SceneStore) -> SceneStoreAPI:
+    """Static check (mypy): ``SceneStore`` implements the ``SceneStoreAPI`` protocol."""
+    return store

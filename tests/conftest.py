@@ -56,6 +56,7 @@ def pg_url() -> Iterator[str]:
         yield pg_schema_url(schema)
     finally:
         with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
+            conn.execute("SET lock_timeout = '20s'")  # fail, not hang, if a store was left mid-transaction
             conn.execute(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE')
 
 
