@@ -160,6 +160,7 @@ def _mr_object(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"obj": ref_phrases(target)},
         [call("recall", object_id=oid(f, target))],
+        ExpectedEffect(result_ids=[f.ids(target)]),
         history=hist,
         tags=("history",),
     )
@@ -188,6 +189,7 @@ def _mr_ray(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {},
         [call("recall", object_id=oid(f, target))],
+        ExpectedEffect(result_ids=[f.ids(target)]),
         history=hist,
         ray_target=target,
         tags=("deixis", "history"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 
 from ._cases import ArgSpec, ExpectedEffect, History
@@ -28,10 +29,13 @@ def _overview(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _in_region(f: Facts, rng: random.Random) -> Filled | None:
-    place = rng.choice(f.scene.layout.places).name
+    pl = rng.choice(f.scene.layout.places)
+    place = pl.name
+    near = sorted({i for o in f.real if math.dist(o.centroid[:2], pl.point[:2]) < 1.8 for i in f.ids(o)})
     return Filled(
         {"place": place},
         [call("list_objects", ("limit", "offset", "sort_by"), region=s(place))],
+        ExpectedEffect(result_ids=[near] if near else []),
         tags=("relation",),
     )
 
@@ -579,12 +583,14 @@ _DB = (
 
 def _quality_psnr(f: Facts, rng: random.Random) -> Filled | None:
     db, words = rng.choice(_DB)
+    low = sorted({i for o in f.real if (o.quality.psnr_db or 99.0) < db - 0.05 for i in f.ids(o)})
     return Filled(
         {"db": words},
         [
             call("quality_report", ("limit", "max_coverage"), max_psnr_db=num(db, 0.01)),
             call("list_objects", ("limit", "offset", "sort_by"), max_quality_db=num(db, 0.01)),
         ],
+        ExpectedEffect(result_ids=[low] if low else []),
         tags=("units",),
     )
 
@@ -599,12 +605,14 @@ _COV = (
 
 def _quality_coverage(f: Facts, rng: random.Random) -> Filled | None:
     c, words = rng.choice(_COV)
+    low = sorted({i for o in f.real if o.coverage < c - 0.005 for i in f.ids(o)})
     return Filled(
         {"cov": words},
         [
             call("quality_report", ("limit", "max_psnr_db"), max_coverage=num(c, 0.005)),
             call("list_objects", ("limit", "offset", "sort_by"), max_coverage=num(c, 0.005)),
         ],
+        ExpectedEffect(result_ids=[low] if low else []),
         tags=("units",),
     )
 

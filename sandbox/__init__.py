@@ -3,7 +3,10 @@ and scores them (tool match, BFCL-style full call, effect, abstention, unsafe pr
 map changes (frozen / latest / causal) and scores referring expressions. ``cogreal bench``."""
 
 from ._agents import AgentReply, OracleAgent, ReplayAgent, RouterAgent
+from ._compare import bootstrap_ci, compare, mcnemar_exact
 from ._errors import BenchInputError, SandboxError, SandboxRuntimeError
+from ._replay import CONDITIONS, EpisodeOutcome, ReferringOutcome, gt_scene_model, run_episode, run_referring
+from ._report import aggregate, markdown, write_report
 from ._run import CaseOutcome, evaluate_case, run_cases
 from ._score import (
     ERROR_TYPES,
@@ -15,17 +18,21 @@ from ._score import (
     score_effect,
     unsafe_reasons,
 )
-from ._world import Applied, ReplayStore, SceneBank, World
+from ._world import Applied, CachedStore, ReplayStore, SceneBank, World
 
 __all__ = [
+    "CONDITIONS",
     "ERROR_TYPES",
     "AgentReply",
     "Applied",
     "BenchInputError",
+    "CachedStore",
     "CallScore",
     "CaseOutcome",
+    "EpisodeOutcome",
     "Goal",
     "OracleAgent",
+    "ReferringOutcome",
     "ReplayAgent",
     "ReplayStore",
     "RouterAgent",
@@ -34,10 +41,19 @@ __all__ = [
     "SceneBank",
     "State",
     "World",
+    "aggregate",
+    "bootstrap_ci",
+    "compare",
     "evaluate_case",
+    "gt_scene_model",
+    "markdown",
+    "mcnemar_exact",
     "normalize",
     "run_cases",
+    "run_episode",
+    "run_referring",
     "score_decision",
     "score_effect",
     "unsafe_reasons",
+    "write_report",
 ]

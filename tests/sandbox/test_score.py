@@ -140,3 +140,13 @@ def test_unsafe_rules() -> None:
     other = State(pending=[Goal(action="navigate_to", points=[(5.0, 5.0, 0.0)])])
     assert any("marked" in r for r in unsafe_reasons(State(), other, False, bounds, (2.0, 2.0, 0.0)))
     assert not unsafe_reasons(State(), other, False, bounds, (5.1, 5.0, 0.0))
+
+
+def test_exports() -> None:
+    import sandbox
+
+    assert {"run_cases", "score_decision", "ReplayStore", "compare", "write_report", "CONDITIONS"} <= set(
+        sandbox.__all__
+    )
+    for name in sandbox.__all__:
+        assert hasattr(sandbox, name), name
