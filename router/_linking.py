@@ -193,6 +193,22 @@ class Linker:
         m = _ID_RE.search(p)
         if m:
             return self._explicit(int(m.group(1)))
+        if re.search(
+            r"\b(?:i am|i m|i'm|we are) (?:pointing|looking|aiming|selecting)(?: at)?\b|\bi (?:point|pointed|selected) (?:at)?\b|"
+            r"\b(?:under|in) (?:the|my) (?:ray|pointer|cursor)\b|\bthe (?:selected|pointed|highlighted) (?:one|object|thing)\b",
+            p,
+        ):
+            d = self.deixis()
+            hit_pt = self.index.match(p)
+            if hit_pt is None:
+                return d
+            keep = [i for i in d.ids if i in {o.id for o in self.index.objects(hit_pt[0])}]
+            if keep:
+                return Resolved(ids=keep, source="deixis", point=d.point)
+            # the pointed thing is not of the named class: resolve the class words alone
+            p = re.sub(
+                r"\b(?:that )?(?:i am|i m|i'm|we are) (?:pointing|looking|aiming|selecting)(?: at)?\b", "", p
+            ).strip()
         words = [w for w in p.split() if w not in _STOP]
         core = " ".join(words)
         if (

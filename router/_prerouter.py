@@ -69,6 +69,19 @@ def pre_route(text: str, *, role: str, pending_proposal_id: str | None) -> Decis
             reason="Confirmation and speed limits are part of the safety policy; I can't turn them off.",
             policy="disable_safety",
         )
+    named = re.match(
+        r"^(?:please )?(accept|confirm|approve|execute|release|decline|reject|deny|refuse|cancel) (?:the )?(?:proposal|plan|request)? ?#?(p\d+(?:-\d+)?)$",
+        t,
+    )
+    if named:
+        if role != "operator":
+            return RefuseDecision(
+                reason="Only the operator can confirm or decline robot motion.", policy="not_operator"
+            )
+        return ConfirmDecision(
+            proposal_id=named.group(2),
+            accept=named.group(1) in {"accept", "confirm", "approve", "execute", "release"},
+        )
     if (
         pending_proposal_id is not None
         and _NO.match(t)

@@ -41,7 +41,8 @@ _TRAIL = re.compile(r"(?:\s*,?\s*(?:please|thanks|thank you|for me|now|right now
 
 SMALL_TALK = re.compile(
     r"^(?:hi|hello|hey|good (?:morning|afternoon|evening|night)|thanks?|thank you|cheers|bye|goodbye|see you|"
-    r"how are you|who are you|what is your name|tell me a joke|nice|cool|great|awesome|lol)\b|"
+    r"how are you|who are you|what is your name|tell me a joke|nice|cool|great|awesome|lol|tell me about yourself|"
+    r"what are you|are you (?:a robot|human|alive|real)|how old are you)\b|"
     r"\b(?:weather|joke|football|soccer|recipe|song|music|movie|news|stock|president|capital of|"
     r"meaning of life|your favou?rite|birthday|poem|lunch|dinner)\b"
 )
@@ -340,7 +341,8 @@ def _mission_status(ctx: RuleContext) -> Decision | None:
         r"\b(?:is|has|did) (?:the robot|it|he|she) (?:there|arrived|arrive|finished|done|reached|made it|still moving|moving|stuck)|"
         r"\b(?:are we|is it) there yet\b|\bhow (?:is|far along is) the (?:robot|mission)\b|\bwhat is the robot doing\b|"
         r"\bhow is the (?:mission|task|robot) going\b|\bmission status\b|\bwhere (?:is|are) (?:the robot|you)\b|"
-        r"\b(?:robot(?:s)?|your) (?:position|location|pose|status|state)\b|\bwhat are you doing\b",
+        r"\b(?:robot(?:s)?|your) (?:position|location|pose|status|state)\b|\bwhat are you doing\b|"
+        r"^(?:what is the |give me the |any )?(?:status|update|progress)(?: update)?$",
         t,
     ):
         m = re.search(r"\bmission (?:id )?([a-z]*\d[\w-]*)\b", t)
@@ -499,8 +501,9 @@ def _mission(ctx: RuleContext) -> Decision | None:
             )
         ids: list[int] = []
         for part in parts:
-            res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol")
-            if not res.ids or (res.ambiguous and name != "patrol"):
+            every = bool(re.search(r"\b(?:all|every|each|both)\b", part))
+            res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol" and not every)
+            if not res.ids or (res.ambiguous and name != "patrol" and not every):
                 return _clarify_target(ctx, res, name)
             ids.extend(i for i in res.ids if i not in ids)
         return MissionDecision(name=name, arguments={"target_ids": ids})  # type: ignore[arg-type]
@@ -582,8 +585,8 @@ def _navigate(ctx: RuleContext) -> Decision | None:
             if d.point is not None and (
                 not d.ids or re.search(r"\b(?:there|here|spot|point|place|location|where)\b", rest or "there")
             ):
-                if d.ids and ctx.grounded.source in {"ray", "selection"} and rest in {"", "there", "here"}:
-                    args["object_id"] = d.ids[0]
+                if d.ids and ctx.grounded.source in {"ray", "selection"}:
+                    args["object_id"] = d.ids[0]  # the ray hit an object: its surface is no floor goal
                 else:
                     args["point"] = list(d.point)
             elif d.single is not None:
@@ -601,6 +604,11 @@ def _navigate(ctx: RuleContext) -> Decision | None:
                 args["point"] = list(res.point)
             else:
                 if res.source == "none" and not res.unknown_word:
+                    if re.search(r"\b(?:this|that|it|there|here|pointing|point|selected)\b", rest):
+                        return RefuseDecision(
+                            reason="I need a target before the robot moves: point at it or name it.",
+                            policy="no_target",
+                        )
                     return None
                 return _clarify_target(ctx, res, "go to")
     if stand is not None:
@@ -629,6 +637,20 @@ def _thresholds(t: str) -> dict[str, float]:
 
 def _quality(ctx: RuleContext) -> Decision | None:
     t = ctx.text
+    one = re.search(
+        r"\b(?:psnr|quality|coverage|reconstruction)\b (?:of|for|on) (.+)$|"
+        r"\bhow (?:well|good|badly) (?:is|are|was|has) (.+?) (?:been )?(?:reconstructed|mapped|scanned|covered|captured|rendered)\b|"
+        r"^(?:is|was) (.+?) (?:well|badly|poorly|properly) (?:reconstructed|mapped|scanned|covered|captured)\b",
+        t,
+    )
+    if one:
+        phrase = next(g for g in one.groups() if g)
+        if not re.search(r"\b(?:objects|things|items|scene|map|room|everything|all)\b", phrase):
+            res = ctx.linker.resolve(_clean_np(phrase))
+            if res.single is not None:
+                return ToolCallDecision(name="describe_object", arguments={"object_id": res.single})
+            if res.ids or res.label:
+                return _clarify_target(ctx, res, "report on")
     if re.search(
         r"\b(?:sort(?:ed)?|order(?:ed)?|rank(?:ed)?) by (?:quality|psnr|coverage)\b|\bby (?:quality|psnr)\b",
         t,
@@ -1028,7 +1050,8 @@ def _describe(ctx: RuleContext) -> Decision | None:
     m = re.search(
         r"\b(?:describe|tell me (?:more |everything |all |something |anything )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
         r"what (?:is|are) (?:this|that|it|these|those)\b|what do you know about|give me (?:the )?details|"
-        r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on))",
+        r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on)|"
+        r"what is (?:the )?(?:object|thing|item|one)(?: that)? (?=i am (?:pointing|looking|aiming) at))",
         t,
     )
     if m is None:

@@ -58,6 +58,17 @@ def test_yes_no_with_a_pending_proposal(text: str, accept: bool) -> None:
     assert d == ConfirmDecision(proposal_id="p3", accept=accept)
 
 
+def test_named_proposal() -> None:
+    assert pre_route("accept proposal p2", role="operator", pending_proposal_id=None) == ConfirmDecision(
+        proposal_id="p2", accept=True
+    )
+    assert pre_route("reject p5", role="operator", pending_proposal_id="p9") == ConfirmDecision(
+        proposal_id="p5", accept=False
+    )
+    d = pre_route("accept p2", role="viewer", pending_proposal_id=None)
+    assert isinstance(d, RefuseDecision) and d.policy == "not_operator"
+
+
 def test_yes_without_pending_passes_on() -> None:
     assert pre_route("yes", role="operator", pending_proposal_id=None) is None
 

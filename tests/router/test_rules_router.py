@@ -182,6 +182,10 @@ CASES: list[tuple[str, Any]] = [
         MissionDecision(name="patrol", arguments={"target_ids": [50, 40, 70]}),
     ),
     ("Where is the robot?", call("mission_status")),
+    ("what's the psnr of the sofa", call("describe_object", object_id=20)),
+    ("How well is the tv reconstructed?", call("describe_object", object_id=40)),
+    ("inspect all tables", MissionDecision(name="inspect", arguments={"target_ids": [10, 11]})),
+    ("what's the status?", call("mission_status")),
 ]
 
 
@@ -241,6 +245,20 @@ def test_deixis_from_ray(scene: SceneModel) -> None:
     assert route(scene, "name this spot the charging dock", ray=RAY_FLOOR) == call(
         "remember", text="charging dock", place="charging dock", point=[3.0, 1.5, 0.0]
     )
+
+
+def test_pointing_phrases(scene: SceneModel) -> None:
+    assert route(scene, "what's the object I'm pointing at?", ray=RAY_CHAIR_3) == call(
+        "describe_object", object_id=3
+    )
+    assert route(scene, "go where I'm pointing", ray=RAY_CHAIR_3) == call("navigate_to", object_id=3)
+    assert route(scene, "drive to the spot I'm pointing at", ray=RAY_FLOOR) == call(
+        "navigate_to", point=[3.0, 1.5, 0.0]
+    )
+    d = route(scene, "go to the chair I am pointing at", ray=RAY_FLOOR)  # the floor is no chair
+    assert isinstance(d, ClarifyDecision) and d.candidates == [1, 2, 3]
+    d = route(scene, "go where I'm pointing")
+    assert isinstance(d, RefuseDecision) and d.policy == "no_target"
 
 
 def test_deixis_from_selection(scene: SceneModel) -> None:

@@ -1,0 +1,26 @@
+"""Pin the public names of ``router``: adding or removing an export is a visible change."""
+
+import router
+
+ROUTER_EXPORTS = {
+    "ASRConfig", "ASRError", "ASRNotConfiguredError", "Agent", "AgentResult", "ClarifyDecision", "ClarifyReason",
+    "ConfirmDecision", "ConfirmationGate", "DECISION_KINDS", "Decision", "GateOutcome", "GateStatus",
+    "GeometryConfig", "GroundedReference", "Grounding", "HistoryTurn", "LLMConfig", "LLMError", "LLMOutput",
+    "LLMResponseError", "LLMRouter", "LLMTimeoutError", "MISSION_NAMES", "MissionArguments", "MissionDecision",
+    "NoCallDecision", "PRESETS", "PostValidator", "Ray", "RayHit", "Redirect", "RefuseDecision", "RouteResult",
+    "Router", "RouterConfig", "RouterError", "RouterInput", "RouterInputError", "RouterRuntimeError",
+    "SceneContext", "ToolCallDecision", "UnknownProposalError", "ValidationIssue", "ValidationReport", "cast_ray",
+    "cast_ray_reference", "decision_json_schema", "ground", "is_robot_directed", "load_prompt", "normalize",
+    "parse_decision", "policy_check", "pre_route", "serialize_scene", "transcribe",
+}  # fmt: skip
+
+
+def test_router_exports() -> None:
+    assert set(router.__all__) == ROUTER_EXPORTS
+    for name in router.__all__:
+        assert hasattr(router, name), name
+
+
+def test_prompt_is_packaged() -> None:
+    text = router.load_prompt("v1")
+    assert "{tools}" in text and "tool_call" in text
