@@ -59,6 +59,11 @@ class RouterConfig(BaseModel):
         default=True, description="run the post-validator (off only to measure it)"
     )
     history_turns: int = Field(default=8, ge=0, description="turns of history used for references")
+    semantic_linking: bool = Field(
+        default=False,
+        description="link phrases the rules do not know through the tools' find_objects (needs a ToolContext; "
+        "with embeddings on, the first use loads MiniLM: seconds)",
+    )
     geometry: GeometryConfig = GeometryConfig()
     llm: LLMConfig = LLMConfig()
     asr: ASRConfig = ASRConfig()

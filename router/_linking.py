@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -151,12 +151,14 @@ class Linker:
         grounded: GroundedReference | None = None,
         history_ids: Sequence[int] = (),
         viewer: Viewer | None = None,
+        semantic: Callable[[str], Sequence[tuple[int, float]]] | None = None,
     ) -> None:
         self.scene = scene
         self.index = index if index is not None else LabelIndex(scene)
         self.grounded = grounded if grounded is not None else GroundedReference(source="none")
         self.history_ids = [i for i in history_ids if self._active(i)]
         self.viewer = viewer if viewer is not None else self._default_viewer()
+        self.semantic = semantic  # free-text search (the tools' find_objects: synonyms, embeddings)
 
     def _default_viewer(self) -> Viewer:
         if self.scene.robot is not None:
@@ -241,6 +243,9 @@ class Linker:
                 return self._explicit(int(num.group(1)))
             if words and words[0] in {"this", "that", "these", "those", "it"}:
                 return self.deixis()
+            found = self._semantic(core, want_single)
+            if found is not None:
+                return found
             return Resolved(ids=[], source="none", unknown_word=core or None)
         labels, _word, _s, e = hit
         toks = head.split()
@@ -271,6 +276,20 @@ class Linker:
         if plural and not want_single:
             return Resolved(ids=ids, label=label, source="label")
         return Resolved(ids=ids, label=label, source="label", ambiguous=len(ids) > 1 and want_single)
+
+    def _semantic(self, core: str, want_single: bool) -> Resolved | None:
+        """Objects the free-text search ranks best for an unknown phrase (ties stay ambiguous)."""
+        content = [w for w in core.split() if len(w) >= 3 and w not in _COMMON]
+        if self.semantic is None or not content:
+            return None
+        hits = [(i, sc) for i, sc in self.semantic(core) if sc >= 0.5 and self._active(i)]
+        if not hits:
+            return None
+        top = max(sc for _i, sc in hits)
+        best = sorted({i for i, sc in hits if sc >= top - 0.02})
+        return Resolved(
+            ids=best, source="label", ambiguous=len(best) > 1 and want_single, notes=["semantic search"]
+        )
 
     def _label_of(self, labels: set[str], cands: Sequence[SceneObject]) -> str:
         if len(labels) == 1:

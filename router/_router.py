@@ -94,6 +94,21 @@ class Router:
             return sorted({r.name for r in self.store.recall() if r.kind.value == "place" and r.name})
         return []
 
+    def _semantic(self, phrase: str) -> list[tuple[int, float]]:
+        """The tools' find_objects ranking for a phrase the rules could not link (own session, no side effects
+        on the operator's history)."""
+        from tools import ToolError, ToolRuntimeError
+
+        assert self.tools is not None
+        try:
+            res = self.tools.execute(
+                "find_objects", {"query": phrase[:200], "limit": 8}, session_id="_router_linking"
+            )
+        except (ToolError, ToolRuntimeError):
+            return []
+        data = res.model_dump()
+        return [(int(m["object"]["id"]), float(m["score"])) for m in data.get("matches", [])]
+
     def _pending(self, inp: RouterInput) -> str | None:
         if inp.pending_proposal_id is not None:
             return inp.pending_proposal_id
@@ -129,6 +144,7 @@ class Router:
                 grounded=grounded,
                 history_ids=history_ids,
                 viewer=_viewer(inp, scene),
+                semantic=self._semantic if self.tools is not None and self.config.semantic_linking else None,
             )
             ctx = RuleContext(
                 scene=scene, linker=linker, grounded=grounded, places=self._places(), raw=inp.utterance

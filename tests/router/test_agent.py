@@ -55,3 +55,17 @@ def test_refusal_never_reaches_the_tools(room_store: SceneStore) -> None:
     r = agent.handle(RouterInput(utterance="go to 30, 40"))
     assert r.decision.kind == "refuse" and r.proposal is None
     assert agent.ctx.proposals.list() == []
+
+
+def test_semantic_linking_through_find_objects(room_store: SceneStore) -> None:
+    """A word the rules do not know ('greenery') links through the tools' search when enabled (no embeddings
+    here: the annotation text is what matches)."""
+    from router import RouterConfig
+
+    ctx = ToolContext(room_store, ToolConfig(search=SearchConfig(embeddings=False)))
+    agent = Agent(Router(RouterConfig(semantic_linking=True), tools=ctx), ctx)
+    agent.handle(RouterInput(utterance="remember that the plant is our greenery corner"))
+    r = agent.handle(RouterInput(utterance="drive to the greenery corner"))
+    assert r.decision.kind == "tool_call" and r.decision.arguments == {"object_id": 70}
+    plain = Router(tools=ctx).route(RouterInput(utterance="drive to the greenery corner"))
+    assert plain.decision.kind == "clarify"
