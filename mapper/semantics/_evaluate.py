@@ -308,18 +308,29 @@ class _Pipeline:
     """One mapping pipeline over dataset poses: TSDF fusion + Gaussians (+ the semantic layer)."""
 
     def __init__(
-        self, dataset: Any, segmenter: Any | None, semantics: SemanticsConfig, fusion_voxel: float, seed: int
+        self,
+        dataset: Any,
+        segmenter: Any | None,
+        semantics: SemanticsConfig,
+        fusion_voxel: float,
+        seed: int,
+        *,
+        weighting: str = "noise",
+        gaussian_size: tuple[int, int] = (160, 120),
     ) -> None:
         from mapper._fusion import FusionConfig, TSDFFusion
         from mapper.gaussians._optimizer import GaussianConfig, GaussianMapper
 
         from ._live import FusionHooks
 
-        self.fusion = TSDFFusion(FusionConfig(voxel_size=fusion_voxel, raycast_weight_threshold=0.01))
-        # the mapper's default seed weight (2.0) is out of reach of noise-weighted far surfaces
-        self.gm = GaussianMapper(
-            self.fusion, dataset.intrinsics, GaussianConfig(seed_min_weight=0.02), seed=seed
+        fcfg = FusionConfig.model_validate(
+            {"voxel_size": fusion_voxel, "raycast_weight_threshold": 0.01, "weighting": weighting}
         )
+        self.fusion = TSDFFusion(fcfg)
+        # the mapper's default seed weight (2.0) is out of reach of noise-weighted far surfaces
+        w, h = gaussian_size
+        gcfg = GaussianConfig(seed_min_weight=0.02, render_width=w, render_height=h)
+        self.gm = GaussianMapper(self.fusion, dataset.intrinsics, gcfg, seed=seed)
         self.sem = (
             SemanticMapper(segmenter, semantics, hooks=FusionHooks(self.fusion))
             if segmenter is not None
@@ -392,13 +403,16 @@ def evaluate_semantics(
     fusion_voxel: float = 0.03,
     gaussian_steps: int = 150,
     eval_config: EvalConfig | None = None,
+    weighting: str = "noise",
+    gaussian_size: tuple[int, int] = (160, 120),
 ) -> SemanticRunMetrics:
     """The issue's semantic benchmark: a pipeline without and one with semantics on the same frames."""
     t0 = time.perf_counter()
     sc = semantics or SemanticsConfig()
     # the two pipelines ingest each frame in turn, so machine load affects both fps figures alike
-    a = _Pipeline(dataset, None, sc, fusion_voxel, seed=0)
-    b = _Pipeline(dataset, segmenter, sc, fusion_voxel, seed=0)
+    opts: dict[str, Any] = {"weighting": weighting, "gaussian_size": gaussian_size}
+    a = _Pipeline(dataset, None, sc, fusion_voxel, 0, **opts)
+    b = _Pipeline(dataset, segmenter, sc, fusion_voxel, 0, **opts)
     try:
         for i, f in enumerate(dataset):
             first, second = (a, b) if i % 2 == 0 else (b, a)

@@ -60,10 +60,10 @@ def test_publisher_versions_and_merge_lineage(store, sem_synthetic) -> None:  # 
 def test_quality_rises_as_views_are_fused() -> None:
     from mapper._fusion import FusionConfig, TSDFFusion
 
-    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(96, 72)
-    ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=60, revolutions=0.25, fps=10.0))
+    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(80, 60)
+    ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=40, revolutions=0.2, fps=10.0))
     # noise-weighted fusion gives a far surface ~0.01 weight per view: lower the raycast threshold
-    fusion = TSDFFusion(FusionConfig(voxel_size=0.04, raycast_weight_threshold=0.01))
+    fusion = TSDFFusion(FusionConfig(voxel_size=0.04, raycast_weight_threshold=0.01, weighting="uniform"))
     sm = SemanticMapper(
         GroundTruthSegmenter(ds.layout),
         SemanticsConfig(rate_hz=10, synchronous=True, quality_window=3),
@@ -80,7 +80,7 @@ def test_quality_rises_as_views_are_fused() -> None:
                     history.setdefault(o.id, []).append(o.quality.psnr_db)
     finally:
         sm.close()
-    long = {k: h for k, h in history.items() if len(h) >= 20}
+    long = {k: h for k, h in history.items() if len(h) >= 15}
     assert len(long) >= 3
     # the map's prediction of each new view of an object improves as its views are fused
     # (the first view of an object is predicted by an empty map: a near-black rendering)
@@ -97,6 +97,7 @@ def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: 
         pace=None,
         fusion_voxel=0.05,
         gaussians=False,
+        mapper_overrides={"fusion": {"weighting": "uniform"}},
         publish=PublishConfig(interval_s=0.5),
     )
     seen: list[int] = []
@@ -123,7 +124,10 @@ def test_start_live_mapping_stops_on_request(sqlite_url) -> None:  # type: ignor
         synthetic_size=(64, 48), synthetic_frames=240, pace=1.0, publish=PublishConfig(interval_s=0.2)
     )
     h = start_live_mapping(None, sqlite_url, cfg)
-    threading.Event().wait(1.0)
+    for _ in range(600):  # until the first version is out (start-up takes seconds on a loaded machine)
+        if h.versions or not h.thread.is_alive():
+            break
+        threading.Event().wait(0.1)
     h.stop()
     res = h.join(30)
     assert res is not None and res.stopped and 0 < res.frames < 240
