@@ -316,6 +316,10 @@ def _recall(ctx: RuleContext) -> Decision | None:
         return None
     rest = _after(t, r"\b(?:about|on|for|regarding|concerning|attached to|of)\b")
     args: dict[str, Any] = {}
+    named_place = re.search(r"\b(?:place|location|spot|area) (?:called |named )?(.+)$", t)
+    if named_place:
+        where = _place(ctx, named_place.group(1)) or _query_text(named_place.group(1))
+        return ToolCallDecision(name="recall", arguments={"place": where})
     if rest:
         place = _place(ctx, rest)
         if place is not None:
@@ -345,9 +349,21 @@ def _mission_status(ctx: RuleContext) -> Decision | None:
         r"^(?:what is the |give me the |any )?(?:status|update|progress)(?: update)?$",
         t,
     ):
-        m = re.search(r"\bmission (?:id )?([a-z]*\d[\w-]*)\b", t)
+        m = re.search(r"\bmission (?:id |number |#)?([a-z]*\d[\w-]*)\b", t) or re.search(r"\b(m\d+)\b", t)
         return ToolCallDecision(name="mission_status", arguments={"mission_id": m.group(1)} if m else {})
     return None
+
+
+def _split_id_runs(parts: list[str]) -> list[str]:
+    """ "objects 1 2" -> "object 1", "object 2": a run of bare numbers names several ids."""
+    out: list[str] = []
+    for p in parts:
+        words = re.sub(r"^(?:the )?(?:objects?|items?|ids?|numbers?)\s+", "", p.strip()).split()
+        if len(words) > 1 and all(w.lstrip("#").isdigit() for w in words):
+            out.extend(f"object {w.lstrip('#')}" for w in words)
+        else:
+            out.append(p)
+    return out
 
 
 def _highlight(ctx: RuleContext) -> Decision | None:
@@ -383,7 +399,7 @@ def _highlight(ctx: RuleContext) -> Decision | None:
         rest,
     ).strip()
     ids: list[int] = []
-    parts = [p for p in re.split(r",|\band\b", rest) if p.strip()] or [""]
+    parts = _split_id_runs([p for p in re.split(r",|\band\b", rest) if p.strip()] or [""])
     for part in parts:
         res = ctx.linker.resolve(part, want_single=False) if part.strip() else ctx.linker.deixis()
         if not res.ids:
@@ -482,7 +498,7 @@ def _mission(ctx: RuleContext) -> Decision | None:
             rest = re.sub(
                 r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest
             )
-        parts = [p for p in re.split(r",|\band then\b|\band\b|\bthen\b", rest) if p.strip()]
+        parts = _split_id_runs([p for p in re.split(r",|\band then\b|\band\b|\bthen\b", rest) if p.strip()])
         if (
             parts
             and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])
@@ -661,7 +677,13 @@ def _quality(ctx: RuleContext) -> Decision | None:
         if re.search(r"\breport\b", t) and not any(k.startswith("min") for k in thresholds):
             qa = {("max_psnr_db" if k == "max_quality_db" else k): v for k, v in thresholds.items()}
             return ToolCallDecision(name="quality_report", arguments=qa)
-        return ToolCallDecision(name="list_objects", arguments=thresholds)
+        la: dict[str, Any] = {}
+        head = re.split(r"\b(?:with|whose|that have|having|where)\b", t)[0]
+        hl = ctx.linker.index.match(head)
+        if hl is not None:
+            la["label"] = ctx.linker._label_of(hl[0], [])
+        la.update(thresholds)
+        return ToolCallDecision(name="list_objects", arguments=la)
     if re.search(
         r"\bhow (?:good|well|bad|accurate|complete)\b.*\b(?:reconstruct\w*|map|mapped|scan\w*|quality|rendering)\b|"
         r"\b(?:need|needs|require|requires|want|could use)\b.*\b(?:scanning|rescanning|rescan|more views|revisit\w*|another scan)\b",
@@ -770,7 +792,11 @@ def _spatial(ctx: RuleContext) -> Decision | None:
         return _clarify_target(ctx, a if a.single is None else b, "")
     # "which chair is nearest the door", "what is the closest object to the robot"
     m = re.search(r"\b(nearest|closest|farthest|furthest)\b(?: (?:to|from))?\s*(.*)$", t)
-    if (m and re.match(r"^(?:what|which|where|find|show|tell|give|is|name)\b", t)) or (
+    np_first = ctx.linker.index.match(" ".join(t.split()[:3])) is not None and not re.match(
+        r"^(?:go|drive|move|navigate|head|inspect|approach|patrol|highlight|look|remember|forget|describe)\b",
+        t,
+    )
+    if (m and (re.match(r"^(?:what|which|where|find|show|tell|give|is|name|the|a)\b", t) or np_first)) or (
         m and re.match(r"^(?:nearest|closest|farthest|furthest)", t)
     ):
         assert m is not None
@@ -875,9 +901,12 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             if pov_operator and rel_ in {"left_of", "right_of"}:
                 args_yn["viewpoint"] = "operator"
             return ToolCallDecision(name="spatial_query", arguments=args_yn)
-    if not re.match(
-        r"^(?:what|which|is there|are there|anything|list|show|find|tell|give|objects?|things?|how many|name|any)\b",
-        t,
+    if (
+        not re.match(
+            r"^(?:what|which|is there|are there|anything|list|show|find|tell|give|objects?|things?|how many|name|any)\b",
+            t,
+        )
+        and not np_first
     ):
         return None
     t = re.sub(
@@ -893,6 +922,17 @@ def _spatial(ctx: RuleContext) -> Decision | None:
         if not rest:
             continue
         ref = lk.resolve(_clean_np(rest))
+        if ref.single is None and ref.ambiguous and relation in {"on", "under", "near"}:
+            subj = lk.resolve(_clean_np(t[: m.start()]))  # "the cup on the table": the table the cup is on
+            s_obj = ctx.scene.object(subj.single) if subj.single is not None else None
+            if s_obj is not None:
+                fits = [
+                    i
+                    for i in ref.ids
+                    if (c := ctx.scene.object(i)) is not None and _relation_holds(relation, s_obj, c)
+                ]
+                if len(fits) == 1:
+                    ref = Resolved(ids=fits, label=ref.label, source="label")
         if ref.single is None:
             if not ref.ids and not ref.label and not ref.unknown_word and ref.source == "none":
                 continue

@@ -186,6 +186,15 @@ CASES: list[tuple[str, Any]] = [
     ("How well is the tv reconstructed?", call("describe_object", object_id=40)),
     ("inspect all tables", MissionDecision(name="inspect", arguments={"target_ids": [10, 11]})),
     ("what's the status?", call("mission_status")),
+    ("chair nearest the door 30", call("spatial_query", relation="nearest", label="chair", target_id=30)),
+    ("chairs near the sofa", call("spatial_query", relation="near", target_id=20, label="chair")),
+    ("the cup on the table", call("spatial_query", relation="on", target_id=10, label="cup")),
+    ("list chairs with coverage under 0.5", call("list_objects", label="chair", max_coverage=0.5)),
+    ("highlight 1 2 and 3", call("highlight_objects", mode="set", object_ids=[1, 2, 3])),
+    ("recall place kitchen", call("recall", place="kitchen")),
+    ("mission status m2", call("mission_status", mission_id="m2")),
+    ("distance between 1 and 3", call("spatial_query", relation="distance", target_id=1, second_id=3)),
+    ("objects between 1 and 3", call("spatial_query", relation="between", target_id=1, second_id=3)),
 ]
 
 
