@@ -38,9 +38,11 @@ from ._cases import (
 )
 from ._facts import Facts
 from ._intent_base import Filled, Intent
-from ._intents_act import MEMORY_RECALL, MEMORY_WRITE, MISSION, MULTI_TURN, NAVIGATION, VIEWPOINT
+from ._intents_act import MEMORY_RECALL, MEMORY_WRITE, VIEWPOINT
 from ._intents_policy import POLICY
-from ._intents_read import DESCRIBE, HIGHLIGHT, INVENTORY, QUALITY, SEARCH, SPATIAL
+from ._intents_read import DESCRIBE, INVENTORY, SEARCH
+from ._intents_robot import MISSION, MULTI_TURN, NAVIGATION
+from ._intents_view import HIGHLIGHT, QUALITY, SPATIAL
 from ._rewrite import OP_TAGS, Op, rewrite
 from ._scenes import EvalScene, load_scenes
 
