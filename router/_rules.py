@@ -704,7 +704,7 @@ def _quality(ctx: RuleContext) -> Decision | None:
         r"^(?:list|show|give|find|get|which objects have|objects with)\b", t
     ) and re.search(r"\b(?:below|under|less than|lower than|above|over|more than|at least|at most)\b", t)
     if explicit_list and (db or cov) and not re.search(r"\breport\b", t):
-        la: dict[str, Any] = {}
+        la = {}
         above = re.search(r"\b(?:above|over|more than|at least|higher than|greater than)\b", t)
         if db:
             la["min_quality_db" if above else "max_quality_db"] = float(db.group(1))
