@@ -120,13 +120,9 @@ def resolve_source(source: SceneLayout | str | Path | Any | None, config: LiveCo
 
 
 def _open_directory(p: Path) -> Any:
-    from mapper import datasets as ds
+    from mapper.datasets import open_dataset
 
-    if (p / "rgb.txt").is_file():
-        return ds.TUMDataset(p)
-    if (p / "traj.txt").is_file():
-        return ds.ReplicaDataset(p)
-    return ds.RedwoodDataset(p)
+    return open_dataset(str(p))
 
 
 def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:

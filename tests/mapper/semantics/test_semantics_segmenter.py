@@ -143,3 +143,16 @@ def test_runner_without_drops_when_fast() -> None:
         assert runner.stats().dropped == 0
     with pytest.raises(SemanticsInputError):
         SegmenterRunner(seg, rate_hz=0)
+
+
+def test_documented_wire_examples_validate() -> None:
+    import re
+    from pathlib import Path
+
+    from mapper.semantics import SegmentRequest, SegmentResponse
+
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "semantics.md").read_text()
+    blocks = dict(re.findall(r"```json (segment-\w+)\n(.*?)```", doc, flags=re.S))
+    req = SegmentRequest.model_validate_json(blocks["segment-request"])
+    resp = SegmentResponse.model_validate_json(blocks["segment-response"])
+    assert req.vocabulary == ["chair", "sofa"] and resp.masks[0].label == "chair"
