@@ -508,11 +508,11 @@ class SceneStore:
                     raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
                 if cached is not None and cached.version == v:
                     return cached.snapshot
-                snap = self._materialize(conn, scene_id, v, None if cached is None else cached.snapshot)
+                snap, by_id = self._materialize(conn, scene_id, v, cached)
         with self._lock:
             cur = self._scene_cache.get(scene_id)
             if cur is None or cur.version <= v:
-                self._scene_cache[scene_id] = _SceneCache(v, snap)
+                self._scene_cache[scene_id] = _SceneCache(v, snap, by_id)
         return snap
 
     def at_version(self, version: int, scene_id: str = "default") -> SceneModel:
@@ -521,7 +521,7 @@ class SceneStore:
         with _mapped_db_errors("at_version"), self._read_tx() as conn:
             if cached is not None and cached.version == version:
                 return cached.snapshot
-            return self._materialize(conn, scene_id, version)
+            return self._materialize(conn, scene_id, version)[0]
 
     def _decode_rows(self, res: Iterable[Any]) -> Iterator[SceneObject]:
         """Decode ``(row id, state_json, ...)`` rows, through the row cache (rows are immutable)."""
@@ -535,29 +535,45 @@ class SceneStore:
                 rows[r[0]] = obj
             yield obj
 
-    def _materialize(self, conn: Connection, sid: str, v: int, base: SceneModel | None = None) -> SceneModel:
-        """The snapshot at ``v``; from ``base`` (an older snapshot still retained) plus the rows
-        that changed since it when given, else from every row valid at ``v``."""
+    def _materialize(
+        self, conn: Connection, sid: str, v: int, base: _SceneCache | None = None
+    ) -> tuple[SceneModel, dict[int, SceneObject] | None]:
+        """The snapshot at ``v`` (and its objects by id, in id order, when built incrementally).
+
+        From ``base`` (an older cached snapshot that is still retained) plus the rows that started
+        or ended since it when given, else from every row valid at ``v``.
+        """
         hdr = conn.execute(select(V.header_json).where(V.scene_id == sid, V.version == v)).scalar()
         if hdr is None:
             raise UnknownVersionError(
                 f"version {v} of scene {sid!r} does not exist (not published or compacted)", field="version"
             )
-        b = base.version if base is not None else None
+        by_id: dict[int, SceneObject] | None = None
         if (
             base is not None
-            and b is not None
-            and b < v
-            and conn.execute(_Q_HAS_VERSION, {"s": sid, "v": b}).first()
+            and base.version < v
+            and conn.execute(_Q_HAS_VERSION, {"s": sid, "v": base.version}).first()
         ):
-            # rows with valid_to > b survive compaction while b is retained
-            by_id = {o.id: o for o in base.objects}
-            for (oid,) in conn.execute(_Q_ENDED_BETWEEN, {"s": sid, "b": b, "v": v}):
-                by_id.pop(int(oid), None)
-            new = conn.execute(_Q_STARTED_BETWEEN, {"s": sid, "b": b, "v": v})
-            for obj in self._decode_rows(new):
-                by_id[obj.id] = obj
-            objs = tuple(by_id[k] for k in sorted(by_id))
+            # rows with valid_to > base.version survive compaction while base.version is retained
+            b = base.version
+            started = {
+                o.id: o
+                for o in self._decode_rows(conn.execute(_Q_STARTED_BETWEEN, {"s": sid, "b": b, "v": v}))
+            }
+            ended = {int(r[0]) for r in conn.execute(_Q_ENDED_BETWEEN, {"s": sid, "b": b, "v": v})}
+            old = base.by_id if base.by_id is not None else {o.id: o for o in base.snapshot.objects}
+            by_id = dict(old)  # keeps id order; a changed object keeps its place
+            for oid in ended - started.keys():
+                by_id.pop(oid, None)
+            last = next(reversed(old), -1) if old else -1
+            in_order = True
+            for oid, obj in started.items():
+                if oid not in by_id and oid < last:
+                    in_order = False
+                by_id[oid] = obj
+            if not in_order:
+                by_id = {k: by_id[k] for k in sorted(by_id)}
+            objs = tuple(by_id.values())
         else:
             res = conn.execute(
                 select(OS.id, OS.state_json)
@@ -566,7 +582,8 @@ class SceneStore:
             )
             objs = tuple(self._decode_rows(res))
         lin = self._lineage_index(conn, sid, self._latest_version(conn, sid) or v)
-        return assemble_snapshot(str(hdr), objs, lin.index.merges_upto(v), lin.index.splits_upto(v))
+        snap = assemble_snapshot(str(hdr), objs, lin.index.merges_upto(v), lin.index.splits_upto(v))
+        return snap, by_id
 
     def versions(self, scene_id: str = "default") -> Sequence[int]:
         with _mapped_db_errors("versions"), self._read_tx() as conn:

@@ -150,9 +150,13 @@ def test_a_reader_following_the_writer_matches_full_reads(store_url: str) -> Non
             {"changed": 7, "merges": [(4, 7)]},
             {"compact": True, "changed": 2},  # the reader's cached version gets compacted away
             {"changed": 4, "added": 1},
+            {"readd": 5},  # an id below the largest comes back: the patched order must be re-sorted
         ]
+        dropped = {o.id: o for o in s.objects if o.id in (5, 6)}
         for step in steps:
-            if "drop" in step:
+            if "readd" in step:
+                s = s.model_copy(update={"version": s.version + 1, "objects": (*s.objects, dropped[5])})
+            elif "drop" in step:
                 s = s.model_copy(
                     update={
                         "version": s.version + 1,
