@@ -143,6 +143,8 @@ def _build_spec(
         name = names[(idx + shift) % len(names)]
         scene = scenes[name]
         version = scene.latest.version
+        if not prefix and idx % 4 == 3:  # a quarter of the main specs at an earlier map version
+            version = max(1, version - 1 - (idx // 4) % 3)
         seed = _seed(prefix, family, intent.name, idx, name)
         facts = Facts(scene, version)
         filled = intent.build(facts, random.Random(seed))

@@ -195,7 +195,10 @@ _DB = (
 
 def _quality_psnr(f: Facts, rng: random.Random) -> Filled | None:
     db, words = rng.choice(_DB)
+    # quality_report also lists objects under its default coverage threshold (0.5); either kind counts
     low = sorted({i for o in f.real if (o.quality.psnr_db or 99.0) < db - 0.05 for i in f.ids(o)})
+    if low:
+        low = sorted({*low, *(i for o in f.real if o.coverage < 0.5 for i in f.ids(o))})
     return Filled(
         {"db": words},
         [
@@ -217,7 +220,10 @@ _COV = (
 
 def _quality_coverage(f: Facts, rng: random.Random) -> Filled | None:
     c, words = rng.choice(_COV)
+    # quality_report also lists objects under its default PSNR threshold (22 dB); either kind counts
     low = sorted({i for o in f.real if o.coverage < c - 0.005 for i in f.ids(o)})
+    if low:
+        low = sorted({*low, *(i for o in f.real if (o.quality.psnr_db or 99.0) < 22.0 for i in f.ids(o))})
     return Filled(
         {"cov": words},
         [

@@ -50,6 +50,12 @@ def aggregate(
     report: dict[str, Any] = {"report_version": REPORT_VERSION, **meta}
     report.update(_block(main))
     report["failures"] = {f: sum(1 for r in main if r["failure"] == f) for f in FAILURES}
+    lat = sorted(float(r["latency_ms"]) for r in main)
+    report["latency_ms"] = {
+        "p50": round(lat[len(lat) // 2], 2) if lat else 0.0,
+        "p90": round(lat[int(0.9 * (len(lat) - 1))], 2) if lat else 0.0,
+        "max": round(lat[-1], 2) if lat else 0.0,
+    }
     report["vlm_unavailable"] = sum(1 for r in main if r.get("gate_status") == "vlm_unavailable")
     report["per_family"] = {
         f: _block([r for r in main if r["family"] == f])
