@@ -76,7 +76,15 @@ class Writer(threading.Thread):
         self.store.close()
 
 
-def run_clients(url: str, n: int, seconds: float, n_objects: int, counts: dict[int, int]) -> dict[str, Any]:
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc), to report load-independent cost per call."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_clients(
+    url: str, n: int, seconds: float, n_objects: int, counts: dict[int, int], server_pid: int
+) -> dict[str, Any]:
     lat: dict[str, list[float]] = {"list_objects": [], "find_objects": [], "describe_object": []}
     errors: list[str] = []
     lock = threading.Lock()
@@ -128,18 +136,23 @@ def run_clients(url: str, n: int, seconds: float, n_objects: int, counts: dict[i
             errors.extend(errs)
 
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(n)]
+    cpu0 = _cpu_s(server_pid)
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     for th in threads:
         th.start()
     for th in threads:
         th.join()
     wall = time.perf_counter() - (started[0] if started else t0)
+    cpu = _cpu_s(server_pid) - cpu0
     total = sum(len(v) for v in lat.values())
     out: dict[str, Any] = {
         "clients": n,
         "seconds": round(wall, 3),
         "calls": total,
         "calls_per_s": round(total / wall, 1),
+        "server_cpu_ms_per_call": round(1000 * cpu / max(total, 1), 3),
+        "loadavg_1m": round((load0 + os.getloadavg()[0]) / 2, 2),
     }
     for key, xs in lat.items():
         out[f"{key}_ms_p50"] = round(_pct(xs, 50), 3)
@@ -196,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         writer = Writer(db, first, args.period, args.changed)
         writer.start()
         rows = [
-            run_clients(url, int(n), args.seconds, args.objects, writer.counts)
+            run_clients(url, int(n), args.seconds, args.objects, writer.counts, proc.pid)
             for n in args.clients.split(",")
         ]
         writer.stop.set()
@@ -207,12 +220,14 @@ def main(argv: list[str] | None = None) -> int:
         tmp.cleanup()
 
     print(
-        f"{'clients':>7} {'calls/s':>8} {'list p50':>9} {'list p99':>9} {'find p50':>9} {'find p99':>9} {'desc p50':>9} {'errors':>6}"
+        f"{'clients':>7} {'calls/s':>8} {'list p50':>9} {'list p99':>9} {'find p50':>9} {'find p99':>9} "
+        f"{'desc p50':>9} {'srv cpu ms':>10} {'load':>5} {'errors':>6}"
     )
     for r in rows:
         print(
             f"{r['clients']:>7} {r['calls_per_s']:>8.1f} {r['list_objects_ms_p50']:>9.2f} {r['list_objects_ms_p99']:>9.2f} "
-            f"{r['find_objects_ms_p50']:>9.2f} {r['find_objects_ms_p99']:>9.2f} {r['describe_object_ms_p50']:>9.2f} {r['errors']:>6}"
+            f"{r['find_objects_ms_p50']:>9.2f} {r['find_objects_ms_p99']:>9.2f} {r['describe_object_ms_p50']:>9.2f} "
+            f"{r['server_cpu_ms_per_call']:>10.2f} {r['loadavg_1m']:>5.1f} {r['errors']:>6}"
         )
     by_n = {r["clients"]: r for r in rows}
     base = by_n.get(1, rows[0])
@@ -227,12 +242,14 @@ def main(argv: list[str] | None = None) -> int:
         "find_objects_ms_p50": base["find_objects_ms_p50"],
         "describe_object_ms_p50": base["describe_object_ms_p50"],
         "calls_per_s_8_clients": by_n[8]["calls_per_s"] if 8 in by_n else None,
+        "server_cpu_ms_per_call_8_clients": by_n[8]["server_cpu_ms_per_call"] if 8 in by_n else None,
         "errors": sum(r["errors"] for r in rows),
         "rows": rows,
         "machine": {
             "cpus": os.cpu_count(),
             "python": platform.python_version(),
             "platform": platform.platform(),
+            "loadavg_1m": [r["loadavg_1m"] for r in rows],
         },
     }
     if args.out:

@@ -213,7 +213,6 @@ def create_app(
         return role_from_header(authorization, settings.tokens)
 
     RoleDep = Annotated[Role, Depends(role_dep)]
-    SessionDep = Annotated[str, Header(alias="X-Session-Id", min_length=1, max_length=200)]
 
     # -- health and tools -------------------------------------------------------------------
     @app.get("/healthz", tags=["meta"])
@@ -262,9 +261,18 @@ def create_app(
             spec.description,
         )
 
+    def request_role_session(request: Request) -> tuple[Role, str]:
+        """Role and session from the headers (plain parsing: the tool routes are the hot path)."""
+        role = role_from_header(request.headers.get("authorization"), settings.tokens)
+        session = request.headers.get("x-session-id") or "default"
+        if len(session) > 200:
+            raise BadRequestError("X-Session-Id is longer than 200 characters", field="X-Session-Id")
+        return role, session
+
     def make_route(tool_name: str) -> Callable[..., Awaitable[Response]]:
-        async def route(request: Request, role: RoleDep, x_session_id: SessionDep = "default") -> Response:
-            return await call_tool(tool_name, request, role, x_session_id)
+        async def route(request: Request) -> Response:
+            role, session = request_role_session(request)
+            return await call_tool(tool_name, request, role, session)
 
         route.__name__ = f"tool_{tool_name}"
         return route
@@ -277,6 +285,15 @@ def create_app(
             summary=name,
             description=desc,
             openapi_extra={
+                "parameters": [
+                    {
+                        "name": "X-Session-Id",
+                        "in": "header",
+                        "required": False,
+                        "schema": {"type": "string", "minLength": 1, "maxLength": 200, "default": "default"},
+                        "description": "the operator session (highlights, proposals, history are per session)",
+                    }
+                ],
                 "requestBody": {"required": False, "content": {"application/json": {"schema": in_s}}},
                 "responses": {
                     "200": {
@@ -292,10 +309,9 @@ def create_app(
         )(make_route(name))
 
     @app.post("/v1/tools/{name}", tags=["tools"], include_in_schema=False)
-    async def unknown_tool(
-        name: str, request: Request, role: RoleDep, x_session_id: SessionDep = "default"
-    ) -> Response:
-        return await call_tool(name, request, role, x_session_id)
+    async def unknown_tool(name: str, request: Request) -> Response:
+        role, session = request_role_session(request)
+        return await call_tool(name, request, role, session)
 
     # -- scene ------------------------------------------------------------------------------
     @app.get("/v1/scene", tags=["scene"])

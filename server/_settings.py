@@ -45,7 +45,7 @@ class ServerSettings(BaseModel):
         "client, lower throughput at eight: measured on 2 cores)",
     )
     tick_s: float = Field(default=0.1, gt=0.0, description="robot / expiry / scene-poll timer period")
-    tools: ToolConfig = ToolConfig(version_check_s=0.05)
+    tools: ToolConfig = ToolConfig(version_check_s=0.05, memory_cache_s=0.5)
 
     @classmethod
     def from_env(cls, **overrides: object) -> ServerSettings:

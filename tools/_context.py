@@ -69,6 +69,9 @@ class ToolConfig(BaseModel):
         default=1.2, description="boxes starting below this height block the robot"
     )
     history_limit: int = 200
+    memory_cache_s: float = Field(
+        default=0.0, ge=0.0, description="re-use the memory read for this long (own writes invalidate it)"
+    )
     version_check_s: float = Field(
         default=0.0,
         ge=0.0,
@@ -163,6 +166,8 @@ class ToolContext:
         self._lock = threading.RLock()
         self._view: SceneView | None = None
         self._checked_at = -math.inf
+        self._memory: tuple[MemoryRecord, ...] | None = None
+        self._memory_at = -math.inf
         self._last_announced: int | None = None
         self.robot.on_update(self._mission_changed)
 
@@ -302,11 +307,26 @@ class ToolContext:
             return list(obj.centroid)
         raise UnknownPlaceError(f"place {name!r} has neither a point nor an object", field=field)
 
-    def _recall(self, **kw: Any) -> Sequence[MemoryRecord]:
-        try:
-            return self.store.recall(**kw)
-        except StoreRuntimeError as exc:
-            raise StoreFailureError(f"the memory store failed: {exc.reason}") from exc
+    def _recall(self, object_id: int | None = None) -> Sequence[MemoryRecord]:
+        """Every memory record (or one object's), read through a cache that this context's own
+        ``remember`` / ``forget`` invalidate and that expires after ``config.memory_cache_s``."""
+        now = time.monotonic()
+        with self._lock:
+            cached = self._memory
+            fresh = cached is not None and now - self._memory_at < self.config.memory_cache_s
+        if not fresh:
+            try:
+                cached = tuple(self.store.recall())
+            except StoreRuntimeError as exc:
+                raise StoreFailureError(f"the memory store failed: {exc.reason}") from exc
+            with self._lock:
+                self._memory, self._memory_at = cached, now
+        assert cached is not None
+        return cached if object_id is None else tuple(r for r in cached if r.object_id == object_id)
+
+    def memory_changed(self) -> None:
+        with self._lock:
+            self._memory = None
 
     # -- viewpoints ---------------------------------------------------------------------------
     def viewpoint_pose(self, which: Literal["robot", "operator"], session_id: str) -> Pose2D:

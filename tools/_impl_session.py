@@ -99,6 +99,8 @@ def remember(scope: CallScope, a: RememberArgs) -> RememberResult:
         rec = scope.ctx.store.remember(rec_in)
     except StoreRuntimeError as exc:
         raise StoreFailureError(f"the memory store failed: {exc.reason}") from exc
+    finally:
+        scope.ctx.memory_changed()
     item = memory_item(rec)
     scope.ctx.events.publish("memory", {"added": item.model_dump(mode="json")}, scope.session_id)
     return RememberResult(memory=item, ref=ref)
@@ -125,6 +127,8 @@ def forget(scope: CallScope, a: ForgetArgs) -> ForgetResult:
         done = [i for i in ids if ctx.store.forget(i)]
     except StoreRuntimeError as exc:
         raise StoreFailureError(f"the memory store failed: {exc.reason}") from exc
+    finally:
+        ctx.memory_changed()
     if not done:
         raise UnknownMemoryError("nothing remembered matches", field=field)
     ctx.events.publish("memory", {"forgotten": done}, scope.session_id)

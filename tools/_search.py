@@ -188,15 +188,14 @@ class _Query:
         )
 
 
-Group = tuple[str, tuple[tuple[str, float], ...]]  # (label, ((candidate label, confidence), ...))
+Group = tuple[str, tuple[str, ...]]  # (label, candidate labels)
 
 
 def group_objects(objects: Iterable[SceneObject]) -> dict[Group, list[SceneObject]]:
-    """Objects that share a label and candidate labels score the same (built once per scene version)."""
+    """Objects grouped by label and candidate label names (built once per scene version)."""
     out: dict[Group, list[SceneObject]] = {}
     for o in objects:
-        key = (o.label, tuple((c.label, c.confidence) for c in o.candidate_labels))
-        out.setdefault(key, []).append(o)
+        out.setdefault((o.label, tuple(c.label for c in o.candidate_labels)), []).append(o)
     return out
 
 
@@ -212,14 +211,15 @@ def search(
 ) -> list[tuple[SceneObject, float, list[str]]]:
     """Rank ``objects`` for ``query``; returns (object, score in 0..1, reasons), best first.
 
-    The same ranking as ``search_reference``, with the work done once per group of objects that
-    share label and candidate labels (``groups``, from ``group_objects``) instead of per object."""
+    The same ranking as ``search_reference``; the text work is done once per distinct label, and a
+    group of objects sharing label and candidate labels (``groups``, from ``group_objects``) that
+    cannot match is skipped without looking at its members."""
     if groups is None:
         groups = group_objects(objects)
     qq = _Query(query)
     label_sim: dict[str, float] = {}
     if use_embeddings and groups:
-        texts = sorted({g[0] for g in groups} | {c for g in groups for c, _ in g[1]})
+        texts = sorted({g[0] for g in groups} | {c for g in groups for c in g[1]})
         qv = _query_embedding(query.strip().lower())
         sims = Embedder.encode(texts) @ qv
         label_sim = {t: float(x) for t, x in zip(texts, sims, strict=True)}
@@ -227,39 +227,48 @@ def search(
     by_label: dict[str, list[tuple[float, str]]] = {}
     by_cand: dict[tuple[str, str], bool] = {}
     for (label, cands), members in groups.items():
-        ev = Evidence()
         base = by_label.get(label)
         if base is None:
             base = by_label[label] = qq.label_evidence(label, min_fuzzy)
-        for score, why in base:
-            ev.add(score, why)
-        for cand, conf in cands:
-            hit = by_cand.get((cand, label))
+        hits = []
+        for cand_label in cands:
+            hit = by_cand.get((cand_label, label))
             if hit is None:
-                hit = by_cand[(cand, label)] = qq.candidate_matches(cand, label)
-            if hit:
-                ev.add(0.6 + 0.3 * conf, f"candidate label '{cand}' ({conf:.2f})")
-        if label_sim:
-            x = label_sim.get(label, 0.0)
-            if x >= min_embedding:
-                ev.add(0.8 * x, f"embedding similarity {x:.2f} to '{label}'")
-            for cand, conf in cands:
-                cs = label_sim.get(cand, 0.0) * conf
-                if cs >= min_embedding and cand != label:
-                    ev.add(0.7 * cs, f"embedding similarity {cs:.2f} to candidate '{cand}'")
+                hit = by_cand[(cand_label, label)] = qq.candidate_matches(cand_label, label)
+            hits.append(hit)
+        maybe = bool(base) or any(hits)
+        if label_sim and not maybe:
+            maybe = label_sim.get(label, 0.0) >= min_embedding or any(
+                label_sim.get(c, 0.0) >= min_embedding and c != label for c in cands
+            )
+        if not maybe:  # only an annotation can still match
+            if not annotations:
+                continue
+            members = [o for o in members if o.id in annotations]
         for o in members:
             notes = annotations.get(o.id)
-            if notes:
-                oe = Evidence()
-                oe.score, oe.why = ev.score, list(ev.why)
-                for text in notes:
-                    r = fuzz.token_set_ratio(qq.q, normalize(text))
-                    if r >= min_fuzzy:
-                        oe.add(0.8 * r / 100.0, f"annotation '{text[:60]}' ({r:.0f}/100)")
-            else:
-                oe = ev
-            if oe.why:
-                out.append((o, round(min(1.0, oe.score) * (0.9 + 0.1 * o.label_confidence), 4), list(oe.why)))
+            ev = Evidence()
+            for score, why in base:
+                ev.add(score, why)
+            for cand, hit in zip(o.candidate_labels, hits, strict=True):
+                if hit:
+                    ev.add(
+                        0.6 + 0.3 * cand.confidence, f"candidate label '{cand.label}' ({cand.confidence:.2f})"
+                    )
+            if label_sim:
+                x = label_sim.get(label, 0.0)
+                if x >= min_embedding:
+                    ev.add(0.8 * x, f"embedding similarity {x:.2f} to '{label}'")
+                for cand in o.candidate_labels:
+                    cs = label_sim.get(cand.label, 0.0) * cand.confidence
+                    if cs >= min_embedding and cand.label != label:
+                        ev.add(0.7 * cs, f"embedding similarity {cs:.2f} to candidate '{cand.label}'")
+            for text in notes or ():
+                r = fuzz.token_set_ratio(qq.q, normalize(text))
+                if r >= min_fuzzy:
+                    ev.add(0.8 * r / 100.0, f"annotation '{text[:60]}' ({r:.0f}/100)")
+            if ev.why:
+                out.append((o, round(min(1.0, ev.score) * (0.9 + 0.1 * o.label_confidence), 4), ev.why))
     out.sort(key=lambda t: (-t[1], t[0].id))
     return out
 
