@@ -194,17 +194,86 @@ def singular_phrase(text: str) -> str:
 _TOKEN = re.compile(r"[a-z0-9]+(?:[.'][a-z0-9]+)*|[#%?,]")
 
 
+# speech-recognition spellings: missing apostrophes, split or merged words
+_ASR_FIXES: tuple[tuple[str, str], ...] = (
+    (r"\bwhats\b", "what is"),
+    (r"\bwheres\b", "where is"),
+    (r"\bthats\b", "that is"),
+    (r"\btheres\b", "there is"),
+    (r"\bhows\b", "how is"),
+    (r"\bdont\b", "do not"),
+    (r"\bdoesnt\b", "does not"),
+    (r"\bdidnt\b", "did not"),
+    (r"\bcant\b", "can not"),
+    (r"\bwont\b", "will not"),
+    (r"\bisnt\b", "is not"),
+    (r"\barent\b", "are not"),
+    (r"\bim\b", "i am"),
+    (r"\bive\b", "i have"),
+    (r"\byoure\b", "you are"),
+    (r"\b(?:hi|high) ?light(s|ed|ing)?\b", r"highlight\1"),
+    (r"\bun ?highlight", "unhighlight"),
+    (r"\bre (inspect|scan|visit|observe|map|capture)", r"re\1"),
+    (r"\bnear by\b", "nearby"),
+    (r"\bview ?point\b", "viewpoint"),
+    (r"\bwhere abouts\b", "whereabouts"),
+    (r"\bcould you\b", "could you"),
+)
+# fillers and hesitations, removed before parsing
+_FILLERS = re.compile(
+    r"(?:\b(?:uh+|um+|uhm+|erm*|ah+|eh|hmm+|mhm|i guess|so yeah|okay so|ok so|basically|sort of|kind of)\b|"
+    r"(?:^|(?<=,))\s*you know\b|\byou know(?=,)|\blike\s*(?=,)|^so\b|^well\b)\s*,?"
+)
+# self-corrections: what follows the marker replaces the last phrase before it
+_CORRECTION = re.compile(
+    r"\s*(?:,\s*no\b\s*,?|\bno\s*,|\b(?:no wait|no no|sorry|i mean|i meant|actually|or rather|correction|scratch that)\b\s*,?)\s*"
+)
+
+
+def _repair_speech(t: str) -> str:
+    """Drop fillers and stutters; apply self-corrections ("the chair, no, the table" -> "the table")."""
+    t = _FILLERS.sub(" ", t)
+    t = re.sub(r"\b(\w+)(?:\s+\1\b)+", r"\1", t)  # "the the", "go go"
+    m = _CORRECTION.search(t)
+    if m is not None and m.start() > 0:
+        left, right = t[: m.start()].strip(" ,"), t[m.end() :].strip(" ,")
+        if right:
+            first = right.split()[0]
+            if (
+                first in {"the", "a", "an", "this", "that", "object", "number", "chair", "table"}
+                or first.isdigit()
+                or first.startswith("#")
+            ):
+                # replace the last noun phrase of the left part
+                cut = max(
+                    (mm.start() for mm in re.finditer(r"\b(?:the|a|an|this|that|object|number|to)\b", left)),
+                    default=-1,
+                )
+                if cut >= 0:
+                    word = left[cut:].split()[0]
+                    keep = left[:cut] + ("to " if word == "to" else "")
+                    t = (keep + right).strip()
+                else:
+                    t = right
+            else:
+                t = right
+    return t
+
+
 def normalize(text: str) -> str:
-    """Lower-case, expand contractions, unify punctuation, turn number words into digits."""
+    """Lower-case, expand contractions, unify punctuation, drop fillers, turn number words into digits."""
     t = text.lower().replace("’", "'").replace("‘", "'").replace("–", "-")
     t = re.sub(r"(\d),(\d{3})", r"\1\2", t)
     t = re.sub(r"\bre-(\w)", r"re\1", t)  # re-inspect -> reinspect, re-scan -> rescan
     for k, v in _CONTRACTIONS.items():
         t = re.sub(rf"\b{re.escape(k)}\b", v, t)
+    for pat, rep in _ASR_FIXES:
+        t = re.sub(pat, rep, t)
     t = re.sub(r"(\d)\s*(cm|mm|m|ft|db|%)\b", r"\1 \2", t)
     t = re.sub(r"[^a-z0-9.#%?,!;:'\s-]", " ", t)
     t = t.replace("-", " ")
     t = re.sub(r"(?<!\d)\.|\.(?!\d)", " ", t)
+    t = _repair_speech(re.sub(r"\s+", " ", t))
     t = re.sub(r"([,?!;:])", r" \1 ", t)
     t = _number_words(t)
     t = re.sub(r"\s+([,?!;:])", r"\1", t)
