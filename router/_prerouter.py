@@ -91,19 +91,38 @@ def pre_route(text: str, *, role: str, pending_proposal_id: str | None) -> Decis
             return RefuseDecision(
                 reason="Only the operator can confirm or decline robot motion.", policy="not_operator"
             )
-        return ConfirmDecision(proposal_id=pending_proposal_id, accept=False)
+        return ConfirmDecision(proposal_id=pending_proposal_id or None, accept=False)
     if is_stop(t):
         m = _MISSION_ID.search(t)
         return ToolCallDecision(name="cancel_mission", arguments={"mission_id": m.group(1)} if m else {})
     if pending_proposal_id is not None:
         no, yes = _NO.match(t), _YES.match(t)
+        if not (yes or no) and len(t.split()) <= 9 and not _NEW_REQUEST.search(t):
+            yes = _YES_LEAD.match(t)
+            no = _NO_LEAD.match(t)
         if yes or no:
             if role != "operator":
                 return RefuseDecision(
                     reason="Only the operator can confirm or decline robot motion.", policy="not_operator"
                 )
-            return ConfirmDecision(proposal_id=pending_proposal_id, accept=not no)
+            return ConfirmDecision(proposal_id=pending_proposal_id or None, accept=not no)
     return None
+
+
+# a reply that starts like a yes / no and asks for nothing new ("yeah go for it, thanks robot")
+_YES_LEAD = re.compile(
+    r"^(?:yes|yeah|yep|yup|yea|ya|sure|ok|okay|alright|all right|confirm\w*|affirmative|go ahead|go for it|do it|"
+    r"proceed|approve\w*|accept\w*|absolutely|definitely|of course|correct|perfect|great|good|fine|sounds good|"
+    r"please do|that is right|that is correct|send it|execute|right)\b"
+)
+_NO_LEAD = re.compile(
+    r"^(?:no|nope|nah|negative|do not|don't|never mind|nevermind|cancel|decline\w*|reject\w*|abort|not now|"
+    r"hold off|forget it|wrong|not that)\b"
+)
+_NEW_REQUEST = re.compile(
+    r"\b(?:instead|rather|but|go to|drive to|navigate|move to|head to|inspect|approach|patrol|highlight|show|"
+    r"what|where|which|how|list|find|describe|remember|look at)\b"
+)
 
 
 def policy_check(decision: Decision, scene: SceneModel, geometry: GeometryConfig) -> RefuseDecision | None:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from scene_model import SceneModel, SceneStoreAPI
 
 from ._config import RouterConfig
-from ._decisions import Decision, ToolCallDecision
+from ._decisions import Decision, ToolCallDecision, is_robot_directed
 from ._errors import LLMError, RouterInputError
 from ._grounding import ground
 from ._inputs import RouteResult, RouterInput, Stage, ValidationReport
@@ -94,6 +94,15 @@ class Router:
             return sorted({r.name for r in self.store.recall() if r.kind.value == "place" and r.name})
         return []
 
+    def _operator_viewer(self, inp: RouterInput, scene: SceneModel) -> Viewer | None:
+        """The operator's pose as the headset last reported it to the tools (left / right, "me")."""
+        if self.tools is None:
+            return None
+        pose = self.tools.session(inp.session_id).operator_pose
+        if pose is None:
+            return None
+        return Viewer((pose.x, pose.y, scene.bounds.floor_z), pose.yaw)
+
     def _semantic(self, phrase: str) -> list[tuple[int, float]]:
         """The tools' find_objects ranking for a phrase the rules could not link (own session, no side effects
         on the operator's history)."""
@@ -110,12 +119,22 @@ class Router:
         return [(int(m["object"]["id"]), float(m["score"])) for m in data.get("matches", [])]
 
     def _pending(self, inp: RouterInput) -> str | None:
+        """The proposal a yes / no would answer: the input's, the tools' newest pending one (this session,
+        else any), or "" (pending, id unknown) when the last turn proposed robot motion."""
         if inp.pending_proposal_id is not None:
             return inp.pending_proposal_id
-        if self.tools is None:
+        if self.tools is not None:
+            items = self.tools.proposals.list(session_id=inp.session_id, status="pending") or (
+                self.tools.proposals.list(status="pending")
+            )
+            if items:
+                return max(items, key=lambda p: p.created_at).proposal_id
             return None
-        items = self.tools.proposals.list(session_id=inp.session_id, status="pending")
-        return max(items, key=lambda p: p.created_at).proposal_id if items else None
+        if inp.history:
+            last = inp.history[-1]
+            if last.decision is not None and is_robot_directed(last.decision):
+                return last.proposal_id or ""
+        return None
 
     def _mission_ids(self) -> set[str] | None:
         if self.tools is None:
@@ -143,7 +162,7 @@ class Router:
                 index=self._label_index(scene),
                 grounded=grounded,
                 history_ids=history_ids,
-                viewer=_viewer(inp, scene),
+                viewer=_viewer(inp, scene) or self._operator_viewer(inp, scene),
                 semantic=self._semantic if self.tools is not None and self.config.semantic_linking else None,
             )
             ctx = RuleContext(
