@@ -34,7 +34,11 @@ class NoiseModel(BaseModel):
 
     sigma0: float = Field(default=0.001, gt=0)
     k2: float = Field(default=0.0025, ge=0)
-    z_ref: float = Field(default=1.0, gt=0, description="depth at which the weight is 1")
+    z_ref: float = Field(
+        default=4.0,
+        gt=0,
+        description="depth at which the weight is 1 (one far observation; nearer ones count more)",
+    )
 
     def sigma(self, z: F64 | F32 | float) -> F64:
         return np.asarray(self.sigma0 + self.k2 * np.asarray(z, dtype=np.float64) ** 2)
@@ -237,7 +241,7 @@ class TSDFFusion:
                     c.depth_max,
                     c.raycast_weight_threshold,
                     c.trunc_voxels,
-                    8,
+                    self._range_factor(K),
                 )
                 w_all = _torch(self.vbg.attribute("weight")).reshape(-1)
                 idx = _torch(r["index"]).reshape(-1)
@@ -254,6 +258,12 @@ class TSDFFusion:
         return RaycastResult(
             depth=depth, color=np.where(valid[..., None], color, 0).astype(np.float32), weight=weight * valid
         )
+
+    @staticmethod
+    def _range_factor(K: Intrinsics) -> int:
+        """Range-map down-sampling: Open3D's default 8, smaller for small images (with 8 a tiny range map
+        under-allocates its fragment buffer: empty renders or a stall)."""
+        return int(max(1, min(8, min(K.width, K.height) // 60)))
 
     def extract_mesh(self) -> o3d.geometry.TriangleMesh:
         with self.lock:

@@ -68,6 +68,8 @@ class ExternalPoses:
                 return None
             j = bisect.bisect_left(self._t, q)
             lo, hi = max(0, j - 1), min(len(self._t) - 1, j)
+            if j < len(self._t) and abs(self._t[j] - q) < 1e-9:
+                lo = hi = j
             if self._t[hi] - self._t[lo] > self.max_gap:
                 return None
             if lo == hi:

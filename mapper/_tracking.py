@@ -34,6 +34,9 @@ class TrackerConfig(BaseModel):
     fallback_keyframes: int = Field(default=3, gt=0, description="nearest keyframes tried when lost")
     depth_min: float = 0.1
     depth_max: float = 5.0
+    depth_edge: float = Field(
+        default=0.0, ge=0, description="drop keypoints whose 5x5 depth range exceeds this"
+    )
 
 
 @dataclass
@@ -63,6 +66,15 @@ class _State:
     since_keyframe: int = 0
 
 
+def _stable_depth(depth: F32, edge: float) -> F32:
+    """Depth with pixels near depth discontinuities zeroed (keypoints on silhouettes get wrong depth)."""
+    if edge <= 0:
+        return depth
+    k = np.ones((5, 5), np.uint8)
+    rng = cv2.dilate(depth, k) - cv2.erode(depth, k)
+    return np.where(rng <= edge, depth, 0).astype(np.float32)
+
+
 def _gray(color: U8) -> U8:
     return np.asarray(cv2.cvtColor(color, cv2.COLOR_RGB2GRAY), dtype=np.uint8)
 
@@ -89,6 +101,7 @@ class ORBTracker:
         return len(self._s.keyframes)
 
     def _view(self, color: U8, depth: F32, T_world_cam: F64, index: int) -> _View:
+        depth = _stable_depth(depth, self.config.depth_edge)
         g = _gray(color)
         sc = self.config.image_scale
         if sc != 1.0:
@@ -203,7 +216,7 @@ class ORBTracker:
                     break
         if res.ok and res.T_world_cam is not None:
             cur.T_world_cam = res.T_world_cam
-            cur.xyz_world = self._view_points(cur, depth)
+            cur.xyz_world = self._view_points(cur, _stable_depth(depth, self.config.depth_edge))
             self._update(cur, overlap=overlap)
         return res
 

@@ -1,0 +1,85 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mapper import FusionConfig, FusionError, NoiseModel, TSDFFusion
+from mapper.datasets import SyntheticDataset
+
+
+def _grid_values(f: TSDFFusion, keys: object) -> dict[str, np.ndarray]:
+    buf, found = f.vbg.hashmap().find(keys)
+    assert bool(found.cpu().numpy().all())
+    return {n: f.vbg.attribute(n)[buf].cpu().numpy() for n in ("tsdf", "weight", "color")}
+
+
+def test_torch_integration_matches_open3d_native(tiny_synthetic: SyntheticDataset) -> None:
+    native = TSDFFusion(FusionConfig(weighting="uniform", voxel_size=0.05, device="CPU:0"))
+    ours = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0"))
+    for i in (0, 3, 6):
+        f = tiny_synthetic[i]
+        assert f.T_world_cam is not None
+        native.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+        ours.integrate_reference_uniform(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    keys = native._active_keys()
+    assert keys.shape[0] == ours.active_blocks() > 0
+    a, b = _grid_values(native, keys), _grid_values(ours, keys)
+    np.testing.assert_array_equal(a["weight"], b["weight"])
+    observed = a["weight"].reshape(-1) > 0
+    dt = np.abs(a["tsdf"] - b["tsdf"]).reshape(-1)[observed]
+    dc = np.abs(a["color"] - b["color"]).reshape(-1, 3)[observed]
+    # identical update rule; a handful of voxels on pixel borders may round to the neighbouring pixel
+    assert np.mean(dt > 1e-5) < 0.005 and np.percentile(dt, 99) < 1e-5
+    assert np.mean(dc.max(1) > 1e-3) < 0.01
+
+
+def test_noise_weight_model() -> None:
+    n = NoiseModel()
+    assert float(n.weight(4.0)) == pytest.approx(1.0)
+    w = n.weight(np.array([0.5, 1.0, 2.0, 4.0]))
+    assert np.all(np.diff(w) < 0)
+    assert float(n.sigma(4.0)) == pytest.approx(0.001 + 0.0025 * 16)
+
+
+def test_noise_weighted_fusion_prefers_near_observations(tiny_synthetic: SyntheticDataset) -> None:
+    f = tiny_synthetic[0]
+    assert f.T_world_cam is not None
+    fu = TSDFFusion(FusionConfig(voxel_size=0.05, device="CPU:0"))
+    fu.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    keys = fu._active_keys()
+    w = _grid_values(fu, keys)["weight"].reshape(-1)
+    w = w[w > 0]
+    zmin, zmax = f.depth[f.depth > 0].min(), f.depth.max()
+    lo, hi = NoiseModel().weight(zmax + 0.3), NoiseModel().weight(max(0.1, zmin - 0.3))
+    assert w.min() >= lo * 0.99 and w.max() <= hi * 1.01
+    assert w.max() / w.min() > 1.5  # depth-dependent, not uniform
+
+
+def test_raycast_recovers_depth_and_colour(tiny_synthetic: SyntheticDataset) -> None:
+    fu = TSDFFusion(FusionConfig(voxel_size=0.03, device="CPU:0"))
+    for f in tiny_synthetic:
+        assert f.T_world_cam is not None
+        fu.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    f = tiny_synthetic[5]
+    assert f.T_world_cam is not None
+    r = fu.raycast(f.intrinsics, f.T_world_cam)
+    both = (r.depth > 0) & (f.depth > 0)
+    assert both.mean() > 0.8
+    assert np.median(np.abs(r.depth[both] - f.depth[both])) < 0.02
+    assert np.mean(r.weight[both] > 0) > 0.95
+    err = np.abs(r.color[both] - f.color[both] / 255.0).mean()
+    assert err < 0.08
+    # the zero crossing: the surface points' TSDF is ~0, a point 0.5 m in front of a wall is free space
+    pts, _ = fu.surface_points()
+    t, w = fu.sdf_at(pts[:200].astype(np.float32))
+    assert np.median(np.abs(t)) < 0.35 and (w > 0).all()
+    mesh = fu.extract_mesh()
+    assert len(mesh.triangles) > 100
+
+
+def test_integrate_rejects_bad_shapes(tiny_synthetic: SyntheticDataset) -> None:
+    f = tiny_synthetic[0]
+    assert f.T_world_cam is not None
+    fu = TSDFFusion(FusionConfig(device="CPU:0"))
+    with pytest.raises(FusionError, match="depth"):
+        fu.integrate(f.depth[:10], f.color, f.intrinsics, f.T_world_cam)

@@ -1,0 +1,124 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mapper import RasterizerError
+from mapper.datasets import Intrinsics
+from mapper.gaussians import (
+    Camera,
+    GaussianModel,
+    GaussianParams,
+    eval_sh,
+    render_dense_reference,
+    render_sorted,
+)
+
+K = Intrinsics(width=20, height=15, fx=18, fy=18, cx=9.5, cy=7.0)
+
+
+def _params(n: int, degree: int = 0, seed: int = 0) -> GaussianParams:
+    g = torch.Generator().manual_seed(seed)
+    means = torch.randn(n, 3, generator=g) * 0.3 + torch.tensor([0.0, 0.0, 2.0])
+    return GaussianParams(
+        means=means.requires_grad_(),
+        scales=(torch.rand(n, 3, generator=g) * 0.12 + 0.02).requires_grad_(),
+        quats=torch.nn.functional.normalize(torch.randn(n, 4, generator=g), dim=1).requires_grad_(),
+        opacities=(torch.rand(n, generator=g) * 0.9 + 0.05).requires_grad_(),
+        sh=(torch.rand(n, (degree + 1) ** 2, 3, generator=g) * 0.5).requires_grad_(),
+        sh_degree=degree,
+    )
+
+
+@pytest.mark.parametrize("degree", [0, 3])
+def test_sorted_rasterizer_matches_dense_reference(degree: int) -> None:
+    g = _params(30, degree)
+    T = torch.eye(4)
+    T[:3, 3] = torch.tensor([0.05, -0.02, 0.1])
+    cam = Camera(K=K, T_cam_world=T)
+    bg = torch.rand(K.height, K.width, 3, generator=torch.Generator().manual_seed(1))
+    fast, slow = render_sorted(g, cam, bg), render_dense_reference(g, cam, bg)
+    torch.testing.assert_close(fast.color, slow.color, atol=2e-5, rtol=1e-4)
+    torch.testing.assert_close(fast.alpha, slow.alpha, atol=2e-5, rtol=1e-4)
+    torch.testing.assert_close(fast.depth, slow.depth, atol=5e-5, rtol=1e-4)
+    assert torch.equal(fast.visible, slow.visible) and bool(fast.visible.any())
+    assert 0.05 < float(fast.alpha.detach().mean()) < 0.99  # a real overlap case, not an empty image
+    w = torch.rand(K.height, K.width, 3, generator=torch.Generator().manual_seed(2))
+    leaves = [g.means, g.scales, g.quats, g.opacities, g.sh]
+    ga = torch.autograd.grad((fast.color * w).sum(), leaves)
+    gb = torch.autograd.grad((slow.color * w).sum(), leaves)
+    for name, a, b in zip(["means", "scales", "quats", "opacities", "sh"], ga, gb, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3, msg=name)
+        assert float(a.detach().abs().sum()) > 0, name
+
+
+def test_background_shows_through_and_empty_scene() -> None:
+    g = _params(5)
+    T = torch.eye(4)
+    T[:3, 3] = torch.tensor([0.0, 0.0, -5.0])  # everything behind the camera
+    bg = torch.full((K.height, K.width, 3), 0.25)
+    out = render_sorted(g, Camera(K=K, T_cam_world=T), bg)
+    torch.testing.assert_close(out.color, bg)
+    assert not bool(out.visible.any())
+
+
+def test_rasterizer_checks_shapes() -> None:
+    g = _params(4)
+    bad = GaussianParams(means=g.means, scales=g.scales[:, :2], quats=g.quats, opacities=g.opacities, sh=g.sh)
+    with pytest.raises(RasterizerError, match="scales"):
+        render_sorted(bad, Camera(K=K, T_cam_world=torch.eye(4)))
+    with pytest.raises(RasterizerError, match="background"):
+        render_sorted(g, Camera(K=K, T_cam_world=torch.eye(4)), torch.zeros(3, 3, 3))
+
+
+def test_sh_degree0_is_view_independent() -> None:
+    sh = torch.rand(6, 16, 3)
+    sh[:, 1:] = 0
+    d1 = torch.nn.functional.normalize(torch.randn(6, 3), dim=1)
+    d2 = torch.nn.functional.normalize(torch.randn(6, 3), dim=1)
+    torch.testing.assert_close(eval_sh(3, sh, d1), eval_sh(3, sh, d2))
+    sh[:, 5] = 1.0
+    assert not torch.allclose(eval_sh(3, sh, d1), eval_sh(3, sh, d2))
+
+
+@pytest.mark.parametrize("degree", [0, 3])
+def test_ply_roundtrip(tmp_path: Path, degree: int) -> None:
+    m = GaussianModel(sh_degree=degree)
+    m.append(torch.randn(7, 3), torch.rand(7) * 0.05 + 0.01, torch.rand(7, 3), 0.4)
+    m.sh_rest = torch.randn_like(m.sh_rest)
+    m.quats = torch.nn.functional.normalize(torch.randn(7, 4), dim=1)
+    path = tmp_path / "g.ply"
+    m.save_ply(path)
+    header = path.read_bytes().split(b"end_header\n")[0].decode()
+    names = [ln.split()[-1] for ln in header.splitlines() if ln.startswith("property")]
+    n_rest = 3 * ((degree + 1) ** 2 - 1)
+    assert names[:9] == ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+    assert names[9 : 9 + n_rest] == [f"f_rest_{i}" for i in range(n_rest)]
+    assert names[9 + n_rest :] == [
+        "opacity",
+        "scale_0",
+        "scale_1",
+        "scale_2",
+        "rot_0",
+        "rot_1",
+        "rot_2",
+        "rot_3",
+    ]
+    back = GaussianModel.load_ply(path)
+    assert back.sh_degree == degree and len(back) == 7
+    for f in GaussianModel.FIELDS:
+        torch.testing.assert_close(getattr(back, f), getattr(m, f))
+    # activation conventions: logit opacity, log scales
+    np.testing.assert_allclose(torch.sigmoid(back.opacity_logits).numpy(), 0.4, rtol=1e-5)
+
+
+def test_ply_rejects_garbage(tmp_path: Path) -> None:
+    from mapper import PlyError
+
+    p = tmp_path / "x.ply"
+    p.write_bytes(b"not a ply")
+    with pytest.raises(PlyError, match="magic"):
+        GaussianModel.load_ply(p)
