@@ -1,7 +1,7 @@
 """The Scene Model: typed, versioned map state, its SQL store and merge lineage."""
 
 from ._api import SceneStoreAPI
-from ._codec import canonical_snapshot
+from ._codec import canonical_snapshot, parse_snapshot
 from ._errors import (
     LineageError,
     SceneModelError,
@@ -33,7 +33,7 @@ from ._models import (
 )
 from ._resolve import Resolution, ResolveMode, ResolveStatus
 from ._schema import scene_model_json_schema
-from ._store import DEFAULT_URL, SceneStore, open_store, parse_snapshot
+from ._store import DEFAULT_URL, SceneStore, open_store
 from ._synthetic import evolve_snapshot, make_snapshot
 from ._tables import STORE_SCHEMA_VERSION
 

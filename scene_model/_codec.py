@@ -8,7 +8,12 @@ turns a stored row back into a ``SceneObject``.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Mapping
+from typing import Any
 
+import pydantic
+
+from ._errors import SnapshotValidationError
 from ._models import (
     MergeEvent,
     SceneModel,
@@ -61,3 +66,28 @@ def canonical_snapshot(snapshot: SceneModel) -> SceneModel:
     merges = tuple(sorted(snapshot.merges, key=lambda m: m.version))
     splits = tuple(sorted(snapshot.splits, key=lambda s: s.version))
     return snapshot.model_copy(update={"objects": objs, "merges": merges, "splits": splits})
+
+
+def parse_snapshot(data: SceneModel | Mapping[str, Any] | str | bytes) -> SceneModel:
+    """Validate a snapshot given as a model, a mapping or JSON text.
+
+    Raises ``SnapshotValidationError`` whose ``field`` is the dotted path of the first error.
+    """
+    if isinstance(data, SceneModel):
+        return data
+    try:
+        if isinstance(data, str | bytes):
+            return SceneModel.model_validate_json(data)
+        return SceneModel.model_validate(data)
+    except pydantic.ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in err["loc"]).replace(".[", "[")
+        msg = str(err["msg"])
+        # model validators report "field: reason" themselves
+        if ": " in msg and msg.startswith("Value error, "):
+            inner = msg.removeprefix("Value error, ")
+            head, _, reason = inner.partition(": ")
+            if head and " " not in head:
+                loc = f"{loc}.{head}" if loc else head
+                msg = reason
+        raise SnapshotValidationError(msg, field=loc or "snapshot") from exc

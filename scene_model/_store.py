@@ -23,10 +23,8 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import pydantic
-from sqlalchemy import Connection, Engine, create_engine, delete, event, func, insert, select, text, update
+from sqlalchemy import Connection, delete, func, insert, select, text, update
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError, SQLAlchemyError
 
 from ._api import SceneStoreAPI
 from ._codec import (
@@ -34,23 +32,23 @@ from ._codec import (
     decode_object,
     header_json,
     object_json,
+    parse_snapshot,
     state_hash,
 )
+from ._db import make_engines, mapped_db_errors
 from ._errors import (
-    SceneModelError,
     SnapshotValidationError,
-    StoreRuntimeError,
     StoreUnavailableError,
     UnknownObjectError,
     UnknownVersionError,
     VersionConflictError,
-    WriterConflictError,
 )
-from ._lineage import LineageIndex, follow_causal, validate_new_lineage
+from ._lineage import LineageIndex, validate_new_lineage
 from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
 from ._migrate import ensure_schema, stored_schema_version
-from ._models import MergeEvent, ObjectStatus, SceneModel, SceneObject, SplitEvent
-from ._resolve import Resolution, ResolveMode, ResolveStatus
+from ._models import MergeEvent, SceneModel, SceneObject, SplitEvent
+from ._resolution import resolve_reference
+from ._resolve import Resolution, ResolveMode
 from ._tables import (
     OPEN_END,
     STORE_SCHEMA_VERSION,
@@ -93,55 +91,6 @@ _Q_OBJECT_AT = text(
 
 def _by_id(o: SceneObject) -> int:
     return o.id
-
-
-def parse_snapshot(data: SceneModel | Mapping[str, Any] | str | bytes) -> SceneModel:
-    """Validate a snapshot given as a model, a mapping or JSON text.
-
-    Raises ``SnapshotValidationError`` whose ``field`` is the dotted path of the first error.
-    """
-    if isinstance(data, SceneModel):
-        return data
-    try:
-        if isinstance(data, str | bytes):
-            return SceneModel.model_validate_json(data)
-        return SceneModel.model_validate(data)
-    except pydantic.ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in err["loc"]).replace(".[", "[")
-        msg = str(err["msg"])
-        # model validators report "field: reason" themselves
-        if ": " in msg and msg.startswith("Value error, "):
-            inner = msg.removeprefix("Value error, ")
-            head, _, reason = inner.partition(": ")
-            if head and " " not in head:
-                loc = f"{loc}.{head}" if loc else head
-                msg = reason
-        raise SnapshotValidationError(msg, field=loc or "snapshot") from exc
-
-
-@contextlib.contextmanager
-def _mapped_db_errors(what: str) -> Iterator[None]:
-    """Turn SQLAlchemy/DBAPI exceptions into the store's error tree."""
-    try:
-        yield
-    except SceneModelError:
-        raise
-    except OperationalError as exc:
-        msg = str(exc.orig) if exc.orig is not None else str(exc)
-        low = msg.lower()
-        if "locked" in low or "busy" in low or "lock timeout" in low or "lock_timeout" in low:
-            raise WriterConflictError(f"{what}: another writer holds the lock ({msg})") from exc
-        raise StoreUnavailableError(f"{what}: {msg}") from exc
-    except IntegrityError as exc:
-        raise StoreRuntimeError(f"{what}: integrity violation {exc.orig}") from exc
-    except DBAPIError as exc:
-        sqlstate = getattr(exc.orig, "sqlstate", None)
-        if sqlstate in ("55P03", "40001", "40P01"):
-            raise WriterConflictError(f"{what}: another writer holds the lock ({exc.orig})") from exc
-        raise StoreUnavailableError(f"{what}: {exc.orig}") from exc
-    except SQLAlchemyError as exc:
-        raise StoreUnavailableError(f"{what}: {exc}") from exc
 
 
 @dataclass
@@ -190,51 +139,15 @@ class SceneStore:
         self._lineage: dict[str, _LineageCache] = {}
         self._open: dict[str, _OpenState] = {}
         self._rows: dict[int, SceneObject] = {}
-        with _mapped_db_errors("open"):
-            self._reader, self._writer, self._fast = self._make_engines(url, echo)
+        with mapped_db_errors("open"):
+            self._reader, self._writer, self._fast = make_engines(url, self.backend, writer_timeout_s, echo)
             with self._read_tx() as conn:
                 current = stored_schema_version(conn) == STORE_SCHEMA_VERSION
             if not current:  # create or migrate under the writer lock (re-checked there)
                 with self._write_tx() as conn:
                     ensure_schema(conn, self.backend)
 
-    # -- engines and transactions -------------------------------------------------------------
-    def _make_engines(self, url: str, echo: bool) -> tuple[Engine, Engine, Engine]:
-        """(reader, writer, fast): snapshot-isolated reads, locked writes, and single statements
-        in autocommit (the cache-hit path of ``latest``/``resolve``: one round trip)."""
-        if self.backend == "sqlite":
-            busy_ms = int(self._writer_timeout_s * 1000)
-
-            def sqlite_engine(begin: str | None) -> Engine:
-                eng = create_engine(url, echo=echo, connect_args={"check_same_thread": False, "timeout": 0})
-
-                @event.listens_for(eng, "connect")
-                def _on_connect(dbapi_conn: Any, _rec: Any) -> None:
-                    dbapi_conn.isolation_level = None  # transactions are begun below
-                    cur = dbapi_conn.cursor()
-                    cur.execute("PRAGMA journal_mode=WAL")
-                    cur.execute(f"PRAGMA busy_timeout={busy_ms}")
-                    cur.execute("PRAGMA foreign_keys=ON")
-                    cur.execute("PRAGMA synchronous=NORMAL")
-                    cur.close()
-
-                if begin is not None:
-
-                    @event.listens_for(eng, "begin")
-                    def _on_begin(conn: Connection) -> None:
-                        conn.exec_driver_sql(begin)
-
-                return eng
-
-            return sqlite_engine("BEGIN"), sqlite_engine("BEGIN IMMEDIATE"), sqlite_engine(None)
-        # no pool_pre_ping: it costs a round trip per checkout; a dropped connection surfaces as
-        # StoreUnavailableError once and the pool replaces it
-        connect_args = {"connect_timeout": 5}
-        reader = create_engine(url, echo=echo, isolation_level="REPEATABLE READ", connect_args=connect_args)
-        writer = create_engine(url, echo=echo, connect_args=connect_args)
-        fast = create_engine(url, echo=echo, isolation_level="AUTOCOMMIT", connect_args=connect_args)
-        return reader, writer, fast
-
+    # -- transactions -------------------------------------------------------------------------
     @contextlib.contextmanager
     def _write_tx(self, scene_id: str = "") -> Iterator[Connection]:
         with self._writer.begin() as conn:
@@ -299,7 +212,7 @@ class SceneStore:
                     raise SnapshotValidationError(f"duplicate object id {obj.id}", field=f"objects[{i}].id")
                 seen.add(obj.id)
         sid, v = snap.scene_id, snap.version
-        with _mapped_db_errors("publish"), self._write_tx(sid) as conn:
+        with mapped_db_errors("publish"), self._write_tx(sid) as conn:
             latest = self._latest_version(conn, sid)
             if latest is not None and v <= latest:
                 raise VersionConflictError(
@@ -490,13 +403,13 @@ class SceneStore:
         return None if v is None else int(v)
 
     def latest_version(self, scene_id: str = "default") -> int | None:
-        with _mapped_db_errors("latest_version"), self._read_tx() as conn:
+        with mapped_db_errors("latest_version"), self._read_tx() as conn:
             return self._latest_version(conn, scene_id)
 
     def latest(self, scene_id: str = "default") -> SceneModel:
         with self._lock:
             cached = self._scene_cache.get(scene_id)
-        with _mapped_db_errors("latest"):
+        with mapped_db_errors("latest"):
             if cached is not None:
                 with self._fast_conn() as conn:
                     v = self._latest_version(conn, scene_id)
@@ -518,7 +431,7 @@ class SceneStore:
     def at_version(self, version: int, scene_id: str = "default") -> SceneModel:
         with self._lock:
             cached = self._scene_cache.get(scene_id)
-        with _mapped_db_errors("at_version"), self._read_tx() as conn:
+        with mapped_db_errors("at_version"), self._read_tx() as conn:
             if cached is not None and cached.version == version:
                 return cached.snapshot
             return self._materialize(conn, scene_id, version)[0]
@@ -586,7 +499,7 @@ class SceneStore:
         return snap, by_id
 
     def versions(self, scene_id: str = "default") -> Sequence[int]:
-        with _mapped_db_errors("versions"), self._read_tx() as conn:
+        with mapped_db_errors("versions"), self._read_tx() as conn:
             res = conn.execute(select(V.version).where(V.scene_id == scene_id).order_by(V.version))
             return [int(r[0]) for r in res]
 
@@ -613,7 +526,7 @@ class SceneStore:
     def get_object(
         self, object_id: int, version: int | None = None, scene_id: str = "default"
     ) -> SceneObject:
-        with _mapped_db_errors("get_object"), self._read_tx() as conn:
+        with mapped_db_errors("get_object"), self._read_tx() as conn:
             v = self._latest_version(conn, scene_id) if version is None else version
             if v is None:
                 raise UnknownVersionError(f"scene {scene_id!r} has no published version", field="version")
@@ -629,7 +542,7 @@ class SceneStore:
     def object_history(
         self, object_id: int, scene_id: str = "default"
     ) -> Sequence[tuple[int, int | None, SceneObject]]:
-        with _mapped_db_errors("object_history"), self._read_tx() as conn:
+        with mapped_db_errors("object_history"), self._read_tx() as conn:
             latest = self._latest_version(conn, scene_id) or 0
             res = conn.execute(
                 select(OS.valid_from, OS.valid_to, OS.state_json)
@@ -642,13 +555,13 @@ class SceneStore:
         return out
 
     def merges_since(self, version: int, scene_id: str = "default") -> Sequence[MergeEvent]:
-        with _mapped_db_errors("merges_since"), self._read_tx() as conn:
+        with mapped_db_errors("merges_since"), self._read_tx() as conn:
             latest = self._latest_version(conn, scene_id) or 0
             idx = self._lineage_index(conn, scene_id, latest).index
         return [m for m in idx.merges if m.version > version]
 
     def splits_since(self, version: int, scene_id: str = "default") -> Sequence[SplitEvent]:
-        with _mapped_db_errors("splits_since"), self._read_tx() as conn:
+        with mapped_db_errors("splits_since"), self._read_tx() as conn:
             latest = self._latest_version(conn, scene_id) or 0
             idx = self._lineage_index(conn, scene_id, latest).index
         return [s for s in idx.splits if s.version > version]
@@ -668,7 +581,7 @@ class SceneStore:
             raise SnapshotValidationError(
                 f"unknown mode {mode!r}; use one of {[m.value for m in ResolveMode]}", field="mode"
             ) from exc
-        with _mapped_db_errors("resolve"):
+        with mapped_db_errors("resolve"):
             with self._lock:
                 cached = self._scene_cache.get(scene_id)
                 lin = self._lineage.get(scene_id)
@@ -712,97 +625,25 @@ class SceneStore:
                 f"reference version {at_version} must be in [1, {a}] (the version resolved against)",
                 field="at_version",
             )
-        idx = self._lineage_index(conn, scene_id, latest).index
-        base = {"requested_id": object_id, "mode": mode, "reference_version": at_version}
-        first = idx.first_version.get(object_id)
-        if first is None or first > at_version:
-            return Resolution(
-                **base,
-                read_version=at_version if mode is ResolveMode.FROZEN else a,
-                status=ResolveStatus.UNKNOWN,
-                chain=(object_id,),
-                reason=f"id {object_id} did not exist at or before version {at_version}",
-            )
-        if mode is ResolveMode.FROZEN:
+
+        def check_frozen() -> None:
             if at_version != latest:
                 self._require_version(conn, scene_id, at_version, "at_version")
-            obj = self._object_at(conn, scene_id, object_id, at_version)
-            if obj is None:
-                return Resolution(
-                    **base,
-                    read_version=at_version,
-                    status=ResolveStatus.DANGLING,
-                    chain=(object_id,),
-                    reason=f"id {object_id} is not in the snapshot of version {at_version}",
-                )
-            return Resolution(
-                **base,
-                read_version=at_version,
-                status=ResolveStatus.RESOLVED,
-                resolved_id=object_id,
-                chain=(object_id,),
-                object=obj,
-                reason=f"as it was at version {at_version} (status {obj.status.value})",
-            )
-        if mode is ResolveMode.LATEST:
-            obj = self._object_at(conn, scene_id, object_id, a)
-            if obj is None or obj.status is not ObjectStatus.ACTIVE:
-                why = "not in" if obj is None else f"{obj.status.value} in"
-                return Resolution(
-                    **base,
-                    read_version=a,
-                    status=ResolveStatus.DANGLING,
-                    chain=(object_id,),
-                    object=obj,
-                    reason=f"id {object_id} is {why} version {a}",
-                )
-            return Resolution(
-                **base,
-                read_version=a,
-                status=ResolveStatus.RESOLVED,
-                resolved_id=object_id,
-                chain=(object_id,),
-                object=obj,
-            )
-        path = follow_causal(idx, object_id, at_version, a)
-        if len(path.terminals) > 1:
-            return Resolution(
-                **base,
-                read_version=a,
-                status=ResolveStatus.AMBIGUOUS,
-                via_merge=path.via_merge,
-                chain=path.chain,
-                candidates=path.terminals,
-                reason=f"id {object_id} was split; candidates {list(path.terminals)}",
-            )
-        (tid,) = path.terminals
-        obj = self._object_at(conn, scene_id, tid, a)
-        if obj is None or obj.status is not ObjectStatus.ACTIVE:
-            why = "not in" if obj is None else f"{obj.status.value} in"
-            return Resolution(
-                **base,
-                read_version=a,
-                status=ResolveStatus.DANGLING,
-                via_merge=path.via_merge,
-                chain=path.chain,
-                object=obj,
-                reason=f"lineage ends at id {tid}, which is {why} version {a}",
-            )
-        return Resolution(
-            **base,
-            read_version=a,
-            status=ResolveStatus.RESOLVED,
-            resolved_id=tid,
-            via_merge=path.via_merge,
-            chain=path.chain,
-            object=obj,
-            reason=f"followed merges {' -> '.join(map(str, path.chain))}" if path.via_merge else "",
+
+        return resolve_reference(
+            self._lineage_index(conn, scene_id, latest).index,
+            object_id,
+            at_version,
+            mode,
+            a,
+            lambda oid, v: self._object_at(conn, scene_id, oid, v),
+            check_frozen,
         )
 
     # -- memory ---------------------------------------------------------------------------------
     def remember(self, record: MemoryRecordIn) -> MemoryRecord:
         now = time.time()
-        with _mapped_db_errors("remember"), self._writer.begin() as conn:
+        with mapped_db_errors("remember"), self._writer.begin() as conn:
             rid = conn.execute(
                 insert(MemoryRow)
                 .values(
@@ -842,7 +683,7 @@ class SceneStore:
             q = q.where(
                 func.lower(MEM.text).like(like, escape="\\") | func.lower(MEM.name).like(like, escape="\\")
             )
-        with _mapped_db_errors("recall"), self._read_tx() as conn:
+        with mapped_db_errors("recall"), self._read_tx() as conn:
             rows = list(conn.execute(q))
         return [
             MemoryRecord(
@@ -860,7 +701,7 @@ class SceneStore:
         ]
 
     def forget(self, memory_id: int) -> bool:
-        with _mapped_db_errors("forget"), self._writer.begin() as conn:
+        with mapped_db_errors("forget"), self._writer.begin() as conn:
             n = conn.execute(delete(MemoryRow).where(MEM.id == memory_id)).rowcount
         return bool(n)
 
@@ -868,7 +709,7 @@ class SceneStore:
     def compact(self, keep_last: int, scene_id: str = "default") -> int:
         if keep_last < 1:
             raise SnapshotValidationError(f"keep_last must be >= 1, got {keep_last}", field="keep_last")
-        with _mapped_db_errors("compact"), self._write_tx(scene_id) as conn:
+        with mapped_db_errors("compact"), self._write_tx(scene_id) as conn:
             vs = [
                 int(r[0])
                 for r in conn.execute(
@@ -892,7 +733,7 @@ class SceneStore:
     # -- introspection (bench, CLI) -------------------------------------------------------------
     def storage_bytes(self) -> int:
         """Bytes the database occupies (SQLite: file pages after a WAL checkpoint; PG: table sizes)."""
-        with _mapped_db_errors("storage_bytes"):
+        with mapped_db_errors("storage_bytes"):
             if self.backend == "sqlite":
                 raw = self._writer.raw_connection()  # autocommit: a checkpoint needs no transaction
                 try:

@@ -18,10 +18,11 @@ from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
+from ._codec import parse_snapshot
 from ._errors import SceneModelError, SnapshotValidationError, StoreRuntimeError
 from ._models import SceneModel
 from ._schema import scene_model_json_schema_text
-from ._store import DEFAULT_URL, open_store, parse_snapshot
+from ._store import DEFAULT_URL, open_store
 from ._synthetic import make_snapshot
 
 
