@@ -144,6 +144,29 @@ SYNONYMS: dict[str, tuple[str, ...]] = {
     "pipe": ("tube",),
 }
 
+# physical object classes people ask about (with the synonym table): "how many X" about anything else
+# is out of scope
+_OBJECT_WORDS = """
+chair table sofa couch desk bed lamp light tv television monitor screen display plant flower pot vase bin trash can
+fridge refrigerator cup mug glass bottle book shelf bookshelf bookcase cabinet cupboard drawer door window box crate
+bag backpack whiteboard board picture painting poster frame clock laptop computer keyboard mouse phone printer
+rug carpet mat pillow cushion blanket curtain blind sink toilet bathtub shower mirror oven stove microwave kettle
+toaster fan heater radiator extinguisher valve pipe cart trolley ladder bench stool armchair wardrobe dresser
+locker counter tap faucet speaker headphones camera tripod robot bicycle bike car cone barrel pallet tool toolbox
+helmet sign switch socket outlet plug cable wire router projector table lamp statue sculpture column pillar
+basket bucket broom mop vacuum guitar piano drum umbrella shoe shoes jacket coat hat towel plate bowl fork knife
+spoon pan pot jar can tin package parcel carton bottle jug thermos container tank machine panel sensor door handle
+""".split()
+
+
+def _known_classes() -> frozenset[str]:
+    words = set(_OBJECT_WORDS)
+    for canon, syns in SYNONYMS.items():
+        words.add(canon)
+        words.update(syns)
+    return frozenset(words)
+
+
 _IRREGULAR_PLURALS = {
     "shelves": "shelf",
     "people": "person",
@@ -163,7 +186,12 @@ _IRREGULAR_PLURALS = {
     "series": "series",
 }
 
+KNOWN_CLASSES: frozenset[str] = frozenset()  # filled below, after SYNONYMS
+
 _NO_SINGULAR = {"glass", "grass", "bus", "status", "this", "is", "was", "has", "its", "his", "as", "us"}
+
+
+KNOWN_CLASSES = _known_classes()
 
 
 def singular(word: str) -> str:

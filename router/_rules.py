@@ -25,7 +25,7 @@ from ._decisions import (
     ToolCallDecision,
 )
 from ._grounding import GroundedReference
-from ._lexicon import lengths, normalize, singular_phrase
+from ._lexicon import KNOWN_CLASSES, lengths, normalize, singular, singular_phrase
 from ._linking import Linker, Resolved, _on
 
 _POLITE = re.compile(
@@ -413,15 +413,24 @@ def _highlight(ctx: RuleContext) -> Decision | None:
 def _viewpoint(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     m = re.search(
-        r"(?:^view\b|\b(?:look at|focus(?: the (?:view|camera))? on|cent(?:er|re)(?: the (?:view|camera))? on|zoom (?:in )?(?:on|to|into)|"
+        r"(?:^(?:to )?(?:view|see|look at|have a look at|get a (?:better |closer )?look at)\b|\b(?:look at|focus(?: the (?:view|camera))? on|cent(?:er|re)(?: the (?:view|camera))? on|zoom (?:in )?(?:on|to|into)|"
         r"move (?:the )?(?:camera|view|viewpoint) to|(?:set|change|switch) (?:the )?(?:viewpoint|view|camera) to|"
-        r"show me (?:the )?view (?:of|from)|teleport (?:me )?to|take me to|bring me to|fly (?:me )?to|frame|point the camera at)\b)",
+        r"show me (?:the )?view (?:of|from)|teleport (?:me )?to|take me to|bring me to|fly (?:me )?to|frame|point the camera at|"
+        r"(?:move|bring|take|put|place|teleport|transport|jump|fly|shift|switch|change|pan|turn|swing|point|aim|send) "
+        r"(?:me|us|my (?:view|viewpoint|camera|perspective)|the (?:view|viewpoint|camera|perspective)|our view)(?: over)? (?:to|at|towards?|on|onto|near|next to)|"
+        r"let me (?:see|look at|view|have a look at|get a (?:better |closer )?look at)|i (?:want|would like|wanna|need) to (?:see|look at|view)|"
+        r"(?:get|give) me a (?:better |closer |good )?(?:view|look|angle) (?:of|at|on)|can i (?:see|look at|get a (?:better |closer )?look at)|"
+        r"show me (?:the )?(?:view|angle|perspective)(?: of| from)?|(?:view|camera|viewpoint) (?:on|at|to)|"
+        r"zoom (?:in )?(?:on|to|into|towards?)|cent(?:er|re) (?:on|the view on|my view on)|look (?:over )?(?:at|towards?)|"
+        r"go to (?:the )?view (?:of|at))\b)",
         t,
     )
     if m is None:
         return None
     if re.search(r"\b(?:robot|send|drive)\b", t[: m.start()]):
         return None
+    if _VISUAL.search(t) and not re.search(r"\b(?:view|camera|viewpoint|zoom|focus|teleport)\b", t):
+        return None  # "can you see any damage on the door": a visual question
     rest = t[m.end() :].strip(" ,")
     coords = _coordinates(rest, ctx.scene.bounds.floor_z)
     if coords is not None:
@@ -674,12 +683,18 @@ def _quality(ctx: RuleContext) -> Decision | None:
         return None
     thresholds = _thresholds(t)
     if thresholds and re.search(r"\b(?:coverage|covered|psnr|db|decibels?)\b", t):
-        if re.search(r"\breport\b", t) and not any(k.startswith("min") for k in thresholds):
+        head = re.split(r"\b(?:with|whose|that have|having|where|below|under|above|over)\b", t)[0]
+        hl = ctx.linker.index.match(head)
+        only_max = not any(k.startswith("min") for k in thresholds)
+        if (
+            only_max
+            and hl is None
+            and (re.search(r"\breport\b", t) or not re.match(r"^(?:list|enumerate|sort)\b", t))
+        ):
+            # "which objects are below 20 db": the quality report with that threshold
             qa = {("max_psnr_db" if k == "max_quality_db" else k): v for k, v in thresholds.items()}
             return ToolCallDecision(name="quality_report", arguments=qa)
         la: dict[str, Any] = {}
-        head = re.split(r"\b(?:with|whose|that have|having|where)\b", t)[0]
-        hl = ctx.linker.index.match(head)
         if hl is not None:
             la["label"] = ctx.linker._label_of(hl[0], [])
         la.update(thresholds)
@@ -1006,6 +1021,8 @@ def _list(ctx: RuleContext) -> Decision | None:
     elif re.search(r"\b(?:how many|list|are there any|is there any|count)\b", t):
         m = re.search(r"\b(?:how many|list|are there any|is there any|count)\b(.*)$", t)
         label = _unknown_class_word(m.group(1) if m else "")
+        if label and singular(label.split()[-1]) not in KNOWN_CLASSES and label not in KNOWN_CLASSES:
+            return NoCallDecision(reply="I can only count and list objects in the map.")
         if label:
             args["label"] = label
     if re.search(r"\b(?:closest|nearest|distance|by distance|nearest first|closest first)\b", t):
@@ -1127,6 +1144,12 @@ def _find(ctx: RuleContext) -> Decision | None:
         if d.single is not None:
             return ToolCallDecision(name="describe_object", arguments={"object_id": d.single})
         return ClarifyDecision(question="What should I look for?", reason=ClarifyReason.MISSING_ARGUMENT)
+    hit = ctx.linker.index.match(rest)
+    plural = bool(re.search(r"\b(?:all|every|each)\b|\bwhere are\b|\bare there\b", t)) or (
+        hit is not None and any(w != singular(w) for w in rest.split()[hit[2] : hit[3]])
+    )
+    if hit is not None and plural and len(_clean_np(rest).split()) <= 4:
+        return ToolCallDecision(name="list_objects", arguments={"label": ctx.linker._label_of(hit[0], [])})
     return ToolCallDecision(name="find_objects", arguments={"query": q[:200]})
 
 

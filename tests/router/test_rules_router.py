@@ -130,7 +130,13 @@ CASES: list[tuple[str, Any]] = [
     ("what's the mission status", call("mission_status")),
     # second round of the engineer's own paraphrases
     ("Give me all lamps sorted by quality", call("list_objects", label="lamp", sort_by="quality")),
-    ("which objects have coverage below 40 percent", call("list_objects", max_coverage=0.4)),
+    ("which objects have coverage below 40 percent", call("quality_report", max_coverage=0.4)),
+    ("list chairs with psnr above 30 db", call("list_objects", label="chair", min_quality_db=30.0)),
+    ("where are the chairs", call("list_objects", label="chair")),
+    ("find all lamps", call("list_objects", label="lamp")),
+    ("let me see the sofa", call("set_viewpoint", object_id=20)),
+    ("move my view to the door", call("set_viewpoint", object_id=30)),
+    ("can I get a better look at the tv", call("set_viewpoint", object_id=40)),
     (
         "list the objects ordered by distance from me",
         call("list_objects", sort_by="distance", reference="operator"),
