@@ -170,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--period", type=float, default=2.0, help="writer publish period (s)")
     ap.add_argument("--changed", type=int, default=50, help="objects re-observed per version")
     ap.add_argument("--no-embeddings", action="store_true")
+    ap.add_argument(
+        "--inline", action="store_true", help="run tool calls on the event loop (COGREAL_INLINE_TOOLS=1)"
+    )
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
 
@@ -185,9 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.no_embeddings:
         cmd.append("--no-embeddings")
     root = Path(__file__).resolve().parents[1]
-    proc = subprocess.Popen(
-        cmd, cwd=root, env={**os.environ, "HF_HUB_OFFLINE": "1"}, stdout=subprocess.DEVNULL
-    )
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "COGREAL_INLINE_TOOLS": "1" if args.inline else "0"}
+    proc = subprocess.Popen(cmd, cwd=root, env=env, stdout=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.time() + 120
@@ -234,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {
         "objects": args.objects,
         "embeddings": not args.no_embeddings,
+        "inline_tools": args.inline,
         "writer_period_s": args.period,
         "versions_published": len(writer.publish_ms),
         "publish_ms_p50": round(_pct(writer.publish_ms, 50), 2),

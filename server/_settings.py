@@ -50,12 +50,14 @@ class ServerSettings(BaseModel):
     @classmethod
     def from_env(cls, **overrides: object) -> ServerSettings:
         """Settings from ``COGREAL_*`` variables (``COGREAL_DB_URL``, ``COGREAL_TOKENS`` as
-        ``token:role,token:role``), then ``overrides``."""
+        ``token:role,token:role``, ``COGREAL_INLINE_TOOLS=1``), then ``overrides``."""
         data: dict[str, object] = {}
         if url := os.environ.get("COGREAL_DB_URL"):
             data["db_url"] = url
         if toks := os.environ.get("COGREAL_TOKENS"):
             pairs = [p.split(":", 1) for p in toks.split(",") if p.strip()]
             data["tokens"] = {t.strip(): Role(r.strip()) for t, r in pairs}
+        if inline := os.environ.get("COGREAL_INLINE_TOOLS"):
+            data["inline_tools"] = inline.strip().lower() in ("1", "true", "yes")
         data.update(overrides)
         return cls.model_validate(data)
