@@ -152,6 +152,7 @@ class Linker:
         history_ids: Sequence[int] = (),
         viewer: Viewer | None = None,
         semantic: Callable[[str], Sequence[tuple[int, float]]] | None = None,
+        operator_position: Vec3 | None = None,
     ) -> None:
         self.scene = scene
         self.index = index if index is not None else LabelIndex(scene)
@@ -159,6 +160,8 @@ class Linker:
         self.history_ids = [i for i in history_ids if self._active(i)]
         self.viewer = viewer if viewer is not None else self._default_viewer()
         self.semantic = semantic  # free-text search (the tools' find_objects: synonyms, embeddings)
+        # where "me" is: the headset's reported position, else the viewer (ray origin / robot)
+        self.operator_position = operator_position if operator_position is not None else self.viewer.position
 
     def _default_viewer(self) -> Viewer:
         if self.scene.robot is not None:
@@ -309,7 +312,9 @@ class Linker:
             relword = rel.group(1)
             tail = phrase[rel.end() :].strip(" ,?")
             if tail in {"me", "us", "here", "you", "the robot", "robot", "the operator", "my position"}:
-                here = self.reference_point if tail in {"you", "the robot", "robot"} else self.viewer.position
+                here = (
+                    self.reference_point if tail in {"you", "the robot", "robot"} else self.operator_position
+                )
                 sign = -1.0 if relword.startswith(("farthest", "furthest")) else 1.0
                 return self._extreme(cands, lambda o: sign * _dist(o.centroid, here))
             other = self.resolve(phrase[rel.end() :], want_single=True)

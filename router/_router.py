@@ -162,7 +162,10 @@ class Router:
                 index=self._label_index(scene),
                 grounded=grounded,
                 history_ids=history_ids,
-                viewer=_viewer(inp, scene) or self._operator_viewer(inp, scene),
+                viewer=_viewer(inp, scene),
+                operator_position=op.position
+                if (op := self._operator_viewer(inp, scene)) is not None
+                else None,
                 semantic=self._semantic if self.tools is not None and self.config.semantic_linking else None,
             )
             ctx = RuleContext(
