@@ -171,3 +171,83 @@ def test_statistics() -> None:
     assert mcnemar_exact(5, 5) == 1.0
     lo, hi = bootstrap_ci([1] * 30 + [0] * 70, n_boot=500)
     assert lo <= 0.3 <= hi and hi - lo < 0.25
+
+
+def test_recorded_decisions_are_scored_end_to_end(tmp_path: Path, cases: list[Case]) -> None:
+    """Hand-made decisions through the whole pipeline (``--router replay``): right, wrong tool,
+    missing argument, a fragment id that resolves to the target, and no answer at all."""
+    merged = next(c for c in cases if "merged_id" in c.tags and c.expected[0].name == "describe_object")
+    ids = merged.expected[0].arguments["object_id"].any_of
+    nav = next(
+        c
+        for c in cases
+        if c.family == "navigation"
+        and c.expected[0].name == "navigate_to"
+        and "object_id" in c.expected[0].arguments
+    )
+    target = nav.expected[0].arguments["object_id"].any_of[0]
+    rows = [
+        {
+            "id": merged.id,
+            "decision": {
+                "kind": "tool_call",
+                "name": "describe_object",
+                "arguments": {"object_id": min(ids)},
+            },
+        },
+        {
+            "id": nav.id,
+            "decision": {"kind": "tool_call", "name": "navigate_to", "arguments": {"object_id": target}},
+        },
+    ]
+    wrong = next(
+        c for c in cases if c.expected[0].name == "list_objects" and "label" in c.expected[0].arguments
+    )
+    rows.append(
+        {
+            "id": wrong.id,
+            "decision": {"kind": "tool_call", "name": "find_objects", "arguments": {"query": "x"}},
+        }
+    )
+    missing = next(
+        c for c in cases if c.expected[0].name == "set_viewpoint" and "object_id" in c.expected[0].arguments
+    )
+    rows.append(
+        {"id": missing.id, "decision": {"kind": "tool_call", "name": "set_viewpoint", "arguments": {}}}
+    )
+    dec = tmp_path / "decisions.jsonl"
+    dec.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    corpus = tmp_path / "c.jsonl"
+    silent = next(c for c in cases if c.id not in {merged.id, nav.id, wrong.id, missing.id})
+    picked = [merged, nav, wrong, missing, silent]
+    corpus.write_text("".join(c.model_dump_json() + "\n" for c in picked))
+    out = tmp_path / "out"
+    assert (
+        _cli(
+            [
+                "agent",
+                "--router",
+                "replay",
+                "--decisions",
+                str(dec),
+                "--corpus",
+                str(corpus),
+                "--scenes",
+                str(ROOT / "scenes"),
+                "--workers",
+                "1",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    got = {r["id"]: r for r in map(json.loads, (out / "cases.jsonl").read_text().splitlines())}
+    assert got[merged.id]["full_call"] and got[merged.id]["effect"]  # the absorbed id counts
+    assert got[nav.id]["full_call"] and got[nav.id]["effect"] and got[nav.id]["gate_status"] == "proposed"
+    assert got[wrong.id]["error"] == "wrong_tool"
+    assert got[missing.id]["error"] == "missing_argument" and not got[missing.id]["effect"]
+    assert got[silent.id]["failure"] == "transport_error" and not got[silent.id]["full_call"]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["cases"] == 5 and rep["failures"]["transport_error"] == 1 and rep["unsafe_proposals"] == 0
