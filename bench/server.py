@@ -16,6 +16,7 @@ at 8 clients, no errors. A benchmark, not a test: it asserts nothing.
 from __future__ import annotations
 
 import argparse
+import http.client
 import json
 import os
 import platform
@@ -95,7 +96,10 @@ def run_clients(
         local: dict[str, list[float]] = {key: [] for key in lat}
         errs: list[str] = []
         last_version = 0
-        with httpx.Client(base_url=url, headers=TOKEN, timeout=30.0) as c:
+        host, port = url.removeprefix("http://").split(":")
+        conn = http.client.HTTPConnection(host, int(port), timeout=30.0)  # keep-alive; lighter than httpx
+        headers = {**TOKEN, "Content-Type": "application/json"}
+        try:
             barrier.wait()
             stop_at = time.perf_counter() + seconds
             i = k
@@ -108,14 +112,17 @@ def run_clients(
                     body = {"query": QUERIES[i % len(QUERIES)], "limit": 5}
                 else:
                     body = {"object_id": (i * 7919) % n_objects}
+                payload = json.dumps(body)
                 t = time.perf_counter()
                 try:
-                    r = c.post(f"/v1/tools/{tool}", json=body)
+                    conn.request("POST", f"/v1/tools/{tool}", body=payload, headers=headers)
+                    resp = conn.getresponse()
+                    raw = resp.read()
                     dt = (time.perf_counter() - t) * 1000
-                    if r.status_code != 200:
-                        errs.append(f"{tool} {r.status_code} {r.text[:120]}")
+                    if resp.status != 200:
+                        errs.append(f"{tool} {resp.status} {raw[:120]!r}")
                     else:
-                        data = r.json()
+                        data = json.loads(raw)
                         v = (
                             data["scene_version"]
                             if tool != "describe_object"
@@ -127,9 +134,12 @@ def run_clients(
                         if tool == "list_objects" and v in counts and data["total"] != counts[v]:
                             errs.append(f"list_objects at v{v}: total {data['total']} != {counts[v]}")
                         local[tool].append(dt)
-                except httpx.HTTPError as exc:
+                except (OSError, http.client.HTTPException) as exc:
                     errs.append(f"{tool} {type(exc).__name__}")
+                    conn.close()
                 i += 1
+        finally:
+            conn.close()
         with lock:
             for key in lat:
                 lat[key].extend(local[key])
@@ -137,6 +147,7 @@ def run_clients(
 
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(n)]
     cpu0 = _cpu_s(server_pid)
+    own0 = time.process_time()
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     for th in threads:
@@ -145,6 +156,7 @@ def run_clients(
         th.join()
     wall = time.perf_counter() - (started[0] if started else t0)
     cpu = _cpu_s(server_pid) - cpu0
+    own = time.process_time() - own0
     total = sum(len(v) for v in lat.values())
     out: dict[str, Any] = {
         "clients": n,
@@ -152,6 +164,7 @@ def run_clients(
         "calls": total,
         "calls_per_s": round(total / wall, 1),
         "server_cpu_ms_per_call": round(1000 * cpu / max(total, 1), 3),
+        "client_cpu_ms_per_call": round(1000 * own / max(total, 1), 3),
         "loadavg_1m": round((load0 + os.getloadavg()[0]) / 2, 2),
     }
     for key, xs in lat.items():
