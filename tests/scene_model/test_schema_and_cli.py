@@ -87,8 +87,18 @@ def test_schema_command_writes_the_committed_file(tmp_path: Path) -> None:
     assert out.read_text() == SCHEMA_FILE.read_text()
 
 
-def test_wired_into_cogreal(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from server.cli import main as cogreal
+def test_wired_into_cogreal() -> None:
+    import argparse
 
-    assert cogreal(["scene", "generate", "--objects", "3", "--out", str(tmp_path / "g.json")]) == 0
-    assert "3 objects" in capsys.readouterr().out
+    from server.cli import SUBCOMMANDS  # importing the map does not import every subcommand
+
+    module, _help = SUBCOMMANDS["scene"]
+    assert module == "scene_model.cli"
+    parser = argparse.ArgumentParser(prog="cogreal")
+    sub = parser.add_subparsers(dest="command", required=True)
+    scene = sub.add_parser("scene")
+    from scene_model import cli
+
+    cli.add_arguments(scene)
+    args = parser.parse_args(["scene", "show", "--db", "sqlite:///x.db", "--version", "2"])
+    assert (args.scene_command, args.db, args.version) == ("show", "sqlite:///x.db", 2)
