@@ -87,6 +87,7 @@ def _schema(model: type[BaseModel]) -> dict[str, Any]:
 
 
 _REGISTRY: dict[str, ToolSpec[Any, Any]] = {}
+_ORDERED = False
 
 
 def tool(
@@ -124,13 +125,15 @@ def tool(
 
 def get_registry() -> dict[str, ToolSpec[Any, Any]]:
     """Every registered tool, by name (read tools first, then session, then robot)."""
-    from . import _impl_read, _impl_robot, _impl_session  # noqa: F401  (registration side effect)
+    global _ORDERED
+    if not _ORDERED:
+        from . import _impl_read, _impl_robot, _impl_session  # noqa: F401  (registration side effect)
 
-    order = {ToolKind.READ: 0, ToolKind.SESSION: 1, ToolKind.ROBOT: 2}
-    if list(_REGISTRY) != sorted(_REGISTRY, key=lambda n: order[_REGISTRY[n].kind]):
+        order = {ToolKind.READ: 0, ToolKind.SESSION: 1, ToolKind.ROBOT: 2}
         items = sorted(_REGISTRY.items(), key=lambda kv: order[kv[1].kind])
         _REGISTRY.clear()
         _REGISTRY.update(items)
+        _ORDERED = True
     return _REGISTRY
 
 
