@@ -746,7 +746,8 @@ def _summary(ctx: RuleContext) -> Decision | None:
         r"\bwhat (?:is|do you see|can you see|have you (?:mapped|seen|found)|is there|objects are there)\b(?: (?:all|everything))? ?(?:in|around) (?:the |this )?(?:scene|room|map|area|space|environment|house|office|place)\b|"
         r"\bdescribe (?:the |this )?(?:scene|room|map|area|space|environment|surroundings)\b|"
         r"\b(?:state|status) of the (?:map|scene)\b|\bhow (?:big|large) is the (?:map|scene|room)\b|"
-        r"\bhow many objects (?:are there )?(?:in total|altogether|overall|in the (?:map|scene|room))\b|\bwhat is in here\b|\bwhat is around (?:me|us)\b",
+        r"\bhow many objects (?:are there )?(?:in total|altogether|overall|in the (?:map|scene|room))\b|\bwhat is in here\b|\bwhat is around (?:me|us)\b|"
+        r"\bwhat (?:do we|do you|have we) (?:have|got) (?:here|in (?:the|this) (?:room|map|scene))\b",
         t,
     ):
         return ToolCallDecision(name="scene_summary", arguments={})
@@ -763,6 +764,10 @@ def _relation_holds(relation: str, a: SceneObject, b: SceneObject) -> bool:
         return math.dist(a.centroid, b.centroid) < 1.5
     return False
 
+
+_SUPERLATIVE_AS_LIST = (
+    False  # "which chair is closest to me": spatial_query nearest (True: list_objects limit 1)
+)
 
 _POV = re.compile(
     r"\s*,?\s*\b(?:from my (?:point of view|perspective|side|position|viewpoint)|from where i (?:stand|am)|as i see it|"
@@ -834,7 +839,9 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             args["label"] = (
                 sorted(label_hit[0])[0] if len(label_hit[0]) == 1 else lk._label_of(label_hit[0], [])
             )
-        tail = re.sub(r"^(?:(?:object|thing|item)s? )?(?:to|from|is|of)\s+", "", tail or "").strip()
+        tail = re.sub(
+            r"^(?:(?:object|thing|item|one)s?\b\s*)?(?:(?:to|from|is|of)\s+)?", "", tail or ""
+        ).strip()
         if tail and not re.fullmatch(
             r"(?:me|us|the robot|robot|you|here|my position|where i am|the operator)", tail
         ):
@@ -844,11 +851,25 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             elif ref.ids or ref.unknown_word or ref.label:
                 return _clarify_target(ctx, ref, "")
         else:
-            args["viewpoint"] = (
-                "operator" if re.search(r"\b(?:me|us|my|here|where i am|operator)\b", tail) else "robot"
+            who = "operator" if re.search(r"\b(?:me|us|my|here|where i am|operator)\b", tail) else "robot"
+            count = re.search(
+                r"\b(\d+) (?:\w+ )?(?:nearest|closest|farthest|furthest)\b|\b(?:nearest|closest|farthest|furthest) (\d+)\b",
+                t,
             )
-            if args["viewpoint"] == "robot":
-                del args["viewpoint"]
+            if relation == "nearest" and (count or _SUPERLATIVE_AS_LIST):
+                la: dict[str, Any] = {}
+                if "label" in args:
+                    la["label"] = args["label"]
+                la.update(
+                    {
+                        "sort_by": "distance",
+                        "reference": who,
+                        "limit": int(count.group(1) or count.group(2)) if count else 1,
+                    }
+                )
+                return ToolCallDecision(name="list_objects", arguments=la)
+            if who == "operator":
+                args["viewpoint"] = "operator"
         return ToolCallDecision(name="spatial_query", arguments=args)
     rel_cues: tuple[tuple[str, str], ...] = (
         ("on", r"\b(?:on top of|on|sitting on|lying on|placed on|resting on)\b"),
@@ -1004,8 +1025,37 @@ def _visual(ctx: RuleContext) -> Decision | None:
     return ToolCallDecision(name="answer_visual_question", arguments=args)
 
 
+def _plural_class(ctx: RuleContext, phrase: str) -> str | None:
+    """The scene label of a plural class phrase ("the chairs", "tables"), or None."""
+    hit = ctx.linker.index.match(phrase)
+    if hit is None:
+        return None
+    toks = phrase.split()[hit[2] : hit[3]]
+    if not toks or toks[-1] == singular(toks[-1]):
+        return None
+    return ctx.linker._label_of(hit[0], [])
+
+
 def _list(ctx: RuleContext) -> Decision | None:
     t = ctx.text
+    wh = re.match(
+        r"^(?:what|which|any) ([a-z ]+?) (?:are there|do (?:we|you|i) (?:have|see)|are (?:in|on|around|here|visible|mapped)|"
+        r"exist|can you see|have you (?:found|seen|mapped)|did you (?:find|see|map)|are in the (?:room|map|scene))\b",
+        t,
+    )
+    if wh:
+        lab = _plural_class(ctx, wh.group(1))
+        if lab is not None:
+            return ToolCallDecision(name="list_objects", arguments={"label": lab})
+    bare = re.fullmatch(
+        r"(?:give me |get me |show me |show |list )?(?:the |all |all the |every |each )?([a-z ]+?)", t
+    )
+    if bare and len(bare.group(1).split()) <= 3:
+        lab = _plural_class(ctx, bare.group(1))
+        if lab is not None and ctx.linker.index.match(bare.group(1)) is not None:
+            return ToolCallDecision(name="list_objects", arguments={"label": lab})
+    if re.fullmatch(r"(?:the |an |full |complete )?(?:inventory|object list|list of objects)", t):
+        return ToolCallDecision(name="list_objects", arguments={})
     if not re.search(
         r"\b(?:list|enumerate|how many|count|number of|show (?:me )?(?:all|every|the)|which (?:objects|things|items)|what (?:objects|things|items)|"
         r"all (?:the )?\w+s\b|are there any|is there any|give me (?:all|every|a list)|sort|sorted|ordered|every)\b",
@@ -1073,9 +1123,15 @@ def _unknown_class_word(rest: str) -> str | None:
             "from",
             "farthest",
             "ordered",
+            "in",
+            "inside",
+            "around",
+            "at",
+            "within",
+            "here",
         }:
             break
-        if w in {"are", "is", "in", "there", "do", "does"}:
+        if w in {"are", "is", "there", "do", "does"}:
             if words:
                 break
             continue
