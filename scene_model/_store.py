@@ -89,10 +89,6 @@ _Q_OBJECT_AT = text(
 )
 
 
-def _by_id(o: SceneObject) -> int:
-    return o.id
-
-
 @dataclass
 class _SceneCache:
     """The materialized latest snapshot of a scene in this process."""
@@ -323,13 +319,14 @@ class SceneStore:
             for oid in new_ids:
                 idx.add_identity(oid, v)
             self._lineage[sid] = _LineageCache(idx, v)
+            ids = list(by_id)  # input order; int sorts run in C
             # readers in this process (e.g. the tools server beside the mapper) get the new
             # version without a decode: the same form a database read returns
             self._scene_cache[sid] = _SceneCache(
                 v,
                 snap.model_copy(
                     update={
-                        "objects": tuple(sorted(objs, key=_by_id)),  # O(n) when already sorted
+                        "objects": objs if ids == sorted(ids) else tuple(by_id[k] for k in sorted(ids)),
                         "merges": idx.merges_upto(v),
                         "splits": idx.splits_upto(v),
                     }

@@ -171,6 +171,7 @@ def test_a_reader_following_the_writer_matches_full_reads(store_url: str) -> Non
                 w.compact(keep_last=1)
             got = r.latest()
             assert got == canonical_snapshot(s)
+            assert w.latest() == got  # the writer's own cache, seeded by publish
             fresh = open_store(store_url)
             try:
                 assert fresh.at_version(s.version) == got
