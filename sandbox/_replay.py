@@ -72,7 +72,7 @@ def run_episode(ep: Episode, condition: ResolveMode, agent: Agent, bank: SceneBa
     first, last = ep.steps[0], ep.steps[-1]
     base = bank.shared(ep.scene, scene.latest.version)
     store = ReplayStore(base, condition, reference_version=first.scene_version, now=first.scene_version)
-    world = World(store, scene, first.scene_version)
+    world = World(store, scene, first.scene_version, embeddings=bank.embeddings)
     decisions: list[dict[str, Any] | None] = []
     r0 = agent.decide(first.utterance, first.grounding, History(), first.scene_version, world)
     decisions.append(r0.decision)
@@ -212,11 +212,11 @@ def run_referring(
     scene = bank.scenes[ref.scene]
     target = next(o for o in scene.layout.objects if o.id == ref.target_gt_id)
     if condition == "ground_truth":
-        world = World(gt.store(ref.scene), scene, 1)
+        world = World(gt.store(ref.scene), scene, 1, embeddings=bank.embeddings)
         version = 1
     else:
         version = scene.latest.version
-        world = World(bank.shared(ref.scene, version), scene, version)
+        world = World(bank.shared(ref.scene, version), scene, version, embeddings=bank.embeddings)
     reply = agent.decide(ref.utterance, NoGrounding(), History(), version, world)
     pred = _predicted(reply.decision) if reply.failure is None else None
     iou, pred_gt = 0.0, None

@@ -149,8 +149,10 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
 _W: dict[str, Any] = {}
 
 
-def _init(scenes: dict[str, EvalScene], workdir: str, make_agent: Callable[[], Agent]) -> None:
-    _W["bank"] = SceneBank(scenes, Path(workdir))
+def _init(
+    scenes: dict[str, EvalScene], workdir: str, make_agent: Callable[[], Agent], embeddings: bool = False
+) -> None:
+    _W["bank"] = SceneBank(scenes, Path(workdir), embeddings=embeddings)
     _W["agent"] = make_agent()
 
 
@@ -231,6 +233,7 @@ def run_cases(
     workdir: Path | None = None,
     chunk: int = 20,
     desc: str = "cases",
+    embeddings: bool = False,
 ) -> tuple[list[dict[str, Any]], float]:
     """Evaluate every item (a ``Case``, or ``("episode", Episode, ResolveMode)`` /
     ``("referring", ReferringCase, condition)``); returns result dicts in input order and the wall time."""
@@ -259,7 +262,7 @@ def run_cases(
         results: list[dict[str, Any]] = []
         bar = _bar(len(cases), progress, desc)
         if workers <= 1:
-            _init(scenes, tmp, make_agent)
+            _init(scenes, tmp, make_agent, embeddings)
             for ch in chunks:
                 results.extend(_run_chunk(ch))
                 bar.update(len(ch))
@@ -268,7 +271,7 @@ def run_cases(
         else:
             ctx = mp.get_context("fork")
             with ProcessPoolExecutor(
-                workers, mp_context=ctx, initializer=_init, initargs=(scenes, tmp, make_agent)
+                workers, mp_context=ctx, initializer=_init, initargs=(scenes, tmp, make_agent, embeddings)
             ) as pool:
                 futs = {pool.submit(_run_chunk, ch): len(ch) for ch in chunks}
                 for fut in as_completed(futs):

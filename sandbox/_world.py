@@ -47,8 +47,9 @@ def _default_id(model: SceneModel) -> SceneModel:
 class SceneBank:
     """Template stores per (scene, version), built lazily in ``workdir`` (one per process is fine)."""
 
-    def __init__(self, scenes: Mapping[str, EvalScene], workdir: Path) -> None:
+    def __init__(self, scenes: Mapping[str, EvalScene], workdir: Path, embeddings: bool = False) -> None:
         self.scenes = dict(scenes)
+        self.embeddings = embeddings  # the tools' MiniLM search (slower); fuzzy label matching otherwise
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self._shared: dict[tuple[str, int], SceneStoreAPI] = {}
@@ -328,7 +329,12 @@ class World:
     """One case's isolated state. Create with ``World.open``; call ``close`` when done."""
 
     def __init__(
-        self, store: SceneStoreAPI, scene: EvalScene, version: int, path: Path | None = None
+        self,
+        store: SceneStoreAPI,
+        scene: EvalScene,
+        version: int,
+        path: Path | None = None,
+        embeddings: bool = False,
     ) -> None:
         """``store`` is the case's own (``path`` set: removed on close) or a shared read-only one."""
         from router import ConfirmationGate
@@ -338,7 +344,7 @@ class World:
         self.scene = scene
         self.version = version
         self.path = path
-        self.ctx = ToolContext(store, ToolConfig(search=SearchConfig(embeddings=False)))
+        self.ctx = ToolContext(store, ToolConfig(search=SearchConfig(embeddings=embeddings)))
         self.gate = ConfirmationGate(self.ctx)
         self.session_id = "default"
         self._operator_pose()
@@ -363,8 +369,8 @@ class World:
     def open(cls, bank: SceneBank, scene: str, version: int, private: bool) -> World:
         if private:
             store, path = bank.private(scene, version)
-            return cls(store, bank.scenes[scene], version, path)
-        return cls(bank.shared(scene, version), bank.scenes[scene], version)
+            return cls(store, bank.scenes[scene], version, path, embeddings=bank.embeddings)
+        return cls(bank.shared(scene, version), bank.scenes[scene], version, embeddings=bank.embeddings)
 
     def close(self) -> None:
         if self.path is not None:

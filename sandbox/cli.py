@@ -141,6 +141,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--limit", type=int, default=None, help="at most N items per suite (an even sample)")
     a.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    a.add_argument(
+        "--embeddings",
+        action="store_true",
+        help="let find_objects use the MiniLM embeddings (slower; fuzzy matching otherwise)",
+    )
     a.add_argument("--out", type=Path, required=True, help="output folder")
     c = sub.add_parser("compare", help="paired comparison of two runs (McNemar + bootstrap CI)")
     c.add_argument("a", type=Path, help="A/report.json")
@@ -196,14 +201,26 @@ def run_agent(args: argparse.Namespace) -> int:
     progress = not args.no_progress and sys.stderr.isatty()
     t0 = time.perf_counter()
     case_rows, t_cases = (
-        run_cases([*main, *policy], scenes, make_agent, args.workers, progress, desc="cases")
+        run_cases(
+            [*main, *policy],
+            scenes,
+            make_agent,
+            args.workers,
+            progress,
+            desc="cases",
+            embeddings=args.embeddings,
+        )
         if main or policy
         else ([], 0.0)
     )
     items: list[Any] = [("episode", e, c) for e in eps for c in CONDITIONS]
     items += [("referring", r, cond) for r in refs for cond in ("online", "ground_truth")]
     replay_rows, t_replay = (
-        run_cases(items, scenes, make_agent, args.workers, progress, desc="replay") if items else ([], 0.0)
+        run_cases(
+            items, scenes, make_agent, args.workers, progress, desc="replay", embeddings=args.embeddings
+        )
+        if items
+        else ([], 0.0)
     )
     meta = {
         "router": args.router if args.router != "rules" or not args.no_validate else "rules-novalidate",
@@ -215,6 +232,7 @@ def run_agent(args: argparse.Namespace) -> int:
         "families": sorted(fams),
         "limit": args.limit,
         "workers": args.workers,
+        "embeddings": args.embeddings,
         "machine": machine(),
         "wall_s": {
             "cases": round(t_cases, 2),
