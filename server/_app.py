@@ -1,6 +1,7 @@
 """The FastAPI app: tools over HTTP/JSON, the Scene Model, proposals, server-sent events, and MCP at /mcp."""
 
 import asyncio
+import concurrent.futures
 import contextlib
 import json
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -151,6 +152,7 @@ def create_app(
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
+            tool_pool.shutdown(wait=False, cancel_futures=True)
             if owns_store:
                 tool_ctx.store.close()
 
@@ -163,6 +165,10 @@ def create_app(
             "Local-dev tokens: dev-viewer, dev-agent, dev-operator. MCP (streamable HTTP) at /mcp."
         ),
         lifespan=lifespan,
+    )
+    # A small pool: more threads than cores only add GIL hand-offs for these CPU-bound calls.
+    tool_pool = concurrent.futures.ThreadPoolExecutor(
+        max_workers=settings.tool_threads, thread_name_prefix="tool"
     )
     app.state.ctx = tool_ctx
     app.state.gate = gate
@@ -249,7 +255,8 @@ def create_app(
         if _runs_inline(name, settings):
             result = tool_ctx.execute(name, arguments, session_id)
         else:
-            result = await anyio.to_thread.run_sync(tool_ctx.execute, name, arguments, session_id)
+            loop = asyncio.get_running_loop()
+            result = await loop.run_in_executor(tool_pool, tool_ctx.execute, name, arguments, session_id)
         return Response(content=result.model_dump_json(), media_type="application/json")
 
     components: dict[str, Any] = {}

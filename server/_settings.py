@@ -44,6 +44,7 @@ class ServerSettings(BaseModel):
         description="run short tool calls on the event loop instead of the thread pool (lower latency at one "
         "client, lower throughput at eight: measured on 2 cores)",
     )
+    tool_threads: int = Field(default=4, ge=1, le=64, description="threads that run tool calls")
     tick_s: float = Field(default=0.1, gt=0.0, description="robot / expiry / scene-poll timer period")
     tools: ToolConfig = ToolConfig(version_check_s=0.05, memory_cache_s=0.5)
 
@@ -57,6 +58,8 @@ class ServerSettings(BaseModel):
         if toks := os.environ.get("COGREAL_TOKENS"):
             pairs = [p.split(":", 1) for p in toks.split(",") if p.strip()]
             data["tokens"] = {t.strip(): Role(r.strip()) for t, r in pairs}
+        if threads := os.environ.get("COGREAL_TOOL_THREADS"):
+            data["tool_threads"] = int(threads)
         if inline := os.environ.get("COGREAL_INLINE_TOOLS"):
             data["inline_tools"] = inline.strip().lower() in ("1", "true", "yes")
         data.update(overrides)
