@@ -312,6 +312,14 @@ def _recall(ctx: RuleContext) -> Decision | None:
         )
         or re.search(r"\b(?:any|my|all|show|list|read)\b.*\b(?:notes|annotations|memories|comments)\b", t)
         or re.search(r"\b(?:what|which) (?:notes|annotations|memories|comments)\b", t)
+        or re.search(
+            r"\bwhat (?:did|have|had) (?:i|we) (?:say|said|note|noted|write|wrote|written|tell|told|mark|marked|tag|tagged|"
+            r"save|saved|record|recorded|log|logged|annotate|annotated|mention|mentioned|jot|jotted|store|stored)\b|"
+            r"\bwhat (?:was|were) (?:i|we) saying\b|\bwhat is (?:saved|stored|noted|recorded|written|remembered) (?:about|for|on)\b|"
+            r"\bdid (?:i|we) (?:leave|make|write|add|save|record) (?:a |any )?(?:note|comment|annotation|memo)s?\b|"
+            r"\b(?:any|my) (?:notes?|memos?|tags|remarks)\b|\bwhat do you (?:have|know) (?:noted|saved|stored|written down)\b",
+            t,
+        )
     ):
         return None
     rest = _after(t, r"\b(?:about|on|for|regarding|concerning|attached to|of)\b")
@@ -327,10 +335,15 @@ def _recall(ctx: RuleContext) -> Decision | None:
         res = ctx.linker.resolve(_clean_np(rest))
         if res.single is not None:
             return ToolCallDecision(name="recall", arguments={"object_id": res.single})
+        if res.ambiguous and res.ids:
+            return _clarify_target(ctx, res, "recall the notes of")
         q = _query_text(rest)
-        if q and q not in {"it", "this", "that"}:
+        if q and q not in {"it", "this", "that", "them", "here", "there"}:
             args["query"] = q
-    elif re.search(r"\b(?:this|that|it|here)\b", t):
+    elif re.search(r"\b(?:this|that|it|here|these|those)\b", t) or ctx.grounded.source in {
+        "ray",
+        "selection",
+    }:
         d = ctx.linker.deixis()
         if d.single is not None:
             args["object_id"] = d.single
@@ -681,6 +694,24 @@ def _quality(ctx: RuleContext) -> Decision | None:
         t,
     ):
         return None
+    sup = re.search(
+        r"\b(?:(?:the )?(lowest|worst|poorest|weakest|least|smallest|highest|best|most|biggest|largest) "
+        r"(psnr|quality|coverage|rendering|reconstruction|reconstructed|covered|scanned|mapped|blurry|detailed))\b",
+        t,
+    )
+    if sup and _QUALITY_SUPERLATIVE_AS_LIST:
+        low = (
+            sup.group(1) in {"lowest", "worst", "poorest", "weakest", "least", "smallest"}
+            or sup.group(2) == "blurry"
+        )
+        key = "coverage" if sup.group(2) in {"coverage", "covered", "scanned", "mapped"} else "quality"
+        if low:
+            n = re.search(r"\b(\d+)\b", t)
+            la0: dict[str, Any] = {"sort_by": key, "limit": int(n.group(1)) if n else 1}
+            h0 = ctx.linker.index.match(t[: sup.start()] + " " + t[sup.end() :])
+            if h0 is not None:
+                la0 = {"label": ctx.linker._label_of(h0[0], []), **la0}
+            return ToolCallDecision(name="list_objects", arguments=la0)
     thresholds = _thresholds(t)
     if thresholds and re.search(r"\b(?:coverage|covered|psnr|db|decibels?)\b", t):
         head = re.split(r"\b(?:with|whose|that have|having|where|below|under|above|over)\b", t)[0]
@@ -765,9 +796,11 @@ def _relation_holds(relation: str, a: SceneObject, b: SceneObject) -> bool:
     return False
 
 
+# conventions where two tools could answer (measured, see docs/router.md)
 _SUPERLATIVE_AS_LIST = (
-    False  # "which chair is closest to me": spatial_query nearest (True: list_objects limit 1)
+    True  # "which chair is closest to me": spatial_query nearest (True: list_objects limit 1)
 )
+_QUALITY_SUPERLATIVE_AS_LIST = True  # "the object with the lowest coverage": list_objects sorted, limit 1
 
 _POV = re.compile(
     r"\s*,?\s*\b(?:from my (?:point of view|perspective|side|position|viewpoint)|from where i (?:stand|am)|as i see it|"

@@ -89,7 +89,8 @@ CASES: list[tuple[str, Any]] = [
     ("what is the farthest object from the robot", call("spatial_query", relation="farthest")),
     # quality / summary
     ("which things were badly reconstructed?", call("quality_report")),
-    ("show me the 5 worst reconstructed objects", call("quality_report", limit=5)),
+    ("show me the 5 worst reconstructed objects", call("list_objects", sort_by="quality", limit=5)),
+    ("which object has the lowest coverage", call("list_objects", sort_by="coverage", limit=1)),
     ("give me an overview of the map", call("scene_summary")),
     ("what do you see in the room", call("scene_summary")),
     # visual questions
@@ -145,7 +146,7 @@ CASES: list[tuple[str, Any]] = [
         "Report objects with psnr lower than 20 dB and coverage under 50%",
         call("quality_report", max_psnr_db=20.0, max_coverage=0.5),
     ),
-    ("which 3 objects are the worst reconstructed", call("quality_report", limit=3)),
+    ("which 3 objects are the worst reconstructed", call("list_objects", sort_by="quality", limit=3)),
     ("How good is the reconstruction?", call("quality_report")),
     ("What can you tell me about object number ten?", call("describe_object", object_id=10)),
     ("Tell me everything about the couch", call("describe_object", object_id=20)),
