@@ -33,13 +33,16 @@ class GaussianConfig(BaseModel):
     render_width: int = Field(default=160, gt=0)
     render_height: int = Field(default=120, gt=0)
     sh_degree: int = Field(default=0, ge=0, le=3)
-    seed_error: float = Field(default=0.06, gt=0, description="mean |RGB| error (0..1) that seeds")
+    seed_error: float = Field(default=0.15, gt=0, description="mean |RGB| error (0..1) that seeds")
     seed_min_weight: float = Field(default=2.0, ge=0, description="TSDF weight a seed pixel needs")
     seed_stride: int = Field(default=1, ge=1)
-    max_new_per_view: int = Field(default=1500, gt=0)
-    max_gaussians: int = Field(default=40000, gt=0)
-    init_opacity: float = Field(default=0.6, gt=0, lt=1)
-    init_scale_px: float = Field(default=0.8, gt=0, description="seed sigma in render pixels")
+    seed_holes: bool = Field(
+        default=True, description="also seed where the TSDF render has no surface, at the observed depth"
+    )
+    max_new_per_view: int = Field(default=300, gt=0)
+    max_gaussians: int = Field(default=10000, gt=0)
+    init_opacity: float = Field(default=0.7, gt=0, lt=1)
+    init_scale_px: float = Field(default=0.6, gt=0, description="seed sigma in render pixels")
     lr_means: float = 2e-4
     lr_log_scales: float = 5e-3
     lr_quats: float = 1e-3
@@ -65,6 +68,7 @@ class TrainView:
     T_world_cam: F64
     color: torch.Tensor  # [h, w, 3] float32 observed, 0..1
     valid: torch.Tensor  # [h, w] bool observed depth valid
+    obs_depth: torch.Tensor | None = None  # [h, w] observed depth (nearest), metres
     base: torch.Tensor | None = None  # [h, w, 3] TSDF raycast colour
     depth: torch.Tensor | None = None  # [h, w] TSDF raycast depth
     weight: torch.Tensor | None = None  # [h, w] TSDF weight
@@ -85,11 +89,19 @@ class GaussianStats:
 
 def downsample(color: U8, depth: F32, w: int, h: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Area-average colour (0..1) and a validity mask at ``w x h``."""
+    c, valid, _ = downsample_with_depth(color, depth, w, h)
+    return c, valid
+
+
+def downsample_with_depth(
+    color: U8, depth: F32, w: int, h: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Area-average colour (0..1), a validity mask and nearest-sampled depth at ``w x h``."""
     import cv2
 
     c = cv2.resize(color, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
-    d = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST)
-    return torch.from_numpy(c), torch.from_numpy(d > 0)
+    d = np.asarray(cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST), dtype=np.float32)
+    return torch.from_numpy(c), torch.from_numpy(d > 0), torch.from_numpy(d)
 
 
 def camera(K: Intrinsics, T_world_cam: F64) -> Camera:
@@ -128,8 +140,8 @@ class GaussianMapper:
     # ---- ingest side (non-blocking) ---------------------------------------------------------------
     def submit(self, index: int, timestamp: float, color: U8, depth: F32, T_world_cam: F64) -> None:
         c = self.config
-        col, valid = downsample(color, depth, c.render_width, c.render_height)
-        view = TrainView(index, timestamp, T_world_cam.copy(), col, valid)
+        col, valid, dep = downsample_with_depth(color, depth, c.render_width, c.render_height)
+        view = TrainView(index, timestamp, T_world_cam.copy(), col, valid, dep)
         with self._pending_lock:
             self._pending.append(view)
             while len(self._pending) > c.max_pending:
@@ -225,7 +237,9 @@ class GaussianMapper:
         with torch.no_grad():
             render = self.render(view.T_world_cam, view.base).color
             err = (render - view.color).abs().mean(-1)
-            cand = (err > c.seed_error) & (view.depth > 0) & (view.weight >= c.seed_min_weight) & view.valid
+            surf = (view.depth > 0) & (view.weight >= c.seed_min_weight)
+            hole = (view.depth <= 0) & view.valid if c.seed_holes and view.obs_depth is not None else None
+            cand = (err > c.seed_error) & view.valid & (surf if hole is None else surf | hole)
             if c.seed_stride > 1:
                 grid = torch.zeros_like(cand)
                 grid[:: c.seed_stride, :: c.seed_stride] = True
@@ -240,6 +254,8 @@ class GaussianMapper:
             v = torch.div(idx, self.K.width, rounding_mode="floor").float()
             u = (idx % self.K.width).float()
             z = view.depth.reshape(-1)[idx]
+            if view.obs_depth is not None:
+                z = torch.where(z > 0, z, view.obs_depth.reshape(-1)[idx])
             xc = (u - self.K.cx) / self.K.fx * z
             yc = (v - self.K.cy) / self.K.fy * z
             pc = torch.stack([xc, yc, z], 1)
@@ -295,8 +311,9 @@ class GaussianMapper:
             view.steps += 1
             self.stats.steps += 1
             self.stats.last_loss = float(loss.detach())
-            if self.stats.steps % 10 == 0:
-                self.stats.losses.append(self.stats.last_loss)
+            self.stats.losses.append(self.stats.last_loss)
+            if len(self.stats.losses) > 2000:
+                del self.stats.losses[:1000]
             if self.stats.steps % self.config.prune_every == 0:
                 self.prune()
             if self.stats.steps % self.config.reseed_every == 0:
