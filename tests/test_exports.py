@@ -45,3 +45,22 @@ def test_scene_model_exports() -> None:
     assert set(scene_model.__all__) >= SCENE_MODEL_EXPORTS
     for name in scene_model.__all__:
         assert hasattr(scene_model, name), name
+
+
+def test_server_exports_load_lazily() -> None:
+    import subprocess
+    import sys
+
+    import server
+
+    assert set(server.__all__) == {
+        "DEV_TOKENS", "AuthenticationError", "BadRequestError", "PayloadTooLargeError", "PermissionDeniedError",
+        "RegistryMCPServer", "Role", "ServerError", "ServerSettings", "create_app", "require_role", "require_tool",
+        "role_from_header",
+    }  # fmt: skip
+    for name in server.__all__:
+        assert getattr(server, name) is not None, name
+    # `cogreal` starts without importing FastAPI
+    code = "import sys, server.cli; print('fastapi' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
