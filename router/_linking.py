@@ -101,10 +101,19 @@ class LabelIndex:
         for label in set(self.by_label) | set(self.by_candidate):
             self._add(label, label)
             self._add(singular_phrase(label), label)
-            for canon, syns in SYNONYMS.items():
-                if label == canon or label in syns:
-                    for w in (canon, *syns):
-                        self._add(w, label)
+            forms = {label}
+            parts = label.replace("_", " ").split()
+            if len(parts) > 1 and len(parts[-1]) >= 3:
+                # "office chair" is also a "chair", "dining table" a "table" (the head noun)
+                forms.add(parts[-1])
+                self._add(" ".join(parts), label)
+            for form in forms:
+                for canon, syns in SYNONYMS.items():
+                    if form == canon or form in syns:
+                        for w in (canon, *syns):
+                            self._add(w, label)
+            if len(parts) > 1 and len(parts[-1]) >= 3:
+                self._add(parts[-1], label)
         self.words = sorted(self.surface, key=len, reverse=True)
 
     def _add(self, word: str, label: str) -> None:

@@ -129,14 +129,24 @@ def _target(ctx: RuleContext, np_: str | None) -> Resolved:
 
 
 def _place(ctx: RuleContext, np_: str | None) -> str | None:
+    """A known named place the phrase names: exactly, or by its distinctive words ("the dock" -> "charging dock")."""
     if not np_:
         return None
     q = _query_text(np_)
+    if not q:
+        return None
+    qw = set(q.split()) - {"area", "place", "spot", "zone", "the", "corner", "side", "of"}
+    best: tuple[int, str] | None = None
     for p in ctx.places:
-        pl = p.lower()
-        if q == pl or q.endswith(pl) or re.sub(r"^the ", "", pl) == q:
+        pl = re.sub(r"^the ", "", p.lower().replace("_", " "))
+        if q == pl or q.endswith(" " + pl) or singular_phrase(pl) == q:
             return p
-    return None
+        pw = set(pl.split()) - {"area", "place", "spot", "zone", "the", "corner", "side", "of"}
+        if qw and pw and (qw <= pw or pw <= qw) and ctx.linker.index.match(q) is None:
+            score = len(qw & pw)
+            if best is None or score > best[0]:
+                best = (score, p)
+    return best[1] if best is not None else None
 
 
 _POINT_RE = re.compile(
