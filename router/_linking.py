@@ -162,11 +162,13 @@ class Linker:
         viewer: Viewer | None = None,
         semantic: Callable[[str], Sequence[tuple[int, float]]] | None = None,
         operator_position: Vec3 | None = None,
+        history_group: Sequence[int] = (),
     ) -> None:
         self.scene = scene
         self.index = index if index is not None else LabelIndex(scene)
         self.grounded = grounded if grounded is not None else GroundedReference(source="none")
         self.history_ids = [i for i in history_ids if self._active(i)]
+        self.history_group = [i for i in history_group if self._active(i)]  # "them": the last turn's objects
         self.viewer = viewer if viewer is not None else self._default_viewer()
         self.semantic = semantic  # free-text search (the tools' find_objects: synonyms, embeddings)
         # where "me" is: the headset's reported position, else the viewer (ray origin / robot)
@@ -223,6 +225,14 @@ class Linker:
             p = re.sub(
                 r"\b(?:that )?(?:i am|i m|i'm|we are) (?:pointing|looking|aiming|selecting)(?: at)?\b", "", p
             ).strip()
+        if re.fullmatch(
+            r"(?:all of |each of |both of )?(?:them|those|these|they|those ones|these ones|all of those)", p
+        ):
+            g = self.grounded
+            if len(g.object_ids) > 1:
+                return Resolved(ids=list(g.object_ids), source="deixis")
+            if self.history_group:
+                return Resolved(ids=list(self.history_group), source="history")
         words = [w for w in p.split() if w not in _STOP]
         core = " ".join(words)
         if (

@@ -146,7 +146,7 @@ class Router:
         t0 = time.perf_counter()
         scene = scene if scene is not None else self.scene_for(inp)
         grounded, hit = ground(scene, inp.grounding)
-        history_ids = _history_ids(inp, self.config.history_turns)
+        history_ids = _history_ids(inp, self.config.history_turns, self._label_index(scene))
         text = normalize(inp.utterance)
         pre = pre_route(text, role=inp.role, pending_proposal_id=self._pending(inp))
         t_pre = time.perf_counter()
@@ -162,6 +162,7 @@ class Router:
                 index=self._label_index(scene),
                 grounded=grounded,
                 history_ids=history_ids,
+                history_group=_history_group(inp, self._label_index(scene)) if inp.history else [],
                 viewer=_viewer(inp, scene),
                 operator_position=op.position
                 if (op := self._operator_viewer(inp, scene)) is not None
@@ -223,11 +224,26 @@ class Router:
         )
 
 
-def _history_ids(inp: RouterInput, turns: int) -> list[int]:
+def _history_ids(inp: RouterInput, turns: int, index: LabelIndex | None = None) -> list[int]:
+    """Objects the recent turns referred to, the most salient last. A turn that named a class or a search
+    ("where is the lamp") refers to that class's objects when it names no id."""
     out: list[int] = []
     for turn in inp.history[-turns:] if turns else ():
-        out.extend(reversed(turn.referenced_ids()))  # the turn's most salient id ends up last
+        ids = turn.referenced_ids()
+        if not ids and index is not None and turn.decision is not None and turn.decision.kind == "tool_call":
+            args = turn.decision.arguments  # type: ignore[union-attr]
+            words = args.get("label") or args.get("query")
+            if isinstance(words, str):
+                hit = index.match(normalize(words))
+                if hit is not None:
+                    ids = [o.id for o in index.objects(hit[0])][:20]
+        out.extend(reversed(ids))  # the turn's most salient id ends up last
     return out
+
+
+def _history_group(inp: RouterInput, index: LabelIndex) -> list[int]:
+    """All objects the last turn referred to ("highlight them" after "list the chairs")."""
+    return list(reversed(_history_ids(inp.model_copy(update={"history": inp.history[-1:]}), 1, index)))
 
 
 def _viewer(inp: RouterInput, scene: SceneModel) -> Viewer | None:
