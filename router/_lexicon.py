@@ -310,7 +310,11 @@ def normalize(text: str) -> str:
 
 def _number_words(t: str) -> str:
     t = re.sub(r"\b(a|one) and a half\b", "1.5", t)
+    t = re.sub(r"\ba (?:quarter|fourth) of an? ", "0.25 ", t)
+    t = re.sub(r"\b(?:a couple of|a couple|a pair of) (?=(?:meters?|metres?|feet|foot|centimet))", "2 ", t)
+    t = re.sub(r"\b(\d+(?:\.\d+)?) ?(?:yards?)\b", lambda m: f"{float(m.group(1)) * 0.9144:.3f} m", t)
     t = re.sub(r"\bhalf a\b", "0.5", t)
+    t = re.sub(r"\ba (?=(?:meter|metre|foot|yard)\b)", "1 ", t)
     t = re.sub(r"\b(\d+) and a half\b", lambda m: str(int(m.group(1)) + 0.5), t)
     words = t.split()
     out: list[str] = []
