@@ -66,6 +66,12 @@ _OPS: tuple[Op, ...] = ("clean", "wrap", "disfluency", "asr", "clean", "asr_disf
 SCENE_ORDER = ("living_room", "office", "lab", "warehouse")
 
 
+def scene_names(scenes: dict[str, EvalScene]) -> list[str]:
+    """The four synthetic scenes in their fixed order, then any other scene (e.g. mapper-recorded
+    variants such as ``living_room_mapped``) by name."""
+    return [n for n in SCENE_ORDER if n in scenes] + sorted(n for n in scenes if n not in SCENE_ORDER)
+
+
 class Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -138,7 +144,7 @@ def _expand(
 def _build_spec(
     family: str, intent: Intent, idx: int, scenes: dict[str, EvalScene], prefix: str
 ) -> tuple[Spec, Facts, Filled]:
-    names = [n for n in SCENE_ORDER if n in scenes] or sorted(scenes)
+    names = scene_names(scenes)
     for shift in range(len(names)):
         name = names[(idx + shift) % len(names)]
         scene = scenes[name]
@@ -184,7 +190,7 @@ def main_suite(scenes: dict[str, EvalScene]) -> tuple[list[Spec], list[Case]]:
 
 def policy_suite(scenes: dict[str, EvalScene]) -> list[Case]:
     cases: list[Case] = []
-    names = [n for n in SCENE_ORDER if n in scenes] or sorted(scenes)
+    names = scene_names(scenes)
     for i, intent in enumerate(POLICY):
         for j in range(len(names)):
             spec, facts, filled = _build_spec(intent.family, intent, i * 10 + j, scenes, "policy-")
@@ -214,7 +220,7 @@ def _point_at(facts: Facts, obj: SceneObject, rng: random.Random) -> Grounding:
 
 def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
     episodes: list[Episode] = []
-    for name in [n for n in SCENE_ORDER if n in scenes] or sorted(scenes):
+    for name in scene_names(scenes):
         scene = scenes[name]
         last = scene.latest.version
         for n, ev in enumerate(scene.events()):
@@ -270,7 +276,7 @@ _REF_UTT = ("highlight {e}", "show me {e}", "highlight {e} please", "take me to 
 
 def referring_suite(scenes: dict[str, EvalScene]) -> list[ReferringCase]:
     out: list[ReferringCase] = []
-    for name in [n for n in SCENE_ORDER if n in scenes] or sorted(scenes):
+    for name in scene_names(scenes):
         layout = scenes[name].layout
         rng = random.Random(_seed("referring", name))
         objs = list(layout.objects)

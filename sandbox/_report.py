@@ -126,7 +126,23 @@ def aggregate(
             },
         }
     report["referring"] = referring
+    sources = meta.get("scene_sources") or {}
+    report["per_scene"] = {
+        name: {
+            "source": sources.get(name, ""),
+            **_block([r for r in main if r.get("scene") == name]),
+            "referring_online": _rate(
+                sum(r["id_correct"] for r in refs if _online_ok(r, name)),
+                sum(1 for r in refs if r["condition"] == "online" and r.get("scene") == name),
+            ),
+        }
+        for name in sorted({r.get("scene", "") for r in main} - {""})
+    }
     return report
+
+
+def _online_ok(r: dict[str, Any], scene: str) -> bool:
+    return r["condition"] == "online" and r.get("scene") == scene and "error" not in r
 
 
 def machine() -> dict[str, Any]:
@@ -196,6 +212,18 @@ def markdown(report: dict[str, Any]) -> str:
         if b["cases"]:
             lines.append(
                 f"| {cond.replace('_', ' ')} | {b['cases']} | {_pct(b['target_id_accuracy'])} | {_pct(b['acc_at_0_25'])} |"
+            )
+    if r.get("per_scene"):
+        lines += [
+            "",
+            "## Per scene",
+            "",
+            "| scene | source | cases | tool | full call | effect | referring (online): target id |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, b in r["per_scene"].items():
+            lines.append(
+                f"| {name} | {b['source']} | {b['cases']} | {_pct(b['tool_exact_match'])} | {_pct(b['full_call'])} | {_pct(b['effect'])} | {_pct(b['referring_online'])} |"
             )
     lines += ["", "## Per tag", "", "| tag | cases | tool | full call | effect |", "|---|---|---|---|---|"]
     for tag, b in r["per_tag"].items():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import collections
 import json
+import shutil
 from pathlib import Path
 
 import jsonschema
@@ -25,6 +26,7 @@ from eval_corpus._generate import generate
 from eval_corpus._scenegen import write_scenes
 
 ROOT = Path(eval_corpus.__file__).parent
+SYNTHETIC = ("living_room", "office", "lab", "warehouse")
 
 
 def _lines(name: str) -> list[dict[str, object]]:
@@ -95,8 +97,9 @@ def test_sizes_families_and_coverage() -> None:
 
 def test_scenes_have_what_the_issue_asks_for() -> None:
     scenes = load_scenes(ROOT / "scenes")
-    assert len(scenes) == 4
-    for s in scenes.values():
+    synthetic = {n: s for n, s in scenes.items() if s.meta.source == "synthetic"}
+    assert sorted(synthetic) == sorted(SYNTHETIC)
+    for s in synthetic.values():
         assert 40 <= len(s.layout.objects) <= 150
         labels = collections.Counter(o.label for o in s.layout.objects)
         assert max(labels.values()) >= 3
@@ -106,6 +109,17 @@ def test_scenes_have_what_the_issue_asks_for() -> None:
         assert any(o.candidate_labels for o in last.active_objects)
         kinds = collections.Counter(e.kind for e in s.events())
         assert kinds["merge"] >= 10 and kinds["removal"] >= 5 and kinds["relabel"] >= 5
+
+
+def test_mapper_recorded_scenes_are_associated_by_box_overlap() -> None:
+    mapped = {n: s for n, s in load_scenes(ROOT / "scenes").items() if s.meta.source == "mapper"}
+    assert len(mapped) >= 2  # issue 5 section 1: at least two scenes from the mapper's real output
+    for s in mapped.values():
+        assert s.meta.gt_of is None  # association computed from box IoU, not written by hand
+        assert len(s.versions) >= 5 and len(s.latest.active_objects) >= 10
+        matched = [g for g in s.gt_of.values() if g is not None]
+        assert len(matched) >= 10
+        assert all(g in {o.id for o in s.layout.objects} for g in matched)
 
 
 def test_ids_listed_for_an_object_include_its_merged_fragments() -> None:
@@ -120,11 +134,14 @@ def test_ids_listed_for_an_object_include_its_merged_fragments() -> None:
 
 def test_generator_is_deterministic(tmp_path: Path) -> None:
     write_scenes(tmp_path / "scenes")
-    for name in ("living_room", "office", "lab", "warehouse"):
+    for name in SYNTHETIC:
         for f in ("layout.json", "versions.jsonl", "meta.json"):
             assert (tmp_path / "scenes" / name / f).read_bytes() == (
                 ROOT / "scenes" / name / f
             ).read_bytes(), (name, f)
+    for folder in (ROOT / "scenes").iterdir():  # recorded scenes are inputs, not regenerated
+        if folder.name not in SYNTHETIC and (folder / "meta.json").exists():
+            shutil.copytree(folder, tmp_path / "scenes" / folder.name)
     generate(tmp_path)
     for f in ("cases.jsonl", "policy.jsonl", "temporal.jsonl", "referring.jsonl", "specs.jsonl"):
         assert (tmp_path / f).read_bytes() == (ROOT / f).read_bytes(), f
