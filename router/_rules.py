@@ -1187,7 +1187,7 @@ def _unknown_class_word(rest: str) -> str | None:
 
 
 def _show(ctx: RuleContext) -> Decision | None:
-    """ "show me the lamp" (one object): highlight it; "show me all chairs" stays a listing."""
+    """ "show me the lamp" (one object): move the view to it; "show me all chairs" stays a listing."""
     m = re.match(
         r"^(?:show|point out|indicate) (?:me |us )?(?:the |this |that |where the )?(.+?)(?: is)?$", ctx.text
     )
@@ -1195,9 +1195,7 @@ def _show(ctx: RuleContext) -> Decision | None:
         return None
     res = ctx.linker.resolve(_clean_np(m.group(1)))
     if res.single is not None:
-        return ToolCallDecision(
-            name="highlight_objects", arguments={"mode": "set", "object_ids": [res.single]}
-        )
+        return ToolCallDecision(name="set_viewpoint", arguments={"object_id": res.single})
     return None
 
 
