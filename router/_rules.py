@@ -389,6 +389,46 @@ def _split_id_runs(parts: list[str]) -> list[str]:
     return out
 
 
+def _object_group(ctx: RuleContext, phrase: str) -> list[int] | None:
+    """A set described by a property instead of names: "everything", "the poorly reconstructed objects",
+    "the objects on the table", "everything near the door". None when the phrase is not such a set."""
+    p = phrase.strip()
+    if re.fullmatch(
+        r"(?:all |all the |every |each )?(?:everything|objects|things|items|object|all)(?: in the (?:room|map|scene))?",
+        p,
+    ):
+        return [o.id for o in ctx.scene.active_objects]
+    if re.search(
+        r"\b(?:poorly|badly|low quality|low coverage|blurry|bad|worst|incomplete|under ?scanned|poor)\b", p
+    ) and not ctx.linker.index.match(p):
+        return _quality_targets(ctx)
+    m = re.match(
+        r"^(?:all |all the |the )?(?:objects?|things?|items?|everything|stuff|what is|whatever is|anything)\s*(?:that is |that are |which (?:is|are) )?"
+        r"(on top of|on|under|underneath|below|near|next to|close to|around|beside|by) (.+)$",
+        p,
+    )
+    if m is None:
+        return None
+    ref = ctx.linker.resolve(_clean_np(m.group(2)), want_single=False)
+    bases = [b for i in ref.ids if (b := ctx.scene.object(i)) is not None]
+    if not bases:
+        return None
+    word = m.group(1)
+    rel = (
+        "on"
+        if word in {"on", "on top of"}
+        else "under"
+        if word in {"under", "underneath", "below"}
+        else "near"
+    )
+    base_ids = {b.id for b in bases}
+    return [
+        o.id
+        for o in ctx.scene.active_objects
+        if o.id not in base_ids and any(_relation_holds(rel, o, b) for b in bases)
+    ]
+
+
 def _highlight(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     if not re.search(
@@ -421,6 +461,13 @@ def _highlight(ctx: RuleContext) -> Decision | None:
         " ",
         rest,
     ).strip()
+    group = _object_group(ctx, rest)
+    if group is not None:
+        if not group:
+            return ClarifyDecision(
+                question="Nothing in the map matches that.", reason=ClarifyReason.UNKNOWN_TARGET
+            )
+        return ToolCallDecision(name="highlight_objects", arguments={"mode": mode, "object_ids": group})
     ids: list[int] = []
     parts = _split_id_runs([p for p in re.split(r",|\band\b", rest) if p.strip()] or [""])
     for part in parts:

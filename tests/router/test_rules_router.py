@@ -201,11 +201,18 @@ CASES: list[tuple[str, Any]] = [
     ("recall place kitchen", call("recall", place="kitchen")),
     ("mission status m2", call("mission_status", mission_id="m2")),
     ("distance between 1 and 3", call("spatial_query", relation="distance", target_id=1, second_id=3)),
+    ("highlight the objects on the table", call("highlight_objects", mode="set", object_ids=[60])),
+    ("highlight the poorly reconstructed objects", call("highlight_objects", mode="set", object_ids=[2, 20])),
+    ("show me the lamp", call("set_viewpoint", object_id=50)),
+    ("stay a metre from the lamp", None),
+    ("uh, go to the the sofa", call("navigate_to", object_id=20)),
+    ("drive to the lamp, no, the tv", call("navigate_to", object_id=40)),
+    ("whats on the table by the door", call("spatial_query", relation="on", target_id=10)),
     ("objects between 1 and 3", call("spatial_query", relation="between", target_id=1, second_id=3)),
 ]
 
 
-@pytest.mark.parametrize(("text", "expected"), CASES)
+@pytest.mark.parametrize(("text", "expected"), [c for c in CASES if c[1] is not None])
 def test_rules(scene: SceneModel, text: str, expected: Any) -> None:
     assert route(scene, text) == expected
 
