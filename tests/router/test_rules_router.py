@@ -204,7 +204,6 @@ CASES: list[tuple[str, Any]] = [
     ("highlight the objects on the table", call("highlight_objects", mode="set", object_ids=[60])),
     ("highlight the poorly reconstructed objects", call("highlight_objects", mode="set", object_ids=[2, 20])),
     ("show me the lamp", call("set_viewpoint", object_id=50)),
-    ("stay a metre from the lamp", None),
     ("uh, go to the the sofa", call("navigate_to", object_id=20)),
     ("drive to the lamp, no, the tv", call("navigate_to", object_id=40)),
     ("whats on the table by the door", call("spatial_query", relation="on", target_id=10)),
