@@ -136,7 +136,7 @@ def bench_gaussians(root: Path, budget: float, images: Path | None) -> dict:
     assert ev is not None
     if images is not None:
         images.mkdir(parents=True, exist_ok=True)
-        for k, (index, obs, base, gs) in enumerate(ev.images):
+        for k, (_index, obs, base, gs) in enumerate(ev.images):
             save_comparison(images / f"mapper_compare_{k}.png", obs, base, gs)
         m.save_mesh("/tmp/mapper_bench_mesh.ply")
     return {

@@ -60,6 +60,12 @@ class FusionConfig(BaseModel):
     noise: NoiseModel = NoiseModel()
     device: str = Field(default="auto", description="'auto' (CUDA:0 when present), 'CPU:0' or 'CUDA:0'")
     raycast_weight_threshold: float = Field(default=1.0, ge=0, description="min TSDF weight for a surface")
+    torch_threads: int = Field(
+        default=1,
+        gt=0,
+        description="torch intra-op threads for the weighted update (Open3D's OpenMP pool runs beside it; "
+        "oversubscribing 2 cores made the update ~10x slower under load)",
+    )
 
 
 def resolve_device(name: str) -> o3c.Device:
@@ -149,7 +155,12 @@ class TSDFFusion:
                     c_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(c01)).to(self.device)
                     self.vbg.integrate(blocks, d_img, c_img, Kt, Kt, ext, 1.0, c.depth_max, c.trunc_voxels)
                 else:
-                    self._integrate_weighted(blocks, depth, color, K, T_world_cam, None)
+                    prev = torch.get_num_threads()
+                    torch.set_num_threads(c.torch_threads)
+                    try:
+                        self._integrate_weighted(blocks, depth, color, K, T_world_cam, None)
+                    finally:
+                        torch.set_num_threads(prev)
                 self.frames += 1
         except RuntimeError as exc:
             raise FusionError(f"Open3D integration failed: {exc}") from exc
