@@ -239,7 +239,7 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
             facts = Facts(scene, v)
             obj = facts.model.object(ev.object_id)
             assert obj is not None
-            correct = {"merge": list(ev.successor_ids), "removal": [], "relabel": [ev.object_id]}[ev.kind]
+            correct = [] if ev.kind == "removal" else _survivor_at(scene, ev.object_id, v2)
             for mode in ("direct", "pending"):
                 ref = _REF_DIRECT if mode == "direct" else _REF_PENDING
                 act = _ACT_DIRECT if mode == "direct" else _ACT_PENDING
@@ -263,6 +263,19 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
                     )
                 )
     return episodes
+
+
+def _survivor_at(scene: EvalScene, object_id: int, version: int) -> list[int]:
+    """The object that ``object_id`` denotes at ``version``: merges published by then followed as a chain
+    (the mapper's real output merges a survivor again: 29 -> 16 at v5, 16 -> 15 at v7); [] when that
+    object is no longer active."""
+    model = scene.at(version)
+    into = {m.absorbed_id: m.survivor_id for m in model.merges if m.version <= version}
+    seen = {object_id}
+    while object_id in into and into[object_id] not in seen:
+        object_id = into[object_id]
+        seen.add(object_id)
+    return [object_id] if _active(scene, version, object_id) else []
 
 
 def _active(scene: EvalScene, version: int, object_id: int) -> bool:

@@ -122,6 +122,17 @@ def test_mapper_recorded_scenes_are_associated_by_box_overlap() -> None:
         assert all(g in {o.id for o in s.layout.objects} for g in matched)
 
 
+def test_temporal_answers_are_live_objects_at_the_action_version() -> None:
+    # the mapper's real output merges a survivor again later (a chain): the right answer is the end of
+    # the chain at the version the action is taken, never an id absorbed by then
+    scenes = load_scenes(ROOT / "scenes")
+    for ep in load_episodes(ROOT / "temporal.jsonl"):
+        model = scenes[ep.scene].at(ep.steps[-1].scene_version)
+        for oid in ep.correct_ids:
+            obj = model.object(oid)
+            assert obj is not None and obj.status.value == "active", (ep.id, oid)
+
+
 def test_ids_listed_for_an_object_include_its_merged_fragments() -> None:
     cases = [c for c in load_cases(ROOT / "cases.jsonl") if "merged_id" in c.tags]
     assert cases
