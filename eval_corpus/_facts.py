@@ -180,9 +180,12 @@ class Facts:
 
     def free_floor_point(self, rng: random.Random, margin: float = 0.45) -> Vec3:
         room = self.scene.layout.room
+        mapped = self.model.bounds.aabb  # a mapper's map covers only what it observed: stay inside both
+        lo = (max(room.min[0], mapped.min[0]), max(room.min[1], mapped.min[1]))
+        hi = (min(room.max[0], mapped.max[0]), min(room.max[1], mapped.max[1]))
         for _ in range(500):
-            x = rng.uniform(room.min[0] + 0.6, room.max[0] - 0.6)
-            y = rng.uniform(room.min[1] + 0.6, room.max[1] - 0.6)
+            x = rng.uniform(lo[0] + 0.6, hi[0] - 0.6)
+            y = rng.uniform(lo[1] + 0.6, hi[1] - 0.6)
             if all(
                 not (
                     o.aabb.min[0] - margin <= x <= o.aabb.max[0] + margin

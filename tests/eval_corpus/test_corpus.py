@@ -133,6 +133,18 @@ def test_temporal_answers_are_live_objects_at_the_action_version() -> None:
             assert obj is not None and obj.status.value == "active", (ep.id, oid)
 
 
+def test_floor_points_lie_inside_the_map_of_their_version() -> None:
+    # a mapper-recorded map covers only what it observed, less than the layout's room
+    scenes = load_scenes(ROOT / "scenes")
+    for c in load_cases(ROOT / "cases.jsonl") + load_cases(ROOT / "policy.jsonl"):
+        box = scenes[c.scene].at(c.scene_version).bounds.aabb
+        points = [c.grounding.point] if c.grounding.kind == "floor_point" else []
+        for d in c.expected:
+            points += [p for a in d.arguments.values() if a.type == "point" for p in a.any_of]
+        for p in points:
+            assert box.min[0] <= p[0] <= box.max[0] and box.min[1] <= p[1] <= box.max[1], (c.id, p)
+
+
 def test_ids_listed_for_an_object_include_its_merged_fragments() -> None:
     cases = [c for c in load_cases(ROOT / "cases.jsonl") if "merged_id" in c.tags]
     assert cases
