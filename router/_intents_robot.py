@@ -1,0 +1,217 @@
+"""Rules-router intents that direct the robot: missions and navigation (always proposals)."""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+from scene_model import Vec3
+
+from ._decisions import (
+    ClarifyDecision,
+    ClarifyReason,
+    Decision,
+    MissionDecision,
+    RefuseDecision,
+    ToolCallDecision,
+)
+from ._lexicon import lengths
+from ._rules_base import (
+    RuleContext,
+    _clarify_target,
+    _clean_np,
+    _coordinates,
+    _place,
+    _quality_targets,
+    _split_id_runs,
+    _standoff,
+)
+
+_MISSION_CUES: tuple[tuple[str, str], ...] = (
+    (
+        "reinspect",
+        r"\b(?:reinspect|rescan|rescanning|reobserve|remap|revisit|re ?capture|scan (?:\w+ )*again|look again at|"
+        r"inspect (?:\w+ )*again|get (?:more|better|new) (?:views|images|data|coverage|scans?)|improve (?:the )?(?:reconstruction|quality|scan|map|coverage)|"
+        r"(?:refresh|update) (?:the )?(?:scan|reconstruction|views?))\b",
+    ),
+    (
+        "patrol",
+        r"\b(?:patrol|make (?:the )?rounds|do (?:a )?rounds?|tour|circuit|sweep|visit (?=.*(?:,|\band\b|\bthen\b)))\b",
+    ),
+    (
+        "inspect",
+        r"\b(?:inspect|examine|check out|take a (?:closer )?look at|have a (?:closer )?look at|scan|survey|investigate|check on|"
+        r"(?:run|do|perform|start|carry out) an? (?:inspection|examination|survey) (?:of|on)|inspection of)\b",
+    ),
+    ("approach", r"\b(?:approach|get close to|get closer to|move closer to|go closer to|move up to)\b"),
+)
+
+
+def _mission(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    for name, cue in _MISSION_CUES:
+        m = re.search(cue, t)
+        if m is None:
+            continue
+        if name == "inspect" and re.search(r"\b(?:quality|reconstruction) report\b", t):
+            return None
+        if re.match(r"^(?:what|which|how|where|is|are|does|do)\b", t) and name != "patrol":
+            continue
+        rest = t[m.end() :].strip(" ,")
+        if re.search(r"\bagain$", m.group(0)):  # "scan the door again": the target sits inside the cue
+            rest = (re.sub(r"^(?:scan|inspect)\s+|\s*again$", "", m.group(0)) + " " + rest).strip()
+        rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
+        rest = re.sub(r"\b(?:again|for me|with the robot|using the robot)\b", " ", rest).strip()
+        if name in {"reinspect", "inspect"} and re.search(
+            r"\b(?:poorly|badly|low quality|blurry|bad|worst|incomplete|under ?scanned|not well|poor|low coverage|weak)\b",
+            rest,
+        ):
+            bad = _quality_targets(ctx)
+            if re.search(r"\b(?:worst|most blurry|lowest)\b", rest):
+                bad = bad[:1]
+            if not bad:
+                return ClarifyDecision(
+                    question="No object is below the quality threshold. Which object?",
+                    reason=ClarifyReason.MISSING_ARGUMENT,
+                )
+            return MissionDecision(
+                name="reinspect" if name == "reinspect" else name, arguments={"target_ids": bad}
+            )  # type: ignore[arg-type]
+        if name == "patrol":
+            rest = re.sub(r"^(?:(?:the )?(?:room|area|map|scene|place|house|office)\b\s*)", "", rest)
+            rest = re.sub(
+                r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest
+            )
+        parts = _split_id_runs([p for p in re.split(r",|\band then\b|\band\b|\bthen\b", rest) if p.strip()])
+        if (
+            parts
+            and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])
+            and not ctx.linker.deixis().ids
+        ):
+            earlier = ctx.linker.resolve(_clean_np(t[: m.start()]))
+            if earlier.single is not None:  # "the sofa looks blurry, can you rescan it?"
+                return MissionDecision(name=name, arguments={"target_ids": [earlier.single]})  # type: ignore[arg-type]
+        if not parts:
+            d = ctx.linker.deixis()
+            if d.ids:
+                return MissionDecision(name=name, arguments={"target_ids": list(d.ids)})  # type: ignore[arg-type]
+            return ClarifyDecision(
+                question=f"Which object{'s' if name == 'patrol' else ''} should the robot {name}?",
+                reason=ClarifyReason.MISSING_ARGUMENT,
+            )
+        ids: list[int] = []
+        for part in parts:
+            every = bool(re.search(r"\b(?:all|every|each|both)\b", part))
+            res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol" and not every)
+            if not res.ids or (res.ambiguous and name != "patrol" and not every):
+                return _clarify_target(ctx, res, name)
+            ids.extend(i for i in res.ids if i not in ids)
+        return MissionDecision(name=name, arguments={"target_ids": ids})  # type: ignore[arg-type]
+    return None
+
+
+_GO = (
+    r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|come|get|return|bring (?:the robot|yourself|it)|send (?:the robot|it|him|her|yourself)|"
+    r"take (?:the robot|yourself)|park|position (?:yourself|the robot)|back)\b"
+)
+
+
+def _relative_point(ctx: RuleContext, t: str) -> Vec3 | None:
+    """ "go 2 metres forward" / "move back 50 cm" / "one metre to the left": a floor point from the robot's pose."""
+    m = re.search(
+        r"\b(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b\s*(?:to the |towards the )?"
+        r"(forwards?|ahead|straight|back(?:wards?)?|left|right)\b",
+        t,
+    ) or re.search(
+        r"\b(forwards?|ahead|straight|back(?:wards?)?|left|right)\b(?: by)?\s*(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b",
+        t,
+    )
+    robot = ctx.scene.robot
+    if m is None or robot is None:
+        return None
+    if m.group(1)[0].isdigit():
+        val, unit, way = float(m.group(1)), m.group(2), m.group(3)
+    else:
+        way, val, unit = m.group(1), float(m.group(2)), m.group(3)
+    found = lengths(f"{val} {unit}")
+    dist = found[0][0] if found else val
+    yaw = robot.yaw + {"l": math.pi / 2, "r": -math.pi / 2, "b": math.pi}.get(way[0], 0.0)
+    x, y, _ = robot.position
+    return (round(x + dist * math.cos(yaw), 3), round(y + dist * math.sin(yaw), 3), ctx.scene.bounds.floor_z)
+
+
+def _navigate(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    m = re.search(_GO, t)
+    if m is None:
+        return None
+    if re.match(r"^(?:what|which|how|where|why|who|is|are|does|do)\b", t) and not re.match(
+        r"^(?:can|could|would)\b", t
+    ):
+        return None
+    rest = t[m.end() :].strip(" ,")
+    rest = re.sub(
+        r"^(?:the robot|robot|yourself|it|back|over|on|ahead|straight|right|directly|quickly|slowly)\s+",
+        "",
+        rest,
+    )
+    rest = re.sub(
+        r"^(?:to|towards|toward|into|in front of|next to|up to|over to|near|by|in|at|onto)\s+", "", rest
+    )
+    stand = _standoff(t)
+    rest = re.sub(r"\b(?:and )?(?:stay|keep|stop|remain|hold)\b.*$", "", rest).strip(" ,")
+    rest = re.sub(r"\b(?:with|at) (?:a )?(?:standoff|distance|clearance) of .*$", "", rest).strip(" ,")
+    rest = re.sub(
+        r"\b\d+(?:\.\d+)? (?:m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft)\b (?:away )?(?:from )?",
+        "",
+        rest,
+    ).strip(" ,")
+    args: dict[str, Any] = {}
+    rel = _relative_point(ctx, t)
+    if rel is not None:
+        return ToolCallDecision(name="navigate_to", arguments={"point": list(rel)})
+    coords = _coordinates(rest, ctx.scene.bounds.floor_z)
+    if coords is not None:
+        args["point"] = list(coords)
+    else:
+        place = _place(ctx, rest)
+        if place is not None:
+            args["place"] = place
+        elif not rest or re.fullmatch(
+            r"(?:there|here|that (?:spot|point|place|location)|this (?:spot|point|place|location)|the (?:spot|point|place|location)(?: i am (?:pointing|looking) at)?|where i am pointing|where i point)",
+            rest,
+        ):
+            d = ctx.linker.deixis()
+            if d.point is not None and (
+                not d.ids or re.search(r"\b(?:there|here|spot|point|place|location|where)\b", rest or "there")
+            ):
+                if d.ids and ctx.grounded.source in {"ray", "selection"}:
+                    args["object_id"] = d.ids[0]  # the ray hit an object: its surface is no floor goal
+                else:
+                    args["point"] = list(d.point)
+            elif d.single is not None:
+                args["object_id"] = d.single
+            else:
+                return RefuseDecision(
+                    reason="I need a target before the robot moves: point at it or name it.",
+                    policy="no_target",
+                )
+        else:
+            res = ctx.linker.resolve(_clean_np(rest))
+            if res.single is not None:
+                args["object_id"] = res.single
+            elif not res.ids and res.point is not None:
+                args["point"] = list(res.point)
+            else:
+                if res.source == "none" and not res.unknown_word:
+                    if re.search(r"\b(?:this|that|it|there|here|pointing|point|selected)\b", rest):
+                        return RefuseDecision(
+                            reason="I need a target before the robot moves: point at it or name it.",
+                            policy="no_target",
+                        )
+                    return None
+                return _clarify_target(ctx, res, "go to")
+    if stand is not None:
+        args["standoff_m"] = stand
+    return ToolCallDecision(name="navigate_to", arguments=args)
