@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data" / "icl_livingroom1_micro"
 
 
-def bench_tracking_fusion(frames: list, K, voxel: float) -> dict:  # type: ignore[no-untyped-def]
+def bench_tracking_fusion(frames: list, K, voxel: float, weighting: str = "noise") -> dict:  # type: ignore[no-untyped-def]
     import open3d as o3d
     import open3d.core as o3c
 
@@ -39,7 +39,7 @@ def bench_tracking_fusion(frames: list, K, voxel: float) -> dict:  # type: ignor
         voxel, 8, 40000, o3c.Device("CPU:0"),
     )  # fmt: skip
     Kt = o3c.Tensor.from_numpy(K.matrix())
-    ours = TSDFFusion(FusionConfig(voxel_size=voxel, depth_max=4.0, device="CPU:0"))
+    ours = TSDFFusion(FusionConfig(voxel_size=voxel, depth_max=4.0, device="CPU:0", weighting=weighting))  # type: ignore[arg-type]
     pm = PoseManager(K, PoseSourceKind.TRACKER, None, TrackerConfig())
     t_bare, t_track, t_fuse, est, ref = [], [], [], [], []
     for f in frames:
@@ -66,6 +66,7 @@ def bench_tracking_fusion(frames: list, K, voxel: float) -> dict:  # type: ignor
     ours_ms = ms(np.add(t_track, t_fuse))
     return {
         "voxel_size": voxel,
+        "weighting": weighting,
         "bare_open3d_ms": round(ms(t_bare), 2),
         "tracking_ms": round(ms(t_track), 2),
         "fusion_ms": round(ms(t_fuse), 2),
@@ -162,6 +163,7 @@ def main() -> int:
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--budget", type=float, default=60.0, help="extra Gaussian optimisation seconds")
     ap.add_argument("--voxel", type=float, nargs="+", default=[0.02, 0.01])
+    ap.add_argument("--weighting", nargs="+", default=["noise"], choices=["noise", "uniform"])
     ap.add_argument("--out", type=Path, default=Path("/tmp/mapper_bench.json"))
     ap.add_argument("--images", type=Path, default=None)
     ap.add_argument("--skip", nargs="*", default=[], choices=["tracking", "intrinsics", "gaussians"])
@@ -175,7 +177,9 @@ def main() -> int:
     frames = [ds[i] for i in range(len(ds))]
     res: dict = {"frames": len(frames), "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     if "tracking" not in args.skip:
-        res["tracking_fusion"] = [bench_tracking_fusion(frames, ds.intrinsics, v) for v in args.voxel]
+        res["tracking_fusion"] = [
+            bench_tracking_fusion(frames, ds.intrinsics, v, w) for v in args.voxel for w in args.weighting
+        ]
         for r in res["tracking_fusion"]:
             print(
                 f"voxel {r['voxel_size'] * 100:.0f} cm: tracking+fusion {r['tracking_fusion_ms']:.1f} ms "
