@@ -40,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray", type=_ray, help="controller ray in the map frame: ox,oy,oz,dx,dy,dz")
     parser.add_argument("--select", type=_ids, default=(), help="selected object ids: 3,5")
     parser.add_argument("--db", default="sqlite:///cogreal.db", help="Scene Model store URL")
+    parser.add_argument("--scene-id", default="default", help="scene id in the store (--db)")
     parser.add_argument("--scene-json", type=Path, help="route against this Scene Model JSON file instead")
     parser.add_argument(
         "--mode", choices=["rules", "llm"], help="router mode (default: COGREAL_ROUTER_MODE or rules)"
@@ -56,20 +57,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from scene_model import SceneModel, SceneModelError, open_store
-    from tools import ToolContext
+    from tools import ToolConfig, ToolContext
 
     config = RouterConfig.from_env()
     if args.mode:
         config = config.model_copy(update={"mode": args.mode})
     tmp: tempfile.TemporaryDirectory[str] | None = None
+    scene_id: str = args.scene_id
     try:
         if args.scene_json is not None:
             tmp = tempfile.TemporaryDirectory()
             store = open_store(f"sqlite:///{Path(tmp.name) / 'ask.db'}")
-            store.publish(SceneModel.model_validate_json(args.scene_json.read_text()))
+            snapshot = SceneModel.model_validate_json(args.scene_json.read_text())
+            store.publish(snapshot)
+            scene_id = snapshot.scene_id
         else:
             store = open_store(args.db)
-            if store.latest_version() is None:
+            if store.latest_version(scene_id) is None:
                 print(
                     f"error: nothing has been published to {args.db}; run 'cogreal scene' or pass --scene-json",
                     file=sys.stderr,
@@ -79,8 +83,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        ctx = ToolContext(store)
+        ctx = ToolContext(store, ToolConfig(scene_id=scene_id))
         inp = RouterInput(
+            scene_id=scene_id,
             utterance=args.utterance,
             grounding=Grounding(ray=args.ray, selected_ids=args.select),
             role=args.role,
