@@ -171,23 +171,54 @@ class Agent:
         )
 
 
+def _brief(item: Any) -> dict[str, Any]:
+    """The object of a list / search / spatial / quality entry (``{"object": {...}}`` or the object itself)."""
+    if isinstance(item, dict):
+        inner = item.get("object")
+        return inner if isinstance(inner, dict) else item
+    return {}
+
+
+def _names(items: list[Any], limit: int = 5) -> str:
+    heads = [f"{b.get('label', 'object')} {b.get('id', '?')}" for b in map(_brief, items[:limit])]
+    more = f" and {len(items) - limit} more" if len(items) > limit else ""
+    return ", ".join(heads) + more
+
+
 def _reply_for(name: str, effect: dict[str, Any]) -> str:
-    """A one-line reply from a tool result."""
-    if name in ("list_objects", "find_objects"):
+    """A one-line reply from a tool result (the result models of ``tools``)."""
+    if name in ("list_objects", "find_objects", "spatial_query"):
         items = effect.get("objects") or effect.get("matches") or effect.get("results") or []
+        if name == "spatial_query" and effect.get("distance_m") is not None:
+            return f"They are {effect['distance_m']:.2f} m apart."
         if not items:
             return "I found nothing matching."
-        head = ", ".join(
-            f"{o.get('label', 'object')} {o.get('id', o.get('object_id', '?'))}"
-            for o in items[:5]
-            if isinstance(o, dict)
+        total = effect.get("total", len(items))
+        return f"{total} found: {_names(items)}."
+    if name == "quality_report":
+        items = effect.get("objects") or []
+        if not items:
+            return "Every object is above the quality thresholds."
+        return f"{effect.get('total_below', len(items))} below the thresholds, worst first: {_names(items)}."
+    if name == "scene_summary":
+        return (
+            f"Version {effect.get('scene_version')}: {effect.get('active_objects', 0)} objects, "
+            f"mean PSNR {effect.get('mean_psnr_db') or 0:.1f} dB."
         )
-        more = f" and {len(items) - 5} more" if len(items) > 5 else ""
-        return f"{len(items)} found: {head}{more}."
     if name == "describe_object":
         o = effect.get("object") or effect
         if isinstance(o, dict) and "label" in o:
             return f"{o['label']} {o.get('id')}: at {_fmt(o.get('centroid'))}, coverage {o.get('coverage', 0):.0%}."
+    if name == "recall":
+        memories = effect.get("memories") or []
+        if not memories:
+            return "I have nothing noted about that."
+        return "; ".join(str(m.get("text", "")) for m in memories[:3] if isinstance(m, dict))
+    if name == "mission_status":
+        robot = effect.get("robot") or {}
+        missions = effect.get("missions") or []
+        state = missions[-1].get("status", "none") if missions and isinstance(missions[-1], dict) else "none"
+        return f"Robot {'moving' if robot.get('moving') else 'idle'}; last mission: {state}."
     if name == "highlight_objects":
         return f"Highlighted {effect.get('highlighted', effect.get('object_ids', []))}."
     if name == "set_viewpoint":

@@ -69,3 +69,20 @@ def test_semantic_linking_through_find_objects(room_store: SceneStore) -> None:
     assert r.decision.kind == "tool_call" and r.decision.arguments == {"object_id": 70}
     plain = Router(tools=ctx).route(RouterInput(utterance="drive to the greenery corner"))
     assert plain.decision.kind == "clarify"
+
+
+def test_replies_name_the_objects_the_tools_returned(room_store: SceneStore) -> None:
+    agent = make_agent(room_store)
+    r = agent.handle(RouterInput(utterance="where is the lamp?"))
+    assert r.effect is not None
+    first = r.effect["matches"][0]["object"]
+    assert f"{first['label']} {first['id']}" in r.reply
+    assert "?" not in r.reply
+    q = agent.handle(RouterInput(utterance="which objects are poorly reconstructed?"))
+    assert q.decision.kind == "tool_call" and q.decision.name == "quality_report"
+    assert q.effect is not None
+    if q.effect["objects"]:
+        worst = q.effect["objects"][0]["object"]
+        assert f"{worst['label']} {worst['id']}" in q.reply
+    else:
+        assert "above the quality thresholds" in q.reply
