@@ -1,5 +1,6 @@
-"""CognitiveReality: the evaluation corpus: four scenes (ground-truth layout + online Scene Model
-versions), the case format and its generator. See docs/agent_benchmark.md."""
+"""CognitiveReality: the evaluation corpus: four synthetic scenes and two recorded from the mapper's
+real output (ground-truth layout + online Scene Model versions), the case format and its generator.
+See docs/agent_benchmark.md."""
 
 from ._errors import CaseFormatError, CorpusError, SceneFormatError
 from ._scenes import (
