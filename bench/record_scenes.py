@@ -9,14 +9,15 @@ store; the published versions are then exported to ``<out>/<scene>_mapped/`` as 
 
 ```
 .venv/bin/python bench/record_scenes.py                         # living_room and office, defaults below
-.venv/bin/python bench/record_scenes.py --scenes lab --size 160x120 --frames 120
+.venv/bin/python bench/record_scenes.py --scenes lab --size 160x120 --frames 90
 python -m eval_corpus                                           # then regenerate the cases
 ```
 
-Prints a table and writes ``bench/record_scenes.json``. The recording is deterministic in what it
-segments (``synchronous`` segmentation on the dataset clock, versions on the dataset clock); the mapper's
-floating-point fusion may differ in the last digits between machines, which is why the exported versions
-are committed and the corpus generator reads them rather than re-running the mapper.
+Prints a table and writes ``bench/record_scenes.json``. Segmentation is synchronous on the dataset
+clock and versions are cut on the dataset clock, so a rerun publishes the same versions with the same
+object ids, labels, statuses and merges (checked for living_room: identical), but the mapper's threaded
+fusion moves centroids and boxes by up to ~2 mm and ``mapper.fps`` is wall-clock; that is why the
+exported versions are committed and the corpus generator reads them rather than re-running the mapper.
 """
 
 from __future__ import annotations
@@ -102,9 +103,9 @@ def main() -> int:
     p.add_argument("--from", dest="src", type=Path, default=ROOT / "eval_corpus" / "scenes")
     p.add_argument("--out", type=Path, default=ROOT / "eval_corpus" / "scenes")
     p.add_argument("--size", default="160x120", help="renderer width x height")
-    p.add_argument("--frames", type=int, default=120, help="orbit frames (30 fps dataset clock)")
+    p.add_argument("--frames", type=int, default=90, help="orbit frames (30 fps dataset clock)")
     p.add_argument("--rate", type=float, default=10.0, help="segmentations per dataset second")
-    p.add_argument("--interval", type=float, default=0.4, help="dataset seconds between versions")
+    p.add_argument("--interval", type=float, default=0.3, help="dataset seconds between versions")
     p.add_argument("--json", type=Path, default=ROOT / "bench" / "record_scenes.json")
     args = p.parse_args()
     w, h = (int(x) for x in args.size.lower().split("x"))
