@@ -18,7 +18,14 @@ from scene_model import SceneModel
 
 TINY = {
     "fusion": {"voxel_size": 0.05},
-    "gaussians": {"render_width": 40, "render_height": 30, "max_gaussians": 3000, "keyframe_every": 2},
+    "gaussians": {
+        "render_width": 40,
+        "render_height": 30,
+        "max_gaussians": 3000,
+        "keyframe_every": 2,
+        "reseed_every": 1000,
+        "prune_every": 1000,
+    },
     "pose": {"source": "external"},
     "eval": {"holdout_every": 4, "final_optimise_seconds": 0.0},
 }
@@ -45,15 +52,25 @@ def test_mapper_optimises_in_background_and_publishes(tiny_synthetic: SyntheticD
     g = m.gaussians
     assert g is not None
     deadline = time.time() + 30
-    while g.stats.steps < 40 and time.time() < deadline:
+    while g.stats.steps < 10 and time.time() < deadline:
         time.sleep(0.05)
     m.stop()
     assert [r.held_out for r in results] == [i % 4 == 3 for i in range(len(tiny_synthetic))]
     assert not any(r.supervised for r in results if r.held_out)
     assert g.stats.views == sum(r.supervised for r in results)  # every supervision frame processed
-    assert g.stats.seeded > 0 and g.stats.steps >= 40
-    first, last = float(np.mean(g.stats.losses[:5])), float(np.mean(g.stats.losses[-5:]))
-    assert last < first  # optimisation reduces the photometric loss
+    assert g.stats.seeded > 0 and g.stats.steps >= 10  # the thread optimised while frames came in
+
+    def keyframe_loss() -> float:
+        errs = []
+        for kf in g.keyframes:
+            assert kf.base is not None
+            out = g.render(kf.T_world_cam, kf.base).color
+            errs.append(float(((out - kf.color).abs().mean(-1) * kf.valid).sum() / kf.valid.sum()))
+        return float(np.mean(errs))
+
+    before = keyframe_loss()
+    assert g.optimise_for(60, max_steps=40) == 40
+    assert keyframe_loss() < before  # optimisation reduces the photometric error on its views
     ev = m.evaluate(images=1)
     assert ev is not None and ev.views == 3 and len(ev.images) == 1
     assert np.isfinite(ev.psnr) and np.isfinite(ev.psnr_tsdf_baseline)
