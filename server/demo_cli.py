@@ -19,8 +19,8 @@ DEFAULT_SCRIPT = (
     "what objects are in the scene?",
     "find something to sit on",
     "which objects are poorly reconstructed?",
-    "highlight the sofa",
-    "go to the sofa",
+    "highlight the armchairs",
+    "send the robot to the nearest armchair",
     "yes",
 )
 
@@ -77,6 +77,10 @@ def _bound_port(server: Any) -> int:
         for sock in srv.sockets:
             return int(sock.getsockname()[1])
     return int(server.config.port)
+
+
+def _pose(p: Any) -> str:
+    return "unknown" if p is None else f"({p.x:.2f}, {p.y:.2f}) yaw {p.yaw:.2f} rad"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -139,6 +143,25 @@ def run(args: argparse.Namespace) -> int:
         ms = result.latency_ms.get("total", 0.0)
         print(f"  you> {utterance}\n  cr > [{kind}, v{store.latest_version()}, {ms:.1f} ms] {result.reply}")
 
+    # the operator's "yes" released a goal: follow the simulated robot (0.40 m/s) to its arrival
+    deadline = time.monotonic() + 60
+    reported: dict[str, str] = {}
+    while time.monotonic() < deadline and any(
+        m.status in ("accepted", "running") for m in ctx.robot.missions()
+    ):
+        for m in ctx.robot.missions():
+            if reported.get(m.mission_id) != m.status:
+                reported[m.mission_id] = m.status
+                print(
+                    f"  robot: mission {m.mission_id} {m.mission} -> {m.status}, pose {_pose(ctx.robot.pose())}"
+                )
+        time.sleep(0.5)
+    for m in ctx.robot.missions():
+        if reported.get(m.mission_id) != m.status:
+            print(
+                f"  robot: mission {m.mission_id} {m.mission} -> {m.status}, pose {_pose(ctx.robot.pose())}"
+            )
+
     told = False
     try:
         while args.duration is None or time.monotonic() - t_start < args.duration:
@@ -155,6 +178,8 @@ def run(args: argparse.Namespace) -> int:
         handle.thread.join(timeout=30)
         server.should_exit = True
         thread.join(timeout=10)
-    print(f"cogreal demo: done; latest version {store.latest_version()}; robot pose {ctx.robot.pose()}")
+    print(
+        f"cogreal demo: done; latest version {store.latest_version()}; robot pose {_pose(ctx.robot.pose())}"
+    )
     store.close()
     return 0

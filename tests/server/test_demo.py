@@ -1,0 +1,32 @@
+"""`cogreal demo` (README's main job) end to end in a subprocess: live mapping publishes versions, the
+tool server answers on the live store, and the scripted conversation reaches the robot's arrival only
+after the operator's "yes"."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_demo_maps_publishes_serves_and_confirms(tmp_path: Path) -> None:
+    db = f"sqlite:///{tmp_path / 'demo.db'}"
+    cmd = [sys.executable, "-m", "server.cli", "demo", "--fast", "--frames", "24", "--duration", "40"]
+    out = subprocess.run(
+        [*cmd, "--port", "0", "--db", db], cwd=ROOT, capture_output=True, text=True, timeout=400, check=False
+    )
+    log = out.stdout
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "first Scene Model version published" in log
+    assert re.search(r"tool server: http://127\.0\.0\.1:\d+", log)
+    versions = [int(v) for v in re.findall(r"^  v(\d+): \d+ objects", log, re.M)]
+    assert len(versions) >= 2 and versions == sorted(versions)
+    replies = re.findall(r"^  cr > \[([a-z_]+)(?: ([a-z_]+))?, v\d+", log, re.M)
+    assert ("tool_call", "list_objects") in replies
+    assert ("tool_call", "navigate_to") in replies
+    # the robot moved only after the confirmation, and got there
+    assert log.index("you> yes") < log.index("robot: mission")
+    assert re.search(r"robot: mission \S+ navigate -> arrived", log)
