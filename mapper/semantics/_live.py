@@ -8,7 +8,6 @@ dataset's poses, semantics beside it at ``rate_hz``) and publishes a Scene Model
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -19,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
-from scene_model import RobotPose, SceneLayout, open_store
+from scene_model import SceneLayout, open_store
 
 from ._errors import SemanticsInputError
 from ._publish import PublishConfig, ScenePublisher
@@ -37,7 +36,7 @@ class LiveConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    semantics: SemanticsConfig = SemanticsConfig()
+    semantics: SemanticsConfig = SemanticsConfig(background_integration=True)
     publish: PublishConfig = PublishConfig(clock="wall")
     preset: str | None = Field(default=None, description="mapper preset (default: by dataset kind)")
     mapper_overrides: dict[str, Any] = Field(
@@ -78,16 +77,19 @@ class FusionHooks:
         self.fusion = fusion
         self._key: bytes | None = None
         self._result: Any = None
+        self._lock = threading.Lock()  # the mapper's thread renders, the integration thread raycasts
 
     def _raycast(self, T_world_cam: F64, K: F64, width: int, height: int) -> Any:
         from mapper.datasets import Intrinsics
 
-        key = T_world_cam.tobytes() + K.tobytes() + bytes([width % 256, height % 256])
-        if key != self._key:
-            intr = Intrinsics(width=width, height=height, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
-            self._result = self.fusion.raycast(intr, T_world_cam)
-            self._key = key
-        return self._result
+        fused = int(getattr(self.fusion, "frames", 0))  # a new fused frame invalidates the cache
+        key = T_world_cam.tobytes() + K.tobytes() + bytes(f"{width}x{height}@{fused}", "ascii")
+        with self._lock:
+            if key != self._key:
+                intr = Intrinsics(width=width, height=height, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+                self._result = self.fusion.raycast(intr, T_world_cam)
+                self._key = key
+            return self._result
 
     def surface_depth(self, T_world_cam: F64, K: F64, width: int, height: int) -> F32 | None:
         d: F32 = self._raycast(T_world_cam, K, width, height).depth
@@ -136,14 +138,6 @@ def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
     if layout is None:
         return None  # real data has no ground-truth masks: geometry only unless a server is given
     return GroundTruthSegmenter(layout)
-
-
-def robot_pose(T_world_cam: F64, timestamp: float, floor_z: float) -> RobotPose:
-    """The camera's position over the floor and its heading (optical axis projected on the floor)."""
-    fwd = T_world_cam[:3, 2]
-    yaw = math.atan2(float(fwd[1]), float(fwd[0]))
-    p = T_world_cam[:3, 3]
-    return RobotPose(position=(float(p[0]), float(p[1]), floor_z), yaw=yaw, timestamp=max(0.0, timestamp))
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -9,6 +9,7 @@ their last published state and status, so references to them can be explained.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Literal
 
@@ -137,6 +138,22 @@ class ScenePublisher:
         sem: SemanticMapper,
         dataset_time: float,
         *,
+        bounds: AABB,
+        floor_z: float | None,
+        gaussian_count: int,
+        stats: MapperStats | None,
+        robot: RobotPose | None,
+    ) -> tuple[
+        SceneModel,
+        tuple[list[MergeEvent], list[SplitEvent], int, int, dict[int, SceneObject]],
+    ]:
+        with getattr(sem, "lock", contextlib.nullcontext()):
+            return self._prepare_locked(sem, dataset_time, bounds, floor_z, gaussian_count, stats, robot)
+
+    def _prepare_locked(
+        self,
+        sem: SemanticMapper,
+        dataset_time: float,
         bounds: AABB,
         floor_z: float | None,
         gaussian_count: int,

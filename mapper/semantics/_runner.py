@@ -65,6 +65,12 @@ class SegmenterRunner:
         self._thread.start()
 
     # -- mapper side (never blocks on the segmenter) --------------------------------------------
+    def is_due(self, timestamp: float) -> bool:
+        """Whether a frame at ``timestamp`` would be due now (no side effect)."""
+        now = timestamp if self._clock == "dataset" else time.monotonic()
+        with self._cv:
+            return not self._closed and (self._next_due is None or now >= self._next_due)
+
     def offer(self, request: SegmentInput) -> bool:
         """Offer one frame; True when it was handed to the worker."""
         now = request.timestamp if self._clock == "dataset" else time.monotonic()
@@ -90,6 +96,17 @@ class SegmenterRunner:
             out = list(self._results)
             self._results.clear()
             return out
+
+    def wait_results(self, timeout_s: float) -> bool:
+        """Block until a result is ready to ``poll`` (True) or ``timeout_s`` passed / closed (False)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while not self._results and not self._closed:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(left)
+            return bool(self._results)
 
     def wait_idle(self, timeout_s: float = 10.0) -> bool:
         """Block until the worker has nothing pending (for tests and for the end of a run)."""

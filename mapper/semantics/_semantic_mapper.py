@@ -10,8 +10,8 @@ per-object PSNR).
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
-from collections.abc import Sequence
 from typing import Literal, Protocol
 
 import numpy as np
@@ -58,6 +58,11 @@ class SemanticsConfig(BaseModel):
         default=10, ge=1, description="objects with fewer semantic points are not published"
     )
     buffer_frames: int = Field(default=8, ge=1, description="frames kept until their segmentation returns")
+    background_integration: bool = Field(
+        default=False,
+        description="integrate finished segmentations in a thread of their own (live mapping) instead "
+        "of in process_ready() on the mapper's thread",
+    )
 
 
 class MapHooks(Protocol):
@@ -129,6 +134,14 @@ class SemanticMapper:
         self.frames = 0
         self.segmentations = 0
         self.unmatched_pixels = 0  # semantic pixels whose detection went to no instance
+        self.lock = threading.RLock()  # guards the instance / splat / quality state
+        self._closing = threading.Event()
+        self._integrator: threading.Thread | None = None
+        if self.config.background_integration and not self.config.synchronous:
+            self._integrator = threading.Thread(
+                target=self._integrate_loop, name="semantic-integration", daemon=True
+            )
+            self._integrator.start()
 
     # -- ingest ---------------------------------------------------------------------------
     def add_frame(
@@ -157,8 +170,9 @@ class SemanticMapper:
         req = SegmentInput(
             frame_index=index, timestamp=timestamp, color=color, instance=instance, vocabulary=vocab
         )
-        sent = self._runner.offer(req)
-        if sent:
+        sent = False
+        if self._runner.is_due(timestamp):
+            # the view is stored before the request goes out: its result can come back at once
             view = _View(
                 index,
                 timestamp,
@@ -171,12 +185,19 @@ class SemanticMapper:
             if self.hooks is not None:
                 h, w = depth.shape
                 view.rendered = self.hooks.render_color(view.T, view.K, w, h)
-            self._views[index] = view
-            while len(self._views) > self.config.buffer_frames:
-                self._views.popitem(last=False)
-            if self.config.synchronous:
+            with self.lock:
+                self._views[index] = view
+                while len(self._views) > self.config.buffer_frames:
+                    self._views.popitem(last=False)
+            sent = self._runner.offer(req)
+            if not sent:
+                with self.lock:
+                    self._views.pop(index, None)
+            elif self.config.synchronous:
                 self._runner.wait_idle(60.0)
-        if process:
+        else:
+            self._runner.offer(req)  # counted as offered; not due
+        if process and self._integrator is None:
             self.process_ready()
         return sent
 
@@ -197,13 +218,20 @@ class SemanticMapper:
         )
 
     def process_ready(self) -> int:
+        """Integrate every finished segmentation (the caller's thread); returns how many."""
         n = 0
         for seg in self._runner.poll():
-            view = self._views.pop(seg.frame_index, None)
-            if view is not None:
-                self._integrate(seg, view)
-                n += 1
+            with self.lock:
+                view = self._views.pop(seg.frame_index, None)
+                if view is not None:
+                    self._integrate(seg, view)
+                    n += 1
         return n
+
+    def _integrate_loop(self) -> None:
+        while not self._closing.is_set():
+            if self._runner.wait_results(0.2):
+                self.process_ready()
 
     def finish(self, timeout_s: float = 30.0) -> None:
         """Wait for the in-flight segmentation and integrate it (end of a run)."""
@@ -211,7 +239,10 @@ class SemanticMapper:
         self.process_ready()
 
     def close(self) -> None:
+        self._closing.set()
         self._runner.close()
+        if self._integrator is not None:
+            self._integrator.join(5.0)
 
     def stats(self) -> RunnerStats:
         return self._runner.stats()
@@ -226,9 +257,6 @@ class SemanticMapper:
             if lab is not None:
                 out.append(d if lab == d.label else Detection(label=lab, score=d.score, mask=d.mask))
         return out
-
-    def integrate(self, seg: Segmentation, view: _View) -> list[Assignment]:
-        return self._integrate(seg, view)
 
     def _integrate(self, seg: Segmentation, view: _View) -> list[Assignment]:
         self.segmentations += 1
@@ -286,6 +314,10 @@ class SemanticMapper:
         return key_centers(inst.key_array(), self.config.instances.voxel_size), False
 
     def objects(self, use_label_splats: bool = True) -> list[ObjectState]:
+        with self.lock:
+            return self._objects(use_label_splats)
+
+    def _objects(self, use_label_splats: bool) -> list[ObjectState]:
         out: list[ObjectState] = []
         cell = self.config.label_splats.splat_voxel
         for inst in self.instances.active():
@@ -320,6 +352,10 @@ class SemanticMapper:
 
     def instance_ids_at(self, points: F64) -> I64:
         """Instance id per 3D point (-1 none): Label Splats first (nearest within one cell), then voxels."""
+        with self.lock:
+            return self._instance_ids_at(points)
+
+    def _instance_ids_at(self, points: F64) -> I64:
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         ids = self.instances.instance_ids_at(p)
         if len(self.splats):
@@ -331,6 +367,3 @@ class SemanticMapper:
             hit = np.isfinite(d)
             ids = np.where(hit, sid[np.minimum(j, len(sid) - 1)], ids)
         return ids
-
-    def detections_seen(self) -> Sequence[int]:
-        return [i.id for i in self.instances.active()]

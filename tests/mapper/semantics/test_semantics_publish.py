@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from sem_helpers import needs_stable_raycast
 
 from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
 from mapper.semantics import (
@@ -57,10 +58,11 @@ def test_publisher_versions_and_merge_lineage(store, sem_synthetic) -> None:  # 
     assert ScenePublisher(store).version == 5
 
 
+@needs_stable_raycast
 def test_quality_rises_as_views_are_fused() -> None:
     from mapper._fusion import FusionConfig, TSDFFusion
 
-    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(80, 60)
+    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(320, 240)
     ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=40, revolutions=0.2, fps=10.0))
     # noise-weighted fusion gives a far surface ~0.01 weight per view: lower the raycast threshold
     fusion = TSDFFusion(FusionConfig(voxel_size=0.04, raycast_weight_threshold=0.01, weighting="uniform"))
@@ -90,9 +92,10 @@ def test_quality_rises_as_views_are_fused() -> None:
     assert q.views == 3 and q.pixels > 0 and q.last_observed is not None
 
 
+@needs_stable_raycast
 def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: ignore[no-untyped-def]
     cfg = LiveConfig(
-        synthetic_size=(96, 72),
+        synthetic_size=(320, 240),
         synthetic_frames=36,
         pace=None,
         fusion_voxel=0.05,
@@ -119,9 +122,17 @@ def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: 
     assert res.segmenter is not None and res.segmenter.completed >= 2
 
 
+@needs_stable_raycast
 def test_start_live_mapping_stops_on_request(sqlite_url) -> None:  # type: ignore[no-untyped-def]
     cfg = LiveConfig(
-        synthetic_size=(64, 48), synthetic_frames=240, pace=1.0, publish=PublishConfig(interval_s=0.2)
+        synthetic_size=(320, 240),
+        synthetic_frames=240,
+        pace=1.0,
+        mapper_overrides={
+            "fusion": {"weighting": "uniform"},
+            "gaussians": {"render_width": 320, "render_height": 240},
+        },
+        publish=PublishConfig(interval_s=0.2, clock="wall"),
     )
     h = start_live_mapping(None, sqlite_url, cfg)
     for _ in range(600):  # until the first version is out (start-up takes seconds on a loaded machine)
@@ -139,3 +150,20 @@ def test_start_live_mapping_stops_on_request(sqlite_url) -> None:  # type: ignor
         assert snap.version == res.versions[-1] and snap.mapper.frames == res.frames
     finally:
         st.close()
+
+
+def test_background_integration_matches_the_state_it_publishes(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    sm = SemanticMapper(
+        GroundTruthSegmenter(ds.layout, latency_s=0.02),
+        SemanticsConfig(rate_hz=5, background_integration=True),
+    )
+    try:
+        for f in ds:
+            assert sm.add(f) in (True, False)  # returns at once; integration happens in its thread
+            threading.Event().wait(0.01)
+        sm.finish()
+        assert sm.segmentations == sm.stats().completed > 0
+        assert len(sm.objects()) >= 5
+    finally:
+        sm.close()
