@@ -274,7 +274,10 @@ class TSDFFusion:
     def _range_factor(K: Intrinsics) -> int:
         """Range-map down-sampling: Open3D's default 8, smaller for small images (with 8 a tiny range map
         under-allocates its fragment buffer: empty renders or a stall)."""
-        return int(max(1, min(8, min(K.width, K.height) // 60)))
+        side = min(K.width, K.height)
+        # from 120 px up Open3D's default is reliable; smaller factors there crash intermittently
+        # (segfault / malloc abort in ray_cast, seen at 160x120 and 320x240)
+        return 8 if side >= 120 else int(max(1, min(8, side // 60)))
 
     def extract_mesh(self) -> o3d.geometry.TriangleMesh:
         with self.lock:
