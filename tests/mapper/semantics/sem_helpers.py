@@ -13,16 +13,3 @@ def key_image(h: int = 48, w: int = 64) -> np.ndarray:
     img[25:45, 30:60] = KEY_COLORS["blue box"]
     img[30:40, 2:12] = KEY_COLORS["red box"]
     return img
-
-
-import os  # noqa: E402
-
-import pytest  # noqa: E402
-
-# mapper._fusion.TSDFFusion.raycast (Open3D 0.20 CPU VoxelBlockGrid.ray_cast) segfaults or stalls
-# intermittently at the time of writing; a crash would take the whole pytest process down, so the tests
-# that raycast run only when asked (COGREAL_RAYCAST_TESTS=1) until the fusion fix lands.
-needs_stable_raycast = pytest.mark.skipif(
-    os.environ.get("COGREAL_RAYCAST_TESTS") != "1",
-    reason="TSDFFusion.raycast crashes intermittently (Open3D ray_cast); set COGREAL_RAYCAST_TESTS=1",
-)

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from sem_helpers import needs_stable_raycast
 
 from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
 from mapper.semantics import GroundTruthSegmenter, SemanticsConfig
@@ -58,7 +57,6 @@ def test_coverage_and_centroid_error(sem_synthetic) -> None:  # type: ignore[no-
     assert len(pts) == len(labels) == len(ids) and pts[:, 2].min() > layout.floor_z
 
 
-@needs_stable_raycast
 def test_tiny_benchmark_run() -> None:
     K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(320, 240)
     ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=16, revolutions=0.15, fps=4.0))

@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-from sem_helpers import needs_stable_raycast
 
 from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
 from mapper.semantics import (
@@ -58,7 +57,6 @@ def test_publisher_versions_and_merge_lineage(store, sem_synthetic) -> None:  # 
     assert ScenePublisher(store).version == 5
 
 
-@needs_stable_raycast
 def test_quality_rises_as_views_are_fused() -> None:
     from mapper._fusion import FusionConfig, TSDFFusion
 
@@ -92,7 +90,6 @@ def test_quality_rises_as_views_are_fused() -> None:
     assert q.views == 3 and q.pixels > 0 and q.last_observed is not None
 
 
-@needs_stable_raycast
 def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: ignore[no-untyped-def]
     cfg = LiveConfig(
         synthetic_size=(320, 240),
@@ -122,7 +119,6 @@ def test_run_live_mapping_publishes_while_it_runs(sqlite_url) -> None:  # type: 
     assert res.segmenter is not None and res.segmenter.completed >= 2
 
 
-@needs_stable_raycast
 def test_start_live_mapping_stops_on_request(sqlite_url) -> None:  # type: ignore[no-untyped-def]
     cfg = LiveConfig(
         synthetic_size=(320, 240),
