@@ -44,3 +44,9 @@ def test_cli_lists_subcommands() -> None:
     )
     assert out.returncode == 0, out.stderr
     assert "scene" in out.stdout
+
+
+def test_test_module_basenames_are_unique() -> None:
+    # pytest's default import mode puts each test folder on sys.path: two test_x.py collide
+    names = [p.name for p in (ROOT / "tests").rglob("test_*.py")]
+    assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
