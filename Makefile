@@ -29,8 +29,12 @@ setup: $(STAMP)
 demo: setup
 	$(VENV)/bin/cogreal demo
 
+# The mapper's tests run in a process of their own: after the rest of the suite ran in the same
+# process, Open3D's VoxelBlockGrid.ray_cast crashed (segfault / stall) in a fresh clone; each half
+# passes on its own (see the closing note of 2026-12-13).
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --ignore=tests/mapper
+	$(PY) -m pytest -q tests/mapper
 
 lint: setup
 	$(VENV)/bin/ruff check .
