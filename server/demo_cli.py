@@ -94,12 +94,14 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     _fresh_sqlite(args.db, args.keep)
     cfg = LiveConfig(pace=None if args.fast else 1.0, max_frames=args.frames)
+    # open (and so create) the store before the mapper thread does: two first opens of a new SQLite
+    # file race on creating its schema
+    store = open_store(args.db)
     handle = start_live_mapping(args.data, args.db, cfg)
     print(
         f"cogreal demo: mapping {'the bundled living room' if args.data is None else args.data} -> {args.db}"
     )
 
-    store = open_store(args.db)
     while store.latest_version() is None:
         if handle.error is not None:
             raise handle.error
