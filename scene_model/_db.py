@@ -51,8 +51,10 @@ def make_engines(
             def _on_connect(dbapi_conn: Any, _rec: Any) -> None:
                 dbapi_conn.isolation_level = None  # transactions are begun below
                 cur = dbapi_conn.cursor()
-                cur.execute("PRAGMA journal_mode=WAL")
+                # busy_timeout first: switching a new file to WAL takes an exclusive lock, and
+                # without the timeout a second opener of a file being created failed at once
                 cur.execute(f"PRAGMA busy_timeout={busy_ms}")
+                cur.execute("PRAGMA journal_mode=WAL")
                 cur.execute("PRAGMA foreign_keys=ON")
                 cur.execute("PRAGMA synchronous=NORMAL")
                 cur.close()

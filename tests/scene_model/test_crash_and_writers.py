@@ -154,3 +154,46 @@ def test_two_writer_threads_serialize_and_lose_nothing(store_url: str) -> None:
         assert check.latest().version == 17
     finally:
         check.close()
+
+
+_OPENER = """
+import sys
+from scene_model import open_store
+s = open_store(sys.argv[1])
+print(s.backend)
+"""
+
+
+def test_concurrent_first_opens_of_a_new_sqlite_file_all_succeed(tmp_path: Path) -> None:
+    """Several processes and threads opening a not-yet-existing SQLite file at once: every one
+    gets a store (the file's switch to WAL once failed the second opener at once)."""
+    for attempt in range(3):
+        url = f"sqlite:///{tmp_path / f'new{attempt}.db'}"
+        procs = [
+            subprocess.Popen(
+                [sys.executable, "-c", _OPENER, url],
+                cwd=REPO,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for _ in range(4)
+        ]
+        errors: list[BaseException] = []
+
+        def open_one(url: str = url, errors: list[BaseException] = errors) -> None:
+            try:
+                open_store(url).close()
+            except BaseException as exc:  # collected and asserted below
+                errors.append(exc)
+
+        threads = [threading.Thread(target=open_one) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        for p in procs:
+            out, err = p.communicate(timeout=60)
+            assert p.returncode == 0, err
+            assert out.strip() == "sqlite"
+        assert errors == []
