@@ -2,13 +2,15 @@
 
 Two integration paths share one grid layout (``tsdf`` [-1, 1], ``weight``, ``color`` RGB 0..255 as Open3D stores it):
 
-- ``weighting="noise"`` (default): our integration written on the grid's own buffers through DLPack
-  (torch), weighting each observation by ``w(z) = (sigma(z_ref) / sigma(z))^2`` with the D455-like
-  ``sigma(z) = sigma0 + k2 z^2``;
+- ``weighting="noise"`` (default): our integration written on the grid's own buffers, weighting each
+  observation by ``w(z) = (sigma(z_ref) / sigma(z))^2`` with the D455-like ``sigma(z) = sigma0 + k2 z^2``.
+  ``kernel="compiled"`` (default on CPU): a numba kernel on numpy views of the buffers (``_kernels.py``);
+  ``kernel="torch"``: the same update in torch through DLPack, the slow reference (and the CUDA path);
 - ``weighting="uniform"``: Open3D's native ``integrate`` (weight 1 per observation).
 
-With the noise weight forced to 1 the torch path reproduces Open3D's native update (tested), which is its
-reference. Raycasting returns depth, colour and the trilinearly interpolated TSDF weight (confidence).
+With the noise weight forced to 1 the torch path reproduces Open3D's native update (tested), and the compiled
+kernel reproduces the torch path, with and without the noise weights (tested). Raycasting returns depth,
+colour and the trilinearly interpolated TSDF weight (confidence).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import torch.utils.dlpack
 from pydantic import BaseModel, ConfigDict, Field
 
 from ._errors import ConfigError, FusionError
+from ._kernels import integrate_blocks
 from .datasets._frame import F32, F64, U8, Intrinsics
 
 
@@ -58,6 +61,11 @@ class FusionConfig(BaseModel):
     depth_max: float = Field(default=5.0, gt=0)
     weighting: Literal["noise", "uniform"] = "noise"
     noise: NoiseModel = NoiseModel()
+    kernel: Literal["compiled", "torch"] = Field(
+        default="compiled",
+        description="noise-weighted update: numba kernel on the grid's buffers (CPU), or the torch reference "
+        "(always used on CUDA)",
+    )
     device: str = Field(default="auto", description="'auto' (CUDA:0 when present), 'CPU:0' or 'CUDA:0'")
     raycast_weight_threshold: float = Field(default=1.0, ge=0, description="min TSDF weight for a surface")
     torch_threads: int = Field(
@@ -154,6 +162,8 @@ class TSDFFusion:
                     c01 = np.ascontiguousarray(color, dtype=np.float32) / np.float32(255.0)
                     c_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(c01)).to(self.device)
                     self.vbg.integrate(blocks, d_img, c_img, Kt, Kt, ext, 1.0, c.depth_max, c.trunc_voxels)
+                elif c.kernel == "compiled" and self._tdev == "cpu":
+                    self._integrate_compiled(blocks, depth, color, K, T_world_cam, None)
                 else:
                     prev = torch.get_num_threads()
                     torch.set_num_threads(c.torch_threads)
@@ -219,6 +229,49 @@ class TSDFFusion:
             a = (W / Wn).unsqueeze(1)
             col.index_copy_(0, vi, col.index_select(0, vi) * a + C * (1 - a))
             wgt.index_copy_(0, vi, Wn)
+
+    def _integrate_compiled(
+        self,
+        blocks: o3c.Tensor,
+        depth: F32,
+        color: U8,
+        K: Intrinsics,
+        T_world_cam: F64,
+        fixed_weight: float | None,
+    ) -> None:
+        c = self.config
+        hm = self.vbg.hashmap()
+        hm.activate(blocks)  # may grow (reallocate) the buffers: take the views after it
+        buf, _ = hm.find(blocks)
+        T_cw = np.linalg.inv(T_world_cam)
+        n = c.noise
+        fixed = -1.0 if fixed_weight is None else fixed_weight
+        sref = n.sigma0 + n.k2 * n.z_ref**2
+        params = [c.voxel_size, self.trunc, c.depth_max, n.sigma0, n.k2, sref, fixed]
+        integrate_blocks(
+            np.ascontiguousarray(blocks.cpu().numpy(), dtype=np.int32),
+            buf.cpu().numpy().astype(np.int64),
+            self.vbg.attribute("tsdf").numpy().reshape(-1),
+            self.vbg.attribute("weight").numpy().reshape(-1),
+            self.vbg.attribute("color").numpy().reshape(-1, 3),
+            np.ascontiguousarray(depth, dtype=np.float32),
+            np.ascontiguousarray(color, dtype=np.uint8),
+            np.concatenate([T_cw[:3, :3].reshape(-1), T_cw[:3, 3]]).astype(np.float32),
+            np.array([K.fx, K.fy, K.cx, K.cy], np.float32),
+            np.array(params, np.float32),
+            c.block_resolution,
+        )
+
+    def integrate_compiled_uniform(self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64) -> None:
+        """The compiled kernel with weight 1 (compared with Open3D's native ``integrate`` in a test)."""
+        c = self.config
+        with self.lock:
+            d_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth))).to(self.device)
+            blocks = self.vbg.compute_unique_block_coordinates(
+                d_img, self._K(K), self._extrinsic(T_world_cam), 1.0, c.depth_max, c.trunc_voxels
+            )
+            self._integrate_compiled(blocks, depth, color, K, T_world_cam, 1.0)
+            self.frames += 1
 
     def integrate_reference_uniform(self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64) -> None:
         """The torch path with weight 1: must equal Open3D's native ``integrate`` (test oracle)."""

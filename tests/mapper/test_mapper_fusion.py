@@ -83,3 +83,47 @@ def test_integrate_rejects_bad_shapes(tiny_synthetic: SyntheticDataset) -> None:
     fu = TSDFFusion(FusionConfig(device="CPU:0"))
     with pytest.raises(FusionError, match="depth"):
         fu.integrate(f.depth[:10], f.color, f.intrinsics, f.T_world_cam)
+
+
+def _assert_same_grid(a: TSDFFusion, b: TSDFFusion) -> None:
+    keys = b._active_keys()
+    assert keys.shape[0] == a.active_blocks() > 0
+    va, vb = _grid_values(a, keys), _grid_values(b, keys)
+    wa, wb = va["weight"].reshape(-1), vb["weight"].reshape(-1)
+    observed = wb > 0
+    assert observed.mean() > 0.1
+    # same update rule in float32; the kernel's fast-math reciprocals move a few voxels on pixel borders to
+    # the neighbouring pixel (then their tsdf / weight / colour differ in that one observation)
+    dw = np.abs(wa - wb) / np.maximum(wb, 1e-6)
+    dt = np.abs(va["tsdf"] - vb["tsdf"]).reshape(-1)[observed]
+    dc = np.abs(va["color"] - vb["color"]).reshape(-1, 3)[observed]
+    assert np.mean(dw > 1e-4) < 0.005 and np.mean((wa > 0) != observed) < 0.002
+    assert np.mean(dt > 1e-4) < 0.005 and np.percentile(dt, 99) < 1e-4
+    assert np.mean(dc.max(1) > 1e-2) < 0.01
+
+
+def test_compiled_kernel_matches_torch_reference(tiny_synthetic: SyntheticDataset) -> None:
+    """Noise-weighted: the numba kernel on the grid's buffers vs the torch path, frame by frame."""
+    cfg = {"weighting": "noise", "voxel_size": 0.05, "device": "CPU:0"}
+    ref = TSDFFusion(FusionConfig(kernel="torch", **cfg))  # type: ignore[arg-type]
+    fast = TSDFFusion(FusionConfig(kernel="compiled", **cfg))  # type: ignore[arg-type]
+    for i in (0, 2, 5, 8, 11):
+        f = tiny_synthetic[i]
+        assert f.T_world_cam is not None
+        ref.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+        fast.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    _assert_same_grid(fast, ref)
+    w = _grid_values(fast, fast._active_keys())["weight"].reshape(-1)
+    assert len(np.unique(np.round(w[w > 0], 3))) > 10  # really weighted (not one per observation)
+
+
+def test_compiled_kernel_with_unit_weight_matches_open3d_native(tiny_synthetic: SyntheticDataset) -> None:
+    native = TSDFFusion(FusionConfig(weighting="uniform", voxel_size=0.05, device="CPU:0"))
+    fast = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0"))
+    for i in (0, 3, 6):
+        f = tiny_synthetic[i]
+        assert f.T_world_cam is not None
+        native.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+        fast.integrate_compiled_uniform(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    _assert_same_grid(fast, native)
+    np.testing.assert_array_equal(np.unique(_grid_values(fast, fast._active_keys())["weight"]), [0, 1, 2, 3])

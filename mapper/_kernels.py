@@ -1,0 +1,169 @@
+"""Compiled (numba) kernels for the mapper's hot loops.
+
+``integrate_blocks``: the depth-weighted TSDF update written straight into the ``VoxelBlockGrid``'s own
+buffers (numpy views of Open3D's CPU tensors), one block per parallel task. It is the same update rule as the
+torch reference in ``_fusion.py`` (``TSDFFusion._integrate_weighted``), in float32 like it:
+
+    x_cam = R x + t;  u = x/z fx + cx;  v = y/z fy + cy;  D = depth[int v, int u]
+    valid: z > 0, 0 <= u <= W-1, 0 <= v <= H-1, 0 < D <= depth_max, D - z >= -trunc
+    s = min(D - z, trunc) / trunc;  w = fixed_weight if > 0 else (sigma(z_ref) / (sigma0 + k2 D^2))^2
+    tsdf = (tsdf W + s w) / (W + w);  colour = colour W/(W+w) + rgb (1 - W/(W+w));  W += w
+
+``cache=True`` keeps the machine code under ``__pycache__``: the first call in a fresh checkout compiles
+(a few seconds), later processes load it. Open3D's grid layout: flat voxel index
+``buf * R^3 + x + y R + z R^2``, world position ``(key R + local) voxel_size``.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, cast
+
+import numba
+import numpy as np
+
+# No numba parallel layer (prange): its OpenMP layer fought Open3D's OpenMP pool here (3x slower), its
+# workqueue layer aborts when two threads launch parallel kernels at once (the Gaussian optimiser thread may),
+# and the threading layer is one per process (shared with mapper.gaussians). Instead the serial kernel
+# releases the GIL and our own threads each take a slice of the blocks (blocks are distinct: no races).
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(
+                max_workers=max(1, (os.cpu_count() or 1) - 1), thread_name_prefix="tsdf"
+            )
+        return _POOL
+
+
+def _block_py(
+    b: int,
+    keys: Any,
+    bufs: Any,
+    tsdf: Any,
+    weight: Any,
+    color: Any,
+    depth: Any,
+    rgb: Any,
+    cam: Any,
+    intr: Any,
+    params: Any,
+    res: int,
+) -> int:
+    H, W = depth.shape
+    voxel, trunc, dmax = params[0], params[1], params[2]
+    s0, k2, sref, fixed = params[3], params[4], params[5], params[6]
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    r00, r01, r02, r10, r11, r12 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
+    r20, r21, r22, t0, t1, t2 = cam[6], cam[7], cam[8], cam[9], cam[10], cam[11]
+    wmax = np.float32(W - 1)
+    hmax = np.float32(H - 1)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    itr = one / trunc
+    base = bufs[b] * res * res * res
+    kx, ky, kz = keys[b, 0] * res, keys[b, 1] * res, keys[b, 2] * res
+    n = 0
+    i = base
+    for lz in range(res):
+        Z = np.float32(kz + lz) * voxel
+        for ly in range(res):
+            Y = np.float32(ky + ly) * voxel
+            ax = Y * r01 + Z * r02 + t0
+            ay = Y * r11 + Z * r12 + t1
+            az = Y * r21 + Z * r22 + t2
+            for lx in range(res):
+                X = np.float32(kx + lx) * voxel
+                z = X * r20 + az
+                if z > zero:
+                    iz = one / z
+                    u = (X * r00 + ax) * iz * fx + cx
+                    v = (X * r10 + ay) * iz * fy + cy
+                    if u >= zero and v >= zero and u <= wmax and v <= hmax:
+                        ui = np.int64(u)
+                        vi = np.int64(v)
+                        D = depth[vi, ui]
+                        sdf = D - z
+                        if D > zero and D <= dmax and sdf >= -trunc:
+                            s = min(sdf, trunc) * itr
+                            w = fixed
+                            if fixed <= zero:
+                                q = sref / (s0 + k2 * D * D)
+                                w = q * q
+                            Wo = weight[i]
+                            Wn = Wo + w
+                            iW = one / Wn
+                            a = Wo * iW
+                            tsdf[i] = (tsdf[i] * Wo + s * w) * iW
+                            color[i, 0] = color[i, 0] * a + np.float32(rgb[vi, ui, 0]) * (one - a)
+                            color[i, 1] = color[i, 1] * a + np.float32(rgb[vi, ui, 1]) * (one - a)
+                            color[i, 2] = color[i, 2] * a + np.float32(rgb[vi, ui, 2]) * (one - a)
+                            weight[i] = Wn
+                            n += 1
+                i += 1
+    return n
+
+
+# no nnan/ninf: a NaN depth must still fail the comparisons
+_FASTMATH = {"nsz", "arcp", "contract", "afn"}
+_block = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)(_block_py)
+
+
+def _integrate_range_py(
+    lo: int,
+    hi: int,
+    keys: Any,  # [B, 3] int32 block coordinates
+    bufs: Any,  # [B] int64 buffer index of each block
+    tsdf: Any,  # [N * R^3] float32
+    weight: Any,  # [N * R^3] float32
+    color: Any,  # [N * R^3, 3] float32 (0..255)
+    depth: Any,  # [H, W] float32 metres
+    rgb: Any,  # [H, W, 3] uint8
+    cam: Any,  # [12] float32: R (row-major 3x3, camera-from-world) then t
+    intr: Any,  # [4] float32: fx, fy, cx, cy
+    params: Any,  # [7] float32: voxel, trunc, depth_max, sigma0, k2, sigma_ref, fixed_weight (<= 0: noise)
+    res: int,
+) -> int:
+    n = 0
+    for b in range(lo, hi):
+        n += _block(b, keys, bufs, tsdf, weight, color, depth, rgb, cam, intr, params, res)
+    return n
+
+
+_compiled = cast(
+    Callable[..., int], numba.njit(cache=True, nogil=True, error_model="numpy")(_integrate_range_py)
+)
+
+
+def integrate_blocks(
+    keys: np.ndarray,
+    bufs: np.ndarray,
+    tsdf: np.ndarray,
+    weight: np.ndarray,
+    color: np.ndarray,
+    depth: np.ndarray,
+    rgb: np.ndarray,
+    cam: np.ndarray,
+    intr: np.ndarray,
+    params: np.ndarray,
+    res: int,
+    threads: int = 0,
+) -> int:
+    """Update the voxels of ``keys``' blocks in place on ``threads`` threads (0: one per core); returns the
+    number of voxels updated. The caller holds the grid's lock (no other writer)."""
+    nb = int(keys.shape[0])
+    nt = min(max(1, threads or (os.cpu_count() or 1)), max(1, nb // 32))
+    args = (keys, bufs, tsdf, weight, color, depth, rgb, cam, intr, params, res)
+    if nt == 1:
+        return _compiled(0, nb, *args)
+    cuts = [nb * k // nt for k in range(nt + 1)]
+    futs = [_pool().submit(_compiled, cuts[k], cuts[k + 1], *args) for k in range(1, nt)]
+    n = _compiled(cuts[0], cuts[1], *args)
+    return n + sum(f.result() for f in futs)
