@@ -8,12 +8,14 @@ from ._rasterize import (
     GsplatRasterizer,
     Rasterizer,
     RenderOutput,
+    TiledRasterizer,
     TorchRasterizer,
     default_rasterizer,
     project,
     quat_to_rotmat,
     render_dense_reference,
     render_sorted,
+    render_tiled,
 )
 from ._sh import eval_sh, rgb_to_dc, sh_coeffs
 
@@ -27,6 +29,7 @@ __all__ = [
     "GsplatRasterizer",
     "Rasterizer",
     "RenderOutput",
+    "TiledRasterizer",
     "TorchRasterizer",
     "TrainView",
     "default_rasterizer",
@@ -35,6 +38,7 @@ __all__ = [
     "quat_to_rotmat",
     "render_dense_reference",
     "render_sorted",
+    "render_tiled",
     "rgb_to_dc",
     "sh_coeffs",
 ]

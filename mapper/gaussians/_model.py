@@ -90,6 +90,19 @@ class GaussianModel:
         self.instance = torch.cat([self.instance, inst])
         return ids
 
+    def append_raw(self, rows: dict[str, torch.Tensor], instance: torch.Tensor | None = None) -> torch.Tensor:
+        """Add rows given as raw parameters (``FIELDS`` -> tensors, e.g. clones or split children)."""
+        m = rows["means"].shape[0]
+        dev = self.device
+        for f in self.FIELDS:
+            setattr(self, f, torch.cat([getattr(self, f).detach(), rows[f].detach().float().to(dev)], 0))
+        ids = torch.arange(self._next_id, self._next_id + m, device=dev)
+        self._next_id += m
+        self.ids = torch.cat([self.ids, ids])
+        inst = torch.full((m,), -1, dtype=torch.long, device=dev) if instance is None else instance.to(dev)
+        self.instance = torch.cat([self.instance, inst.long()])
+        return ids
+
     def keep(self, mask: torch.Tensor) -> None:
         for f in (*self.FIELDS, "ids", "instance"):
             setattr(self, f, getattr(self, f).detach()[mask])

@@ -10,11 +10,13 @@ TSDF base colour. Pruning removes transparent, oversized and geometrically incon
 
 from __future__ import annotations
 
+import math
 import random
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
@@ -23,13 +25,16 @@ from pydantic import BaseModel, ConfigDict, Field
 from .._fusion import TSDFFusion
 from ..datasets._frame import F32, F64, U8, Intrinsics
 from ._model import GaussianModel
-from ._rasterize import Camera, Rasterizer, RenderOutput, default_rasterizer
+from ._rasterize import Camera, Rasterizer, RenderOutput, default_rasterizer, quat_to_rotmat
 
 
 class GaussianConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     enabled: bool = True
+    rasterizer: Literal["auto", "tiled", "sorted", "gsplat"] = Field(
+        default="auto", description="auto: gsplat on CUDA when installed, else the numba tile rasterizer"
+    )
     render_width: int = Field(default=160, gt=0)
     render_height: int = Field(default=120, gt=0)
     sh_degree: int = Field(default=0, ge=0, le=3)
@@ -49,6 +54,22 @@ class GaussianConfig(BaseModel):
     lr_opacity: float = 3e-2
     lr_sh_dc: float = 5e-3
     lr_sh_rest: float = 2.5e-4
+    lr_means_final: float = Field(
+        default=0.1, gt=0, le=1, description="means lr decays exponentially to this fraction at lr_steps"
+    )
+    lr_steps: int = Field(default=3000, gt=0)
+    densify_every: int = Field(default=100, gt=0, description="optimisation steps between densifications")
+    densify_grad: float = Field(
+        default=2e-4,
+        gt=0,
+        description="mean view-space position gradient (|dL/dxy| in pixels x max(W, H)/2, 3DGS's units) that "
+        "clones (small) or splits (large) a Gaussian",
+    )
+    densify_min_views: int = Field(default=3, ge=1, description="renders a Gaussian needs before densifying")
+    split_scale: float = Field(
+        default=0.01, gt=0, description="metres: larger Gaussians split, smaller clone"
+    )
+    max_densify_per_pass: int = Field(default=2000, ge=0)
     recent_window: int = Field(default=4, gt=0)
     keyframe_every: int = Field(default=5, gt=0, description="every n-th supervision frame is kept")
     max_keyframes: int = Field(default=60, gt=0)
@@ -80,6 +101,7 @@ class GaussianStats:
     steps: int = 0
     seeded: int = 0
     pruned: int = 0
+    densified: int = 0
     dropped_frames: int = 0
     views: int = 0
     optimise_seconds: float = 0.0
@@ -122,20 +144,23 @@ class GaussianMapper:
         self.fusion = fusion
         self.K = K_full.scaled(c.render_width, c.render_height)
         self.model = GaussianModel(c.sh_degree, device)
-        self.rasterizer = rasterizer or default_rasterizer(device)
+        self.rasterizer = rasterizer or default_rasterizer(device, c.rasterizer)
         self.stats = GaussianStats()
         self.lock = threading.RLock()
         self._pending: deque[TrainView] = deque()
         self._pending_lock = threading.Lock()
         self.recent: deque[TrainView] = deque(maxlen=c.recent_window)
         self.keyframes: list[TrainView] = []
-        self._opt: torch.optim.Adam | None = None
+        self._adam = RowAdam()
+        self._grad_acc = torch.zeros(0)
+        self._grad_cnt = torch.zeros(0)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._rng = random.Random(seed)
         self._gen = torch.Generator().manual_seed(seed)
         self._since_kf = 0
+        self._refreshed_at = -1
 
     # ---- ingest side (non-blocking) ---------------------------------------------------------------
     def submit(self, index: int, timestamp: float, color: U8, depth: F32, T_world_cam: F64) -> None:
@@ -178,6 +203,8 @@ class GaussianMapper:
         """Synchronous optimisation (after ingest, or in tests); returns the steps taken."""
         torch.set_num_threads(self.config.threads)
         self.process_pending()
+        if self._refreshed_at != self.fusion.frames:
+            self.refresh_all()
         t_end = time.perf_counter() + seconds
         n = 0
         while time.perf_counter() < t_end and (max_steps is None or n < max_steps):
@@ -263,28 +290,36 @@ class GaussianMapper:
             pw = pc @ T[:3, :3].T + T[:3, 3]
             scale = z / self.K.fx * c.init_scale_px * c.seed_stride
             rgb = view.color.reshape(-1, 3)[idx]
-        self.model.append(pw, scale, rgb, c.init_opacity)
-        self._opt = None  # parameters changed: rebuild the optimiser (Adam state is reset for all)
+        self._append(pw, scale, rgb)
         self.stats.seeded += n
         return n
 
     # ---- optimisation -------------------------------------------------------------------------------
-    def _optimizer(self) -> torch.optim.Adam:
-        if self._opt is None:
-            c = self.config
-            m = self.model
-            for t in m.tensors().values():
-                t.requires_grad_(True)
-            groups = [
-                {"params": [m.means], "lr": c.lr_means},
-                {"params": [m.log_scales], "lr": c.lr_log_scales},
-                {"params": [m.quats], "lr": c.lr_quats},
-                {"params": [m.opacity_logits], "lr": c.lr_opacity},
-                {"params": [m.sh_dc], "lr": c.lr_sh_dc},
-                {"params": [m.sh_rest], "lr": c.lr_sh_rest},
-            ]
-            self._opt = torch.optim.Adam(groups, eps=1e-15)
-        return self._opt
+    def _append(self, means: torch.Tensor, scale: torch.Tensor, rgb: torch.Tensor) -> None:
+        n = means.shape[0]
+        self.model.append(means, scale, rgb, self.config.init_opacity)
+        self._adam.extend(n)
+        self._grad_acc = torch.cat([self._grad_acc, torch.zeros(n)])
+        self._grad_cnt = torch.cat([self._grad_cnt, torch.zeros(n)])
+
+    def _keep(self, keep: torch.Tensor) -> None:
+        """Drop rows (model, Adam moments, densification statistics stay aligned)."""
+        self.model.keep(keep)
+        self._adam.keep(keep)
+        self._grad_acc = self._grad_acc[keep]
+        self._grad_cnt = self._grad_cnt[keep]
+
+    def _lrs(self) -> dict[str, float]:
+        c = self.config
+        f = c.lr_means_final ** min(1.0, self.stats.steps / c.lr_steps)
+        return {
+            "means": c.lr_means * f,
+            "log_scales": c.lr_log_scales,
+            "quats": c.lr_quats,
+            "opacity_logits": c.lr_opacity,
+            "sh_dc": c.lr_sh_dc,
+            "sh_rest": c.lr_sh_rest,
+        }
 
     def _pick(self) -> TrainView | None:
         pool = list(self.recent) + self.keyframes
@@ -301,19 +336,28 @@ class GaussianMapper:
             if view is None or len(self.model) == 0 or view.base is None:
                 return False
             t0 = time.perf_counter()
-            opt = self._optimizer()
+            params = self.model.tensors()
+            for t in params.values():
+                t.requires_grad_(True)
+                t.grad = None
             out = self.rasterizer.render(self.model.activated(), camera(self.K, view.T_world_cam), view.base)
             mask = view.valid[..., None].to(out.color.dtype)
             loss = ((out.color - view.color).abs() * mask).sum() / (mask.sum() * 3).clamp(min=1)
-            opt.zero_grad(set_to_none=True)
             loss.backward()  # type: ignore[no-untyped-call]
-            opt.step()
+            vis = out.visible
+            self._adam.step(params, vis, self._lrs())
+            if out.means2d is not None and out.means2d.grad is not None:
+                g2 = out.means2d.grad.detach().norm(dim=1) * (0.5 * max(self.K.width, self.K.height))
+                self._grad_acc[vis] += g2[vis]
+                self._grad_cnt[vis] += 1
             view.steps += 1
             self.stats.steps += 1
             self.stats.last_loss = float(loss.detach())
             self.stats.losses.append(self.stats.last_loss)
             if len(self.stats.losses) > 2000:
                 del self.stats.losses[:1000]
+            if self.stats.steps % self.config.densify_every == 0:
+                self.densify()
             if self.stats.steps % self.config.prune_every == 0:
                 self.prune()
             if self.stats.steps % self.config.reseed_every == 0:
@@ -343,7 +387,120 @@ class GaussianMapper:
             keep = (opa >= c.min_opacity) & (big <= c.max_scale) & ~far.to(m.means.device)
             n = int((~keep).sum())
             if n:
-                m.keep(keep)
-                self._opt = None
+                self._keep(keep)
                 self.stats.pruned += n
             return n
+
+    def densify(self) -> int:
+        """3DGS-style: Gaussians whose mean view-space gradient is high are cloned (small) or split in two
+        (large, children sampled from the parent with scales / 1.6); returns how many were added."""
+        c = self.config
+        with self.lock, torch.no_grad():
+            m = self.model
+            if len(m) == 0:
+                return 0
+            avg = self._grad_acc / self._grad_cnt.clamp(min=1)
+            cand = (self._grad_cnt >= c.densify_min_views) & (avg >= c.densify_grad)
+            self._grad_acc.zero_()
+            self._grad_cnt.zero_()
+            idx = torch.nonzero(cand).squeeze(1)
+            room = min(c.max_densify_per_pass, c.max_gaussians - len(m))
+            if room <= 0 or len(idx) == 0:
+                return 0
+            idx = idx[torch.argsort(avg[idx], descending=True)][:room]
+            scales = torch.exp(m.log_scales[idx])
+            big = scales.max(dim=1).values > c.split_scale
+            clone, split = idx[~big], idx[big]
+            added = 0
+            rows: dict[str, list[torch.Tensor]] = {f: [] for f in m.FIELDS}
+            if len(clone):
+                for f in m.FIELDS:
+                    rows[f].append(getattr(m, f)[clone].detach().clone())
+            if len(split):
+                R = quat_to_rotmat(torch.nn.functional.normalize(m.quats[split], dim=1))
+                s_ = torch.exp(m.log_scales[split])
+                for k in range(2):
+                    z = torch.randn(len(split), 3, generator=self._gen) * s_
+                    pos = m.means[split] + (R @ z[:, :, None])[:, :, 0]
+                    if k == 0:  # the parent becomes the first child
+                        m.means[split] = pos
+                        m.log_scales[split] = m.log_scales[split] - math.log(1.6)
+                        self._adam.reset_rows(split)
+                    else:
+                        rows["means"].append(pos)
+                        rows["log_scales"].append(m.log_scales[split].clone())
+                        for f in ("quats", "opacity_logits", "sh_dc", "sh_rest"):
+                            rows[f].append(getattr(m, f)[split].detach().clone())
+            new = {f: torch.cat(v, 0) for f, v in rows.items() if v}
+            if new:
+                added = new["means"].shape[0]
+                m.append_raw(new, m.instance[torch.cat([clone, split])])
+                self._adam.extend(added)
+                self._grad_acc = torch.cat([self._grad_acc, torch.zeros(added)])
+                self._grad_cnt = torch.cat([self._grad_cnt, torch.zeros(added)])
+            self.stats.densified += added
+            return added
+
+    def refresh_all(self) -> None:
+        """Raycast every keyframe's TSDF base again (after ingest the volume is final: the Gaussians are
+        composited over this base at evaluation, so train on the same)."""
+        for v in self.keyframes + [v for v in self.recent if v not in self.keyframes]:
+            self._prepare(v)
+        self._refreshed_at = self.fusion.frames
+
+
+class RowAdam:
+    """Adam whose moments live per Gaussian row, so adding, splitting or pruning Gaussians keeps the state of
+    the others (torch's Adam would have to be rebuilt). Each row has its own step count (bias correction),
+    and only rows visible in the current render are updated (the others keep their parameters and state)."""
+
+    def __init__(self, beta1: float = 0.9, beta2: float = 0.999, eps: float = 1e-15) -> None:
+        self.b1, self.b2, self.eps = beta1, beta2, eps
+        self.m: dict[str, torch.Tensor] = {}
+        self.v: dict[str, torch.Tensor] = {}
+        self.t = torch.zeros(0)
+        self.n = 0
+
+    def extend(self, k: int) -> None:
+        self.t = torch.cat([self.t, torch.zeros(k)])
+        self.n += k
+        for d in (self.m, self.v):
+            for f, x in d.items():
+                d[f] = torch.cat([x, torch.zeros(k, *x.shape[1:], dtype=x.dtype, device=x.device)])
+
+    def keep(self, mask: torch.Tensor) -> None:
+        self.t = self.t[mask]
+        self.n = int(self.t.shape[0])
+        for d in (self.m, self.v):
+            for f in d:
+                d[f] = d[f][mask]
+
+    def reset_rows(self, rows: torch.Tensor) -> None:
+        self.t[rows] = 0
+        for d in (self.m, self.v):
+            for x in d.values():
+                x[rows] = 0
+
+    @torch.no_grad()
+    def step(self, params: dict[str, torch.Tensor], rows: torch.Tensor, lrs: dict[str, float]) -> None:
+        idx = torch.nonzero(rows).squeeze(1)
+        if len(idx) == 0:
+            return
+        self.t[idx] += 1
+        t = self.t[idx]
+        bc1 = 1 - self.b1**t
+        bc2 = 1 - self.b2**t
+        for f, p in params.items():
+            if p.grad is None or p.numel() == 0:
+                continue
+            if f not in self.m or self.m[f].shape != p.shape:
+                self.m[f] = torch.zeros_like(p)
+                self.v[f] = torch.zeros_like(p)
+            g = p.grad[idx]
+            m = self.m[f][idx].mul_(self.b1).add_(g, alpha=1 - self.b1)
+            v = self.v[f][idx].mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
+            self.m[f][idx] = m
+            self.v[f][idx] = v
+            shape = (-1,) + (1,) * (p.dim() - 1)
+            upd = (m / bc1.view(shape)) / ((v / bc2.view(shape)).sqrt() + self.eps)
+            p[idx] -= lrs[f] * upd

@@ -77,6 +77,7 @@ class RenderOutput(BaseModel):
     depth: torch.Tensor  # [H, W] alpha-weighted depth (not normalised)
     visible: torch.Tensor  # [N] bool, the Gaussian touched at least one pixel
     radii: torch.Tensor  # [N] int64 pixel radius (0 if culled)
+    means2d: torch.Tensor | None = None  # [N, 2] projected centres, grad retained (densification statistics)
 
 
 def quat_to_rotmat(q: torch.Tensor) -> torch.Tensor:
@@ -165,6 +166,8 @@ def render_sorted(g: GaussianParams, cam: Camera, background: torch.Tensor | Non
     K = cam.K
     H, W = K.height, K.width
     p = project(g, cam)
+    if p.xy.requires_grad:
+        p.xy.retain_grad()
     bg = _check_background(background, K, g.means)
     n = g.means.shape[0]
     vis = torch.nonzero(p.radius > 0).squeeze(1)
@@ -214,7 +217,34 @@ def render_sorted(g: GaussianParams, cam: Camera, background: torch.Tensor | Non
     visible[gi] = True
     acc2 = acc.reshape(H, W)
     color = img.reshape(H, W, 3) + (1 - acc2)[..., None] * bg
-    return RenderOutput(color=color, alpha=acc2, depth=dep.reshape(H, W), visible=visible, radii=p.radius)
+    return RenderOutput(
+        color=color, alpha=acc2, depth=dep.reshape(H, W), visible=visible, radii=p.radius, means2d=p.xy
+    )
+
+
+def render_tiled(g: GaussianParams, cam: Camera, background: torch.Tensor | None = None) -> RenderOutput:
+    """The fast CPU path: projection in torch, tile-based compositing + hand-written backward in numba."""
+    from ._numba_raster import composite
+
+    K = cam.K
+    H, W = K.height, K.width
+    p = project(g, cam)
+    if p.xy.requires_grad:
+        p.xy.retain_grad()
+    bg = _check_background(background, K, g.means)
+    r = p.radius
+    on = r > 0
+    x0 = (p.xy[:, 0].detach() - r).floor().long().clamp(0, W - 1)
+    x1 = (p.xy[:, 0].detach() + r).floor().long().clamp(0, W - 1)
+    y0 = (p.xy[:, 1].detach() - r).floor().long().clamp(0, H - 1)
+    y1 = (p.xy[:, 1].detach() + r).floor().long().clamp(0, H - 1)
+    x1 = torch.where(on, x1, torch.full_like(x1, -1))  # x1 < x0: culled
+    boxes = torch.stack([x0, x1, y0, y1], 1)
+    order = torch.argsort(p.depth.detach())
+    color, alpha, depth, visible = composite(
+        p.xy, p.conic, g.opacities, p.color, p.depth, boxes, order, bg.detach(), H, W
+    )
+    return RenderOutput(color=color, alpha=alpha, depth=depth, visible=visible, radii=p.radius, means2d=p.xy)
 
 
 def render_dense_reference(
@@ -273,6 +303,15 @@ class TorchRasterizer:
         return render_sorted(g, cam, background)
 
 
+class TiledRasterizer:
+    """numba tile rasterizer (CPU); the default on CPU."""
+
+    name = "numba-tiled"
+
+    def render(self, g: GaussianParams, cam: Camera, background: torch.Tensor | None = None) -> RenderOutput:
+        return render_tiled(g, cam, background)
+
+
 class GsplatRasterizer:
     """gsplat's CUDA rasterizer (``gsplat.rasterization``); same inputs and outputs."""
 
@@ -303,11 +342,20 @@ class GsplatRasterizer:
         )
 
 
-def default_rasterizer(device: str = "cpu") -> Rasterizer:
-    """gsplat when CUDA and gsplat are present, else the pure-torch rasterizer."""
+def default_rasterizer(device: str = "cpu", name: str = "auto") -> Rasterizer:
+    """``auto``: gsplat when CUDA and gsplat are present, else the numba tile rasterizer. ``tiled``,
+    ``sorted`` (pure torch) and ``gsplat`` pick one explicitly."""
+    if name == "sorted":
+        return TorchRasterizer()
+    if name == "tiled":
+        return TiledRasterizer()
+    if name == "gsplat":
+        return GsplatRasterizer()
+    if name != "auto":
+        raise RasterizerError(f"unknown rasterizer {name!r}; known: auto, tiled, sorted, gsplat")
     if device.startswith("cuda") and torch.cuda.is_available():
         try:
             return GsplatRasterizer()
         except ImportError:
             pass
-    return TorchRasterizer()
+    return TiledRasterizer()

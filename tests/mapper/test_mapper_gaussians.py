@@ -12,6 +12,7 @@ from mapper.gaussians import (
     Camera,
     GaussianModel,
     GaussianParams,
+    RenderOutput,
     eval_sh,
     render_dense_reference,
     render_sorted,
@@ -122,3 +123,87 @@ def test_ply_rejects_garbage(tmp_path: Path) -> None:
     p.write_bytes(b"not a ply")
     with pytest.raises(PlyError, match="magic"):
         GaussianModel.load_ply(p)
+
+
+K_TILES = Intrinsics(width=37, height=29, fx=30, fy=30, cx=18.0, cy=14.5)  # 3 x 2 tiles, ragged edges
+
+
+@pytest.mark.parametrize(("degree", "opaque"), [(0, False), (3, False), (0, True)])
+def test_tiled_rasterizer_matches_dense_reference(degree: int, opaque: bool) -> None:
+    from mapper.gaussians import render_tiled
+
+    g = _params(60, degree, seed=3)
+    if opaque:  # opacities near 1: alpha hits the 0.99 clamp (no gradient through it)
+        g = GaussianParams(
+            means=g.means, scales=g.scales, quats=g.quats, sh=g.sh, sh_degree=degree,
+            opacities=torch.full((60,), 0.999).requires_grad_(),
+        )  # fmt: skip
+    T = torch.eye(4)
+    T[:3, 3] = torch.tensor([0.05, -0.02, 0.1])
+    cam = Camera(K=K_TILES, T_cam_world=T)
+    bg = torch.rand(K_TILES.height, K_TILES.width, 3, generator=torch.Generator().manual_seed(1))
+    fast, slow = render_tiled(g, cam, bg), render_dense_reference(g, cam, bg)
+    torch.testing.assert_close(fast.color, slow.color, atol=2e-5, rtol=1e-4)
+    torch.testing.assert_close(fast.alpha, slow.alpha, atol=2e-5, rtol=1e-4)
+    torch.testing.assert_close(fast.depth, slow.depth, atol=5e-5, rtol=1e-4)
+    assert torch.equal(fast.visible, slow.visible) and bool(fast.visible.any())
+    assert 0.05 < float(fast.alpha.detach().mean()) < 0.995
+    gen = torch.Generator().manual_seed(2)
+    wc = torch.rand(K_TILES.height, K_TILES.width, 3, generator=gen)
+    wa, wd = torch.rand(2, K_TILES.height, K_TILES.width, generator=gen)
+    leaves = [g.means, g.scales, g.quats, g.opacities, g.sh]
+
+    def objective(o: RenderOutput) -> torch.Tensor:
+        return (o.color * wc).sum() + (o.alpha * wa).sum() + (o.depth * wd).sum()
+
+    ga = torch.autograd.grad(objective(fast), leaves)
+    gb = torch.autograd.grad(objective(slow), leaves)
+    for name, a, b in zip(["means", "scales", "quats", "opacities", "sh"], ga, gb, strict=True):
+        torch.testing.assert_close(a, b, atol=2e-4, rtol=1e-3, msg=name)
+        if not (opaque and name == "opacities"):
+            assert float(a.detach().abs().sum()) > 0, name
+
+
+def test_tiled_rasterizer_empty_and_background() -> None:
+    from mapper.gaussians import render_tiled
+
+    g = _params(5)
+    T = torch.eye(4)
+    T[:3, 3] = torch.tensor([0.0, 0.0, -5.0])
+    bg = torch.full((K_TILES.height, K_TILES.width, 3), 0.25)
+    out = render_tiled(g, Camera(K=K_TILES, T_cam_world=T), bg)
+    torch.testing.assert_close(out.color, bg)
+    assert not bool(out.visible.any())
+
+
+def test_row_adam_matches_torch_adam_and_keeps_state() -> None:
+    from mapper.gaussians._optimizer import RowAdam
+
+    gen = torch.Generator().manual_seed(0)
+    a = torch.randn(6, 3, generator=gen)
+    b = a.clone().requires_grad_()
+    ours = RowAdam(eps=1e-8)
+    ours.extend(6)
+    ref = torch.optim.Adam([b], lr=0.01, eps=1e-8)
+    grads = [torch.randn(6, 3, generator=gen) for _ in range(5)]
+    for g in grads:
+        a.grad = g.clone()
+        ours.step({"x": a}, torch.ones(6, dtype=torch.bool), {"x": 0.01})
+        b.grad = g.clone()
+        ref.step()
+    torch.testing.assert_close(a, b.detach())
+    # prune rows 1 and 4, add two: the kept rows continue exactly as torch's Adam on those rows would
+    keep = torch.tensor([True, False, True, True, False, True])
+    ours.keep(keep)
+    ours.extend(2)
+    a = torch.cat([a[keep], torch.zeros(2, 3)])
+    g = torch.randn(6, 3, generator=gen)
+    a.grad = g.clone()
+    ours.step({"x": a}, torch.tensor([True, True, True, True, False, True]), {"x": 0.01})
+    b.grad = torch.zeros(6, 3)
+    b.grad[keep] = g[:4]
+    ref.step()
+    torch.testing.assert_close(a[:4], b.detach()[keep])
+    assert torch.equal(a[4], torch.zeros(3))  # invisible row: not updated
+    # a fresh row's first step is lr * sign(grad) (bias-corrected), whatever the others' step count
+    torch.testing.assert_close(a[5], -0.01 * torch.sign(g[5]), atol=1e-6, rtol=1e-4)
