@@ -25,6 +25,17 @@ from ._errors import (
 from ._geometry import aabb, centroid, obb_pca, obb_pca_reference, surface_coverage
 from ._instances import Assignment, Instance, InstanceConfig, InstanceMap, PendingMerge, PendingSplit
 from ._label_splats import LabelSplatConfig, LabelSplats
+from ._learned import (
+    COCO_LABELS,
+    LearnedBackendMissingError,
+    LearnedModelMissingError,
+    LearnedSegmenter,
+    LearnedSegmenterConfig,
+    ModelFetchError,
+    fetch_model,
+    model_files_present,
+    reported_labels,
+)
 from ._lift import backproject, backproject_reference, key_centers, voxel_keys
 from ._live import (
     FusionHooks,
@@ -65,6 +76,7 @@ from ._vocabulary import (
 )
 
 __all__ = [
+    "COCO_LABELS",
     "Assignment",
     "AuditRequest",
     "AuditorError",
@@ -84,12 +96,17 @@ __all__ = [
     "InstanceMap",
     "LabelSplatConfig",
     "LabelSplats",
+    "LearnedBackendMissingError",
+    "LearnedModelMissingError",
+    "LearnedSegmenter",
+    "LearnedSegmenterConfig",
     "LiveConfig",
     "LiveMappingHandle",
     "LiveMappingResult",
     "LocalAuditor",
     "MapHooks",
     "MiniLMEmbedder",
+    "ModelFetchError",
     "ObjectState",
     "PendingMerge",
     "PendingSplit",
@@ -124,12 +141,15 @@ __all__ = [
     "centroid",
     "decode_png_b64",
     "encode_png_b64",
+    "fetch_model",
     "key_centers",
     "masked_sse",
+    "model_files_present",
     "normalize_label",
     "obb_pca",
     "obb_pca_reference",
     "psnr_from_sse",
+    "reported_labels",
     "resolve_source",
     "run_live_mapping",
     "segmentation_response",

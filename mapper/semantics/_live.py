@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scene_model import SceneLayout, open_store
 
 from ._errors import SemanticsInputError
+from ._learned import LearnedSegmenter, LearnedSegmenterConfig
 from ._publish import PublishConfig, ScenePublisher
 from ._runner import RunnerStats
 from ._segmenter import GroundTruthSegmenter, HttpSegmenter, Segmenter
@@ -51,8 +52,11 @@ class LiveConfig(BaseModel):
     pace: float | None = Field(
         default=1.0, description="1 = the dataset's real time, None = as fast as possible"
     )
-    segmenter: Literal["ground-truth", "http", "none"] = "ground-truth"
+    segmenter: Literal["ground-truth", "http", "learned", "none"] = "ground-truth"
     segmenter_url: str | None = None
+    learned: LearnedSegmenterConfig = Field(
+        default_factory=LearnedSegmenterConfig, description="segmenter='learned': the detector's config"
+    )
     max_frames: int | None = Field(default=None, gt=0)
 
 
@@ -134,6 +138,8 @@ def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
         if not config.segmenter_url:
             raise SemanticsInputError("segmenter_url", "the http segmenter needs a URL")
         return HttpSegmenter(config.segmenter_url)
+    if config.segmenter == "learned":
+        return LearnedSegmenter(config.learned)
     layout = getattr(dataset, "layout", None)
     if layout is None:
         return None  # real data has no ground-truth masks: geometry only unless a server is given

@@ -43,6 +43,7 @@ from ._errors import (
 U8 = npt.NDArray[np.uint8]
 I32 = npt.NDArray[np.int32]
 BoolArr = npt.NDArray[np.bool_]
+F32 = npt.NDArray[np.float32]
 
 # ---------------------------------------------------------------------------------------------
 # Wire format (documented in docs/semantics.md; JSON Schema = the pydantic models)
@@ -99,6 +100,7 @@ class SegmentInput(BaseModel):
     color: U8  # [H, W, 3] uint8 RGB
     instance: I32 | None = None  # [H, W] int32 ground-truth instance mask (synthetic data only)
     vocabulary: tuple[str, ...] = ()
+    depth: F32 | None = None  # [H, W] float32 metres, 0 = invalid (RGB-D; learned segmenter masks)
 
     @field_validator("color")
     @classmethod

@@ -168,7 +168,12 @@ class SemanticMapper:
         self.frames += 1
         vocab = self.vocabulary.classes() if self.vocabulary is not None else ()
         req = SegmentInput(
-            frame_index=index, timestamp=timestamp, color=color, instance=instance, vocabulary=vocab
+            frame_index=index,
+            timestamp=timestamp,
+            color=color,
+            instance=instance,
+            vocabulary=vocab,
+            depth=depth,
         )
         sent = False
         if self._runner.is_due(timestamp):
