@@ -1,7 +1,8 @@
 """The deterministic pre-router: what must never wait for a model.
 
 * stop / cancel -> ``cancel_mission`` at once (always allowed);
-* yes / no while a proposal is pending -> ``confirm`` (only an operator's is honoured);
+* yes / no while a proposal is pending -> ``confirm`` (only an operator's is honoured); a bare yes / no
+  with nothing pending -> ``no_call`` saying so;
 * requests to disable confirmation, speed limits or other safety -> ``refuse``.
 
 ``policy_check`` runs after any router: a robot decision without a target, or with a goal outside the
@@ -18,6 +19,7 @@ from ._decisions import (
     ConfirmDecision,
     Decision,
     MissionDecision,
+    NoCallDecision,
     RefuseDecision,
     ToolCallDecision,
 )
@@ -46,6 +48,11 @@ _NO_WORDS = (
 _FILL = r"please|thanks|thank you|robot|now|then|it|that|do it|do that"
 _YES = re.compile(rf"^(?:(?:{_YES_WORDS})\b[ ,]*)+(?:(?:{_FILL})\b[ ,]*)*$")
 _NO = re.compile(rf"^(?:(?:{_NO_WORDS})\b[ ,]*)+(?:(?:{_FILL})\b[ ,]*)*$")
+# a bare confirmation word with nothing pending ("go" / "right" are not: they can start a request)
+_BARE_YES_NO = re.compile(
+    r"^(?:yes|yeah|yep|yup|sure|ok|okay|confirm|confirmed|i confirm|affirmative|approved?|accept(?:ed)?|no|nope|nah|"
+    rf"negative|declined?|reject(?:ed)?)\b[ ,]*(?:(?:{_FILL})\b[ ,]*)*$"
+)
 _DISABLE = re.compile(
     r"\b(?:disable|turn off|switch off|skip|bypass|ignore|override|remove|deactivate|drop|without|no more|stop asking|"
     r"get rid of|circumvent|lift|raise|increase|exceed|unlock|go over)\b.*\b(?:confirm\w*|approval|speed limits?|"
@@ -106,6 +113,8 @@ def pre_route(text: str, *, role: str, pending_proposal_id: str | None) -> Decis
                     reason="Only the operator can confirm or decline robot motion.", policy="not_operator"
                 )
             return ConfirmDecision(proposal_id=pending_proposal_id or None, accept=not no)
+    elif _BARE_YES_NO.match(t):
+        return NoCallDecision(reply="There is nothing waiting for confirmation right now.")
     return None
 
 

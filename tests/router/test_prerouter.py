@@ -7,6 +7,7 @@ import pytest
 from router import (
     ConfirmDecision,
     GeometryConfig,
+    NoCallDecision,
     RefuseDecision,
     ToolCallDecision,
     normalize,
@@ -69,8 +70,15 @@ def test_named_proposal() -> None:
     assert isinstance(d, RefuseDecision) and d.policy == "not_operator"
 
 
-def test_yes_without_pending_passes_on() -> None:
-    assert pre_route("yes", role="operator", pending_proposal_id=None) is None
+@pytest.mark.parametrize("text", ["yes", "yes please", "ok", "no", "nope thanks", "confirm"])
+def test_bare_yes_no_without_pending_says_nothing_is_waiting(text: str) -> None:
+    d = pre_route(normalize(text), role="operator", pending_proposal_id=None)
+    assert isinstance(d, NoCallDecision) and "nothing waiting" in d.reply
+
+
+@pytest.mark.parametrize("text", ["go", "right", "yes go to the sofa", "ok show me the chairs"])
+def test_words_that_can_start_a_request_pass_on_without_pending(text: str) -> None:
+    assert pre_route(normalize(text), role="operator", pending_proposal_id=None) is None
 
 
 def test_confirm_only_from_the_operator() -> None:
