@@ -46,6 +46,13 @@ class InstanceConfig(BaseModel):
     match_score: float = Field(default=0.3, gt=0, le=1)
     label_mismatch_factor: float = Field(default=0.5, ge=0, le=1)
     merge_overlap: float = Field(default=0.5, gt=0, le=1)
+    contact_voxels: int = Field(
+        default=10,
+        ge=1,
+        description="same-label surfaces sharing at least this many neighbouring voxels are one object "
+        "(large flat objects seen a strip at a time); 0 overlap otherwise needed. Pairs seen as two "
+        "detections in one frame never join by contact",
+    )
     split_overlap: float = Field(default=0.6, gt=0, le=1)
     split_min_frames: int = Field(default=2, ge=1)
 
@@ -140,6 +147,48 @@ def overlap(a: I64, b: I64) -> float:
     return min(1.0, float(near.sum()) / float(min(a.size, b.size)))
 
 
+class VoxelTable:
+    """Every given instance's voxel keys in one sorted table: ``near_counts(a)`` gives, for all of them at
+    once, how many keys of ``a`` have one of their voxels among their 26 neighbours or themselves
+    (``overlap`` is the one-pair oracle)."""
+
+    def __init__(self, arrays: dict[int, I64]) -> None:
+        self.sizes = {iid: int(a.size) for iid, a in arrays.items()}
+        if arrays:
+            k = np.concatenate(list(arrays.values()))
+            i = np.concatenate([np.full(a.size, iid, np.int64) for iid, a in arrays.items()])
+        else:
+            k = i = np.zeros(0, np.int64)
+        o = np.argsort(k, kind="stable")
+        self.keys, self.ids = k[o], i[o]
+
+    def near_counts(self, a: I64) -> dict[int, int]:
+        if a.size == 0 or self.keys.size == 0:
+            return {}
+        q = (a[:, None] + _NEIGHBOURS[None, :]).ravel()
+        row = np.repeat(np.arange(a.size, dtype=np.int64), _NEIGHBOURS.size)
+        lo = np.searchsorted(self.keys, q, "left")
+        cnt = np.searchsorted(self.keys, q, "right") - lo
+        m = cnt > 0
+        if not m.any():
+            return {}
+        c = cnt[m]
+        first = np.cumsum(c) - c
+        at = np.repeat(lo[m] - first, c) + np.arange(int(c.sum()), dtype=np.int64)
+        rows, ids = np.repeat(row[m], c), self.ids[at]
+        span = int(ids.max()) + 1
+        pair = np.unique(rows * span + ids)  # (key of a, instance) once
+        n = np.bincount(pair % span, minlength=span)
+        return {int(i): int(n[i]) for i in np.nonzero(n)[0]}
+
+    def overlaps(self, a: I64) -> dict[int, tuple[float, int]]:
+        """``{instance: (overlap(a, its keys), near count)}`` for every instance ``a`` touches."""
+        out = {}
+        for iid, n in self.near_counts(a).items():
+            out[iid] = (min(1.0, n / float(min(a.size, self.sizes[iid]))), n)
+        return out
+
+
 def overlap_reference(a: I64, b: I64) -> float:
     """Slow oracle for ``overlap`` on unpacked voxel indices."""
     from ._lift import key_centers
@@ -165,6 +214,7 @@ class InstanceMap:
         self.pending_merges: list[PendingMerge] = []
         self.pending_splits: list[PendingSplit] = []
         self._no_merge: set[tuple[int, int]] = set()
+        self._distinct: set[tuple[int, int]] = set()  # same label, seen as two detections in one frame
         self._revision = 0
         self._lookup_cache: tuple[int, tuple[I64, I64]] | None = None
 
@@ -248,16 +298,19 @@ class InstanceMap:
         active = self.active()
         arrays = {inst.id: inst.key_array() for inst in active}
         labels = {inst.id: inst.label for inst in active}
+        table = VoxelTable(arrays)
         # score matrix (sparse)
         cand: list[list[tuple[float, int, float]]] = []  # per detection: (score, id, overlap)
-        for lf in lifted:
+        contact_only: set[tuple[int, int]] = set()  # (detection, instance) matched by contact alone
+        for d, lf in enumerate(lifted):
             row: list[tuple[float, int, float]] = []
             if lf is not None:
-                for iid, arr in arrays.items():
-                    ov = overlap(lf.keys, arr)
-                    if ov <= 0:
-                        continue
-                    s = ov * (1.0 if labels[iid] == lf.label else cfg.label_mismatch_factor)
+                for iid, (ov, near) in table.overlaps(lf.keys).items():
+                    same_label = labels[iid] == lf.label
+                    s = ov * (1.0 if same_label else cfg.label_mismatch_factor)
+                    if s < cfg.match_score and same_label and near >= cfg.contact_voxels:
+                        s = cfg.match_score  # a new strip of a large surface, continuing it
+                        contact_only.add((d, iid))
                     if s >= cfg.match_score:
                         row.append((s, iid, ov))
                 row.sort(reverse=True)
@@ -272,6 +325,9 @@ class InstanceMap:
                 survivor = ids[0]
                 for other in ids[1:]:
                     if (survivor, other) in self._no_merge:
+                        continue
+                    by_contact = (i, survivor) in contact_only or (i, other) in contact_only
+                    if by_contact and (survivor, other) in self._distinct:
                         continue
                     ev = min(s for s, iid in same if iid in (survivor, other))
                     self._merge(other, survivor, ev, timestamp)
@@ -343,6 +399,12 @@ class InstanceMap:
         for i in range(len(lifted)):
             if out[i] is None:
                 out[i] = Assignment(detection=i, instance_id=None, score=0.0)
+        # two same-label detections of one frame on two instances: two objects (never joined by contact)
+        seen = sorted({a.instance_id for a in out if a is not None and a.instance_id is not None})
+        for x, a_id in enumerate(seen):
+            for b_id in seen[x + 1 :]:
+                if self.instances[a_id].label == self.instances[b_id].label:
+                    self._distinct.add((a_id, b_id))
 
         self._merge_overlapping(timestamp)
         self._revision += 1
@@ -375,6 +437,10 @@ class InstanceMap:
         s.last_seen = max(s.last_seen, a.last_seen)
         a.status = ObjectStatus.ABSORBED
         a.absorbed_into = survivor_id
+        for x, y in [p for p in self._distinct if absorbed_id in p]:
+            other = y if x == absorbed_id else x
+            if other != survivor_id:
+                self._distinct.add((min(other, survivor_id), max(other, survivor_id)))
         self.pending_merges.append(
             PendingMerge(
                 absorbed_id=absorbed_id,
@@ -395,20 +461,37 @@ class InstanceMap:
         self._merge(absorbed_id, survivor_id, evidence, timestamp)
 
     def _merge_overlapping(self, timestamp: float) -> None:
+        """Same-label instances that overlap by ``merge_overlap``, or touch over ``contact_voxels`` and were
+        never two detections of one frame, are one object: the younger id is absorbed."""
         cfg = self.config
         act = sorted(self.active(), key=lambda i: i.id)
         arrays = {i.id: i.key_array() for i in act}
+        table = VoxelTable(arrays)
         for x in range(len(act)):
+            a = act[x]
+            if a.status is not ObjectStatus.ACTIVE:
+                continue
+            ovs = table.overlaps(arrays[a.id])
             for y in range(x + 1, len(act)):
-                a, b = act[x], act[y]
-                if a.status is not ObjectStatus.ACTIVE or b.status is not ObjectStatus.ACTIVE:
+                b = act[y]
+                if b.status is not ObjectStatus.ACTIVE or b.id not in ovs:
                     continue
                 if a.label != b.label or (a.id, b.id) in self._no_merge:
                     continue
-                ov = overlap(arrays[a.id], arrays[b.id])
-                if ov >= cfg.merge_overlap:
+                ov, near = ovs[b.id]
+                touching = near >= cfg.contact_voxels and (a.id, b.id) not in self._distinct
+                if ov >= cfg.merge_overlap or touching:
                     self._merge(b.id, a.id, ov, timestamp)
                     arrays[a.id] = a.key_array()
+                    # a grew: its overlaps with the younger ones (their keys are unchanged) again
+                    ovs = {
+                        iid: (min(1.0, n / float(min(arrays[a.id].size, arrays[iid].size))), n)
+                        for iid, n in VoxelTable(
+                            {i.id: arrays[i.id] for i in act[x + 1 :] if i.status is ObjectStatus.ACTIVE}
+                        )
+                        .near_counts(arrays[a.id])
+                        .items()
+                    }
 
     def _split(self, inst: Instance, parts: Sequence[_Lifted], timestamp: float) -> list[int]:
         keys = inst.key_array()

@@ -27,7 +27,10 @@ class RunnerStats(BaseModel):
 
     offered: int = Field(description="frames offered by the mapper")
     requested: int = Field(description="due requests handed to the worker")
-    dropped: int = Field(description="due requests dropped because the worker was busy")
+    dropped: int = Field(
+        description="due requests dropped: the worker was busy, or max_results results were still waiting"
+    )
+    dropped_backlog: int = Field(default=0, description="of ``dropped``: because results were waiting")
     completed: int
     errors: int
     last_error: str | None = None
@@ -45,6 +48,8 @@ class SegmenterRunner:
         clock: Clock = "dataset",
         max_results: int = 64,
     ) -> None:
+        """``max_results`` bounds the results waiting for ``poll()``: while that many wait, due requests
+        are dropped (and counted) instead of queueing more work behind a slow consumer."""
         if not rate_hz > 0:
             raise SemanticsInputError("rate_hz", f"must be > 0, got {rate_hz}")
         if clock not in ("dataset", "wall"):
@@ -56,9 +61,13 @@ class SegmenterRunner:
         self._pending: SegmentInput | None = None
         self._busy = False
         self._closed = False
-        self._results: deque[Segmentation] = deque(maxlen=max_results)
+        if max_results < 1:
+            raise SemanticsInputError("max_results", f"must be >= 1, got {max_results}")
+        self._max_results = max_results
+        self._results: deque[Segmentation] = deque()
         self._next_due: float | None = None
         self._offered = self._requested = self._dropped = self._completed = self._errors = 0
+        self._dropped_backlog = 0
         self._latency_sum = 0.0
         self._last_error: str | None = None
         self._thread = threading.Thread(target=self._work, name="segmenter-runner", daemon=True)
@@ -84,6 +93,10 @@ class SegmenterRunner:
             self._next_due = now + self._period
             if self._busy or self._pending is not None:
                 self._dropped += 1
+                return False
+            if len(self._results) >= self._max_results:
+                self._dropped += 1
+                self._dropped_backlog += 1
                 return False
             self._pending = request
             self._requested += 1
@@ -125,6 +138,7 @@ class SegmenterRunner:
                 offered=self._offered,
                 requested=self._requested,
                 dropped=self._dropped,
+                dropped_backlog=self._dropped_backlog,
                 completed=self._completed,
                 errors=self._errors,
                 last_error=self._last_error,

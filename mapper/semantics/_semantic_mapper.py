@@ -61,7 +61,14 @@ class SemanticsConfig(BaseModel):
     background_integration: bool = Field(
         default=False,
         description="integrate finished segmentations in a thread of their own (live mapping) instead "
-        "of in process_ready() on the mapper's thread",
+        "of in process_ready() on the mapper's thread; the map's rendering for per-object PSNR is then "
+        "taken there too, after the view was fused (nothing semantic runs on the ingest thread)",
+    )
+    max_backlog: int = Field(
+        default=2,
+        ge=1,
+        description="segmentations waiting for integration; while this many wait, due requests are "
+        "dropped (counted in stats().dropped_backlog)",
     )
 
 
@@ -128,7 +135,12 @@ class SemanticMapper:
         self.instances = InstanceMap(self.config.instances)
         self.splats = LabelSplats(self.config.label_splats)
         self.quality = QualityTracker(self.config.quality_window)
-        self._runner = SegmenterRunner(segmenter, rate_hz=self.config.rate_hz, clock=self.config.clock)
+        self._runner = SegmenterRunner(
+            segmenter,
+            rate_hz=self.config.rate_hz,
+            clock=self.config.clock,
+            max_results=self.config.max_backlog,
+        )
         self._views: OrderedDict[int, _View] = OrderedDict()
         self._merges_seen = 0
         self.frames = 0
@@ -187,7 +199,9 @@ class SemanticMapper:
                 np.asarray(T_world_cam, np.float64),
                 instance,
             )
-            if self.hooks is not None:
+            if self.hooks is not None and self._integrator is None:
+                # the map's prediction of a view it has not fused yet (in background mode the
+                # integration thread renders instead: no raycast on the ingest thread)
                 h, w = depth.shape
                 view.rendered = self.hooks.render_color(view.T, view.K, w, h)
             with self.lock:
@@ -287,6 +301,8 @@ class SemanticMapper:
         rendered = view.rendered
         if self.hooks is not None:
             surface = self.hooks.surface_depth(view.T, view.K, w, h)
+            if rendered is None:  # background mode: the same raycast (cached) gives the rendering
+                rendered = self.hooks.render_color(view.T, view.K, w, h)
         sdepth = surface if surface is not None else view.depth
         cfg = self.config
         pts_all: list[F64] = []

@@ -57,6 +57,25 @@ def test_overlap_matches_reference() -> None:
     assert overlap(a, a) == 1.0 and overlap(a, a[:0]) == 0.0
 
 
+def test_voxel_table_matches_pairwise_overlap() -> None:
+    from mapper.semantics._instances import VoxelTable, overlap, overlap_reference
+
+    rng = np.random.default_rng(5)
+    arrays = {
+        iid: np.unique(voxel_keys(rng.uniform(lo, lo + 0.5, size=(70, 3)), 0.05))
+        for iid, lo in ((0, 0.0), (3, 0.2), (7, 0.45), (9, 3.0))
+    }
+    table = VoxelTable(arrays)
+    for _ in range(4):
+        a = np.unique(voxel_keys(rng.uniform(0.1, 0.6, size=(50, 3)), 0.05))
+        got = table.overlaps(a)
+        for iid, b in arrays.items():
+            want = overlap_reference(a, b)
+            assert got.get(iid, (0.0, 0))[0] == pytest.approx(want) == pytest.approx(overlap(a, b))
+        assert 9 not in got  # far away
+    assert VoxelTable({}).overlaps(a) == {} and table.overlaps(a[:0]) == {}
+
+
 def test_voxel_keys_roundtrip() -> None:
     pts = np.array([[0.01, 0.02, 0.03], [-1.234, 5.0, -0.001], [100.0, -100.0, 3.3]])
     keys = voxel_keys(pts, 0.05)
@@ -163,3 +182,75 @@ def test_instance_ids_for_gaussian_means(sem_synthetic) -> None:  # type: ignore
         assert np.mean(ids == a.instance_id) > 0.7
     far = imap.instance_ids_at(np.array([[50.0, 50.0, 50.0]]))
     assert far.tolist() == [-1]
+
+
+def _demo_rug_ids(contact_voxels: int) -> tuple[list[int], InstanceMap]:
+    """The frames ``cogreal demo`` segments first (2 Hz at its 30 fps clock), at its 320x240."""
+    from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
+
+    K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(320, 240)
+    ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=240))
+    seg = GroundTruthSegmenter(ds.layout)
+    imap = InstanceMap(InstanceConfig(contact_voxels=contact_voxels))
+    for i in (0, 15, 30, 45):
+        f = ds[i]
+        s = seg.segment(
+            SegmentInput(frame_index=i, timestamp=f.timestamp, color=f.color, instance=f.instance)
+        )
+        imap.integrate(list(s.detections), f.depth, f.intrinsics.matrix(), f.T_world_cam, f.timestamp)
+    return [i.id for i in imap.active() if i.label == "rug"], imap
+
+
+def test_large_flat_object_keeps_one_id() -> None:
+    # the rug is seen a strip at a time (the coffee table hides its middle): by overlap alone its
+    # fourth view is a new object; the strip continues the known surface, so it keeps the rug's id
+    before, _ = _demo_rug_ids(contact_voxels=10**6)
+    assert len(before) == 2
+    after, imap = _demo_rug_ids(contact_voxels=InstanceConfig().contact_voxels)
+    assert len(after) == 1
+    chairs = [i for i in imap.active() if i.label == "chair"]
+    assert len(chairs) == 2  # two chairs side by side stay two
+
+
+def test_touching_fragments_merge_unless_seen_apart() -> None:
+    imap = InstanceMap(InstanceConfig(voxel_size=0.05, contact_voxels=10))
+    slab = np.stack(np.meshgrid(np.arange(0, 2, 0.02), np.arange(0, 0.6, 0.02), [0.01]), -1).reshape(-1, 3)
+    left, right = slab[slab[:, 0] < 0.99], slab[slab[:, 0] >= 1.01]
+    a = imap.integrate_lifted([_lifted_from_points(imap, "rug", left)], 0.0)[0]
+    # the same label, touching: one object (matched by contact, no new id)
+    c = imap.integrate_lifted([_lifted_from_points(imap, "rug", right)], 1.0)[0]
+    assert c.instance_id == a.instance_id and not c.created and len(imap.active()) == 1
+    # another label touching it is another object
+    far = InstanceMap(InstanceConfig(voxel_size=0.05, contact_voxels=10))
+    far.integrate_lifted([_lifted_from_points(far, "rug", left)], 0.0)
+    far.integrate_lifted([_lifted_from_points(far, "sofa", right)], 1.0)
+    assert len(far.active()) == 2
+    # two same-label detections of one frame are two objects, even where they touch
+    imap2 = InstanceMap(InstanceConfig(voxel_size=0.05, contact_voxels=10))
+    pair = [_lifted_from_points(imap2, "chair", left), _lifted_from_points(imap2, "chair", right)]
+    ids = [x.instance_id for x in imap2.integrate_lifted(pair, 0.0)]
+    assert len(set(ids)) == 2
+    imap2.integrate_lifted([_lifted_from_points(imap2, "chair", right)], 0.5)
+    assert len(imap2.active()) == 2 and not imap2.pending_merges
+
+
+def test_a_strip_between_two_fragments_merges_them_with_lineage() -> None:
+    slab = np.stack(np.meshgrid(np.arange(0, 2, 0.02), np.arange(0, 0.6, 0.02), [0.01]), -1).reshape(-1, 3)
+    x = slab[:, 0]
+    left, mid, right = slab[x < 0.79], slab[(x >= 0.81) & (x < 1.19)], slab[x >= 1.21]
+    for seen_apart in (False, True):
+        imap = InstanceMap(InstanceConfig(voxel_size=0.05, contact_voxels=10))
+        a = imap.integrate_lifted([_lifted_from_points(imap, "rug", left)], 0.0)[0].instance_id
+        b = imap.integrate_lifted([_lifted_from_points(imap, "rug", right)], 0.5)[0].instance_id
+        assert a != b  # 40 cm apart: two ids so far
+        if seen_apart:  # one frame with two rug masks: two rugs
+            pair = [_lifted_from_points(imap, "rug", left), _lifted_from_points(imap, "rug", right)]
+            imap.integrate_lifted(pair, 0.7)
+        imap.integrate_lifted([_lifted_from_points(imap, "rug", mid)], 1.0)
+        rugs = [i.id for i in imap.active()]
+        if seen_apart:
+            assert len(rugs) == 2 and not imap.pending_merges
+        else:
+            assert rugs == [a]
+            (m,) = imap.pending_merges
+            assert (m.absorbed_id, m.survivor_id) == (b, a) and 0 < m.evidence <= 1

@@ -106,3 +106,28 @@ def test_label_splats_on_synthetic_scene(sem_synthetic) -> None:  # type: ignore
         sm.instance_ids_at(sm.splats.points_of(some, sm.instances.resolve)),
         np.full(len(sm.splats.points_of(some, sm.instances.resolve)), some),
     )
+
+
+def test_label_splats_match_the_reference_loop() -> None:
+    from mapper.semantics._label_splats import LabelSplatsReference
+
+    rng = np.random.default_rng(7)
+    cfg = LabelSplatConfig(splat_voxel=0.05, min_baseline_m=0.1, min_angle_deg=5.0)
+    fast, ref = LabelSplats(cfg), LabelSplatsReference(cfg)
+    base = rng.uniform(0, 1, size=(600, 3))
+    for view in range(12):
+        pts = base[rng.choice(600, 400, replace=False)] + rng.normal(0, 0.01, size=(400, 3))
+        ids = rng.integers(0, 3, size=400)  # cells see several instances: conflicts and resets
+        T = _T(0.04 * view)  # every other view is independent of the one before it
+        frame = view // 2 * 2 if view % 5 else view  # repeated frame indices are not second views
+        assert fast.observe(pts, ids, frame, T) == ref.observe(pts, ids, frame, T)
+        assert len(fast) == len(ref) and fast.conflicts == ref.conflicts
+    assert len(fast) > 20
+
+    def rows(ls: LabelSplats | LabelSplatsReference) -> np.ndarray:
+        a = np.column_stack([ls.positions, ls.instance_ids(lambda i: i + 10)])
+        return a[np.lexsort(a.T[::-1])]
+
+    np.testing.assert_allclose(rows(fast), rows(ref))
+    for i in range(3):
+        np.testing.assert_allclose(np.sort(fast.points_of(i), axis=0), np.sort(ref.points_of(i), axis=0))
