@@ -28,7 +28,9 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data" / "icl_livingroom1_micro"
 
 
-def bench_tracking_fusion(frames: list, K, voxel: float, weighting: str = "noise") -> dict:  # type: ignore[no-untyped-def]
+def bench_tracking_fusion(
+    frames: list, K, voxel: float, weighting: str = "noise", tracker: str = "klt"
+) -> dict:  # type: ignore[no-untyped-def]
     import open3d as o3d
     import open3d.core as o3c
 
@@ -40,8 +42,9 @@ def bench_tracking_fusion(frames: list, K, voxel: float, weighting: str = "noise
     )  # fmt: skip
     Kt = o3c.Tensor.from_numpy(K.matrix())
     ours = TSDFFusion(FusionConfig(voxel_size=voxel, depth_max=4.0, device="CPU:0", weighting=weighting))  # type: ignore[arg-type]
-    pm = PoseManager(K, PoseSourceKind.TRACKER, None, TrackerConfig())
+    pm = PoseManager(K, PoseSourceKind.TRACKER, None, TrackerConfig(method=tracker))  # type: ignore[arg-type]
     t_bare, t_track, t_fuse, est, ref = [], [], [], [], []
+    load_start = round(os.getloadavg()[0], 2)
     for f in frames:
         # bare Open3D: the same frame, the reference pose, native integrate (uint16/uint8 inputs as Open3D's
         # own pipeline feeds them, conversion included)
@@ -62,11 +65,15 @@ def bench_tracking_fusion(frames: list, K, voxel: float, weighting: str = "noise
         t_fuse.append(t3 - t2)
         est.append(T)
         ref.append(f.T_world_cam)
-    ms = lambda a: 1000 * float(np.mean(a))  # noqa: E731
+    # the first frame (numba loads or compiles its kernel, trackers initialise) is reported apart
+    ms = lambda a: 1000 * float(np.mean(a[1:]))  # noqa: E731
     ours_ms = ms(np.add(t_track, t_fuse))
     return {
         "voxel_size": voxel,
         "weighting": weighting,
+        "tracker": tracker,
+        "kernel": ours.config.kernel,
+        "first_frame_ms": round(1000 * (t_track[0] + t_fuse[0]), 1),
         "bare_open3d_ms": round(ms(t_bare), 2),
         "tracking_ms": round(ms(t_track), 2),
         "fusion_ms": round(ms(t_fuse), 2),
@@ -78,6 +85,8 @@ def bench_tracking_fusion(frames: list, K, voxel: float, weighting: str = "noise
         "ate_cm_aligned": round(100 * ate_rmse(np.stack(est), np.stack(ref)), 2),
         "ate_cm_unaligned": round(100 * ate_rmse(np.stack(est), np.stack(ref), align=False), 2),
         "cpu_seconds": round(time.process_time(), 1),
+        "load_start": load_start,
+        "load_end": round(os.getloadavg()[0], 2),
     }
 
 
@@ -164,6 +173,8 @@ def main() -> int:
     ap.add_argument("--budget", type=float, default=60.0, help="extra Gaussian optimisation seconds")
     ap.add_argument("--voxel", type=float, nargs="+", default=[0.02, 0.01])
     ap.add_argument("--weighting", nargs="+", default=["noise"], choices=["noise", "uniform"])
+    ap.add_argument("--tracker", nargs="+", default=["klt"], choices=["klt", "orb"])
+    ap.add_argument("--repeat", type=int, default=1, help="run each tracking+fusion config this many times")
     ap.add_argument("--out", type=Path, default=Path("/tmp/mapper_bench.json"))
     ap.add_argument("--images", type=Path, default=None)
     ap.add_argument("--skip", nargs="*", default=[], choices=["tracking", "intrinsics", "gaussians"])
@@ -178,15 +189,20 @@ def main() -> int:
     res: dict = {"frames": len(frames), "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     if "tracking" not in args.skip:
         res["tracking_fusion"] = [
-            bench_tracking_fusion(frames, ds.intrinsics, v, w) for v in args.voxel for w in args.weighting
+            bench_tracking_fusion(frames, ds.intrinsics, v, w, t)
+            for _ in range(args.repeat)
+            for v in args.voxel
+            for w in args.weighting
+            for t in args.tracker
         ]
         for r in res["tracking_fusion"]:
             print(
-                f"voxel {r['voxel_size'] * 100:.0f} cm: tracking+fusion {r['tracking_fusion_ms']:.1f} ms "
+                f"{r['tracker']} {r['weighting']} voxel {r['voxel_size'] * 100:.0f} cm: tracking+fusion {r['tracking_fusion_ms']:.1f} ms "
                 f"({r['tracking_fusion_fps']:.1f} fps; tracking {r['tracking_ms']:.1f}, fusion {r['fusion_ms']:.1f}) "
                 f"| bare Open3D {r['bare_open3d_ms']:.1f} ms ({r['bare_open3d_fps']:.1f} fps) | ratio "
                 f"{r['ratio_vs_bare']:.2f} | ATE {r['ate_cm_aligned']:.2f} cm aligned, "
-                f"{r['ate_cm_unaligned']:.2f} cm unaligned | lost {r['tracker_lost']}",
+                f"{r['ate_cm_unaligned']:.2f} cm unaligned | lost {r['tracker_lost']} | first frame "
+                f"{r['first_frame_ms']:.0f} ms | load {r['load_start']}-{r['load_end']}",
                 flush=True,
             )
     if "intrinsics" not in args.skip:

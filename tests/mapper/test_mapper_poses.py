@@ -22,6 +22,7 @@ from mapper import (
     ssim_reference,
     umeyama_rigid,
 )
+from mapper._tracking import KLTTracker
 from mapper.datasets import Frame, Intrinsics, OrbitTrajectory, PoseSample, SyntheticDataset
 
 
@@ -67,9 +68,13 @@ def orbit() -> SyntheticDataset:
     return SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=14, revolutions=14 / 300))
 
 
-def test_tracker_follows_synthetic_orbit(orbit: SyntheticDataset) -> None:
+@pytest.mark.parametrize("method", ["klt", "orb"])
+def test_tracker_follows_synthetic_orbit(orbit: SyntheticDataset, method: str) -> None:
     pm = PoseManager(
-        orbit.intrinsics, PoseSourceKind.TRACKER, None, TrackerConfig(min_inliers=20, image_scale=1.0)
+        orbit.intrinsics,
+        PoseSourceKind.TRACKER,
+        None,
+        TrackerConfig(method=method, min_inliers=20, image_scale=1.0),  # type: ignore[arg-type]
     )
     est, ref = [], []
     for f in orbit:
@@ -79,6 +84,32 @@ def test_tracker_follows_synthetic_orbit(orbit: SyntheticDataset) -> None:
         ref.append(f.T_world_cam)
     assert pm.counts["tracker"] == len(orbit)
     assert ate_rmse(np.stack(est), np.stack(ref), align=False) < 0.04
+
+
+def test_klt_tracks_without_redetecting_and_relocalises_with_orb(orbit: SyntheticDataset) -> None:
+    """KLT detects corners at keyframes only; with too few corners to follow it relocalises every frame
+    through ORB against its keyframes, and still follows the orbit."""
+    frames = list(orbit)
+    tr = KLTTracker(orbit.intrinsics, TrackerConfig(min_inliers=20, image_scale=1.0))
+    assert frames[0].T_world_cam is not None
+    tr.observe(frames[0].color, frames[0].depth, frames[0].T_world_cam, 0)
+    refs = [r for r in (tr.track(f.color, f.depth, f.index) for f in frames[1:]) if r.ok]
+    assert len(refs) == len(frames) - 1 and tr.relocalised == 0
+    assert tr.keyframe_count < len(frames) // 2  # followed, not re-detected every frame
+    starved = KLTTracker(orbit.intrinsics, TrackerConfig(min_inliers=20, image_scale=1.0, klt_features=10))
+    starved.observe(frames[0].color, frames[0].depth, frames[0].T_world_cam, 0)
+    est = []
+    for f in frames[1:]:
+        r = starved.track(f.color, f.depth, f.index)
+        assert r.ok and r.T_world_cam is not None and r.reference.startswith("relocalised")
+        assert f.T_world_cam is not None
+        est.append(np.linalg.norm(r.T_world_cam[:3, 3] - f.T_world_cam[:3, 3]))
+    # frame-to-frame ORB (each relocalised frame becomes a keyframe) drifts more than KLT
+    assert starved.relocalised == len(frames) - 1 and max(est) < 0.15
+    # a frame with nothing to match is reported lost, and the next real frame is tracked again
+    blank = np.zeros_like(frames[1].color)
+    assert not tr.track(blank, frames[1].depth, 99).ok
+    assert tr.track(frames[-1].color, frames[-1].depth, 100).ok
 
 
 def test_switching_keeps_the_map_continuous(orbit: SyntheticDataset) -> None:
