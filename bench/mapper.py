@@ -29,7 +29,7 @@ DATA = ROOT.parent / "shared" / "data" / "icl_livingroom1_micro"
 
 
 def bench_tracking_fusion(
-    frames: list, K, voxel: float, weighting: str = "noise", tracker: str = "klt"
+    frames: list, K, voxel: float, weighting: str = "noise", tracker: str = "klt", scale: float = 0.5
 ) -> dict:  # type: ignore[no-untyped-def]
     import open3d as o3d
     import open3d.core as o3c
@@ -42,7 +42,7 @@ def bench_tracking_fusion(
     )  # fmt: skip
     Kt = o3c.Tensor.from_numpy(K.matrix())
     ours = TSDFFusion(FusionConfig(voxel_size=voxel, depth_max=4.0, device="CPU:0", weighting=weighting))  # type: ignore[arg-type]
-    pm = PoseManager(K, PoseSourceKind.TRACKER, None, TrackerConfig(method=tracker))  # type: ignore[arg-type]
+    pm = PoseManager(K, PoseSourceKind.TRACKER, None, TrackerConfig(method=tracker, image_scale=scale))  # type: ignore[arg-type]
     t_bare, t_track, t_fuse, est, ref = [], [], [], [], []
     load_start = round(os.getloadavg()[0], 2)
     for f in frames:
@@ -72,6 +72,7 @@ def bench_tracking_fusion(
         "voxel_size": voxel,
         "weighting": weighting,
         "tracker": tracker,
+        "tracker_image_scale": scale,
         "kernel": ours.config.kernel,
         "first_frame_ms": round(1000 * (t_track[0] + t_fuse[0]), 1),
         "bare_open3d_ms": round(ms(t_bare), 2),
@@ -174,6 +175,7 @@ def main() -> int:
     ap.add_argument("--voxel", type=float, nargs="+", default=[0.02, 0.01])
     ap.add_argument("--weighting", nargs="+", default=["noise"], choices=["noise", "uniform"])
     ap.add_argument("--tracker", nargs="+", default=["klt"], choices=["klt", "orb"])
+    ap.add_argument("--image-scale", type=float, default=0.5, help="tracker image scale")
     ap.add_argument("--repeat", type=int, default=1, help="run each tracking+fusion config this many times")
     ap.add_argument("--out", type=Path, default=Path("/tmp/mapper_bench.json"))
     ap.add_argument("--images", type=Path, default=None)
@@ -189,7 +191,7 @@ def main() -> int:
     res: dict = {"frames": len(frames), "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     if "tracking" not in args.skip:
         res["tracking_fusion"] = [
-            bench_tracking_fusion(frames, ds.intrinsics, v, w, t)
+            bench_tracking_fusion(frames, ds.intrinsics, v, w, t, args.image_scale)
             for _ in range(args.repeat)
             for v in args.voxel
             for w in args.weighting
@@ -197,7 +199,7 @@ def main() -> int:
         ]
         for r in res["tracking_fusion"]:
             print(
-                f"{r['tracker']} {r['weighting']} voxel {r['voxel_size'] * 100:.0f} cm: tracking+fusion {r['tracking_fusion_ms']:.1f} ms "
+                f"{r['tracker']} (scale {r['tracker_image_scale']}) {r['weighting']} voxel {r['voxel_size'] * 100:.0f} cm: tracking+fusion {r['tracking_fusion_ms']:.1f} ms "
                 f"({r['tracking_fusion_fps']:.1f} fps; tracking {r['tracking_ms']:.1f}, fusion {r['fusion_ms']:.1f}) "
                 f"| bare Open3D {r['bare_open3d_ms']:.1f} ms ({r['bare_open3d_fps']:.1f} fps) | ratio "
                 f"{r['ratio_vs_bare']:.2f} | ATE {r['ate_cm_aligned']:.2f} cm aligned, "
