@@ -68,6 +68,11 @@ def load_weights(model_dir: Path, manifest: Sequence[Mapping[str, Any]]) -> dict
             shape = [int(s) for s in w["shape"]]
             n = int(np.prod(shape)) if shape else 1
             q = w.get("quantization")
+            item = np.dtype(np.float16 if q and q["dtype"] == "float16" else _DTYPES[w["dtype"]]).itemsize
+            if q and q["dtype"] in ("uint8", "uint16"):
+                item = 1 if q["dtype"] == "uint8" else 2
+            if off + n * item > len(blob):
+                raise TfjsGraphError(f"weight {w['name']}: the weight files are too short")
             if q is None:
                 dt = np.dtype(_DTYPES[w["dtype"]])
                 arr = np.frombuffer(blob, dtype=dt, count=n, offset=off)
@@ -83,8 +88,6 @@ def load_weights(model_dir: Path, manifest: Sequence[Mapping[str, Any]]) -> dict
                 arr = arr.astype(_DTYPES[w["dtype"]])
             else:
                 raise TfjsGraphError(f"weight {w['name']}: unsupported quantisation {q['dtype']}")
-            if off > len(blob):
-                raise TfjsGraphError(f"weight {w['name']}: the weight files are too short")
             out[w["name"]] = np.array(arr.reshape(shape))
         if off != len(blob):
             raise TfjsGraphError(f"weights manifest covers {off} of {len(blob)} bytes")
@@ -313,8 +316,8 @@ class TfjsGraph:
         self._unsupported = set(unsupported)
         try:
             weights = load_weights(path.parent, manifest)
-        except OSError as exc:
-            raise TfjsGraphError(f"{path}: weight files unreadable ({exc})") from exc
+        except (OSError, KeyError, ValueError) as exc:
+            raise TfjsGraphError(f"{path}: weights unreadable ({exc!r})") from exc
         self.signature: dict[str, Any] = spec.get("signature", {})
         self.device = device
         torch = _torch()
