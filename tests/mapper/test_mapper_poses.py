@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -23,7 +24,7 @@ from mapper import (
     umeyama_rigid,
 )
 from mapper._tracking import KLTTracker
-from mapper.datasets import Frame, Intrinsics, OrbitTrajectory, PoseSample, SyntheticDataset
+from mapper.datasets import Frame, Intrinsics, OrbitTrajectory, PoseSample, RedwoodDataset, SyntheticDataset
 
 
 def _quat_slerp_reference(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
@@ -190,3 +191,19 @@ def test_metrics_against_references() -> None:
     poses[:, :3, 3] = P
     moved = np.einsum("ij,njk->nik", T, poses)
     assert ate_rmse(poses, moved) < 1e-9 and ate_rmse(poses, moved, align=False) > 1.0
+
+
+def test_klt_tracker_on_real_icl_frames(icl_root: Path) -> None:
+    """The default (KLT) tracker on the first 60 real frames (640x480) against the reference trajectory."""
+    ds = RedwoodDataset(icl_root)
+    frames = [ds[i] for i in range(60)]
+    pm = PoseManager(ds.intrinsics, PoseSourceKind.TRACKER, None, TrackerConfig())
+    est = []
+    for f in frames:
+        p = pm.estimate(f)
+        assert p is not None
+        est.append(p.T_world_cam)
+    ref = np.stack([f.T_world_cam for f in frames if f.T_world_cam is not None])
+    assert pm.counts["tracker"] == 60 and isinstance(pm.tracker, KLTTracker)
+    assert pm.tracker.keyframe_count < 20 and pm.tracker.relocalised == 0
+    assert ate_rmse(np.stack(est), ref) < 0.015  # measured 0.49 cm (ORB: 1.60 cm)
