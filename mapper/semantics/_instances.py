@@ -147,16 +147,28 @@ def overlap(a: I64, b: I64) -> float:
     return min(1.0, float(near.sum()) / float(min(a.size, b.size)))
 
 
-class VoxelTable:
-    """Every given instance's voxel keys in one sorted table: ``near_counts(a)`` gives, for all of them at
-    once, how many keys of ``a`` have one of their voxels among their 26 neighbours or themselves
-    (``overlap`` is the one-pair oracle)."""
+def dilate(keys: I64) -> I64:
+    """The unique keys of ``keys`` and their 26 neighbours (sorted)."""
+    if keys.size == 0:
+        return keys
+    out: I64 = np.unique((keys[:, None] + _NEIGHBOURS[None, :]).ravel())
+    return out
 
-    def __init__(self, arrays: dict[int, I64]) -> None:
+
+class VoxelTable:
+    """Every given instance's *dilated* voxel keys in one sorted table: ``near_counts(a)`` gives, for all
+    of them at once, how many keys of ``a`` have one of their voxels among their 26 neighbours or
+    themselves, i.e. ``|a & dilate(b)|`` (``overlap`` is the one-pair oracle). One search per key of
+    ``a``; ``dilated`` passes dilations computed before (``InstanceMap`` caches them per instance)."""
+
+    def __init__(self, arrays: dict[int, I64], dilated: dict[int, I64] | None = None) -> None:
         self.sizes = {iid: int(a.size) for iid, a in arrays.items()}
+        dil = [
+            dilated[iid] if dilated is not None and iid in dilated else dilate(a) for iid, a in arrays.items()
+        ]
         if arrays:
-            k = np.concatenate(list(arrays.values()))
-            i = np.concatenate([np.full(a.size, iid, np.int64) for iid, a in arrays.items()])
+            k = np.concatenate(dil)
+            i = np.concatenate([np.full(d.size, iid, np.int64) for iid, d in zip(arrays, dil, strict=True)])
         else:
             k = i = np.zeros(0, np.int64)
         o = np.argsort(k, kind="stable")
@@ -165,20 +177,15 @@ class VoxelTable:
     def near_counts(self, a: I64) -> dict[int, int]:
         if a.size == 0 or self.keys.size == 0:
             return {}
-        q = (a[:, None] + _NEIGHBOURS[None, :]).ravel()
-        row = np.repeat(np.arange(a.size, dtype=np.int64), _NEIGHBOURS.size)
-        lo = np.searchsorted(self.keys, q, "left")
-        cnt = np.searchsorted(self.keys, q, "right") - lo
+        lo = np.searchsorted(self.keys, a, "left")
+        cnt = np.searchsorted(self.keys, a, "right") - lo
         m = cnt > 0
         if not m.any():
             return {}
         c = cnt[m]
         first = np.cumsum(c) - c
         at = np.repeat(lo[m] - first, c) + np.arange(int(c.sum()), dtype=np.int64)
-        rows, ids = np.repeat(row[m], c), self.ids[at]
-        span = int(ids.max()) + 1
-        pair = np.unique(rows * span + ids)  # (key of a, instance) once
-        n = np.bincount(pair % span, minlength=span)
+        n = np.bincount(self.ids[at])  # each instance's dilation holds a key once
         return {int(i): int(n[i]) for i in np.nonzero(n)[0]}
 
     def overlaps(self, a: I64) -> dict[int, tuple[float, int]]:
@@ -215,6 +222,7 @@ class InstanceMap:
         self.pending_splits: list[PendingSplit] = []
         self._no_merge: set[tuple[int, int]] = set()
         self._distinct: set[tuple[int, int]] = set()  # same label, seen as two detections in one frame
+        self._dilated: dict[int, tuple[int, I64]] = {}  # id -> (voxel count it was made at, dilation)
         self._revision = 0
         self._lookup_cache: tuple[int, tuple[I64, I64]] | None = None
 
@@ -298,7 +306,7 @@ class InstanceMap:
         active = self.active()
         arrays = {inst.id: inst.key_array() for inst in active}
         labels = {inst.id: inst.label for inst in active}
-        table = VoxelTable(arrays)
+        table = VoxelTable(arrays, self._dilations(arrays))
         # score matrix (sparse)
         cand: list[list[tuple[float, int, float]]] = []  # per detection: (score, id, overlap)
         contact_only: set[tuple[int, int]] = set()  # (detection, instance) matched by contact alone
@@ -410,6 +418,17 @@ class InstanceMap:
         self._revision += 1
         return [a for a in out if a is not None]
 
+    def _dilations(self, arrays: dict[int, I64]) -> dict[int, I64]:
+        """Cached ``dilate`` per instance: voxel sets only grow, so an unchanged count is an unchanged set."""
+        out = {}
+        for iid, a in arrays.items():
+            got = self._dilated.get(iid)
+            if got is None or got[0] != a.size:
+                got = (int(a.size), dilate(a))
+                self._dilated[iid] = got
+            out[iid] = got[1]
+        return out
+
     # -- lineage --------------------------------------------------------------------------
     def _new(self, timestamp: float) -> Instance:
         inst = Instance(id=self._next_id, first_seen=timestamp, last_seen=timestamp)
@@ -466,7 +485,7 @@ class InstanceMap:
         cfg = self.config
         act = sorted(self.active(), key=lambda i: i.id)
         arrays = {i.id: i.key_array() for i in act}
-        table = VoxelTable(arrays)
+        table = VoxelTable(arrays, self._dilations(arrays))
         for x in range(len(act)):
             a = act[x]
             if a.status is not ObjectStatus.ACTIVE:
@@ -487,7 +506,8 @@ class InstanceMap:
                     ovs = {
                         iid: (min(1.0, n / float(min(arrays[a.id].size, arrays[iid].size))), n)
                         for iid, n in VoxelTable(
-                            {i.id: arrays[i.id] for i in act[x + 1 :] if i.status is ObjectStatus.ACTIVE}
+                            {i.id: arrays[i.id] for i in act[x + 1 :] if i.status is ObjectStatus.ACTIVE},
+                            self._dilations(arrays),
                         )
                         .near_counts(arrays[a.id])
                         .items()

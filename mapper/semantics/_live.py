@@ -242,7 +242,11 @@ def run_live_mapping(
             if stop.is_set():
                 break
             f = dataset[i]
-            res = mapper.ingest(f)
+            if sem is not None:
+                with sem.ingesting():  # the semantic thread fills the mapper's idle time
+                    res = mapper.ingest(f)
+            else:
+                res = mapper.ingest(f)
             if res.pose is not None and sem is not None:
                 T = res.pose.T_world_cam
                 sem.add_frame(f.index, f.timestamp, f.color, f.depth, f.intrinsics.matrix(), T, f.instance)

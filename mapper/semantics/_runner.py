@@ -110,6 +110,11 @@ class SegmenterRunner:
             self._results.clear()
             return out
 
+    def waiting(self) -> int:
+        """Results not yet taken by ``poll()``."""
+        with self._cv:
+            return len(self._results)
+
     def wait_results(self, timeout_s: float) -> bool:
         """Block until a result is ready to ``poll`` (True) or ``timeout_s`` passed / closed (False)."""
         deadline = time.monotonic() + timeout_s

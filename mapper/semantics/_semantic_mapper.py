@@ -11,7 +11,10 @@ per-object PSNR).
 from __future__ import annotations
 
 import threading
+import time
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Literal, Protocol
 
 import numpy as np
@@ -63,6 +66,12 @@ class SemanticsConfig(BaseModel):
         description="integrate finished segmentations in a thread of their own (live mapping) instead "
         "of in process_ready() on the mapper's thread; the map's rendering for per-object PSNR is then "
         "taken there too, after the view was fused (nothing semantic runs on the ingest thread)",
+    )
+    yield_max_s: float = Field(
+        default=1.0,
+        gt=0,
+        description="background mode: the longest a stage waits for the mapper to leave ingesting() "
+        "(a mapper that never idles still gets its semantics, late)",
     )
     max_backlog: int = Field(
         default=2,
@@ -146,8 +155,13 @@ class SemanticMapper:
         self.frames = 0
         self.segmentations = 0
         self.unmatched_pixels = 0  # semantic pixels whose detection went to no instance
+        self.integration_s = 0.0  # time spent integrating segmentations (whichever thread)
         self.lock = threading.RLock()  # guards the instance / splat / quality state
         self._closing = threading.Event()
+        self._ingest_cv = threading.Condition()  # ingesting(): frames ingested so far
+        self._ingests = 0
+        self._finishing = False
+        self._process_lock = threading.Lock()
         self._integrator: threading.Thread | None = None
         if self.config.background_integration and not self.config.synchronous:
             self._integrator = threading.Thread(
@@ -237,15 +251,76 @@ class SemanticMapper:
         )
 
     def process_ready(self) -> int:
-        """Integrate every finished segmentation (the caller's thread); returns how many."""
+        """Integrate every finished segmentation (the caller's thread); returns how many.
+
+        The map's raycast for the view (surface depth + rendering) is taken outside ``self.lock``; in
+        background mode each stage first waits while the mapper is inside ``ingesting()``."""
+        n = 0
+        with self._process_lock:  # one integrating caller at a time (finish() waits for the thread)
+            n = self._process_ready()
+        return n
+
+    def _process_ready(self) -> int:
         n = 0
         for seg in self._runner.poll():
             with self.lock:
                 view = self._views.pop(seg.frame_index, None)
-                if view is not None:
-                    self._integrate(seg, view)
-                    n += 1
+            if view is None:
+                continue
+            # three stages, each started just after the mapper finished a frame (background mode):
+            # the raycast (holds the TSDF lock), association, Label Splats + quality
+            self._yield_to_ingest()
+            t0 = time.perf_counter()
+            surface = self._map_views(view)
+            self.integration_s += time.perf_counter() - t0
+            self._yield_to_ingest()
+            t0 = time.perf_counter()
+            with self.lock:
+                dets, assigns = self._associate(seg, view)
+            self.integration_s += time.perf_counter() - t0
+            self._yield_to_ingest()
+            t0 = time.perf_counter()
+            with self.lock:
+                self._place(dets, assigns, view, surface)
+            self.integration_s += time.perf_counter() - t0
+            n += 1
         return n
+
+    @contextmanager
+    def ingesting(self) -> Iterator[None]:
+        """Wrap the mapper's ingest of one frame. In background mode each semantic stage then starts
+        right after a frame was ingested (a stage under way finishes), so the semantic work fills the
+        mapper's idle time between frames instead of competing with it."""
+        try:
+            yield
+        finally:
+            with self._ingest_cv:
+                self._ingests += 1
+                self._ingest_cv.notify_all()
+
+    def _yield_to_ingest(self) -> None:
+        """Background mode, once ``ingesting()`` is in use: wait for the end of the next ingest (or
+        ``yield_max_s``); no wait after ``finish()``."""
+        if self._integrator is None or threading.current_thread() is not self._integrator:
+            return
+        with self._ingest_cv:
+            if self._ingests == 0 or self._finishing or self._closing.is_set():
+                return
+            seen = self._ingests
+            self._ingest_cv.wait_for(
+                lambda: self._ingests != seen or self._finishing or self._closing.is_set(),
+                self.config.yield_max_s,
+            )
+
+    def _map_views(self, view: _View) -> F32 | None:
+        """The TSDF surface depth at the view (and, in background mode, the rendering): one raycast."""
+        if self.hooks is None:
+            return None
+        h, w = view.depth.shape
+        surface = self.hooks.surface_depth(view.T, view.K, w, h)
+        if view.rendered is None:  # background mode: the same (cached) raycast gives the rendering
+            view.rendered = self.hooks.render_color(view.T, view.K, w, h)
+        return surface
 
     def _integrate_loop(self) -> None:
         while not self._closing.is_set():
@@ -253,12 +328,24 @@ class SemanticMapper:
                 self.process_ready()
 
     def finish(self, timeout_s: float = 30.0) -> None:
-        """Wait for the in-flight segmentation and integrate it (end of a run)."""
+        """Wait for the in-flight segmentation and integrate it (end of a run: no more yielding)."""
+        with self._ingest_cv:
+            self._finishing = True
+            self._ingest_cv.notify_all()
+        deadline = time.monotonic() + timeout_s
         self._runner.wait_idle(timeout_s)
+        if self._integrator is not None and self._integrator.is_alive():
+            # the integration thread takes the last results (poll() runs under _process_lock)
+            while self._runner.waiting() and time.monotonic() < deadline:
+                time.sleep(0.005)
+            with self._process_lock:
+                pass
         self.process_ready()
 
     def close(self) -> None:
         self._closing.set()
+        with self._ingest_cv:
+            self._ingest_cv.notify_all()
         self._runner.close()
         if self._integrator is not None:
             self._integrator.join(5.0)
@@ -277,7 +364,8 @@ class SemanticMapper:
                 out.append(d if lab == d.label else Detection(label=lab, score=d.score, mask=d.mask))
         return out
 
-    def _integrate(self, seg: Segmentation, view: _View) -> list[Assignment]:
+    def _associate(self, seg: Segmentation, view: _View) -> tuple[list[Detection], list[Assignment]]:
+        """Masks to instances (lift, overlap, merges, splits)."""
         self.segmentations += 1
         if self.auditor is not None:
             self.auditor.offer(
@@ -296,13 +384,13 @@ class SemanticMapper:
         for m in self.instances.pending_merges[self._merges_seen :]:
             self.quality.merge(m.absorbed_id, m.survivor_id)
         self._merges_seen = len(self.instances.pending_merges)
-        h, w = view.depth.shape
-        surface: F32 | None = None
+        return dets, assigns
+
+    def _place(
+        self, dets: list[Detection], assigns: list[Assignment], view: _View, surface: F32 | None
+    ) -> None:
+        """Label Splat candidates on the surface depth, and the per-object quality of the view."""
         rendered = view.rendered
-        if self.hooks is not None:
-            surface = self.hooks.surface_depth(view.T, view.K, w, h)
-            if rendered is None:  # background mode: the same raycast (cached) gives the rendering
-                rendered = self.hooks.render_color(view.T, view.K, w, h)
         sdepth = surface if surface is not None else view.depth
         cfg = self.config
         pts_all: list[F64] = []
@@ -322,7 +410,6 @@ class SemanticMapper:
                 self.quality.add_view(a.instance_id, rendered, view.color, det.mask, view.timestamp)
         if pts_all:
             self.splats.observe(np.concatenate(pts_all), np.concatenate(ids_all), view.index, view.T)
-        return assigns
 
     # -- read-out -------------------------------------------------------------------------
     def object_points(self, instance_id: int, use_label_splats: bool = True) -> tuple[F64, bool]:

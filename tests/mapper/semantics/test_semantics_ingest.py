@@ -1,0 +1,83 @@
+"""Nothing semantic runs on the ingest thread in background mode; the ingest-fps measurement's shape."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from mapper.semantics import GroundTruthSegmenter, SemanticMapper, SemanticsConfig
+
+
+class _RecordingHooks:
+    """Map hooks that record which thread asked (a flat grey surface 2 m away)."""
+
+    def __init__(self) -> None:
+        self.threads: list[str] = []
+
+    def surface_depth(self, T_world_cam, K, width, height):  # type: ignore[no-untyped-def]
+        self.threads.append(threading.current_thread().name)
+        return np.full((height, width), 2.0, np.float32)
+
+    def render_color(self, T_world_cam, K, width, height):  # type: ignore[no-untyped-def]
+        self.threads.append(threading.current_thread().name)
+        return np.full((height, width, 3), 128, np.uint8)
+
+
+def test_background_mode_keeps_semantic_work_off_the_ingest_thread(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    hooks = _RecordingHooks()
+    sm = SemanticMapper(
+        GroundTruthSegmenter(ds.layout),
+        SemanticsConfig(rate_hz=5, background_integration=True),
+        hooks=hooks,
+    )
+    ingest_ends: list[int] = []
+    try:
+        for f in ds:
+            with sm.ingesting():  # the mapper's ingest of the frame
+                threading.Event().wait(0.005)
+            ingest_ends.append(f.index)
+            sm.add(f)
+            threading.Event().wait(0.01)
+        sm.finish()
+        st = sm.stats()
+        assert sm.segmentations == st.completed > 0
+        assert st.requested + st.dropped >= 8  # 40 frames at 10 fps, due at 5 Hz
+    finally:
+        sm.close()
+    # the rendering (quality) and the surface (Label Splats) were both taken in the integration thread
+    assert hooks.threads and set(hooks.threads) == {"semantic-integration"}
+    assert len(hooks.threads) == 2 * sm.segmentations
+    assert len(sm.splats) > 0 and any(o.quality.views > 0 for o in sm.objects())
+
+
+def test_foreground_mode_renders_before_the_view_is_fused(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    hooks = _RecordingHooks()
+    sm = SemanticMapper(
+        GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=5, synchronous=True), hooks=hooks
+    )
+    try:
+        for f in list(ds)[:6]:
+            sm.add(f, process=False)  # renders now: the map's prediction of a view it has not fused
+            n_render = len(hooks.threads)
+            sm.process_ready()  # the surface for Label Splats, after fusing
+            assert len(hooks.threads) in (n_render, n_render + 1)
+    finally:
+        sm.close()
+    assert set(hooks.threads) == {threading.current_thread().name} and sm.segmentations >= 2
+
+
+def test_ingest_fps_measurement_alternates_and_counts(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    from mapper.semantics._ingest_fps import measure_ingest_fps
+
+    ds = sem_synthetic
+    r = measure_ingest_fps(
+        ds, GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=2.0), repeats=2, frames=12, pace=None
+    )
+    assert [p.semantics for p in r.passes] == [False, True, True, False]
+    assert all(p.frames == 12 and p.fps > 0 for p in r.passes)
+    sem = [p for p in r.passes if p.semantics]
+    assert all(p.requests >= 1 and p.completed + p.dropped >= p.requests - 1 for p in sem)
+    assert r.ratio_min <= r.ratio <= r.ratio_max
