@@ -7,9 +7,11 @@ alpha = min(0.99, o * exp(power)), pairs with power > 0 or alpha < 1/255 skipped
 the background shows through the remaining transmittance (treated as a constant: no gradient).
 
 Layout: the image is cut into 16x16 tiles; every tile gets the list of Gaussians whose box touches it,
-in global depth order. Forward and backward run one tile per thread (``prange``). The backward walks each
-pixel's list back to front, recovering the transmittance by division by (1 - alpha) (float64), and writes
-each pair's gradient into a per-(tile, entry) slot, reduced per Gaussian afterwards: no write races.
+in global depth order (packed rows, one per tile entry). Forward and backward run one tile per thread
+(``prange``) with the tile's pixels in local buffers; each entry visits only the pixels of its box inside
+the tile (front to back in the forward, back to front in the backward), so no pixel-entry pair outside a
+box is ever tested. The backward recovers the transmittance by division by (1 - alpha) (float64) and
+writes each entry's gradient into its own slot, reduced per Gaussian afterwards: no write races.
 """
 
 from __future__ import annotations
@@ -61,16 +63,8 @@ def _bin_tiles(
 @numba.njit(parallel=True, cache=True)
 def _forward(
     start: np.ndarray,
-    ids: np.ndarray,
-    x0: np.ndarray,
-    x1: np.ndarray,
-    y0: np.ndarray,
-    y1: np.ndarray,
-    xy: np.ndarray,
-    conic: np.ndarray,
-    opac: np.ndarray,
-    color: np.ndarray,
-    depth: np.ndarray,
+    box: np.ndarray,
+    gp: np.ndarray,
     bg: np.ndarray,
     H: int,
     W: int,
@@ -80,61 +74,53 @@ def _forward(
     out_a = np.empty((H, W), np.float32)
     out_d = np.empty((H, W), np.float32)
     out_t = np.empty((H, W), np.float64)
-    hit = np.zeros(ids.shape[0], np.bool_)  # the pair (tile entry) contributed to some pixel
+    hit = np.zeros(box.shape[0], np.bool_)  # the pair (tile entry) contributed to some pixel
     n_tiles = start.shape[0] - 1
     for t in numba.prange(n_tiles):
-        ty, tx = t // tw, t % tw
-        for py in range(ty * TILE, min(H, ty * TILE + TILE)):
-            for px in range(tx * TILE, min(W, tx * TILE + TILE)):
-                T = 1.0
-                cr = 0.0
-                cg = 0.0
-                cb = 0.0
-                dd = 0.0
-                for e in range(start[t], start[t + 1]):
-                    g = ids[e]
-                    if px < x0[g] or px > x1[g] or py < y0[g] or py > y1[g]:
-                        continue
-                    dx = np.float32(px) - xy[g, 0]
-                    dy = np.float32(py) - xy[g, 1]
-                    power = (
-                        np.float32(-0.5) * (conic[g, 0] * dx * dx + conic[g, 2] * dy * dy)
-                        - conic[g, 1] * dx * dy
-                    )
+        ty0, tx0 = (t // tw) * TILE, (t % tw) * TILE
+        ty1, tx1 = min(H, ty0 + TILE) - 1, min(W, tx0 + TILE) - 1
+        # the tile's pixels as local buffers; each entry (front to back) only visits its box
+        T = np.ones((TILE, TILE), np.float64)
+        acc = np.zeros((TILE, TILE, 4), np.float64)
+        for e in range(start[t], start[t + 1]):
+            bx0, bx1 = max(box[e, 0], tx0), min(box[e, 1], tx1)
+            by0, by1 = max(box[e, 2], ty0), min(box[e, 3], ty1)
+            for py in range(by0, by1 + 1):
+                dy = np.float32(py) - gp[e, 1]
+                for px in range(bx0, bx1 + 1):
+                    dx = np.float32(px) - gp[e, 0]
+                    power = np.float32(-0.5) * (gp[e, 2] * dx * dx + gp[e, 4] * dy * dy) - gp[e, 3] * dx * dy
                     if power > 0:
                         continue
-                    alpha = min(_ALPHA_MAX, opac[g] * np.exp(power))
+                    alpha = min(_ALPHA_MAX, gp[e, 5] * np.exp(power))
                     if alpha < _ALPHA_MIN:
                         continue
-                    w = alpha * T
-                    cr += w * color[g, 0]
-                    cg += w * color[g, 1]
-                    cb += w * color[g, 2]
-                    dd += w * depth[g]
-                    T *= 1.0 - alpha
+                    ly, lx = py - ty0, px - tx0
+                    w = alpha * T[ly, lx]
+                    acc[ly, lx, 0] += w * gp[e, 6]
+                    acc[ly, lx, 1] += w * gp[e, 7]
+                    acc[ly, lx, 2] += w * gp[e, 8]
+                    acc[ly, lx, 3] += w * gp[e, 9]
+                    T[ly, lx] *= 1.0 - alpha
                     hit[e] = True
-                out_c[py, px, 0] = cr + T * bg[py, px, 0]
-                out_c[py, px, 1] = cg + T * bg[py, px, 1]
-                out_c[py, px, 2] = cb + T * bg[py, px, 2]
-                out_a[py, px] = 1.0 - T
-                out_d[py, px] = dd
-                out_t[py, px] = T
+        for py in range(ty0, ty1 + 1):
+            for px in range(tx0, tx1 + 1):
+                ly, lx = py - ty0, px - tx0
+                tt = T[ly, lx]
+                out_c[py, px, 0] = acc[ly, lx, 0] + tt * bg[py, px, 0]
+                out_c[py, px, 1] = acc[ly, lx, 1] + tt * bg[py, px, 1]
+                out_c[py, px, 2] = acc[ly, lx, 2] + tt * bg[py, px, 2]
+                out_a[py, px] = 1.0 - tt
+                out_d[py, px] = acc[ly, lx, 3]
+                out_t[py, px] = tt
     return out_c, out_a, out_d, out_t, hit
 
 
 @numba.njit(parallel=True, cache=True)
 def _backward(
     start: np.ndarray,
-    ids: np.ndarray,
-    x0: np.ndarray,
-    x1: np.ndarray,
-    y0: np.ndarray,
-    y1: np.ndarray,
-    xy: np.ndarray,
-    conic: np.ndarray,
-    opac: np.ndarray,
-    color: np.ndarray,
-    depth: np.ndarray,
+    box: np.ndarray,
+    gp: np.ndarray,
     bg: np.ndarray,
     T_final: np.ndarray,
     g_c: np.ndarray,
@@ -145,53 +131,81 @@ def _backward(
     tw: int,
 ) -> np.ndarray:
     """Per tile entry: d/d(x, y, conic a, b, c, opacity, r, g, b, depth) = 10 values."""
-    pair = np.zeros((ids.shape[0], 10), np.float64)
+    pair = np.zeros((box.shape[0], 10), np.float64)
     n_tiles = start.shape[0] - 1
     for t in numba.prange(n_tiles):
-        ty, tx = t // tw, t % tw
-        for py in range(ty * TILE, min(H, ty * TILE + TILE)):
-            for px in range(tx * TILE, min(W, tx * TILE + TILE)):
-                T = T_final[py, px]
-                gr, gg, gb = g_c[py, px, 0], g_c[py, px, 1], g_c[py, px, 2]
-                ga, gd = g_a[py, px], g_d[py, px]
-                # what lies behind the current Gaussian, as seen through it (colour . grad, depth . grad)
-                behind = T * (bg[py, px, 0] * gr + bg[py, px, 1] * gg + bg[py, px, 2] * gb)
-                T_N = T
-                for e in range(start[t + 1] - 1, start[t] - 1, -1):
-                    g = ids[e]
-                    if px < x0[g] or px > x1[g] or py < y0[g] or py > y1[g]:
-                        continue
-                    dx = np.float32(px) - xy[g, 0]
-                    dy = np.float32(py) - xy[g, 1]
-                    power = (
-                        np.float32(-0.5) * (conic[g, 0] * dx * dx + conic[g, 2] * dy * dy)
-                        - conic[g, 1] * dx * dy
-                    )
+        ty0, tx0 = (t // tw) * TILE, (t % tw) * TILE
+        ty1, tx1 = min(H, ty0 + TILE) - 1, min(W, tx0 + TILE) - 1
+        # per pixel: transmittance behind the current entry, and what lies behind it (colour . grad,
+        # depth . grad, background included), walking the entries back to front
+        T = np.zeros((TILE, TILE), np.float64)
+        behind = np.zeros((TILE, TILE), np.float64)
+        for py in range(ty0, ty1 + 1):
+            for px in range(tx0, tx1 + 1):
+                tt = T_final[py, px]
+                T[py - ty0, px - tx0] = tt
+                behind[py - ty0, px - tx0] = tt * (
+                    bg[py, px, 0] * g_c[py, px, 0]
+                    + bg[py, px, 1] * g_c[py, px, 1]
+                    + bg[py, px, 2] * g_c[py, px, 2]
+                )
+        for e in range(start[t + 1] - 1, start[t] - 1, -1):
+            bx0, bx1 = max(box[e, 0], tx0), min(box[e, 1], tx1)
+            by0, by1 = max(box[e, 2], ty0), min(box[e, 3], ty1)
+            a, b, c = gp[e, 2], gp[e, 3], gp[e, 4]
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            s4 = 0.0
+            s5 = 0.0
+            s6 = 0.0
+            s7 = 0.0
+            s8 = 0.0
+            s9 = 0.0
+            for py in range(by0, by1 + 1):
+                dy = np.float32(py) - gp[e, 1]
+                for px in range(bx0, bx1 + 1):
+                    dx = np.float32(px) - gp[e, 0]
+                    power = np.float32(-0.5) * (a * dx * dx + c * dy * dy) - b * dx * dy
                     if power > 0:
                         continue
                     G = np.exp(power)
-                    raw = opac[g] * G
+                    raw = gp[e, 5] * G
                     alpha = min(_ALPHA_MAX, raw)
                     if alpha < _ALPHA_MIN:
                         continue
-                    T = T / (1.0 - alpha)  # transmittance in front of this Gaussian
-                    w = alpha * T
-                    own = color[g, 0] * gr + color[g, 1] * gg + color[g, 2] * gb + depth[g] * gd
-                    dL_da = T * own - (behind - ga * T_N) / (1.0 - alpha)
-                    behind += w * own
-                    pair[e, 6] += w * gr
-                    pair[e, 7] += w * gg
-                    pair[e, 8] += w * gb
-                    pair[e, 9] += w * gd
+                    ly, lx = py - ty0, px - tx0
+                    gr, gg, gb = g_c[py, px, 0], g_c[py, px, 1], g_c[py, px, 2]
+                    gd = g_d[py, px]
+                    Tb = T[ly, lx] / (1.0 - alpha)  # transmittance in front of this entry
+                    T[ly, lx] = Tb
+                    w = alpha * Tb
+                    own = gp[e, 6] * gr + gp[e, 7] * gg + gp[e, 8] * gb + gp[e, 9] * gd
+                    dL_da = Tb * own - (behind[ly, lx] - g_a[py, px] * T_final[py, px]) / (1.0 - alpha)
+                    behind[ly, lx] += w * own
+                    s6 += w * gr
+                    s7 += w * gg
+                    s8 += w * gb
+                    s9 += w * gd
                     if raw <= _ALPHA_MAX:
-                        pair[e, 5] += dL_da * G
+                        s5 += dL_da * G
                         dp = dL_da * raw
-                        a, b, c = conic[g, 0], conic[g, 1], conic[g, 2]
-                        pair[e, 0] += dp * (a * dx + b * dy)
-                        pair[e, 1] += dp * (c * dy + b * dx)
-                        pair[e, 2] += dp * (-0.5 * dx * dx)
-                        pair[e, 3] += dp * (-dx * dy)
-                        pair[e, 4] += dp * (-0.5 * dy * dy)
+                        s0 += dp * (a * dx + b * dy)
+                        s1 += dp * (c * dy + b * dx)
+                        s2 += dp * (-0.5 * dx * dx)
+                        s3 += dp * (-dx * dy)
+                        s4 += dp * (-0.5 * dy * dy)
+            pair[e, 0] = s0
+            pair[e, 1] = s1
+            pair[e, 2] = s2
+            pair[e, 3] = s3
+            pair[e, 4] = s4
+            pair[e, 5] = s5
+            pair[e, 6] = s6
+            pair[e, 7] = s7
+            pair[e, 8] = s8
+            pair[e, 9] = s9
     return pair
 
 
@@ -228,9 +242,13 @@ class _Composite(torch.autograd.Function):
         b = _np(boxes, np.int64)
         x0, x1, y0, y1 = (np.ascontiguousarray(b[:, i]) for i in range(4))
         start, ids = _bin_tiles(_np(order, np.int64), x0, x1, y0, y1, tw, th)
-        arrs = (_np(xy), _np(conic), _np(opac), _np(color), _np(depth), _np(bg))
-        c, a, d, T, hit = _forward(start, ids, x0, x1, y0, y1, *arrs, H, W, tw)
-        ctx.saved = (start, ids, x0, x1, y0, y1, arrs, T, H, W, tw, xy.shape[0])
+        # per tile entry, packed rows: box (x0, x1, y0, y1) and (x, y, conic a b c, opacity, rgb, depth)
+        box = np.ascontiguousarray(b[ids], dtype=np.int32)
+        packed = torch.cat([xy, conic, opac[:, None], color, depth[:, None]], 1)
+        gp = _np(packed)[ids]
+        bgn = _np(bg)
+        c, a, d, T, hit = _forward(start, box, gp, bgn, H, W, tw)
+        ctx.saved = (start, ids, box, gp, bgn, T, H, W, tw, xy.shape[0])
         visible = np.zeros(xy.shape[0], np.bool_)
         visible[ids[hit]] = True
         dev = xy.device
@@ -242,12 +260,12 @@ class _Composite(torch.autograd.Function):
     def backward(  # type: ignore[override]
         ctx: Any, g_c: torch.Tensor, g_a: torch.Tensor, g_d: torch.Tensor, _g_vis: torch.Tensor
     ) -> tuple[torch.Tensor | None, ...]:
-        start, ids, x0, x1, y0, y1, arrs, T, H, W, tw, n = ctx.saved
+        start, ids, box, gp, bgn, T, H, W, tw, n = ctx.saved
         zeros_hw = np.zeros((H, W), np.float32)
         gc = _np(g_c) if g_c is not None else np.zeros((H, W, 3), np.float32)
         ga = _np(g_a) if g_a is not None else zeros_hw
         gd = _np(g_d) if g_d is not None else zeros_hw
-        pair = _backward(start, ids, x0, x1, y0, y1, *arrs, T, gc, ga, gd, H, W, tw)  # type: ignore[call-arg]
+        pair = _backward(start, box, gp, bgn, T, gc, ga, gd, H, W, tw)
         g = torch.from_numpy(_reduce(ids, pair, n).astype(np.float32))
         dev = g_c.device
         return (

@@ -44,6 +44,16 @@ class GaussianConfig(BaseModel):
     seed_holes: bool = Field(
         default=True, description="also seed where the TSDF render has no surface, at the observed depth"
     )
+    seed_far: bool = Field(
+        default=True,
+        description="also seed where neither the TSDF nor the observed depth has a surface (no depth return: "
+        "sky through a window, out of range), at far_depth",
+    )
+    far_depth: float = Field(default=6.0, gt=0, description="metres, depth of the far seeds")
+    loss_pixels: Literal["all", "depth"] = Field(
+        default="all",
+        description="photometric loss over all pixels, or only where the observed depth is valid",
+    )
     max_new_per_view: int = Field(default=300, gt=0)
     max_gaussians: int = Field(default=10000, gt=0)
     init_opacity: float = Field(default=0.7, gt=0, lt=1)
@@ -265,8 +275,12 @@ class GaussianMapper:
             render = self.render(view.T_world_cam, view.base).color
             err = (render - view.color).abs().mean(-1)
             surf = (view.depth > 0) & (view.weight >= c.seed_min_weight)
-            hole = (view.depth <= 0) & view.valid if c.seed_holes and view.obs_depth is not None else None
-            cand = (err > c.seed_error) & view.valid & (surf if hole is None else surf | hole)
+            where = surf & view.valid
+            if c.seed_holes and view.obs_depth is not None:
+                where |= (view.depth <= 0) & view.valid
+            if c.seed_far:
+                where |= (view.depth <= 0) & ~view.valid
+            cand = (err > c.seed_error) & where
             if c.seed_stride > 1:
                 grid = torch.zeros_like(cand)
                 grid[:: c.seed_stride, :: c.seed_stride] = True
@@ -283,6 +297,7 @@ class GaussianMapper:
             z = view.depth.reshape(-1)[idx]
             if view.obs_depth is not None:
                 z = torch.where(z > 0, z, view.obs_depth.reshape(-1)[idx])
+            z = torch.where(z > 0, z, torch.full_like(z, c.far_depth))
             xc = (u - self.K.cx) / self.K.fx * z
             yc = (v - self.K.cy) / self.K.fy * z
             pc = torch.stack([xc, yc, z], 1)
@@ -341,8 +356,11 @@ class GaussianMapper:
                 t.requires_grad_(True)
                 t.grad = None
             out = self.rasterizer.render(self.model.activated(), camera(self.K, view.T_world_cam), view.base)
-            mask = view.valid[..., None].to(out.color.dtype)
-            loss = ((out.color - view.color).abs() * mask).sum() / (mask.sum() * 3).clamp(min=1)
+            if self.config.loss_pixels == "depth":
+                mask = view.valid[..., None].to(out.color.dtype)
+                loss = ((out.color - view.color).abs() * mask).sum() / (mask.sum() * 3).clamp(min=1)
+            else:
+                loss = (out.color - view.color).abs().mean()
             loss.backward()  # type: ignore[no-untyped-call]
             vis = out.visible
             self._adam.step(params, vis, self._lrs())
