@@ -45,9 +45,11 @@ def bench_tracking_fusion(
     pm = PoseManager(K, PoseSourceKind.TRACKER, None, TrackerConfig(method=tracker, image_scale=scale))  # type: ignore[arg-type]
     t_bare, t_track, t_fuse, est, ref = [], [], [], [], []
     load_start = round(os.getloadavg()[0], 2)
+    c_bare, c_ours = [], []
     for f in frames:
         # bare Open3D: the same frame, the reference pose, native integrate (uint16/uint8 inputs as Open3D's
         # own pipeline feeds them, conversion included)
+        c0 = time.process_time()
         t0 = time.perf_counter()
         d = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.round(f.depth * 1000).astype(np.uint16)))
         c = o3d.t.geometry.Image(o3c.Tensor.from_numpy(f.color))
@@ -55,11 +57,15 @@ def bench_tracking_fusion(
         blocks = bare.compute_unique_block_coordinates(d, Kt, ext, 1000.0, 4.0, 4.0)
         bare.integrate(blocks, d, c, Kt, Kt, ext, 1000.0, 4.0, 4.0)
         t1 = time.perf_counter()
+        c1 = time.process_time()
         p = pm.estimate(f)
         t2 = time.perf_counter()
         T = p.T_world_cam if p is not None else (est[-1] if est else f.T_world_cam)
         ours.integrate(f.depth, f.color, K, T)
         t3 = time.perf_counter()
+        c3 = time.process_time()
+        c_bare.append(c1 - c0)
+        c_ours.append(c3 - c1)
         t_bare.append(t1 - t0)
         t_track.append(t2 - t1)
         t_fuse.append(t3 - t2)
@@ -82,6 +88,10 @@ def bench_tracking_fusion(
         "tracking_fusion_fps": round(1000 / ours_ms, 2),
         "bare_open3d_fps": round(1000 / ms(t_bare), 2),
         "ratio_vs_bare": round(ours_ms / ms(t_bare), 2),
+        # CPU time of the whole process (all threads) per frame: less sensitive to other users' load
+        "bare_open3d_cpu_ms": round(ms(c_bare), 2),
+        "tracking_fusion_cpu_ms": round(ms(c_ours), 2),
+        "cpu_ratio_vs_bare": round(ms(c_ours) / ms(c_bare), 2),
         "tracker_lost": pm.counts["lost"],
         "ate_cm_aligned": round(100 * ate_rmse(np.stack(est), np.stack(ref)), 2),
         "ate_cm_unaligned": round(100 * ate_rmse(np.stack(est), np.stack(ref), align=False), 2),
@@ -202,7 +212,8 @@ def main() -> int:
                 f"{r['tracker']} (scale {r['tracker_image_scale']}) {r['weighting']} voxel {r['voxel_size'] * 100:.0f} cm: tracking+fusion {r['tracking_fusion_ms']:.1f} ms "
                 f"({r['tracking_fusion_fps']:.1f} fps; tracking {r['tracking_ms']:.1f}, fusion {r['fusion_ms']:.1f}) "
                 f"| bare Open3D {r['bare_open3d_ms']:.1f} ms ({r['bare_open3d_fps']:.1f} fps) | ratio "
-                f"{r['ratio_vs_bare']:.2f} | ATE {r['ate_cm_aligned']:.2f} cm aligned, "
+                f"{r['ratio_vs_bare']:.2f} (CPU {r['tracking_fusion_cpu_ms']:.1f} vs {r['bare_open3d_cpu_ms']:.1f} ms: "
+                f"{r['cpu_ratio_vs_bare']:.2f}) | ATE {r['ate_cm_aligned']:.2f} cm aligned, "
                 f"{r['ate_cm_unaligned']:.2f} cm unaligned | lost {r['tracker_lost']} | first frame "
                 f"{r['first_frame_ms']:.0f} ms | load {r['load_start']}-{r['load_end']}",
                 flush=True,
