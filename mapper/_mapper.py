@@ -58,6 +58,9 @@ class EvalResult:
     ssim_tsdf_baseline: float
     views: int
     images: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    # the same PSNRs over the pixels where the TSDF raycast has a surface (holes, e.g. no depth return, excluded)
+    psnr_surface: float = float("nan")
+    psnr_tsdf_surface: float = float("nan")
 
 
 class Mapper:
@@ -152,7 +155,7 @@ class Mapper:
         if self.gaussians is None or not self.held_out:
             return None
         gm = self.gaussians
-        ps, ss, pb, sb = [], [], [], []
+        ps, ss, pb, sb, pss, pbs = [], [], [], [], [], []
         shots = []
         pick = (
             set(np.linspace(0, len(self.held_out) - 1, images).round().astype(int).tolist())
@@ -167,6 +170,9 @@ class Mapper:
             b = r.color
             ps.append(psnr(out, obs))
             pb.append(psnr(b, obs))
+            surf = r.depth > 0
+            pss.append(psnr(out, obs, surf))
+            pbs.append(psnr(b, obs, surf))
             ss.append(ssim(out, obs))
             sb.append(ssim(b, obs))
             if k in pick:
@@ -178,6 +184,8 @@ class Mapper:
             ssim_tsdf_baseline=float(np.mean(sb)),
             views=len(ps),
             images=shots,
+            psnr_surface=float(np.mean(pss)),
+            psnr_tsdf_surface=float(np.mean(pbs)),
         )
 
     def fps(self) -> dict[str, float]:
