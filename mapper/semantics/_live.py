@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scene_model import SceneLayout, open_store
 
 from ._errors import SemanticsInputError
-from ._learned import LearnedSegmenter, LearnedSegmenterConfig
+from ._learned import LearnedSegmenter, LearnedSegmenterConfig, model_files_present
 from ._publish import PublishConfig, ScenePublisher
 from ._runner import RunnerStats
 from ._segmenter import GroundTruthSegmenter, HttpSegmenter, Segmenter
@@ -52,7 +52,10 @@ class LiveConfig(BaseModel):
     pace: float | None = Field(
         default=1.0, description="1 = the dataset's real time, None = as fast as possible"
     )
-    segmenter: Literal["ground-truth", "http", "learned", "none"] = "ground-truth"
+    segmenter: Literal["auto", "ground-truth", "http", "learned", "none"] = Field(
+        default="auto",
+        description="auto: ground truth on synthetic data, else the learned one when its weights are installed",
+    )
     segmenter_url: str | None = None
     learned: LearnedSegmenterConfig = Field(
         default_factory=LearnedSegmenterConfig, description="segmenter='learned': the detector's config"
@@ -142,7 +145,11 @@ def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
         return LearnedSegmenter(config.learned)
     layout = getattr(dataset, "layout", None)
     if layout is None:
-        return None  # real data has no ground-truth masks: geometry only unless a server is given
+        # real data has no ground-truth masks: the learned segmenter when its weights are installed
+        # (auto), else geometry only unless a server is given
+        if config.segmenter == "auto" and model_files_present(config.learned.model, config.learned.model_dir):
+            return LearnedSegmenter(config.learned)
+        return None
     return GroundTruthSegmenter(layout)
 
 

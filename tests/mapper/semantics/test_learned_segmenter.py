@@ -269,3 +269,23 @@ def test_real_icl_frame_finds_the_chair() -> None:
     assert (m & hand).sum() > 0.9 * m.sum()  # the mask stays on the chair's box
     assert m.sum() < 0.8 * hand.sum()  # and is not the whole box (the wall between the arms is out)
     assert out.latency_s > 0
+
+
+def test_live_auto_segmenter_on_real_data(tmp_path: Path) -> None:
+    """``LiveConfig(segmenter="auto")`` (the default): ground truth on synthetic data; on real data the
+    learned segmenter when its weights are installed, else none (geometry only)."""
+    from mapper.semantics import GroundTruthSegmenter, LiveConfig
+    from mapper.semantics._live import make_segmenter
+
+    class Real:  # a dataset without a layout
+        pass
+
+    absent = LiveConfig(learned=LearnedSegmenterConfig(model_dir=tmp_path))
+    assert make_segmenter(absent, Real()) is None
+    with pytest.raises(LearnedModelMissingError):
+        make_segmenter(absent.model_copy(update={"segmenter": "learned"}), Real())
+    K = Intrinsics(width=64, height=48, fx=50.0, fy=50.0, cx=31.5, cy=23.5)
+    synthetic = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=2))
+    assert isinstance(make_segmenter(absent, synthetic), GroundTruthSegmenter)
+    if HAVE_MODEL:
+        assert isinstance(make_segmenter(LiveConfig(), Real()), LearnedSegmenter)
