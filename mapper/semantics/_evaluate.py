@@ -177,17 +177,53 @@ def coverage(query: F64, truth: Sequence[str], points: F64, labels: Sequence[str
     return hits / len(query)
 
 
-def centroid_error_cm(
-    layout: SceneLayout, objects: Sequence[tuple[str, tuple[float, float, float]]]
-) -> float:
-    """Mean distance (cm) from each ground-truth object's centre to the nearest published object of
-    its class; ground-truth objects without any object of their class are left out."""
-    errs = []
+def centroid_errors_cm(
+    layout: SceneLayout,
+    objects: Sequence[tuple[str, tuple[float, float, float]]],
+    truth: dict[int, tuple[float, float, float]] | None = None,
+) -> dict[int, float]:
+    """Per ground-truth object (layout id): distance (cm) from its centre (``truth[id]`` if given, else
+    the layout box centre) to the nearest published object of its class; objects without one are
+    left out."""
+    out: dict[int, float] = {}
     for g in layout.objects:
-        cands = [np.linalg.norm(np.subtract(c, g.center)) for lab, c in objects if lab == g.label]
+        ref = truth.get(g.id) if truth is not None else g.center
+        if ref is None:
+            continue
+        cands = [np.linalg.norm(np.subtract(c, ref)) for lab, c in objects if lab == g.label]
         if cands:
-            errs.append(100 * float(min(cands)))
+            out[g.id] = 100 * float(min(cands))
+    return out
+
+
+def centroid_error_cm(
+    layout: SceneLayout,
+    objects: Sequence[tuple[str, tuple[float, float, float]]],
+    truth: dict[int, tuple[float, float, float]] | None = None,
+) -> float:
+    """Mean of ``centroid_errors_cm`` (cm), NaN when no object could be scored."""
+    errs = list(centroid_errors_cm(layout, objects, truth).values())
     return float(np.mean(errs)) if errs else math.nan
+
+
+def observed_box_centres(
+    layout: SceneLayout,
+    gt: F64,
+    gt_ids: npt.NDArray[np.int64],
+    seen: npt.NDArray[np.bool_],
+    min_points: int = 20,
+) -> dict[int, tuple[float, float, float]]:
+    """Like with like: per object, the same box estimator the map uses (``obb_pca`` centre) run on the
+    ground-truth surface points the reconstruction saw (``seen``), so the unseen back of an object
+    (against a wall) is not counted as the map's error."""
+    from ._geometry import obb_pca
+
+    out = {}
+    for g in layout.objects:
+        p = gt[(gt_ids == g.id) & seen]
+        if len(p) >= min_points:
+            out[g.id] = obb_pca(p).center
+    return out
 
 
 class SemanticRunMetrics(BaseModel):
@@ -207,10 +243,27 @@ class SemanticRunMetrics(BaseModel):
     centroid_error_cm_point_mean: float = Field(
         description="centroid = mean of the Label Splats instead of the box centre"
     )
+    centroid_error_cm_observed: float = Field(
+        default=math.nan,
+        description="published box centre vs the same box estimator on the observed ground-truth surface",
+    )
+    centroid_errors_cm: dict[str, float] = Field(
+        default_factory=dict, description="per ground-truth object (label#layout id): box centre error"
+    )
     psnr: float
     psnr_no_semantics: float
-    fps: float
-    fps_no_semantics: float
+    fps: float = Field(description="ingest fps with semantics: median of the paced passes")
+    fps_no_semantics: float = Field(description="ingest fps without: median of the passes")
+    fps_ratio: float = Field(default=math.nan, description="median paired ratio with / without")
+    fps_ratio_min: float = math.nan
+    fps_ratio_max: float = math.nan
+    fps_runs: list[float] = Field(default_factory=list)
+    fps_no_semantics_runs: list[float] = Field(default_factory=list)
+    fps_segmenter_requests: int = 0
+    fps_segmenter_dropped: int = 0
+    fps_integrate_ms: float = Field(default=0.0, description="semantic work per segmentation (its thread)")
+    fps_load_avg: float = math.nan
+    fps_pace: float | None = 1.0
     segmenter_dropped: int
     segmenter_requests: int
     semantic_rate_hz: float
@@ -257,7 +310,7 @@ def score_semantics(
     from scipy.spatial import cKDTree
 
     cfg = config or EvalConfig()
-    gt, gt_labels, _ = gt_surface_points(layout, cfg.gt_spacing)
+    gt, gt_labels, gt_ids = gt_surface_points(layout, cfg.gt_spacing)
     if len(surface_points):
         d, _ = cKDTree(surface_points).query(gt, k=1, distance_upper_bound=cfg.observed_radius)
         seen = np.isfinite(d)
@@ -288,6 +341,14 @@ def score_semantics(
                     c = p.mean(axis=0)
                     means.append((o.label, (float(c[0]), float(c[1]), float(c[2]))))
             out["centroid_error_cm_point_mean"] = centroid_error_cm(layout, means)
+            obs = observed_box_centres(layout, gt, gt_ids, seen)
+            out["centroid_error_cm_observed"] = centroid_error_cm(layout, objs, obs)
+            out["centroid_errors_cm"] = {
+                f"{g.label}#{g.id}": round(e, 1)
+                for g in layout.objects
+                for gid, e in centroid_errors_cm(layout, objs).items()
+                if gid == g.id
+            }
         else:
             objs = []
             for o in sem.instances.active():
@@ -405,11 +466,17 @@ def evaluate_semantics(
     eval_config: EvalConfig | None = None,
     weighting: str = "noise",
     gaussian_size: tuple[int, int] = (160, 120),
+    fps_repeats: int = 3,
+    fps_pace: float | None = 1.0,
 ) -> SemanticRunMetrics:
-    """The issue's semantic benchmark: a pipeline without and one with semantics on the same frames."""
+    """The issue's semantic benchmark: a pipeline without and one with semantics on the same frames
+    (quality: mIoU, coverage, centroids, PSNR; deterministic, segmentations integrated in line), then
+    the ingest frame rate with and without semantics in the live configuration (``measure_ingest_fps``:
+    alternating paced passes, semantics in their own threads at ``rate_hz`` of wall time)."""
+    from ._ingest_fps import measure_ingest_fps
+
     t0 = time.perf_counter()
     sc = semantics or SemanticsConfig()
-    # the two pipelines ingest each frame in turn, so machine load affects both fps figures alike
     opts: dict[str, Any] = {"weighting": weighting, "gaussian_size": gaussian_size}
     a = _Pipeline(dataset, None, sc, fusion_voxel, 0, **opts)
     b = _Pipeline(dataset, segmenter, sc, fusion_voxel, 0, **opts)
@@ -426,6 +493,10 @@ def evaluate_semantics(
     sem: SemanticMapper = run["sem"]
     scores = score_semantics(dataset.layout, sem, run["surface"], run["means"], run["instance"], eval_config)
     st = sem.stats()
+    speed = measure_ingest_fps(
+        dataset, segmenter, sc, repeats=fps_repeats, fusion_voxel=fusion_voxel, pace=fps_pace
+    )
+    sem_passes = [p for p in speed.passes if p.semantics]
     return SemanticRunMetrics(
         semantic_miou=scores["semantic_miou"],
         semantic_macc=scores["semantic_macc"],
@@ -437,10 +508,22 @@ def evaluate_semantics(
         centroid_error_cm=scores["centroid_error_cm"],
         centroid_error_cm_no_label_splats=scores["centroid_error_cm_no_label_splats"],
         centroid_error_cm_point_mean=scores["centroid_error_cm_point_mean"],
+        centroid_error_cm_observed=scores["centroid_error_cm_observed"],
+        centroid_errors_cm=scores["centroid_errors_cm"],
         psnr=run["psnr"],
         psnr_no_semantics=base["psnr"],
-        fps=run["fps"],
-        fps_no_semantics=base["fps"],
+        fps=speed.fps,
+        fps_no_semantics=speed.fps_no_semantics,
+        fps_ratio=speed.ratio,
+        fps_ratio_min=speed.ratio_min,
+        fps_ratio_max=speed.ratio_max,
+        fps_runs=[round(p.fps, 2) for p in sem_passes],
+        fps_no_semantics_runs=[round(p.fps, 2) for p in speed.passes if not p.semantics],
+        fps_segmenter_requests=sum(p.requests for p in sem_passes),
+        fps_segmenter_dropped=sum(p.dropped for p in sem_passes),
+        fps_integrate_ms=float(np.mean([p.integrate_ms for p in sem_passes])) if sem_passes else 0.0,
+        fps_load_avg=float(np.mean([p.load_avg_1min for p in speed.passes])),
+        fps_pace=fps_pace,
         segmenter_dropped=st.dropped,
         segmenter_requests=st.requested,
         semantic_rate_hz=sc.rate_hz,

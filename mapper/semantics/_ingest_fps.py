@@ -62,6 +62,26 @@ def _load() -> float:
         return float("nan")
 
 
+class _Frames:
+    """The pre-rendered frames as the dataset ``build_mapper`` reads (intrinsics, layout, poses)."""
+
+    def __init__(self, dataset: Any, frames: list[Any]) -> None:
+        self.intrinsics = dataset.intrinsics
+        self._frames = frames
+        if hasattr(dataset, "layout"):
+            self.layout = dataset.layout
+
+    def reference_trajectory(self) -> list[Any] | None:
+        from mapper.datasets import PoseSample
+
+        ref = [
+            PoseSample(timestamp=f.timestamp, T=f.T_world_cam)
+            for f in self._frames
+            if f.T_world_cam is not None
+        ]
+        return ref or None
+
+
 def _one_pass(
     frames: list[Any],
     dataset: Any,
@@ -73,7 +93,9 @@ def _one_pass(
 ) -> IngestPass:
     from ._live import FusionHooks, LiveConfig, build_mapper
 
-    mapper = build_mapper(dataset, LiveConfig(gaussians=gaussians, fusion_voxel=fusion_voxel))
+    mapper = build_mapper(
+        _Frames(dataset, frames), LiveConfig(gaussians=gaussians, fusion_voxel=fusion_voxel)
+    )
     sem = (
         SemanticMapper(segmenter, semantics, hooks=FusionHooks(mapper.fusion))
         if segmenter is not None

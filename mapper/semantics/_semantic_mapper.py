@@ -53,6 +53,12 @@ class SemanticsConfig(BaseModel):
     instances: InstanceConfig = InstanceConfig()
     label_splats: LabelSplatConfig = LabelSplatConfig()
     splat_stride: int = Field(default=1, ge=1, description="pixel stride for Label Splat candidates")
+    surface_agreement: tuple[float, float] = Field(
+        default=(0.03, 0.02),
+        description="a semantic pixel becomes a Label Splat candidate only where the TSDF surface depth "
+        "and the sensor depth agree within a + b * depth metres (a mask pixel on a silhouette whose "
+        "surface ray hits the background would label the wall behind the object)",
+    )
     quality_window: int = Field(default=8, ge=1)
     centroid: Literal["box", "mean"] = Field(
         default="box", description="object centroid: its PCA box centre, or the mean of its points"
@@ -401,6 +407,9 @@ class SemanticMapper:
                 self.unmatched_pixels += int(det.mask.sum())
                 continue
             inner = _erode(det.mask, 1)
+            if surface is not None:
+                tol0, tol1 = cfg.surface_agreement
+                inner = inner & (np.abs(surface - view.depth) <= tol0 + tol1 * view.depth)
             pts, _ = backproject(
                 sdepth, view.K, view.T, inner, stride=cfg.splat_stride, max_depth=cfg.instances.max_depth
             )

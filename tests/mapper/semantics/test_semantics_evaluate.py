@@ -68,9 +68,13 @@ def test_tiny_benchmark_run() -> None:
         fusion_voxel=0.06,
         weighting="uniform",
         gaussian_size=(320, 240),  # Open3D's raycast is unreliable on tiny images
+        fps_repeats=1,
+        fps_pace=None,
     )
     assert m.frames == 16 and m.segmenter_requests >= 6
     assert m.label_splats > 0 and m.objects >= 3
     assert 0 < m.semantic_miou <= 100 and 0 < m.semantic_facc <= 100
     assert m.semantic_coverage >= m.semantic_coverage_no_label_splats
     assert m.psnr > 5 and m.psnr_no_semantics > 5 and m.fps > 0 and m.fps_no_semantics > 0
+    assert len(m.fps_runs) == len(m.fps_no_semantics_runs) == 1 and m.fps_segmenter_requests >= 1
+    assert not math.isnan(m.centroid_error_cm_observed) and m.centroid_errors_cm

@@ -81,3 +81,45 @@ def test_ingest_fps_measurement_alternates_and_counts(sem_synthetic) -> None:  #
     sem = [p for p in r.passes if p.semantics]
     assert all(p.requests >= 1 and p.completed + p.dropped >= p.requests - 1 for p in sem)
     assert r.ratio_min <= r.ratio <= r.ratio_max
+
+
+class _ShiftedSurface(_RecordingHooks):
+    """The map's surface agrees with the sensor on the right half of the image, 1 m behind it on the left
+    (a silhouette whose surface ray hits the wall behind the object)."""
+
+    def __init__(self, depth: np.ndarray) -> None:
+        super().__init__()
+        self.depth = depth
+
+    def surface_depth(self, T_world_cam, K, width, height):  # type: ignore[no-untyped-def]
+        d = self.depth.copy()
+        d[:, : width // 2] += 1.0
+        return d
+
+
+def test_label_splats_only_where_surface_and_sensor_agree(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    f0 = ds[0]
+    K = f0.intrinsics.matrix()
+    Tcw = np.linalg.inv(f0.T_world_cam)
+
+    def splat_columns(agreement: tuple[float, float]) -> np.ndarray:
+        cfg = SemanticsConfig(rate_hz=10, synchronous=True, surface_agreement=agreement)
+        sm = SemanticMapper(GroundTruthSegmenter(ds.layout), cfg, hooks=_ShiftedSurface(f0.depth))
+        try:
+            for i in (0, 1):  # the same image from a camera turned 6 degrees: an independent second view
+                T = f0.T_world_cam.copy()
+                if i:
+                    c, s = np.cos(np.radians(6)), np.sin(np.radians(6))
+                    T[:3, :3] = T[:3, :3] @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+                sm.add_frame(i, 0.1 * i, f0.color, f0.depth, K, T, f0.instance)
+            pc = sm.splats.positions @ Tcw[:3, :3].T + Tcw[:3, 3]
+            return np.asarray(K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2])
+        finally:
+            sm.close()
+
+    half = f0.intrinsics.width // 2
+    u = splat_columns(SemanticsConfig().surface_agreement)
+    assert len(u) > 20 and u.min() >= half - 3  # none from the half where the surface is elsewhere
+    lax = splat_columns((10.0, 0.0))  # no agreement test: splats on the wrong surface too
+    assert lax.min() < half - 10
