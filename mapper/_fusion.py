@@ -26,8 +26,8 @@ import torch.utils.dlpack
 from pydantic import BaseModel, ConfigDict, Field
 
 from ._errors import ConfigError, FusionError
-from ._kernels import integrate_blocks
-from .datasets._frame import F32, F64, U8, Intrinsics
+from ._kernels import integrate_blocks, touch_blocks
+from .datasets._frame import F32, F64, I32, U8, Intrinsics
 
 
 class NoiseModel(BaseModel):
@@ -151,6 +151,10 @@ class TSDFFusion:
         c = self.config
         try:
             with self.lock:
+                if c.weighting == "noise" and c.kernel == "compiled" and self._tdev == "cpu":
+                    self._integrate_compiled(depth, color, K, T_world_cam, None)
+                    self.frames += 1
+                    return
                 d_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth))).to(
                     self.device
                 )
@@ -162,8 +166,6 @@ class TSDFFusion:
                     c01 = np.ascontiguousarray(color, dtype=np.float32) / np.float32(255.0)
                     c_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(c01)).to(self.device)
                     self.vbg.integrate(blocks, d_img, c_img, Kt, Kt, ext, 1.0, c.depth_max, c.trunc_voxels)
-                elif c.kernel == "compiled" and self._tdev == "cpu":
-                    self._integrate_compiled(blocks, depth, color, K, T_world_cam, None)
                 else:
                     prev = torch.get_num_threads()
                     torch.set_num_threads(c.torch_threads)
@@ -174,6 +176,15 @@ class TSDFFusion:
                 self.frames += 1
         except RuntimeError as exc:
             raise FusionError(f"Open3D integration failed: {exc}") from exc
+
+    def touched_blocks(self, depth: F32, K: Intrinsics, T_world_cam: F64) -> I32:
+        """``[B, 3] int32`` block coordinates a frame touches: Open3D's ``compute_unique_block_coordinates``
+        selection (same blocks, tested), computed by our kernel."""
+        c = self.config
+        return touch_blocks(
+            depth, K.fx, K.fy, K.cx, K.cy, np.asarray(T_world_cam, np.float64),
+            c.voxel_size * c.block_resolution, self.trunc, c.depth_max,
+        )  # fmt: skip
 
     def _integrate_weighted(
         self,
@@ -231,15 +242,14 @@ class TSDFFusion:
             wgt.index_copy_(0, vi, Wn)
 
     def _integrate_compiled(
-        self,
-        blocks: o3c.Tensor,
-        depth: F32,
-        color: U8,
-        K: Intrinsics,
-        T_world_cam: F64,
-        fixed_weight: float | None,
+        self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64, fixed_weight: float | None
     ) -> None:
+        """Block selection and update, both compiled (CPU). The caller holds the lock."""
         c = self.config
+        keys = self.touched_blocks(depth, K, T_world_cam)
+        if len(keys) == 0:
+            return
+        blocks = o3c.Tensor.from_numpy(keys)
         hm = self.vbg.hashmap()
         hm.activate(blocks)  # may grow (reallocate) the buffers: take the views after it
         buf, _ = hm.find(blocks)
@@ -249,7 +259,7 @@ class TSDFFusion:
         sref = n.sigma0 + n.k2 * n.z_ref**2
         params = [c.voxel_size, self.trunc, c.depth_max, n.sigma0, n.k2, sref, fixed]
         integrate_blocks(
-            np.ascontiguousarray(blocks.cpu().numpy(), dtype=np.int32),
+            keys,
             buf.cpu().numpy().astype(np.int64),
             self.vbg.attribute("tsdf").numpy().reshape(-1),
             self.vbg.attribute("weight").numpy().reshape(-1),
@@ -264,13 +274,8 @@ class TSDFFusion:
 
     def integrate_compiled_uniform(self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64) -> None:
         """The compiled kernel with weight 1 (compared with Open3D's native ``integrate`` in a test)."""
-        c = self.config
         with self.lock:
-            d_img = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth))).to(self.device)
-            blocks = self.vbg.compute_unique_block_coordinates(
-                d_img, self._K(K), self._extrinsic(T_world_cam), 1.0, c.depth_max, c.trunc_voxels
-            )
-            self._integrate_compiled(blocks, depth, color, K, T_world_cam, 1.0)
+            self._integrate_compiled(depth, color, K, T_world_cam, 1.0)
             self.frames += 1
 
     def integrate_reference_uniform(self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64) -> None:

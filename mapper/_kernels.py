@@ -167,3 +167,82 @@ def integrate_blocks(
     futs = [_pool().submit(_compiled, cuts[k], cuts[k + 1], *args) for k in range(1, nt)]
     n = _compiled(cuts[0], cuts[1], *args)
     return n + sum(f.result() for f in futs)
+
+
+def _touch_py(
+    depth: Any,  # [H, W] float32 metres
+    intr: Any,  # [4] float32: fx, fy, cx, cy
+    cw: Any,  # [12] float32: R (row-major, world-from-camera) then the camera centre
+    params: Any,  # [3] float32: block size, truncation, depth_max
+    stride: int,
+    lo: Any,  # [3] int64: the grid's first block coordinate
+    dims: Any,  # [3] int64: the grid's size in blocks
+    grid: Any,  # [prod(dims)] uint8, zeroed: set to 1 where a block is touched
+) -> int:
+    H, W = depth.shape
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    bs, trunc, dmax = params[0], params[1], params[2]
+    zero = np.float32(0.0)
+    n = 0
+    for v in range(0, (H // stride) * stride, stride):
+        yc = (np.float32(v) - cy) / fy
+        for u in range(0, (W // stride) * stride, stride):
+            d = depth[v, u]
+            if not (d > zero and d < dmax):
+                continue
+            xc = (np.float32(u) - cx) / fx
+            dx = cw[0] * xc + cw[1] * yc + cw[2]
+            dy = cw[3] * xc + cw[4] * yc + cw[5]
+            dz = cw[6] * xc + cw[7] * yc + cw[8]
+            t = max(d - trunc, zero)
+            step = (min(d + trunc, dmax) - t) / np.float32(3.0)
+            for _ in range(4):
+                bx = np.int64(np.floor((cw[9] + t * dx) / bs)) - lo[0]
+                by = np.int64(np.floor((cw[10] + t * dy) / bs)) - lo[1]
+                bz = np.int64(np.floor((cw[11] + t * dz) / bs)) - lo[2]
+                if 0 <= bx < dims[0] and 0 <= by < dims[1] and 0 <= bz < dims[2]:
+                    k = (bz * dims[1] + by) * dims[0] + bx
+                    if grid[k] == 0:
+                        grid[k] = 1
+                        n += 1
+                t += step
+    return n
+
+
+_touch = cast(Callable[..., int], numba.njit(cache=True, nogil=True, error_model="numpy")(_touch_py))
+
+
+def touch_blocks(
+    depth: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    T_world_cam: np.ndarray,
+    block_size: float,
+    trunc: float,
+    depth_max: float,
+    stride: int = 4,
+) -> np.ndarray:
+    """The blocks ``[B, 3] int32`` that a depth frame touches, as Open3D's
+    ``compute_unique_block_coordinates`` selects them (every ``stride``-th pixel in each direction, four
+    points on the ray from ``d - trunc`` to ``d + trunc``, clipped to ``[0, depth_max]``), with a dense
+    per-frame bitmap over the view frustum's box instead of a concurrent hash set (~6x cheaper here)."""
+    H, W = depth.shape
+    far = np.float64(depth_max)
+    corners = np.array(
+        [[(u - cx) / fx * far, (v - cy) / fy * far, far] for u in (0.0, W - 1.0) for v in (0.0, H - 1.0)]
+    )
+    R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    pts = np.vstack([c[None], corners @ R.T + c])
+    lo = np.floor(pts.min(0) / block_size).astype(np.int64) - 1
+    dims = (np.floor(pts.max(0) / block_size).astype(np.int64) + 2 - lo).astype(np.int64)
+    grid = np.zeros(int(np.prod(dims)), np.uint8)
+    cw = np.concatenate([R.reshape(-1), c]).astype(np.float32)
+    intr = np.array([fx, fy, cx, cy], np.float32)
+    params = np.array([block_size, trunc, depth_max], np.float32)
+    _touch(np.ascontiguousarray(depth, dtype=np.float32), intr, cw, params, stride, lo, dims, grid)
+    idx = np.flatnonzero(grid)
+    nx, ny = int(dims[0]), int(dims[1])
+    out = np.stack([idx % nx, (idx // nx) % ny, idx // (nx * ny)], 1) + lo
+    return np.ascontiguousarray(out, dtype=np.int32)

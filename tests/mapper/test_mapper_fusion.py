@@ -127,3 +127,23 @@ def test_compiled_kernel_with_unit_weight_matches_open3d_native(tiny_synthetic: 
         fast.integrate_compiled_uniform(f.depth, f.color, f.intrinsics, f.T_world_cam)
     _assert_same_grid(fast, native)
     np.testing.assert_array_equal(np.unique(_grid_values(fast, fast._active_keys())["weight"]), [0, 1, 2, 3])
+
+
+def test_compiled_block_selection_equals_open3d(tiny_synthetic: SyntheticDataset) -> None:
+    import open3d as o3d
+    import open3d.core as o3c
+
+    fu = TSDFFusion(FusionConfig(voxel_size=0.05, device="CPU:0"))
+    c = fu.config
+    for i in (0, 4, 9):
+        f = tiny_synthetic[i]
+        assert f.T_world_cam is not None
+        d = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(f.depth)))
+        ref = fu.vbg.compute_unique_block_coordinates(
+            d, fu._K(f.intrinsics), fu._extrinsic(f.T_world_cam), 1.0, c.depth_max, c.trunc_voxels
+        ).numpy()
+        ours = fu.touched_blocks(f.depth, f.intrinsics, f.T_world_cam)
+        assert ours.dtype == np.int32 and len(ours) > 10
+        assert set(map(tuple, ours.tolist())) == set(map(tuple, ref.tolist()))
+    empty = np.zeros_like(tiny_synthetic[0].depth)
+    assert len(fu.touched_blocks(empty, tiny_synthetic[0].intrinsics, np.eye(4))) == 0
