@@ -18,6 +18,23 @@ clock and versions are cut on the dataset clock, so a rerun publishes the same v
 object ids, labels, statuses and merges (checked for living_room: identical), but the mapper's threaded
 fusion moves centroids and boxes by up to ~2 mm and ``mapper.fps`` is wall-clock; that is why the
 exported versions are committed and the corpus generator reads them rather than re-running the mapper.
+
+``--scenes icl_livingroom`` records the real ICL-NUIM living room (``--icl``, default
+``../shared/data/icl_livingroom1_micro``, 211 frames, 640x480) with the *learned* segmenter
+(``mapper.semantics.LearnedSegmenter``: the CenterNet COCO detector + depth masks; its weights come from
+``python -m mapper.semantics.fetch_models``) into ``icl_livingroom_mapped/``. Two things have no source in
+the data and are fixed here, by hand, once:
+
+- ``ICL_ALIGN``: the dataset's world frame (the Open3D trajectory's, y down) turned gravity-aligned
+  (z up, floor at z = 0, x along the back wall, camera 0 above the origin): the floor plane fitted by
+  RANSAC to the back-projected depth of every 15th frame (59k inliers within 1.5 cm, normal 1.7 deg from
+  camera 0's image-down axis), the back wall's normal by RANSAC on the points above the floor.
+- ``ICL_LAYOUT``: the ground-truth layout, hand-annotated in that frame: four objects (the armchair, the
+  low wooden cabinet, the vase on it, the wall TV), boxes from the observed surface (points selected by
+  position and colour: dark brown for the cabinet, dark/saturated at the wall for the TV, light above the
+  cabinet for the vase, the connected cluster in front of the wall for the chair), checked by drawing
+  them into frames 0-175. The curtains and the window are not objects here. Only what the camera saw is
+  boxed: the TV and the cabinet continue beyond the images.
 """
 
 from __future__ import annotations
@@ -29,6 +46,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -37,6 +55,151 @@ from eval_corpus import SceneMeta, load_scene  # noqa: E402
 from eval_corpus._scenes import write_scene  # noqa: E402
 from mapper.semantics import LiveConfig, PublishConfig, SemanticsConfig, run_live_mapping  # noqa: E402
 from scene_model import SceneLayout, SceneModel, open_store  # noqa: E402
+
+ICL_DATA = ROOT.parent / "shared" / "data" / "icl_livingroom1_micro"
+ICL_ALIGN = (
+    (0.96088, 0.00682, -0.27688, 0.0),
+    (0.27697, -0.02852, 0.96046, 0.0),
+    (-0.00134, -0.99957, -0.02930, 0.44967),
+    (0.0, 0.0, 0.0, 1.0),
+)
+"""world_aligned <- world_dataset (rows); see the module docstring."""
+
+
+def _box(
+    oid: int,
+    label: str,
+    lo: tuple[float, float, float],
+    hi: tuple[float, float, float],
+    rgb: tuple[float, float, float],
+    **attrs: str,
+) -> dict[str, object]:
+    return {
+        "id": oid,
+        "label": label,
+        "center": [round((a + b) / 2, 3) for a, b in zip(lo, hi, strict=True)],
+        "size": [round(b - a, 3) for a, b in zip(lo, hi, strict=True)],
+        "yaw": 0.0,
+        "color": list(rgb),
+        "attributes": dict(attrs),
+    }
+
+
+ICL_LAYOUT = SceneLayout.model_validate(
+    {
+        "name": "icl_livingroom",
+        "description": "ICL-NUIM living room 1 (first 211 frames): an armchair by the curtains, a low "
+        "wooden cabinet along the back wall with a vase on it, a wall-mounted TV above it; hand-annotated",
+        "room": {"min": [-1.9, -0.3, 0.0], "max": [1.8, 2.12, 2.6]},
+        "wall_color": [0.8, 0.8, 0.78],
+        "floor_color": [0.6, 0.35, 0.15],
+        "objects": [
+            _box(
+                1,
+                "chair",
+                (-0.38, 1.22, 0.0),
+                (0.33, 1.94, 0.85),
+                (0.8, 0.8, 0.8),
+                color="white",
+                material="metal frame",
+            ),
+            _box(
+                2,
+                "cabinet",
+                (0.31, 1.50, 0.0),
+                (1.60, 2.05, 0.51),
+                (0.2, 0.12, 0.07),
+                color="brown",
+                material="wood",
+            ),
+            _box(3, "vase", (1.21, 1.74, 0.51), (1.36, 1.93, 0.82), (0.75, 0.78, 0.8), color="white"),
+            _box(4, "tv", (0.74, 2.05, 0.84), (1.68, 2.11, 1.32), (0.02, 0.02, 0.02), color="black"),
+        ],
+        "places": [  # floor points inside the observed part of the room
+            {"name": "window", "point": [-1.2, 1.5, 0.0]},
+            {"name": "tv corner", "point": [1.2, 1.3, 0.0]},
+            {"name": "charging dock", "point": [0.0, 1.0, 0.0]},
+        ],
+    }
+)
+
+
+class AlignedDataset:
+    """A dataset with every pose (frames and reference trajectory) premultiplied by ``align``."""
+
+    def __init__(self, inner: Any, align: Any) -> None:
+        import numpy as np
+
+        self.inner = inner
+        self.align = np.asarray(align, np.float64)
+        self.name = f"{inner.name}_aligned"
+        self.intrinsics = inner.intrinsics
+        self.fps = getattr(inner, "fps", 30.0)
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    def __getitem__(self, index: int) -> Any:
+        f = self.inner[index]
+        if f.T_world_cam is None:
+            return f
+        return f.model_copy(update={"T_world_cam": self.align @ f.T_world_cam})
+
+    def __iter__(self) -> Any:
+        for i in range(len(self)):
+            yield self[i]
+
+    def reference_trajectory(self) -> Any:
+        ref = self.inner.reference_trajectory()
+        if ref is None:
+            return None
+        return [p.model_copy(update={"T": self.align @ p.T}) for p in ref]
+
+
+def record_icl(data: Path, out: Path, rate_hz: float, interval_s: float) -> dict[str, object]:
+    """Map the real ICL living room with the learned segmenter; export ``icl_livingroom_mapped``."""
+    from mapper.datasets import open_dataset
+    from mapper.semantics import LearnedSegmenter, LearnedSegmenterConfig
+
+    target = "icl_livingroom_mapped"
+    dataset = AlignedDataset(open_dataset(str(data)), ICL_ALIGN)
+    seg_cfg = LearnedSegmenterConfig()
+    segmenter = LearnedSegmenter(seg_cfg)
+    cfg = LiveConfig(
+        semantics=SemanticsConfig(rate_hz=rate_hz, clock="dataset", synchronous=True),
+        publish=PublishConfig(interval_s=interval_s, clock="dataset", scene_id=target),
+        gaussians=False,
+        pace=None,
+        segmenter="learned",
+        learned=seg_cfg,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        url = f"sqlite:///{tmp}/record.db"
+        t0 = time.perf_counter()
+        result = run_live_mapping(dataset, url, config=cfg, segmenter=segmenter)
+        wall = time.perf_counter() - t0
+        store = open_store(url)
+        try:
+            versions: list[SceneModel] = [store.at_version(v, target) for v in store.versions(target)]
+        finally:
+            store.close()
+    meta = SceneMeta(
+        name=target,
+        source="mapper",
+        generator=(
+            f"bench/record_scenes.py: mapper.semantics.run_live_mapping on {data.name} ({len(dataset)} "
+            f"real frames, 640x480, the dataset's trajectory as external poses, gravity-aligned by "
+            f"ICL_ALIGN), learned segmenter ({seg_cfg.model} COCO detector + depth masks, min score "
+            f"{seg_cfg.min_score:g}) at {rate_hz:g} Hz (dataset clock, synchronous), a version every "
+            f"{interval_s:g} s; layout hand-annotated (ICL_LAYOUT)"
+        ),
+    )
+    write_scene(out / target, ICL_LAYOUT, versions, meta)
+    return _summary(target, ICL_LAYOUT, out, result, versions, wall) | {
+        "segmenter": "learned",
+        "segmenter_requests": result.segmenter.completed if result.segmenter else 0,
+        "segmenter_mean_latency_s": round(result.segmenter.mean_latency_s, 3) if result.segmenter else None,
+    }
 
 
 def record(
@@ -74,6 +237,12 @@ def record(
         ),
     )
     write_scene(out / target, layout, versions, meta)
+    return _summary(target, layout, out, result, versions, wall)
+
+
+def _summary(
+    target: str, layout: SceneLayout, out: Path, result: Any, versions: list[SceneModel], wall: float
+) -> dict[str, object]:
     scene = load_scene(out / target)  # validates the export and computes the IoU association
     last = scene.latest
     matched = sum(1 for v in scene.gt_of.values() if v is not None)
@@ -106,6 +275,9 @@ def main() -> int:
     p.add_argument("--frames", type=int, default=90, help="orbit frames (30 fps dataset clock)")
     p.add_argument("--rate", type=float, default=10.0, help="segmentations per dataset second")
     p.add_argument("--interval", type=float, default=0.3, help="dataset seconds between versions")
+    p.add_argument("--icl", type=Path, default=ICL_DATA, help="the ICL data for --scenes icl_livingroom")
+    p.add_argument("--icl-rate", type=float, default=5.0, help="ICL: learned segmentations per second")
+    p.add_argument("--icl-interval", type=float, default=0.5, help="ICL: dataset seconds between versions")
     p.add_argument("--json", type=Path, default=ROOT / "bench" / "record_scenes.json")
     args = p.parse_args()
     w, h = (int(x) for x in args.size.lower().split("x"))
@@ -114,7 +286,13 @@ def main() -> int:
         target = args.out / f"{name}_mapped"
         if target.exists():
             shutil.rmtree(target)
-        rows.append(record(name, args.src, args.out, (w, h), args.frames, args.rate, args.interval))
+        if name == "icl_livingroom":
+            if not args.icl.is_dir():
+                print(f"skipped icl_livingroom: no data at {args.icl}", file=sys.stderr)
+                continue
+            rows.append(record_icl(args.icl, args.out, args.icl_rate, args.icl_interval))
+        else:
+            rows.append(record(name, args.src, args.out, (w, h), args.frames, args.rate, args.interval))
         r = rows[-1]
         print(
             f"{r['scene']:<22} frames {r['frames']:>4}  versions {r['versions']:>3}  objects "
@@ -123,7 +301,11 @@ def main() -> int:
             f"{r['wall_s']} s",
             flush=True,
         )
-    args.json.write_text(json.dumps(rows, indent=1) + "\n")
+    kept = []  # rows of scenes not re-recorded now stay
+    if args.json.is_file():
+        done = {r["scene"] for r in rows}
+        kept = [r for r in json.loads(args.json.read_text()) if r.get("scene") not in done]
+    args.json.write_text(json.dumps(kept + rows, indent=1) + "\n")
     return 0
 
 

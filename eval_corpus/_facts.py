@@ -183,17 +183,21 @@ class Facts:
         mapped = self.model.bounds.aabb  # a mapper's map covers only what it observed: stay inside both
         lo = (max(room.min[0], mapped.min[0]), max(room.min[1], mapped.min[1]))
         hi = (min(room.max[0], mapped.max[0]), min(room.max[1], mapped.max[1]))
-        for _ in range(500):
-            x = rng.uniform(lo[0] + 0.6, hi[0] - 0.6)
-            y = rng.uniform(lo[1] + 0.6, hi[1] - 0.6)
-            if all(
-                not (
-                    o.aabb.min[0] - margin <= x <= o.aabb.max[0] + margin
-                    and o.aabb.min[1] - margin <= y <= o.aabb.max[1] + margin
-                )
-                for o in self.active
-            ):
-                return (round(x, 2), round(y, 2), 0.0)
+        # a small real map (the ICL room: 1.5 m of observed floor in front of the furniture) has no
+        # point 0.6 m inside the map and 0.45 m from every object: then tighter, in a second pass, so
+        # the larger scenes' draws (first pass) stay as they were
+        for inset, m in ((0.6, margin), (0.2, min(margin, 0.2))):
+            for _ in range(500):
+                x = rng.uniform(lo[0] + inset, hi[0] - inset)
+                y = rng.uniform(lo[1] + inset, hi[1] - inset)
+                if all(
+                    not (
+                        o.aabb.min[0] - m <= x <= o.aabb.max[0] + m
+                        and o.aabb.min[1] - m <= y <= o.aabb.max[1] + m
+                    )
+                    for o in self.active
+                ):
+                    return (round(x, 2), round(y, 2), 0.0)
         raise RuntimeError(f"{self.scene.name}: no free floor point")
 
     def obstacle_point(self, rng: random.Random) -> tuple[Vec3, SceneObject]:
