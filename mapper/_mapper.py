@@ -225,7 +225,8 @@ class Mapper:
         self, version: int, timestamp: float | None = None, scene_id: str = "default"
     ) -> SceneModel:
         """The mapper's current state as a Scene Model version (no objects yet: the semantic layer adds
-        them). Bounds: the fused surface's box; floor: its 2nd-percentile z; robot: the newest camera pose."""
+        them). Bounds: the fused surface's box, widened in x/y to the camera's path; floor: its 2nd-percentile
+        z; robot: the newest camera pose."""
         pts, _ = self.fusion.surface_points()
         if len(pts):
             lo = np.percentile(pts, 0.5, axis=0)
@@ -234,6 +235,11 @@ class Mapper:
         else:
             lo = hi = np.zeros(3)
             floor_z = 0.0
+        if self.trajectory:  # the camera's path is free space the robot has been in: inside the map
+            cams = np.array([T[:2, 3] for _, _, T in self.trajectory])
+            lo, hi = lo.copy(), hi.copy()
+            lo[:2] = np.minimum(lo[:2], cams.min(axis=0)) if len(pts) else cams.min(axis=0)
+            hi[:2] = np.maximum(hi[:2], cams.max(axis=0)) if len(pts) else cams.max(axis=0)
         robot = None
         if self.trajectory:
             _, t, T = self.trajectory[-1]

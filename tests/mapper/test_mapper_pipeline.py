@@ -83,6 +83,8 @@ def test_mapper_optimises_in_background_and_publishes(tiny_synthetic: SyntheticD
     lo, hi = np.array(sm.bounds.aabb.min), np.array(sm.bounds.aabb.max)
     assert np.all(lo >= np.array(room.min) - 0.15) and np.all(hi <= np.array(room.max) + 0.15)
     assert abs(sm.bounds.floor_z - room.min[2]) < 0.1
+    cams = np.array([T[:2, 3] for _, _, T in m.trajectory])  # the camera's path lies inside the map
+    assert np.all(cams >= lo[:2] - 1e-9) and np.all(cams <= hi[:2] + 1e-9)
     assert sm.robot is not None
     SceneModel.model_validate_json(sm.model_dump_json())
 
