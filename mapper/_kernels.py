@@ -1,13 +1,16 @@
 """Compiled (numba) kernels for the mapper's hot loops.
 
 ``integrate_blocks``: the depth-weighted TSDF update written straight into the ``VoxelBlockGrid``'s own
-buffers (numpy views of Open3D's CPU tensors), one block per parallel task. It is the same update rule as the
+buffers (numpy views of Open3D's CPU tensors), the blocks split over threads. It is the same update rule as the
 torch reference in ``_fusion.py`` (``TSDFFusion._integrate_weighted``), in float32 like it:
 
     x_cam = R x + t;  u = x/z fx + cx;  v = y/z fy + cy;  D = depth[int v, int u]
     valid: z > 0, 0 <= u <= W-1, 0 <= v <= H-1, 0 < D <= depth_max, D - z >= -trunc
     s = min(D - z, trunc) / trunc;  w = fixed_weight if > 0 else (sigma(z_ref) / (sigma0 + k2 D^2))^2
     tsdf = (tsdf W + s w) / (W + w);  colour = colour W/(W+w) + rgb (1 - W/(W+w));  W += w
+
+``touch_blocks``: which blocks a depth frame touches, by Open3D's ``compute_unique_block_coordinates`` rule
+(the same blocks), marked in a dense bitmap over the view frustum's box.
 
 ``cache=True`` keeps the machine code under ``__pycache__``: the first call in a fresh checkout compiles
 (a few seconds), later processes load it. Open3D's grid layout: flat voxel index
