@@ -54,15 +54,15 @@ class GaussianConfig(BaseModel):
         default="all",
         description="photometric loss over all pixels, or only where the observed depth is valid",
     )
-    max_new_per_view: int = Field(default=300, gt=0)
-    max_gaussians: int = Field(default=10000, gt=0)
+    max_new_per_view: int = Field(default=600, gt=0)
+    max_gaussians: int = Field(default=30000, gt=0)
     init_opacity: float = Field(default=0.7, gt=0, lt=1)
     init_scale_px: float = Field(default=0.6, gt=0, description="seed sigma in render pixels")
-    lr_means: float = 2e-4
-    lr_log_scales: float = 5e-3
+    lr_means: float = 5e-4
+    lr_log_scales: float = 1e-2
     lr_quats: float = 1e-3
-    lr_opacity: float = 3e-2
-    lr_sh_dc: float = 5e-3
+    lr_opacity: float = 5e-2
+    lr_sh_dc: float = 2e-2
     lr_sh_rest: float = 2.5e-4
     lr_means_final: float = Field(
         default=0.1, gt=0, le=1, description="means lr decays exponentially to this fraction at lr_steps"
@@ -437,9 +437,10 @@ class GaussianMapper:
             if len(split):
                 R = quat_to_rotmat(torch.nn.functional.normalize(m.quats[split], dim=1))
                 s_ = torch.exp(m.log_scales[split])
+                parent = m.means[split].detach().clone()
                 for k in range(2):
                     z = torch.randn(len(split), 3, generator=self._gen) * s_
-                    pos = m.means[split] + (R @ z[:, :, None])[:, :, 0]
+                    pos = parent + (R @ z[:, :, None])[:, :, 0]
                     if k == 0:  # the parent becomes the first child
                         m.means[split] = pos
                         m.log_scales[split] = m.log_scales[split] - math.log(1.6)

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -207,3 +208,40 @@ def test_row_adam_matches_torch_adam_and_keeps_state() -> None:
     assert torch.equal(a[4], torch.zeros(3))  # invisible row: not updated
     # a fresh row's first step is lr * sign(grad) (bias-corrected), whatever the others' step count
     torch.testing.assert_close(a[5], -0.01 * torch.sign(g[5]), atol=1e-6, rtol=1e-4)
+
+
+def test_densify_clones_small_and_splits_large_keeping_adam_state() -> None:
+    from mapper import FusionConfig, TSDFFusion
+    from mapper.gaussians import GaussianConfig, GaussianMapper
+
+    K_full = Intrinsics(width=64, height=48, fx=60, fy=60, cx=31.5, cy=23.5)
+    cfg = GaussianConfig(render_width=32, render_height=24, split_scale=0.01, densify_grad=1e-3)
+    gm = GaussianMapper(TSDFFusion(FusionConfig(block_count=64, device="CPU:0")), K_full, cfg)
+    means = torch.tensor([[0.0, 0, 2], [0.1, 0, 2], [0.2, 0, 2], [0.3, 0, 2]])
+    gm._append(means, torch.tensor([0.005, 0.005, 0.05, 0.05]), torch.full((4, 3), 0.5))
+    gm._adam.extend(0)
+    gm._adam.m["means"] = torch.arange(12.0).reshape(4, 3)
+    gm._adam.v["means"] = torch.ones(4, 3)
+    gm._adam.t[:] = 7
+    # rows 0 (small) and 2 (large) have a high mean view-space gradient; 1 and 3 do not
+    gm._grad_acc = torch.tensor([0.02, 1e-5, 0.02, 1e-5])
+    gm._grad_cnt = torch.tensor([10.0, 10, 10, 10])
+    added = gm.densify()
+    m = gm.model
+    assert added == 2 and len(m) == 6 and gm.stats.densified == 2
+    # clone: an exact copy of row 0 with fresh Adam state; the parent keeps its state
+    torch.testing.assert_close(m.means[4], means[0])
+    torch.testing.assert_close(m.log_scales[4], m.log_scales[0])
+    assert float(gm._adam.t[4]) == 0 and float(gm._adam.t[0]) == 7
+    torch.testing.assert_close(gm._adam.m["means"][0], torch.tensor([0.0, 1, 2]))
+    # split: row 2 and the new row 5 are children, scales / 1.6, near the parent, state reset
+    s_parent = math.log(0.05)
+    for r in (2, 5):
+        torch.testing.assert_close(m.log_scales[r], torch.full((3,), s_parent - math.log(1.6)))
+        assert float((m.means[r] - means[2]).norm()) < 0.05 * 4
+        assert float(gm._adam.t[r]) == 0
+    assert not torch.equal(m.means[2], m.means[5])
+    # untouched rows keep parameters and Adam state
+    torch.testing.assert_close(m.means[[1, 3]], means[[1, 3]])
+    torch.testing.assert_close(gm._adam.m["means"][3], torch.tensor([9.0, 10, 11]))
+    assert gm._grad_acc.shape == (6,) and float(gm._grad_cnt.sum()) == 0
