@@ -116,9 +116,9 @@ ICL_LAYOUT = SceneLayout.model_validate(
             _box(4, "tv", (0.74, 2.05, 0.84), (1.68, 2.11, 1.32), (0.02, 0.02, 0.02), color="black"),
         ],
         "places": [  # floor points inside the observed part of the room
-            {"name": "window", "point": [-1.2, 1.5, 0.0]},
-            {"name": "tv corner", "point": [1.2, 1.3, 0.0]},
-            {"name": "charging dock", "point": [0.0, 1.0, 0.0]},
+            {"name": "window", "point": [-1.3, 0.6, 0.0]},
+            {"name": "tv corner", "point": [1.2, 0.9, 0.0]},
+            {"name": "charging dock", "point": [0.0, 0.3, 0.0]},
         ],
     }
 )
@@ -283,13 +283,15 @@ def main() -> int:
     w, h = (int(x) for x in args.size.lower().split("x"))
     rows = []
     for name in [s.strip() for s in args.scenes.split(",") if s.strip()]:
+        if name == "icl_livingroom" and not args.icl.is_dir():
+            print(
+                f"skipped icl_livingroom: no data at {args.icl} (the committed scene stays)", file=sys.stderr
+            )
+            continue
         target = args.out / f"{name}_mapped"
         if target.exists():
             shutil.rmtree(target)
         if name == "icl_livingroom":
-            if not args.icl.is_dir():
-                print(f"skipped icl_livingroom: no data at {args.icl}", file=sys.stderr)
-                continue
             rows.append(record_icl(args.icl, args.out, args.icl_rate, args.icl_interval))
         else:
             rows.append(record(name, args.src, args.out, (w, h), args.frames, args.rate, args.interval))

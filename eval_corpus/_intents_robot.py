@@ -62,7 +62,13 @@ def _nav_floor(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _nav_place(f: Facts, rng: random.Random) -> Filled | None:
-    place = rng.choice(f.scene.layout.places)
+    box = f.model.bounds.aabb  # a mapper's map covers less than the room: places the robot can reach in it
+    inside = [
+        p
+        for p in f.scene.layout.places
+        if box.min[0] <= p.point[0] <= box.max[0] and box.min[1] <= p.point[1] <= box.max[1]
+    ]
+    place = rng.choice(inside or list(f.scene.layout.places))
     return Filled(
         {"place": place.name},
         [call("navigate_to", ("standoff_m",), place=s(place.name))],
