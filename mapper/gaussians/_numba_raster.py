@@ -7,8 +7,8 @@ alpha = min(0.99, o * exp(power)), pairs with power > 0 or alpha < 1/255 skipped
 the background shows through the remaining transmittance (treated as a constant: no gradient).
 
 Layout: the image is cut into 16x16 tiles; every tile gets the list of Gaussians whose box touches it,
-in global depth order (packed rows, one per tile entry). Forward and backward run one tile per thread
-(``prange``) with the tile's pixels in local buffers; each entry visits only the pixels of its box inside
+in global depth order (packed rows, one per tile entry). Forward and backward are serial GIL-free kernels over a subset of the
+tiles, run on a small thread pool (tiles dealt round-robin), with the tile's pixels in local buffers; each entry visits only the pixels of its box inside
 the tile (front to back in the forward, back to front in the backward), so no pixel-entry pair outside a
 box is ever tested. The backward recovers the transmittance by division by (1 - alpha) (float64) and
 writes each entry's gradient into its own slot, reduced per Gaussian afterwards: no write races.
@@ -17,15 +17,13 @@ writes each entry's gradient into its own slot, reduced per Gaussian afterwards:
 from __future__ import annotations
 
 import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba
 import numpy as np
 import torch
-
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    # OpenMP directly: the default search tries TBB first and warns when the installed TBB is too old
-    setattr(numba.config, "THREADING_LAYER", "omp")  # noqa: B010
 
 TILE = 16
 _ALPHA_MIN = np.float32(1.0 / 255.0)
@@ -60,8 +58,9 @@ def _bin_tiles(
     return start, ids
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(nogil=True, cache=True)
 def _forward(
+    tiles: np.ndarray,
     start: np.ndarray,
     box: np.ndarray,
     gp: np.ndarray,
@@ -69,14 +68,13 @@ def _forward(
     H: int,
     W: int,
     tw: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    out_c = np.empty((H, W, 3), np.float32)
-    out_a = np.empty((H, W), np.float32)
-    out_d = np.empty((H, W), np.float32)
-    out_t = np.empty((H, W), np.float64)
-    hit = np.zeros(box.shape[0], np.bool_)  # the pair (tile entry) contributed to some pixel
-    n_tiles = start.shape[0] - 1
-    for t in numba.prange(n_tiles):
+    out_c: np.ndarray,
+    out_a: np.ndarray,
+    out_d: np.ndarray,
+    out_t: np.ndarray,
+    hit: np.ndarray,
+) -> None:
+    for t in tiles:
         ty0, tx0 = (t // tw) * TILE, (t % tw) * TILE
         ty1, tx1 = min(H, ty0 + TILE) - 1, min(W, tx0 + TILE) - 1
         # the tile's pixels as local buffers; each entry (front to back) only visits its box
@@ -113,11 +111,11 @@ def _forward(
                 out_a[py, px] = 1.0 - tt
                 out_d[py, px] = acc[ly, lx, 3]
                 out_t[py, px] = tt
-    return out_c, out_a, out_d, out_t, hit
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(nogil=True, cache=True)
 def _backward(
+    tiles: np.ndarray,
     start: np.ndarray,
     box: np.ndarray,
     gp: np.ndarray,
@@ -129,11 +127,10 @@ def _backward(
     H: int,
     W: int,
     tw: int,
-) -> np.ndarray:
-    """Per tile entry: d/d(x, y, conic a, b, c, opacity, r, g, b, depth) = 10 values."""
-    pair = np.zeros((box.shape[0], 10), np.float64)
-    n_tiles = start.shape[0] - 1
-    for t in numba.prange(n_tiles):
+    pair: np.ndarray,
+) -> None:
+    """Per tile entry: d/d(x, y, conic a, b, c, opacity, r, g, b, depth) = 10 values into ``pair``."""
+    for t in tiles:
         ty0, tx0 = (t // tw) * TILE, (t % tw) * TILE
         ty1, tx1 = min(H, ty0 + TILE) - 1, min(W, tx0 + TILE) - 1
         # per pixel: transmittance behind the current entry, and what lies behind it (colour . grad,
@@ -206,7 +203,6 @@ def _backward(
             pair[e, 7] = s7
             pair[e, 8] = s8
             pair[e, 9] = s9
-    return pair
 
 
 @numba.njit(cache=True)
@@ -217,6 +213,30 @@ def _reduce(ids: np.ndarray, pair: np.ndarray, n: int) -> np.ndarray:
         for k in range(10):
             out[g, k] += pair[e, k]
     return out
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+THREADS = max(1, os.cpu_count() or 1)
+
+
+def _parallel(kernel: Any, n_tiles: int, args: tuple[Any, ...]) -> None:
+    """Run a serial, GIL-free tile kernel on ``THREADS`` threads, tiles dealt round-robin (no OpenMP pool:
+    one per process, and it fought Open3D's and torch's pools on this 2-core machine)."""
+    global _POOL
+    tiles = np.arange(n_tiles, dtype=np.int64)
+    k = min(THREADS, n_tiles)
+    if k <= 1:
+        kernel(tiles, *args)
+        return
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="gs-raster")
+        pool = _POOL
+    futures = [pool.submit(kernel, tiles[i::k], *args) for i in range(1, k)]
+    kernel(tiles[0::k], *args)
+    for f in futures:
+        f.result()
 
 
 def _np(t: torch.Tensor, dtype: Any = np.float32) -> np.ndarray:
@@ -247,7 +267,12 @@ class _Composite(torch.autograd.Function):
         packed = torch.cat([xy, conic, opac[:, None], color, depth[:, None]], 1)
         gp = _np(packed)[ids]
         bgn = _np(bg)
-        c, a, d, T, hit = _forward(start, box, gp, bgn, H, W, tw)
+        c = np.empty((H, W, 3), np.float32)
+        a = np.empty((H, W), np.float32)
+        d = np.empty((H, W), np.float32)
+        T = np.empty((H, W), np.float64)
+        hit = np.zeros(box.shape[0], np.bool_)  # the entry contributed to some pixel
+        _parallel(_forward, tw * th, (start, box, gp, bgn, H, W, tw, c, a, d, T, hit))
         ctx.saved = (start, ids, box, gp, bgn, T, H, W, tw, xy.shape[0])
         visible = np.zeros(xy.shape[0], np.bool_)
         visible[ids[hit]] = True
@@ -265,7 +290,8 @@ class _Composite(torch.autograd.Function):
         gc = _np(g_c) if g_c is not None else np.zeros((H, W, 3), np.float32)
         ga = _np(g_a) if g_a is not None else zeros_hw
         gd = _np(g_d) if g_d is not None else zeros_hw
-        pair = _backward(start, box, gp, bgn, T, gc, ga, gd, H, W, tw)
+        pair = np.zeros((box.shape[0], 10), np.float64)
+        _parallel(_backward, len(start) - 1, (start, box, gp, bgn, T, gc, ga, gd, H, W, tw, pair))
         g = torch.from_numpy(_reduce(ids, pair, n).astype(np.float32))
         dev = g_c.device
         return (
