@@ -81,8 +81,11 @@ class GaussianConfig(BaseModel):
     )
     max_densify_per_pass: int = Field(default=2000, ge=0)
     recent_window: int = Field(default=4, gt=0)
-    keyframe_every: int = Field(default=5, gt=0, description="every n-th supervision frame is kept")
-    max_keyframes: int = Field(default=60, gt=0)
+    keyframe_every: int = Field(default=2, gt=0, description="every n-th processed view is kept")
+    max_keyframes: int = Field(default=100, gt=0)
+    steps_per_view: int = Field(
+        default=2, ge=0, description="online: optimisation steps between two new views taken from the queue"
+    )
     reseed_every: int = Field(default=40, gt=0, description="optimisation steps between seeding passes")
     prune_every: int = Field(default=50, gt=0)
     min_opacity: float = Field(default=0.02, ge=0)
@@ -171,6 +174,7 @@ class GaussianMapper:
         self._gen = torch.Generator().manual_seed(seed)
         self._since_kf = 0
         self._refreshed_at = -1
+        self._uniform = False
 
     # ---- ingest side (non-blocking) ---------------------------------------------------------------
     def submit(self, index: int, timestamp: float, color: U8, depth: F32, T_world_cam: F64) -> None:
@@ -193,26 +197,31 @@ class GaussianMapper:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop the thread and take in the views still queued (at most ``max_pending``: nothing is lost)."""
         self._stop.set()
         self._wake.set()
         if self._thread is not None:
             self._thread.join()
             self._thread = None
+            self.process_pending()
 
     def _run(self) -> None:
         torch.set_num_threads(self.config.threads)
         while not self._stop.is_set():
-            did = self.process_pending()
+            did = self.process_pending(max_views=1)
             if self.keyframes or self.recent:
-                self.step()
+                for _ in range(self.config.steps_per_view if did else 1):
+                    self.step()
             elif not did:
                 self._wake.wait(0.05)
                 self._wake.clear()
 
     def optimise_for(self, seconds: float, max_steps: int | None = None) -> int:
-        """Synchronous optimisation (after ingest, or in tests); returns the steps taken."""
+        """Synchronous optimisation (after ingest, or in tests); returns the steps taken. Views are then drawn
+        uniformly from all keyframes and recent views (online, half the steps go to the recent window)."""
         torch.set_num_threads(self.config.threads)
         self.process_pending()
+        self._uniform = True
         if self._refreshed_at != self.fusion.frames:
             self.refresh_all()
         t_end = time.perf_counter() + seconds
@@ -223,9 +232,11 @@ class GaussianMapper:
             n += 1
         return n
 
-    def process_pending(self) -> bool:
+    def process_pending(self, max_views: int | None = None) -> bool:
         did = False
-        while True:
+        n = 0
+        while max_views is None or n < max_views:
+            n += 1
             with self._pending_lock:
                 if not self._pending:
                     return did
@@ -243,6 +254,7 @@ class GaussianMapper:
                         self.keyframes.pop(1 + self._rng.randrange(len(self.keyframes) - 1))
                 self.stats.views += 1
             did = True
+        return did
 
     def _prepare(self, view: TrainView) -> None:
         r = self.fusion.raycast(self.K, view.T_world_cam)
@@ -340,6 +352,8 @@ class GaussianMapper:
         pool = list(self.recent) + self.keyframes
         if not pool:
             return None
+        if self._uniform:
+            return self._rng.choice(self.keyframes + [v for v in self.recent if v not in self.keyframes])
         # half the steps on the recent window, half on keyframes (spread over the whole history)
         if self.recent and (not self.keyframes or self._rng.random() < 0.5):
             return self._rng.choice(list(self.recent))
