@@ -1,16 +1,21 @@
 """Semantic mapping benchmark on the bundled synthetic living room (ground truth from its layout).
 
-    .venv/bin/python bench/semantics.py [--size 160x120] [--frames 240] [--fps 10] [--rate 2] [--out bench/semantics.json]
+    .venv/bin/python bench/semantics.py [--size 160x120] [--frames 240] [--fps 10] [--rate 2]
+        [--fps-repeats 3] [--fps-pace 1] [--out bench/semantics.json]
 
 Prints a table and writes JSON: mIoU/mAcc/f-mIoU/f-Acc (k=5 label transfer to the ground-truth
-surface), semantic coverage with and without Label Splats, centroid error, held-out PSNR with and
-without the semantic layer, ingest fps with semantics at the given rate and without, segmenter drops.
+surface), semantic coverage with and without Label Splats, centroid errors (box centre vs the layout
+box centre; vs the same estimator on the observed ground-truth surface; per object), held-out PSNR with
+and without the semantic layer, and the mapper's ingest fps with semantics at the given rate (wall
+clock, own threads) and without: ``--fps-repeats`` alternating pairs of passes paced at the dataset clock
+(``--fps-pace 0``: as fast as possible), every pass and the load average recorded.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -29,13 +34,23 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=2.0)
     ap.add_argument("--splat-voxel", type=float, default=0.02)
     ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--fps-repeats", type=int, default=3)
+    ap.add_argument("--fps-pace", type=float, default=1.0, help="0 = as fast as possible")
     ap.add_argument("--out", default="bench/semantics.json")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))
     K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(w, h)
     ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=a.frames, fps=a.fps))
     cfg = SemanticsConfig(rate_hz=a.rate, label_splats=LabelSplatConfig(splat_voxel=a.splat_voxel))
-    m = evaluate_semantics(ds, GroundTruthSegmenter(ds.layout), cfg, gaussian_steps=a.steps)
+    load0 = os.getloadavg()
+    m = evaluate_semantics(
+        ds,
+        GroundTruthSegmenter(ds.layout),
+        cfg,
+        gaussian_steps=a.steps,
+        fps_repeats=a.fps_repeats,
+        fps_pace=a.fps_pace or None,
+    )
     row = m.model_dump()
     row["config"] = {
         "size": a.size,
@@ -44,9 +59,13 @@ def main() -> int:
         "rate_hz": a.rate,
         "splat_voxel": a.splat_voxel,
         "gaussian_steps": a.steps,
+        "fps_repeats": a.fps_repeats,
+        "fps_pace": a.fps_pace or None,
     }
+    row["load_avg_start"] = [round(x, 2) for x in load0]
+    row["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
     for k, v in row.items():
-        if k not in ("per_class_iou", "config"):
+        if k not in ("per_class_iou", "config", "centroid_errors_cm"):
             print(f"{k:36s} {v:.2f}" if isinstance(v, float) else f"{k:36s} {v}")
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(row, indent=2))

@@ -37,6 +37,7 @@ class IngestPass(BaseModel):
     integrate_ms: float = Field(
         default=0.0, description="mean semantic integration per segmentation (its thread)"
     )
+    overlapped: int = Field(default=0, description="frames whose ingest began while a semantic stage ran")
     load_avg_1min: float
 
 
@@ -145,6 +146,7 @@ def _one_pass(
             "dropped": st.dropped,
             "completed": st.completed,
             "integrate_ms": 1000 * sem.integration_s / max(1, sem.segmentations),
+            "overlapped": sem.overlapped_ingests,
         }
     return IngestPass(
         semantics=sem is not None,

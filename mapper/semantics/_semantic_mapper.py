@@ -167,6 +167,8 @@ class SemanticMapper:
         self._ingest_cv = threading.Condition()  # ingesting(): frames ingested so far
         self._ingests = 0
         self._finishing = False
+        self._stage_running = False
+        self.overlapped_ingests = 0  # ingests that began while a semantic stage was still running
         self._process_lock = threading.Lock()
         self._integrator: threading.Thread | None = None
         if self.config.background_integration and not self.config.synchronous:
@@ -277,17 +279,29 @@ class SemanticMapper:
             # the raycast (holds the TSDF lock), association, Label Splats + quality
             self._yield_to_ingest()
             t0 = time.perf_counter()
-            surface = self._map_views(view)
+            self._stage_running = True
+            try:
+                surface = self._map_views(view)
+            finally:
+                self._stage_running = False
             self.integration_s += time.perf_counter() - t0
             self._yield_to_ingest()
             t0 = time.perf_counter()
-            with self.lock:
-                dets, assigns = self._associate(seg, view)
+            self._stage_running = True
+            try:
+                with self.lock:
+                    dets, assigns = self._associate(seg, view)
+            finally:
+                self._stage_running = False
             self.integration_s += time.perf_counter() - t0
             self._yield_to_ingest()
             t0 = time.perf_counter()
-            with self.lock:
-                self._place(dets, assigns, view, surface)
+            self._stage_running = True
+            try:
+                with self.lock:
+                    self._place(dets, assigns, view, surface)
+            finally:
+                self._stage_running = False
             self.integration_s += time.perf_counter() - t0
             n += 1
         return n
@@ -297,6 +311,8 @@ class SemanticMapper:
         """Wrap the mapper's ingest of one frame. In background mode each semantic stage then starts
         right after a frame was ingested (a stage under way finishes), so the semantic work fills the
         mapper's idle time between frames instead of competing with it."""
+        if self._stage_running:
+            self.overlapped_ingests += 1
         try:
             yield
         finally:
