@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ._errors import ConfigError, FusionError
 from ._kernels import integrate_blocks, touch_blocks
+from ._raycast import block_lut, raycast_grid
 from .datasets._frame import F32, F64, I32, U8, Intrinsics
 
 
@@ -68,6 +69,11 @@ class FusionConfig(BaseModel):
     )
     device: str = Field(default="auto", description="'auto' (CUDA:0 when present), 'CPU:0' or 'CUDA:0'")
     raycast_weight_threshold: float = Field(default=1.0, ge=0, description="min TSDF weight for a surface")
+    raycaster: Literal["auto", "compiled", "open3d"] = Field(
+        default="auto",
+        description="auto: our compiled raycaster on the CPU (Open3D 0.20's CPU ray_cast can overflow its range "
+        "buffer and crash), Open3D's ray_cast on CUDA",
+    )
     torch_threads: int = Field(
         default=1,
         gt=0,
@@ -123,6 +129,7 @@ class TSDFFusion:
         )
         self.lock = threading.RLock()
         self.frames = 0
+        self._lut: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
         self._tdev = "cuda" if self.device.get_type() == o3c.Device.DeviceType.CUDA else "cpu"
         if self._tdev == "cuda" and not torch.cuda.is_available() and c.weighting == "noise":
             raise ConfigError("fusion.weighting", "noise weighting on CUDA needs a CUDA build of torch")
@@ -291,6 +298,49 @@ class TSDFFusion:
 
     def raycast(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
         """Depth, colour and TSDF weight of the fused surface seen from ``T_world_cam`` at ``K``'s size."""
+        use = self.config.raycaster
+        if use == "auto":
+            use = "open3d" if self._tdev == "cuda" else "compiled"
+        if use == "compiled" and self._tdev == "cpu":
+            return self._raycast_compiled(K, T_world_cam)
+        return self._raycast_open3d(K, T_world_cam)
+
+    def _block_table(self) -> tuple[np.ndarray, np.ndarray]:
+        hm = self.vbg.hashmap()
+        stamp = (self.frames, int(hm.size()))
+        if self._lut is None or self._lut[0] != stamp:
+            bufs = hm.active_buf_indices().cpu().numpy().astype(np.int64)
+            keys = hm.key_tensor().cpu().numpy()[bufs]
+            self._lut = (stamp, *block_lut(keys, bufs))
+        return self._lut[1], self._lut[2]
+
+    def _raycast_compiled(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
+        """Our numba raycaster on the grid's buffers (``_raycast.py``): no range map to overflow."""
+        c = self.config
+        with self.lock:
+            lut, lo = self._block_table()
+            depth, color, weight = raycast_grid(
+                lut,
+                lo,
+                self.vbg.attribute("tsdf").numpy().reshape(-1),
+                self.vbg.attribute("weight").numpy().reshape(-1),
+                self.vbg.attribute("color").numpy().reshape(-1, 3),
+                np.asarray(T_world_cam, np.float64),
+                (K.fx, K.fy, K.cx, K.cy),
+                (K.width, K.height),
+                (
+                    c.voxel_size,
+                    self.trunc,
+                    c.depth_min,
+                    c.depth_max,
+                    c.raycast_weight_threshold,
+                    c.block_resolution,
+                ),
+            )
+        return RaycastResult(depth=depth, color=color, weight=weight)
+
+    def _raycast_open3d(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
+        """Open3D's ``ray_cast`` (the CUDA path; on the CPU its range map can overflow, see ``_raycast.py``)."""
         c = self.config
         try:
             with self.lock:

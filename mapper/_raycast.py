@@ -1,0 +1,322 @@
+"""Our own TSDF raycaster (numba) over the ``VoxelBlockGrid``'s buffers: depth, colour and confidence.
+
+Why not Open3D's ``VoxelBlockGrid.ray_cast``: in Open3D 0.20 its range estimation keeps a fragment
+buffer that is only grown *after* a call needed more fragments than it holds ("Could not generate full
+range map; allocated N fragments but needed M"). That call renders an incomplete map and, as measured
+here, the call that overflows (or one shortly after) segfaults or marches forever: 4 of 5 runs of 100
+random-size raycasts of the ICL living room (2 cm voxels, 120 frames) crashed or stalled, every time
+within a call that had just printed the warning. This module needs no range map: every ray marches
+from ``depth_min`` and skips unallocated blocks with a slab step to the block's exit.
+
+The march follows Open3D's rules, so the result is what its raycast returns when it works:
+
+- the TSDF sample of voxel ``g`` (global integer coordinates) sits at ``g * voxel_size``; the sample
+  used while marching is the voxel whose cell ``[g, g + 1)`` holds the point;
+- inside an allocated block the step is ``max(tsdf * trunc, voxel_size)``; a surface is a change from
+  ``tsdf > 0`` to ``tsdf <= 0`` at a voxel with weight ``>= weight_threshold``; the hit is the linear
+  zero crossing between the two samples (``t`` is the z-depth: rays are ``(x, y, 1)`` in the camera);
+- colour and confidence are trilinear over the 8 voxels around the hit that have weight ``> 0``:
+  colour normalised by the sum of their ratios (stored 0..255 -> 0..1), confidence
+  ``sum(ratio * weight)`` (not normalised, as ``TSDFFusion.raycast`` always reported it).
+
+``_march_rows_py`` is also the slow reference: tests run it uncompiled on a few rows against the compiled
+kernel, and the whole result against Open3D's ``ray_cast`` on a grid small enough for it to be safe.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, cast
+
+import numba
+import numpy as np
+
+from ._kernels import _pool
+
+
+def _trilinear_py(
+    lut: Any, lo: Any, tsdf: Any, weight: Any, R: int, vs: float, px: float, py: float, pz: float
+) -> tuple[float, float]:
+    """(TSDF, sum of ratios) trilinear over the 8 voxels around ``p`` that have weight > 0."""
+    dzn, dyn, dxn = lut.shape[0], lut.shape[1], lut.shape[2]
+    R3 = R * R * R
+    fxv = px / vs
+    fyv = py / vs
+    fzv = pz / vs
+    x0 = np.int64(np.floor(fxv))
+    y0 = np.int64(np.floor(fyv))
+    z0 = np.int64(np.floor(fzv))
+    rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
+    acc = 0.0
+    sum_r = 0.0
+    for k in range(8):
+        ex = k & 1
+        ey = (k >> 1) & 1
+        ez = (k >> 2) & 1
+        gx = x0 + ex
+        gy = y0 + ey
+        gz = z0 + ez
+        bx = gx // R
+        by = gy // R
+        bz = gz // R
+        ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
+        if not (0 <= ix < dxn and 0 <= iy < dyn and 0 <= iz < dzn):
+            continue
+        buf = lut[iz, iy, ix]
+        if buf < 0:
+            continue
+        lin = buf * R3 + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R
+        if not weight[lin] > 0:
+            continue
+        r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
+        acc += r * tsdf[lin]
+        sum_r += r
+    return (acc / sum_r if sum_r > 0 else 1.0), sum_r
+
+
+_trilinear = numba.njit(cache=True, nogil=True, error_model="numpy")(_trilinear_py)
+
+
+def _make_march(tri: Any) -> Any:
+    def march_rows(
+        r0: int,
+        r1: int,
+        lut: Any,  # [dz, dy, dx] int64 buffer index of block (lo + (x, y, z)), -1 if none
+        lo: Any,  # [3] int64 first block coordinate of the lut
+        tsdf: Any,  # [cap * R^3] float32
+        weight: Any,  # [cap * R^3] float32
+        color: Any,  # [cap * R^3, 3] float32 (0..255)
+        cam: Any,  # [12] float64: R (row-major, world-from-camera) then the camera centre
+        intr: Any,  # [4] float64: fx, fy, cx, cy
+        params: Any,  # [6] float64: voxel size, truncation, depth_min, depth_max, weight threshold, R
+        out_depth: Any,  # [H, W] float32
+        out_color: Any,  # [H, W, 3] float32
+        out_weight: Any,  # [H, W] float32
+    ) -> int:
+        W = out_depth.shape[1]
+        fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+        vs, trunc, dmin, dmax, wthr = params[0], params[1], params[2], params[3], params[4]
+        R = np.int64(params[5])
+        R3 = R * R * R
+        bs = vs * R
+        ox, oy, oz = cam[9], cam[10], cam[11]
+        dzn, dyn, dxn = lut.shape[0], lut.shape[1], lut.shape[2]
+        hits = 0
+        for v in range(r0, r1):
+            yc = (v - cy) / fy
+            for u in range(W):
+                xc = (u - cx) / fx
+                dx = cam[0] * xc + cam[1] * yc + cam[2]
+                dy = cam[3] * xc + cam[4] * yc + cam[5]
+                dz = cam[6] * xc + cam[7] * yc + cam[8]
+                idx = 1.0 / dx if dx != 0 else 0.0
+                idy = 1.0 / dy if dy != 0 else 0.0
+                idz = 1.0 / dz if dz != 0 else 0.0
+                t = dmin
+                t_prev = t
+                s_prev = -1.0
+                s = 1.0
+                found = False
+                while t < dmax:
+                    px = ox + t * dx
+                    py = oy + t * dy
+                    pz = oz + t * dz
+                    gx = np.int64(np.floor(px / vs))
+                    gy = np.int64(np.floor(py / vs))
+                    gz = np.int64(np.floor(pz / vs))
+                    bx = gx // R
+                    by = gy // R
+                    bz = gz // R
+                    ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
+                    buf = np.int64(-1)
+                    if 0 <= ix < dxn and 0 <= iy < dyn and 0 <= iz < dzn:
+                        buf = lut[iz, iy, ix]
+                    if buf < 0:
+                        # no block: jump to where the ray leaves this block's box (+ a hair)
+                        tx = (
+                            ((bx + 1) * bs - px) * idx
+                            if dx > 0
+                            else ((bx * bs - px) * idx if dx < 0 else dmax)
+                        )
+                        ty = (
+                            ((by + 1) * bs - py) * idy
+                            if dy > 0
+                            else ((by * bs - py) * idy if dy < 0 else dmax)
+                        )
+                        tz = (
+                            ((bz + 1) * bs - pz) * idz
+                            if dz > 0
+                            else ((bz * bs - pz) * idz if dz < 0 else dmax)
+                        )
+                        t_prev = t
+                        t += min(tx, ty, tz) + 1e-4 * vs
+                        s = 1.0  # leaving free (unallocated) space: the next sample may be a front face
+                        continue
+                    lin = buf * R3 + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R
+                    s_prev = s
+                    s = tsdf[lin]
+                    w = weight[lin]
+                    if s_prev > 0 and w >= wthr and s <= 0:
+                        found = True
+                        break
+                    t_prev = t
+                    step = s * trunc
+                    t += step if step > vs else vs
+                if not found:
+                    continue
+                ti = (t * s_prev - t_prev * s) / (s_prev - s)
+                # refine on the trilinear TSDF: the nearest-voxel samples of the march lag the ray by up
+                # to a voxel (a ~half-voxel bias toward the camera, measured); scan [t_prev - vs, t + vs]
+                # in half voxels for the first + -> - change, then two secant steps inside it
+                a = t_prev - vs
+                fa, ra = tri(lut, lo, tsdf, weight, R, vs, ox + a * dx, oy + a * dy, oz + a * dz)
+                b_end = t + vs
+                hstep = 0.5 * vs
+                bracket = False
+                b = a
+                fb = fa
+                while b < b_end:
+                    b = a + hstep
+                    fb, rb = tri(lut, lo, tsdf, weight, R, vs, ox + b * dx, oy + b * dy, oz + b * dz)
+                    if ra > 0.5 and rb > 0.5 and fa > 0 and fb <= 0:
+                        bracket = True
+                        break
+                    a, fa, ra = b, fb, rb
+                if bracket:
+                    for _ in range(2):
+                        m = a + (b - a) * fa / (fa - fb)
+                        fm, _rm = tri(lut, lo, tsdf, weight, R, vs, ox + m * dx, oy + m * dy, oz + m * dz)
+                        if fm > 0:
+                            a, fa = m, fm
+                        else:
+                            b, fb = m, fm
+                    ti = a + (b - a) * fa / (fa - fb)
+                px = ox + ti * dx
+                py = oy + ti * dy
+                pz = oz + ti * dz
+                fxv = px / vs
+                fyv = py / vs
+                fzv = pz / vs
+                x0 = np.int64(np.floor(fxv))
+                y0 = np.int64(np.floor(fyv))
+                z0 = np.int64(np.floor(fzv))
+                rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
+                sum_r = 0.0
+                c0 = 0.0
+                c1 = 0.0
+                c2 = 0.0
+                wsum = 0.0
+                for k in range(8):
+                    ex = k & 1
+                    ey = (k >> 1) & 1
+                    ez = (k >> 2) & 1
+                    gx = x0 + ex
+                    gy = y0 + ey
+                    gz = z0 + ez
+                    bx = gx // R
+                    by = gy // R
+                    bz = gz // R
+                    ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
+                    if not (0 <= ix < dxn and 0 <= iy < dyn and 0 <= iz < dzn):
+                        continue
+                    buf = lut[iz, iy, ix]
+                    if buf < 0:
+                        continue
+                    lin = buf * R3 + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R
+                    wk = weight[lin]
+                    if not wk > 0:
+                        continue
+                    r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
+                    sum_r += r
+                    c0 += r * color[lin, 0]
+                    c1 += r * color[lin, 1]
+                    c2 += r * color[lin, 2]
+                    wsum += r * wk
+                out_depth[v, u] = ti
+                out_weight[v, u] = wsum
+                if sum_r > 0:
+                    out_color[v, u, 0] = min(max(c0 / (sum_r * 255.0), 0.0), 1.0)
+                    out_color[v, u, 1] = min(max(c1 / (sum_r * 255.0), 0.0), 1.0)
+                    out_color[v, u, 2] = min(max(c2 / (sum_r * 255.0), 0.0), 1.0)
+                hits += 1
+        return hits
+
+    return march_rows
+
+
+_march_rows_py = _make_march(_trilinear_py)
+_march_rows = cast(
+    Callable[..., int],
+    numba.njit(cache=True, nogil=True, error_model="numpy")(_make_march(_trilinear)),
+)
+
+
+def block_lut(keys: np.ndarray, bufs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A dense ``[z, y, x]`` table of buffer indices over the blocks' bounding box (-1: no block)."""
+    if keys.shape[0] == 0:
+        return np.full((1, 1, 1), -1, np.int64), np.zeros(3, np.int64)
+    k = keys.astype(np.int64)
+    lo = k.min(axis=0)
+    dims = k.max(axis=0) - lo + 1
+    lut = np.full((int(dims[2]), int(dims[1]), int(dims[0])), -1, np.int64)
+    rel = k - lo
+    lut[rel[:, 2], rel[:, 1], rel[:, 0]] = bufs.astype(np.int64)
+    return lut, lo
+
+
+def raycast_grid(
+    lut: np.ndarray,
+    lo: np.ndarray,
+    tsdf: np.ndarray,
+    weight: np.ndarray,
+    color: np.ndarray,
+    T_world_cam: np.ndarray,
+    intr: tuple[float, float, float, float],
+    size: tuple[int, int],
+    params: tuple[float, float, float, float, float, int],
+    *,
+    threads: int = 0,
+    compiled: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth [H, W], colour [H, W, 3] (0..1) and confidence [H, W] seen from ``T_world_cam``.
+
+    ``params`` = (voxel size, truncation m, depth_min, depth_max, weight threshold, block resolution);
+    ``size`` = (width, height). The caller holds the grid's lock (no writer while rays read)."""
+    width, height = size
+    depth = np.zeros((height, width), np.float32)
+    col = np.zeros((height, width, 3), np.float32)
+    wgt = np.zeros((height, width), np.float32)
+    T = np.asarray(T_world_cam, np.float64)
+    cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]]).astype(np.float64)
+    args = (
+        lut,
+        lo,
+        tsdf,
+        weight,
+        color,
+        cam,
+        np.asarray(intr, np.float64),
+        np.asarray(params, np.float64),
+        depth,
+        col,
+        wgt,
+    )
+    fn = _march_rows if compiled else _march_rows_py
+    nt = min(max(1, threads or (os.cpu_count() or 1)), max(1, height // 8))
+    if nt == 1 or not compiled:
+        fn(0, height, *args)
+    else:
+        # interleave row bands so both threads get a similar share of the surface
+        bands = [(height * k // (4 * nt), height * (k + 1) // (4 * nt)) for k in range(4 * nt)]
+        mine = bands[0::nt]
+        theirs = [bands[j::nt] for j in range(1, nt)]
+
+        def run(rows: list[tuple[int, int]]) -> int:
+            return sum(fn(a, b, *args) for a, b in rows)
+
+        futs = [_pool().submit(run, rows) for rows in theirs]
+        run(mine)
+        for f in futs:
+            f.result()
+    return depth, col, wgt

@@ -1,0 +1,126 @@
+"""Our compiled TSDF raycaster: against its own slow reference, against Open3D's ray_cast where that one is
+safe, and the random-size sequence that crashed Open3D's (see ``mapper/_raycast.py``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from mapper import FusionConfig, TSDFFusion
+from mapper._raycast import _march_rows_py, block_lut, raycast_grid
+from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
+
+K160 = Intrinsics(width=160, height=120, fx=130.0, fy=130.0, cx=79.5, cy=59.5)
+
+
+@pytest.fixture(scope="module")
+def fused() -> tuple[TSDFFusion, SyntheticDataset]:
+    ds = SyntheticDataset(intrinsics=K160, trajectory=OrbitTrajectory(frames=16, revolutions=16 / 240))
+    fus = TSDFFusion(FusionConfig(voxel_size=0.04, weighting="uniform"))
+    for f in ds:
+        assert f.T_world_cam is not None
+        fus.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    return fus, ds
+
+
+def _scaled(K: Intrinsics, s: float) -> Intrinsics:
+    return Intrinsics(
+        width=int(K.width * s),
+        height=int(K.height * s),
+        fx=K.fx * s,
+        fy=K.fy * s,
+        cx=(K.cx + 0.5) * s - 0.5,
+        cy=(K.cy + 0.5) * s - 0.5,
+    )
+
+
+def test_compiled_kernel_equals_the_python_reference(fused: tuple[TSDFFusion, SyntheticDataset]) -> None:
+    fus, ds = fused
+    K = _scaled(K160, 0.25)  # 40 x 30: the python march stays fast
+    T = ds[5].T_world_cam
+    assert T is not None
+    c = fus.config
+    hm = fus.vbg.hashmap()
+    bufs = hm.active_buf_indices().numpy().astype(np.int64)
+    lut, lo = block_lut(hm.key_tensor().numpy()[bufs], bufs)
+    grids = (
+        fus.vbg.attribute("tsdf").numpy().reshape(-1),
+        fus.vbg.attribute("weight").numpy().reshape(-1),
+        fus.vbg.attribute("color").numpy().reshape(-1, 3),
+    )
+    params = (
+        c.voxel_size,
+        fus.trunc,
+        c.depth_min,
+        c.depth_max,
+        c.raycast_weight_threshold,
+        c.block_resolution,
+    )
+    intr = (K.fx, K.fy, K.cx, K.cy)
+    fast = raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params)
+    slow = raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, compiled=False)
+    assert (fast[0] > 0).mean() > 0.8
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    # one row through the bare kernel function, as the threads call it
+    row = [np.zeros_like(a) for a in fast]
+    cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]])
+    _march_rows_py(
+        12, 13, lut, lo, *grids, cam, np.asarray(intr), np.asarray(params, np.float64), row[0], row[1], row[2]
+    )
+    np.testing.assert_allclose(row[0][12], fast[0][12], atol=1e-5)
+
+
+def test_matches_the_extracted_mesh_and_the_observed_colour(
+    fused: tuple[TSDFFusion, SyntheticDataset],
+) -> None:
+    """Independent oracles: the marching-cubes mesh of the same TSDF (Open3D's RaycastingScene on it) and
+    the frame that was fused. Open3D's own VoxelBlockGrid.ray_cast is not called: its first call on any
+    grid overflows its range buffer ("allocated 25 fragments but needed 440")."""
+    fus, ds = fused
+    f = ds[9]
+    T = f.T_world_cam
+    assert T is not None
+    ours = fus.raycast(K160, T)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(fus.extract_mesh()))
+    u, v = np.meshgrid(np.arange(K160.width), np.arange(K160.height))
+    d_cam = np.stack([(u - K160.cx) / K160.fx, (v - K160.cy) / K160.fy, np.ones_like(u, float)], -1)
+    d_world = d_cam @ T[:3, :3].T  # t along (x, y, 1) is the z-depth
+    rays = np.concatenate([np.broadcast_to(T[:3, 3], d_world.shape), d_world], -1).astype(np.float32)
+    t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    mesh_depth = np.where(np.isfinite(t_hit), t_hit, 0)
+    both = (ours.depth > 0) & (mesh_depth > 0)
+    assert both.sum() >= 0.95 * (mesh_depth > 0).sum()
+    dd = np.abs(ours.depth - mesh_depth)[both]
+    vs = fus.config.voxel_size
+    assert np.median(dd) < 0.1 * vs
+    assert np.mean(dd < vs) > 0.9  # the rest: silhouettes and thin parts, where mesh and TSDF differ
+    # and against the true depth the frame was rendered with: no bias (the nearest-voxel march alone was
+    # half a voxel short, as Open3D's ray_cast is)
+    gt = both & (f.depth > 0)
+    err = (ours.depth - f.depth)[gt]
+    assert abs(float(np.median(err))) < 0.15 * vs
+    assert float(np.median(np.abs(err))) < 0.5 * vs
+    observed = f.color.astype(np.float32) / 255.0
+    assert np.median(np.abs(ours.color - observed)[both]) < 0.06
+    assert np.all(ours.weight[both] > 0)
+
+
+def test_random_sizes_render_the_same_surface(fused: tuple[TSDFFusion, SyntheticDataset]) -> None:
+    """The sequence that crashed or stalled Open3D's CPU ray_cast (random sizes, many calls): every size
+    sees about the same share of surface, and a smaller image is the bigger one sampled."""
+    fus, ds = fused
+    rng = np.random.default_rng(0)
+    coverage: dict[float, list[float]] = {}
+    for _ in range(40):
+        s = float(rng.choice([0.125, 0.25, 0.5, 1.0, 2.0]))
+        f = ds[int(rng.integers(len(ds)))]
+        assert f.T_world_cam is not None
+        r = fus.raycast(_scaled(K160, s), f.T_world_cam)
+        assert r.depth.shape == (int(120 * s), int(160 * s))
+        coverage.setdefault(s, []).append(float((r.depth > 0).mean()))
+    means = {s: float(np.mean(v)) for s, v in coverage.items()}
+    assert min(means.values()) > 0.8, means
+    assert max(means.values()) - min(means.values()) < 0.1, means
