@@ -122,6 +122,9 @@ MODELS: dict[str, _ModelSpec] = {
 }
 
 
+_NANODET_OUTPUTS = [f"Identity{'' if i == 0 else f'_{i}'}:0" for i in range(6)]  # 3 x cls, then 3 x reg
+
+
 class LearnedModelMissingError(SegmenterError):
     """The detector's weight files are not in the model directory (fetch them at install time)."""
 
@@ -232,6 +235,12 @@ class LearnedSegmenterConfig(BaseModel):
     model: ModelName = "centernet"
     model_dir: Path | None = Field(default=None, description="None = default_model_dir()")
     device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="auto = CUDA when present")
+    threads: int | None = Field(
+        default=1,
+        ge=1,
+        description="CPU threads for the graph, set in the calling thread only (OpenMP's setting is per "
+        "thread) and restored after; None = torch's. 1 is 3-10x faster than 2 on a loaded 2-core machine",
+    )
     min_score: float = Field(default=0.2, ge=0.0, le=1.0)
     nms_iou: float = Field(default=0.5, gt=0.0, le=1.0, description="per-class box NMS")
     cross_class_iou: float = Field(
@@ -599,21 +608,20 @@ class LearnedSegmenter:
         cfg = self.config
         h, w = color.shape[:2]
         x = self._network_input(color)
+        names = ["tower_0/keypoints", "tower_0/wh"] if cfg.model == "centernet" else _NANODET_OUTPUTS
+        import torch
+
+        before = torch.get_num_threads()
+        if cfg.threads is not None and self.device == "cpu":
+            torch.set_num_threads(cfg.threads)
+        try:
+            outs = self._graph.run({self._input: x}, names)
+        finally:
+            if torch.get_num_threads() != before:
+                torch.set_num_threads(before)
         if cfg.model == "centernet":
-            heat, sides = self._graph.run({self._input: x}, ["tower_0/keypoints", "tower_0/wh"])
-            boxes, scores, classes = decode_centernet(heat[0], sides[0], self.input_size, cfg.min_score)
+            boxes, scores, classes = decode_centernet(outs[0][0], outs[1][0], self.input_size, cfg.min_score)
         else:
-            outs = self._graph.run(
-                {self._input: x},
-                [
-                    "Identity:0",
-                    "Identity_1:0",
-                    "Identity_2:0",
-                    "Identity_3:0",
-                    "Identity_4:0",
-                    "Identity_5:0",
-                ],
-            )
             boxes, scores, classes = decode_nanodet(
                 [o[0] for o in outs[:3]], [o[0] for o in outs[3:]], self.input_size, cfg.min_score
             )

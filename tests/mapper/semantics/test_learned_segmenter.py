@@ -255,8 +255,12 @@ def test_real_icl_frame_finds_the_chair() -> None:
     f = open_dataset(str(ICL))[0]
     color = cv2.resize(f.color, (320, 240), interpolation=cv2.INTER_AREA)  # half size: a faster test
     depth = cv2.resize(f.depth, (320, 240), interpolation=cv2.INTER_NEAREST)
+    import torch
+
     seg = LearnedSegmenter()
+    threads = torch.get_num_threads()
     out = seg.segment(SegmentInput(frame_index=0, timestamp=f.timestamp, color=color, depth=depth))
+    assert torch.get_num_threads() == threads  # the graph's single thread is restored after the run
     chairs = [d for d in out.detections if d.label == "chair"]
     assert chairs, [d.label for d in out.detections]
     m = chairs[0].mask
