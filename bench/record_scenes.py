@@ -156,14 +156,16 @@ class AlignedDataset:
         return [p.model_copy(update={"T": self.align @ p.T}) for p in ref]
 
 
-def record_icl(data: Path, out: Path, rate_hz: float, interval_s: float) -> dict[str, object]:
+def record_icl(
+    data: Path, out: Path, rate_hz: float, interval_s: float, model: str = "centernet"
+) -> dict[str, object]:
     """Map the real ICL living room with the learned segmenter; export ``icl_livingroom_mapped``."""
     from mapper.datasets import open_dataset
     from mapper.semantics import LearnedSegmenter, LearnedSegmenterConfig
 
     target = "icl_livingroom_mapped"
     dataset = AlignedDataset(open_dataset(str(data)), ICL_ALIGN)
-    seg_cfg = LearnedSegmenterConfig()
+    seg_cfg = LearnedSegmenterConfig(model=model)  # type: ignore[arg-type]
     segmenter = LearnedSegmenter(seg_cfg)
     cfg = LiveConfig(
         semantics=SemanticsConfig(rate_hz=rate_hz, clock="dataset", synchronous=True),
@@ -278,6 +280,7 @@ def main() -> int:
     p.add_argument("--icl", type=Path, default=ICL_DATA, help="the ICL data for --scenes icl_livingroom")
     p.add_argument("--icl-rate", type=float, default=5.0, help="ICL: learned segmentations per second")
     p.add_argument("--icl-interval", type=float, default=0.5, help="ICL: dataset seconds between versions")
+    p.add_argument("--icl-model", default="centernet", choices=["centernet", "nanodet"], help="ICL: detector")
     p.add_argument("--json", type=Path, default=ROOT / "bench" / "record_scenes.json")
     args = p.parse_args()
     w, h = (int(x) for x in args.size.lower().split("x"))
@@ -292,7 +295,7 @@ def main() -> int:
         if target.exists():
             shutil.rmtree(target)
         if name == "icl_livingroom":
-            rows.append(record_icl(args.icl, args.out, args.icl_rate, args.icl_interval))
+            rows.append(record_icl(args.icl, args.out, args.icl_rate, args.icl_interval, args.icl_model))
         else:
             rows.append(record(name, args.src, args.out, (w, h), args.frames, args.rate, args.interval))
         r = rows[-1]
