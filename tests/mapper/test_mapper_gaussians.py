@@ -245,3 +245,27 @@ def test_densify_clones_small_and_splits_large_keeping_adam_state() -> None:
     torch.testing.assert_close(m.means[[1, 3]], means[[1, 3]])
     torch.testing.assert_close(gm._adam.m["means"][3], torch.tensor([9.0, 10, 11]))
     assert gm._grad_acc.shape == (6,) and float(gm._grad_cnt.sum()) == 0
+
+
+@pytest.mark.parametrize("seed_far", [True, False])
+def test_far_seeds_where_neither_tsdf_nor_depth_has_a_surface(seed_far: bool) -> None:
+    from mapper import FusionConfig, TSDFFusion
+    from mapper.gaussians import GaussianConfig, GaussianMapper, TrainView
+
+    K_full = Intrinsics(width=32, height=24, fx=30, fy=30, cx=15.5, cy=11.5)
+    cfg = GaussianConfig(render_width=16, render_height=12, seed_far=seed_far, far_depth=5.0)
+    gm = GaussianMapper(TSDFFusion(FusionConfig(block_count=64, device="CPU:0")), K_full, cfg)
+    h, w = 12, 16
+    color = torch.full((h, w, 3), 0.8)
+    valid = torch.zeros(h, w, dtype=torch.bool)
+    valid[:, :8] = True  # left half: observed depth 2 m, TSDF hole; right half: no depth at all
+    obs = torch.where(valid, torch.full((h, w), 2.0), torch.zeros(h, w))
+    T = np.eye(4)
+    view = TrainView(0, 0.0, T, color, valid, obs, torch.zeros(h, w, 3), torch.zeros(h, w), torch.zeros(h, w))
+    n = gm._seed(view)
+    z = gm.model.means[:, 2]
+    u = gm.model.means[:, 0] / z * gm.K.fx + gm.K.cx
+    assert int((z == 2.0).sum()) == 8 * h and bool((u[z == 2.0] < 7.5 + 1e-4).all())
+    assert n == (16 if seed_far else 8) * h
+    if seed_far:
+        assert int((z == 5.0).sum()) == 8 * h and bool((u[z == 5.0] > 7.5).all())
