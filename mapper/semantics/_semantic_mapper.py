@@ -157,6 +157,7 @@ class SemanticMapper:
             max_results=self.config.max_backlog,
         )
         self._views: OrderedDict[int, _View] = OrderedDict()
+        self._views_lock = threading.Lock()  # the views buffer only (add_frame never waits on a stage)
         self._merges_seen = 0
         self.frames = 0
         self.segmentations = 0
@@ -226,13 +227,13 @@ class SemanticMapper:
                 # integration thread renders instead: no raycast on the ingest thread)
                 h, w = depth.shape
                 view.rendered = self.hooks.render_color(view.T, view.K, w, h)
-            with self.lock:
+            with self._views_lock:  # not self.lock: a semantic stage may hold that for ~100 ms
                 self._views[index] = view
                 while len(self._views) > self.config.buffer_frames:
                     self._views.popitem(last=False)
             sent = self._runner.offer(req)
             if not sent:
-                with self.lock:
+                with self._views_lock:
                     self._views.pop(index, None)
             elif self.config.synchronous:
                 self._runner.wait_idle(60.0)
@@ -271,7 +272,7 @@ class SemanticMapper:
     def _process_ready(self) -> int:
         n = 0
         for seg in self._runner.poll():
-            with self.lock:
+            with self._views_lock:
                 view = self._views.pop(seg.frame_index, None)
             if view is None:
                 continue

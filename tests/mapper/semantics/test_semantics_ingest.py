@@ -123,3 +123,31 @@ def test_label_splats_only_where_surface_and_sensor_agree(sem_synthetic) -> None
     assert len(u) > 20 and u.min() >= half - 3  # none from the half where the surface is elsewhere
     lax = splat_columns((10.0, 0.0))  # no agreement test: splats on the wrong surface too
     assert lax.min() < half - 10
+
+
+def test_add_frame_does_not_wait_for_the_semantic_lock(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    sm = SemanticMapper(
+        GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=10, background_integration=True)
+    )
+    held, release = threading.Event(), threading.Event()
+
+    def stage() -> None:  # what an integration stage does: hold the semantic state's lock
+        with sm.lock:
+            held.set()
+            release.wait(30)
+
+    t = threading.Thread(target=stage)
+    t.start()
+    held.wait(10)
+    sent: list[bool] = []
+    ingest = threading.Thread(target=lambda: sent.extend(sm.add(f) for f in list(ds)[:3]))
+    try:
+        ingest.start()
+        ingest.join(10)  # a frame offered while the lock is held still returns
+        assert not ingest.is_alive() and len(sent) == 3 and sent[0]
+    finally:
+        release.set()
+        t.join(10)
+        ingest.join(10)
+        sm.close()
