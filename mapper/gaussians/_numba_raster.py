@@ -220,12 +220,12 @@ _POOL_LOCK = threading.Lock()
 THREADS = max(1, os.cpu_count() or 1)
 
 
-def _parallel(kernel: Any, n_tiles: int, args: tuple[Any, ...]) -> None:
-    """Run a serial, GIL-free tile kernel on ``THREADS`` threads, tiles dealt round-robin (no OpenMP pool:
-    one per process, and it fought Open3D's and torch's pools on this 2-core machine)."""
+def _parallel(kernel: Any, n_tiles: int, args: tuple[Any, ...], threads: int = 0) -> None:
+    """Run a serial, GIL-free tile kernel on ``threads`` threads (0: one per core), tiles dealt round-robin
+    (no OpenMP pool: one per process, and it fought Open3D's and torch's pools on this 2-core machine)."""
     global _POOL
     tiles = np.arange(n_tiles, dtype=np.int64)
-    k = min(THREADS, n_tiles)
+    k = min(threads if threads > 0 else THREADS, THREADS, n_tiles)
     if k <= 1:
         kernel(tiles, *args)
         return
@@ -257,6 +257,7 @@ class _Composite(torch.autograd.Function):
         bg: torch.Tensor,
         H: int,
         W: int,
+        threads: int,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         tw, th = (W + TILE - 1) // TILE, (H + TILE - 1) // TILE
         b = _np(boxes, np.int64)
@@ -272,8 +273,8 @@ class _Composite(torch.autograd.Function):
         d = np.empty((H, W), np.float32)
         T = np.empty((H, W), np.float64)
         hit = np.zeros(box.shape[0], np.bool_)  # the entry contributed to some pixel
-        _parallel(_forward, tw * th, (start, box, gp, bgn, H, W, tw, c, a, d, T, hit))
-        ctx.saved = (start, ids, box, gp, bgn, T, H, W, tw, xy.shape[0])
+        _parallel(_forward, tw * th, (start, box, gp, bgn, H, W, tw, c, a, d, T, hit), threads)
+        ctx.saved = (start, ids, box, gp, bgn, T, H, W, tw, xy.shape[0], threads, xy.device)
         visible = np.zeros(xy.shape[0], np.bool_)
         visible[ids[hit]] = True
         dev = xy.device
@@ -285,21 +286,21 @@ class _Composite(torch.autograd.Function):
     def backward(  # type: ignore[override]
         ctx: Any, g_c: torch.Tensor, g_a: torch.Tensor, g_d: torch.Tensor, _g_vis: torch.Tensor
     ) -> tuple[torch.Tensor | None, ...]:
-        start, ids, box, gp, bgn, T, H, W, tw, n = ctx.saved
+        start, ids, box, gp, bgn, T, H, W, tw, n, threads, dev = ctx.saved
         zeros_hw = np.zeros((H, W), np.float32)
         gc = _np(g_c) if g_c is not None else np.zeros((H, W, 3), np.float32)
         ga = _np(g_a) if g_a is not None else zeros_hw
         gd = _np(g_d) if g_d is not None else zeros_hw
         pair = np.zeros((box.shape[0], 10), np.float64)
-        _parallel(_backward, len(start) - 1, (start, box, gp, bgn, T, gc, ga, gd, H, W, tw, pair))
+        _parallel(_backward, len(start) - 1, (start, box, gp, bgn, T, gc, ga, gd, H, W, tw, pair), threads)
         g = torch.from_numpy(_reduce(ids, pair, n).astype(np.float32))
-        dev = g_c.device
         return (
             g[:, 0:2].to(dev),
             g[:, 2:5].to(dev),
             g[:, 5].to(dev),
             g[:, 6:9].to(dev),
             g[:, 9].to(dev),
+            None,
             None,
             None,
             None,
@@ -319,10 +320,11 @@ def composite(
     bg: torch.Tensor,
     H: int,
     W: int,
+    threads: int = 0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Differentiable compositing of projected Gaussians; ``boxes`` [N, 4] int (x0, x1, y0, y1; x1 < x0 =
-    culled), ``order`` [N] the depth order. Returns colour [H,W,3], alpha [H,W], depth [H,W], visible [N]."""
+    culled), ``order`` [N] the depth order, ``threads`` kernel threads (0: one per core). Returns colour [H,W,3], alpha [H,W], depth [H,W], visible [N]."""
     out: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] = _Composite.apply(  # type: ignore[no-untyped-call]
-        xy, conic, opac, color, depth, boxes, order, bg, H, W
+        xy, conic, opac, color, depth, boxes, order, bg, H, W, threads
     )
     return out

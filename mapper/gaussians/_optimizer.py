@@ -92,6 +92,9 @@ class GaussianConfig(BaseModel):
     max_scale: float = Field(default=0.15, gt=0, description="metres")
     prune_min_tsdf_weight: float = Field(default=3.0, ge=0)
     threads: int = Field(default=1, gt=0, description="torch threads of the optimisation thread")
+    raster_threads: int = Field(
+        default=0, ge=0, description="threads of the CPU tile rasterizer's kernels (0: one per core)"
+    )
     max_pending: int = Field(default=8, gt=0, description="frames waiting for the thread; oldest dropped")
 
 
@@ -157,7 +160,7 @@ class GaussianMapper:
         self.fusion = fusion
         self.K = K_full.scaled(c.render_width, c.render_height)
         self.model = GaussianModel(c.sh_degree, device)
-        self.rasterizer = rasterizer or default_rasterizer(device, c.rasterizer)
+        self.rasterizer = rasterizer or default_rasterizer(device, c.rasterizer, c.raster_threads)
         self.stats = GaussianStats()
         self.lock = threading.RLock()
         self._pending: deque[TrainView] = deque()

@@ -222,8 +222,11 @@ def render_sorted(g: GaussianParams, cam: Camera, background: torch.Tensor | Non
     )
 
 
-def render_tiled(g: GaussianParams, cam: Camera, background: torch.Tensor | None = None) -> RenderOutput:
-    """The fast CPU path: projection in torch, tile-based compositing + hand-written backward in numba."""
+def render_tiled(
+    g: GaussianParams, cam: Camera, background: torch.Tensor | None = None, threads: int = 0
+) -> RenderOutput:
+    """The fast CPU path: projection in torch, tile-based compositing + hand-written backward in numba
+    (``threads`` kernel threads, 0: one per core)."""
     from ._numba_raster import composite
 
     K = cam.K
@@ -242,7 +245,7 @@ def render_tiled(g: GaussianParams, cam: Camera, background: torch.Tensor | None
     boxes = torch.stack([x0, x1, y0, y1], 1)
     order = torch.argsort(p.depth.detach())
     color, alpha, depth, visible = composite(
-        p.xy, p.conic, g.opacities, p.color, p.depth, boxes, order, bg.detach(), H, W
+        p.xy, p.conic, g.opacities, p.color, p.depth, boxes, order, bg.detach(), H, W, threads
     )
     return RenderOutput(color=color, alpha=alpha, depth=depth, visible=visible, radii=p.radius, means2d=p.xy)
 
@@ -308,8 +311,11 @@ class TiledRasterizer:
 
     name = "numba-tiled"
 
+    def __init__(self, threads: int = 0) -> None:
+        self.threads = threads
+
     def render(self, g: GaussianParams, cam: Camera, background: torch.Tensor | None = None) -> RenderOutput:
-        return render_tiled(g, cam, background)
+        return render_tiled(g, cam, background, self.threads)
 
 
 class GsplatRasterizer:
@@ -342,13 +348,14 @@ class GsplatRasterizer:
         )
 
 
-def default_rasterizer(device: str = "cpu", name: str = "auto") -> Rasterizer:
+def default_rasterizer(device: str = "cpu", name: str = "auto", threads: int = 0) -> Rasterizer:
     """``auto``: gsplat when CUDA and gsplat are present, else the numba tile rasterizer. ``tiled``,
-    ``sorted`` (pure torch) and ``gsplat`` pick one explicitly."""
+    ``sorted`` (pure torch) and ``gsplat`` pick one explicitly; ``threads``: the tile kernels' threads
+    (0: one per core)."""
     if name == "sorted":
         return TorchRasterizer()
     if name == "tiled":
-        return TiledRasterizer()
+        return TiledRasterizer(threads)
     if name == "gsplat":
         return GsplatRasterizer()
     if name != "auto":
@@ -358,4 +365,4 @@ def default_rasterizer(device: str = "cpu", name: str = "auto") -> Rasterizer:
             return GsplatRasterizer()
         except ImportError:
             pass
-    return TiledRasterizer()
+    return TiledRasterizer(threads)

@@ -269,3 +269,17 @@ def test_far_seeds_where_neither_tsdf_nor_depth_has_a_surface(seed_far: bool) ->
     assert n == (16 if seed_far else 8) * h
     if seed_far:
         assert int((z == 5.0).sum()) == 8 * h and bool((u[z == 5.0] > 7.5).all())
+
+
+def test_tiled_rasterizer_same_result_on_one_thread() -> None:
+    from mapper.gaussians import render_tiled
+
+    g = _params(40, seed=5)
+    cam = Camera(K=K_TILES, T_cam_world=torch.eye(4))
+    bg = torch.rand(K_TILES.height, K_TILES.width, 3, generator=torch.Generator().manual_seed(1))
+    a, b = render_tiled(g, cam, bg, threads=1), render_tiled(g, cam, bg, threads=0)
+    assert torch.equal(a.color, b.color) and torch.equal(a.visible, b.visible)
+    ga = torch.autograd.grad(a.color.sum(), [g.means, g.opacities])
+    gb = torch.autograd.grad(b.color.sum(), [g.means, g.opacities])
+    for x, y in zip(ga, gb, strict=True):
+        assert torch.equal(x, y)
