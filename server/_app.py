@@ -89,6 +89,68 @@ class _MCPGuard:
         await self.app(scope, receive, send)
 
 
+class _ToolFastPath:
+    """``POST /v1/tools/<registered tool>`` answered in plain ASGI, before FastAPI's routing.
+
+    The same steps, checks and answers as the FastAPI route of that tool (which stays for the
+    OpenAPI schema and answers every other request): bearer token, session header, role, body
+    limit, JSON, then the call. Skipping the router, the request object and the response class
+    saves about half of the server's per-call overhead on this hot path."""
+
+    def __init__(self, app: ASGIApp, call: Callable[[str, bytes, Role, str], Awaitable[bytes]],
+                 settings: ServerSettings, error_payload: Callable[[Exception], JSONResponse | None]) -> None:  # fmt: skip
+        self.app = app
+        self.call = call
+        self.settings = settings
+        self.error_payload = error_payload
+        self.names = frozenset(get_registry())
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        path = scope.get("path", "") if scope["type"] == "http" else ""
+        name = path[10:] if path.startswith("/v1/tools/") else ""
+        if scope.get("method") != "POST" or name not in self.names:
+            await self.app(scope, receive, send)
+            return
+        auth: str | None = None
+        session: str | None = None
+        for k, v in scope.get("headers", ()):
+            if k == b"authorization":
+                auth = v.decode("latin-1")
+            elif k == b"x-session-id":
+                session = v.decode("latin-1")
+        try:
+            role = role_from_header(auth, self.settings.tokens)
+            session = session or "default"
+            if len(session) > 200:
+                raise BadRequestError("X-Session-Id is longer than 200 characters", field="X-Session-Id")
+            chunks: list[bytes] = []
+            while True:
+                message = await receive()
+                if message["type"] == "http.disconnect":
+                    return
+                chunks.append(message.get("body", b""))
+                if not message.get("more_body", False):
+                    break
+            content = await self.call(name, b"".join(chunks), role, session)
+        except Exception as exc:
+            resp = self.error_payload(exc)
+            if resp is None:
+                raise
+            await resp(scope, receive, send)
+            return
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 200,
+                "headers": [
+                    (b"content-length", str(len(content)).encode()),
+                    (b"content-type", b"application/json"),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": content})
+
+
 def _runs_inline(name: str, settings: ServerSettings) -> bool:
     """Short tool calls run on the event loop: a thread hop costs more than they do (GIL hand-offs).
 
@@ -179,18 +241,30 @@ def create_app(
     app.include_router(ptt_router)
 
     # -- errors -----------------------------------------------------------------------------
-    @app.exception_handler(ToolError)
-    async def _tool_error(_r: Request, exc: ToolError) -> JSONResponse:
-        return _payload_response(exc.http_status, exc.to_payload())
+    from router import RouterError
 
-    @app.exception_handler(ToolRuntimeError)
-    async def _tool_runtime(_r: Request, exc: ToolRuntimeError) -> JSONResponse:
-        return _payload_response(exc.http_status, exc.to_payload())
+    def error_response(exc: Exception) -> JSONResponse | None:
+        """The typed 4xx answer of an exception (None: not one of ours, a 500)."""
+        if isinstance(exc, ToolError | ToolRuntimeError):
+            return _payload_response(exc.http_status, exc.to_payload())
+        if isinstance(exc, ServerError):
+            headers = {"WWW-Authenticate": "Bearer"} if exc.http_status == 401 else None
+            return _payload_response(exc.http_status, exc.to_payload(), headers)
+        if isinstance(exc, RouterError):
+            status = 404 if type(exc).__name__ == "UnknownProposalError" else 400
+            field = getattr(exc, "field", None)
+            return _payload_response(
+                status, {"error": "router_error", "message": str(exc), "field": field, "issues": []}
+            )
+        return None
 
-    @app.exception_handler(ServerError)
-    async def _server_error(_r: Request, exc: ServerError) -> JSONResponse:
-        headers = {"WWW-Authenticate": "Bearer"} if exc.http_status == 401 else None
-        return _payload_response(exc.http_status, exc.to_payload(), headers)
+    async def _typed_error(_r: Request, exc: Exception) -> JSONResponse:
+        resp = error_response(exc)
+        assert resp is not None
+        return resp
+
+    for exc_type in (ToolError, ToolRuntimeError, ServerError, RouterError):
+        app.add_exception_handler(exc_type, _typed_error)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_r: Request, exc: RequestValidationError) -> JSONResponse:
@@ -202,16 +276,6 @@ def create_app(
         msg = "; ".join(f"{i['field']}: {i['reason']}" for i in issues)
         return _payload_response(
             422, {"error": "invalid_request", "message": msg, "field": first, "issues": issues}
-        )
-
-    from router import RouterError
-
-    @app.exception_handler(RouterError)
-    async def _router_error(_r: Request, exc: RouterError) -> JSONResponse:
-        status = 404 if type(exc).__name__ == "UnknownProposalError" else 400
-        field = getattr(exc, "field", None)
-        return _payload_response(
-            status, {"error": "router_error", "message": str(exc), "field": field, "issues": []}
         )
 
     # -- auth -------------------------------------------------------------------------------
@@ -236,11 +300,11 @@ def create_app(
         """Every tool: name, kind, description, annotations, input and output JSON Schemas."""
         return [spec.describe() for spec in get_registry().values()]
 
-    async def call_tool(name: str, request: Request, role: Role, session_id: str) -> Response:
+    async def run_tool(name: str, body: bytes, role: Role, session_id: str) -> bytes:
+        """One tool call from its raw body: role check, body limit, JSON, then the call; the JSON answer."""
         spec = get_registry().get(name)
         if spec is not None:
             require_tool(role, name, spec.kind)
-        body = await request.body()
         if len(body) > settings.max_body_bytes:
             raise PayloadTooLargeError(
                 f"request body of {len(body)} bytes exceeds {settings.max_body_bytes} bytes"
@@ -257,7 +321,11 @@ def create_app(
         else:
             loop = asyncio.get_running_loop()
             result = await loop.run_in_executor(tool_pool, tool_ctx.execute, name, arguments, session_id)
-        return Response(content=result.model_dump_json(), media_type="application/json")
+        return result.model_dump_json().encode()
+
+    async def call_tool(name: str, request: Request, role: Role, session_id: str) -> Response:
+        content = await run_tool(name, await request.body(), role, session_id)
+        return Response(content=content, media_type="application/json")
 
     components: dict[str, Any] = {}
     tool_ops: dict[str, tuple[dict[str, Any], dict[str, Any], str]] = {}
@@ -475,5 +543,6 @@ def create_app(
     app.openapi = openapi  # type: ignore[method-assign]
 
     app.mount("/", _MCPGuard(mcp_app, settings))
-    app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(_ToolFastPath, call=run_tool, settings=settings, error_payload=error_response)
+    app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)  # outermost: refuses before reading
     return app

@@ -27,6 +27,7 @@ from scene_model import (
     UnknownVersionError,
 )
 
+from ._convert import brief
 from ._errors import (
     ProposalStateError,
     SceneEmptyError,
@@ -40,11 +41,12 @@ from ._errors import (
 from ._events import Clock, EventBus, SimClock
 from ._results import MissionInfo, Proposal
 from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
-from ._types import Pose2D, ResolvedRef
+from ._types import ObjectBrief, Pose2D, ResolvedRef
 from ._vlm import VLMConfig
 
 if TYPE_CHECKING:
     from ._inventory import SceneArrays
+    from ._search import SearchIndex
 
 
 class SearchConfig(BaseModel):
@@ -118,6 +120,17 @@ class SceneView:
         self.version = scene.version
         self.by_id: dict[int, SceneObject] = {o.id: o for o in scene.objects}
         self.active: tuple[SceneObject, ...] = scene.active_objects
+        self._briefs: dict[int, ObjectBrief] = {}
+
+    def brief(self, o: SceneObject, distance_m: float | None = None) -> ObjectBrief:
+        """``tools._convert.brief(o, distance_m)``, built once per object of this version (then copied
+        with the distance): the wire models are frozen, so a version's briefs can be shared."""
+        if self.by_id.get(o.id) is not o:  # not this version's object (e.g. a store lookup)
+            return brief(o, distance_m)
+        b = self._briefs.get(o.id)
+        if b is None:
+            b = self._briefs[o.id] = brief(o)
+        return b if distance_m is None else b.model_copy(update={"distance_m": round(distance_m, 4)})
 
     @cached_property
     def arrays(self) -> SceneArrays:
@@ -130,6 +143,12 @@ class SceneView:
         from ._search import group_objects
 
         return group_objects(self.active)
+
+    @cached_property
+    def search_index(self) -> SearchIndex:
+        from ._search import SearchIndex
+
+        return SearchIndex(self.active)
 
     @cached_property
     def labels(self) -> dict[str, int]:

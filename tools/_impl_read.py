@@ -37,7 +37,7 @@ from ._results import (
     SpatialQueryResult,
     VisualAnswer,
 )
-from ._search import search
+from ._search import search_fast
 from ._spatial import spatial_query_impl
 from ._types import Reference
 
@@ -81,7 +81,7 @@ def list_objects(scope: CallScope, a: ListObjectsArgs) -> ListObjectsResult:
         returned=len(page),
         counts_by_label=sel.counts,
         reference_point=ref,
-        objects=[brief(o, d) for o, d in page],
+        objects=[view.brief(o, d) for o, d in page],
     )
 
 
@@ -93,19 +93,19 @@ def find_objects(scope: CallScope, a: FindObjectsArgs) -> FindObjectsResult:
     candidate label, annotation)."""
     view = scope.view
     cfg = scope.ctx.config.search
-    ranked = search(
+    ranked = search_fast(
         a.query,
-        view.active,
+        view.search_index,
         _annotations(scope),
         use_embeddings=cfg.embeddings,
         min_embedding=cfg.min_embedding_score,
         min_fuzzy=cfg.min_fuzzy_score,
-        groups=view.search_groups,
+        limit=a.limit,
     )
     return FindObjectsResult(
         scene_version=view.version,
         query=a.query,
-        matches=[FindMatch(object=brief(o), score=s, why=why) for o, s, why in ranked[: a.limit]],
+        matches=[FindMatch(object=view.brief(o), score=s, why=why) for o, s, why in ranked],
     )
 
 

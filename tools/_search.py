@@ -199,6 +199,60 @@ def group_objects(objects: Iterable[SceneObject]) -> dict[Group, list[SceneObjec
     return out
 
 
+def _member(
+    o: SceneObject,
+    base: list[tuple[float, str]],
+    hits: list[bool],
+    label_sim: dict[str, float],
+    notes: list[str] | None,
+    q: str,
+    min_embedding: float,
+    min_fuzzy: float,
+    why: list[str] | None,
+) -> float | None:
+    """One object's score (None: no evidence), with the reasons appended to ``why`` when given.
+
+    Scores exactly as ``Evidence`` in ``search_reference``; without ``why`` no text is formatted."""
+    score = 0.0
+    found = False
+    for sc, text in base:
+        score = max(score, sc)
+        found = True
+        if why is not None:
+            why.append(text)
+    for cand, hit in zip(o.candidate_labels, hits, strict=True):
+        if hit:
+            score = max(score, 0.6 + 0.3 * cand.confidence)
+            found = True
+            if why is not None:
+                why.append(f"candidate label '{cand.label}' ({cand.confidence:.2f})")
+    if label_sim:
+        label = o.label
+        x = label_sim.get(label, 0.0)
+        if x >= min_embedding:
+            score = max(score, 0.8 * x)
+            found = True
+            if why is not None:
+                why.append(f"embedding similarity {x:.2f} to '{label}'")
+        for cand in o.candidate_labels:
+            cs = label_sim.get(cand.label, 0.0) * cand.confidence
+            if cs >= min_embedding and cand.label != label:
+                score = max(score, 0.7 * cs)
+                found = True
+                if why is not None:
+                    why.append(f"embedding similarity {cs:.2f} to candidate '{cand.label}'")
+    for text in notes or ():
+        r = fuzz.token_set_ratio(q, normalize(text))
+        if r >= min_fuzzy:
+            score = max(score, 0.8 * r / 100.0)
+            found = True
+            if why is not None:
+                why.append(f"annotation '{text[:60]}' ({r:.0f}/100)")
+    if not found:
+        return None
+    return round(min(1.0, score) * (0.9 + 0.1 * o.label_confidence), 4)
+
+
 def search(
     query: str,
     objects: Iterable[SceneObject],
@@ -208,12 +262,15 @@ def search(
     min_embedding: float,
     min_fuzzy: float,
     groups: dict[Group, list[SceneObject]] | None = None,
+    limit: int | None = None,
 ) -> list[tuple[SceneObject, float, list[str]]]:
     """Rank ``objects`` for ``query``; returns (object, score in 0..1, reasons), best first.
 
-    The same ranking as ``search_reference``; the text work is done once per distinct label, and a
-    group of objects sharing label and candidate labels (``groups``, from ``group_objects``) that
-    cannot match is skipped without looking at its members."""
+    The same ranking as ``search_reference`` (its first ``limit`` entries when ``limit`` is given);
+    the text work is done once per distinct label, and a group of objects sharing label and
+    candidate labels (``groups``, from ``group_objects``) that cannot match is skipped without
+    looking at its members. Every object is scored, but the reasons are written only for the
+    ones returned."""
     if groups is None:
         groups = group_objects(objects)
     qq = _Query(query)
@@ -223,7 +280,7 @@ def search(
         qv = _query_embedding(query.strip().lower())
         sims = Embedder.encode(texts) @ qv
         label_sim = {t: float(x) for t, x in zip(texts, sims, strict=True)}
-    out: list[tuple[SceneObject, float, list[str]]] = []
+    scored: list[tuple[float, int, SceneObject, list[tuple[float, str]], list[bool]]] = []
     by_label: dict[str, list[tuple[float, str]]] = {}
     by_cand: dict[tuple[str, str], bool] = {}
     for (label, cands), members in groups.items():
@@ -246,30 +303,17 @@ def search(
                 continue
             members = [o for o in members if o.id in annotations]
         for o in members:
-            notes = annotations.get(o.id)
-            ev = Evidence()
-            for score, why in base:
-                ev.add(score, why)
-            for cand, hit in zip(o.candidate_labels, hits, strict=True):
-                if hit:
-                    ev.add(
-                        0.6 + 0.3 * cand.confidence, f"candidate label '{cand.label}' ({cand.confidence:.2f})"
-                    )
-            if label_sim:
-                x = label_sim.get(label, 0.0)
-                if x >= min_embedding:
-                    ev.add(0.8 * x, f"embedding similarity {x:.2f} to '{label}'")
-                for cand in o.candidate_labels:
-                    cs = label_sim.get(cand.label, 0.0) * cand.confidence
-                    if cs >= min_embedding and cand.label != label:
-                        ev.add(0.7 * cs, f"embedding similarity {cs:.2f} to candidate '{cand.label}'")
-            for text in notes or ():
-                r = fuzz.token_set_ratio(qq.q, normalize(text))
-                if r >= min_fuzzy:
-                    ev.add(0.8 * r / 100.0, f"annotation '{text[:60]}' ({r:.0f}/100)")
-            if ev.why:
-                out.append((o, round(min(1.0, ev.score) * (0.9 + 0.1 * o.label_confidence), 4), ev.why))
-    out.sort(key=lambda t: (-t[1], t[0].id))
+            sc = _member(
+                o, base, hits, label_sim, annotations.get(o.id), qq.q, min_embedding, min_fuzzy, None
+            )
+            if sc is not None:
+                scored.append((-sc, o.id, o, base, hits))
+    scored.sort(key=lambda t: (t[0], t[1]))
+    out: list[tuple[SceneObject, float, list[str]]] = []
+    for neg, _, o, base, hits in scored if limit is None else scored[:limit]:
+        why: list[str] = []
+        _member(o, base, hits, label_sim, annotations.get(o.id), qq.q, min_embedding, min_fuzzy, why)
+        out.append((o, -neg, why))
     return out
 
 
@@ -335,4 +379,137 @@ def search_reference(
             # Break ties by label confidence, so a sure chair ranks above an unsure one.
             out.append((o, round(min(1.0, ev.score) * (0.9 + 0.1 * o.label_confidence), 4), ev.why))
     out.sort(key=lambda t: (-t[1], t[0].id))
+    return out
+
+
+class SearchIndex:
+    """Column arrays of the active objects for ``search_fast`` (built once per scene version).
+
+    ``texts`` are the distinct label and candidate-label strings; each object has a label index,
+    a label confidence and up to ``C`` candidate (text index, confidence) pairs (-1 = none)."""
+
+    def __init__(self, objects: Sequence[SceneObject]) -> None:
+        self.objects = tuple(objects)
+        n = len(self.objects)
+        self.texts: list[str] = sorted(
+            {o.label for o in self.objects} | {c.label for o in self.objects for c in o.candidate_labels}
+        )
+        pos = {t: i for i, t in enumerate(self.texts)}
+        width = max((len(o.candidate_labels) for o in self.objects), default=0)
+        self.ids = np.array([o.id for o in self.objects], dtype=np.int64)  # [N]
+        self.label = np.array([pos[o.label] for o in self.objects], dtype=np.int64)  # [N]
+        self.label_conf = np.array([o.label_confidence for o in self.objects], dtype=np.float64)  # [N]
+        self.cand = np.full((n, width), -1, dtype=np.int64)  # [N, C] text index, -1 = no candidate
+        self.cand_conf = np.zeros((n, width), dtype=np.float64)  # [N, C]
+        for i, o in enumerate(self.objects):
+            for j, c in enumerate(o.candidate_labels):
+                self.cand[i, j] = pos[c.label]
+                self.cand_conf[i, j] = c.confidence
+        self.norm = [normalize(t) for t in self.texts]
+        norm_id = {t: i for i, t in enumerate(dict.fromkeys(self.norm))}
+        self.norm_idx = np.array([norm_id[t] for t in self.norm], dtype=np.int64)  # [T]
+        self.row = {o.id: i for i, o in enumerate(self.objects)}
+
+
+def search_fast(
+    query: str,
+    index: SearchIndex,
+    annotations: dict[int, list[str]],
+    *,
+    use_embeddings: bool,
+    min_embedding: float,
+    min_fuzzy: float,
+    limit: int | None = None,
+) -> list[tuple[SceneObject, float, list[str]]]:
+    """``search`` over a ``SearchIndex``: the text work once per distinct label text, the
+    per-object scoring in numpy, the reasons written only for the objects returned.
+
+    The same results as ``search_reference`` (its first ``limit`` entries with ``limit``): the
+    scores are the same float64 operations, rounded by Python's ``round`` as there."""
+    objs = index.objects
+    n = len(objs)
+    if n == 0:
+        return []
+    qq = _Query(query)
+    label_sim: dict[str, float] = {}
+    sim = np.zeros(len(index.texts), dtype=np.float64)  # [T]
+    if use_embeddings:
+        qv = _query_embedding(query.strip().lower())
+        sim = (Embedder.encode(index.texts) @ qv).astype(np.float64)
+        label_sim = {t: float(x) for t, x in zip(index.texts, sim.tolist(), strict=True)}
+    # Per distinct text: the label evidence when it is an object's label, and whether as a
+    # candidate it names what the query asks for (``_Query.candidate_matches`` without the
+    # candidate != label part, which is per pair and done below).
+    labels_used = np.unique(index.label).tolist()
+    base_by_text: dict[int, list[tuple[float, str]]] = {}
+    base_score = np.full(len(index.texts), -np.inf)  # [T] -inf: no label evidence
+    for t in labels_used:
+        ev = qq.label_evidence(index.texts[t], min_fuzzy)
+        base_by_text[t] = ev
+        if ev:
+            base_score[t] = max(0.0, *(s for s, _ in ev))
+    cand_pred = np.array(
+        [cn == qq.q or _SYNONYM_OF.get(cn, cn) == qq.canon or cn in qq.words for cn in index.norm] + [False]
+    )  # [T + 1], the last one for "no candidate" (index -1)
+    cand = index.cand  # [N, C]
+    has_cand = cand >= 0
+    hit = has_cand & cand_pred[cand] & (index.norm_idx[cand] != index.norm_idx[index.label][:, None])
+    score = np.maximum(base_score[index.label], 0.0)  # [N]
+    found = base_score[index.label] > -np.inf
+    cand_score = np.where(hit, 0.6 + 0.3 * index.cand_conf, 0.0)  # [N, C]
+    if cand.shape[1]:
+        score = np.maximum(score, cand_score.max(axis=1))
+        found |= hit.any(axis=1)
+    if use_embeddings:
+        x = sim[index.label]  # [N]
+        ok = x >= min_embedding
+        score = np.where(ok, np.maximum(score, 0.8 * x), score)
+        found |= ok
+        if cand.shape[1]:
+            simx = np.append(sim, 0.0)  # index -1 -> 0.0
+            cs = simx[cand] * index.cand_conf  # [N, C]
+            okc = has_cand & (cs >= min_embedding) & (cand != index.label[:, None])
+            score = np.maximum(score, np.where(okc, 0.7 * cs, 0.0).max(axis=1))
+            found |= okc.any(axis=1)
+    final = np.minimum(1.0, score) * (0.9 + 0.1 * index.label_conf)  # [N], not yet rounded
+    exact: dict[int, float] = {}
+    for oid, notes in annotations.items():  # annotations: per object, as in ``search``
+        i = index.row.get(oid)
+        if i is None or not notes:
+            continue
+        o = objs[i]
+        t = int(index.label[i])
+        hits = hit[i, : len(o.candidate_labels)].tolist()
+        sc = _member(o, base_by_text[t], hits, label_sim, notes, qq.q, min_embedding, min_fuzzy, None)
+        if sc is not None:
+            exact[i] = sc
+            found[i] = True
+    rows = np.nonzero(found)[0]
+    if limit is not None and 0 < limit < len(rows):
+        # Rounding to 4 decimals is monotone: nothing more than 2e-4 below the limit-th largest
+        # unrounded score can round to the limit-th rounded one, so only this band is sorted.
+        u = final[rows]
+        for i, sc in exact.items():
+            u[np.searchsorted(rows, i)] = sc
+        kth = np.partition(u, len(u) - limit)[len(u) - limit]
+        rows = rows[u >= kth - 2e-4]
+    elif limit is not None and limit <= 0:
+        rows = rows[:0]
+    ranked = sorted(
+        (
+            (exact[i] if i in exact else round(float(final[i]), 4), int(index.ids[i]), i)
+            for i in rows.tolist()
+        ),
+        key=lambda t: (-t[0], t[1]),
+    )
+    out: list[tuple[SceneObject, float, list[str]]] = []
+    for sc, _, i in ranked if limit is None else ranked[:limit]:
+        o = objs[i]
+        why: list[str] = []
+        hits = hit[i, : len(o.candidate_labels)].tolist()
+        t = int(index.label[i])
+        _member(
+            o, base_by_text[t], hits, label_sim, annotations.get(o.id), qq.q, min_embedding, min_fuzzy, why
+        )
+        out.append((o, sc, why))
     return out

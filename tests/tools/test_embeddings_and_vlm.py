@@ -16,7 +16,7 @@ from fastapi import FastAPI, Request
 
 from scene_model import SceneStore
 from tools import SearchConfig, ToolConfig, ToolContext, VLMConfig, VLMError
-from tools._search import Embedder, search
+from tools._search import Embedder, SearchIndex, search, search_fast, search_reference
 
 
 @pytest.mark.slow
@@ -40,6 +40,21 @@ def test_embeddings_find_what_words_do_not(room_store: SceneStore) -> None:
         "illumination", ctx.view().active, {}, use_embeddings=False, min_embedding=0.45, min_fuzzy=80
     )
     assert all(o.label != "lamp" for o, _, _ in ranked)  # words alone do not find it
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("limit", [None, 5])
+def test_search_index_with_embeddings_matches_reference(limit: int | None) -> None:
+    from scene_model import make_snapshot
+
+    snap = make_snapshot(1, 400, seed=5)
+    index = SearchIndex(snap.active_objects)
+    notes = {snap.active_objects[2].id: ["somewhere to sit down"]}
+    kw: dict[str, Any] = {"use_embeddings": True, "min_embedding": 0.45, "min_fuzzy": 80.0}
+    for query in ("something to sit on", "couch", "illumination", "a screen", "keybaord"):
+        slow = search_reference(query, snap.active_objects, notes, **kw)
+        fast = search_fast(query, index, notes, limit=limit, **kw)
+        assert [(o.id, s, w) for o, s, w in fast] == [(o.id, s, w) for o, s, w in slow[:limit]]
 
 
 def _free_port() -> int:

@@ -9,7 +9,7 @@ import pytest
 from scene_model import make_snapshot
 from tools import ListObjectsArgs, SceneView
 from tools._inventory import nearest_fast, nearest_reference, select_fast, select_reference
-from tools._search import search, search_reference
+from tools._search import search, search_fast, search_reference
 
 
 @pytest.fixture(scope="module")
@@ -62,3 +62,36 @@ def test_search_fast_matches_reference(view: SceneView, query: str) -> None:
     fast = search(query, view.active, notes, groups=view.search_groups, **kw)  # type: ignore[arg-type]
     slow = search_reference(query, view.active, notes, **kw)  # type: ignore[arg-type]
     assert [(o.id, s, sorted(w)) for o, s, w in fast] == [(o.id, s, sorted(w)) for o, s, w in slow]
+
+
+SEARCH_QUERIES = ["chair", "couch", "chiar", "the monitors", "trash can", "keybaord", "xyz", "a box", "plant"]
+
+
+@pytest.mark.parametrize("query", SEARCH_QUERIES)
+@pytest.mark.parametrize("limit", [None, 1, 5, 40])
+def test_search_index_matches_reference(view: SceneView, query: str, limit: int | None) -> None:
+    notes = {
+        view.active[0].id: ["a chair with a wobbly leg"],
+        view.active[5].id: ["keyboard tray"],
+        view.active[9].id: ["the box by the plant"],
+        10**6: ["not in the scene"],
+    }
+    kw: dict[str, object] = {"use_embeddings": False, "min_embedding": 0.45, "min_fuzzy": 80.0}
+    fast = search_fast(query, view.search_index, notes, limit=limit, **kw)  # type: ignore[arg-type]
+    slow = search_reference(query, view.active, notes, **kw)  # type: ignore[arg-type]
+    want = slow if limit is None else slow[:limit]
+    assert [(o.id, s, w) for o, s, w in fast] == [(o.id, s, w) for o, s, w in want]
+    grouped = search(query, view.active, notes, groups=view.search_groups, limit=limit, **kw)  # type: ignore[arg-type]
+    assert [(o.id, s, w) for o, s, w in grouped] == [(o.id, s, w) for o, s, w in want]
+
+
+def test_search_index_ties_at_the_limit() -> None:
+    """Many equal scores: the cut at ``limit`` keeps the lowest ids, as the reference does."""
+    snap = make_snapshot(1, 300, seed=11)
+    v = SceneView(snap)
+    kw: dict[str, object] = {"use_embeddings": False, "min_embedding": 0.45, "min_fuzzy": 80.0}
+    for query in ("chair", "table", "box"):
+        slow = search_reference(query, v.active, {}, **kw)  # type: ignore[arg-type]
+        for limit in (1, 2, 3, 7, len(slow), len(slow) + 3):
+            fast = search_fast(query, v.search_index, {}, limit=limit, **kw)  # type: ignore[arg-type]
+            assert [(o.id, s) for o, s, _ in fast] == [(o.id, s) for o, s, _ in slow[:limit]]
