@@ -179,6 +179,9 @@ def nearest_fast(arr: SceneArrays, target: SceneObject, k: int) -> list[tuple[fl
     d = np.sqrt((gap * gap).sum(axis=1))
     keep = arr.ids != target.id
     idx = np.nonzero(keep)[0]
+    if 0 < k < len(idx):  # only the objects no farther than the k-th smallest gap are sorted (ties by id)
+        kth = np.partition(d[idx], k - 1)[k - 1]
+        idx = idx[d[idx] <= kth]
     order = idx[np.lexsort((arr.ids[idx], d[idx]))][:k]
     return [(float(d[i]), arr.objects[i]) for i in order.tolist()]
 

@@ -409,6 +409,7 @@ class SearchIndex:
         norm_id = {t: i for i, t in enumerate(dict.fromkeys(self.norm))}
         self.norm_idx = np.array([norm_id[t] for t in self.norm], dtype=np.int64)  # [T]
         self.row = {o.id: i for i, o in enumerate(self.objects)}
+        self.labels_used: list[int] = np.unique(self.label).tolist()  # text indexes used as labels
 
 
 def search_fast(
@@ -440,10 +441,9 @@ def search_fast(
     # Per distinct text: the label evidence when it is an object's label, and whether as a
     # candidate it names what the query asks for (``_Query.candidate_matches`` without the
     # candidate != label part, which is per pair and done below).
-    labels_used = np.unique(index.label).tolist()
     base_by_text: dict[int, list[tuple[float, str]]] = {}
     base_score = np.full(len(index.texts), -np.inf)  # [T] -inf: no label evidence
-    for t in labels_used:
+    for t in index.labels_used:
         ev = qq.label_evidence(index.texts[t], min_fuzzy)
         base_by_text[t] = ev
         if ev:

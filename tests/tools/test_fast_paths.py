@@ -46,11 +46,14 @@ def test_select_fast_matches_reference(
 
 
 def test_nearest_fast_matches_reference(view: SceneView) -> None:
-    for target in itertools.islice(view.active, 0, 400, 37):
-        fast = nearest_fast(view.arrays, target, 5)
-        slow = nearest_reference(view.active, target, 5)
+    zero_ties = 0
+    for target, k in itertools.product(itertools.islice(view.active, 0, 400, 37), (1, 3, 5, 40, 500)):
+        fast = nearest_fast(view.arrays, target, k)
+        slow = nearest_reference(view.active, target, k)
         assert [o.id for _, o in fast] == [o.id for _, o in slow]
         assert [d for d, _ in fast] == pytest.approx([d for d, _ in slow], abs=1e-12)
+        zero_ties += sum(1 for d, _ in slow if d == 0.0) > 1
+    assert zero_ties > 0  # touching boxes: equal gaps, ordered by id
 
 
 @pytest.mark.parametrize(
