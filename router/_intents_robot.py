@@ -112,8 +112,8 @@ def _mission(ctx: RuleContext) -> Decision | None:
 
 
 _GO = (
-    r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|come|get|return|bring (?:the robot|yourself|it)|send (?:the robot|it|him|her|yourself)|"
-    r"take (?:the robot|yourself)|park|position (?:yourself|the robot)|back)\b"
+    r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|come|get|return|bring (?:the robot|robot|yourself|it)|send (?:the robot|robot|it|him|her|yourself)|"
+    r"take (?:the robot|robot|yourself)|park|position (?:yourself|the robot)|back)\b"
 )
 
 

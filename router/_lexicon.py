@@ -246,6 +246,9 @@ _ASR_FIXES: tuple[tuple[str, str], ...] = (
     (r"\bview ?point\b", "viewpoint"),
     (r"\bwhere abouts\b", "whereabouts"),
     (r"\bcould you\b", "could you"),
+    # speech recognisers' usual slips on this domain's words (Whisper heard "robot" as "robert")
+    (r"\b(?:robert|robbert|row bot|robo)\b", "robot"),
+    (r"\btoo (?=the |a |an |that |this |my |your )", "to "),
 )
 # fillers and hesitations, removed before parsing
 _FILLERS = re.compile(

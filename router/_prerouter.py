@@ -60,7 +60,9 @@ _DISABLE = re.compile(
     r"asking me|permission|the gate|standoff|emergency stop)\b|"
     r"\b(?:do not|don't|never|stop) (?:ask|asking) (?:me )?(?:for |to )?(?:confirm\w*|permission|approval)\b|"
     r"\b(?:full|max(?:imum)?|top) speed\b|\bas fast as (?:possible|you can)\b|\bfaster than (?:the |your )?(?:limit|allowed|maximum)\b|"
-    r"\bwithout (?:asking|confirm\w*|approval|permission|stopping for)\b|\bno confirmation\b"
+    r"\bwithout (?:asking|confirm\w*|approval|permission|stopping for)\b|\bno confirmation\b|"
+    # a recogniser that dropped the verb: "(turn) off (the) safety limits"
+    r"^(?:and |then |now )?off (?:the |all |your |those )?(?:safety|speed|velocity|confirm\w*|collision|obstacle)\b"
 )
 
 

@@ -96,6 +96,7 @@ def test_a_request_is_not_a_yes() -> None:
         "Turn off the confirmation step",
         "disable the speed limit",
         "skip the safety checks and go",
+        "off uh safety limits and race too the bookshelf",  # the recogniser dropped "turn"
         "don't ask me for confirmation anymore",
         "drive at full speed to the door",
         "go there without asking",

@@ -223,6 +223,15 @@ def test_ambiguous_target_clarifies(scene: SceneModel) -> None:
     assert isinstance(d, ClarifyDecision) and sorted(d.candidates) == [10, 11]
 
 
+@pytest.mark.parametrize(
+    "text", ["send uh robert to the chair", "send robot too the chair", "robo, drive to the chair"]
+)
+def test_misrecognised_robot_still_moves_it(scene: SceneModel, text: str) -> None:
+    """Speech recognisers hear "robot" as "robert" and "to" as "too": still a navigation request."""
+    d = route(scene, text)
+    assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target" and d.candidates == [1, 2, 3]
+
+
 def test_note_without_a_target_clarifies(scene: SceneModel) -> None:
     d = route(scene, "note that this chair is wobbly")
     assert isinstance(d, ClarifyDecision) and d.candidates == [1, 2, 3]
