@@ -1,6 +1,14 @@
 """RGB-D inputs: one frame model and loaders for Redwood/Open3D, TUM, Replica (NICE-SLAM), ROS bags,
 and the procedural synthetic renderer."""
 
+from ._align import (
+    AlignedDataset,
+    GravityAlignConfig,
+    GravityAlignment,
+    estimate_gravity_alignment,
+    gravity_align,
+    is_synthetic,
+)
 from ._frame import Dataset, Frame, Intrinsics, PoseSample, SequenceDataset
 from ._io import read_log, write_log
 from ._open import detect_kind, open_dataset
@@ -22,9 +30,12 @@ __all__ = [
     "PRIMESENSE",
     "REPLICA",
     "TUM_DEFAULT",
+    "AlignedDataset",
     "Dataset",
     "DepthNoise",
     "Frame",
+    "GravityAlignConfig",
+    "GravityAlignment",
     "Intrinsics",
     "OrbitTrajectory",
     "PoseSample",
@@ -39,6 +50,9 @@ __all__ = [
     "associate",
     "bundled_layout",
     "detect_kind",
+    "estimate_gravity_alignment",
+    "gravity_align",
+    "is_synthetic",
     "open_dataset",
     "read_log",
     "write_log",

@@ -77,6 +77,8 @@ class Frame(BaseModel):
     T_world_cam: F64 | None = None  # [4, 4] float64
     instance: I32 | None = None  # [H, W] int32, 0 = background, layout id + 1 otherwise
     gyro: F64 | None = None  # [3] rad/s angular velocity at the frame time, when the data has an IMU
+    # [3] m/s^2 accelerometer (specific force, points up at rest) in the camera frame, when the data has one
+    accel: F64 | None = None
 
     @field_validator("color")
     @classmethod

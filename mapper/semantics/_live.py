@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
+from mapper.datasets._align import GravityAlignConfig, gravity_align
 from scene_model import SceneLayout, open_store
 
 from ._errors import SemanticsInputError
@@ -61,6 +62,10 @@ class LiveConfig(BaseModel):
         default_factory=LearnedSegmenterConfig, description="segmenter='learned': the detector's config"
     )
     max_frames: int | None = Field(default=None, gt=0)
+    gravity_align: GravityAlignConfig = Field(
+        default_factory=GravityAlignConfig,
+        description="real data: rotate the dataset's world to z up, floor at z = 0 (mode='off': keep it)",
+    )
 
 
 class LiveMappingResult(BaseModel):
@@ -74,6 +79,9 @@ class LiveMappingResult(BaseModel):
     segmenter: RunnerStats | None
     wall_s: float
     stopped: bool
+    alignment: str = Field(
+        default="none", description="how the dataset was gravity-aligned: imu/floor/camera/fixed/none"
+    )
 
 
 class FusionHooks:
@@ -196,6 +204,9 @@ def run_live_mapping(
 ) -> LiveMappingResult:
     """Map ``source`` and publish Scene Model versions into ``store_url`` as it goes (blocking).
 
+    Real (non-synthetic) datasets are first gravity-aligned (``config.gravity_align``,
+    ``mapper.datasets.gravity_align``): z up, floor at z = 0, as the Scene Model expects.
+
     ``source``: None = the bundled synthetic living room; see ``resolve_source``. The geometric part is
     ``mapper.Mapper`` (pose source, TSDF fusion, Gaussians in a background thread); the semantic layer
     runs beside it at ``config.semantics.rate_hz``. Stops early when ``stop_event`` is set (a final
@@ -205,7 +216,7 @@ def run_live_mapping(
 
     cfg = config or LiveConfig()
     stop = stop_event or threading.Event()
-    dataset = resolve_source(source, cfg)
+    dataset = gravity_align(resolve_source(source, cfg), cfg.gravity_align)
     seg = segmenter if segmenter is not None else make_segmenter(cfg, dataset)
     mapper = build_mapper(dataset, cfg)
     hooks = FusionHooks(mapper.fusion)
@@ -285,6 +296,7 @@ def run_live_mapping(
         segmenter=sem.stats() if sem is not None else None,
         wall_s=wall,
         stopped=stop.is_set(),
+        alignment=getattr(getattr(dataset, "alignment", None), "method", "none"),
     )
 
 
