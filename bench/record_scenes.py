@@ -35,6 +35,12 @@ the data and are fixed here, by hand, once:
   cabinet for the vase, the connected cluster in front of the wall for the chair), checked by drawing
   them into frames 0-175. The curtains and the window are not objects here. Only what the camera saw is
   boxed: the TV and the cabinet continue beyond the images.
+
+The aligned poses come from the mapper's own ``mapper.datasets.AlignedDataset`` with ``ICL_ALIGN``
+fixed (the layout's frame includes a yaw, "x along the back wall", that the automatic alignment does not
+estimate). The automatic ``mapper.datasets.estimate_gravity_alignment`` (what ``cogreal demo`` applies to
+real data) is run beside it as a check; its distance from ``ICL_ALIGN`` goes into the JSON row
+(``auto_align_*``: 0.25 deg between the two "up" directions, floor 0.6 cm apart).
 """
 
 from __future__ import annotations
@@ -124,47 +130,18 @@ ICL_LAYOUT = SceneLayout.model_validate(
 )
 
 
-class AlignedDataset:
-    """A dataset with every pose (frames and reference trajectory) premultiplied by ``align``."""
-
-    def __init__(self, inner: Any, align: Any) -> None:
-        import numpy as np
-
-        self.inner = inner
-        self.align = np.asarray(align, np.float64)
-        self.name = f"{inner.name}_aligned"
-        self.intrinsics = inner.intrinsics
-        self.fps = getattr(inner, "fps", 30.0)
-
-    def __len__(self) -> int:
-        return len(self.inner)
-
-    def __getitem__(self, index: int) -> Any:
-        f = self.inner[index]
-        if f.T_world_cam is None:
-            return f
-        return f.model_copy(update={"T_world_cam": self.align @ f.T_world_cam})
-
-    def __iter__(self) -> Any:
-        for i in range(len(self)):
-            yield self[i]
-
-    def reference_trajectory(self) -> Any:
-        ref = self.inner.reference_trajectory()
-        if ref is None:
-            return None
-        return [p.model_copy(update={"T": self.align @ p.T}) for p in ref]
-
-
 def record_icl(
     data: Path, out: Path, rate_hz: float, interval_s: float, model: str = "centernet"
 ) -> dict[str, object]:
     """Map the real ICL living room with the learned segmenter; export ``icl_livingroom_mapped``."""
-    from mapper.datasets import open_dataset
+    from mapper.datasets import AlignedDataset, GravityAlignConfig, open_dataset
     from mapper.semantics import LearnedSegmenter, LearnedSegmenterConfig
 
     target = "icl_livingroom_mapped"
-    dataset = AlignedDataset(open_dataset(str(data)), ICL_ALIGN)
+    raw = open_dataset(str(data))
+    auto = auto_alignment_check(raw)
+    # the layout is annotated in ICL_ALIGN's frame (its yaw too): map in exactly that frame
+    dataset = AlignedDataset(raw, ICL_ALIGN)
     seg_cfg = LearnedSegmenterConfig(model=model)  # type: ignore[arg-type]
     segmenter = LearnedSegmenter(seg_cfg)
     cfg = LiveConfig(
@@ -174,6 +151,7 @@ def record_icl(
         pace=None,
         segmenter="learned",
         learned=seg_cfg,
+        gravity_align=GravityAlignConfig(mode="off"),  # aligned above, by ICL_ALIGN
     )
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{tmp}/record.db"
@@ -197,10 +175,33 @@ def record_icl(
         ),
     )
     write_scene(out / target, ICL_LAYOUT, versions, meta)
-    return _summary(target, ICL_LAYOUT, out, result, versions, wall) | {
-        "segmenter": "learned",
-        "segmenter_requests": result.segmenter.completed if result.segmenter else 0,
-        "segmenter_mean_latency_s": round(result.segmenter.mean_latency_s, 3) if result.segmenter else None,
+    return (
+        _summary(target, ICL_LAYOUT, out, result, versions, wall)
+        | {
+            "segmenter": "learned",
+            "segmenter_requests": result.segmenter.completed if result.segmenter else 0,
+            "segmenter_mean_latency_s": round(result.segmenter.mean_latency_s, 3)
+            if result.segmenter
+            else None,
+        }
+        | auto
+    )
+
+
+def auto_alignment_check(raw: Any) -> dict[str, object]:
+    """How far ``mapper.datasets.estimate_gravity_alignment`` (what ``cogreal demo`` uses on real data)
+    is from the hand-fixed ``ICL_ALIGN``: the angle between their "up" and the floor heights."""
+    import numpy as np
+
+    from mapper.datasets import estimate_gravity_alignment
+    from mapper.datasets._align import angle_deg
+
+    a = estimate_gravity_alignment(raw)
+    hand = np.asarray(ICL_ALIGN, np.float64)
+    return {
+        "auto_align_method": a.method,
+        "auto_align_up_vs_icl_align_deg": round(angle_deg(a.up_dataset, hand[2, :3]), 3),
+        "auto_align_floor_vs_icl_align_cm": round(float(100 * (a.floor_height + hand[2, 3])), 2),
     }
 
 
