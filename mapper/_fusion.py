@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ._errors import ConfigError, FusionError
 from ._kernels import integrate_blocks, touch_blocks
-from ._raycast import block_lut, raycast_grid
+from ._raycast import block_lut, raycast_grid, warm_up
 from .datasets._frame import F32, F64, I32, U8, Intrinsics
 
 
@@ -133,6 +133,8 @@ class TSDFFusion:
         self._tdev = "cuda" if self.device.get_type() == o3c.Device.DeviceType.CUDA else "cpu"
         if self._tdev == "cuda" and not torch.cuda.is_available() and c.weighting == "noise":
             raise ConfigError("fusion.weighting", "noise weighting on CUDA needs a CUDA build of torch")
+        if self._tdev == "cpu" and c.raycaster in ("auto", "compiled"):
+            warm_up()  # not in the first background raycast: loading the kernel holds the GIL
 
     @property
     def trunc(self) -> float:

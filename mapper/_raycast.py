@@ -320,3 +320,23 @@ def raycast_grid(
         for f in futs:
             f.result()
     return depth, col, wgt
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled kernels now: numba holds the GIL while it loads machine code
+    (about 0.5 s from the cache, seconds to compile), which must not happen in a background thread
+    while ingest runs."""
+    lut = np.full((1, 1, 1), -1, np.int64)
+    z = np.zeros(3, np.float32)
+    raycast_grid(
+        lut,
+        np.zeros(3, np.int64),
+        z,
+        z,
+        z.reshape(1, 3),
+        np.eye(4),
+        (1.0, 1.0, 0.0, 0.0),
+        (1, 1),
+        (0.02, 0.08, 0.1, 0.2, 1.0, 8),
+        threads=1,
+    )

@@ -16,6 +16,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .._threads import background_priority
 from ._errors import SegmenterError, SemanticsInputError
 from ._segmenter import Segmentation, Segmenter, SegmentInput
 
@@ -164,6 +165,7 @@ class SegmenterRunner:
 
     # -- worker ---------------------------------------------------------------------------
     def _work(self) -> None:
+        background_priority()
         while True:
             with self._cv:
                 while self._pending is None and not self._closed:

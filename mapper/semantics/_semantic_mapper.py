@@ -23,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from scene_model import AABB, OBB, LabelCandidate, ObjectQuality, ObjectStatus
 
+from .._threads import background_priority, shorter_gil_slices
 from ._auditor import AuditorLoops, AuditRequest
 from ._errors import SemanticsInputError
 from ._geometry import aabb, centroid, obb_pca, surface_coverage
@@ -72,6 +73,13 @@ class SemanticsConfig(BaseModel):
         description="integrate finished segmentations in a thread of their own (live mapping) instead "
         "of in process_ready() on the mapper's thread; the map's rendering for per-object PSNR is then "
         "taken there too, after the view was fused (nothing semantic runs on the ingest thread)",
+    )
+    gil_switch_interval_s: float | None = Field(
+        default=0.0005,
+        gt=0,
+        description="with background integration: the interpreter's GIL switch interval is lowered to this "
+        "(process-wide; Python's default 5 ms lets a busy semantic thread hold up each of the ingest thread's "
+        "GIL re-acquisitions); None leaves it alone",
     )
     yield_max_s: float = Field(
         default=1.0,
@@ -150,6 +158,8 @@ class SemanticMapper:
         self.instances = InstanceMap(self.config.instances)
         self.splats = LabelSplats(self.config.label_splats)
         self.quality = QualityTracker(self.config.quality_window)
+        if self.config.background_integration and not self.config.synchronous:
+            shorter_gil_slices(self.config.gil_switch_interval_s)
         self._runner = SegmenterRunner(
             segmenter,
             rate_hz=self.config.rate_hz,
@@ -346,6 +356,7 @@ class SemanticMapper:
         return surface
 
     def _integrate_loop(self) -> None:
+        background_priority()
         while not self._closing.is_set():
             if self._runner.wait_results(0.2):
                 self.process_ready()
