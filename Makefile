@@ -32,9 +32,9 @@ setup: $(STAMP)
 demo: setup
 	$(VENV)/bin/cogreal demo
 
-# The mapper's tests run in a process of their own: after the rest of the suite ran in the same
-# process, Open3D's VoxelBlockGrid.ray_cast crashed (segfault / stall) in a fresh clone; each half
-# passes on its own (see the closing note of 2026-12-13).
+# The mapper's tests run in a process of their own. The crash that made this split (Open3D's
+# VoxelBlockGrid.ray_cast overflowing its range buffer, see docs/mapper.md "Raycasting") is gone from
+# the CPU path, which now uses our own raycaster; the split stays as a firewall between native libraries.
 test: setup
 	$(PY) -m pytest -q --ignore=tests/mapper
 	$(PY) -m pytest -q tests/mapper
