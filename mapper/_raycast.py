@@ -35,50 +35,59 @@ import numpy as np
 from ._kernels import _pool
 
 
-def _trilinear_py(
-    lut: Any, lo: Any, tsdf: Any, weight: Any, R: int, vs: float, px: float, py: float, pz: float
-) -> tuple[float, float]:
-    """(TSDF, sum of ratios) trilinear over the 8 voxels around ``p`` that have weight > 0."""
-    dzn, dyn, dxn = lut.shape[0], lut.shape[1], lut.shape[2]
-    R3 = R * R * R
-    fxv = px / vs
-    fyv = py / vs
-    fzv = pz / vs
-    x0 = np.int64(np.floor(fxv))
-    y0 = np.int64(np.floor(fyv))
-    z0 = np.int64(np.floor(fzv))
-    rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
-    acc = 0.0
-    sum_r = 0.0
-    for k in range(8):
-        ex = k & 1
-        ey = (k >> 1) & 1
-        ez = (k >> 2) & 1
-        gx = x0 + ex
-        gy = y0 + ey
-        gz = z0 + ez
-        bx = gx // R
-        by = gy // R
-        bz = gz // R
-        ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
-        if not (0 <= ix < dxn and 0 <= iy < dyn and 0 <= iz < dzn):
-            continue
-        buf = lut[iz, iy, ix]
-        if buf < 0:
-            continue
-        lin = buf * R3 + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R
-        if not weight[lin] > 0:
-            continue
-        r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
-        acc += r * tsdf[lin]
-        sum_r += r
-    return (acc / sum_r if sum_r > 0 else 1.0), sum_r
+def _voxel_py(lut: Any, lo: Any, R: int, gx: int, gy: int, gz: int) -> int:
+    """Flat buffer index of the voxel at global integer coordinates ``g``, -1 where no block holds it."""
+    bx = gx // R
+    by = gy // R
+    bz = gz // R
+    ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
+    if not (0 <= ix < lut.shape[2] and 0 <= iy < lut.shape[1] and 0 <= iz < lut.shape[0]):
+        return -1
+    buf = lut[iz, iy, ix]
+    if buf < 0:
+        return -1
+    return int(buf * R * R * R + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R)
 
 
-_trilinear = numba.njit(cache=True, nogil=True, error_model="numpy")(_trilinear_py)
+def _make_trilinear(voxel: Any) -> Any:
+    def trilinear(
+        lut: Any, lo: Any, tsdf: Any, weight: Any, R: int, vs: float, px: float, py: float, pz: float
+    ) -> tuple[float, float]:
+        """(TSDF, sum of ratios) trilinear over the 8 voxels around ``p`` that have weight > 0."""
+        fxv = px / vs
+        fyv = py / vs
+        fzv = pz / vs
+        x0 = np.int64(np.floor(fxv))
+        y0 = np.int64(np.floor(fyv))
+        z0 = np.int64(np.floor(fzv))
+        rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
+        acc = 0.0
+        sum_r = 0.0
+        for k in range(8):
+            ex = k & 1
+            ey = (k >> 1) & 1
+            ez = (k >> 2) & 1
+            lin = voxel(lut, lo, R, x0 + ex, y0 + ey, z0 + ez)
+            if lin < 0 or not weight[lin] > 0:
+                continue
+            r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
+            acc += r * tsdf[lin]
+            sum_r += r
+        return (acc / sum_r if sum_r > 0 else 1.0), sum_r
+
+    return trilinear
 
 
-def _make_march(tri: Any) -> Any:
+def _jit(fn: Any) -> Any:
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+_voxel = _jit(_voxel_py)
+_trilinear_py = _make_trilinear(_voxel_py)
+_trilinear = _jit(_make_trilinear(_voxel))
+
+
+def _make_march(tri: Any, voxel: Any) -> Any:
     def march_rows(
         r0: int,
         r1: int,
@@ -98,10 +107,8 @@ def _make_march(tri: Any) -> Any:
         fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
         vs, trunc, dmin, dmax, wthr = params[0], params[1], params[2], params[3], params[4]
         R = np.int64(params[5])
-        R3 = R * R * R
         bs = vs * R
         ox, oy, oz = cam[9], cam[10], cam[11]
-        dzn, dyn, dxn = lut.shape[0], lut.shape[1], lut.shape[2]
         hits = 0
         for v in range(r0, r1):
             yc = (v - cy) / fy
@@ -125,14 +132,11 @@ def _make_march(tri: Any) -> Any:
                     gx = np.int64(np.floor(px / vs))
                     gy = np.int64(np.floor(py / vs))
                     gz = np.int64(np.floor(pz / vs))
-                    bx = gx // R
-                    by = gy // R
-                    bz = gz // R
-                    ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
-                    buf = np.int64(-1)
-                    if 0 <= ix < dxn and 0 <= iy < dyn and 0 <= iz < dzn:
-                        buf = lut[iz, iy, ix]
-                    if buf < 0:
+                    lin = voxel(lut, lo, R, gx, gy, gz)
+                    if lin < 0:
+                        bx = gx // R
+                        by = gy // R
+                        bz = gz // R
                         # no block: jump to where the ray leaves this block's box (+ a hair)
                         tx = (
                             ((bx + 1) * bs - px) * idx
@@ -153,7 +157,6 @@ def _make_march(tri: Any) -> Any:
                         t += min(tx, ty, tz) + 1e-4 * vs
                         s = 1.0  # leaving free (unallocated) space: the next sample may be a front face
                         continue
-                    lin = buf * R3 + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R
                     s_prev = s
                     s = tsdf[lin]
                     w = weight[lin]
@@ -211,19 +214,9 @@ def _make_march(tri: Any) -> Any:
                     ex = k & 1
                     ey = (k >> 1) & 1
                     ez = (k >> 2) & 1
-                    gx = x0 + ex
-                    gy = y0 + ey
-                    gz = z0 + ez
-                    bx = gx // R
-                    by = gy // R
-                    bz = gz // R
-                    ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
-                    if not (0 <= ix < dxn and 0 <= iy < dyn and 0 <= iz < dzn):
+                    lin = voxel(lut, lo, R, x0 + ex, y0 + ey, z0 + ez)
+                    if lin < 0:
                         continue
-                    buf = lut[iz, iy, ix]
-                    if buf < 0:
-                        continue
-                    lin = buf * R3 + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R
                     wk = weight[lin]
                     if not wk > 0:
                         continue
@@ -245,10 +238,10 @@ def _make_march(tri: Any) -> Any:
     return march_rows
 
 
-_march_rows_py = _make_march(_trilinear_py)
+_march_rows_py = _make_march(_trilinear_py, _voxel_py)
 _march_rows = cast(
     Callable[..., int],
-    numba.njit(cache=True, nogil=True, error_model="numpy")(_make_march(_trilinear)),
+    _jit(_make_march(_trilinear, _voxel)),
 )
 
 

@@ -288,34 +288,27 @@ class SemanticMapper:
                 continue
             # three stages, each started just after the mapper finished a frame (background mode):
             # the raycast (holds the TSDF lock), association, Label Splats + quality
-            self._yield_to_ingest()
-            t0 = time.perf_counter()
-            self._stage_running = True
-            try:
+            with self._stage():
                 surface = self._map_views(view)
-            finally:
-                self._stage_running = False
-            self.integration_s += time.perf_counter() - t0
-            self._yield_to_ingest()
-            t0 = time.perf_counter()
-            self._stage_running = True
-            try:
-                with self.lock:
-                    dets, assigns = self._associate(seg, view)
-            finally:
-                self._stage_running = False
-            self.integration_s += time.perf_counter() - t0
-            self._yield_to_ingest()
-            t0 = time.perf_counter()
-            self._stage_running = True
-            try:
-                with self.lock:
-                    self._place(dets, assigns, view, surface)
-            finally:
-                self._stage_running = False
-            self.integration_s += time.perf_counter() - t0
+            with self._stage(), self.lock:
+                dets, assigns = self._associate(seg, view)
+            with self._stage(), self.lock:
+                self._place(dets, assigns, view, surface)
             n += 1
         return n
+
+    @contextmanager
+    def _stage(self) -> Iterator[None]:
+        """One integration stage: started just after an ingest (background mode), flagged while it runs
+        (``ingesting()`` counts overlaps), its time added to ``integration_s``."""
+        self._yield_to_ingest()
+        t0 = time.perf_counter()
+        self._stage_running = True
+        try:
+            yield
+        finally:
+            self._stage_running = False
+        self.integration_s += time.perf_counter() - t0
 
     @contextmanager
     def ingesting(self) -> Iterator[None]:
