@@ -102,6 +102,7 @@ def _one_pass(
         if segmenter is not None
         else None
     )
+    K = mapper.K.matrix()  # the camera the mapper fuses with, built once (not per frame on the ingest thread)
     load0 = _load()
     ingest_s = 0.0
     t_wall = time.perf_counter()
@@ -115,20 +116,20 @@ def _one_pass(
                     time.sleep(ahead)
             t0 = time.perf_counter()
             if sem is not None:
-                with sem.ingesting():
+                with sem.ingesting():  # the semantic threads start when the frame is done
                     res = mapper.ingest(f)
+                    if res.pose is not None:
+                        sem.add_frame(
+                            f.index,
+                            f.timestamp,
+                            f.color,
+                            f.depth,
+                            K,
+                            res.pose.T_world_cam,
+                            f.instance,
+                        )
             else:
                 res = mapper.ingest(f)
-            if sem is not None and res.pose is not None:
-                sem.add_frame(
-                    f.index,
-                    f.timestamp,
-                    f.color,
-                    f.depth,
-                    f.intrinsics.matrix(),
-                    res.pose.T_world_cam,
-                    f.instance,
-                )
             ingest_s += time.perf_counter() - t0
         wall = time.perf_counter() - t_wall
         if sem is not None:

@@ -254,6 +254,7 @@ def run_live_mapping(
         if v is not None and on_version is not None:
             on_version(v)
 
+    K = mapper.K.matrix()  # the camera the mapper fuses with (built once, not per frame)
     mapper.start()
     try:
         for i in range(n):
@@ -261,13 +262,13 @@ def run_live_mapping(
                 break
             f = dataset[i]
             if sem is not None:
-                with sem.ingesting():  # the semantic thread fills the mapper's idle time
+                with sem.ingesting():  # the semantic threads fill the mapper's idle time after the frame
                     res = mapper.ingest(f)
+                    if res.pose is not None:
+                        T = res.pose.T_world_cam
+                        sem.add_frame(f.index, f.timestamp, f.color, f.depth, K, T, f.instance)
             else:
                 res = mapper.ingest(f)
-            if res.pose is not None and sem is not None:
-                T = res.pose.T_world_cam
-                sem.add_frame(f.index, f.timestamp, f.color, f.depth, f.intrinsics.matrix(), T, f.instance)
             frames += 1
             last_ts = f.timestamp
             wall = time.perf_counter() - t0

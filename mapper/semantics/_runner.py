@@ -12,9 +12,10 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .._threads import background_priority
 from ._errors import SegmenterError, SemanticsInputError
@@ -59,7 +60,7 @@ class SegmenterRunner:
         self._period = 1.0 / rate_hz
         self._clock = clock
         self._cv = threading.Condition()
-        self._pending: SegmentInput | None = None
+        self._pending: SegmentInput | Callable[[], SegmentInput] | None = None
         self._busy = False
         self._closed = False
         if max_results < 1:
@@ -81,9 +82,30 @@ class SegmenterRunner:
         with self._cv:
             return not self._closed and (self._next_due is None or now >= self._next_due)
 
-    def offer(self, request: SegmentInput) -> bool:
-        """Offer one frame; True when it was handed to the worker."""
-        now = request.timestamp if self._clock == "dataset" else time.monotonic()
+    def skip_if_not_due(self, timestamp: float) -> bool:
+        """Count an offer of a frame at ``timestamp`` and return True when it is not due (the caller then
+        builds no request: the mapper's thread pays one lock, not a request, on most frames); False when
+        it is due (then ``offer()`` it) or the runner is closed."""
+        now = timestamp if self._clock == "dataset" else time.monotonic()
+        with self._cv:
+            if self._closed or self._next_due is None or now >= self._next_due:
+                return False
+            self._offered += 1
+            return True
+
+    def offer(self, request: SegmentInput, *, wake: bool = True) -> bool:
+        """Offer one frame; True when it was handed to the worker. ``wake=False`` hands it over without
+        waking the worker: ``wake()`` starts it later (the mapper's thread finishes its frame first, so
+        the worker does not compete with it for the interpreter)."""
+        return self.offer_lazy(request.timestamp, request, wake=wake)
+
+    def offer_lazy(
+        self, timestamp: float, request: SegmentInput | Callable[[], SegmentInput], *, wake: bool = True
+    ) -> bool:
+        """``offer()`` for a frame at ``timestamp`` whose request may be a callable building it: the worker
+        builds it (its validation then runs off the mapper's thread; an error it raises is counted in
+        ``stats().errors``)."""
+        now = timestamp if self._clock == "dataset" else time.monotonic()
         with self._cv:
             if self._closed:
                 return False
@@ -101,8 +123,15 @@ class SegmenterRunner:
                 return False
             self._pending = request
             self._requested += 1
-            self._cv.notify()
+            if wake:
+                self._cv.notify()
             return True
+
+    def wake(self) -> None:
+        """Start the worker on a request handed over with ``offer(..., wake=False)`` (no-op otherwise)."""
+        with self._cv:
+            if self._pending is not None:
+                self._cv.notify()
 
     def poll(self) -> list[Segmentation]:
         """Every result finished since the last poll, oldest first."""
@@ -180,8 +209,8 @@ class SegmenterRunner:
             error: str | None = None
             t0 = time.perf_counter()
             try:
-                result = self._segmenter.segment(req)
-            except (SegmenterError, SemanticsInputError) as exc:
+                result = self._segmenter.segment(req if isinstance(req, SegmentInput) else req())
+            except (SegmenterError, SemanticsInputError, ValidationError) as exc:
                 error = f"{type(exc).__name__}: {exc}"
             dt = time.perf_counter() - t0
             with self._cv:

@@ -179,6 +179,8 @@ class SemanticMapper:
         self._ingests = 0
         self._finishing = False
         self._stage_running = False
+        self._in_ingest = False  # inside ingesting(): add_frame defers waking the segmenter to its exit
+        self._wake_runner = False
         self.overlapped_ingests = 0  # ingests that began while a semantic stage was still running
         self._process_lock = threading.Lock()
         self._integrator: threading.Thread | None = None
@@ -208,18 +210,29 @@ class SemanticMapper:
         map's rendering at its pose is taken now, so per-object PSNR measures how well the map
         predicted a view it had not seen. ``process=False`` defers integrating finished segmentations
         to ``process_ready()`` (call it after fusing, so Label Splats see this frame's surface)."""
+        if index < 0:
+            raise SemanticsInputError("index", f"must be >= 0, got {index}")
+        if color.ndim != 3 or color.shape[2] != 3 or color.dtype != np.uint8:
+            raise SemanticsInputError("color", f"must be [H, W, 3] uint8, got {color.shape} {color.dtype}")
         if depth.shape != color.shape[:2]:
             raise SemanticsInputError("depth", f"shape {depth.shape} differs from colour {color.shape[:2]}")
         self.frames += 1
-        vocab = self.vocabulary.classes() if self.vocabulary is not None else ()
-        req = SegmentInput(
-            frame_index=index,
-            timestamp=timestamp,
-            color=color,
-            instance=instance,
-            vocabulary=vocab,
-            depth=depth,
-        )
+        if self._runner.skip_if_not_due(timestamp):  # most frames: one lock, nothing built
+            if process and self._integrator is None:
+                self.process_ready()
+            return False
+        vocabulary = self.vocabulary
+
+        def request() -> SegmentInput:  # built (and validated) in the segmenter's thread
+            return SegmentInput(
+                frame_index=index,
+                timestamp=timestamp,
+                color=color,
+                instance=instance,
+                vocabulary=vocabulary.classes() if vocabulary is not None else (),
+                depth=depth,
+            )
+
         sent = False
         if self._runner.is_due(timestamp):
             # the view is stored before the request goes out: its result can come back at once
@@ -241,14 +254,18 @@ class SemanticMapper:
                 self._views[index] = view
                 while len(self._views) > self.config.buffer_frames:
                     self._views.popitem(last=False)
-            sent = self._runner.offer(req)
+            # inside ingesting() the worker is woken when the frame is done (at its exit), not now
+            defer = self._in_ingest and not self.config.synchronous
+            sent = self._runner.offer_lazy(timestamp, request, wake=not defer)
+            if sent and defer:
+                self._wake_runner = True
             if not sent:
                 with self._views_lock:
                     self._views.pop(index, None)
             elif self.config.synchronous:
                 self._runner.wait_idle(60.0)
         else:
-            self._runner.offer(req)  # counted as offered; not due
+            self._runner.offer_lazy(timestamp, request)  # counted as offered; not due
         if process and self._integrator is None:
             self.process_ready()
         return sent
@@ -312,14 +329,22 @@ class SemanticMapper:
 
     @contextmanager
     def ingesting(self) -> Iterator[None]:
-        """Wrap the mapper's ingest of one frame. In background mode each semantic stage then starts
-        right after a frame was ingested (a stage under way finishes), so the semantic work fills the
-        mapper's idle time between frames instead of competing with it."""
+        """Wrap the mapper's work on one frame: its ingest and then ``add_frame`` of it. In background
+        mode each semantic stage starts right after the block (a stage under way finishes), and a
+        segmentation request made inside it is handed to the segmenter's thread at the block's exit, so
+        the semantic work fills the mapper's idle time between frames instead of competing with it (a
+        background thread woken mid-frame takes the interpreter from the ingest thread at every
+        switch interval: ~0.1 ms per frame, measured)."""
         if self._stage_running:
             self.overlapped_ingests += 1
+        self._in_ingest = True
         try:
             yield
         finally:
+            self._in_ingest = False
+            if self._wake_runner:
+                self._wake_runner = False
+                self._runner.wake()
             with self._ingest_cv:
                 self._ingests += 1
                 self._ingest_cv.notify_all()

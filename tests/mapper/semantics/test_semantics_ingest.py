@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 
@@ -150,4 +151,62 @@ def test_add_frame_does_not_wait_for_the_semantic_lock(sem_synthetic) -> None:  
         release.set()
         t.join(10)
         ingest.join(10)
+        sm.close()
+
+
+class _Clocked:
+    """A segmenter that records when (perf_counter) each request started."""
+
+    name = "clocked"
+
+    def __init__(self, inner: GroundTruthSegmenter) -> None:
+        self.inner = inner
+        self.started: list[float] = []
+
+    def segment(self, request):  # type: ignore[no-untyped-def]
+        self.started.append(time.perf_counter())
+        return self.inner.segment(request)
+
+
+def test_requests_made_inside_ingesting_start_after_the_frame(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    seg = _Clocked(GroundTruthSegmenter(ds.layout))
+    sm = SemanticMapper(seg, SemanticsConfig(rate_hz=5, background_integration=True))
+    blocks: list[tuple[float, float]] = []
+    try:
+        for f in list(ds)[:12]:
+            with sm.ingesting():
+                t0 = time.perf_counter()
+                sm.add(f)
+                time.sleep(0.03)  # the rest of the mapper's frame: the segmenter must not start yet
+                t1 = time.perf_counter()
+            blocks.append((t0, t1))
+            time.sleep(0.02)
+        sm.finish()
+    finally:
+        sm.close()
+    assert len(seg.started) >= 3 and sm.segmentations == len(seg.started)
+    # no request started inside a frame's block (each began after the block it was made in)
+    for t in seg.started:
+        assert not any(a <= t < b for a, b in blocks), (t, blocks)
+
+
+def test_add_frame_refuses_bad_colour_on_every_frame(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    import pytest
+
+    from mapper.semantics import SemanticsInputError
+
+    ds = sem_synthetic
+    f = ds[0]
+    sm = SemanticMapper(GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=0.1))
+    try:
+        assert sm.add(f)  # due: sent
+        grey = f.color[..., 0]
+        with pytest.raises(SemanticsInputError) as e:  # not due, still checked
+            sm.add_frame(1, f.timestamp + 0.1, grey, f.depth, f.intrinsics.matrix(), f.T_world_cam)
+        assert e.value.field == "color"
+        with pytest.raises(SemanticsInputError) as e:
+            sm.add_frame(-1, f.timestamp + 0.2, f.color, f.depth, f.intrinsics.matrix(), f.T_world_cam)
+        assert sm.frames == 1
+    finally:
         sm.close()

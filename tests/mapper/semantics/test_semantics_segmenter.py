@@ -156,3 +156,36 @@ def test_documented_wire_examples_validate() -> None:
     req = SegmentRequest.model_validate_json(blocks["segment-request"])
     resp = SegmentResponse.model_validate_json(blocks["segment-response"])
     assert req.vocabulary == ["chair", "sofa"] and resp.masks[0].label == "chair"
+
+
+def test_runner_deferred_wake_and_lazy_requests() -> None:
+    seg = _Slow(latency=0.0)
+    seg.release.set()
+    img = key_image()
+    with SegmenterRunner(seg, rate_hz=2.0, clock="dataset") as runner:
+        assert not runner.skip_if_not_due(0.0)  # nothing requested yet: due
+        built: list[int] = []
+
+        def build() -> SegmentInput:
+            built.append(threading.get_native_id())
+            return SegmentInput(frame_index=0, timestamp=0.0, color=img)
+
+        assert runner.offer_lazy(0.0, build, wake=False)
+        time.sleep(0.2)
+        assert seg.calls == [] and built == []  # handed over, not started
+        runner.wake()
+        assert runner.wait_idle(5) and seg.calls == [0]
+        assert built and built[0] != threading.get_native_id()  # built in the worker's thread
+        # not due until t = 0.5: counted as offered, nothing else
+        assert runner.skip_if_not_due(0.2) and runner.skip_if_not_due(0.4)
+        assert not runner.skip_if_not_due(0.5)
+        st = runner.stats()
+        assert (st.offered, st.requested, st.dropped) == (3, 1, 0)
+
+        def bad() -> SegmentInput:  # a request that fails validation in the worker is an error, counted
+            return SegmentInput(frame_index=1, timestamp=0.5, color=np.zeros((4, 4), np.uint8))
+
+        assert runner.offer_lazy(0.5, bad)
+        assert runner.wait_idle(5)
+        st = runner.stats()
+        assert st.errors == 1 and st.last_error is not None and "color" in st.last_error
