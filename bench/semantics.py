@@ -1,14 +1,16 @@
 """Semantic mapping benchmark on the bundled synthetic living room (ground truth from its layout).
 
     .venv/bin/python bench/semantics.py [--size 160x120] [--frames 240] [--fps 10] [--rate 2]
-        [--fps-repeats 3] [--fps-pace 1] [--out bench/semantics.json]
+        [--fps-repeats 10] [--fps-pace 2] [--out bench/semantics.json]
 
 Prints a table and writes JSON: mIoU/mAcc/f-mIoU/f-Acc (k=5 label transfer to the ground-truth
 surface), semantic coverage with and without Label Splats, centroid errors (box centre vs the layout
 box centre; vs the same estimator on the observed ground-truth surface; per object), held-out PSNR with
 and without the semantic layer, and the mapper's ingest fps with semantics at the given rate (wall
-clock, own threads) and without: ``--fps-repeats`` alternating pairs of passes paced at the dataset clock
-(``--fps-pace 0``: as fast as possible), every pass and the load average recorded.
+clock, own threads) and without: ``--fps-repeats`` alternating pairs of passes paced at ``--fps-pace`` times
+the dataset clock (2: a 20 fps stream, the paper's 20 fps / 2 Hz setting; 0: as fast as possible) after one
+unrecorded warm-up pass, every pass and the load average recorded, with the paired ratio's bootstrap 95%
+interval, late frames and the sustained rate.
 """
 
 from __future__ import annotations
@@ -34,8 +36,8 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=2.0)
     ap.add_argument("--splat-voxel", type=float, default=0.02)
     ap.add_argument("--steps", type=int, default=150)
-    ap.add_argument("--fps-repeats", type=int, default=3)
-    ap.add_argument("--fps-pace", type=float, default=1.0, help="0 = as fast as possible")
+    ap.add_argument("--fps-repeats", type=int, default=10)
+    ap.add_argument("--fps-pace", type=float, default=2.0, help="x the dataset clock; 0 = as fast as possible")
     ap.add_argument("--out", default="bench/semantics.json")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))

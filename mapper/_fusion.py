@@ -16,18 +16,18 @@ colour and the trilinearly interpolated TSDF weight (confidence).
 from __future__ import annotations
 
 import threading
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 import torch
 import torch.utils.dlpack
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ._errors import ConfigError, FusionError
 from ._kernels import integrate_blocks, touch_blocks
-from ._raycast import block_lut, raycast_grid, warm_up
+from ._raycast import block_lut, march_args, march_rows, raycast_grid, warm_up
 from .datasets._frame import F32, F64, I32, U8, Intrinsics
 
 
@@ -55,7 +55,7 @@ class FusionConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     voxel_size: float = Field(default=0.02, gt=0, description="metres")
-    block_resolution: int = Field(default=8, ge=4)
+    block_resolution: int = Field(default=8, ge=4, description="voxels a block side: a power of two")
     block_count: int = Field(default=40000, gt=0, description="initial hash-map capacity (grows)")
     trunc_voxels: float = Field(default=4.0, gt=0, description="truncation distance in voxels")
     depth_min: float = Field(default=0.1, ge=0)
@@ -69,6 +69,14 @@ class FusionConfig(BaseModel):
     )
     device: str = Field(default="auto", description="'auto' (CUDA:0 when present), 'CPU:0' or 'CUDA:0'")
     raycast_weight_threshold: float = Field(default=1.0, ge=0, description="min TSDF weight for a surface")
+
+    @field_validator("block_resolution")
+    @classmethod
+    def _power_of_two(cls, v: int) -> int:
+        if v & (v - 1):
+            raise ValueError(f"must be a power of two (voxel lookups shift and mask), got {v}")
+        return v
+
     raycaster: Literal["auto", "compiled", "open3d"] = Field(
         default="auto",
         description="auto: our compiled raycaster on the CPU (Open3D 0.20's CPU ray_cast can overflow its range "
@@ -111,6 +119,15 @@ class RaycastResult(BaseModel):
     weight: F32  # [H, W] float32 interpolated TSDF weight (confidence), 0 = no surface
 
 
+class IdleGate(Protocol):
+    """When a background reader may run: ``busy()`` while the mapper works on a frame; ``wait_idle`` blocks
+    until it is done (or ``timeout_s``)."""
+
+    def busy(self) -> bool: ...
+
+    def wait_idle(self, timeout_s: float) -> None: ...
+
+
 class TSDFFusion:
     """A thread-safe TSDF volume. All poses are ``T_world_cam`` (OpenCV camera)."""
 
@@ -128,6 +145,13 @@ class TSDFFusion:
             device=self.device,
         )
         self.lock = threading.RLock()
+        # writer priority for yielding readers (``raycast(..., yield_to_writer=True)``): ``integrate`` raises
+        # the flag before it takes the lock; such a reader checks it between row bands, lets the lock go
+        # and parks until the frame is fused (the ingest never waits for a background raycast)
+        self._writer_pending = False
+        self._reader_parked = False
+        self._park_cv = threading.Condition(threading.Lock())
+        self.reader_yields = 0  # times a yielding raycast let a writer go first
         self.frames = 0
         self._lut: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
         self._tdev = "cuda" if self.device.get_type() == o3c.Device.DeviceType.CUDA else "cpu"
@@ -158,6 +182,7 @@ class TSDFFusion:
                 f"color must be [{K.height}, {K.width}, 3] uint8, got {color.shape} {color.dtype}"
             )
         c = self.config
+        self._writer_pending = True
         try:
             with self.lock:
                 if c.weighting == "noise" and c.kernel == "compiled" and self._tdev == "cpu":
@@ -185,6 +210,11 @@ class TSDFFusion:
                 self.frames += 1
         except RuntimeError as exc:
             raise FusionError(f"Open3D integration failed: {exc}") from exc
+        finally:
+            self._writer_pending = False
+            if self._reader_parked:
+                with self._park_cv:
+                    self._park_cv.notify_all()
 
     def touched_blocks(self, depth: F32, K: Intrinsics, T_world_cam: F64) -> I32:
         """``[B, 3] int32`` block coordinates a frame touches: Open3D's ``compute_unique_block_coordinates``
@@ -298,14 +328,87 @@ class TSDFFusion:
             self._integrate_weighted(blocks, depth, color, K, T_world_cam, 1.0)
             self.frames += 1
 
-    def raycast(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
-        """Depth, colour and TSDF weight of the fused surface seen from ``T_world_cam`` at ``K``'s size."""
+    def raycast(
+        self,
+        K: Intrinsics,
+        T_world_cam: F64,
+        *,
+        yield_to_writer: bool = False,
+        idle: IdleGate | None = None,
+        prior: tuple[F32, float] | None = None,
+    ) -> RaycastResult:
+        """Depth, colour and TSDF weight of the fused surface seen from ``T_world_cam`` at ``K``'s size.
+
+        ``yield_to_writer`` (a background reader; the compiled CPU raycaster): march on the calling thread
+        alone in bands of rows and, whenever ``integrate`` is waiting, let it fuse its frame first, then go
+        on over the newer map (rows marched before the pause show the map one frame older). ``idle`` (implies
+        it): also pause while ``idle.busy()`` (the mapper is working on a frame) until ``idle.wait_idle``.
+        ``prior`` = (expected depth [H, W], window m), e.g. the view's sensor depth: each pixel with one
+        marches only ``[d - window, d + window]`` (``_raycast.march_args``; the CUDA path ignores it)."""
         use = self.config.raycaster
         if use == "auto":
             use = "open3d" if self._tdev == "cuda" else "compiled"
         if use == "compiled" and self._tdev == "cpu":
-            return self._raycast_compiled(K, T_world_cam)
+            if yield_to_writer or idle is not None:
+                return self._raycast_yielding(K, T_world_cam, idle, prior)
+            return self._raycast_compiled(K, T_world_cam, prior)
         return self._raycast_open3d(K, T_world_cam)
+
+    def _raycast_params(self) -> tuple[float, float, float, float, float, int]:
+        c = self.config
+        return (
+            c.voxel_size,
+            self.trunc,
+            c.depth_min,
+            c.depth_max,
+            c.raycast_weight_threshold,
+            c.block_resolution,
+        )
+
+    def _raycast_yielding(
+        self,
+        K: Intrinsics,
+        T_world_cam: F64,
+        idle: IdleGate | None,
+        prior: tuple[F32, float] | None,
+        band_pixels: int = 512,
+    ) -> RaycastResult:
+        H, W = K.height, K.width
+        out = (
+            np.zeros((H, W), np.float32),
+            np.zeros((H, W, 3), np.float32),
+            np.zeros((H, W), np.float32),
+        )
+        band = max(1, band_pixels // max(1, W))
+        r = 0
+        while r < H:
+            with self.lock:  # the buffers may have been reallocated while we were parked: fresh views
+                lut, lo = self._block_table()
+                args = march_args(
+                    lut,
+                    lo,
+                    self.vbg.attribute("tsdf").numpy().reshape(-1),
+                    self.vbg.attribute("weight").numpy().reshape(-1),
+                    self.vbg.attribute("color").numpy().reshape(-1, 3),
+                    T_world_cam,
+                    (K.fx, K.fy, K.cx, K.cy),
+                    self._raycast_params(),
+                    out,
+                    prior,
+                )
+                while r < H and not self._writer_pending and not (idle is not None and idle.busy()):
+                    march_rows(r, min(H, r + band), args)
+                    r += band
+            if r < H:  # a frame is being ingested or waits to be fused: it goes first
+                self.reader_yields += 1
+                if self._writer_pending:
+                    with self._park_cv:
+                        self._reader_parked = True
+                        self._park_cv.wait_for(lambda: not self._writer_pending, timeout=1.0)
+                        self._reader_parked = False
+                if idle is not None:
+                    idle.wait_idle(1.0)
+        return RaycastResult(depth=out[0], color=out[1], weight=out[2])
 
     def _block_table(self) -> tuple[np.ndarray, np.ndarray]:
         hm = self.vbg.hashmap()
@@ -316,9 +419,10 @@ class TSDFFusion:
             self._lut = (stamp, *block_lut(keys, bufs))
         return self._lut[1], self._lut[2]
 
-    def _raycast_compiled(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
+    def _raycast_compiled(
+        self, K: Intrinsics, T_world_cam: F64, prior: tuple[F32, float] | None = None
+    ) -> RaycastResult:
         """Our numba raycaster on the grid's buffers (``_raycast.py``): no range map to overflow."""
-        c = self.config
         with self.lock:
             lut, lo = self._block_table()
             depth, color, weight = raycast_grid(
@@ -330,14 +434,8 @@ class TSDFFusion:
                 np.asarray(T_world_cam, np.float64),
                 (K.fx, K.fy, K.cx, K.cy),
                 (K.width, K.height),
-                (
-                    c.voxel_size,
-                    self.trunc,
-                    c.depth_min,
-                    c.depth_max,
-                    c.raycast_weight_threshold,
-                    c.block_resolution,
-                ),
+                self._raycast_params(),
+                prior=prior,
             )
         return RaycastResult(depth=depth, color=color, weight=weight)
 

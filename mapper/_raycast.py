@@ -35,23 +35,27 @@ import numpy as np
 from ._kernels import _pool
 
 
-def _voxel_py(lut: Any, lo: Any, R: int, gx: int, gy: int, gz: int) -> int:
-    """Flat buffer index of the voxel at global integer coordinates ``g``, -1 where no block holds it."""
-    bx = gx // R
-    by = gy // R
-    bz = gz // R
+def _voxel_py(lut: Any, lo: Any, sh: int, gx: int, gy: int, gz: int) -> int:
+    """Flat buffer index of the voxel at global integer coordinates ``g`` in blocks of ``2**sh`` voxels a
+    side, -1 where no block holds it. Shifts and masks, not integer divisions (~40 cycles each: the
+    refinement around a hit looks up ~80 voxels, and the divisions were most of the raycast's time)."""
+    R = 1 << sh
+    m = R - 1
+    bx = gx >> sh
+    by = gy >> sh
+    bz = gz >> sh
     ix, iy, iz = bx - lo[0], by - lo[1], bz - lo[2]
     if not (0 <= ix < lut.shape[2] and 0 <= iy < lut.shape[1] and 0 <= iz < lut.shape[0]):
         return -1
     buf = lut[iz, iy, ix]
     if buf < 0:
         return -1
-    return int(buf * R * R * R + (gx - bx * R) + (gy - by * R) * R + (gz - bz * R) * R * R)
+    return int((((buf << sh) + (gz & m)) << (2 * sh)) + ((gy & m) << sh) + (gx & m))
 
 
 def _make_trilinear(voxel: Any) -> Any:
     def trilinear(
-        lut: Any, lo: Any, tsdf: Any, weight: Any, R: int, vs: float, px: float, py: float, pz: float
+        lut: Any, lo: Any, tsdf: Any, weight: Any, sh: int, vs: float, px: float, py: float, pz: float
     ) -> tuple[float, float]:
         """(TSDF, sum of ratios) trilinear over the 8 voxels around ``p`` that have weight > 0."""
         fxv = px / vs
@@ -67,7 +71,7 @@ def _make_trilinear(voxel: Any) -> Any:
             ex = k & 1
             ey = (k >> 1) & 1
             ez = (k >> 2) & 1
-            lin = voxel(lut, lo, R, x0 + ex, y0 + ey, z0 + ez)
+            lin = voxel(lut, lo, sh, x0 + ex, y0 + ey, z0 + ez)
             if lin < 0 or not weight[lin] > 0:
                 continue
             r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
@@ -98,7 +102,8 @@ def _make_march(tri: Any, voxel: Any) -> Any:
         color: Any,  # [cap * R^3, 3] float32 (0..255)
         cam: Any,  # [12] float64: R (row-major, world-from-camera) then the camera centre
         intr: Any,  # [4] float64: fx, fy, cx, cy
-        params: Any,  # [6] float64: voxel size, truncation, depth_min, depth_max, weight threshold, R
+        params: Any,  # [7] float64: voxel size, truncation, depth_min, depth_max, weight threshold, R, window
+        prior: Any,  # [H, W] float32 expected depth (0: none) when params[6] > 0, else unused ([1, 1])
         out_depth: Any,  # [H, W] float32
         out_color: Any,  # [H, W, 3] float32
         out_weight: Any,  # [H, W] float32
@@ -106,7 +111,11 @@ def _make_march(tri: Any, voxel: Any) -> Any:
         W = out_depth.shape[1]
         fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
         vs, trunc, dmin, dmax, wthr = params[0], params[1], params[2], params[3], params[4]
-        R = np.int64(params[5])
+        R = np.int64(params[5])  # a power of two (FusionConfig checks)
+        sh = np.int64(0)
+        while (np.int64(1) << sh) < R:
+            sh += 1
+        window = params[6]
         bs = vs * R
         ox, oy, oz = cam[9], cam[10], cam[11]
         hits = 0
@@ -121,22 +130,28 @@ def _make_march(tri: Any, voxel: Any) -> Any:
                 idy = 1.0 / dy if dy != 0 else 0.0
                 idz = 1.0 / dz if dz != 0 else 0.0
                 t = dmin
+                t_end = dmax
+                if window > 0:  # march only [prior - window, prior + window] where a prior depth is given
+                    pz0 = prior[v, u]
+                    if pz0 > 0:
+                        t = max(dmin, pz0 - window)
+                        t_end = min(dmax, pz0 + window)
                 t_prev = t
                 s_prev = -1.0
                 s = 1.0
                 found = False
-                while t < dmax:
+                while t < t_end:
                     px = ox + t * dx
                     py = oy + t * dy
                     pz = oz + t * dz
                     gx = np.int64(np.floor(px / vs))
                     gy = np.int64(np.floor(py / vs))
                     gz = np.int64(np.floor(pz / vs))
-                    lin = voxel(lut, lo, R, gx, gy, gz)
+                    lin = voxel(lut, lo, sh, gx, gy, gz)
                     if lin < 0:
-                        bx = gx // R
-                        by = gy // R
-                        bz = gz // R
+                        bx = gx >> sh
+                        by = gy >> sh
+                        bz = gz >> sh
                         # no block: jump to where the ray leaves this block's box (+ a hair)
                         tx = (
                             ((bx + 1) * bs - px) * idx
@@ -173,7 +188,7 @@ def _make_march(tri: Any, voxel: Any) -> Any:
                 # to a voxel (a ~half-voxel bias toward the camera, measured); scan [t_prev - vs, t + vs]
                 # in half voxels for the first + -> - change, then two secant steps inside it
                 a = t_prev - vs
-                fa, ra = tri(lut, lo, tsdf, weight, R, vs, ox + a * dx, oy + a * dy, oz + a * dz)
+                fa, ra = tri(lut, lo, tsdf, weight, sh, vs, ox + a * dx, oy + a * dy, oz + a * dz)
                 b_end = t + vs
                 hstep = 0.5 * vs
                 bracket = False
@@ -181,7 +196,7 @@ def _make_march(tri: Any, voxel: Any) -> Any:
                 fb = fa
                 while b < b_end:
                     b = a + hstep
-                    fb, rb = tri(lut, lo, tsdf, weight, R, vs, ox + b * dx, oy + b * dy, oz + b * dz)
+                    fb, rb = tri(lut, lo, tsdf, weight, sh, vs, ox + b * dx, oy + b * dy, oz + b * dz)
                     if ra > 0.5 and rb > 0.5 and fa > 0 and fb <= 0:
                         bracket = True
                         break
@@ -189,7 +204,7 @@ def _make_march(tri: Any, voxel: Any) -> Any:
                 if bracket:
                     for _ in range(2):
                         m = a + (b - a) * fa / (fa - fb)
-                        fm, _rm = tri(lut, lo, tsdf, weight, R, vs, ox + m * dx, oy + m * dy, oz + m * dz)
+                        fm, _rm = tri(lut, lo, tsdf, weight, sh, vs, ox + m * dx, oy + m * dy, oz + m * dz)
                         if fm > 0:
                             a, fa = m, fm
                         else:
@@ -214,7 +229,7 @@ def _make_march(tri: Any, voxel: Any) -> Any:
                     ex = k & 1
                     ey = (k >> 1) & 1
                     ez = (k >> 2) & 1
-                    lin = voxel(lut, lo, R, x0 + ex, y0 + ey, z0 + ez)
+                    lin = voxel(lut, lo, sh, x0 + ex, y0 + ey, z0 + ez)
                     if lin < 0:
                         continue
                     wk = weight[lin]
@@ -258,6 +273,52 @@ def block_lut(keys: np.ndarray, bufs: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return lut, lo
 
 
+def march_args(
+    lut: np.ndarray,
+    lo: np.ndarray,
+    tsdf: np.ndarray,
+    weight: np.ndarray,
+    color: np.ndarray,
+    T_world_cam: np.ndarray,
+    intr: tuple[float, float, float, float],
+    params: tuple[float, float, float, float, float, int],
+    out: tuple[np.ndarray, np.ndarray, np.ndarray],
+    prior: tuple[np.ndarray, float] | None = None,
+) -> tuple[Any, ...]:
+    """The compiled kernel's arguments after ``(r0, r1)``: ``march_rows(r0, r1, *march_args(...))`` fills
+    rows ``[r0, r1)`` of ``out`` = (depth [H, W], colour [H, W, 3], confidence [H, W]).
+
+    ``prior`` = (expected depth [H, W] float32, window m): a pixel with an expected depth ``p > 0`` marches
+    only ``[p - window, p + window]`` (a surface outside it is not seen there); one without marches the
+    whole ``[depth_min, depth_max]``. A depth image of the same view is such a prior: the march then costs
+    ~2 window instead of the whole range."""
+    T = np.asarray(T_world_cam, np.float64)
+    cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]]).astype(np.float64)
+    if prior is None:
+        pimg, window = np.zeros((1, 1), np.float32), 0.0
+    else:
+        pimg, window = np.ascontiguousarray(prior[0], np.float32), float(prior[1])
+        if pimg.shape != out[0].shape or not window > 0:
+            raise ValueError(f"prior must be [H, W] = {out[0].shape} with a window > 0")
+    return (
+        lut,
+        lo,
+        tsdf,
+        weight,
+        color,
+        cam,
+        np.asarray(intr, np.float64),
+        np.asarray((*params, window), np.float64),
+        pimg,
+        *out,
+    )
+
+
+def march_rows(r0: int, r1: int, args: tuple[Any, ...], *, compiled: bool = True) -> int:
+    """March rows ``[r0, r1)`` on the calling thread (``args`` from ``march_args``); returns the hits."""
+    return int((_march_rows if compiled else _march_rows_py)(r0, r1, *args))
+
+
 def raycast_grid(
     lut: np.ndarray,
     lo: np.ndarray,
@@ -271,6 +332,7 @@ def raycast_grid(
     *,
     threads: int = 0,
     compiled: bool = True,
+    prior: tuple[np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Depth [H, W], colour [H, W, 3] (0..1) and confidence [H, W] seen from ``T_world_cam``.
 
@@ -280,21 +342,7 @@ def raycast_grid(
     depth = np.zeros((height, width), np.float32)
     col = np.zeros((height, width, 3), np.float32)
     wgt = np.zeros((height, width), np.float32)
-    T = np.asarray(T_world_cam, np.float64)
-    cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]]).astype(np.float64)
-    args = (
-        lut,
-        lo,
-        tsdf,
-        weight,
-        color,
-        cam,
-        np.asarray(intr, np.float64),
-        np.asarray(params, np.float64),
-        depth,
-        col,
-        wgt,
-    )
+    args = march_args(lut, lo, tsdf, weight, color, T_world_cam, intr, params, (depth, col, wgt), prior)
     fn = _march_rows if compiled else _march_rows_py
     nt = min(max(1, threads or (os.cpu_count() or 1)), max(1, height // 8))
     if nt == 1 or not compiled:

@@ -257,6 +257,15 @@ class SemanticRunMetrics(BaseModel):
     fps_ratio: float = Field(default=math.nan, description="median paired ratio with / without")
     fps_ratio_min: float = math.nan
     fps_ratio_max: float = math.nan
+    fps_ratio_ci95: tuple[float, float] = Field(
+        default=(math.nan, math.nan), description="bootstrap 95% interval of the mean paired ratio"
+    )
+    fps_frame_ms_ratio: float = Field(default=math.nan, description="paired ratio of median frame times")
+    fps_cpu_ratio: float = Field(default=math.nan, description="paired ratio of ingest CPU time per frame")
+    fps_late: int = Field(default=0, description="paced: frames not done when the next one arrived")
+    fps_late_no_semantics: int = 0
+    fps_sustained: float = Field(default=math.nan, description="paced: frames / wall time with semantics")
+    fps_sustained_no_semantics: float = math.nan
     fps_runs: list[float] = Field(default_factory=list)
     fps_no_semantics_runs: list[float] = Field(default_factory=list)
     fps_segmenter_requests: int = 0
@@ -517,6 +526,13 @@ def evaluate_semantics(
         fps_ratio=speed.ratio,
         fps_ratio_min=speed.ratio_min,
         fps_ratio_max=speed.ratio_max,
+        fps_ratio_ci95=speed.ratio_ci95,
+        fps_frame_ms_ratio=speed.frame_ms_ratio,
+        fps_cpu_ratio=speed.cpu_ratio,
+        fps_late=speed.late,
+        fps_late_no_semantics=speed.late_no_semantics,
+        fps_sustained=speed.sustained_fps,
+        fps_sustained_no_semantics=speed.sustained_fps_no_semantics,
         fps_runs=[round(p.fps, 2) for p in sem_passes],
         fps_no_semantics_runs=[round(p.fps, 2) for p in speed.passes if not p.semantics],
         fps_segmenter_requests=sum(p.requests for p in sem_passes),

@@ -6,13 +6,20 @@ Each *pass* maps the same pre-rendered frames (the dataset's renderer is not tim
 take the cores both passes need) and, in a semantic pass, a ``SemanticMapper`` in its live
 configuration: segmentation at ``rate_hz`` on the *wall* clock in the runner's thread, integration
 (association, Label Splats, quality, the raycast they share) in its own thread, so the ingest thread
-only offers frames. fps = frames / the time spent in ``Mapper.ingest`` + ``SemanticMapper.add_frame``.
-Passes alternate (without, with, with, without, ...) ``repeats`` times; the result keeps every pass, so
-the spread is visible, and the paired ratio of each repeat (with / without, run back to back).
+only offers frames. fps = frames / the time spent in ``Mapper.ingest`` + ``SemanticMapper.add_frame``
+(the mapper's capacity); paced passes also count *late* frames (work not done when the next frame
+arrived: the mapper fell behind the camera) and the sustained rate (frames / wall time).
+
+One unrecorded warm-up pass with semantics comes first (the first pass of a process pays for loading
+compiled kernels and first calls: ~2x slower, which would bias whichever pass came first). Passes then
+alternate (without, with, with, without, ...) ``repeats`` times; the result keeps every pass, so the
+spread is visible, the paired ratio of each repeat (with / without, run back to back), and a bootstrap
+95% interval of the mean paired ratio: the drop is *measurable* when the whole interval lies below 1.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from typing import Any
@@ -38,6 +45,13 @@ class IngestPass(BaseModel):
         default=0.0, description="mean semantic integration per segmentation (its thread)"
     )
     overlapped: int = Field(default=0, description="frames whose ingest began while a semantic stage ran")
+    frame_ms_median: float = Field(default=0.0, description="median per-frame time on the ingest thread")
+    frame_ms_p90: float = 0.0
+    cpu_ms: float = Field(default=0.0, description="mean CPU time of the ingest thread per frame")
+    late: int = Field(default=0, description="paced: frames whose work ended after the next frame arrived")
+    sustained_fps: float = Field(
+        default=0.0, description="frames / wall time (paced: the camera's rate if kept)"
+    )
     load_avg_1min: float
 
 
@@ -50,6 +64,15 @@ class IngestFps(BaseModel):
     ratio: float = Field(description="median of the paired per-repeat ratios (with / without)")
     ratio_min: float
     ratio_max: float
+    ratio_ci95: tuple[float, float] = Field(description="bootstrap 95% interval of the mean paired ratio")
+    frame_ms_ratio: float = Field(
+        description="median paired ratio of the median frame times (with / without)"
+    )
+    cpu_ratio: float = Field(description="median paired ratio of the ingest thread's CPU time per frame")
+    late: int = Field(description="late frames over the semantic passes (paced)")
+    late_no_semantics: int
+    sustained_fps: float = Field(description="median frames / wall time over the semantic passes")
+    sustained_fps_no_semantics: float
     rate_hz: float
     pace: float | None
 
@@ -104,16 +127,20 @@ def _one_pass(
     )
     K = mapper.K.matrix()  # the camera the mapper fuses with, built once (not per frame on the ingest thread)
     load0 = _load()
-    ingest_s = 0.0
+    times: list[float] = []
+    cpu = 0.0
+    late = 0
     t_wall = time.perf_counter()
     mapper.start()
     ts0 = frames[0].timestamp if frames else 0.0
+    paced = pace is not None and pace > 0
     try:
-        for f in frames:
-            if pace is not None and pace > 0:  # frames arrive at the dataset's rate, as a camera's would
-                ahead = (f.timestamp - ts0) / pace - (time.perf_counter() - t_wall)
+        for i, f in enumerate(frames):
+            if paced:  # frames arrive at the dataset's rate (/ pace), as a camera's would
+                ahead = (f.timestamp - ts0) / pace - (time.perf_counter() - t_wall)  # type: ignore[operator]
                 if ahead > 0:
                     time.sleep(ahead)
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             if sem is not None:
                 with sem.ingesting():  # the semantic threads start when the frame is done
@@ -130,7 +157,12 @@ def _one_pass(
                         )
             else:
                 res = mapper.ingest(f)
-            ingest_s += time.perf_counter() - t0
+            t1 = time.perf_counter()
+            times.append(t1 - t0)
+            cpu += time.thread_time() - c0
+            if paced and i + 1 < len(frames):
+                due_next = (frames[i + 1].timestamp - ts0) / pace  # type: ignore[operator]
+                late += int(t1 - t_wall > due_next)
         wall = time.perf_counter() - t_wall
         if sem is not None:
             sem.finish()
@@ -138,6 +170,7 @@ def _one_pass(
         mapper.stop()
         if sem is not None:
             sem.close()
+    ingest_s = float(sum(times))
     n = len(frames)
     extra: dict[str, Any] = {}
     if sem is not None:
@@ -155,9 +188,24 @@ def _one_pass(
         frames=n,
         ingest_s=ingest_s,
         wall_s=wall,
+        frame_ms_median=1000 * float(np.median(times)) if times else 0.0,
+        frame_ms_p90=1000 * float(np.percentile(times, 90)) if times else 0.0,
+        cpu_ms=1000 * cpu / max(1, n),
+        late=late,
+        sustained_fps=n / wall if wall > 0 else 0.0,
         load_avg_1min=(load0 + _load()) / 2,
         **extra,
     )
+
+
+def _bootstrap_mean_ci(values: list[float], *, draws: int = 4000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile-bootstrap interval of the mean of ``values`` (deterministic)."""
+    if not values:
+        return (float("nan"), float("nan"))
+    v = np.asarray(values, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, len(v), size=(draws, len(v)))].mean(axis=1)
+    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
 
 
 def measure_ingest_fps(
@@ -170,19 +218,25 @@ def measure_ingest_fps(
     fusion_voxel: float = 0.03,
     gaussians: bool = False,
     pace: float | None = 1.0,
+    warmup_frames: int = 40,
 ) -> IngestFps:
     """Alternating passes without and with semantics (live configuration, wall-clock rate).
 
     ``pace=1``: frames are offered at the dataset's clock (as live, so the semantic thread has the
-    mapper's idle time); ``None``: as fast as possible (then semantics compete for the same cores and
-    are mostly dropped: the mapper never idles)."""
+    mapper's idle time; ``pace=2``: twice the dataset's rate); ``None``: as fast as possible (then
+    semantics compete for the same cores and are mostly dropped: the mapper never idles).
+    ``warmup_frames``: the unrecorded first pass (0: none)."""
     sc = (semantics or SemanticsConfig()).model_copy(
         update={"background_integration": True, "synchronous": False, "clock": "wall"}
     )
     n = len(dataset) if frames is None else min(frames, len(dataset))
     data = [dataset[i] for i in range(n)]
+    if warmup_frames > 0 and data:
+        _one_pass(data[:warmup_frames], dataset, segmenter, sc, fusion_voxel, gaussians, None)
     passes: list[IngestPass] = []
     ratios: list[float] = []
+    frame_ratios: list[float] = []
+    cpu_ratios: list[float] = []
     for r in range(max(1, repeats)):
         order = (False, True) if r % 2 == 0 else (True, False)
         got: dict[bool, IngestPass] = {}
@@ -190,17 +244,30 @@ def measure_ingest_fps(
             p = _one_pass(data, dataset, segmenter if with_sem else None, sc, fusion_voxel, gaussians, pace)
             got[with_sem] = p
             passes.append(p)
-        if got[False].fps > 0:
-            ratios.append(got[True].fps / got[False].fps)
-    with_fps = [p.fps for p in passes if p.semantics]
-    without = [p.fps for p in passes if not p.semantics]
+        a, b = got[True], got[False]
+        if b.fps > 0:
+            ratios.append(a.fps / b.fps)
+        if a.frame_ms_median > 0:
+            frame_ratios.append(a.frame_ms_median / b.frame_ms_median if b.frame_ms_median > 0 else math.nan)
+        if b.cpu_ms > 0:
+            cpu_ratios.append(a.cpu_ms / b.cpu_ms)
+    with_sem_passes = [p for p in passes if p.semantics]
+    without = [p for p in passes if not p.semantics]
+    nan = float("nan")
     return IngestFps(
         passes=passes,
-        fps=statistics.median(with_fps),
-        fps_no_semantics=statistics.median(without),
-        ratio=statistics.median(ratios) if ratios else float("nan"),
-        ratio_min=float(np.min(ratios)) if ratios else float("nan"),
-        ratio_max=float(np.max(ratios)) if ratios else float("nan"),
+        fps=statistics.median(p.fps for p in with_sem_passes),
+        fps_no_semantics=statistics.median(p.fps for p in without),
+        ratio=statistics.median(ratios) if ratios else nan,
+        ratio_min=float(np.min(ratios)) if ratios else nan,
+        ratio_max=float(np.max(ratios)) if ratios else nan,
+        ratio_ci95=_bootstrap_mean_ci(ratios),
+        frame_ms_ratio=statistics.median(frame_ratios) if frame_ratios else nan,
+        cpu_ratio=statistics.median(cpu_ratios) if cpu_ratios else nan,
+        late=sum(p.late for p in with_sem_passes),
+        late_no_semantics=sum(p.late for p in without),
+        sustained_fps=statistics.median(p.sustained_fps for p in with_sem_passes),
+        sustained_fps_no_semantics=statistics.median(p.sustained_fps for p in without),
         rate_hz=sc.rate_hz,
         pace=pace,
     )

@@ -86,32 +86,51 @@ class LiveMappingResult(BaseModel):
 
 class FusionHooks:
     """``MapHooks`` over the mapper's ``TSDFFusion`` (raycast depth = the SDF surface, raycast colour = the
-    rendering); one raycast per pose serves both."""
+    rendering); one raycast per pose serves both.
 
-    def __init__(self, fusion: Any) -> None:
+    ``yield_to_writer``: the raycast runs on the calling thread alone and lets a waiting ``integrate`` go
+    first (``TSDFFusion.raycast``); None (default) = when called from another thread than the one that
+    made the hooks (the mapper's): the semantic-integration thread never holds up an ingest."""
+
+    def __init__(self, fusion: Any, *, yield_to_writer: bool | None = None) -> None:
         self.fusion = fusion
+        self.yield_to_writer = yield_to_writer
+        self.idle: Any = None  # an IdleGate (the SemanticMapper sets itself): pause while the mapper ingests
+        self._owner = threading.get_ident()
         self._key: bytes | None = None
         self._result: Any = None
         self._lock = threading.Lock()  # the mapper's thread renders, the integration thread raycasts
 
-    def _raycast(self, T_world_cam: F64, K: F64, width: int, height: int) -> Any:
+    def _raycast(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None
+    ) -> Any:
         from mapper.datasets import Intrinsics
 
         fused = int(getattr(self.fusion, "frames", 0))  # a new fused frame invalidates the cache
-        key = T_world_cam.tobytes() + K.tobytes() + bytes(f"{width}x{height}@{fused}", "ascii")
+        tag = "-" if prior is None else f"{id(prior[0])}/{prior[1]}"  # the same view's depth: same raycast
+        key = T_world_cam.tobytes() + K.tobytes() + bytes(f"{width}x{height}@{fused}:{tag}", "ascii")
         with self._lock:
             if key != self._key:
                 intr = Intrinsics(width=width, height=height, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
-                self._result = self.fusion.raycast(intr, T_world_cam)
+                y = self.yield_to_writer
+                if y is None:
+                    y = threading.get_ident() != self._owner
+                self._result = self.fusion.raycast(
+                    intr, T_world_cam, yield_to_writer=y, idle=self.idle if y else None, prior=prior
+                )
                 self._key = key
             return self._result
 
-    def surface_depth(self, T_world_cam: F64, K: F64, width: int, height: int) -> F32 | None:
-        d: F32 = self._raycast(T_world_cam, K, width, height).depth
+    def surface_depth(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
+    ) -> F32 | None:
+        d: F32 = self._raycast(T_world_cam, K, width, height, prior).depth
         return d
 
-    def render_color(self, T_world_cam: F64, K: F64, width: int, height: int) -> U8 | None:
-        c = self._raycast(T_world_cam, K, width, height).color
+    def render_color(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
+    ) -> U8 | None:
+        c = self._raycast(T_world_cam, K, width, height, prior).color
         out: U8 = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
         return out
 

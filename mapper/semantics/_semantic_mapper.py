@@ -60,6 +60,14 @@ class SemanticsConfig(BaseModel):
         "and the sensor depth agree within a + b * depth metres (a mask pixel on a silhouette whose "
         "surface ray hits the background would label the wall behind the object)",
     )
+    raycast_window: float | None = Field(
+        default=0.3,
+        gt=0,
+        description="the map's raycast for a segmented view (surface for Label Splats, rendering for quality) "
+        "searches each pixel's surface within +- this many metres of its sensor depth (pixels without depth "
+        "march the whole range): ~10x less work than marching every ray from depth_min in a 5 m room; None "
+        "marches every ray fully",
+    )
     quality_window: int = Field(default=8, ge=1)
     centroid: Literal["box", "mean"] = Field(
         default="box", description="object centroid: its PCA box centre, or the mean of its points"
@@ -98,9 +106,13 @@ class SemanticsConfig(BaseModel):
 class MapHooks(Protocol):
     """What the geometric mapper offers the semantic layer (both may return None)."""
 
-    def surface_depth(self, T_world_cam: F64, K: F64, width: int, height: int) -> F32 | None: ...
+    def surface_depth(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
+    ) -> F32 | None: ...
 
-    def render_color(self, T_world_cam: F64, K: F64, width: int, height: int) -> U8 | None: ...
+    def render_color(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
+    ) -> U8 | None: ...
 
 
 class VocabularyLike(Protocol):
@@ -180,10 +192,13 @@ class SemanticMapper:
         self._finishing = False
         self._stage_running = False
         self._in_ingest = False  # inside ingesting(): add_frame defers waking the segmenter to its exit
+        self._ingest_thread: int | None = None
         self._wake_runner = False
         self.overlapped_ingests = 0  # ingests that began while a semantic stage was still running
         self._process_lock = threading.Lock()
         self._integrator: threading.Thread | None = None
+        if hooks is not None and hasattr(hooks, "idle"):
+            setattr(hooks, "idle", self)  # noqa: B010 -- the map's raycast for a stage pauses while the mapper ingests (busy/wait_idle)
         if self.config.background_integration and not self.config.synchronous:
             self._integrator = threading.Thread(
                 target=self._integrate_loop, name="semantic-integration", daemon=True
@@ -337,6 +352,7 @@ class SemanticMapper:
         switch interval: ~0.1 ms per frame, measured)."""
         if self._stage_running:
             self.overlapped_ingests += 1
+        self._ingest_thread = threading.get_ident()
         self._in_ingest = True
         try:
             yield
@@ -348,6 +364,19 @@ class SemanticMapper:
             with self._ingest_cv:
                 self._ingests += 1
                 self._ingest_cv.notify_all()
+
+    def busy(self) -> bool:
+        """The mapper is inside ``ingesting()`` on another thread (a background stage should pause)."""
+        return self._in_ingest and threading.get_ident() != self._ingest_thread
+
+    def wait_idle(self, timeout_s: float) -> None:
+        """Block while ``busy()`` (at most ``timeout_s``; not after ``finish()``/``close()``)."""
+        if not self.busy():
+            return
+        with self._ingest_cv:
+            self._ingest_cv.wait_for(
+                lambda: not self._in_ingest or self._finishing or self._closing.is_set(), timeout_s
+            )
 
     def _yield_to_ingest(self) -> None:
         """Background mode, once ``ingesting()`` is in use: wait for the end of the next ingest (or
@@ -368,9 +397,11 @@ class SemanticMapper:
         if self.hooks is None:
             return None
         h, w = view.depth.shape
-        surface = self.hooks.surface_depth(view.T, view.K, w, h)
+        win = self.config.raycast_window
+        prior = None if win is None else (view.depth, win)  # search near the sensor depth only
+        surface = self.hooks.surface_depth(view.T, view.K, w, h, prior)
         if view.rendered is None:  # background mode: the same (cached) raycast gives the rendering
-            view.rendered = self.hooks.render_color(view.T, view.K, w, h)
+            view.rendered = self.hooks.render_color(view.T, view.K, w, h, prior)
         return surface
 
     def _integrate_loop(self) -> None:

@@ -8,7 +8,7 @@ import open3d as o3d
 import pytest
 
 from mapper import FusionConfig, TSDFFusion
-from mapper._raycast import _march_rows_py, block_lut, raycast_grid
+from mapper._raycast import _march_rows_py, block_lut, march_args, raycast_grid
 from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
 
 K160 = Intrinsics(width=160, height=120, fx=130.0, fy=130.0, cx=79.5, cy=59.5)
@@ -64,12 +64,30 @@ def test_compiled_kernel_equals_the_python_reference(fused: tuple[TSDFFusion, Sy
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
     # one row through the bare kernel function, as the threads call it
-    row = [np.zeros_like(a) for a in fast]
-    cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]])
-    _march_rows_py(
-        12, 13, lut, lo, *grids, cam, np.asarray(intr), np.asarray(params, np.float64), row[0], row[1], row[2]
-    )
+    row = tuple(np.zeros_like(a) for a in fast)
+    _march_rows_py(12, 13, *march_args(lut, lo, *grids, T, intr, params, row))
     np.testing.assert_allclose(row[0][12], fast[0][12], atol=1e-5)
+    # a depth prior 5 cm off the surface (none on the left quarter): the same on both kernels, and the
+    # same hits as the full march (the window [p - 0.3, p + 0.3] holds the first surface)
+    pd = np.where(fast[0] > 0, fast[0] + 0.05, 0).astype(np.float32)
+    pd[:, : K.width // 4] = 0
+    fast_p = raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, prior=(pd, 0.3))
+    slow_p = raycast_grid(
+        lut, lo, *grids, T, intr, (K.width, K.height), params, compiled=False, prior=(pd, 0.3)
+    )
+    for a, b in zip(fast_p, slow_p, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    # the march starts elsewhere, so its samples fall elsewhere: the same surface within 1 cm on most pixels
+    both = (fast_p[0] > 0) & (fast[0] > 0)
+    assert (np.abs(fast_p[0] - fast[0])[both] < 0.01).mean() > 0.9
+    assert both.sum() >= 0.95 * (fast[0] > 0).sum()
+    # a prior far from any surface: nothing found where it is given, the full march elsewhere
+    far = np.where(pd > 0, 40.0, 0).astype(np.float32)
+    off = raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, prior=(far, 0.3))
+    assert not (off[0][far > 0] > 0).any()
+    np.testing.assert_allclose(off[0][far == 0], fast[0][far == 0], atol=1e-5)
+    with pytest.raises(ValueError, match="prior"):
+        raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, prior=(pd[1:], 0.3))
 
 
 def test_matches_the_extracted_mesh_and_the_observed_colour(
@@ -124,3 +142,64 @@ def test_random_sizes_render_the_same_surface(fused: tuple[TSDFFusion, Synthetic
     means = {s: float(np.mean(v)) for s, v in coverage.items()}
     assert min(means.values()) > 0.8, means
     assert max(means.values()) - min(means.values()) < 0.1, means
+
+
+class _Gate:
+    """An idle gate that reports the mapper busy for the first ``n`` checks."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.checks = 0
+        self.waits = 0
+
+    def busy(self) -> bool:
+        self.checks += 1
+        return self.checks <= self.n
+
+    def wait_idle(self, timeout_s: float) -> None:
+        self.waits += 1
+
+
+def test_yielding_raycast_equals_the_plain_one_and_pauses_for_the_mapper(
+    fused: tuple[TSDFFusion, SyntheticDataset],
+) -> None:
+    fus, ds = fused
+    T = ds[3].T_world_cam
+    assert T is not None
+    plain = fus.raycast(K160, T)
+    alone = fus.raycast(K160, T, yield_to_writer=True)  # the calling thread alone, in bands
+    gate = _Gate(3)
+    paused = fus.raycast(K160, T, idle=gate)
+    for r in (alone, paused):
+        np.testing.assert_array_equal(r.depth, plain.depth)
+        np.testing.assert_array_equal(r.color, plain.color)
+    assert gate.waits == 3 and (plain.depth > 0).mean() > 0.8
+
+
+def test_a_waiting_integrate_goes_before_a_background_raycast() -> None:
+    import threading
+
+    ds = SyntheticDataset(intrinsics=K160, trajectory=OrbitTrajectory(frames=4, revolutions=4 / 240))
+    fus = TSDFFusion(FusionConfig(voxel_size=0.04, weighting="uniform"))
+    f0, f1 = ds[0], ds[1]
+    assert f0.T_world_cam is not None and f1.T_world_cam is not None
+    fus.integrate(f0.depth, f0.color, f0.intrinsics, f0.T_world_cam)
+    fus._writer_pending = True  # as integrate() sets it while it waits for the lock
+    out: list[object] = []
+    reader = threading.Thread(
+        target=lambda: out.append(fus.raycast(K160, f0.T_world_cam, yield_to_writer=True))
+    )
+    reader.start()
+    reader.join(0.3)
+    assert reader.is_alive() and fus.reader_yields == 1  # parked before its first band
+    fus.integrate(f1.depth, f1.color, f1.intrinsics, f1.T_world_cam)  # fuses, lowers the flag, wakes it
+    reader.join(10)
+    assert not reader.is_alive() and out and fus.frames == 2
+    after = fus.raycast(K160, f0.T_world_cam)  # it marched the map with the second frame fused
+    np.testing.assert_array_equal(out[0].depth, after.depth)  # type: ignore[attr-defined]
+
+
+def test_block_resolution_must_be_a_power_of_two() -> None:
+    with pytest.raises(ValueError, match="power of two"):
+        FusionConfig(block_resolution=12)
+    assert FusionConfig(block_resolution=16).block_resolution == 16

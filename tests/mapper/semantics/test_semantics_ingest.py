@@ -16,11 +16,11 @@ class _RecordingHooks:
     def __init__(self) -> None:
         self.threads: list[str] = []
 
-    def surface_depth(self, T_world_cam, K, width, height):  # type: ignore[no-untyped-def]
+    def surface_depth(self, T_world_cam, K, width, height, prior=None):  # type: ignore[no-untyped-def]
         self.threads.append(threading.current_thread().name)
         return np.full((height, width), 2.0, np.float32)
 
-    def render_color(self, T_world_cam, K, width, height):  # type: ignore[no-untyped-def]
+    def render_color(self, T_world_cam, K, width, height, prior=None):  # type: ignore[no-untyped-def]
         self.threads.append(threading.current_thread().name)
         return np.full((height, width, 3), 128, np.uint8)
 
@@ -82,6 +82,39 @@ def test_ingest_fps_measurement_alternates_and_counts(sem_synthetic) -> None:  #
     sem = [p for p in r.passes if p.semantics]
     assert all(p.requests >= 1 and p.completed + p.dropped >= p.requests - 1 for p in sem)
     assert r.ratio_min <= r.ratio <= r.ratio_max
+    lo, hi = r.ratio_ci95
+    assert r.ratio_min <= lo <= hi <= r.ratio_max
+    assert all(
+        p.frame_ms_median > 0 and p.cpu_ms > 0 and p.late == 0 for p in r.passes
+    )  # unpaced: never late
+    assert r.frame_ms_ratio > 0 and r.cpu_ratio > 0
+
+
+def test_ingest_fps_counts_late_frames_when_the_camera_outruns_the_mapper(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    from mapper.semantics._ingest_fps import measure_ingest_fps
+
+    ds = sem_synthetic  # 10 fps: at pace 1000 a frame is due every 0.1 ms, far below one ingest
+    r = measure_ingest_fps(
+        ds,
+        GroundTruthSegmenter(ds.layout),
+        SemanticsConfig(),
+        repeats=1,
+        frames=10,
+        pace=1000.0,
+        warmup_frames=0,
+    )
+    assert r.late >= 8 and r.late_no_semantics >= 8  # of the 9 frames that have a next one
+    assert all(p.late <= 9 for p in r.passes) and r.sustained_fps > 0
+
+
+def test_bootstrap_interval_of_the_mean() -> None:
+    from mapper.semantics._ingest_fps import _bootstrap_mean_ci
+
+    assert _bootstrap_mean_ci([0.97] * 5) == (0.97, 0.97)
+    lo, hi = _bootstrap_mean_ci([0.9, 1.0, 1.1, 0.95, 1.05, 1.0])
+    assert lo < 1.0 < hi and hi - lo < 0.2
+    lo, hi = _bootstrap_mean_ci([0.95, 0.96, 0.94, 0.95, 0.97, 0.95])
+    assert hi < 1.0  # a consistent 5% drop is measurable
 
 
 class _ShiftedSurface(_RecordingHooks):
@@ -92,7 +125,7 @@ class _ShiftedSurface(_RecordingHooks):
         super().__init__()
         self.depth = depth
 
-    def surface_depth(self, T_world_cam, K, width, height):  # type: ignore[no-untyped-def]
+    def surface_depth(self, T_world_cam, K, width, height, prior=None):  # type: ignore[no-untyped-def]
         d = self.depth.copy()
         d[:, : width // 2] += 1.0
         return d
