@@ -133,6 +133,8 @@ def _make_march(tri: Any, voxel: Any) -> Any:
                 t_end = dmax
                 if window > 0:  # march only [prior - window, prior + window] where a prior depth is given
                     pz0 = prior[v, u]
+                    if pz0 < 0:  # not wanted: left empty
+                        continue
                     if pz0 > 0:
                         t = max(dmin, pz0 - window)
                         t_end = min(dmax, pz0 + window)
@@ -289,8 +291,8 @@ def march_args(
     rows ``[r0, r1)`` of ``out`` = (depth [H, W], colour [H, W, 3], confidence [H, W]).
 
     ``prior`` = (expected depth [H, W] float32, window m): a pixel with an expected depth ``p > 0`` marches
-    only ``[p - window, p + window]`` (a surface outside it is not seen there); one without marches the
-    whole ``[depth_min, depth_max]``. A depth image of the same view is such a prior: the march then costs
+    only ``[p - window, p + window]`` (a surface outside it is not seen there), one with ``p == 0`` the
+    whole ``[depth_min, depth_max]``, and one with ``p < 0`` is skipped (left empty: not needed). A depth image of the same view is such a prior: the march then costs
     ~2 window instead of the whole range."""
     T = np.asarray(T_world_cam, np.float64)
     cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]]).astype(np.float64)

@@ -264,6 +264,7 @@ class SemanticRunMetrics(BaseModel):
     fps_cpu_ratio: float = Field(default=math.nan, description="paired ratio of ingest CPU time per frame")
     fps_late: int = Field(default=0, description="paced: frames not done when the next one arrived")
     fps_late_no_semantics: int = 0
+    fps_overlapped: int = Field(default=0, description="ingests that began while a semantic stage ran")
     fps_sustained: float = Field(default=math.nan, description="paced: frames / wall time with semantics")
     fps_sustained_no_semantics: float = math.nan
     fps_runs: list[float] = Field(default_factory=list)
@@ -531,6 +532,7 @@ def evaluate_semantics(
         fps_cpu_ratio=speed.cpu_ratio,
         fps_late=speed.late,
         fps_late_no_semantics=speed.late_no_semantics,
+        fps_overlapped=sum(p.overlapped for p in sem_passes),
         fps_sustained=speed.sustained_fps,
         fps_sustained_no_semantics=speed.sustained_fps_no_semantics,
         fps_runs=[round(p.fps, 2) for p in sem_passes],

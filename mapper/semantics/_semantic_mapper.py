@@ -321,7 +321,7 @@ class SemanticMapper:
             # three stages, each started just after the mapper finished a frame (background mode):
             # the raycast (holds the TSDF lock), association, Label Splats + quality
             with self._stage():
-                surface = self._map_views(view)
+                surface = self._map_views(view, seg)
             with self._stage(), self.lock:
                 dets, assigns = self._associate(seg, view)
             with self._stage(), self.lock:
@@ -392,13 +392,21 @@ class SemanticMapper:
                 self.config.yield_max_s,
             )
 
-    def _map_views(self, view: _View) -> F32 | None:
-        """The TSDF surface depth at the view (and, in background mode, the rendering): one raycast."""
+    def _map_views(self, view: _View, seg: Segmentation | None = None) -> F32 | None:
+        """The TSDF surface depth at the view (and, in background mode, the rendering): one raycast, of the
+        pixels inside ``seg``'s masks only when given (the rest is not used: Label Splats and quality both
+        live inside masks) and near the sensor depth (``raycast_window``)."""
         if self.hooks is None:
             return None
         h, w = view.depth.shape
         win = self.config.raycast_window
-        prior = None if win is None else (view.depth, win)  # search near the sensor depth only
+        prior = None
+        if win is not None:  # search near the sensor depth only
+            want = np.zeros((h, w), bool)
+            for d in seg.detections if seg is not None else ():
+                want |= d.mask
+            pd = view.depth if seg is None else np.where(want, view.depth, np.float32(-1)).astype(np.float32)
+            prior = (pd, win)
         surface = self.hooks.surface_depth(view.T, view.K, w, h, prior)
         if view.rendered is None:  # background mode: the same (cached) raycast gives the rendering
             view.rendered = self.hooks.render_color(view.T, view.K, w, h, prior)

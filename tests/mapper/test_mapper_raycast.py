@@ -86,6 +86,16 @@ def test_compiled_kernel_equals_the_python_reference(fused: tuple[TSDFFusion, Sy
     off = raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, prior=(far, 0.3))
     assert not (off[0][far > 0] > 0).any()
     np.testing.assert_allclose(off[0][far == 0], fast[0][far == 0], atol=1e-5)
+    # skipped pixels (p < 0) stay empty, the others are as before
+    skip = pd.copy()
+    skip[: K.height // 2] = -1
+    sk = raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, prior=(skip, 0.3))
+    sk_py = raycast_grid(
+        lut, lo, *grids, T, intr, (K.width, K.height), params, compiled=False, prior=(skip, 0.3)
+    )
+    assert not sk[0][: K.height // 2].any() and not sk[1][: K.height // 2].any()
+    np.testing.assert_allclose(sk[0][K.height // 2 :], fast_p[0][K.height // 2 :], atol=1e-6)
+    np.testing.assert_allclose(sk_py[0], sk[0], atol=1e-5)
     with pytest.raises(ValueError, match="prior"):
         raycast_grid(lut, lo, *grids, T, intr, (K.width, K.height), params, prior=(pd[1:], 0.3))
 
