@@ -37,7 +37,9 @@ def main() -> int:
     ap.add_argument("--splat-voxel", type=float, default=0.02)
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--fps-repeats", type=int, default=10)
-    ap.add_argument("--fps-pace", type=float, default=2.0, help="x the dataset clock; 0 = as fast as possible")
+    ap.add_argument(
+        "--fps-pace", type=float, default=2.0, help="x the dataset clock; 0 = as fast as possible"
+    )
     ap.add_argument("--out", default="bench/semantics.json")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))
