@@ -29,6 +29,9 @@ class SemanticsInputError(SemanticsError, ValueError):
         self.field = field
         self.reason = reason
 
+    def __reduce__(self) -> tuple[type[SemanticsInputError], tuple[str, str]]:
+        return (type(self), (self.field, self.reason))  # pickles (a segmenter process sends it back)
+
 
 class SegmenterError(SemanticsError, RuntimeError):
     """The segmentation backend failed."""

@@ -8,6 +8,7 @@ dataset's poses, semantics beside it at ``rate_hz``) and publishes a Scene Model
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from scene_model import SceneLayout, open_store
 
 from ._errors import SemanticsInputError
 from ._learned import LearnedSegmenter, LearnedSegmenterConfig, model_files_present
+from ._process import ProcessSegmenter
 from ._publish import PublishConfig, ScenePublisher
 from ._runner import RunnerStats
 from ._segmenter import GroundTruthSegmenter, HttpSegmenter, Segmenter
@@ -60,6 +62,12 @@ class LiveConfig(BaseModel):
     segmenter_url: str | None = None
     learned: LearnedSegmenterConfig = Field(
         default_factory=LearnedSegmenterConfig, description="segmenter='learned': the detector's config"
+    )
+    segmenter_process: bool = Field(
+        default=False,
+        description="run the learned segmenter in a process of its own (``ProcessSegmenter``): its Python "
+        "graph interpreter then never holds the mapper's GIL and a crash in it cannot take the mapper down "
+        "(off by default: on ICL it did not raise the mapper's frame rate, see docs/semantics.md)",
     )
     max_frames: int | None = Field(default=None, gt=0)
     gravity_align: GravityAlignConfig = Field(
@@ -161,6 +169,12 @@ def _open_directory(p: Path) -> Any:
     return open_dataset(str(p))
 
 
+def _learned(config: LiveConfig) -> Segmenter:
+    if config.segmenter_process:
+        return ProcessSegmenter(functools.partial(LearnedSegmenter, config.learned))
+    return LearnedSegmenter(config.learned)
+
+
 def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
     if config.segmenter == "none":
         return None
@@ -169,13 +183,13 @@ def make_segmenter(config: LiveConfig, dataset: Any) -> Segmenter | None:
             raise SemanticsInputError("segmenter_url", "the http segmenter needs a URL")
         return HttpSegmenter(config.segmenter_url)
     if config.segmenter == "learned":
-        return LearnedSegmenter(config.learned)
+        return _learned(config)
     layout = getattr(dataset, "layout", None)
     if layout is None:
         # real data has no ground-truth masks: the learned segmenter when its weights are installed
         # (auto), else geometry only unless a server is given
         if config.segmenter == "auto" and model_files_present(config.learned.model, config.learned.model_dir):
-            return LearnedSegmenter(config.learned)
+            return _learned(config)
         return None
     return GroundTruthSegmenter(layout)
 
@@ -305,6 +319,8 @@ def run_live_mapping(
         mapper.stop()
         if sem is not None:
             sem.close()
+        if segmenter is None and isinstance(seg, ProcessSegmenter):
+            seg.close()  # ours: stop its process
         store.close()
     wall = time.perf_counter() - t0
     return LiveMappingResult(

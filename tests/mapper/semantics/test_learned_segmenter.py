@@ -292,4 +292,9 @@ def test_live_auto_segmenter_on_real_data(tmp_path: Path) -> None:
     synthetic = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=2))
     assert isinstance(make_segmenter(absent, synthetic), GroundTruthSegmenter)
     if HAVE_MODEL:
+        from mapper.semantics._process import ProcessSegmenter
+
         assert isinstance(make_segmenter(LiveConfig(), Real()), LearnedSegmenter)
+        own = make_segmenter(LiveConfig(segmenter_process=True), Real())  # a process of its own
+        assert isinstance(own, ProcessSegmenter) and own.name == "process:learned"
+        own.close()
