@@ -300,9 +300,7 @@ class TSDFFusion:
         integrate_blocks(
             keys,
             buf.cpu().numpy().astype(np.int64),
-            self.vbg.attribute("tsdf").numpy().reshape(-1),
-            self.vbg.attribute("weight").numpy().reshape(-1),
-            self.vbg.attribute("color").numpy().reshape(-1, 3),
+            *self._buffers(),
             np.ascontiguousarray(depth, dtype=np.float32),
             np.ascontiguousarray(color, dtype=np.uint8),
             np.concatenate([T_cw[:3, :3].reshape(-1), T_cw[:3, 3]]).astype(np.float32),
@@ -387,9 +385,7 @@ class TSDFFusion:
                 args = march_args(
                     lut,
                     lo,
-                    self.vbg.attribute("tsdf").numpy().reshape(-1),
-                    self.vbg.attribute("weight").numpy().reshape(-1),
-                    self.vbg.attribute("color").numpy().reshape(-1, 3),
+                    *self._buffers(),
                     T_world_cam,
                     (K.fx, K.fy, K.cx, K.cy),
                     self._raycast_params(),
@@ -410,6 +406,15 @@ class TSDFFusion:
                     idle.wait_idle(1.0)
         return RaycastResult(depth=out[0], color=out[1], weight=out[2])
 
+    def _buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The grid's TSDF [N], weight [N] and colour [N, 3] buffers as NumPy views (CPU; take them again
+        after anything that may grow the hash map: it reallocates them). The caller holds the lock."""
+        return (
+            self.vbg.attribute("tsdf").numpy().reshape(-1),
+            self.vbg.attribute("weight").numpy().reshape(-1),
+            self.vbg.attribute("color").numpy().reshape(-1, 3),
+        )
+
     def _block_table(self) -> tuple[np.ndarray, np.ndarray]:
         hm = self.vbg.hashmap()
         stamp = (self.frames, int(hm.size()))
@@ -428,9 +433,7 @@ class TSDFFusion:
             depth, color, weight = raycast_grid(
                 lut,
                 lo,
-                self.vbg.attribute("tsdf").numpy().reshape(-1),
-                self.vbg.attribute("weight").numpy().reshape(-1),
-                self.vbg.attribute("color").numpy().reshape(-1, 3),
+                *self._buffers(),
                 np.asarray(T_world_cam, np.float64),
                 (K.fx, K.fy, K.cx, K.cy),
                 (K.width, K.height),

@@ -292,8 +292,8 @@ def march_args(
 
     ``prior`` = (expected depth [H, W] float32, window m): a pixel with an expected depth ``p > 0`` marches
     only ``[p - window, p + window]`` (a surface outside it is not seen there), one with ``p == 0`` the
-    whole ``[depth_min, depth_max]``, and one with ``p < 0`` is skipped (left empty: not needed). A depth image of the same view is such a prior: the march then costs
-    ~2 window instead of the whole range."""
+    whole ``[depth_min, depth_max]``, and one with ``p < 0`` is skipped (left empty: not needed). A depth
+    image of the same view is such a prior: the march then costs ~2 window instead of the whole range."""
     T = np.asarray(T_world_cam, np.float64)
     cam = np.concatenate([T[:3, :3].reshape(-1), T[:3, 3]]).astype(np.float64)
     if prior is None:

@@ -19,7 +19,6 @@ spread is visible, the paired ratio of each repeat (with / without, run back to 
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from typing import Any
@@ -133,11 +132,11 @@ def _one_pass(
     t_wall = time.perf_counter()
     mapper.start()
     ts0 = frames[0].timestamp if frames else 0.0
-    paced = pace is not None and pace > 0
+    speed = pace if pace is not None and pace > 0 else 0.0  # 0: as fast as possible
     try:
         for i, f in enumerate(frames):
-            if paced:  # frames arrive at the dataset's rate (/ pace), as a camera's would
-                ahead = (f.timestamp - ts0) / pace - (time.perf_counter() - t_wall)  # type: ignore[operator]
+            if speed:  # frames arrive at the dataset's rate (x pace), as a camera's would
+                ahead = (f.timestamp - ts0) / speed - (time.perf_counter() - t_wall)
                 if ahead > 0:
                     time.sleep(ahead)
             c0 = time.thread_time()
@@ -160,8 +159,8 @@ def _one_pass(
             t1 = time.perf_counter()
             times.append(t1 - t0)
             cpu += time.thread_time() - c0
-            if paced and i + 1 < len(frames):
-                due_next = (frames[i + 1].timestamp - ts0) / pace  # type: ignore[operator]
+            if speed and i + 1 < len(frames):
+                due_next = (frames[i + 1].timestamp - ts0) / speed
                 late += int(t1 - t_wall > due_next)
         wall = time.perf_counter() - t_wall
         if sem is not None:
@@ -247,8 +246,8 @@ def measure_ingest_fps(
         a, b = got[True], got[False]
         if b.fps > 0:
             ratios.append(a.fps / b.fps)
-        if a.frame_ms_median > 0:
-            frame_ratios.append(a.frame_ms_median / b.frame_ms_median if b.frame_ms_median > 0 else math.nan)
+        if b.frame_ms_median > 0:
+            frame_ratios.append(a.frame_ms_median / b.frame_ms_median)
         if b.cpu_ms > 0:
             cpu_ratios.append(a.cpu_ms / b.cpu_ms)
     with_sem_passes = [p for p in passes if p.semantics]

@@ -198,7 +198,8 @@ class SemanticMapper:
         self._process_lock = threading.Lock()
         self._integrator: threading.Thread | None = None
         if hooks is not None and hasattr(hooks, "idle"):
-            setattr(hooks, "idle", self)  # noqa: B010 -- the map's raycast for a stage pauses while the mapper ingests (busy/wait_idle)
+            # the map's raycast for a stage pauses while the mapper ingests (busy / wait_idle)
+            setattr(hooks, "idle", self)  # noqa: B010 -- not part of the MapHooks protocol
         if self.config.background_integration and not self.config.synchronous:
             self._integrator = threading.Thread(
                 target=self._integrate_loop, name="semantic-integration", daemon=True
@@ -248,39 +249,36 @@ class SemanticMapper:
                 depth=depth,
             )
 
-        sent = False
-        if self._runner.is_due(timestamp):
-            # the view is stored before the request goes out: its result can come back at once
-            view = _View(
-                index,
-                timestamp,
-                color,
-                depth,
-                np.asarray(K, np.float64),
-                np.asarray(T_world_cam, np.float64),
-                instance,
-            )
-            if self.hooks is not None and self._integrator is None:
-                # the map's prediction of a view it has not fused yet (in background mode the
-                # integration thread renders instead: no raycast on the ingest thread)
-                h, w = depth.shape
-                view.rendered = self.hooks.render_color(view.T, view.K, w, h)
-            with self._views_lock:  # not self.lock: a semantic stage may hold that for ~100 ms
-                self._views[index] = view
-                while len(self._views) > self.config.buffer_frames:
-                    self._views.popitem(last=False)
-            # inside ingesting() the worker is woken when the frame is done (at its exit), not now
-            defer = self._in_ingest and not self.config.synchronous
-            sent = self._runner.offer_lazy(timestamp, request, wake=not defer)
-            if sent and defer:
-                self._wake_runner = True
-            if not sent:
-                with self._views_lock:
-                    self._views.pop(index, None)
-            elif self.config.synchronous:
-                self._runner.wait_idle(60.0)
-        else:
-            self._runner.offer_lazy(timestamp, request)  # counted as offered; not due
+        # due (offer_lazy checks again under its lock): the view is stored before the request goes out,
+        # as its result can come back at once
+        view = _View(
+            index,
+            timestamp,
+            color,
+            depth,
+            np.asarray(K, np.float64),
+            np.asarray(T_world_cam, np.float64),
+            instance,
+        )
+        if self.hooks is not None and self._integrator is None:
+            # the map's prediction of a view it has not fused yet (in background mode the
+            # integration thread renders instead: no raycast on the ingest thread)
+            h, w = depth.shape
+            view.rendered = self.hooks.render_color(view.T, view.K, w, h)
+        with self._views_lock:  # not self.lock: a semantic stage may hold that for ~100 ms
+            self._views[index] = view
+            while len(self._views) > self.config.buffer_frames:
+                self._views.popitem(last=False)
+        # inside ingesting() the worker is woken when the frame is done (at its exit), not now
+        defer = self._in_ingest and not self.config.synchronous
+        sent = self._runner.offer_lazy(timestamp, request, wake=not defer)
+        if sent and defer:
+            self._wake_runner = True
+        if not sent:
+            with self._views_lock:
+                self._views.pop(index, None)
+        elif self.config.synchronous:
+            self._runner.wait_idle(60.0)
         if process and self._integrator is None:
             self.process_ready()
         return sent
@@ -319,7 +317,8 @@ class SemanticMapper:
             if view is None:
                 continue
             # three stages, each started just after the mapper finished a frame (background mode):
-            # the raycast (holds the TSDF lock), association, Label Splats + quality
+            # the raycast (gives way to the mapper: TSDFFusion.raycast(idle=...)), association,
+            # Label Splats + quality
             with self._stage():
                 surface = self._map_views(view, seg)
             with self._stage(), self.lock:
