@@ -12,6 +12,8 @@ which only *stage* a pending proposal (exact waypoints, the scene version, an ex
    an obstacle / outside the map, is re-asked (a ``clarify`` outcome) and the proposal is declined;
    a goal the planner can no longer reach on the newest map (``NoPathError``) is refused (policy
    ``no_path``) and declined: the re-planned path, never the staged one, is what the robot drives;
+   a map that is no longer localized (``NotLocalizedError``) is refused (policy ``not_localized``,
+   the reason names the scene version and the localization state) and declined;
 4. marks it accepted (atomically: a concurrent second acceptance gets ``duplicate``) and releases it
    once with ``ToolContext.execute_proposal``.
 
@@ -30,6 +32,7 @@ from tools import (
     MissionInfo,
     NoFreeGoalError,
     NoPathError,
+    NotLocalizedError,
     OutOfBoundsError,
     Proposal,
     ProposalResult,
@@ -104,6 +107,10 @@ def tool_error_decision(exc: ToolError) -> ClarifyDecision | RefuseDecision:
     """Map a tool's refusal of a robot goal to what the operator is told."""
     if isinstance(exc, NoPathError):
         return RefuseDecision(reason=f"I can't send the robot there: {exc.reason}.", policy="no_path")
+    if isinstance(exc, NotLocalizedError):
+        return RefuseDecision(
+            reason=f"I can't send the robot anywhere: {exc.reason}.", policy="not_localized"
+        )
     if isinstance(exc, OutOfBoundsError):
         policy = "inside_obstacle" if "inside" in exc.reason else "outside_map"
         return RefuseDecision(reason=f"I can't send the robot there: {exc.reason}.", policy=policy)
@@ -200,15 +207,16 @@ class ConfirmationGate:
                 updated = self.ctx.revalidate_proposal(p.proposal_id)[0] if self.revalidate else p
             except ToolError as exc:
                 d = tool_error_decision(exc)
-                if isinstance(exc, NoPathError):  # the newest map blocks every path: refuse, send nothing
+                if isinstance(exc, NoPathError | NotLocalizedError):  # refuse, send nothing
                     self.ctx.proposals.mark(p.proposal_id, "declined", f"refused at acceptance: {exc.reason}")
                     assert isinstance(d, RefuseDecision)
+                    why = "The map changed" if isinstance(exc, NoPathError) else "Localization was lost"
                     return GateOutcome(
                         status=GateStatus.REFUSED,
                         proposal_id=p.proposal_id,
                         proposal=p,
                         refuse=d,
-                        message=f"{d.reason} The map changed since you asked; nothing was sent.",
+                        message=f"{d.reason} {why} since you asked; nothing was sent.",
                     )
                 if isinstance(d, RefuseDecision):
                     d = ClarifyDecision(

@@ -1,4 +1,5 @@
-"""Robot goals are refused while the published Scene Model says the map is not localized (issue 21)."""
+"""Robot goals are refused while the published Scene Model says the map is not localized: by the tools
+(typed ``NotLocalizedError``), by the router's gate and agent (a refusal with the reason)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from router import Agent, ConfirmationGate, GateStatus, Router, RouterInput, ToolCallDecision
 from scene_model import MapperStats, SceneStore
 from tools import NotLocalizedError, ProposalResult, ToolContext
 
@@ -43,3 +45,36 @@ def test_gate_revalidation_sees_the_outage(ctx: ToolContext, room_store: SceneSt
     with pytest.raises(NotLocalizedError):
         ctx.revalidate_proposal(r.proposal.proposal_id)
     assert ctx.proposals.get(r.proposal.proposal_id).status == "pending"  # left unchanged
+
+
+def test_gate_refuses_with_the_reason_while_not_localized(ctx: ToolContext, room_store: SceneStore) -> None:
+    """The router's gate turns the tools' refusal into a typed refusal (policy ``not_localized``, the
+    reason naming the state), not a generic clarification; nothing is staged or sent."""
+    gate = ConfirmationGate(ctx)
+    staged = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 1}))
+    assert staged.status is GateStatus.PROPOSED and staged.proposal_id is not None
+    _publish_not_localized(room_store, 3)
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 4}))
+    assert out.status is GateStatus.REFUSED and out.clarify is None and out.refuse is not None
+    assert out.refuse.policy == "not_localized"
+    assert "not localized" in out.refuse.reason and "not_localized" in out.refuse.reason
+    assert "not localized" in out.message
+    # the proposal staged before the outage: refused at acceptance, declined, no goal sent
+    acc = gate.accept(staged.proposal_id, role="operator")
+    assert acc.status is GateStatus.REFUSED and acc.refuse is not None
+    assert acc.refuse.policy == "not_localized" and "nothing was sent" in acc.message
+    assert ctx.proposals.get(staged.proposal_id).status == "declined"
+    assert ctx.robot.missions() == []
+    assert [p.proposal_id for p in ctx.proposals.list()] == [staged.proposal_id]
+
+
+def test_agent_reply_names_the_outage(ctx: ToolContext, room_store: SceneStore) -> None:
+    """What the operator reads (push-to-talk, ``cogreal ask``) is the refusal with its reason."""
+    _publish_not_localized(room_store, 3)
+    res = Agent(Router(tools=ctx), ctx).handle(
+        RouterInput(utterance="go to the table", session_id="s1", role="operator")
+    )
+    assert res.gate is not None and res.gate.status is GateStatus.REFUSED
+    assert res.gate.refuse is not None and res.gate.refuse.policy == "not_localized"
+    assert "not localized" in res.reply and res.proposal is None
+    assert ctx.proposals.list() == [] and ctx.robot.missions() == []
