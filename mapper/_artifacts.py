@@ -10,10 +10,13 @@ from typing import Any
 
 import numpy as np
 
-from scene_model import SceneStoreAPI
+from scene_model import DELTA_TYPE, SPLATS_TYPE, SceneStoreAPI
+
+from .gaussians._spz import arrays_of
 
 MESH_TYPE = "application/x-ply"  # binary mesh: vertices (x, y, z float32, r, g, b uint8), triangles
 GAUSSIANS_TYPE = "application/x-ply; format=3dgs"
+DELTA_KEEP = 64  # splat deltas kept in the store (a chain of this many versions)
 
 
 def mesh_ply(vertices: np.ndarray, triangles: np.ndarray, colors: np.ndarray | None = None) -> bytes:
@@ -33,6 +36,25 @@ def mesh_ply(vertices: np.ndarray, triangles: np.ndarray, colors: np.ndarray | N
         f"element face {len(t)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
     return header.encode("ascii") + vert.tobytes() + face.tobytes()
+
+
+def publish_splats(store: SceneStoreAPI, version: int, gm: Any, scene_id: str = "default") -> list[str]:
+    """The scene stream's artefacts of ``version``: the delta against the previous publish first, then the
+    snapshot (a reader that sees the snapshot finds its delta too). Deltas are kept longer than snapshots
+    so a server that polled late can still walk the chain."""
+    with gm.lock:
+        g = arrays_of(gm.model)
+        ids = gm.model.ids.detach().cpu().numpy()
+        inst = gm.model.instance.detach().cpu().numpy()
+    if gm.stream.state is not None and gm.stream.state.version >= version:
+        return []  # this version was published already
+    out = gm.stream.publish(version, g, ids, inst)
+    written = []
+    if out.delta is not None:
+        store.put_artifact(version, "splat_delta", out.delta, DELTA_TYPE, scene_id, keep=DELTA_KEEP)
+        written.append("splat_delta")
+    store.put_artifact(version, "splats", out.snapshot, SPLATS_TYPE, scene_id)
+    return [*written, "splats"]
 
 
 def publish_artifacts(
@@ -57,4 +79,5 @@ def publish_artifacts(
                 gm.model.save_ply(path)
             store.put_artifact(version, "gaussians", path.read_bytes(), GAUSSIANS_TYPE, scene_id)
         written.append("gaussians")
+        written += publish_splats(store, version, gm, scene_id)
     return written

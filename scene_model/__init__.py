@@ -47,6 +47,7 @@ from ._models import (
 )
 from ._resolve import Resolution, ResolveMode, ResolveStatus
 from ._schema import scene_model_json_schema
+from ._splats import DELTA_TYPE, SPLATS_TYPE, DeltaHeader, SplatsHeader, record_bytes
 from ._store import DEFAULT_URL, SceneStore, open_store
 from ._synthetic import evolve_snapshot, make_snapshot
 from ._tables import STORE_SCHEMA_VERSION
@@ -57,13 +58,16 @@ __all__ = [
     "COLOR_NAMES",
     "COLOR_TABLE",
     "DEFAULT_URL",
+    "DELTA_TYPE",
     "LAYOUT_SCHEMA_VERSION",
     "OBB",
     "SCHEMA_VERSION",
+    "SPLATS_TYPE",
     "STORE_SCHEMA_VERSION",
     "Artifact",
     "ArtifactInfo",
     "ColorAttribute",
+    "DeltaHeader",
     "LabelCandidate",
     "LayoutObject",
     "LineageError",
@@ -90,6 +94,7 @@ __all__ = [
     "SceneStoreAPI",
     "SizeAttribute",
     "SnapshotValidationError",
+    "SplatsHeader",
     "SplitEvent",
     "StoreRuntimeError",
     "StoreUnavailableError",
@@ -107,6 +112,7 @@ __all__ = [
     "named_color",
     "open_store",
     "parse_snapshot",
+    "record_bytes",
     "scene_model_json_schema",
     "srgb_to_lab",
     "with_attributes",

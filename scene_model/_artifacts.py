@@ -19,7 +19,7 @@ from ._errors import SnapshotValidationError
 from ._tables import ArtifactRow, table_of
 
 A = table_of(ArtifactRow).c
-ARTIFACT_KINDS = ("mesh", "gaussians")
+ARTIFACT_KINDS = ("mesh", "gaussians", "splats", "splat_delta")  # layouts of the last two: _splats.py
 MAX_ARTIFACT_BYTES = 256 * 1024 * 1024
 
 

@@ -1,4 +1,5 @@
-"""Gaussians over the TSDF: model + 3DGS PLY, pluggable rasterizers (pure torch / gsplat), online optimiser."""
+"""Gaussians over the TSDF: model + 3DGS PLY and SPZ, pluggable rasterizers (pure torch / gsplat), online
+optimiser, and the scene stream's snapshots and deltas."""
 
 from ._model import GaussianModel
 from ._optimizer import GaussianConfig, GaussianMapper, GaussianStats, TrainView
@@ -20,9 +21,30 @@ from ._rasterize import (
     render_tiled,
 )
 from ._sh import eval_sh, rgb_to_dc, sh_coeffs
+from ._spz import (
+    GaussianArrays,
+    SpzContent,
+    arrays_of,
+    decode_reference,
+    decode_spz,
+    encode_spz,
+    quantise,
+    quantise_reference,
+)
+from ._stream import (
+    SplatDelta,
+    SplatPublisher,
+    SplatState,
+    checksum,
+    delta_bytes,
+    diff,
+    make_state,
+    snapshot_bytes,
+)
 
 __all__ = [
     "Camera",
+    "GaussianArrays",
     "GaussianConfig",
     "GaussianMapper",
     "GaussianModel",
@@ -31,12 +53,26 @@ __all__ = [
     "GsplatRasterizer",
     "Rasterizer",
     "RenderOutput",
+    "SplatDelta",
+    "SplatPublisher",
+    "SplatState",
+    "SpzContent",
     "TiledRasterizer",
     "TorchRasterizer",
     "TrainView",
+    "arrays_of",
+    "checksum",
+    "decode_reference",
+    "decode_spz",
     "default_rasterizer",
+    "delta_bytes",
+    "diff",
+    "encode_spz",
     "eval_sh",
+    "make_state",
     "project",
+    "quantise",
+    "quantise_reference",
     "quat_to_rotmat",
     "removal_delta",
     "removal_delta_reference",
@@ -45,4 +81,5 @@ __all__ = [
     "render_tiled",
     "rgb_to_dc",
     "sh_coeffs",
+    "snapshot_bytes",
 ]

@@ -26,6 +26,7 @@ from .._fusion import TSDFFusion
 from ..datasets._frame import F32, F64, U8, Intrinsics
 from ._model import GaussianModel
 from ._rasterize import Camera, Rasterizer, RenderOutput, default_rasterizer, quat_to_rotmat, removal_delta
+from ._stream import SplatPublisher
 
 
 class GaussianConfig(BaseModel):
@@ -177,6 +178,7 @@ class GaussianMapper:
         self.model = GaussianModel(c.sh_degree, device)
         self.rasterizer = rasterizer or default_rasterizer(device, c.rasterizer, c.raster_threads)
         self.stats = GaussianStats()
+        self.stream = SplatPublisher()  # the scene stream's snapshot + delta per published version
         self.lock = threading.RLock()
         self._pending: deque[TrainView] = deque()
         self._pending_lock = threading.Lock()
