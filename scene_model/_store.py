@@ -4,38 +4,33 @@ Writing: ``publish`` runs in one transaction under the writer lock (SQLite ``BEG
 PostgreSQL ``pg_advisory_xact_lock`` with ``lock_timeout``). It closes the rows of objects that
 changed or disappeared (``valid_to = v``), inserts rows only for new or changed objects (their
 canonical JSON hash differs from the open row's), appends lineage, and inserts the
-``scene_version`` row last. Readers only read versions that have a committed ``scene_version``
-row, and a version's rows are selected by ``valid_from <= v < valid_to``, which a later publish
-never changes for ``v`` - so no reader sees half a version.
+``scene_version`` row last (``_publish.py``). Readers only read versions that have a committed
+``scene_version`` row, and a version's rows are selected by ``valid_from <= v < valid_to``, which a
+later publish never changes for ``v`` - so no reader sees half a version.
 
 Reading: ``latest()`` costs one indexed query (the newest version) when the materialized latest
 snapshot is cached in this process; object rows are immutable, so decoded rows are cached by
 row id and reading another version only decodes rows not seen before.
+
+Operator memory (``_memory_store.py``), artefacts (``_artifacts.py``) and retention
+(``_retention.py``) are statements of their own, run here inside this class's transactions.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Connection, delete, func, insert, select, text, update
+from sqlalchemy import Connection, select, text
 from sqlalchemy.engine import make_url
 
 from ._api import SceneStoreAPI
 from ._artifacts import Artifact, ArtifactInfo, check_artifact, read_artifact, write_artifact
-from ._codec import (
-    assemble_snapshot,
-    decode_object,
-    header_json,
-    object_json,
-    parse_snapshot,
-    state_hash,
-)
+from ._codec import assemble_snapshot, decode_object, parse_snapshot
 from ._db import make_engines, mapped_db_errors
 from ._errors import (
     SnapshotValidationError,
@@ -45,33 +40,22 @@ from ._errors import (
     VersionConflictError,
 )
 from ._lineage import LineageIndex, validate_new_lineage
-from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
+from ._lineage_rows import load_lineage
+from ._memory import MemoryRecord, MemoryRecordIn
+from ._memory_store import delete_memory, insert_memory, select_memories
 from ._migrate import ensure_schema, stored_schema_version
 from ._models import MergeEvent, SceneModel, SceneObject, SplitEvent
+from ._publish import OpenState, VersionPlan, objects_by_id, plan_version, write_version
 from ._resolution import resolve_reference
 from ._resolve import Resolution, ResolveMode
-from ._tables import (
-    OPEN_END,
-    STORE_SCHEMA_VERSION,
-    MemoryRow,
-    MergeRow,
-    ObjectIdentityRow,
-    ObjectStateRow,
-    SplitRow,
-    VersionRow,
-    table_of,
-)
+from ._retention import check_keep_last, compact_scene, postgres_bytes, sqlite_bytes
+from ._tables import OPEN_END, STORE_SCHEMA_VERSION, ObjectStateRow, VersionRow, table_of
 
 DEFAULT_URL = "sqlite:///cogreal.db"
-_CHUNK = 500  # ids per IN (...) list
 _ROW_CACHE_MAX = 200_000
 
 OS = table_of(ObjectStateRow).c
 V = table_of(VersionRow).c
-ID = table_of(ObjectIdentityRow).c
-MR = table_of(MergeRow).c
-SR = table_of(SplitRow).c
-MEM = table_of(MemoryRow).c
 
 
 # hot read statements, built once (statement construction dominates a cached read otherwise)
@@ -100,16 +84,6 @@ class _SceneCache:
 
 
 @dataclass
-class _OpenState:
-    """What the open rows of a scene hold at ``version``: object id -> hash, and the objects
-    this process published then (empty when the hashes were loaded from the database)."""
-
-    version: int
-    hashes: dict[int, str]
-    objects: tuple[SceneObject, ...]
-
-
-@dataclass
 class _LineageCache:
     index: LineageIndex
     upto: int  # every event/identity with version <= upto is loaded
@@ -134,7 +108,7 @@ class SceneStore:
         self._lock = threading.Lock()
         self._scene_cache: dict[str, _SceneCache] = {}
         self._lineage: dict[str, _LineageCache] = {}
-        self._open: dict[str, _OpenState] = {}
+        self._open: dict[str, OpenState] = {}
         self._rows: dict[int, SceneObject] = {}
         with mapped_db_errors("open"):
             self._reader, self._writer, self._fast = make_engines(url, self.backend, writer_timeout_s, echo)
@@ -188,26 +162,10 @@ class SceneStore:
         self.close()
 
     # -- publish --------------------------------------------------------------------------------
-    def publish(
-        self,
-        snapshot: SceneModel | Mapping[str, Any] | str | bytes,
-        *,
-        on_rows_written: Callable[[], None] | None = None,
-    ) -> int:
-        """Store ``snapshot`` as one new version (see ``SceneStoreAPI.publish``).
-
-        ``on_rows_written`` is a fault-injection hook for tests: it is called inside the
-        transaction after every row except the version row has been written.
-        """
+    def publish(self, snapshot: SceneModel | Mapping[str, Any] | str | bytes) -> int:
+        """Store ``snapshot`` as one new version (see ``SceneStoreAPI.publish``)."""
         snap = parse_snapshot(snapshot)
-        objs = snap.objects
-        by_id = {o.id: o for o in objs}
-        if len(by_id) != len(objs):  # also guards model_construct'ed snapshots
-            seen: set[int] = set()
-            for i, obj in enumerate(objs):
-                if obj.id in seen:
-                    raise SnapshotValidationError(f"duplicate object id {obj.id}", field=f"objects[{i}].id")
-                seen.add(obj.id)
+        by_id = objects_by_id(snap)
         sid, v = snap.scene_id, snap.version
         with mapped_db_errors("publish"), self._write_tx(sid) as conn:
             latest = self._latest_version(conn, sid)
@@ -216,108 +174,26 @@ class SceneStore:
                     f"version {v} is not greater than the latest stored version {latest}", field="version"
                 )
             lin = self._lineage_index(conn, sid, latest or 0)
-            new_merges, new_splits = validate_new_lineage(snap, lin.index, latest or 0, by_id)
-
+            merges, splits = validate_new_lineage(snap, lin.index, latest or 0, by_id)
             prev = self._open_state(conn, sid, latest)
-            # Objects are immutable: the same instance at the same position as in this process's
-            # previous publish has the hash recorded then. Only other objects are dumped and hashed
-            # (a reordered snapshot is still correct, just slower: its hashes decide).
-            pobjs = prev.objects
-            fresh = [o for o, p in zip(objs, pobjs, strict=False) if o is not p]
-            fresh += objs[len(pobjs) :]
-            hashes = dict(prev.hashes)
-            for oid in prev.hashes.keys() - by_id.keys():
-                del hashes[oid]
-            rows: list[dict[str, Any]] = []
-            for obj in fresh:
-                js = object_json(obj)
-                h = state_hash(js)
-                if hashes.get(obj.id) != h:
-                    hashes[obj.id] = h
-                    rows.append(
-                        {
-                            "scene_id": sid,
-                            "object_id": obj.id,
-                            "valid_from": v,
-                            "valid_to": OPEN_END,
-                            "state_hash": h,
-                            "state_json": js,
-                        }
-                    )
-            # close the open rows of objects that changed or vanished
-            to_close = [r["object_id"] for r in rows if r["object_id"] in prev.hashes]
-            to_close += prev.hashes.keys() - by_id.keys()
-            new_ids = sorted(by_id.keys() - lin.index.first_version.keys())
-            if new_ids:
-                conn.execute(
-                    insert(ObjectIdentityRow),
-                    [{"scene_id": sid, "object_id": oid, "first_version": v} for oid in new_ids],
-                )
-            for k in range(0, len(to_close), _CHUNK):
-                conn.execute(
-                    update(ObjectStateRow)
-                    .where(
-                        OS.scene_id == sid,
-                        OS.object_id.in_(to_close[k : k + _CHUNK]),
-                        OS.valid_to == OPEN_END,
-                    )
-                    .values(valid_to=v)
-                )
-            if rows:
-                conn.execute(insert(ObjectStateRow), rows)
-            if new_merges:
-                conn.execute(
-                    insert(MergeRow),
-                    [
-                        {
-                            "scene_id": sid,
-                            "absorbed_id": m.absorbed_id,
-                            "survivor_id": m.survivor_id,
-                            "version": m.version,
-                            "evidence": m.evidence,
-                        }
-                        for m in new_merges
-                    ],
-                )
-            if new_splits:
-                conn.execute(
-                    insert(SplitRow),
-                    [
-                        {
-                            "scene_id": sid,
-                            "source_id": s.source_id,
-                            "result_ids_json": json.dumps(list(s.result_ids)),
-                            "version": s.version,
-                            "evidence": s.evidence,
-                        }
-                        for s in new_splits
-                    ],
-                )
-            if on_rows_written is not None:
-                on_rows_written()
-            conn.execute(
-                insert(VersionRow),
-                [
-                    {
-                        "scene_id": sid,
-                        "version": v,
-                        "timestamp": snap.timestamp,
-                        "header_json": header_json(snap),
-                        "n_objects": len(snap.objects),
-                        "n_written": len(rows),
-                        "created_at": time.time(),
-                    }
-                ],
-            )
-        # committed: advance this process's caches
+            plan = plan_version(snap, by_id, prev, lin.index.first_version.keys(), merges, splits)
+            write_version(conn, snap, plan)
+        self._published(snap, by_id, plan, lin.index)
+        return v
+
+    def _published(
+        self, snap: SceneModel, by_id: dict[int, SceneObject], plan: VersionPlan, before: LineageIndex
+    ) -> None:
+        """Advance this process's caches past a committed publish."""
+        sid, v, objs = snap.scene_id, snap.version, snap.objects
         with self._lock:
-            self._open[sid] = _OpenState(v, hashes, objs)
-            idx = lin.index.copy()
-            for m in new_merges:
+            self._open[sid] = OpenState(v, plan.hashes, objs)
+            idx = before.copy()
+            for m in plan.merges:
                 idx.add_merge(m)
-            for s in new_splits:
+            for s in plan.splits:
                 idx.add_split(s)
-            for oid in new_ids:
+            for oid in plan.new_ids:
                 idx.add_identity(oid, v)
             self._lineage[sid] = _LineageCache(idx, v)
             ids = list(by_id)  # input order; int sorts run in C
@@ -333,19 +209,18 @@ class SceneStore:
                     }
                 ),
             )
-        return v
 
-    def _open_state(self, conn: Connection, sid: str, latest: int | None) -> _OpenState:
+    def _open_state(self, conn: Connection, sid: str, latest: int | None) -> OpenState:
         """Hashes of the open rows (cached from this process's last publish when still current)."""
         if latest is None:
-            return _OpenState(0, {}, ())
+            return OpenState(0, {}, ())
         cached = self._open.get(sid)
         if cached is not None and cached.version == latest:
             return cached
         res = conn.execute(
             select(OS.object_id, OS.state_hash).where(OS.scene_id == sid, OS.valid_to == OPEN_END)
         )
-        return _OpenState(latest, {int(oid): str(h) for oid, h in res}, ())
+        return OpenState(latest, {int(oid): str(h) for oid, h in res}, ())
 
     # -- lineage cache --------------------------------------------------------------------------
     def _lineage_index(self, conn: Connection, sid: str, upto: int) -> _LineageCache:
@@ -357,36 +232,7 @@ class SceneStore:
         if cached is None or cached.upto > upto:
             cached = _LineageCache(LineageIndex(), 0)
         idx = cached.index.copy()
-        lo = cached.upto
-        for row in conn.execute(
-            select(MR.absorbed_id, MR.survivor_id, MR.version, MR.evidence)
-            .where(MR.scene_id == sid, MR.version > lo, MR.version <= upto)
-            .order_by(MR.version, MR.id)
-        ):
-            idx.add_merge(
-                MergeEvent.model_construct(
-                    absorbed_id=int(row[0]), survivor_id=int(row[1]), version=int(row[2]), evidence=row[3]
-                )
-            )
-        for row in conn.execute(
-            select(SR.source_id, SR.result_ids_json, SR.version, SR.evidence)
-            .where(SR.scene_id == sid, SR.version > lo, SR.version <= upto)
-            .order_by(SR.version, SR.id)
-        ):
-            idx.add_split(
-                SplitEvent.model_construct(
-                    source_id=int(row[0]),
-                    result_ids=tuple(int(r) for r in json.loads(row[1])),
-                    version=int(row[2]),
-                    evidence=row[3],
-                )
-            )
-        for oid, fv in conn.execute(
-            select(ID.object_id, ID.first_version).where(
-                ID.scene_id == sid, ID.first_version > lo, ID.first_version <= upto
-            )
-        ):
-            idx.add_identity(int(oid), int(fv))
+        load_lineage(conn, sid, idx, cached.upto, upto)
         fresh = _LineageCache(idx, upto)
         with self._lock:
             cur = self._lineage.get(sid)
@@ -640,68 +486,18 @@ class SceneStore:
 
     # -- memory ---------------------------------------------------------------------------------
     def remember(self, record: MemoryRecordIn) -> MemoryRecord:
-        now = time.time()
         with mapped_db_errors("remember"), self._writer.begin() as conn:
-            rid = conn.execute(
-                insert(MemoryRow)
-                .values(
-                    session_id=record.session_id,
-                    kind=record.kind.value,
-                    text=record.text,
-                    object_id=record.object_id,
-                    point_json=None if record.point is None else json.dumps(list(record.point)),
-                    name=record.name,
-                    scene_version=record.scene_version,
-                    created_at=now,
-                )
-                .returning(MEM.id)
-            ).scalar_one()
-        return MemoryRecord(**record.model_dump(), id=int(rid), created_at=now)
+            return insert_memory(conn, record, time.time())
 
     def recall(
         self, session_id: str | None = None, object_id: int | None = None, text: str | None = None
     ) -> Sequence[MemoryRecord]:
-        q = select(
-            MEM.id,
-            MEM.session_id,
-            MEM.kind,
-            MEM.text,
-            MEM.object_id,
-            MEM.point_json,
-            MEM.name,
-            MEM.scene_version,
-            MEM.created_at,
-        ).order_by(MEM.id)
-        if session_id is not None:
-            q = q.where(MEM.session_id == session_id)
-        if object_id is not None:
-            q = q.where(MEM.object_id == object_id)
-        if text:
-            like = "%" + text.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-            q = q.where(
-                func.lower(MEM.text).like(like, escape="\\") | func.lower(MEM.name).like(like, escape="\\")
-            )
         with mapped_db_errors("recall"), self._read_tx() as conn:
-            rows = list(conn.execute(q))
-        return [
-            MemoryRecord(
-                id=int(r[0]),
-                session_id=r[1],
-                kind=MemoryKind(r[2]),
-                text=r[3],
-                object_id=r[4],
-                point=None if r[5] is None else tuple(json.loads(r[5])),
-                name=r[6],
-                scene_version=int(r[7]),
-                created_at=float(r[8]),
-            )
-            for r in rows
-        ]
+            return select_memories(conn, session_id, object_id, text)
 
     def forget(self, memory_id: int) -> bool:
         with mapped_db_errors("forget"), self._writer.begin() as conn:
-            n = conn.execute(delete(MemoryRow).where(MEM.id == memory_id)).rowcount
-        return bool(n)
+            return delete_memory(conn, memory_id)
 
     # -- artefacts (mesh, Gaussians) ----------------------------------------------------------------
     def put_artifact(
@@ -735,53 +531,18 @@ class SceneStore:
 
     # -- retention ------------------------------------------------------------------------------
     def compact(self, keep_last: int, scene_id: str = "default") -> int:
-        if keep_last < 1:
-            raise SnapshotValidationError(f"keep_last must be >= 1, got {keep_last}", field="keep_last")
+        check_keep_last(keep_last)
         with mapped_db_errors("compact"), self._write_tx(scene_id) as conn:
-            vs = [
-                int(r[0])
-                for r in conn.execute(
-                    select(V.version)
-                    .where(V.scene_id == scene_id)
-                    .order_by(V.version.desc())
-                    .limit(keep_last)
-                )
-            ]
-            if len(vs) < keep_last:
-                return 0
-            oldest = vs[-1]
-            n_obj = conn.execute(
-                delete(ObjectStateRow).where(OS.scene_id == scene_id, OS.valid_to <= oldest)
-            ).rowcount
-            n_ver = conn.execute(
-                delete(VersionRow).where(V.scene_id == scene_id, V.version < oldest)
-            ).rowcount
-        return int(n_obj) + int(n_ver)
+            return compact_scene(conn, scene_id, keep_last)
 
     # -- introspection (bench, CLI) -------------------------------------------------------------
     def storage_bytes(self) -> int:
         """Bytes the database occupies (SQLite: file pages after a WAL checkpoint; PG: table sizes)."""
         with mapped_db_errors("storage_bytes"):
             if self.backend == "sqlite":
-                raw = self._writer.raw_connection()  # autocommit: a checkpoint needs no transaction
-                try:
-                    cur = raw.cursor()
-                    cur.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-                    pages = cur.execute("PRAGMA page_count").fetchone()[0]
-                    size = cur.execute("PRAGMA page_size").fetchone()[0]
-                    cur.close()
-                finally:
-                    raw.close()
-                return int(pages) * int(size)
+                return sqlite_bytes(self._writer)
             with self._reader.connect() as conn:
-                total = conn.execute(
-                    text(
-                        "SELECT coalesce(sum(pg_total_relation_size(c.oid)), 0) FROM pg_class c "
-                        "JOIN pg_namespace n ON n.oid = c.relnamespace "
-                        "WHERE n.nspname = current_schema() AND c.relkind = 'r'"
-                    )
-                ).scalar()
-                return int(total or 0)
+                return postgres_bytes(conn)
 
 
 def open_store(url: str = DEFAULT_URL, *, writer_timeout_s: float = 5.0) -> SceneStore:

@@ -12,6 +12,7 @@ Exit status: 0 ok, 2 bad input (the message names the field and the reason), 1 s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from collections import Counter
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from ._codec import parse_snapshot
 from ._errors import SceneModelError, SnapshotValidationError, StoreRuntimeError
+from ._faults import before_version_row
 from ._models import SceneModel
 from ._schema import scene_model_json_schema_text
 from ._store import DEFAULT_URL, open_store
@@ -131,8 +133,9 @@ def _run(args: argparse.Namespace) -> int:
             print("rows-written", flush=True)
             time.sleep(pause)
 
-        with open_store(args.db) as store:
-            v = store.publish(snap, on_rows_written=None if pause is None else _pause)
+        faults = contextlib.nullcontext() if pause is None else before_version_row(_pause)
+        with open_store(args.db) as store, faults:
+            v = store.publish(snap)
         print(f"published version {v} of scene {snap.scene_id!r} ({len(snap.objects)} objects) to {args.db}")
         return 0
     if cmd == "show":

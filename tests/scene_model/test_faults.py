@@ -20,6 +20,7 @@ from scene_model import (
     evolve_snapshot,
     make_snapshot,
 )
+from scene_model._faults import before_version_row
 
 Seeded = tuple[SceneStore, str, SceneModel, Callable[[str], dict[str, int]]]
 
@@ -143,8 +144,7 @@ def test_a_failure_inside_the_transaction_rolls_back(seeded: Seeded) -> None:
     def boom() -> None:
         raise KeyboardInterrupt  # not an Exception: still must roll back
 
-    hook: Callable[[], None] = boom
-    with pytest.raises(KeyboardInterrupt):
-        store.publish(_next(s2, merges=[(2, 3)], added=2), on_rows_written=hook)
+    with pytest.raises(KeyboardInterrupt), before_version_row(boom):
+        store.publish(_next(s2, merges=[(2, 3)], added=2))
     assert (list(store.versions()), row_counts(url)) == before
     assert store.publish(_next(s2, merges=[(2, 3)], added=2)) == 3
