@@ -239,9 +239,11 @@ def create_app(
     app.include_router(ptt_router)
     from .client_static import mount_client
     from .map_routes import router as map_router  # GET /v1/scene/mesh, /v1/scene/gaussians
+    from .streaming import router as stream_router  # WebSocket /v1/stream, GET /v1/scene/splats.spz
     from .whoami import router as me_router  # GET /v1/me
 
     app.include_router(map_router)
+    app.include_router(stream_router)
     app.include_router(me_router)
     mount_client(app)  # the operator's web client at /client/
 

@@ -1,0 +1,220 @@
+"""The scene stream's fan-out: one poller per app reads the mapper's ``splats`` / ``splat_delta`` / ``mesh``
+artefacts from the store and hands frames to every connected client, each with its own bounded queue.
+
+Backpressure: a client whose queue is full (it reads slower than the mapper publishes) loses its queued
+frames and gets the newest snapshot next instead: it skips ahead, the server never buffers without
+bound. A client that reports a sequence gap (a frame lost on the way) asks for a resync and gets the same.
+The hub never decodes Gaussians: snapshots and deltas are forwarded as the mapper wrote them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import anyio.to_thread
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_model import Artifact, DeltaHeader, SceneStoreAPI, SnapshotValidationError, SplatsHeader
+
+# A frame: kind u8, flags u8, reserved u16, seq u32, published_at f64 (the artefact's store time, Unix
+# seconds), then the artefact's bytes as the mapper wrote them.
+FRAME = struct.Struct("<BBHId")
+KIND_SNAPSHOT, KIND_DELTA, KIND_MESH = 1, 2, 3
+
+
+class StreamSettings(BaseModel):
+    """Limits and timing of ``/v1/stream`` (data; ``app.state.stream_settings`` overrides the defaults)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    poll_s: float = Field(default=0.1, gt=0, le=10, description="how often the store is read")
+    client_queue: int = Field(default=16, ge=1, le=4096, description="frames queued per client")
+    max_clients: int = Field(default=32, ge=1, description="stream connections at once, all tokens")
+    max_per_principal: int = Field(default=4, ge=1, description="stream connections per token")
+    auth_timeout_s: float = Field(default=5.0, gt=0, description="the auth message must come this soon")
+    max_message_bytes: int = Field(default=4096, ge=256, description="largest client message")
+    max_chain: int = Field(default=64, ge=1, description="deltas walked back after a late poll")
+    min_resync_s: float = Field(default=0.05, ge=0, description="resync requests closer than this coalesce")
+
+
+@dataclass
+class ClientStats:
+    frames: int = 0
+    bytes: int = 0
+    snapshots: int = 0
+    deltas: int = 0
+    meshes: int = 0
+    skipped: int = 0  # times its queue overflowed and it skipped to a snapshot
+    resyncs: int = 0  # resyncs it asked for
+
+
+@dataclass(eq=False)  # one per connection, hashed by identity
+class StreamClient:
+    principal: str
+    queue: asyncio.Queue[tuple[int, Artifact | None]]
+    version: int | None = None
+    seq: int = 0
+    snapshot_queued: bool = False
+    last_resync: float = 0.0
+    stats: ClientStats = field(default_factory=ClientStats)
+
+    def want_snapshot(self) -> None:
+        """Drop what is queued and send the newest snapshot next (a skip or a resync)."""
+        if self.snapshot_queued:
+            return
+        while not self.queue.empty():
+            self.queue.get_nowait()
+        self.snapshot_queued = True
+        self.queue.put_nowait((KIND_SNAPSHOT, None))
+
+    def offer(self, kind: int, art: Artifact) -> None:
+        if self.snapshot_queued and kind == KIND_DELTA:
+            return  # the snapshot it waits for is newer
+        try:
+            self.queue.put_nowait((kind, art))
+        except asyncio.QueueFull:
+            self.stats.skipped += 1
+            self.want_snapshot()
+
+
+class SplatHub:
+    """The newest snapshot and mesh, and the clients; ``run`` polls while anyone is connected."""
+
+    def __init__(self, store: SceneStoreAPI, scene_id: str, settings: StreamSettings) -> None:
+        self.store = store
+        self.scene_id = scene_id
+        self.settings = settings
+        self.clients: set[StreamClient] = set()
+        self.snapshot: Artifact | None = None
+        self.mesh: Artifact | None = None
+        self.broken_chains = 0
+        self._task: asyncio.Task[None] | None = None
+        self._wake = asyncio.Event()
+
+    # -- clients -------------------------------------------------------------------------------------
+    def count(self, principal: str) -> int:
+        return sum(1 for c in self.clients if c.principal == principal)
+
+    def join(self, principal: str) -> StreamClient:
+        c = StreamClient(principal, asyncio.Queue(self.settings.client_queue))
+        self.clients.add(c)
+        if self.mesh is not None:
+            c.offer(KIND_MESH, self.mesh)
+        c.want_snapshot()
+        if self._task is None or self._task.done():
+            self._task = asyncio.create_task(self.run())
+        return c
+
+    def leave(self, c: StreamClient) -> None:
+        self.clients.discard(c)
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+
+    # -- polling -------------------------------------------------------------------------------------
+    async def run(self) -> None:
+        while self.clients:
+            try:
+                await anyio.to_thread.run_sync(self.poll_once)
+            except SnapshotValidationError:
+                self.broken_chains += 1  # a malformed artefact: skip it, keep serving the last good one
+            await asyncio.sleep(self.settings.poll_s)
+
+    def poll_once(self) -> None:
+        """Read what is new in the store (in a worker thread) and hand it to the loop."""
+        mesh = self.store.artifact_info("mesh", None, self.scene_id)
+        if mesh is not None and (self.mesh is None or mesh.sha256 != self.mesh.sha256):
+            art = self.store.get_artifact("mesh", mesh.version, self.scene_id)
+            if art is not None:
+                self._call(self._publish_mesh, art)
+        info = self.store.artifact_info("splats", None, self.scene_id)
+        have = self.snapshot.version if self.snapshot is not None else None
+        if info is None or (have is not None and info.version <= have):
+            return
+        snap = self.store.get_artifact("splats", info.version, self.scene_id)
+        if snap is None or snap.version != info.version:
+            return  # replaced between the two reads: next poll
+        SplatsHeader.parse(snap.data)
+        chain = self._chain(have, snap.version) if have is not None else None
+        self._call(self._publish, snap, chain)
+
+    def _chain(self, have: int, newest: int) -> list[Artifact] | None:
+        """The deltas from ``have`` to ``newest``, oldest first, or None when the store no longer holds
+        them all (retention, a mapper restart): then every client gets the snapshot."""
+        out: list[Artifact] = []
+        v = newest
+        while v > have and len(out) < self.settings.max_chain:
+            d = self.store.get_artifact("splat_delta", v, self.scene_id)
+            if d is None or d.version != v:
+                return None
+            out.append(d)
+            v = DeltaHeader.parse(d.data).base_version
+        return out[::-1] if v == have else None
+
+    def _call(self, fn: Callable[..., None], *args: object) -> None:
+        self._loop.call_soon_threadsafe(fn, *args)
+
+    @property
+    def _loop(self) -> asyncio.AbstractEventLoop:
+        if self._task is None:
+            raise RuntimeError("the hub polls only from its own task")
+        return self._task.get_loop()
+
+    def _publish_mesh(self, art: Artifact) -> None:
+        self.mesh = art
+        for c in self.clients:
+            c.offer(KIND_MESH, art)
+
+    def _publish(self, snap: Artifact, chain: list[Artifact] | None) -> None:
+        self.snapshot = snap
+        for c in list(self.clients):
+            if chain is None:
+                self.broken_chains += 1
+                c.want_snapshot()
+                continue
+            for d in chain:
+                c.offer(KIND_DELTA, d)
+
+    # -- sending -------------------------------------------------------------------------------------
+    def next_frame(self, c: StreamClient, kind: int, art: Artifact | None) -> bytes | None:
+        """The bytes to send for a dequeued item (None: nothing, e.g. a delta the client already has)."""
+        if kind == KIND_SNAPSHOT:
+            c.snapshot_queued = False
+            art = self.snapshot
+            if art is None:
+                return None
+            c.version = art.version
+            c.stats.snapshots += 1
+        elif kind == KIND_DELTA:
+            assert art is not None
+            if c.version is None or art.version <= c.version:
+                return None
+            if DeltaHeader.parse(art.data).base_version != c.version:
+                c.want_snapshot()
+                return None
+            c.version = art.version
+            c.stats.deltas += 1
+        else:
+            assert art is not None
+            c.stats.meshes += 1
+        c.seq += 1
+        frame = FRAME.pack(kind, 0, 0, c.seq, art.created_at) + art.data
+        c.stats.frames += 1
+        c.stats.bytes += len(frame)
+        return frame
+
+    def resync(self, c: StreamClient) -> None:
+        now = time.monotonic()
+        if now - c.last_resync < self.settings.min_resync_s:
+            return
+        c.last_resync = now
+        c.stats.resyncs += 1
+        c.want_snapshot()
