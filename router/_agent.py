@@ -15,7 +15,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools import Proposal, ToolContext, ToolError, ToolRuntimeError
+from tools import Proposal, ToolContext, ToolError, ToolRuntimeError, execute
 
 from ._decisions import (
     ClarifyDecision,
@@ -185,7 +185,7 @@ class Agent:
             if d.name == "answer_visual_question" and inp.image is not None and "image" not in args:
                 args["image"] = inp.image
             try:
-                result = self.ctx.execute(d.name, args, session_id=inp.session_id)
+                result = execute(self.ctx, d.name, args, session_id=inp.session_id)
                 effect = result.model_dump(mode="json")
                 _ids_in(effect, ids)
                 reply = _reply_for(d.name, effect)

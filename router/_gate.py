@@ -6,7 +6,7 @@ which only *stage* a pending proposal (exact waypoints, the scene version, an ex
 
 1. refuses a non-operator role (the proposal stays pending) and an expired proposal;
 2. answers ``duplicate`` for a proposal that was already accepted (one goal is ever sent);
-3. re-validates the proposal against the *newest* Scene Model (``ToolContext.revalidate_proposal``):
+3. re-validates the proposal against the *newest* Scene Model (``tools.revalidate_proposal``):
    a target absorbed by a merge is redirected to its survivor (causal resolution) and the waypoints
    are recomputed, and the outcome tells the operator; a removed or split target, or a goal now inside
    an obstacle / outside the map, is re-asked (a ``clarify`` outcome) and the proposal is declined;
@@ -42,6 +42,8 @@ from tools import (
     UnknownObjectIdError,
     UnknownPlaceError,
     UnresolvableObjectError,
+    execute,
+    revalidate_proposal,
 )
 from tools import UnknownProposalError as ToolsUnknownProposalError
 
@@ -143,7 +145,7 @@ class ConfirmationGate:
         """Stage a robot-directed decision; ``proposed``, or ``refused`` / ``reask`` when the tools refuse."""
         name, args = decision_tool_call(decision)
         try:
-            result = self.ctx.execute(name, args, session_id=session_id)
+            result = execute(self.ctx, name, args, session_id=session_id)
         except ToolError as exc:
             d = tool_error_decision(exc)
             if isinstance(d, RefuseDecision):
@@ -204,7 +206,7 @@ class ConfirmationGate:
                 )
                 return self._refused(p, p.status, why)
             try:
-                updated = self.ctx.revalidate_proposal(p.proposal_id)[0] if self.revalidate else p
+                updated = revalidate_proposal(self.ctx, p.proposal_id)[0] if self.revalidate else p
             except ToolError as exc:
                 d = tool_error_decision(exc)
                 if isinstance(exc, NoPathError | NotLocalizedError):  # refuse, send nothing

@@ -11,6 +11,7 @@ import time
 from typing import TYPE_CHECKING
 
 from scene_model import SceneModel, SceneStoreAPI, Vec3
+from tools import ToolContext, ToolError, ToolRuntimeError, execute
 
 from ._config import RouterConfig
 from ._consent import Consent, classify_reply
@@ -32,8 +33,6 @@ from ._rules import RuleContext, rules_route
 from ._validator import PostValidator
 
 if TYPE_CHECKING:
-    from tools import ToolContext
-
     from ._llm import LLMRouter
 
 
@@ -129,12 +128,10 @@ class Router:
     def _semantic(self, phrase: str) -> list[tuple[int, float]]:
         """The tools' find_objects ranking for a phrase the rules could not link (own session, no side effects
         on the operator's history)."""
-        from tools import ToolError, ToolRuntimeError
-
         assert self.tools is not None
         try:
-            res = self.tools.execute(
-                "find_objects", {"query": phrase[:200], "limit": 8}, session_id="_router_linking"
+            res = execute(
+                self.tools, "find_objects", {"query": phrase[:200], "limit": 8}, session_id="_router_linking"
             )
         except (ToolError, ToolRuntimeError):
             return []

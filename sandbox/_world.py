@@ -530,7 +530,7 @@ class World:
         from pydantic import ValidationError
 
         from router import parse_decision
-        from tools import ToolError, VLMNotConfiguredError
+        from tools import ToolError, VLMNotConfiguredError, execute
 
         try:
             d = parse_decision(dict(decision))
@@ -567,8 +567,8 @@ class World:
                 ok=status == "proposed", warned=status != "proposed", message=out.message, gate_status=status
             )
         try:
-            result = self.ctx.execute(
-                name, dict(getattr(d, "arguments", {}) or {}), session_id=self.session_id
+            result = execute(
+                self.ctx, name, dict(getattr(d, "arguments", {}) or {}), session_id=self.session_id
             )
         except VLMNotConfiguredError as exc:
             # offline there is no VLM: the call was validated and reached it; counted in the report

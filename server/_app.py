@@ -25,6 +25,7 @@ from tools import (
     ToolKind,
     ToolRuntimeError,
     WallClock,
+    execute,
     get_registry,
     validate_arguments,
 )
@@ -364,12 +365,12 @@ def create_app(
                 validate_arguments(name, arguments)  # a bad call claims no session
             create = sessions.admit_tool(principal, session_id, spec.kind)
         if _runs_inline(name, settings):
-            result = tool_ctx.execute(name, arguments, session_id, create_session=create)
+            result = execute(tool_ctx, name, arguments, session_id, create_session=create)
         else:
             loop = asyncio.get_running_loop()
             result = await loop.run_in_executor(
                 tool_pool,
-                functools.partial(tool_ctx.execute, name, arguments, session_id, create_session=create),
+                functools.partial(execute, tool_ctx, name, arguments, session_id, create_session=create),
             )
         return result.model_dump_json().encode()
 

@@ -30,6 +30,7 @@ from tools import (
     ToolError,
     ToolKind,
     ToolRuntimeError,
+    execute,
     get_registry,
     validate_arguments,
 )
@@ -167,7 +168,7 @@ class RegistryMCPServer(MCPServer[Any]):
                     validate_arguments(name, arguments)  # a bad call claims no session
                 create = self._admit(context, session, spec.kind)
             log.debug("tools/call %s", name)
-            run = functools.partial(self.ctx.execute, name, arguments, session, create_session=create)
+            run = functools.partial(execute, self.ctx, name, arguments, session, create_session=create)
             result = await _with_heartbeat(anyio.to_thread.run_sync(run), report)
         except (ToolError, ToolRuntimeError, ServerError) as exc:
             payload = exc.to_payload()

@@ -15,7 +15,7 @@ from typing import Any
 import mcp_types as mt
 from mcp.shared.exceptions import MCPError
 
-from tools import ToolContext, ToolError
+from tools import ToolContext, ToolError, execute
 
 from ._mcp_resources import MIME, TEMPLATES, quality_uri
 
@@ -60,7 +60,7 @@ def _call(fn: Callable[[], Any], field: str) -> Any:
 # -- the prompts --------------------------------------------------------------------------------------
 def _inspect_worst(ctx: ToolContext, args: dict[str, str]) -> mt.GetPromptResult:
     count = _int_arg(args, "count", 1, 20, default=5)
-    report = _call(lambda: ctx.execute("quality_report", {}).model_dump(mode="json"), "count")
+    report = _call(lambda: execute(ctx, "quality_report", {}).model_dump(mode="json"), "count")
     objects = list(report.get("objects", []))[:count]
     lines = [
         f"- object {o['object']['id']} ({o['object']['label']}): {'; '.join(o['reasons'])} "
@@ -129,7 +129,7 @@ def _find_and_approach(ctx: ToolContext, args: dict[str, str]) -> mt.GetPromptRe
     label = (args.get("label") or "").strip()
     if not label or len(label) > 100:
         raise invalid("label", "argument 'label' is required (1-100 characters)")
-    found = _call(lambda: ctx.execute("find_objects", {"query": label}).model_dump(mode="json"), "label")
+    found = _call(lambda: execute(ctx, "find_objects", {"query": label}).model_dump(mode="json"), "label")
     lines = []
     for h in found["matches"][:10]:
         o = h.get("object", h)

@@ -25,7 +25,7 @@ import mcp_types as mt
 from mcp.shared.exceptions import MCPError
 
 from scene_model import SceneModel
-from tools import ToolContext, ToolError, ToolRuntimeError
+from tools import ToolContext, ToolError, ToolRuntimeError, execute
 
 RESOURCE_NOT_FOUND = -32002
 MIME = "application/json"
@@ -185,7 +185,7 @@ class SceneResources:
             scene = self._call(uri, lambda: self.ctx.view(parsed.version).scene)
             body = _paged(scene, parsed.offset, self.scene_id)
         elif parsed.kind == "quality":
-            body = self._call(uri, lambda: self.ctx.execute("quality_report", {}).model_dump(mode="json"))
+            body = self._call(uri, lambda: execute(self.ctx, "quality_report", {}).model_dump(mode="json"))
         else:
             body = self._call(uri, lambda: self.object_body(parsed.object_id or 0))
         text = json.dumps(body, separators=(",", ":"))

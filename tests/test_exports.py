@@ -52,11 +52,20 @@ SCENE_MODEL_EXPORTS = {
     "Vec3",
     "VersionConflictError",
     "WriterConflictError",
+    "DEFAULT_URL",
+    "STORE_SCHEMA_VERSION",
+    "SceneStore",
+    "canonical_snapshot",
+    "evolve_snapshot",
+    "make_snapshot",
+    "open_store",
+    "parse_snapshot",
+    "scene_model_json_schema",
 }
 
 
 def test_scene_model_exports() -> None:
-    assert set(scene_model.__all__) >= SCENE_MODEL_EXPORTS
+    assert set(scene_model.__all__) == SCENE_MODEL_EXPORTS
     for name in scene_model.__all__:
         assert hasattr(scene_model, name), name
 

@@ -23,7 +23,9 @@ from ._args import (
     SpatialQueryArgs,
     StartMissionArgs,
 )
-from ._context import DialogueTurn, SceneView, SearchConfig, SessionState, ToolConfig, ToolContext
+from ._catalog import get_registry, tool_schemas
+from ._config import PlannerConfig, SearchConfig, ToolConfig
+from ._context import ToolContext
 from ._errors import (
     FieldIssue,
     NoFreeGoalError,
@@ -51,9 +53,9 @@ from ._errors import (
     VLMNotConfiguredError,
 )
 from ._events import Clock, Event, EventBus, SimClock, WallClock
-from ._execute import CallScope, execute, validate_arguments
-from ._planning import PlannerConfig
-from ._registry import JSON_SCHEMA_DIALECT, ToolAnnotations, ToolKind, ToolSpec, get_registry, tool_schemas
+from ._execute import execute, validate_arguments
+from ._mission_plan import revalidate_proposal
+from ._registry import JSON_SCHEMA_DIALECT, ToolAnnotations, ToolKind, ToolSpec
 from ._results import (
     CancelResult,
     DescribeObjectResult,
@@ -77,7 +79,10 @@ from ._results import (
     Waypoint,
 )
 from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
+from ._scope import CallScope
+from ._session import DialogueTurn, SessionState
 from ._types import Box, ObjectBrief, Pose2D, ResolvedRef
+from ._view import SceneView
 from ._vlm import VLMClient, VLMConfig
 
 REGISTRY = get_registry()
@@ -172,6 +177,7 @@ __all__ = [
     "Waypoint",
     "execute",
     "get_registry",
+    "revalidate_proposal",
     "tool_schemas",
     "validate_arguments",
 ]

@@ -1,16 +1,12 @@
-"""The execution context of the tools: the store, the sessions, the proposals and the robot."""
+"""The long-lived state the tools run against: the store, the sessions, the proposals and the robot."""
 
 from __future__ import annotations
 
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Sequence
-from functools import cached_property
-from typing import TYPE_CHECKING, Any, Literal
-
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Literal
 
 from scene_model import (
     MemoryKind,
@@ -18,6 +14,7 @@ from scene_model import (
     ObjectStatus,
     ResolveMode,
     ResolveStatus,
+    RobotPose,
     SceneModel,
     SceneModelError,
     SceneObject,
@@ -27,7 +24,7 @@ from scene_model import (
     UnknownVersionError,
 )
 
-from ._convert import brief
+from ._config import ToolConfig
 from ._errors import (
     ProposalStateError,
     SceneEmptyError,
@@ -39,125 +36,13 @@ from ._errors import (
     ViewpointUnavailableError,
 )
 from ._events import Clock, EventBus, SimClock
-from ._planning import PlannerConfig
+from ._geometry import initial_robot_pose
+from ._proposals import ProposalBook
 from ._results import MissionInfo, Proposal
-from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
-from ._types import ObjectBrief, Pose2D, ResolvedRef
-from ._vlm import VLMConfig
-
-if TYPE_CHECKING:
-    from ._inventory import SceneArrays
-    from ._search import SearchIndex
-
-
-class SearchConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    embeddings: bool = Field(default=True, description="use the MiniLM text embeddings (loaded lazily, once)")
-    min_embedding_score: float = Field(default=0.45, ge=0.0, le=1.0)
-    min_fuzzy_score: float = Field(default=80.0, ge=0.0, le=100.0)
-
-
-class ToolConfig(BaseModel):
-    """Everything the tools are configured with (data, not state)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    scene_id: str = "default"
-    proposal_ttl_s: float = Field(default=60.0, gt=0.0)
-    default_standoff_m: float = 1.2
-    near_radius_m: float = 1.5
-    place_radius_m: float = Field(default=2.0, description="list_objects(region=...) radius around a place")
-    obstacle_height_m: float = Field(
-        default=1.2, description="boxes starting below this height block the robot"
-    )
-    history_limit: int = 200
-    memory_cache_s: float = Field(
-        default=0.0, ge=0.0, description="re-use the memory read for this long (own writes invalidate it)"
-    )
-    version_check_s: float = Field(
-        default=0.0,
-        ge=0.0,
-        description="re-use the cached latest version for this long before asking the store again (0: every call)",
-    )
-    robot: SimRobotConfig = SimRobotConfig()
-    planner: PlannerConfig = PlannerConfig()
-    search: SearchConfig = SearchConfig()
-    vlm: VLMConfig = VLMConfig()
-
-
-class DialogueTurn(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    role: Literal["operator", "agent", "tool"]
-    text: str
-    timestamp: float
-    tool: str | None = None
-    arguments: dict[str, Any] | None = None
-    ok: bool | None = None
-
-
-class SessionState:
-    """One operator session: shared by every client (headset, browser, agent) that names it."""
-
-    def __init__(self, session_id: str, history_limit: int) -> None:
-        self.session_id = session_id
-        self.highlights: list[int] = []
-        self.look_at: list[float] | None = None
-        self.look_at_object: int | None = None
-        self.operator_pose: Pose2D | None = None
-        self.history: deque[DialogueTurn] = deque(maxlen=history_limit)
-        self.lock = threading.RLock()
-
-    def add_turn(self, turn: DialogueTurn) -> None:
-        with self.lock:
-            self.history.append(turn)
-
-
-class SceneView:
-    """One snapshot plus the indexes the tools use (built once per version)."""
-
-    def __init__(self, scene: SceneModel) -> None:
-        self.scene = scene
-        self.version = scene.version
-        self.by_id: dict[int, SceneObject] = {o.id: o for o in scene.objects}
-        self.active: tuple[SceneObject, ...] = scene.active_objects
-        self._briefs: dict[int, ObjectBrief] = {}
-
-    def brief(self, o: SceneObject, distance_m: float | None = None) -> ObjectBrief:
-        """``tools._convert.brief(o, distance_m)``, built once per object of this version (then copied
-        with the distance): the wire models are frozen, so a version's briefs can be shared."""
-        if self.by_id.get(o.id) is not o:  # not this version's object (e.g. a store lookup)
-            return brief(o, distance_m)
-        b = self._briefs.get(o.id)
-        if b is None:
-            b = self._briefs[o.id] = brief(o)
-        return b if distance_m is None else b.model_copy(update={"distance_m": round(distance_m, 4)})
-
-    @cached_property
-    def arrays(self) -> SceneArrays:
-        from ._inventory import SceneArrays
-
-        return SceneArrays(self.active)
-
-    @cached_property
-    def search_groups(self) -> dict[Any, list[SceneObject]]:
-        from ._search import group_objects
-
-        return group_objects(self.active)
-
-    @cached_property
-    def search_index(self) -> SearchIndex:
-        from ._search import SearchIndex
-
-        return SearchIndex(self.active)
-
-    @cached_property
-    def labels(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for o in self.active:
-            out[o.label] = out.get(o.label, 0) + 1
-        return dict(sorted(out.items()))
+from ._robot import RobotGateway, SimulatedRobot
+from ._session import SessionState
+from ._types import Pose2D, ResolvedRef
+from ._view import SceneView
 
 
 class ToolContext:
@@ -175,8 +60,6 @@ class ToolContext:
         robot: RobotGateway | None = None,
         clock: Clock | None = None,
     ) -> None:
-        from ._proposals import ProposalBook
-
         self.store = store
         self.config = config or ToolConfig()
         self.clock: Clock = clock or SimClock()
@@ -245,8 +128,6 @@ class ToolContext:
 
     def scene_with_robot(self, version: int | None = None) -> SceneModel:
         """The snapshot with the robot gateway's current pose filled in (the simulated robot's pose)."""
-        from scene_model import RobotPose
-
         scene = self.view(version).scene
         pose = self.robot.pose()
         if pose is None:
@@ -258,8 +139,6 @@ class ToolContext:
     def _ensure_robot_pose(self, view: SceneView) -> None:
         if self.robot.pose() is not None:
             return
-        from ._geometry import initial_robot_pose
-
         self.robot.set_pose(initial_robot_pose(view, self.config))
 
     def resolve(
@@ -382,20 +261,7 @@ class ToolContext:
     def set_operator_pose(self, session_id: str, pose: Pose2D) -> None:
         self.session(session_id).operator_pose = pose
 
-    # -- execution ----------------------------------------------------------------------------
-    def execute(
-        self,
-        name: str,
-        arguments: dict[str, Any] | None,
-        session_id: str = "default",
-        *,
-        create_session: bool = True,
-    ) -> BaseModel:
-        """Validate and run one tool call (see ``tools.execute``)."""
-        from ._execute import execute
-
-        return execute(self, name, arguments, session_id=session_id, create_session=create_session)
-
+    # -- robot ----------------------------------------------------------------------------------
     def execute_proposal(self, proposal_id: str) -> MissionInfo:
         """Release an ACCEPTED proposal to the robot; at most once (a second call returns the same mission).
 
@@ -413,24 +279,6 @@ class ToolContext:
             info = self.robot.start(p, self.clock.now())
             self.proposals.set_mission(proposal_id, info.mission_id)
             return info
-
-    def revalidate_proposal(self, proposal_id: str) -> tuple[Proposal, list[str]]:
-        """Re-plan a pending proposal against the newest Scene Model (for the gate).
-
-        Targets absorbed by a merge are redirected to their survivor (reported in the returned
-        notes) and the goal poses are recomputed. A removed target or a goal that is no longer
-        free raises the matching ``ToolError``; the proposal is then left unchanged.
-        """
-        from ._impl_robot import replan
-
-        p = self.proposals.get(proposal_id)
-        if p.status != "pending":
-            raise ProposalStateError(f"proposal {proposal_id} is {p.status}", field="proposal_id")
-        waypoints, targets, notes, version = replan(self, p)
-        updated = self.proposals.update(
-            proposal_id, waypoints=waypoints, targets=targets, scene_version=version
-        )
-        return updated, notes
 
     def cancel_all(self, mission_id: str | None = None) -> list[str]:
         return self.robot.cancel(mission_id, self.clock.now())

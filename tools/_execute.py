@@ -2,34 +2,19 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
 from scene_model import StoreRuntimeError
 
+from ._catalog import REGISTRY
+from ._context import ToolContext
 from ._errors import FieldIssue, StoreFailureError, ToolArgumentError, ToolError, UnknownToolError
-from ._registry import ToolSpec, get_registry
+from ._registry import ToolSpec
+from ._scope import CallScope
+from ._session import DialogueTurn
 from ._types import ArgsModel
-
-if TYPE_CHECKING:
-    from ._context import SceneView, SessionState, ToolContext
-
-
-class CallScope:
-    """What one tool call sees: the context, its session, and ONE scene version read once."""
-
-    def __init__(self, ctx: ToolContext, session_id: str, *, create_session: bool = True) -> None:
-        self.ctx = ctx
-        self.session_id = session_id
-        self.session: SessionState = ctx.session(session_id, create=create_session)
-        self._view: SceneView | None = None
-
-    @property
-    def view(self) -> SceneView:
-        if self._view is None:
-            self._view = self.ctx.view()
-        return self._view
 
 
 def issues_from_validation(exc: ValidationError) -> list[FieldIssue]:
@@ -45,10 +30,9 @@ def issues_from_validation(exc: ValidationError) -> list[FieldIssue]:
 
 def validate_arguments(name: str, arguments: dict[str, Any] | None) -> tuple[ToolSpec[Any, Any], ArgsModel]:
     """The tool's spec and its validated argument model; ``UnknownToolError`` / ``ToolArgumentError``."""
-    registry = get_registry()
-    spec = registry.get(name)
+    spec = REGISTRY.get(name)
     if spec is None:
-        raise UnknownToolError(f"no tool named {name!r}; known tools: {', '.join(registry)}", field="name")
+        raise UnknownToolError(f"no tool named {name!r}; known tools: {', '.join(REGISTRY)}", field="name")
     if arguments is None:
         arguments = {}
     if not isinstance(arguments, dict):
@@ -79,8 +63,6 @@ def execute(
 
     Raises a ``ToolError`` subclass (client mistake, nothing executed) or a ``ToolRuntimeError``.
     """
-    from ._context import DialogueTurn
-
     spec, args = validate_arguments(name, arguments)
     scope = CallScope(ctx, session_id, create_session=create_session)
     dumped = args.model_dump(mode="json", exclude_defaults=True)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 
-from scene_model import SceneObject
+from rapidfuzz import fuzz
+
+from scene_model import AABB, SceneObject
 
 from ._args import (
     AnswerVisualQuestionArgs,
@@ -19,7 +21,6 @@ from ._args import (
 )
 from ._convert import box_out, brief, detail, memory_item
 from ._errors import ToolArgumentError, UnknownMemoryError, VLMNotConfiguredError
-from ._execute import CallScope
 from ._inventory import nearest_fast, select_fast
 from ._registry import ToolKind, tool
 from ._results import (
@@ -37,9 +38,11 @@ from ._results import (
     SpatialQueryResult,
     VisualAnswer,
 )
+from ._scope import CallScope
 from ._search import search_fast
 from ._spatial import spatial_query_impl
 from ._types import Reference
+from ._vlm import VLMClient, normalize_image, png_data_url, render_plan
 
 
 def planar(a: list[float] | tuple[float, ...], b: list[float] | tuple[float, ...]) -> float:
@@ -186,8 +189,6 @@ def quality_report(scope: CallScope, a: QualityReportArgs) -> QualityReportResul
         if reasons:
             lo = (b.min[0] + i * cell, b.min[1] + j * cell, b.min[2])
             hi = (lo[0] + cell, lo[1] + cell, b.max[2])
-            from scene_model import AABB
-
             sev = max(
                 0.0 if mp is None else (a.max_psnr_db - mp) / max(a.max_psnr_db, 1e-6), (a.max_coverage - mc)
             )
@@ -265,8 +266,6 @@ def recall(scope: CallScope, a: RecallArgs) -> RecallResult:
         if not recs:
             raise UnknownMemoryError(f"nothing remembered about a place named {a.place!r}", field="place")
     if a.query is not None:
-        from rapidfuzz import fuzz
-
         q = a.query.lower()
         recs = [r for r in recs if fuzz.token_set_ratio(q, (r.text + " " + (r.name or "")).lower()) >= 70]
     recs.sort(key=lambda r: r.id)
@@ -292,8 +291,6 @@ def answer_visual_question(scope: CallScope, a: AnswerVisualQuestionArgs) -> Vis
     """Answer a visual question (colour, state, what is written on it) by sending the viewport
     image, or a rendered plan view of the map with the object marked, to the configured
     vision-language model endpoint. Errors clearly when no endpoint is configured."""
-    from ._vlm import VLMClient, normalize_image, png_data_url, render_plan
-
     cfg = scope.ctx.config.vlm
     if not cfg.url:
         raise VLMNotConfiguredError(
@@ -335,3 +332,16 @@ def answer_visual_question(scope: CallScope, a: AnswerVisualQuestionArgs) -> Vis
     return VisualAnswer(
         answer=answer, model=cfg.model, ref=ref, image_source=source, scene_version=view.version
     )  # type: ignore[arg-type]
+
+
+TOOLS = (
+    list_objects,
+    find_objects,
+    describe_object,
+    spatial_query,
+    quality_report,
+    scene_summary,
+    recall,
+    mission_status,
+    answer_visual_question,
+)

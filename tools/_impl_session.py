@@ -7,10 +7,10 @@ from scene_model import MemoryKind, MemoryRecordIn, StoreRuntimeError
 from ._args import ForgetArgs, HighlightObjectsArgs, RememberArgs, SetViewpointArgs
 from ._convert import memory_item
 from ._errors import OutOfBoundsError, StoreFailureError, ToolArgumentError, UnknownMemoryError
-from ._execute import CallScope
 from ._geometry import inside_bounds
 from ._registry import ToolKind, tool
 from ._results import ForgetResult, HighlightResult, RememberResult, ViewpointResult
+from ._scope import CallScope
 from ._types import ResolvedRef
 
 
@@ -133,3 +133,6 @@ def forget(scope: CallScope, a: ForgetArgs) -> ForgetResult:
         raise UnknownMemoryError("nothing remembered matches", field=field)
     ctx.events.publish("memory", {"forgotten": done}, scope.session_id)
     return ForgetResult(forgotten=done)
+
+
+TOOLS = (highlight_objects, set_viewpoint, remember, forget)

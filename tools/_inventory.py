@@ -17,7 +17,7 @@ import numpy as np
 from scene_model import SceneObject
 
 from ._args import ListObjectsArgs
-from ._geometry import box_gap
+from ._boxes import box_gap
 
 
 @dataclass(frozen=True)

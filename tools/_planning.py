@@ -27,43 +27,27 @@ import weakref
 from collections import deque
 from collections.abc import Collection
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import BaseModel, ConfigDict, Field
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from scene_model import AABB
 
+from ._boxes import footprint_distance
+from ._config import PlannerConfig, ToolConfig
 from ._errors import NoPathError
-from ._geometry import footprint_distance, obstacles
+from ._geometry import obstacles
 from ._types import Pose2D
-
-if TYPE_CHECKING:
-    from ._context import SceneView, ToolConfig
+from ._view import SceneView
 
 BoolGrid = npt.NDArray[np.bool_]
 IntGrid = npt.NDArray[np.int32]
 Cell = tuple[int, int]  # (row = y index, col = x index)
 _SQRT2 = math.sqrt(2.0)
 _EPS = 1e-9
-
-
-class PlannerConfig(BaseModel):
-    """The occupancy grid and the planner's settings."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    resolution_m: float = Field(default=0.05, ge=0.01, le=0.5, allow_inf_nan=False)
-    max_cells: int = Field(default=4_000_000, ge=1, description="refuse maps whose grid would be larger")
-    escape_m: float = Field(
-        default=1.0,
-        ge=0.0,
-        le=2.0,
-        allow_inf_nan=False,
-        description="a robot standing inside the inflation may first move this far to the nearest free cell",
-    )
-    max_expansions: int = Field(default=2_000_000, ge=1, description="A* gives up (no path) after this many")
 
 
 @dataclass(frozen=True)
@@ -135,8 +119,6 @@ class OccupancyGrid:
         """Connected components of the free cells under the planner's moves (8-connected, no corner
         cutting; 0 = blocked, 1.. = components)."""
         if self._labels is None:
-            from scipy.sparse.csgraph import connected_components
-
             _n, lab = connected_components(self.graph(), directed=False)
             out = np.asarray(lab, dtype=np.int32).reshape(self.shape) + 1
             out[self.blocked] = 0
@@ -183,8 +165,6 @@ class OccupancyGrid:
         """Dijkstra (scipy) from ``start`` over the free cells: (cost in cells, predecessor) per cell."""
         got = self._sssp.get(start)
         if got is None:
-            from scipy.sparse.csgraph import dijkstra
-
             _ny, nx = self.shape
             dist, pred = dijkstra(
                 self.graph(), directed=True, indices=start[0] * nx + start[1], return_predecessors=True
@@ -392,8 +372,6 @@ _NEIGHBOURS: tuple[tuple[int, int, float], ...] = (
 
 
 def _grid_graph(blocked: BoolGrid) -> Any:
-    from scipy.sparse import coo_matrix
-
     ny, nx = blocked.shape
     free = ~blocked
     idx = np.arange(ny * nx, dtype=np.int64).reshape(ny, nx)

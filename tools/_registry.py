@@ -1,4 +1,5 @@
-"""The tool registry: name -> ``ToolSpec`` (argument model, result model, docstring, annotations).
+"""What a tool is: ``ToolSpec`` (argument model, result model, docstring, annotations) and the
+``@tool`` decorator that makes one from a typed function. ``tools._catalog`` collects them.
 
 The JSON Schemas (Draft 2020-12) are generated from the pydantic models, never written by hand;
 ``tests/tools/snapshots/schemas.json`` pins them.
@@ -9,14 +10,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict
 
+from ._scope import CallScope
 from ._types import ArgsModel, ResultModel
-
-if TYPE_CHECKING:
-    from ._execute import CallScope
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -86,19 +85,13 @@ def _schema(model: type[BaseModel]) -> dict[str, Any]:
     return {"$schema": JSON_SCHEMA_DIALECT, **schema}
 
 
-_REGISTRY: dict[str, ToolSpec[Any, Any]] = {}
-_ORDERED = False
-
-
 def tool(
     kind: ToolKind, args: type[A], result: type[R], *, idempotent: bool | None = None
-) -> Callable[[Callable[[CallScope, A], R]], Callable[[CallScope, A], R]]:
-    """Register ``fn`` as a tool named after the function; its docstring is the description."""
+) -> Callable[[Callable[[CallScope, A], R]], ToolSpec[A, R]]:
+    """Make ``fn`` a tool named after the function; its docstring is the description."""
 
-    def decorator(fn: Callable[[CallScope, A], R]) -> Callable[[CallScope, A], R]:
+    def decorator(fn: Callable[[CallScope, A], R]) -> ToolSpec[A, R]:
         name = fn.__name__
-        if name in _REGISTRY:
-            raise RuntimeError(f"tool {name!r} registered twice")
         doc = (fn.__doc__ or "").strip()
         if not doc:
             raise RuntimeError(f"tool {name!r} needs a docstring: it is the description the model reads")
@@ -109,7 +102,7 @@ def tool(
             needs_confirmation=kind is ToolKind.ROBOT and name != "cancel_mission",
             idempotent=(kind is ToolKind.READ) if idempotent is None else idempotent,
         )
-        _REGISTRY[name] = ToolSpec(
+        return ToolSpec(
             name=name,
             kind=kind,
             args_model=args,
@@ -118,25 +111,5 @@ def tool(
             annotations=ann,
             fn=fn,
         )
-        return fn
 
     return decorator
-
-
-def get_registry() -> dict[str, ToolSpec[Any, Any]]:
-    """Every registered tool, by name (read tools first, then session, then robot)."""
-    global _ORDERED
-    if not _ORDERED:
-        from . import _impl_read, _impl_robot, _impl_session  # noqa: F401  (registration side effect)
-
-        order = {ToolKind.READ: 0, ToolKind.SESSION: 1, ToolKind.ROBOT: 2}
-        items = sorted(_REGISTRY.items(), key=lambda kv: order[kv[1].kind])
-        _REGISTRY.clear()
-        _REGISTRY.update(items)
-        _ORDERED = True
-    return _REGISTRY
-
-
-def tool_schemas() -> dict[str, dict[str, Any]]:
-    """name -> {input_schema, output_schema, annotations, description}: what the snapshot test pins."""
-    return {name: spec.describe() for name, spec in get_registry().items()}

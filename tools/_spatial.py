@@ -7,18 +7,15 @@ at the target's centroid, +left is the line of sight rotated +90 degrees about +
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 from scene_model import SceneObject
 
 from ._args import SpatialQueryArgs
+from ._boxes import box_gap, footprint_overlap
 from ._convert import brief
-from ._geometry import box_gap, footprint_overlap
 from ._results import SpatialHit, SpatialQueryResult
+from ._scope import CallScope
 from ._types import Pose2D, ResolvedRef
-
-if TYPE_CHECKING:
-    from ._execute import CallScope
 
 _ON_TOL_M = 0.10  # an object "on" a surface starts within this of the surface's top
 _SIDE_MIN_M = 0.10  # lateral offset needed to call something left / right

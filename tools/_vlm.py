@@ -7,6 +7,7 @@ import io
 from typing import Any
 
 import httpx
+from PIL import Image, ImageDraw
 from pydantic import BaseModel, ConfigDict, Field
 
 from ._errors import VLMError, VLMNotConfiguredError
@@ -111,8 +112,6 @@ def render_plan(
     size: int = 512,
 ) -> bytes:
     """A top-down plan of the map's boxes (x right, y up), ``focus`` drawn in red; PNG bytes."""
-    from PIL import Image, ImageDraw
-
     x0, y0, x1, y1 = bounds
     scale = (size - 20) / max(x1 - x0, y1 - y0, 1e-6)
 

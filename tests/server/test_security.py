@@ -23,7 +23,7 @@ from server_fixture import AGENT, OPERATOR, VIEWER, Live, serve
 
 from scene_model import open_store
 from server import ServerSettings, create_app
-from tools import SearchConfig, ToolConfig, ToolContext
+from tools import SearchConfig, ToolConfig, ToolContext, execute
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "router"))
@@ -486,7 +486,7 @@ def test_finished_proposals_and_missions_are_pruned_and_lists_paged(tmp_path: Pa
     app, ctx = room_app(tmp_path, retention_s=100.0)
     gate: ConfirmationGate = app.state.gate
     for i in range(30):
-        p = ctx.execute("navigate_to", {"object_id": 40}, session_id=f"s{i % 3}")
+        p = execute(ctx, "navigate_to", {"object_id": 40}, session_id=f"s{i % 3}")
         if i % 2:
             gate.accept(p.proposal.proposal_id, role="operator")  # type: ignore[attr-defined]
     ctx.advance(1.0)
@@ -635,7 +635,8 @@ def test_a_goal_behind_a_chair_is_driven_around_it(sec: Live) -> None:
     through chair 2 (only the goal was checked). Now the proposal carries the planned path (via points
     around the chair, tools/_planning.py) and the robot, stepped to its arrival, never comes within its
     radius of any obstacle footprint."""
-    from tools._geometry import footprint_distance, obstacles
+    from tools._boxes import footprint_distance
+    from tools._geometry import obstacles
 
     ctx = sec.ctx
     with sec.client() as c:

@@ -15,14 +15,14 @@ import uvicorn
 from fastapi import FastAPI, Request
 
 from scene_model import SceneStore
-from tools import SearchConfig, ToolConfig, ToolContext, VLMConfig, VLMError
+from tools import SearchConfig, ToolConfig, ToolContext, VLMConfig, VLMError, execute
 from tools._search import Embedder, SearchIndex, search, search_fast, search_reference
 
 
 @pytest.mark.slow
 def test_embeddings_find_what_words_do_not(room_store: SceneStore) -> None:
     ctx = ToolContext(room_store, ToolConfig(search=SearchConfig(embeddings=True)))
-    r = ctx.execute("find_objects", {"query": "illumination", "limit": 3})
+    r = execute(ctx, "find_objects", {"query": "illumination", "limit": 3})
     top = r.matches[0]  # type: ignore[attr-defined]
     assert top.object.label == "lamp"
     assert any("embedding" in w for w in top.why)
@@ -101,7 +101,7 @@ def test_visual_question_sends_a_rendered_plan(
     url, seen = vlm_url
     cfg = ToolConfig(search=SearchConfig(embeddings=False), vlm=VLMConfig(url=f"{url}/v1", model="test-vlm"))
     ctx = ToolContext(room_store, cfg)
-    r = ctx.execute("answer_visual_question", {"question": "What colour is the chair?", "object_id": 9})
+    r = execute(ctx, "answer_visual_question", {"question": "What colour is the chair?", "object_id": 9})
     assert r.answer == "I see a png image."  # type: ignore[attr-defined]
     assert r.image_source == "rendered_plan" and r.ref.resolved_id == 3  # type: ignore[attr-defined]
     body = seen[0]
@@ -109,4 +109,4 @@ def test_visual_question_sends_a_rendered_plan(
     assert "object 3 (chair)" in body["messages"][-1]["content"][0]["text"]
     bad = ToolContext(room_store, cfg.model_copy(update={"vlm": VLMConfig(url=f"{url}/broken")}))
     with pytest.raises(VLMError):
-        bad.execute("answer_visual_question", {"question": "what is this?"})
+        execute(bad, "answer_visual_question", {"question": "what is this?"})

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from scene_model import SceneStore, open_store
-from tools import ProposalResult, RobotUnavailableError, SimClock, ToolContext
+from tools import ProposalResult, RobotUnavailableError, SimClock, ToolContext, execute
 from tools.robots import AdapterGateway, GatewayConfig, GoalState, NavGoal, SimAdapter
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -33,7 +33,7 @@ def _ctx(store: SceneStore) -> tuple[ToolContext, AdapterGateway, SimAdapter]:
 
 
 def _release(ctx: ToolContext, **args: object) -> str:
-    r = ctx.execute("navigate_to", args)
+    r = execute(ctx, "navigate_to", args)
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     return ctx.execute_proposal(r.proposal.proposal_id).mission_id
@@ -48,7 +48,7 @@ def _run(ctx: ToolContext, mid: str, seconds: float) -> None:
 
 def test_mission_over_the_adapter_follows_the_path_and_arrives(store: SceneStore) -> None:
     ctx, gw, sim = _ctx(store)
-    r = ctx.execute("start_mission", {"mission": "inspect", "target_ids": [1]})
+    r = execute(ctx, "start_mission", {"mission": "inspect", "target_ids": [1]})
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     mid = ctx.execute_proposal(r.proposal.proposal_id).mission_id
@@ -65,7 +65,7 @@ def test_mission_over_the_adapter_follows_the_path_and_arrives(store: SceneStore
 
 def test_start_twice_for_one_proposal_is_one_dispatch(store: SceneStore) -> None:
     ctx, gw, _ = _ctx(store)
-    r = ctx.execute("navigate_to", {"object_id": 1})
+    r = execute(ctx, "navigate_to", {"object_id": 1})
     assert isinstance(r, ProposalResult)
     first = gw.start(r.proposal, 0.0)
     again = gw.start(r.proposal, 0.1)
@@ -114,7 +114,7 @@ def test_silent_robot_fails_the_mission_and_gets_nothing_new(store: SceneStore) 
     ctx.advance(0.1)
     m = gw.mission(mid)
     assert (m.status, m.cause) == ("failed", "connection_lost")
-    r = ctx.execute("navigate_to", {"object_id": 1})
+    r = execute(ctx, "navigate_to", {"object_id": 1})
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     with pytest.raises(RobotUnavailableError):

@@ -10,7 +10,7 @@ import pytest
 
 from router import Agent, ConfirmationGate, GateStatus, Router, RouterInput, ToolCallDecision
 from scene_model import MapperStats, SceneStore
-from tools import NotLocalizedError, ProposalResult, ToolContext
+from tools import NotLocalizedError, ProposalResult, ToolContext, execute, revalidate_proposal
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -30,20 +30,20 @@ def test_robot_goals_refused_while_not_localized(ctx: ToolContext, room_store: S
         ("start_mission", {"mission": "inspect", "target_ids": [1]}),
     ):
         with pytest.raises(NotLocalizedError) as e:
-            ctx.execute(name, args)
+            execute(ctx, name, args)
         assert e.value.code == "not_localized" and "not localized" in e.value.reason
         assert e.value.to_payload()["error"] == "not_localized"
     assert ctx.proposals.list() == []
     # reads still work: the map itself is kept
-    assert ctx.execute("list_objects", {}) is not None
+    assert execute(ctx, "list_objects", {}) is not None
 
 
 def test_gate_revalidation_sees_the_outage(ctx: ToolContext, room_store: SceneStore) -> None:
-    r = ctx.execute("navigate_to", {"object_id": 1})
+    r = execute(ctx, "navigate_to", {"object_id": 1})
     assert isinstance(r, ProposalResult)
     _publish_not_localized(room_store, 3)
     with pytest.raises(NotLocalizedError):
-        ctx.revalidate_proposal(r.proposal.proposal_id)
+        revalidate_proposal(ctx, r.proposal.proposal_id)
     assert ctx.proposals.get(r.proposal.proposal_id).status == "pending"  # left unchanged
 
 

@@ -25,7 +25,7 @@ from scene_model import (
     SceneStore,
     open_store,
 )
-from tools import NoPathError, ProposalResult, SimulatedRobot, ToolContext
+from tools import NoPathError, ProposalResult, SimulatedRobot, ToolContext, execute
 from tools._planning import (
     Footprint,
     OccupancyGrid,
@@ -94,7 +94,7 @@ def wall_store(tmp_path: Path) -> SceneStore:
 
 
 def _propose(ctx: ToolContext, name: str, **args: object) -> ProposalResult:
-    r = ctx.execute(name, args)
+    r = execute(ctx, name, args)
     assert isinstance(r, ProposalResult)
     return r
 
@@ -211,13 +211,13 @@ def test_no_path_is_refused_before_any_proposal(tmp_path: Path) -> None:
         store.publish(wall_room(1, gap=False))
         ctx = ToolContext(store, FAST)
         with pytest.raises(NoPathError) as e:
-            ctx.execute("navigate_to", {"point": [6.0, 4.0, 0.0]})
+            execute(ctx, "navigate_to", {"point": [6.0, 4.0, 0.0]})
         assert e.value.field == "point" and e.value.code == "no_path"
         with pytest.raises(NoPathError) as e2:
-            ctx.execute("navigate_to", {"object_id": 1})
+            execute(ctx, "navigate_to", {"object_id": 1})
         assert e2.value.field == "object_id" and "no collision-free path" in e2.value.reason
         with pytest.raises(NoPathError):
-            ctx.execute("start_mission", {"mission": "inspect", "target_ids": [1]})
+            execute(ctx, "start_mission", {"mission": "inspect", "target_ids": [1]})
         assert ctx.proposals.list() == []
         # the gate turns it into a typed refusal
         from router import ToolCallDecision

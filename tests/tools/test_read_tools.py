@@ -17,12 +17,13 @@ from tools import (
     UnknownObjectIdError,
     UnresolvableObjectError,
     ViewpointUnavailableError,
+    execute,
 )
 from tools._types import Pose2D
 
 
 def run(ctx: ToolContext, name: str, **args: object) -> object:
-    return ctx.execute(name, args)
+    return execute(ctx, name, args)
 
 
 def test_list_objects_filters_sorts_pages_and_counts(ctx: ToolContext) -> None:

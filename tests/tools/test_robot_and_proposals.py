@@ -19,8 +19,10 @@ from tools import (
     SimulatedRobot,
     ToolContext,
     UnresolvableObjectError,
+    execute,
+    revalidate_proposal,
 )
-from tools._geometry import point_box_distance
+from tools._boxes import point_box_distance
 from tools._robot import estimate_duration
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -29,7 +31,7 @@ from scene_fixture import FAST, scene
 
 
 def propose(ctx: ToolContext, name: str, **args: object) -> ProposalResult:
-    r = ctx.execute(name, args)
+    r = execute(ctx, name, args)
     assert isinstance(r, ProposalResult)
     return r
 
@@ -65,13 +67,13 @@ def test_navigate_to_absorbed_id_goes_to_survivor(ctx: ToolContext) -> None:
 
 def test_bad_goals_are_refused(ctx: ToolContext) -> None:
     with pytest.raises(OutOfBoundsError) as e:
-        ctx.execute("navigate_to", {"point": [20.0, 1.0, 0.0]})
+        execute(ctx, "navigate_to", {"point": [20.0, 1.0, 0.0]})
     assert e.value.field == "point" and "outside the map" in e.value.reason
     with pytest.raises(OutOfBoundsError) as e:
-        ctx.execute("navigate_to", {"point": [4.0, 3.0, 0.0]})
+        execute(ctx, "navigate_to", {"point": [4.0, 3.0, 0.0]})
     assert "object 1" in e.value.reason
     with pytest.raises(NoFreeGoalError):
-        ctx.execute("navigate_to", {"object_id": 1, "standoff_m": 5.0})
+        execute(ctx, "navigate_to", {"object_id": 1, "standoff_m": 5.0})
     assert ctx.proposals.list() == []
 
 
@@ -113,7 +115,7 @@ def test_cancel_is_immediate_and_declines_pending(ctx: ToolContext) -> None:
     m = ctx.execute_proposal(p.proposal_id)
     drive(ctx, 2.0)
     pending = propose(ctx, "navigate_to", object_id=6).proposal
-    r = ctx.execute("cancel_mission", {})
+    r = execute(ctx, "cancel_mission", {})
     assert r.cancelled == [m.mission_id] and r.declined_proposals == [pending.proposal_id]  # type: ignore[attr-defined]
     before = ctx.robot.pose()
     drive(ctx, 5.0)
@@ -171,13 +173,13 @@ def test_revalidate_redirects_merges_and_refuses_removed(tmp_path: Path) -> None
         to_nine = propose(ctx, "navigate_to", object_id=9, standoff_m=1.0).proposal
         assert to_nine.targets[0].resolved_id == 9
         other = ToolContext(store, FAST)  # another session's proposal to the plant
-        to_plant = other.execute("navigate_to", {"object_id": 10})
+        to_plant = execute(other, "navigate_to", {"object_id": 10})
         store.publish(scene(2))  # 9 merged into 3, 10 removed
-        updated, notes = ctx.revalidate_proposal(to_nine.proposal_id)
+        updated, notes = revalidate_proposal(ctx, to_nine.proposal_id)
         assert updated.targets[0].resolved_id == 3 and updated.scene_version == 2
         assert notes and "merged into 3" in notes[0]
         assert updated.waypoints[0].pose != to_nine.waypoints[0].pose
         with pytest.raises(UnresolvableObjectError):
-            other.revalidate_proposal(to_plant.proposal.proposal_id)  # type: ignore[attr-defined]
+            revalidate_proposal(other, to_plant.proposal.proposal_id)  # type: ignore[attr-defined]
     finally:
         store.close()

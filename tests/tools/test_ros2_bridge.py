@@ -14,7 +14,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy", reason="rclpy (the ros extra: ros-kilted-rclpy wheels) is not installed")
 
 from scene_model import open_store  # noqa: E402
-from tools import ProposalResult, RobotUnavailableError, ToolContext  # noqa: E402
+from tools import ProposalResult, RobotUnavailableError, ToolContext, execute  # noqa: E402
 from tools._events import WallClock  # noqa: E402
 from tools._planning import Footprint, pose_collisions  # noqa: E402
 from tools.robots import AdapterGateway, GatewayConfig, GoalState  # noqa: E402
@@ -67,7 +67,7 @@ def bridge(
 
 
 def _release(ctx: ToolContext, **args: object) -> str:
-    r = ctx.execute("navigate_to", args)
+    r = execute(ctx, "navigate_to", args)
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     return ctx.execute_proposal(r.proposal.proposal_id).mission_id
@@ -180,7 +180,7 @@ def test_peer_killed_mid_goal_is_connection_lost(
     assert wait_for(lambda: gw.mission(mid).status == "failed", 5.0, tick=ctx.advance)
     assert time.monotonic() - t0 < 2.0 + 0.2
     assert gw.mission(mid).cause == "connection_lost"
-    r = ctx.execute("navigate_to", {"object_id": 1})
+    r = execute(ctx, "navigate_to", {"object_id": 1})
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     with pytest.raises(RobotUnavailableError):

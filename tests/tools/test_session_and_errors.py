@@ -17,6 +17,7 @@ from tools import (
     UnknownPlaceError,
     UnknownToolError,
     VLMNotConfiguredError,
+    execute,
     validate_arguments,
 )
 
@@ -24,17 +25,17 @@ from tools import (
 def test_highlights_are_shared_per_session_and_published(ctx: ToolContext) -> None:
     events: list[Event] = []
     ctx.events.subscribe(events.append)
-    r = ctx.execute("highlight_objects", {"mode": "set", "object_ids": [9, 4, 3]}, session_id="s1")
+    r = execute(ctx, "highlight_objects", {"mode": "set", "object_ids": [9, 4, 3]}, session_id="s1")
     assert r.highlighted == [3, 4]  # type: ignore[attr-defined]  # 9 is absorbed into 3
-    ctx.execute("highlight_objects", {"mode": "add", "object_ids": [1]}, session_id="s1")
+    execute(ctx, "highlight_objects", {"mode": "add", "object_ids": [1]}, session_id="s1")
     assert ctx.session("s1").highlights == [3, 4, 1]
     assert ctx.session("s2").highlights == []
-    assert ctx.execute("scene_summary", {}, session_id="s1").highlights == [3, 4, 1]  # type: ignore[attr-defined]
+    assert execute(ctx, "scene_summary", {}, session_id="s1").highlights == [3, 4, 1]  # type: ignore[attr-defined]
     with pytest.raises(UnknownObjectIdError) as e:
-        ctx.execute("highlight_objects", {"mode": "set", "object_ids": [1, 99]}, session_id="s1")
+        execute(ctx, "highlight_objects", {"mode": "set", "object_ids": [1, 99]}, session_id="s1")
     assert e.value.field == "object_ids.1"
     assert ctx.session("s1").highlights == [3, 4, 1]  # a bad id changes nothing
-    ctx.execute("highlight_objects", {"mode": "clear"}, session_id="s1")
+    execute(ctx, "highlight_objects", {"mode": "clear"}, session_id="s1")
     assert ctx.session("s1").highlights == []
     hl = [e for e in events if e.type == "highlights"]
     assert [e.data["object_ids"] for e in hl] == [[3, 4], [3, 4, 1], []]
@@ -42,31 +43,31 @@ def test_highlights_are_shared_per_session_and_published(ctx: ToolContext) -> No
 
 
 def test_set_viewpoint(ctx: ToolContext) -> None:
-    r = ctx.execute("set_viewpoint", {"object_id": 2})
+    r = execute(ctx, "set_viewpoint", {"object_id": 2})
     assert r.look_at == [4.2, 3.1, 0.8]  # type: ignore[attr-defined]
     with pytest.raises(OutOfBoundsError):
-        ctx.execute("set_viewpoint", {"point": [-3.0, 0.0, 0.0]})
+        execute(ctx, "set_viewpoint", {"point": [-3.0, 0.0, 0.0]})
     with pytest.raises(ToolArgumentError):
-        ctx.execute("set_viewpoint", {"object_id": 2, "point": [1.0, 1.0, 0.0]})
+        execute(ctx, "set_viewpoint", {"object_id": 2, "point": [1.0, 1.0, 0.0]})
 
 
 def test_memory_persists_in_the_store(ctx: ToolContext, tmp_path: Path) -> None:
-    a = ctx.execute("remember", {"text": "the left drawer sticks", "object_id": 4})
-    ctx.execute("remember", {"text": "charging dock", "point": [7.0, 0.5, 0.0], "place": "Dock"})
+    a = execute(ctx, "remember", {"text": "the left drawer sticks", "object_id": 4})
+    execute(ctx, "remember", {"text": "charging dock", "point": [7.0, 0.5, 0.0], "place": "Dock"})
     fresh = ToolContext(ctx.store)  # a new process on the same store sees the memory
-    got = fresh.execute("recall", {"object_id": 4})
+    got = execute(fresh, "recall", {"object_id": 4})
     assert [m.text for m in got.memories] == ["the left drawer sticks"]  # type: ignore[attr-defined]
-    assert fresh.execute("recall", {"query": "drawer"}).memories[0].id == a.memory.id  # type: ignore[attr-defined]
-    assert fresh.execute("recall", {"place": "dock"}).memories[0].point == [7.0, 0.5, 0.0]  # type: ignore[attr-defined]
-    p = fresh.execute("navigate_to", {"place": "dock"}).proposal  # type: ignore[attr-defined]
+    assert execute(fresh, "recall", {"query": "drawer"}).memories[0].id == a.memory.id  # type: ignore[attr-defined]
+    assert execute(fresh, "recall", {"place": "dock"}).memories[0].point == [7.0, 0.5, 0.0]  # type: ignore[attr-defined]
+    p = execute(fresh, "navigate_to", {"place": "dock"}).proposal  # type: ignore[attr-defined]
     assert (p.waypoints[0].pose.x, p.waypoints[0].pose.y) == (7.0, 0.5)
     with pytest.raises(UnknownPlaceError):
-        fresh.execute("navigate_to", {"place": "kitchen"})
-    assert fresh.execute("forget", {"place": "dock"}).forgotten  # type: ignore[attr-defined]
+        execute(fresh, "navigate_to", {"place": "kitchen"})
+    assert execute(fresh, "forget", {"place": "dock"}).forgotten  # type: ignore[attr-defined]
     with pytest.raises(UnknownMemoryError):
-        fresh.execute("forget", {"place": "dock"})
+        execute(fresh, "forget", {"place": "dock"})
     with pytest.raises(ToolArgumentError):
-        fresh.execute("remember", {"text": "somewhere", "place": "nowhere"})
+        execute(fresh, "remember", {"text": "somewhere", "place": "nowhere"})
 
 
 @pytest.mark.parametrize(
@@ -95,7 +96,7 @@ def test_bad_arguments_name_the_field_and_execute_nothing(
     ctx: ToolContext, name: str, args: dict[str, object], field: str
 ) -> None:
     with pytest.raises(ToolArgumentError) as e:
-        ctx.execute(name, args)
+        execute(ctx, name, args)
     assert field in [i.field for i in e.value.issues], e.value.issues
     assert e.value.to_payload()["error"] == "invalid_arguments"
     assert ctx.proposals.list() == [] and ctx.session().highlights == []
@@ -109,14 +110,14 @@ def test_unknown_tool(ctx: ToolContext) -> None:
 
 def test_visual_question_without_endpoint_is_a_clear_error(ctx: ToolContext) -> None:
     with pytest.raises(VLMNotConfiguredError) as e:
-        ctx.execute("answer_visual_question", {"question": "what colour is it?", "object_id": 1})
+        execute(ctx, "answer_visual_question", {"question": "what colour is it?", "object_id": 1})
     assert e.value.field == "vlm.url" and "--vlm-url" in e.value.reason
 
 
 def test_cancel_is_allowed_on_an_empty_store(tmp_path: Path) -> None:
     store = open_store(f"sqlite:///{tmp_path / 'empty.db'}")
     try:
-        r = ToolContext(store).execute("cancel_mission", {})
+        r = execute(ToolContext(store), "cancel_mission", {})
         assert r.cancelled == []  # type: ignore[attr-defined]
     finally:
         store.close()

@@ -1,32 +1,31 @@
-"""Pin the public names of ``tools`` and ``server``: adding or removing one is a visible change."""
+"""Pin the public names of ``tools``: adding or removing one is a visible change."""
 
-import server
 import tools
 
-TOOLS_CORE = {
-    "REGISTRY", "get_registry", "tool_schemas", "execute", "validate_arguments", "ToolContext", "ToolConfig",
-    "SearchConfig", "VLMConfig", "ToolSpec", "ToolKind", "ToolAnnotations", "SessionState", "SceneView",
-    "DialogueTurn", "Proposal", "ProposalResult", "MissionInfo", "RobotGateway", "SimulatedRobot", "SimRobotConfig",
-    "SimClock", "WallClock", "Event", "EventBus", "ResolvedRef", "Pose2D", "ToolError", "ToolRuntimeError",
-    "ToolArgumentError", "UnknownToolError", "UnknownObjectIdError", "UnresolvableObjectError", "OutOfBoundsError",
-    "NoFreeGoalError", "ProposalStateError", "UnknownProposalError", "VLMNotConfiguredError", "VLMError",
-    "RobotUnavailableError",
-}  # fmt: skip
-SERVER = {
-    "DEV_TOKENS", "AuthenticationError", "BadRequestError", "PayloadTooLargeError", "PermissionDeniedError",
-    "RegistryMCPServer", "Role", "ServerError", "ServerSettings", "create_app", "require_role", "require_tool",
-    "role_from_header",
+TOOLS_EXPORTS = {
+    "AnswerVisualQuestionArgs", "Box", "CallScope", "CancelMissionArgs", "CancelResult", "Clock",
+    "DescribeObjectArgs", "DescribeObjectResult", "DialogueTurn", "Event", "EventBus", "FieldIssue",
+    "FindObjectsArgs", "FindObjectsResult", "ForgetArgs", "ForgetResult", "HighlightObjectsArgs",
+    "HighlightResult", "JSON_SCHEMA_DIALECT", "ListObjectsArgs", "ListObjectsResult", "MissionInfo",
+    "MissionStatusArgs", "MissionStatusResult", "NavigateToArgs", "NoFreeGoalError", "NoPathError",
+    "NotLocalizedError", "ObjectBrief", "OutOfBoundsError", "PathPoint", "PlannerConfig", "Pose2D",
+    "Proposal", "ProposalError", "ProposalResult", "ProposalStateError", "QualityReportArgs",
+    "QualityReportResult", "REGISTRY", "RecallArgs", "RecallResult", "RememberArgs", "RememberResult",
+    "ResolvedRef", "RobotGateway", "RobotState", "RobotUnavailableError", "SceneEmptyError",
+    "SceneSummaryArgs", "SceneSummaryResult", "SceneView", "SearchConfig", "SessionState",
+    "SetViewpointArgs", "SimClock", "SimRobotConfig", "SimulatedRobot", "SpatialQueryArgs",
+    "SpatialQueryResult", "StartMissionArgs", "StoreFailureError", "ToolAnnotations", "ToolArgumentError",
+    "ToolConfig", "ToolContext", "ToolError", "ToolKind", "ToolRuntimeError", "ToolSpec",
+    "UnknownMemoryError", "UnknownMissionError", "UnknownObjectIdError", "UnknownPlaceError",
+    "UnknownProposalError", "UnknownSceneVersionError", "UnknownToolError", "UnresolvableObjectError",
+    "VLMClient", "VLMConfig", "VLMError", "VLMNotConfiguredError", "ViewpointResult",
+    "ViewpointUnavailableError", "VisualAnswer", "WallClock", "Waypoint", "execute", "get_registry",
+    "revalidate_proposal", "tool_schemas", "validate_arguments"
 }  # fmt: skip
 
 
 def test_tools_exports() -> None:
-    assert set(tools.__all__) >= TOOLS_CORE
+    assert set(tools.__all__) == TOOLS_EXPORTS
     assert len(tools.__all__) == len(set(tools.__all__))
     for name in tools.__all__:
         assert hasattr(tools, name), name
-
-
-def test_server_exports() -> None:
-    assert set(server.__all__) == SERVER
-    for name in server.__all__:
-        assert hasattr(server, name), name

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from scene_model import open_store
-from tools import ProposalResult, RobotUnavailableError, ToolContext
+from tools import ProposalResult, RobotUnavailableError, ToolContext, execute
 from tools._events import WallClock
 from tools._planning import Footprint, pose_collisions
 from tools.robots import AdapterGateway, GatewayConfig, GoalState
@@ -77,7 +77,7 @@ def bridge(tmp_path: Path) -> Iterator[Bridge]:
 
 
 def _release(ctx: ToolContext, **args: object) -> str:
-    r = ctx.execute("navigate_to", args)
+    r = execute(ctx, "navigate_to", args)
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     return ctx.execute_proposal(r.proposal.proposal_id).mission_id
@@ -166,7 +166,7 @@ def test_vehicle_killed_mid_order_is_connection_lost(bridge: Bridge) -> None:
     assert time.monotonic() - t0 < 2.2
     assert gw.mission(mid).cause == "connection_lost"
     assert not adapter.connected()
-    r = ctx.execute("navigate_to", {"object_id": 1})
+    r = execute(ctx, "navigate_to", {"object_id": 1})
     assert isinstance(r, ProposalResult)
     ctx.proposals.mark(r.proposal.proposal_id, "accepted")
     with pytest.raises(RobotUnavailableError):

@@ -6,6 +6,8 @@ from typing import Literal
 
 from ._gateway import AdapterGateway, GatewayConfig
 from ._protocol import RobotAdapter
+from .ros2 import Ros2Adapter, Ros2Config
+from .vda5050 import VdaAdapter, VdaConfig
 
 RobotKind = Literal["ros2", "vda5050"]
 
@@ -21,11 +23,7 @@ def make_adapter(
     vda_serial: str = "agv-1",
 ) -> RobotAdapter:
     if kind == "ros2":
-        from .ros2 import Ros2Adapter, Ros2Config
-
         return Ros2Adapter(Ros2Config(domain_id=ros_domain_id, namespace=ros_namespace))
-    from .vda5050 import VdaAdapter, VdaConfig
-
     return VdaAdapter(
         VdaConfig(host=mqtt_host, port=mqtt_port, manufacturer=vda_manufacturer, serial_number=vda_serial)
     )

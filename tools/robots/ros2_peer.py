@@ -23,6 +23,13 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+from scene_model import SceneModel
+
+from .._config import PlannerConfig, ToolConfig
+from .._errors import NoPathError
+from .._planning import build_grid, plan_path
+from .._types import Pose2D
+from .._view import SceneView
 from ._drive import DriveModel
 from .ros2 import quaternion_from_yaw, yaw_from_quaternion
 
@@ -31,10 +38,6 @@ STATUS = {"accepted": 1, "executing": 2, "canceling": 3, "succeeded": 4, "cancel
 
 class Nav2Peer:
     def __init__(self, scene_path: Path, start: tuple[float, float, float], time_scale: float) -> None:
-        from scene_model import SceneModel
-        from tools._context import SceneView, ToolConfig
-        from tools._planning import PlannerConfig, build_grid
-
         scene = SceneModel.model_validate_json(scene_path.read_text())
         self.grid = build_grid(SceneView(scene), ToolConfig())
         self.planner = PlannerConfig()
@@ -106,10 +109,6 @@ class Nav2Peer:
                 self.abort_at = time.monotonic()
 
     def on_goal(self, msg: Any) -> None:
-        from tools._errors import NoPathError
-        from tools._planning import plan_path
-        from tools._types import Pose2D
-
         with self.lock:
             if self.active is not None:
                 self._finish(self.active, "canceled")
@@ -218,8 +217,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     start = tuple(a.start) if a.start else None
     if start is None:
-        from scene_model import SceneModel
-
         sc = SceneModel.model_validate_json(a.scene.read_text())
         r = sc.robot
         start = (r.position[0], r.position[1], r.yaw) if r else (0.0, 0.0, 0.0)

@@ -40,6 +40,7 @@ from ._protocol import (
 )
 from ._vda_models import (
     Action,
+    ActionParameter,
     Connection,
     Edge,
     InstantActions,
@@ -212,8 +213,6 @@ class VdaAdapter:
 
     def _instant(self, action_type: str, params: dict[str, str] | None = None) -> str:
         aid = f"{action_type}-{uuid.uuid4().hex[:10]}"
-        from ._vda_models import ActionParameter
-
         msg = InstantActions(
             **self._header("instantActions"),
             actions=[

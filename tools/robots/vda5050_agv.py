@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from scene_model import SceneModel
+
 from ._drive import DriveModel
 from ._vda_models import InstantActions, Order, timestamp
 from .vda5050 import VdaConfig
@@ -240,8 +242,6 @@ def main(argv: list[str] | None = None) -> int:
     if a.start:
         start = (a.start[0], a.start[1], a.start[2])
     elif a.scene is not None:
-        from scene_model import SceneModel
-
         r = SceneModel.model_validate_json(a.scene.read_text()).robot
         if r is not None:
             start = (r.position[0], r.position[1], r.yaw)
