@@ -61,6 +61,11 @@ SCENE_MODEL_EXPORTS = {
     "open_store",
     "parse_snapshot",
     "scene_model_json_schema",
+    "DELTA_TYPE",
+    "DeltaHeader",
+    "SPLATS_TYPE",
+    "SplatsHeader",
+    "record_bytes",
 }
 
 
