@@ -4,7 +4,8 @@ The mapper's contract is that ingest never waits for the background work (segmen
 integration, the Gaussian optimiser). On a small machine that work still competes for the same cores;
 ``background_priority()`` raises the calling thread's nice value (Linux: ``setpriority`` on the thread id),
 so the scheduler hands the cores to ingest first and the background uses what is left. Raising one's own
-nice value needs no privilege. ``COGREAL_BACKGROUND_NICE`` sets the increment (default 10; 0 disables).
+nice value needs no privilege. ``COGREAL_BACKGROUND_NICE`` sets the increment (default 10; 0 disables;
+read once, in ``mapper._settings``).
 """
 
 from __future__ import annotations
@@ -13,14 +14,12 @@ import os
 import sys
 import threading
 
-DEFAULT_NICE = 10
+from ._settings import mapper_settings
 
 
 def background_nice() -> int:
-    try:
-        return max(0, min(19, int(os.environ.get("COGREAL_BACKGROUND_NICE", DEFAULT_NICE))))
-    except ValueError:
-        return DEFAULT_NICE
+    """The configured nice increment (``MapperSettings.background_nice``)."""
+    return mapper_settings().background_nice
 
 
 def background_priority(increment: int | None = None) -> int | None:

@@ -16,6 +16,9 @@ from ._errors import (
     AuditorResponseError,
     AuditorUnavailableError,
     EmbeddingError,
+    LearnedBackendMissingError,
+    LearnedModelMissingError,
+    ModelFetchError,
     SegmenterError,
     SegmenterResponseError,
     SegmenterUnavailableError,
@@ -25,17 +28,8 @@ from ._errors import (
 from ._geometry import aabb, centroid, obb_pca, obb_pca_reference, surface_coverage
 from ._instances import Assignment, Instance, InstanceConfig, InstanceMap, PendingMerge, PendingSplit
 from ._label_splats import LabelSplatConfig, LabelSplats
-from ._learned import (
-    COCO_LABELS,
-    LearnedBackendMissingError,
-    LearnedModelMissingError,
-    LearnedSegmenter,
-    LearnedSegmenterConfig,
-    ModelFetchError,
-    fetch_model,
-    model_files_present,
-    reported_labels,
-)
+from ._learned import LearnedSegmenter
+from ._learned_config import COCO_LABELS, LearnedSegmenterConfig, reported_labels
 from ._lift import backproject, backproject_reference, key_centers, voxel_keys
 from ._live import (
     FusionHooks,
@@ -46,6 +40,7 @@ from ._live import (
     run_live_mapping,
     start_live_mapping,
 )
+from ._model_fetch import fetch_model, model_files_present
 from ._publish import PublishConfig, ScenePublisher
 from ._quality import QualityTracker, masked_sse, psnr_from_sse
 from ._runner import RunnerStats, SegmenterRunner

@@ -6,6 +6,9 @@
  - ``SegmenterError`` (``RuntimeError``): the segmentation backend failed.
    - ``SegmenterUnavailableError``: the server could not be reached / timed out.
    - ``SegmenterResponseError``: the server answered something that is not the documented response.
+   - ``LearnedModelMissingError``: the learned segmenter's weights are not installed.
+   - ``LearnedBackendMissingError``: PyTorch (which runs the learned segmenter's graph) is missing.
+   - ``ModelFetchError``: installing the weights failed (npm missing, registry refused, bad hash).
  - ``AuditorError`` (``RuntimeError``): the VLM auditor failed.
    - ``AuditorUnavailableError`` / ``AuditorResponseError``: as for the segmenter.
  - ``EmbeddingError`` (``RuntimeError``): the offline text-embedding model could not be loaded.
@@ -43,6 +46,18 @@ class SegmenterUnavailableError(SegmenterError):
 
 class SegmenterResponseError(SegmenterError):
     """The segmentation server's answer is not the documented ``SegmentResponse``."""
+
+
+class LearnedModelMissingError(SegmenterError):
+    """The detector's weight files are not in the model directory (fetch them at install time)."""
+
+
+class LearnedBackendMissingError(SegmenterError):
+    """PyTorch (the runtime that executes the graph) is not installed."""
+
+
+class ModelFetchError(SegmenterError):
+    """``fetch_model`` could not get or verify the package (npm missing, registry refused, bad hash)."""
 
 
 class AuditorError(SemanticsError, RuntimeError):

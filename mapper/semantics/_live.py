@@ -24,7 +24,9 @@ from mapper.datasets._align import GravityAlignConfig, gravity_align
 from scene_model import SceneLayout, open_store
 
 from ._errors import SemanticsInputError
-from ._learned import LearnedSegmenter, LearnedSegmenterConfig, model_files_present
+from ._learned import LearnedSegmenter
+from ._learned_config import LearnedSegmenterConfig
+from ._model_fetch import model_files_present
 from ._process import ProcessSegmenter
 from ._publish import PublishConfig, ScenePublisher
 from ._runner import RunnerStats

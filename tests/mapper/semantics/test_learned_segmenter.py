@@ -23,16 +23,14 @@ from mapper.semantics import (
     model_files_present,
     reported_labels,
 )
-from mapper.semantics._learned import (
+from mapper.semantics._box_masks import (
     background_depth,
     background_depth_reference,
     box_mask,
-    decode_centernet,
-    decode_nanodet,
     depth_mask,
     grabcut_mask,
-    nms,
 )
+from mapper.semantics._detector_decode import decode_centernet, decode_nanodet, nms
 
 ICL = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "icl_livingroom1_micro"
 HAVE_MODEL = model_files_present("centernet")

@@ -17,7 +17,7 @@ EXPORTS = {
     "decode_png_b64", "encode_png_b64", "key_centers", "masked_sse", "normalize_label", "obb_pca",
     "obb_pca_reference", "psnr_from_sse", "resolve_source", "run_live_mapping", "segmentation_response",
     "start_live_mapping", "string_similarity", "surface_coverage", "voxel_keys",
-    # the learned segmenter (mapper/semantics/_learned.py)
+    # the learned segmenter (mapper/semantics/_learned.py and the modules beside it)
     "COCO_LABELS", "LearnedBackendMissingError", "LearnedModelMissingError", "LearnedSegmenter",
     "LearnedSegmenterConfig", "ModelFetchError", "fetch_model", "model_files_present", "reported_labels",
 }  # fmt: skip
