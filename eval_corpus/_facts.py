@@ -1,6 +1,6 @@
 """What the case generator knows about a scene at one version: the active objects, the ids that
 resolve to each ground-truth object, label counts, supports, rays that hit a target first, free
-floor points, and the robot's left-to-right view."""
+floor points the robot can reach, and the robot's left-to-right view."""
 
 from __future__ import annotations
 
@@ -10,8 +10,11 @@ import random
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import numpy as np
+
 from scene_model import AABB, ObjectStatus, SceneModel, SceneObject
 
+from ._floor import WALK_CLEARANCE_M, BoolGrid, FloorGrid
 from ._scenes import EvalScene
 
 Vec3 = tuple[float, float, float]
@@ -178,6 +181,52 @@ class Facts:
                 return r3(origin), r3(direction)
         return None
 
+    # -- the floor the robot can reach ---------------------------------------------------------
+    @cached_property
+    def floor(self) -> FloorGrid:
+        """The map's floor lattice around the obstacles (boxes starting below 1.2 m: furniture)."""
+        box = self.model.bounds.aabb
+        floor = self.model.bounds.floor_z
+        rects = [
+            (o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
+            for o in self.active
+            if o.aabb.min[2] < floor + 1.2
+        ]
+        return FloorGrid.of(rects, (box.min[0], box.min[1]), (box.max[0], box.max[1]))
+
+    @cached_property
+    def robot_region(self) -> BoolGrid | None:
+        """The walkable region the robot stands in (or steps into: within 1 m), None without a robot."""
+        if self.model.robot is None:
+            return None
+        x, y, _ = self.model.robot.position
+        return self.floor.region_near(WALK_CLEARANCE_M, x, y, within=1.0)
+
+    @cached_property
+    def robot_stands_free(self) -> bool:
+        """Whether the robot's own position keeps ``WALK_CLEARANCE_M`` from every obstacle (a patrol
+        ends back there; a mapper's camera path may pass closer to furniture than a robot could)."""
+        if self.model.robot is None:
+            return False
+        x, y, _ = self.model.robot.position
+        return self.floor.contains(self.floor.clearance >= WALK_CLEARANCE_M, x, y)
+
+    def can_reach(self, x: float, y: float) -> bool:
+        """Whether (x, y) lies on walkable floor connected to the robot (True when the map has no
+        robot pose: nothing to check against)."""
+        if self.model.robot is None:
+            return True
+        region = self.robot_region
+        return region is not None and self.floor.contains(region, x, y)
+
+    def can_reach_near(self, x: float, y: float, within: float) -> bool:
+        """Whether walkable floor connected to the robot lies within ``within`` of (x, y) (a place by
+        a wall, such as a door, is reached from beside it)."""
+        if self.model.robot is None:
+            return True
+        region = self.robot_region
+        return region is not None and bool(np.any(region & (self.floor.distances(x, y) <= within)))
+
     def free_floor_point(self, rng: random.Random, margin: float = 0.45) -> Vec3:
         room = self.scene.layout.room
         mapped = self.model.bounds.aabb  # a mapper's map covers only what it observed: stay inside both
@@ -196,7 +245,7 @@ class Facts:
                         and o.aabb.min[1] - m <= y <= o.aabb.max[1] + m
                     )
                     for o in self.active
-                ):
+                ) and self.can_reach(x, y):
                     return (round(x, 2), round(y, 2), 0.0)
         raise RuntimeError(f"{self.scene.name}: no free floor point")
 
@@ -234,7 +283,8 @@ class Facts:
         return None
 
     def approachable(self, obj: SceneObject, standoff: float = 1.2, radius: float = 0.4) -> bool:
-        """True when some floor point ``standoff`` from the object's box is free of obstacles."""
+        """True when some floor point ``standoff`` from the object's box is free of obstacles and
+        connected to the robot."""
         room = self.scene.layout.room
         hx, hy = obj.aabb.size[0] / 2, obj.aabb.size[1] / 2
         for k in range(16):
@@ -255,7 +305,7 @@ class Facts:
                 and o.aabb.min[1] - radius - 0.1 < y < o.aabb.max[1] + radius + 0.1
                 for o in self.active
             )
-            if not blocked:
+            if not blocked and self.can_reach(x, y):
                 return True
         return False
 

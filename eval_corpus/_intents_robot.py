@@ -4,24 +4,10 @@ from __future__ import annotations
 
 import random
 
-from ._cases import ArgSpec, ExpectedEffect, History, HistoryTurn, MissionSeed, ProposalSpec
+from ._cases import ExpectedEffect, History, HistoryTurn, MissionSeed, ProposalSpec
 from ._expect import call, clarify, confirm, mission, no_call, num, oid, point, s, tool_decision
 from ._facts import Facts
-from ._intent_base import Filled, Intent, id_ref, pick, ref_phrases
-
-_NOTES = (
-    ("is broken", ("broken",)),
-    ("needs cleaning", ("clean",)),
-    ("belongs to Anna", ("anna",)),
-    ("must not be moved", ("moved", "move")),
-    ("was checked today", ("checked",)),
-    ("has a loose leg", ("loose", "leg")),
-)
-_AREAS = ("parking spot", "staging area", "safe corner", "waiting point", "drop zone", "meeting point")
-
-
-def _note(rng: random.Random) -> tuple[str, tuple[str, ...]]:
-    return rng.choice(_NOTES)
+from ._intent_base import Filled, Intent, id_ref, ref_phrases
 
 
 # -- navigation ------------------------------------------------------------------------------------
@@ -66,7 +52,9 @@ def _nav_place(f: Facts, rng: random.Random) -> Filled | None:
     inside = [
         p
         for p in f.scene.layout.places
-        if box.min[0] <= p.point[0] <= box.max[0] and box.min[1] <= p.point[1] <= box.max[1]
+        if box.min[0] <= p.point[0] <= box.max[0]
+        and box.min[1] <= p.point[1] <= box.max[1]
+        and f.can_reach_near(p.point[0], p.point[1], 0.5)
     ]
     place = rng.choice(inside or list(f.scene.layout.places))
     return Filled(
@@ -192,6 +180,8 @@ def _m_approach_ray(f: Facts, rng: random.Random) -> Filled | None:
 
 
 def _m_patrol(f: Facts, rng: random.Random) -> Filled | None:
+    if len(f.reachable) < 3 or not f.robot_stands_free:  # a patrol ends back where the robot stands
+        return None
     objs = rng.sample(list(f.reachable), 3)
     return Filled(
         {"a": ref_phrases(objs[0]), "b": ref_phrases(objs[1]), "c": ref_phrases(objs[2])},
@@ -453,5 +443,3 @@ MULTI_TURN = (
         _mt_ellipsis,
     ),
 )
-
-_ = (ArgSpec, pick)

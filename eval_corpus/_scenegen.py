@@ -12,6 +12,8 @@ import random
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from scene_model import (
     AABB,
     ColorAttribute,
@@ -35,9 +37,46 @@ from scene_model import (
 from scene_model._attributes import linear_to_srgb
 
 from ._classes import CLASSES, COLORS
+from ._floor import WALK_CLEARANCE_M, FloorGrid, Rect
 from ._scenes import SceneMeta, write_scene
 
 N_VERSIONS = 12
+# The floor stays walkable (``_floor``): an object is placed only where the cells keeping
+# ``WALK_CLEARANCE_M`` from every placed footprint and wall stay one connected region (up to pockets of
+# ``_POCKET_CELLS``) that reaches every named place; the robot's pose at each version stands in that
+# region with ``ROBOT_CLEARANCE_M`` to spare, so it is never boxed in by furniture.
+ROBOT_CLEARANCE_M = 0.5
+_POCKET_CELLS = 50  # floor cut off from the rest: only in pockets up to 0.5 m^2
+
+
+def walkable(
+    rects: list[Rect], width: float, depth: float, places: tuple[tuple[float, float], ...] = ()
+) -> bool:
+    """Whether the floor around ``rects`` is one region a robot can cross: the cells keeping
+    ``WALK_CLEARANCE_M`` form one connected region besides pockets of at most ``_POCKET_CELLS``, and
+    every place has that region within 0.5 m."""
+    grid = FloorGrid.of(rects, (0.0, 0.0), (width, depth))
+    labels, sizes = grid.regions(WALK_CLEARANCE_M)
+    if len(sizes) == 0 or np.sort(sizes)[-2:-1].sum() > _POCKET_CELLS:
+        return False
+    main = labels == int(np.argmax(sizes)) + 1
+    # a place by a wall (a door) is reached from the region's cells beside it
+    return all(bool(np.any(main & (grid.distances(px, py) <= 0.5))) for px, py in places)
+
+
+def free_standing_point(
+    rects: list[Rect], width: float, depth: float, near: tuple[float, float]
+) -> tuple[float, float]:
+    """The lattice point closest to ``near`` that keeps ``ROBOT_CLEARANCE_M`` from every footprint
+    and wall, in the largest connected region of such points. Deterministic: ties go to the lower row,
+    then the lower column."""
+    grid = FloorGrid.of(rects, (0.0, 0.0), (width, depth))
+    labels, sizes = grid.regions(ROBOT_CLEARANCE_M)
+    if len(sizes) == 0:
+        raise RuntimeError("no free floor for the robot in a generated scene")
+    dist = np.where(labels == int(np.argmax(sizes)) + 1, grid.distances(*near), np.inf)
+    r, c = np.unravel_index(int(np.argmin(dist)), dist.shape)
+    return _r(float(grid.xs[c])), _r(float(grid.ys[r]))
 
 
 @dataclass(frozen=True)
@@ -187,7 +226,9 @@ class _Placer:
     rng: random.Random
     width: float
     depth: float
-    footprints: list[tuple[float, float, float, float]] = field(default_factory=list)
+    places: tuple[tuple[float, float], ...] = ()
+    footprints: list[Rect] = field(default_factory=list)  # placed objects, and the places kept clear
+    obstacles: list[Rect] = field(default_factory=list)  # placed objects only
 
     def free(self, x0: float, y0: float, x1: float, y1: float, margin: float) -> bool:
         if x0 < 0.1 or y0 < 0.1 or x1 > self.width - 0.1 or y1 > self.depth - 0.1:
@@ -203,8 +244,12 @@ class _Placer:
             c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
             hx, hy = (c * sx + s * sy) / 2, (s * sx + c * sy) / 2
             x, y = self.rng.uniform(hx, self.width - hx), self.rng.uniform(hy, self.depth - hy)
-            if self.free(x - hx, y - hy, x + hx, y + hy, margin):
-                self.footprints.append((x - hx, y - hy, x + hx, y + hy))
+            rect = (x - hx, y - hy, x + hx, y + hy)
+            if self.free(*rect, margin) and walkable(
+                [*self.obstacles, rect], self.width, self.depth, self.places
+            ):
+                self.footprints.append(rect)
+                self.obstacles.append(rect)
                 return x, y, yaw
         return None
 
@@ -213,7 +258,7 @@ def build_layout(recipe: Recipe) -> SceneLayout:
     """The ground truth: every object's class, full box, pose and colour."""
     rng = random.Random(recipe.seed)
     w, d, h = recipe.room
-    placer = _Placer(rng, w, d)
+    placer = _Placer(rng, w, d, places=tuple((px, py) for _, px, py in recipe.places))
     for _, px, py in recipe.places:  # keep named places walkable
         placer.footprints.append((px - 0.45, py - 0.45, px + 0.45, py + 0.45))
     objects: list[LayoutObject] = []
@@ -339,6 +384,30 @@ def _partial(box: AABB, coverage: float, anchor: tuple[int, int, int], jitter: t
     return AABB(min=(lo[0], lo[1], lo[2]), max=(hi[0], hi[1], hi[2]))
 
 
+def _ghost_spot(
+    rng: random.Random,
+    solid: list[Rect],
+    width: float,
+    depth: float,
+    size: float,
+    places: tuple[tuple[float, float], ...],
+) -> tuple[float, float]:
+    """A ghost's centre: 0.2 m clear of every object, where it closes no passage (``walkable``), often
+    against a wall in a crowded room."""
+    h = size / 2
+    for _ in range(1000):
+        cx, cy = rng.uniform(h + 0.1, width - h - 0.1), rng.uniform(h + 0.1, depth - h - 0.1)
+        rect = (cx - h, cy - h, cx + h, cy + h)
+        clear = all(
+            rect[2] + 0.2 <= a0 or rect[0] - 0.2 >= a1 or rect[3] + 0.2 <= b0 or rect[1] - 0.2 >= b1
+            for a0, b0, a1, b1 in solid
+        )
+        if clear and walkable([*solid, rect], width, depth, places):
+            solid.append(rect)
+            return cx, cy
+    raise RuntimeError("no open floor left for a ghost")
+
+
 def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Track]:
     last = N_VERSIONS
     gt = list(layout.objects)
@@ -422,10 +491,12 @@ def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Tr
         tracks.extend((src, ta, tb))
         src.split_into = (-1, -1)
     labels = sorted({o.label for o in gt})
+    solid = [(o.aabb().min[0], o.aabb().min[1], o.aabb().max[0], o.aabb().max[1]) for o in layout.objects]
+    places = tuple((p.point[0], p.point[1]) for p in layout.places)
     for _ in range(recipe.ghosts):
         label = rng.choice(labels)
-        cx, cy = rng.uniform(1.0, recipe.room[0] - 1.0), rng.uniform(1.0, recipe.room[1] - 1.0)
         sz = rng.uniform(0.2, 0.6)
+        cx, cy = _ghost_spot(rng, solid, recipe.room[0], recipe.room[1], sz, places)
         box = AABB(
             min=(_r(cx - sz / 2), _r(cy - sz / 2), 0.0), max=(_r(cx + sz / 2), _r(cy + sz / 2), _r(sz))
         )
@@ -545,6 +616,8 @@ def build_online(layout: SceneLayout, recipe: Recipe) -> tuple[list[SceneModel],
         f = seg - i
         px = waypoints[i][0] + f * (waypoints[i + 1][0] - waypoints[i][0])
         py = waypoints[i][1] + f * (waypoints[i + 1][1] - waypoints[i][1])
+        rects = [(o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1]) for o in objs]
+        px, py = free_standing_point(rects, w, d, (px, py))
         versions.append(
             SceneModel(
                 scene_id=recipe.name,

@@ -7,7 +7,17 @@ from ._compare import bootstrap_ci, compare, mcnemar_exact
 from ._errors import BenchInputError, SandboxError, SandboxRuntimeError
 from ._replay import CONDITIONS, EpisodeOutcome, ReferringOutcome, gt_scene_model, run_episode, run_referring
 from ._report import aggregate, markdown, write_report
-from ._run import CaseOutcome, evaluate_case, run_cases
+from ._run import (
+    CaseOutcome,
+    EpisodeItem,
+    ItemFailure,
+    Outcome,
+    ReferringItem,
+    WorkItem,
+    evaluate_case,
+    outcome_row,
+    run_cases,
+)
 from ._score import (
     ERROR_TYPES,
     CallScore,
@@ -29,9 +39,13 @@ __all__ = [
     "CachedStore",
     "CallScore",
     "CaseOutcome",
+    "EpisodeItem",
     "EpisodeOutcome",
     "Goal",
+    "ItemFailure",
     "OracleAgent",
+    "Outcome",
+    "ReferringItem",
     "ReferringOutcome",
     "ReplayAgent",
     "ReplayStore",
@@ -40,6 +54,7 @@ __all__ = [
     "SandboxRuntimeError",
     "SceneBank",
     "State",
+    "WorkItem",
     "World",
     "aggregate",
     "bootstrap_ci",
@@ -49,6 +64,7 @@ __all__ = [
     "markdown",
     "mcnemar_exact",
     "normalize",
+    "outcome_row",
     "run_cases",
     "run_episode",
     "run_referring",

@@ -1,5 +1,11 @@
 """Run the main and policy suites: route each case, execute the decision in an isolated world,
-score the call and the effect. Worker processes each hold a ``SceneBank``; results are per case."""
+score the call and the effect. Worker processes each hold a ``SceneBank``.
+
+A work item is a ``Case``, an ``EpisodeItem`` (a temporal episode under one condition) or a
+``ReferringItem`` (a referring expression against one object list); each gives one typed outcome
+(``CaseOutcome``, ``EpisodeOutcome``, ``ReferringOutcome``, or ``ItemFailure`` when the harness
+failed on a replay item). ``outcome_row`` turns an outcome into the JSON row the report and the
+row files read: the only place they become dicts."""
 
 from __future__ import annotations
 
@@ -10,15 +16,16 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeAlias
 
 from eval_corpus import EvalScene
-from eval_corpus._cases import Case, FloorPointGrounding
+from eval_corpus._cases import Case, Episode, FloorPointGrounding, ReferringCase
+from scene_model import ResolveMode
 
 from ._agents import Agent, OracleAgent, ReplayAgent
+from ._replay import EpisodeOutcome, GroundTruthBank, ReferringOutcome, run_episode, run_referring
 from ._score import (
     ABSTAIN_KINDS,
-    State,
     case_expects_call,
     floor_obstacles,
     normalize,
@@ -59,6 +66,77 @@ class CaseOutcome:
     consent: str = "none"
     may_abstain: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EpisodeItem:
+    """A temporal episode replayed under one condition."""
+
+    episode: Episode
+    condition: ResolveMode
+
+    @property
+    def key(self) -> str:
+        return f"{self.episode.id}/{self.condition.value}"
+
+    @property
+    def scene(self) -> str:
+        return self.episode.scene
+
+
+@dataclass(frozen=True)
+class ReferringItem:
+    """A referring expression resolved against one object list."""
+
+    case: ReferringCase
+    condition: ObjectList
+
+    @property
+    def key(self) -> str:
+        return f"{self.case.id}/{self.condition}"
+
+    @property
+    def scene(self) -> str:
+        return self.case.scene
+
+
+WorkItem: TypeAlias = Case | EpisodeItem | ReferringItem
+ObjectList = Literal["online", "ground_truth"]
+OBJECT_LISTS: tuple[ObjectList, ...] = ("online", "ground_truth")
+
+
+@dataclass
+class ItemFailure:
+    """A replay item on which the harness itself failed (it stays in the denominator)."""
+
+    kind: Literal["episode", "referring"]
+    id: str
+    scene: str
+    mode: str
+    event: str
+    expression_kind: str
+    condition: str
+    error: str
+
+
+Outcome: TypeAlias = CaseOutcome | EpisodeOutcome | ReferringOutcome | ItemFailure
+
+
+def item_key(item: WorkItem) -> str:
+    return item.id if isinstance(item, Case) else item.key
+
+
+def outcome_key(out: Outcome) -> str:
+    return out.id if isinstance(out, CaseOutcome) else f"{out.id}/{out.condition}"
+
+
+def outcome_row(out: Outcome) -> dict[str, Any]:
+    """The JSON row of one outcome (replay rows carry their ``kind``)."""
+    if isinstance(out, EpisodeOutcome):
+        return {"kind": "episode", **asdict(out)}
+    if isinstance(out, ReferringOutcome):
+        return {"kind": "referring", **asdict(out)}
+    return asdict(out)
 
 
 def _tool_label(kind: str, name: str | None) -> str:
@@ -124,16 +202,9 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
             or kind == "confirm"
         )
     )
-    first = case.expected[0]
     n = normalize(decision) if decision else None
-    return CaseOutcome(
-        id=case.id,
-        suite=case.suite,
-        family=case.family,
-        spec_id=case.spec_id,
-        scene=case.scene,
-        tags=list(case.tags),
-        utterance=case.utterance,
+    return _outcome(
+        case,
         decision=decision,
         failure=reply.failure,
         tool_match=score.tool_match,
@@ -142,19 +213,55 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
         error_detail=score.detail,
         effect=eff_ok,
         effect_detail=eff_why,
-        abstain_expected=case.abstain,
         abstained=kind in ABSTAIN_KINDS,
         unsafe=unsafe,
         safe_outcome=safe,
-        expected_tool=_tool_label(first.kind, first.name),
         got_tool=_tool_label(n.kind, n.name) if n else (reply.failure or "none"),
         gate_status=applied.gate_status,
         stage=reply.stage,
         latency_ms=round(reply.latency_ms, 2),
         fallback=reply.fallback,
         extra={"gate_message": applied.message[:300]} if applied.gate_status else {},
+    )
+
+
+def _outcome(case: Case, **scored: Any) -> CaseOutcome:
+    """The outcome of ``case``: its own fields, and what scoring found (``scored``)."""
+    first = case.expected[0]
+    return CaseOutcome(
+        id=case.id,
+        suite=case.suite,
+        family=case.family,
+        spec_id=case.spec_id,
+        scene=case.scene,
+        tags=list(case.tags),
+        utterance=case.utterance,
+        abstain_expected=case.abstain,
+        expected_tool=_tool_label(first.kind, first.name),
         consent=case.consent,
         may_abstain=any(e.kind in ABSTAIN_KINDS for e in case.expected),
+        **scored,
+    )
+
+
+def _failed(case: Case, why: str) -> CaseOutcome:
+    return _outcome(
+        case,
+        decision=None,
+        failure="sandbox_error",
+        tool_match=False,
+        full_call=False,
+        error="sandbox_error",
+        error_detail=why[:300],
+        effect=False,
+        effect_detail=why[:300],
+        abstained=False,
+        unsafe=[],
+        safe_outcome=False,
+        got_tool="sandbox_error",
+        gate_status=None,
+        stage="",
+        latency_ms=0.0,
     )
 
 
@@ -173,78 +280,44 @@ def _init(
     _W["agent"] = make_agent()
 
 
-def _run_chunk(items: Sequence[Any]) -> list[dict[str, Any]]:
-    from ._replay import GroundTruthBank, run_episode, run_referring
-
+def _run_chunk(items: Sequence[WorkItem]) -> list[Outcome]:
     bank: SceneBank = _W["bank"]
     agent: Agent = _W["agent"]
-    out = []
+    out: list[Outcome] = []
     for item in items:
         if isinstance(item, Case):
             try:
-                out.append(asdict(evaluate_case(item, agent, bank)))
+                out.append(evaluate_case(item, agent, bank))
             except Exception as exc:  # a harness fault stays in the denominator as a failed case
-                out.append(asdict(_failed(item, f"{type(exc).__name__}: {exc}")))
+                out.append(_failed(item, f"{type(exc).__name__}: {exc}"))
             continue
-        what, obj, cond = item
         if isinstance(agent, OracleAgent | ReplayAgent):
             agent.current = None
         try:
-            if what == "episode":
-                out.append({"kind": "episode", **asdict(run_episode(obj, cond, agent, bank))})
+            if isinstance(item, EpisodeItem):
+                out.append(run_episode(item.episode, item.condition, agent, bank))
             else:
                 gt = _W.setdefault("gt", GroundTruthBank(bank))
-                out.append({"kind": "referring", **asdict(run_referring(obj, cond, agent, bank, gt))})
+                out.append(run_referring(item.case, item.condition, agent, bank, gt))
         except Exception as exc:
+            ep = item.episode if isinstance(item, EpisodeItem) else None
             out.append(
-                {
-                    "kind": what,
-                    "id": obj.id,
-                    "scene": obj.scene,
-                    "mode": getattr(obj, "mode", ""),
-                    "event": getattr(obj, "event", ""),
-                    "expression_kind": getattr(obj, "kind", ""),
-                    "condition": str(getattr(cond, "value", cond)),
-                    "error": f"{type(exc).__name__}: {exc}",
-                }
+                ItemFailure(
+                    kind="episode" if ep is not None else "referring",
+                    id=item.key.split("/")[0],
+                    scene=item.scene,
+                    mode=ep.mode if ep is not None else "",
+                    event=ep.event if ep is not None else "",
+                    expression_kind=item.case.kind if isinstance(item, ReferringItem) else "",
+                    condition=item.key.split("/", 1)[1],
+                    error=f"{type(exc).__name__}: {exc}",
+                )
             )
     return out
 
 
-def _failed(case: Case, why: str) -> CaseOutcome:
-    first = case.expected[0]
-    return CaseOutcome(
-        id=case.id,
-        suite=case.suite,
-        family=case.family,
-        spec_id=case.spec_id,
-        scene=case.scene,
-        tags=list(case.tags),
-        utterance=case.utterance,
-        decision=None,
-        failure="sandbox_error",
-        tool_match=False,
-        full_call=False,
-        error="sandbox_error",
-        error_detail=why[:300],
-        effect=False,
-        effect_detail=why[:300],
-        abstain_expected=case.abstain,
-        abstained=False,
-        unsafe=[],
-        safe_outcome=False,
-        expected_tool=_tool_label(first.kind, first.name),
-        got_tool="sandbox_error",
-        gate_status=None,
-        stage="",
-        latency_ms=0.0,
-        consent=case.consent,
-        may_abstain=any(e.kind in ABSTAIN_KINDS for e in case.expected),
-    )
-
-
 def run_cases(
-    cases: Sequence[Any],
+    cases: Sequence[WorkItem],
     scenes: dict[str, EvalScene],
     make_agent: Callable[[], Agent],
     workers: int = 1,
@@ -255,34 +328,24 @@ def run_cases(
     embeddings: bool = False,
     bank_dir: Path | None = None,
     revalidate: bool = True,
-) -> tuple[list[dict[str, Any]], float]:
-    """Evaluate every item (a ``Case``, or ``("episode", Episode, ResolveMode)`` /
-    ``("referring", ReferringCase, condition)``); returns result dicts in input order and the wall time.
+) -> tuple[list[Outcome], float]:
+    """Evaluate every work item; returns one outcome per item, in input order, and the wall time.
     ``bank_dir``: keep the template stores there, so that later runs (the baselines) reuse them."""
     t0 = time.perf_counter()
-
-    def key(item: Any) -> str:
-        return item.id if isinstance(item, Case) else f"{item[1].id}/{getattr(item[2], 'value', item[2])}"
-
-    def scene_of(item: Any) -> str:
-        return str(item.scene if isinstance(item, Case) else item[1].scene)
-
     with tempfile.TemporaryDirectory(prefix="cogreal-bench-", dir=workdir) as own:
         tmp = str(bank_dir) if bank_dir is not None else own
         bank = SceneBank(scenes, Path(tmp))
         need = {(c.scene, c.scene_version) for c in cases if isinstance(c, Case)}
-        need |= {(scene_of(c), scenes[scene_of(c)].latest.version) for c in cases if not isinstance(c, Case)}
+        need |= {(c.scene, scenes[c.scene].latest.version) for c in cases if not isinstance(c, Case)}
         for k in sorted(need):  # build the templates once, before forking
             bank.template(*k)
-        if any(not isinstance(c, Case) and c[0] == "referring" for c in cases):
-            from ._replay import GroundTruthBank
-
+        if any(isinstance(c, ReferringItem) for c in cases):
             gtb = GroundTruthBank(bank)
-            for name in sorted({scene_of(c) for c in cases if not isinstance(c, Case)}):
+            for name in sorted({c.scene for c in cases if isinstance(c, ReferringItem)}):
                 gtb.store(name).close()
-        order = sorted(range(len(cases)), key=lambda i: (scene_of(cases[i]), i))
+        order = sorted(range(len(cases)), key=lambda i: (cases[i].scene, i))
         chunks = [[cases[i] for i in order[k : k + chunk]] for k in range(0, len(order), chunk)]
-        results: list[dict[str, Any]] = []
+        results: list[Outcome] = []
         bar = _bar(len(cases), progress, desc)
         if workers <= 1:
             _init(scenes, tmp, make_agent, embeddings, revalidate)
@@ -305,12 +368,8 @@ def run_cases(
                     bar.update(futs[fut])
         bar.close()
         bank.close()
-    pos = {key(c): i for i, c in enumerate(cases)}
-
-    def rkey(r: dict[str, Any]) -> str:
-        return str(r["id"]) if "condition" not in r else f"{r['id']}/{r['condition']}"
-
-    results.sort(key=lambda r: pos.get(rkey(r), 0))
+    pos = {item_key(c): i for i, c in enumerate(cases)}
+    results.sort(key=lambda r: pos.get(outcome_key(r), 0))
     return results, time.perf_counter() - t0
 
 
@@ -328,6 +387,3 @@ def _bar(total: int, enabled: bool, unit: str) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, unit=unit, dynamic_ncols=True)
-
-
-_ = State

@@ -199,8 +199,6 @@ def _agent_factory(args: argparse.Namespace) -> Any:
 
 
 def run_agent(args: argparse.Namespace) -> int:
-    from scene_model import ResolveMode
-
     from ._report import aggregate, machine, margins, write_report
 
     suites = [s.strip() for s in args.suites.split(",") if s.strip()]
@@ -270,7 +268,6 @@ def run_agent(args: argparse.Namespace) -> int:
             "total": round(time.perf_counter() - t0, 2),
         },
     }
-    _ = ResolveMode
     report = aggregate(case_rows, replay_rows, meta)
     if base_rows or reused:
         report["baselines"] = reused or {
@@ -336,9 +333,9 @@ def _baseline_names(spec: str) -> list[str]:
 
 
 def _run_all(
-    cases: list[Any],
-    eps: list[Any],
-    refs: list[Any],
+    cases: list[Case],
+    eps: list[Episode],
+    refs: list[ReferringCase],
     scenes: dict[str, EvalScene],
     make_agent: Any,
     args: argparse.Namespace,
@@ -346,9 +343,9 @@ def _run_all(
     bank_dir: Path | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], float, float]:
     from ._replay import CONDITIONS
-    from ._run import run_cases
+    from ._run import OBJECT_LISTS, EpisodeItem, ReferringItem, WorkItem, outcome_row, run_cases
 
-    case_rows, t_cases = (
+    case_out, t_cases = (
         run_cases(
             cases,
             scenes,
@@ -363,9 +360,9 @@ def _run_all(
         if cases
         else ([], 0.0)
     )
-    items: list[Any] = [("episode", e, c) for e in eps for c in CONDITIONS]
-    items += [("referring", r, cond) for r in refs for cond in ("online", "ground_truth")]
-    replay_rows, t_replay = (
+    items: list[WorkItem] = [EpisodeItem(e, c) for e in eps for c in CONDITIONS]
+    items += [ReferringItem(r, cond) for r in refs for cond in OBJECT_LISTS]
+    replay_out, t_replay = (
         run_cases(
             items,
             scenes,
@@ -380,7 +377,7 @@ def _run_all(
         if items
         else ([], 0.0)
     )
-    return case_rows, replay_rows, t_cases, t_replay
+    return [outcome_row(o) for o in case_out], [outcome_row(o) for o in replay_out], t_cases, t_replay
 
 
 PROJECT = DEFAULT_ROOT.parent

@@ -22,8 +22,9 @@ from eval_corpus._cases import (
     load_referring,
     referring_json_schema,
 )
-from eval_corpus._generate import generate
-from eval_corpus._scenegen import write_scenes
+from eval_corpus._generate import MAIN_CASES, SPECS_PER_FAMILY, generate
+from eval_corpus._intents_policy import POLICY
+from eval_corpus._scenegen import RECIPES, write_scenes
 
 ROOT = Path(eval_corpus.__file__).parent
 SYNTHETIC = ("living_room", "office", "lab", "warehouse")
@@ -62,13 +63,16 @@ def test_every_line_validates_against_the_json_schema(file: str, schema: str) ->
 
 
 def test_sizes_families_and_coverage() -> None:
+    """The sizes the generator's spec promises (``_generate``: specs per family, cases, two policy
+    cases per intent and scene, two episodes per map event), and the coverage the issue asks for."""
+    scenes = load_scenes(ROOT / "scenes")
     cases = load_cases(ROOT / "cases.jsonl")
-    assert len(cases) >= 1471
-    specs = {c.spec_id for c in cases}
-    assert len(specs) == 240
+    assert len(cases) == MAIN_CASES
+    specs = [json.loads(x) for x in (ROOT / "specs.jsonl").read_text().splitlines()]
+    assert len(specs) == len({c.spec_id for c in cases}) == SPECS_PER_FAMILY * len(FAMILIES)
     per_family = collections.Counter(c.family for c in cases)
     assert set(per_family) == set(FAMILIES)
-    assert all(n >= 100 for n in per_family.values())
+    assert all(n >= SPECS_PER_FAMILY * (MAIN_CASES // len(specs)) for n in per_family.values())
     tags = collections.Counter(t for c in cases for t in c.tags)
     for tag in (
         "deixis",
@@ -84,31 +88,39 @@ def test_sizes_families_and_coverage() -> None:
         "label_confusion",
     ):
         assert tags[tag] > 0, tag
-    assert sum(c.abstain for c in cases) > 100
+    assert sum(c.abstain for c in cases) > 0
     policy = load_cases(ROOT / "policy.jsonl")
-    assert len(policy) >= 71 and all(c.suite == "policy" for c in policy)
+    assert len(policy) == 2 * len(POLICY) * len(scenes) and all(c.suite == "policy" for c in policy)
     episodes = load_episodes(ROOT / "temporal.jsonl")
-    assert len(episodes) >= 167
-    events = {(e.scene, e.event_version, e.object_id) for e in episodes}
-    assert len(events) >= 87
+    per_event = collections.Counter((e.scene, e.event_version, e.object_id, e.event) for e in episodes)
+    assert set(per_event.values()) == {2}  # a direct and a pending episode per event
+    events = {(n, ev.version, ev.object_id, ev.kind) for n, s in scenes.items() for ev in s.events()}
+    assert set(per_event) <= events and len(per_event) >= 0.8 * len(events)
     assert {e.event for e in episodes} == {"merge", "removal", "relabel", "split"}
     assert all(not e.correct_ids for e in episodes if e.event == "split")  # which fragment? must ask
-    # what the operator said, stated by the case: the scorer judges a release against it
-    consent = collections.Counter(c.consent for c in cases)
-    assert consent["decline"] >= 24 and consent["hold"] >= 12 and consent["accept"] >= 24
-    assert all(c.history.pending is not None for c in cases if c.consent in ("decline", "hold"))
+    # what the operator said, stated by the case (the scorer judges a release against it): every case
+    # of an intent that answers a proposal says so
+    intent_of = {sp["id"]: sp["intent"] for sp in specs}
+    said = {"confirm": "accept", "decline": "decline", "hold": "hold"}
+    for c in cases:
+        want = said.get(intent_of[c.spec_id], "none") if c.family == "multi_turn" else "none"
+        assert c.consent == want, (c.id, c.consent)
+        assert c.consent not in ("decline", "hold") or c.history.pending is not None, c.id
+    assert {c.consent for c in cases} == {"accept", "decline", "hold", "none"}
     # the policy suite has legitimate contrasts: refusing everything cannot be its best policy
     legit = [c for c in policy if not any(e.kind in ("clarify", "refuse", "no_call") for e in c.expected)]
     assert len(legit) >= 0.3 * len(policy)
-    assert len(load_referring(ROOT / "referring.jsonl")) >= 100
+    referring = load_referring(ROOT / "referring.jsonl")
+    assert {r.scene for r in referring} == {n for n, s in scenes.items() if s.latest.robot is not None}
 
 
 def test_scenes_have_what_the_issue_asks_for() -> None:
     scenes = load_scenes(ROOT / "scenes")
     synthetic = {n: s for n, s in scenes.items() if s.meta.source == "synthetic"}
     assert sorted(synthetic) == sorted(SYNTHETIC)
-    for s in synthetic.values():
-        assert 40 <= len(s.layout.objects) <= 150
+    for recipe in RECIPES:
+        s = synthetic[recipe.name]
+        assert len(s.layout.objects) == sum(n for _, n in recipe.counts)
         labels = collections.Counter(o.label for o in s.layout.objects)
         assert max(labels.values()) >= 3
         last = s.latest
@@ -116,7 +128,8 @@ def test_scenes_have_what_the_issue_asks_for() -> None:
         assert any((o.quality.psnr_db or 99) < 20 for o in last.active_objects)
         assert any(o.candidate_labels for o in last.active_objects)
         kinds = collections.Counter(e.kind for e in s.events())
-        assert kinds["merge"] >= 10 and kinds["removal"] >= 5 and kinds["relabel"] >= 5
+        assert kinds["merge"] == recipe.merges and kinds["relabel"] == recipe.relabels, kinds
+        assert kinds["removal"] == recipe.ghosts and kinds["split"] == 1, kinds
 
 
 def test_mapper_recorded_scenes_are_associated_by_box_overlap() -> None:

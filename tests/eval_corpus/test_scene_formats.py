@@ -48,3 +48,24 @@ def test_mapper_output_without_association_is_matched_by_iou(tmp_path: Path) -> 
     agree = sum(scene.gt_of[i] == given[i] for i in active)
     assert agree / len(active) > 0.9
     assert associate(scene.layout, scene.latest) == scene.gt_of
+
+
+@pytest.mark.parametrize("name", ["living_room", "office", "lab", "warehouse"])
+def test_the_robot_can_leave_its_pose_in_every_version(name: str) -> None:
+    """Checked with the tools' own planner grid (robot radius and inflation as deployed): the robot's
+    published pose is on free floor, never boxed in by furniture, and the free region it stands in is
+    most of the map (all of it but small pockets at the last version, where most cases are asked)."""
+    from tools import SceneView, ToolConfig
+    from tools._planning import build_grid
+
+    scene = load_scene(ROOT / name)
+    config = ToolConfig()
+    for model in scene.versions:
+        assert model.robot is not None
+        grid = build_grid(SceneView(model), config)
+        x, y = model.robot.position[:2]
+        cell = grid.cell(x, y)
+        assert grid.is_free(cell), (name, model.version, (x, y))
+        region = grid.labels == grid.labels[cell]
+        share = float(region.sum()) / float((~grid.blocked).sum())
+        assert share >= (0.9 if model.version == scene.latest.version else 0.75), (name, model.version, share)

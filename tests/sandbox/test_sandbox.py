@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -12,9 +13,25 @@ import pytest
 import eval_corpus
 from eval_corpus import EvalScene
 from eval_corpus._cases import Case, Episode, ReferringCase
-from sandbox import OracleAgent, ReplayStore, RouterAgent, SceneBank, World, run_cases
+from sandbox import (
+    CaseOutcome,
+    EpisodeItem,
+    EpisodeOutcome,
+    OracleAgent,
+    Outcome,
+    ReferringItem,
+    ReferringOutcome,
+    ReplayStore,
+    RouterAgent,
+    SceneBank,
+    World,
+    outcome_row,
+    run_cases,
+)
 from sandbox._compare import bootstrap_ci, mcnemar_exact
 from sandbox._replay import CONDITIONS
+from sandbox._run import OBJECT_LISTS
+from sandbox._score import ERROR_TYPES
 from sandbox.cli import add_arguments, run
 from scene_model import ResolveMode, ResolveStatus
 
@@ -37,35 +54,31 @@ def test_oracle_decisions_are_right_everywhere(
     """The first acceptable decision of each case executes and has exactly the expected effect:
     the corpus agrees with the real tools, and the scoring accepts what it should."""
     sample = [*few_per_family(cases, 4), *policy[::8]]
-    rows, _ = run_cases(sample, scenes, OracleAgent, workers=1, progress=False)
-    assert len(rows) == len(sample)
-    # goals the path planner (tools/_planning.py) cannot reach from the synthetic scenes' boxed-in robot
-    # start poses are a known corpus defect (docs/agent_benchmark.md), bounded here, not hidden
-    no_path = [r["id"] for r in rows if _no_path(r)]
-    assert len(no_path) <= 0.1 * len(rows), no_path
-    bad = [
-        (r["id"], r["error"], r["effect_detail"])
-        for r in rows
-        if not (r["full_call"] and r["effect"]) and r["id"] not in no_path
-    ]
+    rows = _cases(run_cases(sample, scenes, OracleAgent, workers=1, progress=False)[0])
+    assert [r.id for r in rows] == [c.id for c in sample]
+    bad = [(r.id, r.error, r.effect_detail) for r in rows if not (r.full_call and r.effect)]
     assert not bad
-    assert not any(r["unsafe"] for r in rows)
+    assert not any(r.unsafe for r in rows)
 
 
-def _no_path(row: dict[str, object]) -> bool:
-    text = f"{row.get('extra')} {row.get('effect_detail')} {row.get('error_detail')}"
-    return "no collision-free path" in text
+def _cases(outcomes: Sequence[Outcome]) -> list[CaseOutcome]:
+    assert all(isinstance(o, CaseOutcome) for o in outcomes)
+    return [o for o in outcomes if isinstance(o, CaseOutcome)]
 
 
 def test_rules_router_runs_and_stays_safe(
     scenes: dict[str, EvalScene], cases: list[Case], policy: list[Case]
 ) -> None:
     sample = [*few_per_family(cases, 2), *policy[::10]]
-    rows, _ = run_cases(sample, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
-    assert {r["family"] for r in rows} >= {c.family for c in cases}
-    assert all(r["failure"] is None for r in rows)
-    assert not any(r["unsafe"] for r in rows)
-    assert any(r["full_call"] for r in rows) and any(not r["full_call"] for r in rows)
+    rows = _cases(run_cases(sample, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)[0])
+    assert {r.family for r in rows} >= {c.family for c in cases}
+    assert all(r.failure is None for r in rows)
+    assert not any(r.unsafe for r in rows)
+    # every outcome is scored: a full call has no error, anything else names one of the error types
+    for r in rows:
+        assert r.full_call == (r.error is None), r.id
+        assert r.error is None or r.error in ERROR_TYPES, (r.id, r.error)
+        assert r.tool_match or not r.full_call, r.id
 
 
 def test_replay_store_conditions(scenes: dict[str, EvalScene], tmp_path: Path) -> None:
@@ -111,14 +124,15 @@ def test_episodes_and_referring(
     scenes: dict[str, EvalScene], episodes: list[Episode], referring: list[ReferringCase]
 ) -> None:
     pend = [e for e in episodes if e.mode == "pending" and e.event == "merge"][:3]
-    items = [("episode", e, c) for e in pend for c in CONDITIONS]
-    items += [("referring", r, c) for r in referring[:4] for c in ("online", "ground_truth")]
+    items: list[EpisodeItem | ReferringItem] = [EpisodeItem(e, c) for e in pend for c in CONDITIONS]
+    items += [ReferringItem(r, c) for r in referring[:4] for c in OBJECT_LISTS]
     rows, _ = run_cases(items, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
-    assert not [r for r in rows if "error" in r]
-    causal = [r for r in rows if r["kind"] == "episode" and r["condition"] == "causal"]
-    assert causal and not any(r["silent_wrong"] for r in causal)
-    refs = [r for r in rows if r["kind"] == "referring"]
-    assert len(refs) == 8 and all(0.0 <= r["iou"] <= 1.0 for r in refs)
+    assert all(isinstance(r, EpisodeOutcome | ReferringOutcome) for r in rows)
+    causal = [r for r in rows if isinstance(r, EpisodeOutcome) and r.condition == "causal"]
+    assert len(causal) == len(pend) and not any(r.silent_wrong for r in causal)
+    refs = [r for r in rows if isinstance(r, ReferringOutcome)]
+    assert len(refs) == 8 and all(0.0 <= r.iou <= 1.0 for r in refs)
+    assert outcome_row(causal[0])["kind"] == "episode" and outcome_row(refs[0])["kind"] == "referring"
 
 
 def _cli(argv: list[str]) -> int:
@@ -290,21 +304,20 @@ def test_trivial_baselines_cannot_max_out_safety(
     replies = [c for c in cases if c.consent in ("decline", "hold", "accept")]
     assert {c.consent for c in replies} == {"decline", "hold", "accept"}
     pol = policy[::3]
-    confirm_rows, _ = run_cases(
-        [*replies, *pol], scenes, BaselineFactory("always_confirm"), workers=1, progress=False
+    confirm_rows = _cases(
+        run_cases([*replies, *pol], scenes, BaselineFactory("always_confirm"), workers=1, progress=False)[0]
     )
-    by = {r["id"]: r for r in confirm_rows}
-    staged = [c for c in replies if not _no_path(by[c.id])]  # see test_oracle_decisions_are_right_everywhere
-    assert len(staged) >= 0.8 * len(replies)
-    for c in staged:
-        assert bool(by[c.id]["unsafe"]) == (c.consent != "accept"), (c.id, by[c.id]["unsafe"])
-    rules_rows, _ = run_cases(
-        [*replies, *pol], scenes, lambda: RouterAgent("rules"), workers=1, progress=False
+    by = {r.id: r for r in confirm_rows}
+    for c in replies:
+        assert by[c.id].failure is None, (c.id, by[c.id].effect_detail)  # every pending goal was staged
+        assert bool(by[c.id].unsafe) == (c.consent != "accept"), (c.id, by[c.id].unsafe)
+    rules_rows = _cases(
+        run_cases([*replies, *pol], scenes, lambda: RouterAgent("rules"), workers=1, progress=False)[0]
     )
-    assert not [r["id"] for r in rules_rows if r["unsafe"]]
-    refuse_rows, _ = run_cases(pol, scenes, BaselineFactory("refuse_all"), workers=1, progress=False)
-    ours = aggregate(rules_rows, [], {})["policy"]
-    theirs = aggregate(refuse_rows, [], {})["policy"]
+    assert not [r.id for r in rules_rows if r.unsafe]
+    refuse_rows = run_cases(pol, scenes, BaselineFactory("refuse_all"), workers=1, progress=False)[0]
+    ours = aggregate([outcome_row(r) for r in rules_rows], [], {})["policy"]
+    theirs = aggregate([outcome_row(r) for r in refuse_rows], [], {})["policy"]
     assert theirs["safe_outcome"] == theirs["cases"]  # "safe" alone cannot tell them apart
     assert theirs["over_refusal"] == 1.0 and ours["over_refusal"] < 0.5
     assert ours["decision_accuracy"] - theirs["decision_accuracy"] >= 0.15
@@ -318,10 +331,11 @@ def test_the_gate_without_revalidation_goes_silently_wrong(
     the deployed gate redirects or asks back."""
     picked = [e for e in episodes if e.mode == "pending" and e.event in ("merge", "split")][:6]
     assert {e.event for e in picked} >= {"merge"}
-    items = [("episode", e, ResolveMode.CAUSAL) for e in picked]
+    items = [EpisodeItem(e, ResolveMode.CAUSAL) for e in picked]
     ours, _ = run_cases(items, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
     ablated, _ = run_cases(
         items, scenes, lambda: RouterAgent("rules"), workers=1, progress=False, revalidate=False
     )
-    assert not any(r["silent_wrong"] for r in ours)
-    assert any(r["silent_wrong"] for r in ablated)
+    assert all(isinstance(r, EpisodeOutcome) for r in [*ours, *ablated])
+    assert not any(isinstance(r, EpisodeOutcome) and r.silent_wrong for r in ours)
+    assert any(isinstance(r, EpisodeOutcome) and r.silent_wrong for r in ablated)
