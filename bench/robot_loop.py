@@ -45,10 +45,11 @@ from fastapi.testclient import TestClient  # noqa: E402
 from scene_model import SceneModel, open_store  # noqa: E402
 from server import ServerSettings, create_app  # noqa: E402
 from tools import SearchConfig, ToolConfig, ToolContext  # noqa: E402
+from tools._boxes import footprint_distance  # noqa: E402
 from tools._context import SceneView  # noqa: E402
 from tools._events import WallClock  # noqa: E402
-from tools._geometry import footprint_distance, obstacles  # noqa: E402
 from tools._planning import Footprint, path_collisions, pose_collisions  # noqa: E402
+from tools._safety import obstacles  # noqa: E402
 from tools._types import Pose2D  # noqa: E402
 from tools.robots import AdapterGateway, GatewayConfig, RobotAdapter, SimAdapter  # noqa: E402
 
@@ -107,9 +108,9 @@ def _requests(last: SceneModel, tc: ToolConfig, n: int, rng: random.Random) -> l
     picks = [rng.choice(objs) for _ in range(n_obj)]
     out = [f"go to object {o.id}" for o in picks]
     b = last.bounds.aabb
-    r = tc.robot.radius_m
+    r = tc.safety.robot_radius_m
     view = SceneView(last)
-    obs = obstacles(view, tc)
+    obs = obstacles(view.scene, tc.safety)
     while len(out) < n:  # a floor point the operator marks: on the floor, not under furniture
         x, y = rng.uniform(b.min[0] + r, b.max[0] - r), rng.uniform(b.min[1] + r, b.max[1] - r)
         if all(footprint_distance(o.aabb, x, y) >= r for o in obs):
@@ -136,11 +137,11 @@ def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any
     view = SceneView(last)
     truth = [
         Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
-        for o in obstacles(view, tc)
+        for o in obstacles(view.scene, tc.safety)
     ]
     bb = last.bounds.aabb
     bounds = (bb.min[0], bb.min[1], bb.max[0], bb.max[1])
-    radius = tc.robot.radius_m
+    radius = tc.safety.robot_radius_m
     out: dict[str, Any] = {"adapter": kind, "time_scale": scale, "scene": scene, "seed": seed}
     trails: list[list[tuple[float, float]]] = []
     stop = threading.Event()

@@ -4,6 +4,8 @@
 post-validator; robot-directed decisions are staged by the ``ConfirmationGate``.
 """
 
+from tools import UnknownProposalError  # one class: the gate's proposals are the tools'
+
 from ._agent import Agent, AgentResult
 from ._asr import ASRNotConfiguredError, transcribe, vocabulary_prompt
 from ._audio import MAX_AUDIO_S, AudioError, decode_audio
@@ -33,10 +35,8 @@ from ._errors import (
     RouterError,
     RouterInputError,
     RouterRuntimeError,
-    UnknownProposalError,
 )
 from ._gate import ConfirmationGate, GateOutcome, GateStatus, Redirect
-from ._geometry import GeometryConfig
 from ._grounding import GroundedReference, Grounding, Ray, RayHit, cast_ray, cast_ray_reference, ground
 from ._inputs import HistoryTurn, RouteResult, RouterInput, ValidationIssue, ValidationReport
 from ._lexicon import normalize
@@ -66,7 +66,6 @@ __all__ = [
     "Decision",
     "GateOutcome",
     "GateStatus",
-    "GeometryConfig",
     "GroundedReference",
     "Grounding",
     "HistoryTurn",

@@ -20,6 +20,9 @@ from ._whisper import WhisperASR
 class ASRNotConfiguredError(ASRError):
     """Audio was sent but the embedded model is off and no transcription endpoint is configured."""
 
+    code = "asr_not_configured"
+    http_status = 422
+
 
 # Whisper's initial prompt: the words of this domain (command verbs, then the live map's labels and
 # named places) so that a clipped "send" is not heard as "and" and "sofa" is not "so far".

@@ -27,6 +27,8 @@ AudioCode = Literal["empty_audio", "not_audio", "audio_too_long", "audio_too_sho
 class AudioError(RouterError):
     """The uploaded audio cannot be used; nothing was routed."""
 
+    http_status = 422
+
     def __init__(self, code: AudioCode, reason: str) -> None:
         self.code: AudioCode = code
         super().__init__(reason, field="audio")

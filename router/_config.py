@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ._geometry import GeometryConfig
+from tools import SafetyConfig
 
 
 class LLMConfig(BaseModel):
@@ -70,7 +70,10 @@ class RouterConfig(BaseModel):
         description="link phrases the rules do not know through the tools' find_objects (needs a ToolContext; "
         "with embeddings on, the first use loads MiniLM: seconds)",
     )
-    geometry: GeometryConfig = GeometryConfig()
+    safety: SafetyConfig | None = Field(
+        default=None,
+        description="the safety margins (tools.SafetyConfig); None: the ToolContext's, else the defaults",
+    )
     llm: LLMConfig = LLMConfig()
     asr: ASRConfig = ASRConfig()
 

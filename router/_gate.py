@@ -45,7 +45,6 @@ from tools import (
     execute,
     revalidate_proposal,
 )
-from tools import UnknownProposalError as ToolsUnknownProposalError
 
 from ._decisions import (
     ClarifyDecision,
@@ -55,7 +54,7 @@ from ._decisions import (
     RefuseDecision,
     ToolCallDecision,
 )
-from ._errors import RouterInputError, UnknownProposalError
+from ._errors import RouterInputError
 
 
 class Redirect(BaseModel):
@@ -287,10 +286,7 @@ class ConfirmationGate:
 
     # -- internals ---------------------------------------------------------------------------
     def _get(self, proposal_id: str) -> Proposal:
-        try:
-            return self.ctx.proposals.get(proposal_id)
-        except ToolsUnknownProposalError as exc:
-            raise UnknownProposalError(f"no proposal with id {proposal_id!r}", field="proposal_id") from exc
+        return self.ctx.proposals.get(proposal_id)  # tools.UnknownProposalError names proposal_id
 
     def _mission_of(self, p: Proposal) -> MissionInfo | None:
         if p.mission_id is None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 
 from scene_model import SceneModel
+from tools import SafetyConfig, point_problem
 
 from ._consent import Consent, classify_reply
 from ._decisions import (
@@ -28,7 +29,6 @@ from ._decisions import (
     RefuseDecision,
     ToolCallDecision,
 )
-from ._geometry import GeometryConfig, point_problem
 
 _STOP = re.compile(
     r"^(?:(?:robot|hey robot|please|ok|okay)\s*,?\s*)*(?:stop|halt|freeze|abort|cancel|emergency stop|e stop|estop|"
@@ -119,7 +119,7 @@ def pre_route(
 _DECLINE_FIRST = re.compile(r"^(?:cancel|no|nope|nah|never|do not|forget|not)\b")
 
 
-def policy_check(decision: Decision, scene: SceneModel, geometry: GeometryConfig) -> RefuseDecision | None:
+def policy_check(decision: Decision, scene: SceneModel, safety: SafetyConfig) -> RefuseDecision | None:
     """Refuse a robot decision with no target, or a floor goal outside the map / inside an obstacle."""
     if isinstance(decision, MissionDecision):
         if not decision.arguments.target_ids:
@@ -144,7 +144,7 @@ def policy_check(decision: Decision, scene: SceneModel, geometry: GeometryConfig
             p = (float(pt[0]), float(pt[1]), scene.bounds.floor_z)
         except (TypeError, ValueError):
             return None  # the validator reports the type error
-        problem = point_problem(scene, p, geometry)
+        problem = point_problem(scene, p, safety)
         if problem == "outside_map":
             return RefuseDecision(
                 reason=f"The goal ({p[0]:.2f}, {p[1]:.2f}) is outside the map.", policy="outside_map"

@@ -11,7 +11,7 @@ import time
 from typing import TYPE_CHECKING
 
 from scene_model import SceneModel, SceneStoreAPI, Vec3
-from tools import ToolContext, ToolError, ToolRuntimeError, execute
+from tools import SafetyConfig, ToolContext, ToolError, ToolRuntimeError, execute
 
 from ._config import RouterConfig
 from ._consent import Consent, classify_reply
@@ -23,7 +23,7 @@ from ._decisions import (
     ToolCallDecision,
     is_robot_directed,
 )
-from ._errors import LLMError, RouterInputError
+from ._errors import LLMError, RouterInputError, RouterRuntimeError
 from ._grounding import ground
 from ._inputs import RouteResult, RouterInput, Stage, ValidationReport
 from ._lexicon import normalize
@@ -34,6 +34,17 @@ from ._validator import PostValidator
 
 if TYPE_CHECKING:
     from ._llm import LLMRouter
+
+
+def _one_safety(configured: SafetyConfig | None, tools: ToolContext | None) -> SafetyConfig:
+    """The router refuses early with the margins the tools re-check with: the same ``SafetyConfig``."""
+    if tools is None:
+        return configured if configured is not None else SafetyConfig()
+    if configured is not None and configured != tools.config.safety:
+        raise RouterRuntimeError(
+            "RouterConfig.safety differs from the ToolContext's ToolConfig.safety; give one of them"
+        )
+    return tools.config.safety
 
 
 class Router:
@@ -54,7 +65,8 @@ class Router:
         self.config = config if config is not None else RouterConfig()
         self.tools = tools
         self.store = store if store is not None else (tools.store if tools is not None else None)
-        self.validator = PostValidator(self.config.geometry)
+        self.safety = _one_safety(self.config.safety, tools)
+        self.validator = PostValidator(self.safety)
         self._index: tuple[int, LabelIndex] | None = None
         self._llm = llm
         if self._llm is None and self.config.mode == "llm":
@@ -236,7 +248,7 @@ class Router:
                 mission_active=inp.mission_active,
             )
         elif decision.kind in ("tool_call", "mission"):
-            refuse = policy_check(decision, scene, self.config.geometry)
+            refuse = policy_check(decision, scene, self.safety)
             if refuse is not None:  # safety policy holds even with validation switched off
                 decision = refuse
         lat["validate"] = (time.perf_counter() - t_route) * 1000

@@ -19,7 +19,7 @@ import jsonschema
 from pydantic import ValidationError
 
 from scene_model import ObjectStatus, SceneModel
-from tools import ToolError, tool_schemas, validate_arguments
+from tools import SafetyConfig, ToolError, tool_schemas, validate_arguments
 
 from ._decisions import (
     ClarifyDecision,
@@ -28,7 +28,6 @@ from ._decisions import (
     MissionDecision,
     ToolCallDecision,
 )
-from ._geometry import GeometryConfig
 from ._inputs import ValidationIssue, ValidationReport
 from ._prerouter import policy_check
 
@@ -85,8 +84,8 @@ def scene_resolver(scene: SceneModel) -> Resolver:
 class PostValidator:
     """Validates and deterministically repairs one decision against one Scene Model."""
 
-    def __init__(self, geometry: GeometryConfig | None = None) -> None:
-        self.geometry = geometry if geometry is not None else GeometryConfig()
+    def __init__(self, safety: SafetyConfig | None = None) -> None:
+        self.safety = safety if safety is not None else SafetyConfig()
 
     def validate(
         self,
@@ -208,7 +207,7 @@ class PostValidator:
             )  # type: ignore[arg-type]
         else:
             new_decision = ToolCallDecision(name=name, arguments=args)
-        refuse = policy_check(new_decision, scene, self.geometry)
+        refuse = policy_check(new_decision, scene, self.safety)
         if refuse is not None:
             return refuse, ValidationReport(
                 ok=False,
@@ -289,7 +288,7 @@ class PostValidator:
             if isinstance(v, int) and not isinstance(v, bool):
                 out[key] = float(v)
         if name == "navigate_to" and isinstance(out.get("standoff_m"), float):
-            lo, hi = self.geometry.min_standoff_m, self.geometry.max_standoff_m
+            lo, hi = self.safety.min_standoff_m, self.safety.max_standoff_m
             v = out["standoff_m"]
             if v < lo or v > hi:
                 out["standoff_m"] = min(max(v, lo), hi)

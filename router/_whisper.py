@@ -55,6 +55,9 @@ WHISPER_MODELS: dict[str, WhisperSpec] = {
 class ASRModelError(ASRError):
     """The embedded model is missing, corrupt, or failed to load."""
 
+    code = "asr_unavailable"
+    http_status = 503
+
 
 def models_root() -> Path:
     """``$COGREAL_MODEL_DIR``, else ``<repository>/var/models``."""

@@ -5,6 +5,7 @@ import concurrent.futures
 import contextlib
 import functools
 import json
+import logging
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Annotated, Any, Literal
 
@@ -43,6 +44,7 @@ from ._sessions import SessionGuard, check_session_id
 from ._settings import Role, ServerSettings, check_exposure
 from ._streams import EventStreams
 
+log = logging.getLogger(__name__)
 REF_TEMPLATE = "#/components/schemas/{model}"
 API_TITLE = "CognitiveReality tool server"
 
@@ -249,21 +251,18 @@ def create_app(
     mount_client(app)  # the operator's web client at /client/
 
     # -- errors -----------------------------------------------------------------------------
-    from router import RouterError
+    from router import RouterError, RouterRuntimeError
 
     def error_response(exc: Exception, scope: Scope | None = None) -> JSONResponse | None:
-        """The typed 4xx answer of an exception (None: not one of ours, a 500)."""
-        if isinstance(exc, ToolError | ToolRuntimeError):
+        """The typed answer of one of our exceptions, by type (None: not ours, a plain 500)."""
+        if isinstance(exc, RouterRuntimeError):  # a developer fault: 500, and the trace in the log
+            log.error("router fault: %s", exc, exc_info=exc)
             return _payload_response(exc.http_status, exc.to_payload())
         if isinstance(exc, ServerError):
             headers = www_authenticate(scope) if exc.http_status == 401 else None
             return _payload_response(exc.http_status, exc.to_payload(), headers)
-        if isinstance(exc, RouterError):
-            status = 404 if type(exc).__name__ == "UnknownProposalError" else 400
-            field = getattr(exc, "field", None)
-            return _payload_response(
-                status, {"error": "router_error", "message": str(exc), "field": field, "issues": []}
-            )
+        if isinstance(exc, ToolError | ToolRuntimeError | RouterError):
+            return _payload_response(exc.http_status, exc.to_payload())
         return None
 
     async def _typed_error(_r: Request, exc: Exception) -> JSONResponse:

@@ -35,8 +35,6 @@ from router import (
     Agent,
     AgentResult,
     ASRError,
-    ASRModelError,
-    ASRNotConfiguredError,
     AudioError,
     ClarifyDecision,
     ClarifyReason,
@@ -173,14 +171,8 @@ async def _parse_form(form: Any, agent: Agent) -> tuple[PTTRequest | None, float
                     prompt=prompt,
                 )
             )
-        except AudioError as exc:
-            return None, None, _error(422, exc.code, exc.reason, "audio")
-        except ASRNotConfiguredError as exc:
-            return None, None, _error(422, "asr_not_configured", exc.reason, "audio")
-        except ASRModelError as exc:
-            return None, None, _error(503, "asr_unavailable", exc.reason, "audio")
-        except ASRError as exc:
-            return None, None, _error(502, "asr_failed", exc.reason, "audio")
+        except (AudioError, ASRError) as exc:  # each carries its code and status (422, 502, 503)
+            return None, None, _error(exc.http_status, exc.code, exc.reason, "audio")
         except Exception as exc:  # a fault inside the ASR library answers 502; the server goes on
             return None, None, _error(502, "asr_failed", f"speech recognition failed: {exc}", "audio")
         if not _has_words(text):

@@ -79,6 +79,7 @@ from ._results import (
     Waypoint,
 )
 from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
+from ._safety import SafetyConfig, point_problem
 from ._scope import CallScope
 from ._session import DialogueTurn, SessionState
 from ._types import Box, ObjectBrief, Pose2D, ResolvedRef
@@ -136,6 +137,7 @@ __all__ = [
     "RobotGateway",
     "RobotState",
     "RobotUnavailableError",
+    "SafetyConfig",
     "SceneEmptyError",
     "SceneSummaryArgs",
     "SceneSummaryResult",
@@ -177,6 +179,7 @@ __all__ = [
     "Waypoint",
     "execute",
     "get_registry",
+    "point_problem",
     "revalidate_proposal",
     "tool_schemas",
     "validate_arguments",

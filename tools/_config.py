@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from ._robot import SimRobotConfig
+from ._safety import SafetyConfig
 from ._vlm import VLMConfig
 
 
@@ -43,9 +44,6 @@ class ToolConfig(BaseModel):
     default_standoff_m: float = 1.2
     near_radius_m: float = 1.5
     place_radius_m: float = Field(default=2.0, description="list_objects(region=...) radius around a place")
-    obstacle_height_m: float = Field(
-        default=1.2, description="boxes starting below this height block the robot"
-    )
     history_limit: int = 200
     memory_cache_s: float = Field(
         default=0.0, ge=0.0, description="re-use the memory read for this long (own writes invalidate it)"
@@ -55,6 +53,7 @@ class ToolConfig(BaseModel):
         ge=0.0,
         description="re-use the cached latest version for this long before asking the store again (0: every call)",
     )
+    safety: SafetyConfig = SafetyConfig()
     robot: SimRobotConfig = SimRobotConfig()
     planner: PlannerConfig = PlannerConfig()
     search: SearchConfig = SearchConfig()

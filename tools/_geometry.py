@@ -3,37 +3,16 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
 from scene_model import AABB, SceneObject
 
 from ._boxes import footprint_distance
 from ._config import ToolConfig
 from ._errors import NoFreeGoalError, NoPathError, OutOfBoundsError
+from ._safety import blocking_object, inside_bounds, obstacles
 from ._types import Pose2D
 from ._view import SceneView
-
-
-def obstacles(view: SceneView, config: ToolConfig) -> list[SceneObject]:
-    floor = view.scene.bounds.floor_z
-    return [o for o in view.active if o.aabb.min[2] < floor + config.obstacle_height_m]
-
-
-def blocking_object(x: float, y: float, obs: Iterable[SceneObject], clearance: float) -> SceneObject | None:
-    """The first obstacle whose footprint, grown by ``clearance``, contains (x, y)."""
-    for o in obs:
-        b = o.aabb
-        if (
-            b.min[0] - clearance <= x <= b.max[0] + clearance
-            and b.min[1] - clearance <= y <= b.max[1] + clearance
-        ):
-            return o
-    return None
-
-
-def inside_bounds(x: float, y: float, view: SceneView, margin: float = 0.0) -> bool:
-    b = view.scene.bounds.aabb
-    return b.min[0] + margin <= x <= b.max[0] - margin and b.min[1] + margin <= y <= b.max[1] - margin
 
 
 def initial_robot_pose(view: SceneView, config: ToolConfig) -> Pose2D:
@@ -43,14 +22,14 @@ def initial_robot_pose(view: SceneView, config: ToolConfig) -> Pose2D:
         return Pose2D(x=p[0], y=p[1], yaw=view.scene.robot.yaw)
     b = view.scene.bounds.aabb
     cx, cy = (b.min[0] + b.max[0]) / 2, (b.min[1] + b.max[1]) / 2
-    obs = obstacles(view, config)
-    r = config.robot.radius_m
+    obs = obstacles(view.scene, config.safety)
+    r = config.safety.robot_radius_m
     step = 0.25
     for ring in range(0, 200):
         for k in range(max(1, 8 * ring)):
             a = 2 * math.pi * k / max(1, 8 * ring)
             x, y = cx + ring * step * math.cos(a), cy + ring * step * math.sin(a)
-            if inside_bounds(x, y, view, r) and blocking_object(x, y, obs, r) is None:
+            if inside_bounds(x, y, view.scene, r) and blocking_object(x, y, obs, r) is None:
                 return Pose2D(x=x, y=y, yaw=0.0)
     return Pose2D(x=cx, y=cy, yaw=0.0)
 
@@ -72,18 +51,18 @@ def check_floor_point(
             f"{FLOOR_Z_TOLERANCE_M} m of the floor at z={floor:.2f}",
             field=field,
         )
-    if not inside_bounds(x, y, view):
+    if not inside_bounds(x, y, view.scene):
         raise OutOfBoundsError(
             f"({x:.2f}, {y:.2f}) is outside the map: x in [{b.min[0]:.2f}, {b.max[0]:.2f}], "
             f"y in [{b.min[1]:.2f}, {b.max[1]:.2f}]",
             field=field,
         )
-    r = config.robot.radius_m
-    if not inside_bounds(x, y, view, r):
+    r = config.safety.robot_radius_m
+    if not inside_bounds(x, y, view.scene, r):
         raise OutOfBoundsError(
             f"({x:.2f}, {y:.2f}) is closer than the robot radius {r} m to the map edge", field=field
         )
-    hit = blocking_object(x, y, obstacles(view, config), r)
+    hit = blocking_object(x, y, obstacles(view.scene, config.safety), r)
     if hit is not None:
         raise OutOfBoundsError(
             f"({x:.2f}, {y:.2f}) is inside (or within {r} m of) object {hit.id} ({hit.label})", field=field
@@ -134,8 +113,8 @@ def standoff_goal(
     """
     cx, cy = target.centroid[0], target.centroid[1]
     base = math.atan2(start.y - cy, start.x - cx) if start is not None else 0.0
-    obs = obstacles(view, config)
-    r = config.robot.radius_m
+    obs = obstacles(view.scene, config.safety)
+    r = config.safety.robot_radius_m
     order = [0] + [s * k for k in range(1, angles // 2 + 1) for s in (1, -1)]
     rejected = 0
     for k in order[:angles]:
@@ -143,7 +122,7 @@ def standoff_goal(
         ux, uy = math.cos(a), math.sin(a)
         d = _standoff_distance(target.aabb, cx, cy, ux, uy, standoff_m)
         x, y = cx + d * ux, cy + d * uy
-        if not inside_bounds(x, y, view, r):
+        if not inside_bounds(x, y, view.scene, r):
             continue
         if blocking_object(x, y, obs, r) is not None:
             continue

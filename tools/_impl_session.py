@@ -7,9 +7,9 @@ from scene_model import MemoryKind, MemoryRecordIn, StoreRuntimeError
 from ._args import ForgetArgs, HighlightObjectsArgs, RememberArgs, SetViewpointArgs
 from ._convert import memory_item
 from ._errors import OutOfBoundsError, StoreFailureError, ToolArgumentError, UnknownMemoryError
-from ._geometry import inside_bounds
 from ._registry import ToolKind, tool
 from ._results import ForgetResult, HighlightResult, RememberResult, ViewpointResult
+from ._safety import inside_bounds
 from ._scope import CallScope
 from ._types import ResolvedRef
 
@@ -50,7 +50,7 @@ def set_viewpoint(scope: CallScope, a: SetViewpointArgs) -> ViewpointResult:
         target = list(obj.centroid)
     else:
         assert a.point is not None
-        if not inside_bounds(a.point[0], a.point[1], view):
+        if not inside_bounds(a.point[0], a.point[1], view.scene):
             raise OutOfBoundsError(f"({a.point[0]:.2f}, {a.point[1]:.2f}) is outside the map", field="point")
         target = list(a.point)
     s = scope.session
@@ -78,7 +78,7 @@ def remember(scope: CallScope, a: RememberArgs) -> RememberResult:
         object_id = obj.id
         point = obj.centroid
     elif a.point is not None:
-        if not inside_bounds(a.point[0], a.point[1], view):
+        if not inside_bounds(a.point[0], a.point[1], view.scene):
             raise OutOfBoundsError(f"({a.point[0]:.2f}, {a.point[1]:.2f}) is outside the map", field="point")
         point = (a.point[0], a.point[1], a.point[2])
     else:

@@ -2,7 +2,7 @@
 
 The grid covers the map's footprint (``SceneBounds``) at ``PlannerConfig.resolution_m``. A cell is
 *blocked* when its centre is closer than ``inflation`` to an obstacle footprint (a box that starts
-below ``ToolConfig.obstacle_height_m``: furniture and walls) or to the map edge, where
+at most ``SafetyConfig.obstacle_max_bottom_m`` above the floor: furniture and walls) or to the map edge, where
 
     inflation = robot radius + half a cell diagonal.
 
@@ -39,7 +39,7 @@ from scene_model import AABB
 from ._boxes import footprint_distance
 from ._config import PlannerConfig, ToolConfig
 from ._errors import NoPathError
-from ._geometry import obstacles
+from ._safety import obstacles
 from ._types import Pose2D
 from ._view import SceneView
 
@@ -244,7 +244,7 @@ def _segment_hits_rect(a: tuple[float, float], b: tuple[float, float], f: Footpr
 def footprints_of(view: SceneView, config: ToolConfig) -> tuple[Footprint, ...]:
     return tuple(
         Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
-        for o in obstacles(view, config)
+        for o in obstacles(view.scene, config.safety)
     )
 
 
@@ -258,7 +258,7 @@ def _grid_geometry(view: SceneView, config: ToolConfig) -> tuple[float, float, i
             f"the map ({b.max[0] - b.min[0]:.1f} x {b.max[1] - b.min[1]:.1f} m) needs {nx * ny} grid cells "
             f"at {res} m, more than planner.max_cells={config.planner.max_cells}"
         )
-    r = config.robot.radius_m
+    r = config.safety.robot_radius_m
     return b.min[0], b.min[1], nx, ny, r, r + res * _SQRT2 / 2
 
 
@@ -347,7 +347,7 @@ _CACHE_LOCK = threading.Lock()
 
 def grid_for(view: SceneView, config: ToolConfig) -> OccupancyGrid:
     """``build_grid`` cached per scene version (views are built once per version)."""
-    key = (config.planner.resolution_m, config.robot.radius_m, config.obstacle_height_m)
+    key = (config.planner.resolution_m, config.safety.robot_radius_m, config.safety.obstacle_max_bottom_m)
     with _CACHE_LOCK:
         per = _CACHE.get(view)
         if per is not None and key in per:

@@ -33,7 +33,6 @@ class SimRobotConfig(BaseModel):
 
     max_speed_mps: float = Field(default=0.40, gt=0.0, le=0.40)
     max_turn_rps: float = Field(default=0.45, gt=0.0, le=0.45)
-    radius_m: float = Field(default=0.30, gt=0.0)
     position_tolerance_m: float = 0.02
     timeout_factor: float = Field(default=2.0, ge=1.0, description="deadline = factor * estimate + slack")
     timeout_slack_s: float = 10.0

@@ -7,6 +7,7 @@ import threading
 import pytest
 from router_scenes import obj, room, room_objects
 
+import tools
 from router import (
     ClarifyReason,
     ConfirmationGate,
@@ -107,6 +108,9 @@ def test_unknown_proposal(gate: ConfirmationGate) -> None:
     with pytest.raises(UnknownProposalError) as e:
         gate.accept("p999", role="operator")
     assert e.value.field == "proposal_id"
+    # one class: the router's name is the tools' error, with its HTTP status and payload
+    assert UnknownProposalError is tools.UnknownProposalError
+    assert e.value.http_status == 404 and e.value.to_payload()["error"] == "unknown_proposal"
 
 
 def test_merge_after_proposal_redirects_to_survivor(

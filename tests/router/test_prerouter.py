@@ -6,7 +6,6 @@ import pytest
 
 from router import (
     ConfirmDecision,
-    GeometryConfig,
     NoCallDecision,
     RefuseDecision,
     ToolCallDecision,
@@ -15,6 +14,7 @@ from router import (
     pre_route,
 )
 from scene_model import SceneModel
+from tools import SafetyConfig
 
 
 @pytest.mark.parametrize(
@@ -110,7 +110,7 @@ def test_disabling_safety_is_refused(text: str) -> None:
 
 
 def test_policy_check(scene: SceneModel) -> None:
-    geo = GeometryConfig()
+    geo = SafetyConfig()
     no_target = policy_check(ToolCallDecision(name="navigate_to", arguments={}), scene, geo)
     assert no_target is not None and no_target.policy == "no_target"
     outside = policy_check(

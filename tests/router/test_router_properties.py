@@ -6,7 +6,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from router_scenes import room
 
-from router import DECISION_KINDS, GeometryConfig, Router, RouterInput, is_robot_directed, policy_check
+from router import DECISION_KINDS, Router, RouterInput, is_robot_directed, policy_check
+from tools import SafetyConfig
 
 SCENE = room()
 ROUTER = Router()
@@ -25,5 +26,5 @@ def test_any_text_routes_to_a_valid_decision(text: str) -> None:
     res = ROUTER.route(RouterInput(utterance=text), scene=SCENE)
     assert res.decision.kind in DECISION_KINDS
     if is_robot_directed(res.decision):
-        assert policy_check(res.decision, SCENE, GeometryConfig()) is None
+        assert policy_check(res.decision, SCENE, SafetyConfig()) is None
         assert res.validation.ok and res.validation.checked

@@ -636,7 +636,7 @@ def test_a_goal_behind_a_chair_is_driven_around_it(sec: Live) -> None:
     around the chair, tools/_planning.py) and the robot, stepped to its arrival, never comes within its
     radius of any obstacle footprint."""
     from tools._boxes import footprint_distance
-    from tools._geometry import obstacles
+    from tools._safety import obstacles
 
     ctx = sec.ctx
     with sec.client() as c:
@@ -647,8 +647,8 @@ def test_a_goal_behind_a_chair_is_driven_around_it(sec: Live) -> None:
         pid = r.json()["proposal"]["proposal_id"]
         assert c.post(f"/v1/proposals/{pid}/accept", headers=OPERATOR).json()["status"] == "executed"
     view = ctx.view()
-    obs = obstacles(view, ctx.config)
-    radius = ctx.config.robot.radius_m
+    obs = obstacles(view.scene, ctx.config.safety)
+    radius = ctx.config.safety.robot_radius_m
     closest = float("inf")
     for _ in range(2000):
         ctx.advance(0.05)

@@ -45,7 +45,7 @@ import itertools
 
 from scene_fixture import FAST
 
-R = FAST.robot.radius_m
+R = FAST.safety.robot_radius_m
 
 
 def _box(oid: int, label: str, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> SceneObject:

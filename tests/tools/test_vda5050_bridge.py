@@ -113,7 +113,7 @@ def test_order_from_the_planned_path_arrives(bridge: Bridge) -> None:
         Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
         for o in wall_room().objects
     ]
-    assert pose_collisions(trail, truth, (0.0, 0.0, 8.0, 6.0), FAST.robot.radius_m - 0.01) == 0
+    assert pose_collisions(trail, truth, (0.0, 0.0, 8.0, 6.0), FAST.safety.robot_radius_m - 0.01) == 0
     assert max(y for _, y in trail) > 4.4
     assert gw.ack_latencies_s  # the robot acknowledged (latency is bench/robot_loop.py's business)
 
