@@ -9,7 +9,7 @@ log-scale, rotation, SH bytes), so a snapshot is a real ``.spz`` file plus the p
 ``splats``: ``SplatsHeader`` (24 B) | the ``.spz`` file (gzip) | ids ``u32[n]`` | object ids ``i32[n]``
 (-1 = none), ids in the ``.spz`` file's order.
 
-``splat_delta``: ``DeltaHeader`` (36 B) | ``added`` records | ``changed`` records | removed ids
+``splat_delta``: ``DeltaHeader`` (32 B) | ``added`` records | ``changed`` records | removed ids
 ``u32[n_removed]`` | relabelled ``(id u32, object id i32)[n_relabel]``. A record is ``id u32`` followed
 by ``record_bytes`` bytes: position 9, alpha 1, colour 3, scale 3, rotation 3, SH ``3 * ((d + 1)^2 - 1)``.
 A delta applies to the snapshot of ``base_version`` and yields the one of ``version``.

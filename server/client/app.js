@@ -7,6 +7,7 @@ import { PLYLoader } from "three/addons/loaders/PLYLoader.js";
 import { SparkRenderer, SplatMesh } from "@sparkjsdev/spark";
 import { encodeWav, Recorder } from "./audio.js";
 import { Api, ApiError, EventStream } from "./api.js";
+import { SceneStream } from "./stream.js";
 
 const $ = (id) => document.getElementById(id);
 const SESSION = sessionStorage.getItem("cogreal.session") || `op-${Math.random().toString(36).slice(2, 10)}`;
@@ -18,6 +19,7 @@ const state = {
   lastReply: null, xr: false, headPoses: 0, errors: [],
 };
 window.cogreal = { state, session: SESSION };
+let stream = null;  // the scene stream (SceneStream), once connected
 let dirty = 2;  // frames still to draw (see the frame loop)  // read by the browser tests and handy in the console
 
 // -- rendering ------------------------------------------------------------------------------------
@@ -109,6 +111,7 @@ function boxOf(obj) {
 }
 function renderObjects() {
   window.cogreal.redraw?.();
+  stream?.setHighlights(state.highlights);  // an object's Gaussians light up with its box
   const objs = state.scene ? state.scene.objects.filter((o) => o.status === "active") : [];
   const keep = new Set(objs.map((o) => o.id));
   for (const [id, v] of objectViews) {
@@ -214,13 +217,7 @@ async function loadArtifact(kind) {
   const version = Number(r.headers.get("X-Scene-Version"));
   const bytes = await r.arrayBuffer();
   if (kind === "mesh") {
-    const geo = new PLYLoader().parse(bytes);
-    geo.computeVertexNormals();
-    const mat = new THREE.MeshStandardMaterial({ vertexColors: geo.hasAttribute("color"), roughness: 0.9 });
-    layers.mesh.clear();
-    layers.mesh.add(new THREE.Mesh(geo, mat));
-    state.meshVersion = version;
-    window.cogreal.redraw();
+    showMesh(bytes, version);
   } else {
     const splats = new SplatMesh({ fileBytes: new Uint8Array(bytes) });
     await splats.initialized;
@@ -230,10 +227,40 @@ async function loadArtifact(kind) {
     dirty = 30;  // Spark sorts splats over a few frames
   }
 }
+function showMesh(bytes, version) {
+  const geo = new PLYLoader().parse(bytes.buffer ? bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.byteLength) : bytes);
+  geo.computeVertexNormals();
+  const mat = new THREE.MeshStandardMaterial({ vertexColors: geo.hasAttribute("color"), roughness: 0.9 });
+  layers.mesh.clear();
+  layers.mesh.add(new THREE.Mesh(geo, mat));
+  state.meshVersion = version;
+  window.cogreal.redraw();
+}
 async function pollArtifacts() {
+  if (stream && stream.version != null) return;  // the scene stream delivers both
   for (const kind of ["mesh", "gaussians"]) {
     try { await loadArtifact(kind); } catch (e) { if (!(e instanceof ApiError && e.status === 404)) showError(e); }
   }
+}
+
+// -- the scene stream (/v1/stream): snapshot + deltas applied to Spark in place; polling is the fallback --
+function startStream() {
+  const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/v1/stream`;
+  stream = new SceneStream({
+    url, token: sessionStorage.getItem("cogreal.token"),
+    onMesh: (bytes, version) => showMesh(bytes, version),
+    onChange: () => {
+      if (!stream.group.parent) {
+        for (const old of [...layers.gaussians.children]) { layers.gaussians.remove(old); old.dispose?.(); }
+        layers.gaussians.add(stream.group);
+      }
+      state.gaussiansVersion = stream.version;
+      dirty = Math.max(dirty, 30);
+    },
+    onState: (s, info) => { if (s === "closed" && info.code >= 4000) showError(new ApiError(info.code - 4000, "stream", `Scene stream: ${info.reason}`)); },
+  }).connect();
+  stream.setHighlights(state.highlights);
+  window.cogreal.stream = stream;
 }
 
 // -- scene + session polling ----------------------------------------------------------------------
@@ -523,6 +550,7 @@ async function connect() {
     $("role").textContent = `role: ${me.role}`;
     status("Connected.");
     const t0 = performance.now();
+    if (!stream && !new URLSearchParams(location.search).has("nostream")) startStream();
     await refreshScene();
     await Promise.all([refreshSession(), refreshProposals(), refreshPlaces(), pollArtifacts()]);
     state.loadedAt = performance.now() - t0;
@@ -564,7 +592,8 @@ renderer.setAnimationLoop(() => {
     state.fps = (state.fpsFrames * 1000) / (now - fpsT);
     state.fpsFrames = 0;
     fpsT = now;
-    $("stats").textContent = `${state.fps.toFixed(1)} fps · mesh v${state.meshVersion ?? "-"} · Gaussians v${state.gaussiansVersion ?? "-"}`;
+    const live = stream && stream.version != null ? ` · stream v${stream.version}, lag ${Math.round(stream.lagMs)} ms, ${stream.resident.size} Gaussians` : "";
+    $("stats").textContent = `${state.fps.toFixed(1)} fps · mesh v${state.meshVersion ?? "-"} · Gaussians v${state.gaussiansVersion ?? "-"}${live}`;
   }
   if (renderer.xr.isPresenting) {
     const head = renderer.xr.getCamera();

@@ -21,9 +21,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from scene_model import Artifact, DeltaHeader, SceneStoreAPI, SnapshotValidationError, SplatsHeader
 
-# A frame: kind u8, flags u8, reserved u16, seq u32, published_at f64 (the artefact's store time, Unix
-# seconds), then the artefact's bytes as the mapper wrote them.
-FRAME = struct.Struct("<BBHId")
+# A frame (20 bytes): kind u8, flags u8, reserved u16, seq u32, version u32 (the Scene Model version of the
+# artefact), published_at f64 (its store time, Unix seconds); then the artefact's bytes as written.
+FRAME = struct.Struct("<BBHIId")
 KIND_SNAPSHOT, KIND_DELTA, KIND_MESH = 1, 2, 3
 
 
@@ -39,6 +39,7 @@ class StreamSettings(BaseModel):
     auth_timeout_s: float = Field(default=5.0, gt=0, description="the auth message must come this soon")
     max_message_bytes: int = Field(default=4096, ge=256, description="largest client message")
     max_chain: int = Field(default=64, ge=1, description="deltas walked back after a late poll")
+    tick_s: float = Field(default=1.0, gt=0, le=60, description="idle time before a tick (the newest seq)")
     min_resync_s: float = Field(default=0.05, ge=0, description="resync requests closer than this coalesce")
 
 
@@ -206,7 +207,7 @@ class SplatHub:
             assert art is not None
             c.stats.meshes += 1
         c.seq += 1
-        frame = FRAME.pack(kind, 0, 0, c.seq, art.created_at) + art.data
+        frame = FRAME.pack(kind, 0, 0, c.seq, art.version, art.created_at) + art.data
         c.stats.frames += 1
         c.stats.bytes += len(frame)
         return frame

@@ -11,7 +11,8 @@ with 1009.
 
 Client messages (JSON text): ``{"type": "resync"}`` (a sequence gap: send the newest snapshot) and
 ``{"type": "stats"}`` (answered with the connection's counters). Server frames: binary, see ``_hub.FRAME``;
-one text ``hello`` after authentication and the ``stats`` answers.
+one text ``hello`` after authentication, the ``stats`` answers, and a ``tick`` (``{"seq", "version"}``)
+after ``tick_s`` without frames, so a client notices that the last frame it should have had was lost.
 """
 
 from __future__ import annotations
@@ -115,7 +116,11 @@ async def _close(ws: WebSocket, exc: ServerError) -> None:
 
 async def _sender(ws: WebSocket, hub: SplatHub, c: StreamClient) -> None:
     while True:
-        kind, art = await c.queue.get()
+        try:
+            kind, art = await asyncio.wait_for(c.queue.get(), hub.settings.tick_s)
+        except TimeoutError:  # idle: say where the sequence is, so a client sees a lost last frame
+            await ws.send_text(json.dumps({"type": "tick", "seq": c.seq, "version": c.version}))
+            continue
         frame = hub.next_frame(c, kind, art)
         if frame is not None:
             await ws.send_bytes(frame)  # waits while the socket's buffer is full: the queue fills instead
