@@ -1,0 +1,291 @@
+"""Scene streaming (3SLR): bytes per Gaussian of the ``.spz`` snapshot and of the deltas, the mapper's
+encode time, deltas per second through a real server and WebSocket, resync after dropped frames, and the
+operator client's frame rate in headless Chromium with the stream applied to Spark.
+
+    python bench/streaming.py --out out/bench_streaming.json                   # a synthetic map
+    python bench/streaming.py --db sqlite:///var/demo.db --out FILE             # the Gaussians cogreal demo mapped
+
+Deltas are made the way the online optimiser changes a map between two publishes: ``--moved`` of the
+Gaussians take an Adam-sized step (means by ``--step`` metres, colours, opacities, scales), ``--churn`` are
+pruned and as many seeded. Remote stereo (RSIS) is not built: its keys are null.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "server"))
+sys.path.insert(0, str(ROOT / "tests" / "tools"))
+
+GL_ARGS = [
+    "--use-gl=angle",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist",
+]
+
+
+def _source(args: argparse.Namespace) -> tuple[dict[str, np.ndarray], str]:
+    from mapper.gaussians import GaussianModel, arrays_of
+    from scene_model import open_store
+
+    if args.db:
+        store = open_store(args.db)
+        art = store.get_artifact("gaussians")
+        store.close()
+        if art is None:
+            raise SystemExit(f"error: {args.db} has no Gaussians (run cogreal demo first)")
+        with tempfile.TemporaryDirectory() as d:
+            (Path(d) / "g.ply").write_bytes(art.data)
+            g = arrays_of(GaussianModel.load_ply(Path(d) / "g.ply"))
+        return {
+            f: getattr(g, f) for f in ("means", "log_scales", "quats", "opacity_logits", "sh_dc")
+        }, args.db
+    r = np.random.default_rng(0)
+    n = args.gaussians
+    # a room-sized cloud of small Gaussians, as the mapper seeds them on surfaces
+    p = {
+        "means": np.c_[r.uniform(0, 8, n), r.uniform(0, 6, n), r.uniform(0, 2.5, n)].astype(np.float32),
+        "log_scales": np.log(r.uniform(0.005, 0.04, (n, 3))).astype(np.float32),
+        "quats": r.normal(size=(n, 4)).astype(np.float32),
+        "opacity_logits": r.normal(1.0, 1.0, n).astype(np.float32),
+        "sh_dc": r.normal(0, 0.6, (n, 3)).astype(np.float32),
+    }
+    return p, f"synthetic ({n} Gaussians)"
+
+
+class Evolver:
+    def __init__(self, p: dict[str, np.ndarray], args: argparse.Namespace, store: object) -> None:
+        from splat_fixture import Mapper
+
+        self.m = Mapper(store, n=len(p["means"]))  # type: ignore[arg-type]
+        self.m.p = {k: v.copy() for k, v in p.items()}
+        self.args = args
+        self.rng = np.random.default_rng(1)
+
+    def step(self) -> None:
+        m, a, r = self.m, self.args, self.rng
+        n = len(m.ids)
+        k = int(n * a.moved)
+        rows = r.choice(n, k, replace=False)
+        m.p["means"][rows] += r.normal(0, a.step, (k, 3)).astype(np.float32)
+        m.p["sh_dc"][rows] += r.normal(0, 0.02, (k, 3)).astype(np.float32)
+        m.p["opacity_logits"][rows] += r.normal(0, 0.05, k).astype(np.float32)
+        m.p["log_scales"][rows] += r.normal(0, 0.02, (k, 3)).astype(np.float32)
+        c = int(n * a.churn)
+        keep = np.ones(n, bool)
+        keep[r.choice(n, c, replace=False)] = False
+        src = r.choice(np.flatnonzero(keep), c)
+        for f in m.p:
+            m.p[f] = np.concatenate([m.p[f][keep], m.p[f][src]])
+        m.ids = np.concatenate([m.ids[keep], np.arange(m.next_id, m.next_id + c)])
+        m.inst = np.concatenate([m.inst[keep], np.full(c, -1)])
+        m.next_id += c
+
+
+def bench_bytes(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
+    from mapper.gaussians import GaussianArrays, SplatPublisher
+    from scene_model import DeltaHeader, SplatsHeader
+
+    pub = SplatPublisher()
+    n = len(p["means"])
+
+    def arrays(e: Evolver) -> GaussianArrays:
+        return GaussianArrays(**e.m.p, sh_rest=np.zeros((len(e.m.ids), 0, 3), np.float32))
+
+    e = Evolver(p, args, None)
+    t0 = time.perf_counter()
+    first = pub.publish(1, arrays(e), e.m.ids, e.m.inst)
+    snap_ms = (time.perf_counter() - t0) * 1000
+    h = SplatsHeader.parse(first.snapshot)
+    per_changed, encode_ms, changed = [], [], []
+    for v in range(2, 2 + args.deltas):
+        e.step()
+        t0 = time.perf_counter()
+        out = pub.publish(v, arrays(e), e.m.ids, e.m.inst)
+        encode_ms.append((time.perf_counter() - t0) * 1000)
+        assert out.delta is not None
+        d = DeltaHeader.parse(out.delta)
+        nrec = d.n_added + d.n_changed
+        per_changed.append((len(out.delta) - d.SIZE - 4 * d.n_removed - 8 * d.n_relabel) / max(1, nrec))
+        changed.append((d.n_added, d.n_changed, d.n_removed, len(out.delta)))
+    return {
+        "snapshot_gaussians": n,
+        "spz_bytes": h.spz_bytes,
+        "spz_bytes_per_gaussian": h.spz_bytes / n,
+        "snapshot_bytes_per_gaussian": len(first.snapshot) / n,  # + persistent id and object id
+        "snapshot_encode_ms": snap_ms,
+        "delta_bytes_per_changed_gaussian": statistics.mean(per_changed),
+        "delta_bytes_p50": statistics.median(c[3] for c in changed),
+        "delta_changed_p50": statistics.median(c[1] for c in changed),
+        "delta_added_removed_p50": [
+            statistics.median(c[0] for c in changed),
+            statistics.median(c[2] for c in changed),
+        ],
+        "delta_encode_ms_p50": statistics.median(encode_ms),
+    }
+
+
+def bench_stream(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
+    """Deltas per second and resync through a real uvicorn and WebSocket (a Python client), then the
+    browser's frame rate with the stream applied to Spark."""
+    import websockets.sync.client as wsc
+    from server_fixture import make_app, serve
+    from splat_fixture import Mirror
+
+    from server.streaming import FRAME, KIND_SNAPSHOT, StreamSettings
+
+    out: dict[str, object] = {}
+    with tempfile.TemporaryDirectory() as d:
+        app, ctx = make_app(Path(d))
+        app.state.stream_settings = StreamSettings(poll_s=0.02, tick_s=0.5, client_queue=256)
+        gen = serve(app, ctx)
+        live = next(gen)
+        try:
+            e = Evolver(p, args, ctx.store)
+            e.m.publish()
+            url = live.url.replace("http", "ws") + "/v1/stream"
+            with wsc.connect(
+                url, additional_headers={"Authorization": "Bearer dev-viewer"}, max_size=2**28
+            ) as ws:
+                m = Mirror()
+                json.loads(ws.recv(timeout=10))
+
+                def drain(version: int, drop: float, rng: np.random.Generator) -> None:
+                    """Apply frames until ``version``; a lost frame (a seq gap, or a tick past the last
+                    seq) asks for a resync, and deltas are skipped until its snapshot comes."""
+                    waiting = False
+                    while m.version != version or waiting:
+                        msg = ws.recv(timeout=30)
+                        if isinstance(msg, str):
+                            t = json.loads(msg)
+                            if t["type"] == "tick" and t["seq"] > m.seq and not waiting:
+                                waiting = True
+                                ws.send(json.dumps({"type": "resync"}))
+                            continue
+                        kind, _, _, seq, *_ = FRAME.unpack_from(msg)
+                        if kind != KIND_SNAPSHOT and drop and rng.random() < drop:
+                            continue  # lost on the way
+                        gap = seq != m.seq + 1
+                        m.seq = seq - 1
+                        if kind == KIND_SNAPSHOT:
+                            waiting = False
+                        elif gap or waiting:
+                            m.seq = seq
+                            if not waiting:
+                                waiting = True
+                                ws.send(json.dumps({"type": "resync"}))
+                            continue
+                        m.apply(msg)
+
+                drain(e.m.version, 0, np.random.default_rng(0))
+                t0 = time.perf_counter()
+                for _ in range(args.stream_deltas):
+                    e.step()
+                    e.m.publish()
+                publish_s = time.perf_counter() - t0
+                drain(e.m.version, 0, np.random.default_rng(0))
+                total_s = time.perf_counter() - t0
+                ok_plain = m.checksum() == e.m.checksum()
+                out["deltas_per_s"] = args.stream_deltas / total_s
+                out["deltas_per_s_note"] = (
+                    "mapper publish (encode + 2 store writes) -> hub poll -> WebSocket -> Python client applies; "
+                    f"publishing alone took {publish_s:.2f} s"
+                )
+                trials, ok = 0, 0
+                rng = np.random.default_rng(7)
+                for _ in range(args.resync_trials):
+                    for _ in range(10):
+                        e.step()
+                        e.m.publish()
+                    drain(e.m.version, 0.1, rng)
+                    trials += 1
+                    ok += int(m.checksum() == e.m.checksum())
+                out["resync_ok"] = ok / trials if trials else None
+                out["resync_trials"] = trials
+                out["checksum_ok_without_drops"] = ok_plain
+            out.update(_browser_fps(live.url, args, e))
+        finally:
+            gen.close()
+    return out
+
+
+def _browser_fps(url: str, args: argparse.Namespace, e: Evolver) -> dict[str, object]:
+    from playwright.sync_api import sync_playwright
+
+    from server.client_static import client_installed
+
+    if not client_installed() or not Path("/usr/bin/chromium").exists():
+        return {"client_fps_3slr": None, "client_fps_note": "no chromium or client packages"}
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=GL_ARGS)
+        try:
+            page = b.new_page(viewport={"width": 1280, "height": 720})
+            page.add_init_script("sessionStorage.setItem('cogreal.token', 'dev-operator')")
+            page.goto(url + "/client/#continuous")
+            page.wait_for_function(
+                f"window.cogreal && window.cogreal.stream && window.cogreal.stream.version === {e.m.version}",
+                timeout=180_000,
+            )
+            page.wait_for_timeout(1500)
+            samples = []
+            for _ in range(int(args.fps_seconds)):
+                e.step()
+                e.m.publish()  # deltas keep arriving while it renders
+                page.wait_for_timeout(1000)
+                samples.append(page.evaluate("window.cogreal.state.fps"))
+            lag = page.evaluate("window.cogreal.stream.lagMs")
+            resident = page.evaluate("window.cogreal.stream.resident.size")
+        finally:
+            b.close()
+    return {
+        "client_fps_3slr": statistics.median(samples),
+        "client_fps_samples": samples,
+        "client_resident": resident,
+        "client_lag_ms_last": lag,
+        "client_renderer": "headless Chromium, SwiftShader (software WebGL2), 1280x720, a delta a second",
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", default=None, help="a store with a Gaussians artefact (default: synthetic)")
+    ap.add_argument("--out", default="out/bench_streaming.json")
+    ap.add_argument("--gaussians", type=int, default=30_000, help="synthetic map size (the mapper's cap)")
+    ap.add_argument("--moved", type=float, default=0.05, help="fraction of Gaussians moved per publish")
+    ap.add_argument("--churn", type=float, default=0.005, help="fraction pruned and seeded per publish")
+    ap.add_argument("--step", type=float, default=0.002, help="metres, std of a moved Gaussian's step")
+    ap.add_argument("--deltas", type=int, default=20)
+    ap.add_argument("--stream-deltas", type=int, default=50)
+    ap.add_argument("--resync-trials", type=int, default=5)
+    ap.add_argument("--fps-seconds", type=float, default=8)
+    args = ap.parse_args()
+    p, source = _source(args)
+    load0 = os.getloadavg()
+    out: dict[str, object] = {"source": source}
+    out.update(bench_bytes(p, args))
+    out.update(bench_stream(p, args))
+    out.update({
+        "rsis_fps": None, "rsis_eye_resolution": None, "rsis_latency_ms_p50": None, "rsis_latency_ms_p90": None,
+        "rsis_host_render_ms_p50": None, "rsis_note": "remote stereo (RSIS) is not built",
+        "load_avg_1m_start": load0[0], "load_avg_1m_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
+    })  # fmt: skip
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=2))
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
