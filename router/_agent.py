@@ -13,9 +13,9 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializeAsAny
 
-from tools import Proposal, ToolContext, ToolError, ToolRuntimeError, execute
+from tools import Proposal, ResultModel, ToolContext, ToolError, ToolRuntimeError, run_validated
 
 from ._decisions import (
     ClarifyDecision,
@@ -38,8 +38,8 @@ class AgentResult(BaseModel):
 
     decision: Decision
     route: RouteResult
-    effect: dict[str, Any] | None = Field(
-        default=None, description="the tool's result (read / session tools)"
+    effect: SerializeAsAny[ResultModel] | None = Field(
+        default=None, description="the tool's typed result (read / session tools)"
     )
     error: dict[str, Any] | None = Field(default=None, description="a tool's typed refusal, if it refused")
     proposal: Proposal | None = Field(default=None, description="the pending (or released) proposal")
@@ -50,23 +50,7 @@ class AgentResult(BaseModel):
     )
 
 
-def _ids_in(data: Any, out: list[int], limit: int = 5) -> None:
-    """Object ids in a tool result, most salient first: ``object_id`` / ``resolved_id`` keys and the
-    ``id`` of anything that has a ``label`` (an object brief or detail)."""
-    if len(out) >= limit:
-        return
-    if isinstance(data, dict):
-        found = [data.get("object_id"), data.get("resolved_id")]
-        if "label" in data:
-            found.append(data.get("id"))
-        for v in found:
-            if isinstance(v, int) and not isinstance(v, bool) and v not in out and len(out) < limit:
-                out.append(v)
-        for v in data.values():
-            _ids_in(v, out, limit)
-    elif isinstance(data, list):
-        for v in data:
-            _ids_in(v, out, limit)
+SALIENT_IDS = 5  # object ids of a result remembered for the next turn's "it" / "them"
 
 
 class Agent:
@@ -150,7 +134,7 @@ class Agent:
         routed = self.router.route(inp)
         t1 = time.perf_counter()
         d = routed.decision
-        effect: dict[str, Any] | None = None
+        effect: ResultModel | None = None
         error: dict[str, Any] | None = None
         proposal: Proposal | None = None
         outcome: GateOutcome | None = None
@@ -181,20 +165,22 @@ class Agent:
             if outcome.status is GateStatus.PROPOSED and proposal is not None:
                 ids = [t.resolved_id for t in proposal.targets]
         elif isinstance(d, ToolCallDecision):
-            args = dict(d.arguments)
-            if d.name == "answer_visual_question" and inp.image is not None and "image" not in args:
-                args["image"] = inp.image
+            extra: dict[str, Any] = {}
+            if d.name == "answer_visual_question" and inp.image is not None and "image" not in d.arguments:
+                extra["image"] = inp.image
             try:
-                result = execute(self.ctx, d.name, args, session_id=inp.session_id)
-                effect = result.model_dump(mode="json")
-                _ids_in(effect, ids)
-                reply = _reply_for(d.name, effect)
+                typed = d.typed_arguments(**extra)  # the tool is known: typed error naming the field
+                result = run_validated(self.ctx, d.name, typed, session_id=inp.session_id)
             except ToolError as exc:
                 error = exc.to_payload()
                 reply = f"I couldn't do that: {exc.reason}"
             except ToolRuntimeError as exc:
-                error = {"error": type(exc).__name__, "message": str(exc)}
+                error = exc.to_payload()
                 reply = f"That failed: {exc}"
+            else:
+                effect = result
+                ids = result.named_ids()[:SALIENT_IDS]
+                reply = result.summary()
         elif isinstance(d, ClarifyDecision):
             reply = d.question
         elif isinstance(d, RefuseDecision):
@@ -230,72 +216,3 @@ class Agent:
             reply=reply,
             latency_ms=lat,
         )
-
-
-def _brief(item: Any) -> dict[str, Any]:
-    """The object of a list / search / spatial / quality entry (``{"object": {...}}`` or the object itself)."""
-    if isinstance(item, dict):
-        inner = item.get("object")
-        return inner if isinstance(inner, dict) else item
-    return {}
-
-
-def _names(items: list[Any], limit: int = 5) -> str:
-    heads = [f"{b.get('label', 'object')} {b.get('id', '?')}" for b in map(_brief, items[:limit])]
-    more = f" and {len(items) - limit} more" if len(items) > limit else ""
-    return ", ".join(heads) + more
-
-
-def _reply_for(name: str, effect: dict[str, Any]) -> str:
-    """A one-line reply from a tool result (the result models of ``tools``)."""
-    if name in ("list_objects", "find_objects", "spatial_query"):
-        items = effect.get("objects") or effect.get("matches") or effect.get("results") or []
-        if name == "spatial_query" and effect.get("distance_m") is not None:
-            return f"They are {effect['distance_m']:.2f} m apart."
-        if not items:
-            return "I found nothing matching."
-        total = effect.get("total", len(items))
-        return f"{total} found: {_names(items)}."
-    if name == "quality_report":
-        items = effect.get("objects") or []
-        if not items:
-            return "Every object is above the quality thresholds."
-        return f"{effect.get('total_below', len(items))} below the thresholds, worst first: {_names(items)}."
-    if name == "scene_summary":
-        return (
-            f"Version {effect.get('scene_version')}: {effect.get('active_objects', 0)} objects, "
-            f"mean PSNR {effect.get('mean_psnr_db') or 0:.1f} dB."
-        )
-    if name == "describe_object":
-        o = effect.get("object") or effect
-        if isinstance(o, dict) and "label" in o:
-            return f"{o['label']} {o.get('id')}: at {_fmt(o.get('centroid'))}, coverage {o.get('coverage', 0):.0%}."
-    if name == "recall":
-        memories = effect.get("memories") or []
-        if not memories:
-            return "I have nothing noted about that."
-        return "; ".join(str(m.get("text", "")) for m in memories[:3] if isinstance(m, dict))
-    if name == "mission_status":
-        robot = effect.get("robot") or {}
-        missions = effect.get("missions") or []
-        state = missions[-1].get("status", "none") if missions and isinstance(missions[-1], dict) else "none"
-        return f"Robot {'moving' if robot.get('moving') else 'idle'}; last mission: {state}."
-    if name == "highlight_objects":
-        return f"Highlighted {effect.get('highlighted', effect.get('object_ids', []))}."
-    if name == "set_viewpoint":
-        return "View moved."
-    if name == "remember":
-        return "Noted."
-    if name == "forget":
-        return "Forgotten."
-    if name == "cancel_mission":
-        return "Stopped."
-    if name == "answer_visual_question":
-        return str(effect.get("answer", "Done."))
-    return "Done."
-
-
-def _fmt(p: Any) -> str:
-    if isinstance(p, list) and len(p) >= 2:
-        return f"({p[0]:.1f}, {p[1]:.1f})"
-    return "?"

@@ -22,6 +22,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
+from tools import ArgsModel, validate_arguments
+
 ROBOT_TOOLS: frozenset[str] = frozenset({"navigate_to", "start_mission", "cancel_mission"})
 MISSION_NAMES: tuple[str, ...] = ("approach", "inspect", "reinspect", "patrol")
 
@@ -42,6 +44,13 @@ class ToolCallDecision(_Decision):
     @property
     def robot_directed(self) -> bool:
         return self.name in ("navigate_to", "start_mission")
+
+    def typed_arguments(self, **extra: Any) -> ArgsModel:
+        """The arguments (plus ``extra``) validated into the tool's own argument model.
+
+        ``tools.UnknownToolError`` (field ``name``) for a name no tool has; ``tools.ToolArgumentError``
+        naming the first bad field and the reason (every issue in ``.issues``) otherwise."""
+        return validate_arguments(self.name, {**self.arguments, **extra})[1]
 
 
 class MissionArguments(_Decision):

@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
                 "stage": out.route.stage,
                 "fallback": out.route.fallback,
                 "reply": out.reply,
-                "effect": out.effect,
+                "effect": out.effect.model_dump(mode="json") if out.effect is not None else None,
                 "error": out.error,
                 "proposal": out.proposal.model_dump(mode="json") if out.proposal else None,
                 "latency_ms": out.latency_ms,

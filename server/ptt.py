@@ -315,7 +315,7 @@ async def ptt(request: Request) -> JSONResponse:
         decision=result.decision.model_dump(mode="json"),
         stage=result.route.stage,
         fallback=result.route.fallback,
-        effect=result.effect,
+        effect=result.effect.model_dump(mode="json") if result.effect is not None else None,
         error=result.error,
         proposal=result.proposal.model_dump(mode="json") if result.proposal is not None else None,
         gate=result.gate.model_dump(mode="json") if result.gate is not None else None,

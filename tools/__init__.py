@@ -53,7 +53,7 @@ from ._errors import (
     VLMNotConfiguredError,
 )
 from ._events import Clock, Event, EventBus, SimClock, WallClock
-from ._execute import execute, validate_arguments
+from ._execute import execute, run_validated, validate_arguments
 from ._mission_plan import revalidate_proposal
 from ._registry import JSON_SCHEMA_DIALECT, ToolAnnotations, ToolKind, ToolSpec
 from ._results import (
@@ -82,7 +82,7 @@ from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
 from ._safety import SafetyConfig, point_problem
 from ._scope import CallScope
 from ._session import DialogueTurn, SessionState
-from ._types import Box, ObjectBrief, Pose2D, ResolvedRef
+from ._types import ArgsModel, Box, ObjectBrief, Pose2D, ResolvedRef, ResultModel
 from ._view import SceneView
 from ._vlm import VLMClient, VLMConfig
 
@@ -92,6 +92,7 @@ __all__ = [
     "JSON_SCHEMA_DIALECT",
     "REGISTRY",
     "AnswerVisualQuestionArgs",
+    "ArgsModel",
     "Box",
     "CallScope",
     "CancelMissionArgs",
@@ -134,6 +135,7 @@ __all__ = [
     "RememberArgs",
     "RememberResult",
     "ResolvedRef",
+    "ResultModel",
     "RobotGateway",
     "RobotState",
     "RobotUnavailableError",
@@ -181,6 +183,7 @@ __all__ = [
     "get_registry",
     "point_problem",
     "revalidate_proposal",
+    "run_validated",
     "tool_schemas",
     "validate_arguments",
 ]

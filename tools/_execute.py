@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ValidationError
+from pydantic import ValidationError
 
 from scene_model import StoreRuntimeError
 
@@ -14,7 +14,7 @@ from ._errors import FieldIssue, StoreFailureError, ToolArgumentError, ToolError
 from ._registry import ToolSpec
 from ._scope import CallScope
 from ._session import DialogueTurn
-from ._types import ArgsModel
+from ._types import ArgsModel, ResultModel
 
 
 def issues_from_validation(exc: ValidationError) -> list[FieldIssue]:
@@ -56,18 +56,38 @@ def execute(
     session_id: str = "default",
     *,
     create_session: bool = True,
-) -> BaseModel:
+) -> ResultModel:
     """Validate ``arguments`` against tool ``name`` and run it; returns the tool's result model.
 
     ``create_session=False``: a session nobody opened is not created (its state is thrown away).
 
     Raises a ``ToolError`` subclass (client mistake, nothing executed) or a ``ToolRuntimeError``.
     """
-    spec, args = validate_arguments(name, arguments)
+    _spec, args = validate_arguments(name, arguments)
+    return run_validated(ctx, name, args, session_id, create_session=create_session)
+
+
+def run_validated(
+    ctx: ToolContext,
+    name: str,
+    args: ArgsModel,
+    session_id: str = "default",
+    *,
+    create_session: bool = True,
+) -> ResultModel:
+    """Run tool ``name`` on arguments already validated into its argument model (``validate_arguments``,
+    ``router.ToolCallDecision.typed_arguments``); ``ToolArgumentError`` when they are another model."""
+    spec = REGISTRY.get(name)
+    if spec is None:
+        raise UnknownToolError(f"no tool named {name!r}; known tools: {', '.join(REGISTRY)}", field="name")
+    if type(args) is not spec.args_model:
+        raise ToolArgumentError(
+            f"{name} takes {spec.args_model.__name__}, not {type(args).__name__}", field="arguments"
+        )
     scope = CallScope(ctx, session_id, create_session=create_session)
     dumped = args.model_dump(mode="json", exclude_defaults=True)
     try:
-        result: BaseModel = spec.fn(scope, args)
+        result: ResultModel = spec.fn(scope, args)
     except ToolError as exc:
         scope.session.add_turn(
             DialogueTurn(

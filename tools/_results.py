@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from typing import Literal
 
 from pydantic import Field
@@ -10,6 +11,20 @@ from ._types import BoxOut, ObjectBrief, Pose2D, ResolvedRef, ResultModel
 
 ProposalStatus = Literal["pending", "accepted", "declined", "expired", "superseded"]
 MissionState = Literal["accepted", "running", "arrived", "failed", "timed_out", "cancelled"]
+
+
+def _ids(*groups: Iterable[int]) -> list[int]:
+    """The ids of ``groups`` in order, each once."""
+    return list(dict.fromkeys(i for g in groups for i in g))
+
+
+def _names(objs: Sequence[ObjectBrief], limit: int = 5) -> str:
+    more = f" and {len(objs) - limit} more" if len(objs) > limit else ""
+    return ", ".join(o.name() for o in objs[:limit]) + more
+
+
+def _found(objs: Sequence[ObjectBrief], total: int) -> str:
+    return f"{total} found: {_names(objs)}." if objs else "I found nothing matching."
 
 
 # -- pieces ---------------------------------------------------------------------------------
@@ -45,6 +60,9 @@ class MemoryItem(ResultModel):
     scene_version: int
     created_at: float
 
+    def named_ids(self) -> list[int]:
+        return [] if self.object_id is None else [self.object_id]
+
 
 class RobotState(ResultModel):
     pose: Pose2D | None
@@ -74,6 +92,9 @@ class Waypoint(ResultModel):
     )
     path_length_m: float | None = Field(default=None, description="length of the planned leg, metres")
 
+    def named_ids(self) -> list[int]:
+        return [] if self.target is None else self.target.named_ids()
+
 
 class Proposal(ResultModel):
     """A robot action waiting for the operator's confirmation. Nothing moves until it is accepted."""
@@ -92,6 +113,9 @@ class Proposal(ResultModel):
     mission_id: str | None = Field(default=None, description="set once the accepted proposal is released")
     message: str = ""
 
+    def named_ids(self) -> list[int]:
+        return _ids(*(t.named_ids() for t in self.targets), *(w.named_ids() for w in self.waypoints))
+
 
 class MissionInfo(ResultModel):
     mission_id: str
@@ -109,6 +133,9 @@ class MissionInfo(ResultModel):
         "connection_lost) or ours (cancelled, no_path, refused, map_changed)",
     )
 
+    def named_ids(self) -> list[int]:
+        return _ids(*(w.named_ids() for w in self.waypoints))
+
 
 # -- read -----------------------------------------------------------------------------------
 class ListObjectsResult(ResultModel):
@@ -119,6 +146,12 @@ class ListObjectsResult(ResultModel):
     counts_by_label: dict[str, int] = Field(description="label -> count among the matching objects")
     reference_point: list[float] | None
     objects: list[ObjectBrief]
+
+    def named_ids(self) -> list[int]:
+        return [o.id for o in self.objects]
+
+    def summary(self) -> str:
+        return _found(self.objects, self.total)
 
 
 class FindMatch(ResultModel):
@@ -131,6 +164,12 @@ class FindObjectsResult(ResultModel):
     scene_version: int
     query: str
     matches: list[FindMatch]
+
+    def named_ids(self) -> list[int]:
+        return [m.object.id for m in self.matches]
+
+    def summary(self) -> str:
+        return _found([m.object for m in self.matches], len(self.matches))
 
 
 class Neighbour(ResultModel):
@@ -145,6 +184,15 @@ class DescribeObjectResult(ResultModel):
     annotations: list[MemoryItem]
     nearest: list[Neighbour]
     distance_from_robot_m: float | None
+
+    def named_ids(self) -> list[int]:
+        notes = [a.named_ids() for a in self.annotations]
+        return _ids(self.ref.named_ids(), [self.object.id], *notes, [n.id for n in self.nearest])
+
+    def summary(self) -> str:
+        o = self.object
+        at = f"({o.centroid[0]:.1f}, {o.centroid[1]:.1f})" if len(o.centroid) >= 2 else "?"
+        return f"{o.label} {o.id}: at {at}, coverage {o.coverage:.0%}."
 
 
 class SpatialHit(ResultModel):
@@ -163,6 +211,15 @@ class SpatialQueryResult(ResultModel):
     distance_m: float | None = Field(description="for 'distance': box-to-box gap between the two objects")
     centroid_distance_m: float | None
     results: list[SpatialHit]
+
+    def named_ids(self) -> list[int]:
+        refs = [r.named_ids() for r in (self.target, self.second) if r is not None]
+        return _ids(*refs, [h.object.id for h in self.results])
+
+    def summary(self) -> str:
+        if self.distance_m is not None:
+            return f"They are {self.distance_m:.2f} m apart."
+        return _found([h.object for h in self.results], len(self.results))
 
 
 class QualityItem(ResultModel):
@@ -187,6 +244,15 @@ class QualityReportResult(ResultModel):
     objects: list[QualityItem]
     regions: list[RegionQuality]
 
+    def named_ids(self) -> list[int]:
+        return [q.object.id for q in self.objects]
+
+    def summary(self) -> str:
+        if not self.objects:
+            return "Every object is above the quality thresholds."
+        worst = _names([q.object for q in self.objects])
+        return f"{self.total_below} below the thresholds, worst first: {worst}."
+
 
 class SceneSummaryResult(ResultModel):
     scene_id: str
@@ -207,16 +273,38 @@ class SceneSummaryResult(ResultModel):
     places: list[str]
     pending_proposals: list[str]
 
+    def summary(self) -> str:
+        return (
+            f"Version {self.scene_version}: {self.active_objects} objects, "
+            f"mean PSNR {self.mean_psnr_db or 0:.1f} dB."
+        )
+
 
 class RecallResult(ResultModel):
     scene_version: int | None
     ref: ResolvedRef | None
     memories: list[MemoryItem]
 
+    def named_ids(self) -> list[int]:
+        ref = [] if self.ref is None else self.ref.named_ids()
+        return _ids(ref, *(m.named_ids() for m in self.memories))
+
+    def summary(self) -> str:
+        if not self.memories:
+            return "I have nothing noted about that."
+        return "; ".join(m.text for m in self.memories[:3])
+
 
 class MissionStatusResult(ResultModel):
     robot: RobotState
     missions: list[MissionInfo]
+
+    def named_ids(self) -> list[int]:
+        return _ids(*(m.named_ids() for m in self.missions))
+
+    def summary(self) -> str:
+        state = self.missions[-1].status if self.missions else "none"
+        return f"Robot {'moving' if self.robot.moving else 'idle'}; last mission: {state}."
 
 
 class VisualAnswer(ResultModel):
@@ -226,6 +314,12 @@ class VisualAnswer(ResultModel):
     image_source: Literal["provided", "rendered_plan"]
     scene_version: int
 
+    def named_ids(self) -> list[int]:
+        return [] if self.ref is None else self.ref.named_ids()
+
+    def summary(self) -> str:
+        return self.answer
+
 
 # -- session --------------------------------------------------------------------------------
 class HighlightResult(ResultModel):
@@ -233,20 +327,41 @@ class HighlightResult(ResultModel):
     highlighted: list[int]
     refs: list[ResolvedRef]
 
+    def named_ids(self) -> list[int]:
+        return _ids(*(r.named_ids() for r in self.refs))
+
+    def summary(self) -> str:
+        return f"Highlighted {self.highlighted}."
+
 
 class ViewpointResult(ResultModel):
     scene_version: int
     look_at: list[float]
     ref: ResolvedRef | None
 
+    def named_ids(self) -> list[int]:
+        return [] if self.ref is None else self.ref.named_ids()
+
+    def summary(self) -> str:
+        return "View moved."
+
 
 class RememberResult(ResultModel):
     memory: MemoryItem
     ref: ResolvedRef | None
 
+    def named_ids(self) -> list[int]:
+        return _ids(self.memory.named_ids(), [] if self.ref is None else self.ref.named_ids())
+
+    def summary(self) -> str:
+        return "Noted."
+
 
 class ForgetResult(ResultModel):
     forgotten: list[int]
+
+    def summary(self) -> str:
+        return "Forgotten."
 
 
 # -- robot ----------------------------------------------------------------------------------
@@ -255,8 +370,17 @@ class ProposalResult(ResultModel):
     proposal: Proposal
     superseded: list[str] = Field(default_factory=list, description="older pending proposals this replaced")
 
+    def named_ids(self) -> list[int]:
+        return self.proposal.named_ids()
+
+    def summary(self) -> str:
+        return f"Proposal {self.proposal.proposal_id} waits for the operator's confirmation."
+
 
 class CancelResult(ResultModel):
     cancelled: list[str]
     declined_proposals: list[str]
     robot: RobotState
+
+    def summary(self) -> str:
+        return "Stopped."

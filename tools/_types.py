@@ -30,9 +30,18 @@ class ArgsModel(BaseModel):
 
 
 class ResultModel(BaseModel):
-    """Base of every tool result model."""
+    """Base of every tool result model. Callers ask a result what it names (``named_ids``) and how
+    to say it (``summary``) instead of dumping it to a dict and guessing keys."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    def named_ids(self) -> list[int]:
+        """The object ids this result names, most salient first (what a later "it" / "them" means)."""
+        return []
+
+    def summary(self) -> str:
+        """A one-line reply to show or speak."""
+        return "Done."
 
 
 class Box(ArgsModel):
@@ -71,6 +80,9 @@ class ResolvedRef(ResultModel):
     scene_version: int = Field(description="the scene version that was read")
     chain: list[int] = Field(default_factory=list, description="ids visited, requested first")
 
+    def named_ids(self) -> list[int]:
+        return [self.resolved_id]
+
 
 class ObjectBrief(ResultModel):
     """The compact view of an object that lists and searches return."""
@@ -83,3 +95,10 @@ class ObjectBrief(ResultModel):
     coverage: float
     psnr_db: float | None
     distance_m: float | None = Field(default=None, description="distance from the stated reference, if any")
+
+    def named_ids(self) -> list[int]:
+        return [self.id]
+
+    def name(self) -> str:
+        """``label id``, how a reply names the object."""
+        return f"{self.label} {self.id}"

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from router import Agent, GateStatus, Router, RouterInput
 from scene_model import SceneStore
-from tools import SearchConfig, ToolConfig, ToolContext
+from tools import (
+    CancelResult,
+    FindObjectsResult,
+    QualityReportResult,
+    SearchConfig,
+    ToolConfig,
+    ToolContext,
+)
 
 
 def make_agent(store: SceneStore) -> Agent:
@@ -15,8 +22,9 @@ def make_agent(store: SceneStore) -> Agent:
 def test_read_tool_runs_and_feeds_history(room_store: SceneStore) -> None:
     agent = make_agent(room_store)
     r = agent.handle(RouterInput(utterance="where is the lamp?"))
-    assert r.decision.kind == "tool_call" and r.effect is not None
-    assert r.effect["matches"][0]["object"]["id"] == 50
+    assert r.decision.kind == "tool_call" and isinstance(r.effect, FindObjectsResult)
+    assert r.effect.matches[0].object.id == 50
+    assert agent.history("default")[-1].object_ids[0] == 50  # what "it" means next
     go = agent.handle(RouterInput(utterance="drive over to it"))
     assert go.decision.kind == "tool_call" and go.decision.arguments == {"object_id": 50}
     assert go.proposal is not None and go.proposal.status == "pending"
@@ -47,7 +55,7 @@ def test_no_declines_and_stop_cancels(room_store: SceneStore) -> None:
     agent.handle(RouterInput(utterance="yes"))
     stop = agent.handle(RouterInput(utterance="stop!"))
     assert stop.decision.kind == "tool_call" and stop.decision.name == "cancel_mission"
-    assert stop.effect is not None and len(stop.effect["cancelled"]) == 1
+    assert isinstance(stop.effect, CancelResult) and len(stop.effect.cancelled) == 1
 
 
 def test_refusal_never_reaches_the_tools(room_store: SceneStore) -> None:
@@ -74,15 +82,15 @@ def test_semantic_linking_through_find_objects(room_store: SceneStore) -> None:
 def test_replies_name_the_objects_the_tools_returned(room_store: SceneStore) -> None:
     agent = make_agent(room_store)
     r = agent.handle(RouterInput(utterance="where is the lamp?"))
-    assert r.effect is not None
-    first = r.effect["matches"][0]["object"]
-    assert f"{first['label']} {first['id']}" in r.reply
+    assert isinstance(r.effect, FindObjectsResult)
+    first = r.effect.matches[0].object
+    assert f"{first.label} {first.id}" in r.reply
     assert "?" not in r.reply
     q = agent.handle(RouterInput(utterance="which objects are poorly reconstructed?"))
     assert q.decision.kind == "tool_call" and q.decision.name == "quality_report"
-    assert q.effect is not None
-    if q.effect["objects"]:
-        worst = q.effect["objects"][0]["object"]
-        assert f"{worst['label']} {worst['id']}" in q.reply
+    assert isinstance(q.effect, QualityReportResult)
+    if q.effect.objects:
+        worst = q.effect.objects[0].object
+        assert f"{worst.label} {worst.id}" in q.reply
     else:
         assert "above the quality thresholds" in q.reply

@@ -11,6 +11,7 @@ import pytest
 from pydantic import ValidationError
 
 import router
+import tools
 from router import (
     ClarifyDecision,
     ConfirmDecision,
@@ -22,6 +23,7 @@ from router import (
     is_robot_directed,
     parse_decision,
 )
+from scene_model import SceneStore
 
 SNAPSHOT = Path(__file__).parent / "snapshots" / "decision_schema.json"
 
@@ -93,3 +95,30 @@ def test_robot_directed() -> None:
     assert not is_robot_directed(ToolCallDecision(name="cancel_mission"))
     assert not is_robot_directed(ToolCallDecision(name="list_objects"))
     assert not is_robot_directed(NoCallDecision(reply="hi"))
+
+
+def test_tool_call_arguments_validate_into_the_tools_model() -> None:
+    ok = ToolCallDecision(name="navigate_to", arguments={"object_id": 3, "standoff_m": 1.5}).typed_arguments()
+    assert isinstance(ok, tools.NavigateToArgs) and ok.object_id == 3 and ok.standoff_m == 1.5
+    with pytest.raises(tools.ToolArgumentError) as bad:
+        ToolCallDecision(
+            name="navigate_to", arguments={"object_id": 3, "standoff_m": "far"}
+        ).typed_arguments()
+    assert bad.value.field == "standoff_m"
+    with pytest.raises(tools.ToolArgumentError) as extra:
+        ToolCallDecision(name="list_objects", arguments={"colour": "red"}).typed_arguments()
+    assert extra.value.field == "colour" and extra.value.issues[0].reason == "unknown argument"
+    with pytest.raises(tools.UnknownToolError) as unknown:
+        ToolCallDecision(name="fly_to", arguments={}).typed_arguments()
+    assert unknown.value.field == "name"
+    img = ToolCallDecision(name="answer_visual_question", arguments={"question": "what colour?"})
+    assert img.typed_arguments(object_id=2).object_id == 2  # type: ignore[attr-defined]
+
+
+def test_run_validated_refuses_another_tools_arguments(room_store: SceneStore) -> None:
+    ctx = tools.ToolContext(room_store, tools.ToolConfig(search=tools.SearchConfig(embeddings=False)))
+    args = ToolCallDecision(name="list_objects", arguments={"label": "sofa"}).typed_arguments()
+    assert tools.run_validated(ctx, "list_objects", args).named_ids() != []
+    with pytest.raises(tools.ToolArgumentError) as exc:
+        tools.run_validated(ctx, "describe_object", args)
+    assert exc.value.field == "arguments"

@@ -137,3 +137,27 @@ def test_find_objects_synonyms_fuzzy_annotations(ctx: ToolContext) -> None:
     r = run(ctx, "find_objects", query="wobbly")
     assert r.matches[0].object.id == 4 and any("annotation" in w for w in r.matches[0].why)
     assert run(ctx, "find_objects", query="zzqxv").matches == []  # type: ignore[attr-defined]
+
+
+def test_results_name_their_objects_and_say_themselves(ctx: ToolContext) -> None:
+    """``object_ids`` (most salient first) and ``summary`` on the typed results, no dict walking."""
+    chairs = run(ctx, "list_objects", label="chair")
+    assert isinstance(chairs, ListObjectsResult)
+    assert chairs.named_ids() == [3, 4] and chairs.summary() == "2 found: chair 3, chair 4."
+    none = run(ctx, "list_objects", label="piano")
+    assert isinstance(none, ListObjectsResult)
+    assert none.named_ids() == [] and none.summary() == "I found nothing matching."
+    many = run(ctx, "list_objects", limit=6)
+    assert isinstance(many, ListObjectsResult)
+    assert many.summary().startswith("8 found: table 1, cup 2, chair 3, chair 4, sofa 5 and 1 more")
+    d = run(ctx, "describe_object", object_id=9)  # absorbed into chair 3
+    assert isinstance(d, DescribeObjectResult)
+    assert d.named_ids()[0] == 3 and 9 not in d.named_ids()
+    assert set(d.named_ids()[1:]) == {n.id for n in d.nearest}
+    assert d.summary() == f"chair 3: at (4.0, 1.9), coverage {d.object.coverage:.0%}."
+    dist = run(ctx, "spatial_query", relation="distance", target_id=1, second_id=5)
+    assert isinstance(dist, SpatialQueryResult) and dist.distance_m is not None
+    assert dist.named_ids()[:2] == [1, 5] and dist.summary() == f"They are {dist.distance_m:.2f} m apart."
+    s = run(ctx, "scene_summary")
+    assert isinstance(s, SceneSummaryResult) and s.named_ids() == []
+    assert s.summary().startswith(f"Version {s.scene_version}: 8 objects, mean PSNR ")

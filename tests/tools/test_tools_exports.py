@@ -3,7 +3,7 @@
 import tools
 
 TOOLS_EXPORTS = {
-    "AnswerVisualQuestionArgs", "Box", "CallScope", "CancelMissionArgs", "CancelResult", "Clock",
+    "AnswerVisualQuestionArgs", "ArgsModel", "Box", "CallScope", "CancelMissionArgs", "CancelResult", "Clock",
     "DescribeObjectArgs", "DescribeObjectResult", "DialogueTurn", "Event", "EventBus", "FieldIssue",
     "FindObjectsArgs", "FindObjectsResult", "ForgetArgs", "ForgetResult", "HighlightObjectsArgs",
     "HighlightResult", "JSON_SCHEMA_DIALECT", "ListObjectsArgs", "ListObjectsResult", "MissionInfo",
@@ -11,7 +11,7 @@ TOOLS_EXPORTS = {
     "NotLocalizedError", "ObjectBrief", "OutOfBoundsError", "PathPoint", "PlannerConfig", "Pose2D",
     "Proposal", "ProposalError", "ProposalResult", "ProposalStateError", "QualityReportArgs",
     "QualityReportResult", "REGISTRY", "RecallArgs", "RecallResult", "RememberArgs", "RememberResult",
-    "ResolvedRef", "RobotGateway", "RobotState", "RobotUnavailableError", "SafetyConfig", "SceneEmptyError",
+    "ResolvedRef", "ResultModel", "RobotGateway", "RobotState", "RobotUnavailableError", "SafetyConfig", "SceneEmptyError",
     "SceneSummaryArgs", "SceneSummaryResult", "SceneView", "SearchConfig", "SessionState",
     "SetViewpointArgs", "SimClock", "SimRobotConfig", "SimulatedRobot", "SpatialQueryArgs",
     "SpatialQueryResult", "StartMissionArgs", "StoreFailureError", "ToolAnnotations", "ToolArgumentError",
@@ -20,7 +20,7 @@ TOOLS_EXPORTS = {
     "UnknownProposalError", "UnknownSceneVersionError", "UnknownToolError", "UnresolvableObjectError",
     "VLMClient", "VLMConfig", "VLMError", "VLMNotConfiguredError", "ViewpointResult",
     "ViewpointUnavailableError", "VisualAnswer", "WallClock", "Waypoint", "execute", "get_registry",
-    "point_problem", "revalidate_proposal", "tool_schemas", "validate_arguments"
+    "point_problem", "revalidate_proposal", "run_validated", "tool_schemas", "validate_arguments"
 }  # fmt: skip
 
 
