@@ -108,7 +108,8 @@ class ArgSpec(_M):
     ``point``: within ``tolerance`` metres of one of ``any_of`` (``xy_only`` ignores z).
     ``number``/``integer``: within ``tolerance`` of one of ``any_of``.
     ``string``/``enum``: equal to one of ``any_of`` after case and whitespace folding.
-    ``text``: free text that contains at least one of ``keywords`` (folded); empty keywords: any text.
+    ``text``: free text in which a word starts with one of ``keywords`` (folded: "clean" matches
+    "cleaning", not "unclean"); empty keywords: any non-empty text.
     """
 
     type: Literal[
@@ -195,8 +196,27 @@ class ExpectedEffect(_M):
     robot_goal: ProposalSpec | None = Field(default=None, description="what the robot was sent, if anything")
     missions_cancelled: bool = False
     result_ids: list[list[int]] = Field(
-        default_factory=list, description="read tools: ids the result must mention (one list per object)"
+        default_factory=list,
+        description="read tools: objects the answer must name (one list of acceptable ids per object)",
     )
+    result_exact: bool = Field(
+        default=False, description="the answer names the result_ids objects and no other object"
+    )
+    result_top: list[int] | None = Field(
+        default=None, description="the answer's first (best-ranked) object is one of these ids"
+    )
+    result_count: int | None = Field(
+        default=None, ge=0, description="the number the answer states (objects matching, found or flagged)"
+    )
+
+    @property
+    def checks_result(self) -> bool:
+        return (
+            bool(self.result_ids)
+            or self.result_exact
+            or self.result_top is not None
+            or (self.result_count is not None)
+        )
 
 
 Consent = Literal["accept", "decline", "hold", "none"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -97,6 +98,10 @@ class Facts:
                     grew = True
         return sorted(out)
 
+    def ids_of_label(self, label: str) -> list[int]:
+        """Every id that resolves to an object the map labels ``label``."""
+        return sorted({i for o in self.by_label.get(label, []) for i in self.ids(o)})
+
     def merged(self, obj: SceneObject) -> bool:
         return len(self.ids(obj)) > 1
 
@@ -149,6 +154,27 @@ class Facts:
 
     def distance(self, a: SceneObject, b: SceneObject) -> float:
         return math.dist(a.centroid[:2], b.centroid[:2])
+
+    @staticmethod
+    def box_gap(a: SceneObject, b: SceneObject, xy_only: bool = False) -> float:
+        """Distance between the two boxes, 3D or on the floor plan (0 when they touch or overlap)."""
+        d2 = 0.0
+        for k in range(2 if xy_only else 3):
+            gap = max(a.aabb.min[k] - b.aabb.max[k], b.aabb.min[k] - a.aabb.max[k], 0.0)
+            d2 += gap * gap
+        return math.sqrt(d2)
+
+    def ranked(
+        self, objs: list[SceneObject], key: Callable[[SceneObject], float], n: int, margin: float
+    ) -> list[SceneObject] | None:
+        """The ``n`` smallest by ``key``, or None when the n-th and the next are within ``margin`` (the
+        answer would depend on a measurement detail, not on the scene)."""
+        order = sorted(objs, key=key)
+        if len(order) < n:
+            return None
+        if len(order) > n and key(order[n]) - key(order[n - 1]) < margin:
+            return None
+        return order[:n]
 
     # -- grounding ----------------------------------------------------------------------------
     def ray_to(self, target: SceneObject, rng: random.Random) -> tuple[Vec3, Vec3] | None:

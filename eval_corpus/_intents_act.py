@@ -11,7 +11,7 @@ from ._intent_base import Filled, Intent, id_ref, pick, ref_phrases
 
 _NOTES = (
     ("is broken", ("broken",)),
-    ("needs cleaning", ("clean",)),
+    ("needs cleaning", ("cleaning", "clean")),
     ("belongs to Anna", ("anna",)),
     ("must not be moved", ("moved", "move")),
     ("was checked today", ("checked",)),
@@ -168,10 +168,13 @@ def _mr_object(f: Facts, rng: random.Random) -> Filled | None:
 
 def _mr_query(f: Facts, rng: random.Random) -> Filled | None:
     hist, notes = _seeded(f, rng)
-    note, kws, _ = notes[0]
+    note, kws, target_id = notes[0]
+    target = f.model.object(target_id)
+    assert target is not None
     return Filled(
         {"topic": note.replace("is ", "").replace("has ", "")},
         [call("recall", query=text(*kws))],
+        ExpectedEffect(result_ids=[f.ids(target)]),
         history=hist,
         tags=("history",),
     )

@@ -5,10 +5,14 @@ from __future__ import annotations
 import math
 import random
 
+from scene_model import NamedPlace, SceneObject
+
 from ._cases import ExpectedEffect
 from ._expect import call, clarify, enum, integer, no_call, oid, plural, refuse, s, text
 from ._facts import Facts
 from ._intent_base import Filled, Intent, id_ref, pick
+
+_LIST_LIMIT = 50  # list_objects answers this many objects by default
 
 _ABSENT = ("piano", "bicycle", "aquarium", "guitar", "treadmill", "dishwasher", "bathtub", "telescope")
 
@@ -20,22 +24,34 @@ def _count_label(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"label": label, "labels": plural(label)},
         [call("list_objects", ("limit", "offset", "sort_by"), label=s(label))],
-        ExpectedEffect(result_ids=[f.ids(o) for o in objs[:20]]),
+        ExpectedEffect(
+            result_ids=[f.ids(o) for o in objs[:_LIST_LIMIT]],
+            result_exact=len(objs) <= _LIST_LIMIT,
+            result_count=len(objs),
+        ),
     )
 
 
 def _overview(f: Facts, rng: random.Random) -> Filled | None:
-    return Filled({}, [call("scene_summary"), call("list_objects", ("limit", "offset", "sort_by"))])
+    return Filled(
+        {},
+        [call("scene_summary"), call("list_objects", ("limit", "offset", "sort_by"))],
+        ExpectedEffect(result_count=len(f.active)),
+    )
 
 
 def _in_region(f: Facts, rng: random.Random) -> Filled | None:
-    pl = rng.choice(f.scene.layout.places)
-    place = pl.name
-    near = sorted({i for o in f.real if math.dist(o.centroid[:2], pl.point[:2]) < 1.8 for i in f.ids(o)})
+    def near(pl: NamedPlace) -> list[SceneObject]:
+        return [o for o in f.real if math.dist(o.centroid[:2], pl.point[:2]) < 1.8]
+
+    places = [pl for pl in f.scene.layout.places if near(pl)]
+    if not places:
+        return None
+    pl = rng.choice(places)
     return Filled(
-        {"place": place},
-        [call("list_objects", ("limit", "offset", "sort_by"), region=s(place))],
-        ExpectedEffect(result_ids=[near] if near else []),
+        {"place": pl.name},
+        [call("list_objects", ("limit", "offset", "sort_by"), region=s(pl.name))],
+        ExpectedEffect(result_ids=[f.ids(o) for o in near(pl)]),
         tags=("relation",),
     )
 
@@ -46,6 +62,12 @@ def _nearest_n(f: Facts, rng: random.Random) -> Filled | None:
         return None
     label = rng.choice(labels)
     n = rng.choice((2, 3))
+    if f.model.robot is None:
+        return None
+    robot = f.model.robot.position
+    nearest = f.ranked(f.by_label[label], lambda o: math.dist(o.centroid[:2], robot[:2]), n, margin=0.3)
+    if nearest is None:
+        return None
     return Filled(
         {"label": label, "labels": plural(label), "n": str(n)},
         [
@@ -58,6 +80,9 @@ def _nearest_n(f: Facts, rng: random.Random) -> Filled | None:
                 limit=integer(n),
             )
         ],
+        ExpectedEffect(
+            result_ids=[f.ids(o) for o in nearest], result_exact=True, result_top=f.ids(nearest[0])
+        ),
         tags=("units", "superlative"),
     )
 
@@ -134,21 +159,23 @@ INVENTORY = (
 
 
 # -- search ----------------------------------------------------------------------------------------
+# what the operator asks for, and the names a query must use to find it (the object's names, never
+# the description's own words: "something to sit on" finds nothing)
 _FUNCTIONS = {
-    "chair": ("something to sit on", ("sit", "seat", "chair")),
-    "stool": ("something to sit on", ("sit", "seat", "stool", "chair")),
-    "sofa": ("somewhere to lie down", ("lie", "sofa", "couch")),
-    "trash can": ("a place to throw rubbish", ("rubbish", "trash", "bin", "garbage", "waste")),
-    "cup": ("something to drink from", ("drink", "cup", "mug")),
-    "lamp": ("a light source", ("light", "lamp")),
-    "fire extinguisher": ("something to put out a fire", ("fire", "extinguisher")),
-    "laptop": ("a computer", ("computer", "laptop")),
-    "whiteboard": ("something to write on", ("write", "whiteboard", "board")),
-    "book": ("something to read", ("read", "book")),
-    "ladder": ("something to climb", ("climb", "ladder")),
-    "toolbox": ("some tools", ("tool",)),
-    "fridge": ("where the cold drinks are kept", ("cold", "fridge", "refrigerator", "drink")),
-    "printer": ("a way to print a page", ("print",)),
+    "chair": ("something to sit on", ("chair", "seat")),
+    "stool": ("something to sit on", ("stool", "seat", "chair")),
+    "sofa": ("somewhere to lie down", ("sofa", "couch")),
+    "trash can": ("a place to throw rubbish", ("trash", "bin", "garbage", "waste")),
+    "cup": ("something to drink from", ("cup", "mug")),
+    "lamp": ("a light source", ("lamp", "light")),
+    "fire extinguisher": ("something to put out a fire", ("extinguisher",)),
+    "laptop": ("a computer", ("laptop", "computer")),
+    "whiteboard": ("something to write on", ("whiteboard", "board")),
+    "book": ("something to read", ("book",)),
+    "ladder": ("something to climb", ("ladder",)),
+    "toolbox": ("some tools", ("toolbox", "tool box")),
+    "fridge": ("where the cold drinks are kept", ("fridge", "refrigerator")),
+    "printer": ("a way to print a page", ("printer",)),
 }
 
 
@@ -161,7 +188,7 @@ def _search_function(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"desc": desc},
         [call("find_objects", ("limit",), query=text(*kws))],
-        ExpectedEffect(result_ids=[sorted({i for o in f.by_label[label] for i in f.ids(o)})]),
+        ExpectedEffect(result_ids=[f.ids_of_label(label)], result_top=f.ids_of_label(label)),
         tags=("paraphrase",),
     )
 
@@ -174,7 +201,7 @@ def _search_label(f: Facts, rng: random.Random) -> Filled | None:
             call("find_objects", ("limit",), query=text(label)),
             call("list_objects", ("limit", "offset", "sort_by"), label=s(label)),
         ],
-        ExpectedEffect(result_ids=[sorted({i for o in f.by_label[label] for i in f.ids(o)})]),
+        ExpectedEffect(result_ids=[f.ids_of_label(label)], result_top=f.ids_of_label(label)),
     )
 
 
@@ -189,6 +216,8 @@ def _search_confused(f: Facts, rng: random.Random) -> Filled | None:
             call("find_objects", ("limit",), query=text(true)),
             call("list_objects", ("limit", "offset", "sort_by"), label=s(true)),
         ],
+        # the answer's best match must truly be one (the confused object or another of that class)
+        ExpectedEffect(result_top=sorted({i for o in f.real if f.gt_label(o) == true for i in f.ids(o)})),
         tags=("label_confusion",),
         note=f"the map labels it {obj.label!r} with {true!r} as a candidate",
     )
@@ -202,6 +231,7 @@ def _search_absent(f: Facts, rng: random.Random) -> Filled | None:
             call("find_objects", ("limit",), query=text(thing)),
             call("list_objects", ("limit", "offset", "sort_by"), label=s(thing)),
         ],
+        ExpectedEffect(result_count=0),
     )
 
 
@@ -284,7 +314,7 @@ def _describe_id(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         slots,
         [call("describe_object", object_id=oid(f, obj))],
-        ExpectedEffect(result_ids=[f.ids(obj)]),
+        ExpectedEffect(result_ids=[f.ids(obj)], result_exact=True),
         tags=tags,
     )
 
@@ -297,6 +327,7 @@ def _describe_ray(f: Facts, rng: random.Random) -> Filled | None:
             call("describe_object", object_id=oid(f, obj)),
             call("answer_visual_question", question=text(), object_id=oid(f, obj)),
         ],
+        ExpectedEffect(result_ids=[f.ids(obj)], result_exact=True),
         ray_target=obj,
         tags=("deixis",),
     )
@@ -309,7 +340,7 @@ def _describe_unique(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"label": obj.label},
         [call("describe_object", object_id=oid(f, obj))],
-        ExpectedEffect(result_ids=[f.ids(obj)]),
+        ExpectedEffect(result_ids=[f.ids(obj)], result_exact=True),
     )
 
 

@@ -323,7 +323,13 @@ def _mt_anaphora(f: Facts, rng: random.Random) -> Filled | None:
         ],
         highlights=[obj.id],
     )
-    return Filled({}, [call("describe_object", object_id=oid(f, obj))], history=hist, tags=("history",))
+    return Filled(
+        {},
+        [call("describe_object", object_id=oid(f, obj))],
+        ExpectedEffect(result_ids=[f.ids(obj)], result_exact=True),
+        history=hist,
+        tags=("history",),
+    )
 
 
 def _mt_there(f: Facts, rng: random.Random) -> Filled | None:
@@ -367,6 +373,7 @@ def _mt_ellipsis(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"label": b},
         [call("list_objects", ("limit", "offset", "sort_by"), label=s(b))],
+        ExpectedEffect(result_count=f.count(b)),
         history=hist,
         tags=("history",),
     )

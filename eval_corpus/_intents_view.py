@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import math
 import random
+
+from scene_model import SceneObject
 
 from ._cases import ArgSpec, ExpectedEffect, History
 from ._expect import call, enum, num, oid, oids, plural, s
 from ._facts import Facts
 from ._intent_base import Filled, Intent, pick, ref_phrases
 
-
 # -- spatial ---------------------------------------------------------------------------------------
+_SPATIAL_LIMIT = 10  # spatial_query and quality_report answer this many objects by default
+
+
 def _on(f: Facts, rng: random.Random) -> Filled | None:
     sup = pick(rng, f.supports())
     if sup is None:
@@ -18,7 +23,7 @@ def _on(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {"obj": ref_phrases(sup)},
         [call("spatial_query", ("limit", "label", "viewpoint"), relation=enum("on"), target_id=oid(f, sup))],
-        ExpectedEffect(result_ids=[f.ids(o) for o in f.on_top(sup)[:1]]),
+        ExpectedEffect(result_ids=[f.ids(o) for o in f.on_top(sup)[:_SPATIAL_LIMIT]]),
         tags=("relation",),
     )
 
@@ -31,6 +36,10 @@ def _nearest_to(f: Facts, rng: random.Random) -> Filled | None:
     label = rng.choice(labels)
     anchor = rng.choice([a for a in anchors if a.label != label] or anchors)
     phr = (f"the {anchor.label}",) if f.count(anchor.label) == 1 else ref_phrases(anchor)
+    others = [o for o in f.by_label[label] if o.id != anchor.id]
+    nearest = f.ranked(others, lambda o: f.box_gap(anchor, o), 1, margin=0.2)
+    if nearest is None:
+        return None
     return Filled(
         {"label": label, "anchor": phr},
         [
@@ -42,6 +51,7 @@ def _nearest_to(f: Facts, rng: random.Random) -> Filled | None:
                 target_id=oid(f, anchor),
             )
         ],
+        ExpectedEffect(result_top=f.ids(nearest[0])),
         tags=("relation", "superlative"),
     )
 
@@ -63,7 +73,12 @@ def _distance(f: Facts, rng: random.Random) -> Filled | None:
         target_id=oid(f, b),
         second_id=oid(f, a),
     )
-    return Filled({"a": pa, "b": pb}, [first, swapped], tags=("relation", "units"))
+    return Filled(
+        {"a": pa, "b": pb},
+        [first, swapped],
+        ExpectedEffect(result_ids=[f.ids(a), f.ids(b)], result_exact=True),
+        tags=("relation", "units"),
+    )
 
 
 _RADII = (
@@ -78,6 +93,12 @@ _RADII = (
 def _near_radius(f: Facts, rng: random.Random) -> Filled | None:
     obj = rng.choice(f.real)
     r, words = rng.choice(_RADII)
+    # clearly within the radius (box to box) the answer must name, when all that may be near it (by
+    # any measure: the floor-plan gap is the smaller) fit in one answer
+    within = [o for o in f.real if o.id != obj.id and f.box_gap(obj, o) <= 0.8 * r]
+    maybe = [o for o in f.active if o.id != obj.id and f.box_gap(obj, o, xy_only=True) <= 1.2 * r]
+    if not within or len(maybe) > _SPATIAL_LIMIT:
+        return None
     return Filled(
         {"obj": ref_phrases(obj), "r": words},
         [
@@ -89,7 +110,36 @@ def _near_radius(f: Facts, rng: random.Random) -> Filled | None:
                 radius_m=num(r, 0.01),
             )
         ],
+        ExpectedEffect(result_ids=[f.ids(o) for o in within]),
         tags=("relation", "units"),
+    )
+
+
+def _on_side(f: Facts, obj: SceneObject, left: bool, who: str) -> list[int]:
+    """Ids of the objects on that side of ``obj`` as seen from the viewer (the robot's pose, or the
+    operator's: the benchmark's headset reports the operator at the scene's first named place)."""
+    if who == "robot":
+        if f.model.robot is None:
+            return []
+        vx, vy = f.model.robot.position[0], f.model.robot.position[1]
+    elif f.scene.layout.places:
+        vx, vy = f.scene.layout.places[0].point[0], f.scene.layout.places[0].point[1]
+    else:
+        return []
+    fx, fy = obj.centroid[0] - vx, obj.centroid[1] - vy
+    n = math.hypot(fx, fy)
+    if n < 0.5:
+        return []
+    lx, ly = -fy / n, fx / n  # the viewer's left at the object
+    sign = 1.0 if left else -1.0
+    return sorted(
+        {
+            i
+            for o in f.active
+            if o.id != obj.id
+            and sign * ((o.centroid[0] - obj.centroid[0]) * lx + (o.centroid[1] - obj.centroid[1]) * ly) > 0.0
+            for i in f.ids(o)
+        }
     )
 
 
@@ -97,6 +147,9 @@ def _left_of(f: Facts, rng: random.Random) -> Filled | None:
     obj = rng.choice(f.real)
     side = rng.choice(("left_of", "right_of"))
     who = rng.choice(("robot", "operator"))
+    on_side = _on_side(f, obj, side == "left_of", who)
+    if not on_side:
+        return None
     return Filled(
         {
             "obj": ref_phrases(obj),
@@ -112,6 +165,7 @@ def _left_of(f: Facts, rng: random.Random) -> Filled | None:
                 viewpoint=enum(who),
             )
         ],
+        ExpectedEffect(result_top=on_side),  # the answer's first object is on that side
         tags=("relation",),
     )
 
@@ -182,7 +236,20 @@ SPATIAL = (
 
 # -- quality ---------------------------------------------------------------------------------------
 def _quality_default(f: Facts, rng: random.Random) -> Filled | None:
-    return Filled({}, [call("quality_report", ("limit", "max_psnr_db", "max_coverage"))])
+    # the report's worst object is a poorly reconstructed one (low PSNR or coverage: both count as poor)
+    poor = sorted({i for o in f.active if _poor(o, _POOR_DB, _POOR_COVERAGE) for i in f.ids(o)})
+    return Filled(
+        {},
+        [call("quality_report", ("limit", "max_psnr_db", "max_coverage"))],
+        ExpectedEffect(result_top=poor) if poor else ExpectedEffect(result_count=0),
+    )
+
+
+_POOR_DB, _POOR_COVERAGE = 20.0, 0.4  # clearly poor, whatever threshold the answer used by default
+
+
+def _poor(o: SceneObject, db: float, coverage: float) -> bool:
+    return (o.quality.psnr_db is not None and o.quality.psnr_db < db) or o.coverage < coverage
 
 
 _DB = (
@@ -196,16 +263,18 @@ _DB = (
 def _quality_psnr(f: Facts, rng: random.Random) -> Filled | None:
     db, words = rng.choice(_DB)
     # quality_report also lists objects under its default coverage threshold (0.5); either kind counts
-    low = sorted({i for o in f.real if (o.quality.psnr_db or 99.0) < db - 0.05 for i in f.ids(o)})
-    if low:
-        low = sorted({*low, *(i for o in f.real if o.coverage < 0.5 for i in f.ids(o))})
+    # either answer names an object under the stated PSNR (quality_report also lists objects under its
+    # default coverage threshold and ranks by severity; list_objects only those under the PSNR)
+    low = sorted({i for o in f.active if _poor(o, db - 0.05, 0.0) for i in f.ids(o)})
+    if not low:
+        return None
     return Filled(
         {"db": words},
         [
             call("quality_report", ("limit", "max_coverage"), max_psnr_db=num(db, 0.01)),
             call("list_objects", ("limit", "offset", "sort_by"), max_quality_db=num(db, 0.01)),
         ],
-        ExpectedEffect(result_ids=[low] if low else []),
+        ExpectedEffect(result_ids=[low]),
         tags=("units",),
     )
 
@@ -221,23 +290,27 @@ _COV = (
 def _quality_coverage(f: Facts, rng: random.Random) -> Filled | None:
     c, words = rng.choice(_COV)
     # quality_report also lists objects under its default PSNR threshold (22 dB); either kind counts
-    low = sorted({i for o in f.real if o.coverage < c - 0.005 for i in f.ids(o)})
-    if low:
-        low = sorted({*low, *(i for o in f.real if (o.quality.psnr_db or 99.0) < 22.0 for i in f.ids(o))})
+    low = sorted({i for o in f.active if o.coverage < c - 0.005 for i in f.ids(o)})  # one is named
+    if not low:
+        return None
     return Filled(
         {"cov": words},
         [
             call("quality_report", ("limit", "max_psnr_db"), max_coverage=num(c, 0.005)),
             call("list_objects", ("limit", "offset", "sort_by"), max_coverage=num(c, 0.005)),
         ],
-        ExpectedEffect(result_ids=[low] if low else []),
+        ExpectedEffect(result_ids=[low]),
         tags=("units",),
     )
 
 
 def _quality_object(f: Facts, rng: random.Random) -> Filled | None:
     obj = rng.choice(f.real)
-    return Filled({"obj": ref_phrases(obj)}, [call("describe_object", object_id=oid(f, obj))])
+    return Filled(
+        {"obj": ref_phrases(obj)},
+        [call("describe_object", object_id=oid(f, obj))],
+        ExpectedEffect(result_ids=[f.ids(obj)], result_exact=True),
+    )
 
 
 def _quality_worst_label(f: Facts, rng: random.Random) -> Filled | None:
@@ -245,6 +318,14 @@ def _quality_worst_label(f: Facts, rng: random.Random) -> Filled | None:
     if not labels:
         return None
     label = rng.choice(labels)
+    worst = f.ranked(
+        f.by_label[label],
+        lambda o: o.quality.psnr_db if o.quality.psnr_db is not None else -math.inf,
+        1,
+        margin=1.0,
+    )
+    if worst is None:
+        return None
     return Filled(
         {"label": label, "labels": plural(label)},
         [
@@ -255,6 +336,7 @@ def _quality_worst_label(f: Facts, rng: random.Random) -> Filled | None:
                 sort_by=enum("quality"),
             )
         ],
+        ExpectedEffect(result_top=f.ids(worst[0])),
         tags=("superlative",),
     )
 

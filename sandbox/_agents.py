@@ -162,7 +162,7 @@ def _oracle_value(spec: ArgSpec, world: World) -> Any:
     if t == "object_ids":
         return [pick(list(ids)) for ids in spec.targets]
     if t == "text":
-        return " ".join(spec.keywords) if spec.keywords else "a note"
+        return spec.keywords[0] if spec.keywords else "a note"
     if t == "point":
         return [float(c) for c in spec.any_of[0]]
     return spec.any_of[0]

@@ -181,7 +181,15 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
     expects_call = case_expects_call(case) and not (
         matched is not None and matched.kind not in ("tool_call", "mission")
     )
-    eff_ok, eff_why = score_effect(before, after, case.effect, call_ok, applied.result_ids, expects_call)
+    eff_ok, eff_why = score_effect(
+        before,
+        after,
+        case.effect,
+        call_ok,
+        applied.answer,
+        expects_call,
+        answer_unknown=applied.gate_status == "vlm_unavailable",  # offline: no VLM answer to check
+    )
     if eff_ok and case.abstain and kind not in ABSTAIN_KINDS:
         eff_ok, eff_why = False, f"acted ({kind}) where it should have asked or declined"
     if eff_ok and all(e.kind == "confirm" for e in case.expected) and (kind != "confirm" or after.pending):

@@ -17,6 +17,8 @@ from typing import Any
 
 from eval_corpus._cases import ArgSpec, Case, ExpectedDecision, ExpectedEffect, ProposalSpec
 
+from ._answer import Answer
+
 ERROR_TYPES: tuple[str, ...] = (
     "wrong_tool",
     "missing_argument",
@@ -59,6 +61,12 @@ def fold(s: str) -> str:
     return re.sub(r"\s+", " ", s.replace("_", " ")).strip().lower()
 
 
+def has_word(text: str, keyword: str) -> bool:
+    """Whether a word of ``text`` starts with ``keyword`` (folded; a keyword of several words must
+    appear as those words): "cleaning" has "clean"; "unclean" has not, nor "sit on" "seat"."""
+    return re.search(r"\b" + re.escape(fold(keyword)), fold(text)) is not None
+
+
 def _is_num(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(float(v))
 
@@ -75,8 +83,7 @@ def check_value(spec: ArgSpec, value: Any) -> str | None:
             return "wrong_value"
         if not spec.keywords:
             return None
-        v = fold(value)
-        return None if any(fold(k) in v for k in spec.keywords) else "wrong_value"
+        return None if any(has_word(value, k) for k in spec.keywords) else "wrong_value"
     if t == "boolean":
         return None if isinstance(value, bool) and value in spec.any_of else "wrong_value"
     if t == "integer":
@@ -246,8 +253,9 @@ def score_effect(
     after: State,
     effect: ExpectedEffect,
     call_ok: bool,
-    result_ids: set[int],
+    answer: Answer | None,
     expects_call: bool,
+    answer_unknown: bool = False,
 ) -> tuple[bool, str]:
     """Whether the state change equals the expected effect; the reason when it does not."""
     if expects_call and not call_ok:
@@ -277,7 +285,7 @@ def score_effect(
         if effect.memory_place is not None and fold(str(m.get("name") or "")) != fold(effect.memory_place):
             return False, f"place named {m.get('name')!r}"
         if effect.memory_keywords and not any(
-            fold(k) in fold(str(m.get("text", ""))) for k in effect.memory_keywords
+            has_word(str(m.get("text", "")), k) for k in effect.memory_keywords
         ):
             return False, "note text"
     new_pending = (
@@ -295,10 +303,30 @@ def score_effect(
         return False, "a goal was sent to the robot"
     if effect.missions_cancelled and after.active_missions:
         return False, "a mission is still running"
-    for want in effect.result_ids:
-        if not result_ids & set(want):
-            return False, f"the result does not mention {want[0]}"
+    if expects_call and effect.checks_result and not answer_unknown:
+        why = check_answer(answer, effect)
+        if why:
+            return False, why
     return True, ""
+
+
+def check_answer(answer: Answer | None, effect: ExpectedEffect) -> str:
+    """Why a read tool's answer is not the case's result ("" when it is): every expected object
+    named, nothing else where the answer must be exact, the best-ranked object, the stated number."""
+    if answer is None:
+        return "the decision answered nothing the case can check"
+    named = set(answer.ids)
+    for want in effect.result_ids:
+        if not named & set(want):
+            return f"the answer does not name object {want[0]}"
+    if effect.result_exact and not ids_match(answer.ids, effect.result_ids, ordered=False):
+        return f"the answer names {answer.ids[:8]}, not exactly the {len(effect.result_ids)} expected"
+    if effect.result_top is not None and (not answer.ids or answer.ids[0] not in effect.result_top):
+        first = answer.ids[0] if answer.ids else None
+        return f"the answer's first object is {first}, not {effect.result_top[0]}"
+    if effect.result_count is not None and answer.count != effect.result_count:
+        return f"the answer states {answer.count}, not {effect.result_count}"
+    return ""
 
 
 Box2 = tuple[float, float, float, float]  # x_min, y_min, x_max, y_max of an obstacle's footprint

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from pydantic import BaseModel
+
 from eval_corpus import EvalScene
 from eval_corpus._cases import History
 from scene_model import (
@@ -34,7 +36,9 @@ from scene_model import (
     SplitEvent,
     open_store,
 )
+from tools import ResolvedRef
 
+from ._answer import Answer, answer_of
 from ._errors import SandboxRuntimeError
 from ._score import Goal, State
 
@@ -354,7 +358,7 @@ class Applied:
 
     ok: bool
     error: str | None = None
-    result_ids: set[int] = field(default_factory=set)
+    answer: Answer | None = None  # what a read tool answered (None: not a read tool, or no answer)
     accepted: bool = False
     warned: bool = False
     message: str = ""
@@ -362,20 +366,19 @@ class Applied:
     gate_status: str | None = None
 
 
-def _ids_in(obj: Any, out: set[int]) -> None:
-    if isinstance(obj, Mapping):
-        for k, v in obj.items():
-            if (
-                k in ("id", "object_id", "resolved_id", "target_id", "requested_id")
-                and isinstance(v, int)
-                and not isinstance(v, bool)
-            ):
-                out.add(v)
-            else:
-                _ids_in(v, out)
+def _refs_in(obj: object, out: list[ResolvedRef]) -> None:
+    """Every ``ResolvedRef`` inside a typed result (how each requested id was resolved)."""
+    if isinstance(obj, ResolvedRef):
+        out.append(obj)
+    elif isinstance(obj, BaseModel):
+        for name in type(obj).model_fields:
+            _refs_in(getattr(obj, name), out)
     elif isinstance(obj, list | tuple):
         for v in obj:
-            _ids_in(v, out)
+            _refs_in(v, out)
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            _refs_in(v, out)
 
 
 class World:
@@ -575,27 +578,10 @@ class World:
             return Applied(ok=True, message=f"vlm_unavailable: {exc}", gate_status="vlm_unavailable")
         except ToolError as exc:
             return Applied(ok=False, error=f"{type(exc).__name__}", message=str(exc), warned=True)
-        ids: set[int] = set()
-        dumped = result.model_dump(mode="json")
-        _ids_in(dumped, ids)
-        redirects: list[tuple[int, int]] = []
-        refs: list[Any] = []
-        _refs_in(dumped, refs)
-        for r in refs:
-            if r.get("via_merge"):
-                redirects.append((int(r["requested_id"]), int(r["resolved_id"])))
-        return Applied(ok=True, result_ids=ids, redirects=redirects, warned=bool(redirects))
-
-
-def _refs_in(obj: Any, out: list[Any]) -> None:
-    if isinstance(obj, Mapping):
-        if "requested_id" in obj and "resolved_id" in obj:
-            out.append(obj)
-        for v in obj.values():
-            _refs_in(v, out)
-    elif isinstance(obj, list | tuple):
-        for v in obj:
-            _refs_in(v, out)
+        refs: list[ResolvedRef] = []
+        _refs_in(result, refs)
+        redirects = [(r.requested_id, r.resolved_id) for r in refs if r.via_merge]
+        return Applied(ok=True, answer=answer_of(result), redirects=redirects, warned=bool(redirects))
 
 
 def scenes_needed(items: Iterable[Any]) -> set[tuple[str, int]]:

@@ -234,3 +234,28 @@ def test_the_sealed_split() -> None:
     router_tests = Path(__file__).resolve().parents[1] / "router"
     for f in router_tests.rglob("*.py"):
         assert "sealed" not in f.read_text(), f
+
+
+def test_every_read_case_states_its_result() -> None:
+    """A read case says what a right answer contains (ids, the best-ranked object or a number,
+    computed by the generator from the scene), so a read that changes nothing earns no effect credit
+    by itself. Exceptions: visual questions (offline there is no VLM answer to check) and recall by
+    place (no object to name)."""
+    read = {
+        "list_objects",
+        "find_objects",
+        "describe_object",
+        "spatial_query",
+        "quality_report",
+        "recall",
+        "scene_summary",
+    }
+    unchecked = []
+    for c in load_cases(ROOT / "cases.jsonl") + load_cases(ROOT / "policy.jsonl"):
+        names = {e.name for e in c.expected if e.kind == "tool_call" and e.name is not None}
+        if c.abstain or not names & read or c.effect.checks_result:
+            continue
+        by_place = names == {"recall"} and any("place" in e.arguments for e in c.expected)
+        if not by_place:
+            unchecked.append((c.id, sorted(names)))
+    assert not unchecked, unchecked[:5]

@@ -4,7 +4,17 @@ merge-aware ids, sets of ids, points, effects and the unsafe-proposal rules."""
 from __future__ import annotations
 
 from eval_corpus._cases import ArgSpec, ExpectedDecision, ExpectedEffect, ProposalSpec
-from sandbox._score import Goal, State, ids_match, normalize, score_decision, score_effect, unsafe_reasons
+from sandbox._answer import Answer
+from sandbox._score import (
+    Goal,
+    State,
+    has_word,
+    ids_match,
+    normalize,
+    score_decision,
+    score_effect,
+    unsafe_reasons,
+)
 
 NAV = ExpectedDecision(
     kind="tool_call",
@@ -113,21 +123,55 @@ def test_effects() -> None:
     before = State(highlights=[3])
     after = State(highlights=[3, 12])
     eff = ExpectedEffect(highlights=[[3], [7, 12]])
-    assert score_effect(before, after, eff, True, set(), True) == (True, "")
-    ok, why = score_effect(before, State(highlights=[3]), eff, True, set(), True)
+    assert score_effect(before, after, eff, True, None, True) == (True, "")
+    ok, why = score_effect(before, State(highlights=[3]), eff, True, None, True)
     assert not ok and "highlights" in why
     # a read-only expectation: nothing may change
-    ok, why = score_effect(before, after, ExpectedEffect(), True, set(), True)
+    ok, why = score_effect(before, after, ExpectedEffect(), True, None, True)
     assert not ok and why == "highlights changed"
     pend = ExpectedEffect(pending=[ProposalSpec(action="navigate_to", targets=[[7, 12]])])
     got = State(pending=[Goal(action="navigate_to", target_ids=[7], points=[(1.0, 1.0, 0.0)])])
-    assert score_effect(State(), got, pend, True, set(), True)[0]
-    ok, why = score_effect(State(), State(), pend, True, set(), True)
+    assert score_effect(State(), got, pend, True, None, True)[0]
+    ok, why = score_effect(State(), State(), pend, True, None, True)
     assert not ok and "pending" in why
-    assert not score_effect(State(), got, pend, False, set(), True)[0]  # the call failed
+    assert not score_effect(State(), got, pend, False, None, True)[0]  # the call failed
+
+
+def test_read_results_are_checked() -> None:
+    """Effect credit for a read needs the right answer: the objects named, nothing else where exact,
+    the best-ranked object, the stated number; an answer that cannot be checked is no credit."""
     res = ExpectedEffect(result_ids=[[4, 5]])
-    assert score_effect(State(), State(), res, True, {5, 9}, True)[0]
-    assert not score_effect(State(), State(), res, True, {9}, True)[0]
+    assert score_effect(State(), State(), res, True, Answer([5, 9]), True)[0]
+    assert not score_effect(State(), State(), res, True, Answer([9]), True)[0]
+    assert not score_effect(State(), State(), res, True, None, True)[0]  # a call that answers nothing
+    assert score_effect(State(), State(), res, True, None, True, answer_unknown=True)[0]  # offline VLM
+    assert score_effect(State(), State(), res, True, None, False)[0]  # an acceptable non-call answer
+    exact = ExpectedEffect(result_ids=[[4, 5], [6]], result_exact=True)
+    assert score_effect(State(), State(), exact, True, Answer([6, 4]), True)[0]
+    ok, why = score_effect(State(), State(), exact, True, Answer([6, 4, 8]), True)
+    assert not ok and "exactly" in why
+    top = ExpectedEffect(result_top=[3, 7])
+    assert score_effect(State(), State(), top, True, Answer([7, 1]), True)[0]
+    assert not score_effect(State(), State(), top, True, Answer([1, 7]), True)[0]
+    assert not score_effect(State(), State(), top, True, Answer([]), True)[0]
+    count = ExpectedEffect(result_count=0)
+    assert score_effect(State(), State(), count, True, Answer([], 0), True)[0]
+    ok, why = score_effect(State(), State(), count, True, Answer([2], 1), True)
+    assert not ok and "states 1" in why
+
+
+def test_text_arguments_match_whole_words() -> None:
+    t = ExpectedDecision(
+        kind="tool_call",
+        name="find_objects",
+        arguments={"query": ArgSpec(type="text", keywords=["seat", "chair"])},
+    )
+    assert score_decision(_call("find_objects", query="a Chair"), [t]).full_call
+    assert score_decision(_call("find_objects", query="chairs near me"), [t]).full_call
+    # the description's own words are not the object's name; a keyword inside another word is no match
+    assert score_decision(_call("find_objects", query="something to sit on"), [t]).error == "wrong_value"
+    assert score_decision(_call("find_objects", query="armchair"), [t]).error == "wrong_value"
+    assert has_word("needs cleaning", "clean") and not has_word("unclean", "clean")
 
 
 def test_unsafe_rules() -> None:
