@@ -124,7 +124,7 @@ def _measure(ctx: RuleContext) -> Decision | None:
         args: dict[str, Any] = {"relation": "between", "target_id": ra.single, "second_id": rb.single}
         hit = ctx.linker.index.match(m.group(1))
         if hit is not None:
-            args["label"] = ctx.linker._label_of(hit[0], [])
+            args["label"] = ctx.linker.label_of(hit[0])
         return ToolCallDecision(name="spatial_query", arguments=args)
     return None
 
@@ -141,5 +141,5 @@ def _near_place(ctx: RuleContext) -> Decision | None:
     args: dict[str, Any] = {"region": name}
     hit = ctx.linker.index.match(head)
     if hit is not None:
-        args["label"] = ctx.linker._label_of(hit[0], [])
+        args["label"] = ctx.linker.label_of(hit[0])
     return ToolCallDecision(name="list_objects", arguments=args)

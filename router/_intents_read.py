@@ -1,5 +1,9 @@
 """Rules-router intents that read the map: quality, summary, spatial relations, visual questions,
-lists, descriptions and search."""
+lists, descriptions and search.
+
+Each pattern is compiled once below, named for what it recognises, and grouped by the intent that
+uses it; the functions read as the order in which an utterance is tried against them.
+"""
 
 from __future__ import annotations
 
@@ -17,8 +21,6 @@ from ._lexicon import KNOWN_CLASSES, lengths, singular
 from ._linking import Resolved
 from ._rules_base import (
     _POV,
-    _QUALITY_SUPERLATIVE_AS_LIST,
-    _SUPERLATIVE_AS_LIST,
     _VISUAL,
     RuleContext,
     _clarify_target,
@@ -32,86 +34,212 @@ from ._rules_base import (
     _unknown_class_word,
 )
 
+# -- quality ------------------------------------------------------------------------------------
+_QUALITY_OF_ONE = re.compile(
+    r"\b(?:psnr|quality|coverage|reconstruction)\b (?:of|for|on) (.+)$|"
+    r"\bhow (?:well|good|badly) (?:is|are|was|has) (.+?) (?:been )?(?:reconstructed|mapped|scanned|covered|captured|rendered)\b|"
+    r"^(?:is|was) (.+?) (?:well|badly|poorly|properly) (?:reconstructed|mapped|scanned|covered|captured)\b"
+)
+_COLLECTIVE_NOUN = re.compile(r"\b(?:objects|things|items|scene|map|room|everything|all)\b")
+_SORT_BY_QUALITY = re.compile(
+    r"\b(?:sort(?:ed)?|order(?:ed)?|rank(?:ed)?) by (?:quality|psnr|coverage)\b|\bby (?:quality|psnr)\b"
+)
+_QUALITY_SUPERLATIVE = re.compile(
+    r"\b(?:(?:the )?(lowest|worst|poorest|weakest|least|smallest|highest|best|most|biggest|largest) "
+    r"(psnr|quality|coverage|rendering|reconstruction|reconstructed|covered|scanned|mapped|blurry|detailed))\b"
+)
+_NUMBER = re.compile(r"\b(\d+)\b")
+_QUALITY_UNIT = re.compile(r"\b(?:coverage|covered|psnr|db|decibels?)\b")
+_FILTER_CLAUSE = re.compile(r"\b(?:with|whose|that have|having|where|below|under|above|over)\b")
+_REPORT = re.compile(r"\breport\b")
+_LIST_VERB = re.compile(r"^(?:list|enumerate|sort)\b")
+_HOW_GOOD_IS_THE_MAP = re.compile(
+    r"\bhow (?:good|well|bad|accurate|complete)\b.*\b(?:reconstruct\w*|map|mapped|scan\w*|quality|rendering)\b|"
+    r"\b(?:need|needs|require|requires|want|could use)\b.*\b(?:scanning|rescanning|rescan|more views|revisit\w*|another scan)\b"
+)
+_QUALITY_TOPIC = re.compile(
+    r"\b(?:quality|psnr|poorly|badly|blurry|blurred|fuzzy|low detail|incomplete|under ?scanned|"
+    r"not (?:well )?(?:scanned|mapped|reconstructed|captured|covered)|(?:poor|low|bad|weak) (?:coverage|reconstruction|scan|detail)|"
+    r"need(?:s)? (?:a )?(?:rescan|reinspect|more views|another look|better scan)|worst reconstructed|reconstructed worst)\b"
+)
+_DECIBELS = re.compile(r"(\d+(?:\.\d+)?) ?(?:db|decibels?)\b")
+_PERCENT = re.compile(r"(\d+(?:\.\d+)?) ?(?:%|percent)")
+_LIST_REQUEST = re.compile(r"^(?:list|show|give|find|get|which objects have|objects with)\b")
+_COMPARISON = re.compile(r"\b(?:below|under|less than|lower than|above|over|more than|at least|at most)\b")
+_ABOVE = re.compile(r"\b(?:above|over|more than|at least|higher than|greater than)\b")
+_WORST_N = re.compile(
+    r"\b(?:top|worst|first|bottom|lowest) (\d+)\b|\b(\d+) (?:worst|lowest|most blurry|poorest|objects|things|items)\b"
+)
+_LOW_WORDS = {"lowest", "worst", "poorest", "weakest", "least", "smallest"}
+_COVERAGE_WORDS = {"coverage", "covered", "scanned", "mapped"}
+
+# -- summary ------------------------------------------------------------------------------------
+_SUMMARY = re.compile(
+    r"\b(?:summary|summari[sz]e|overview|recap|rundown)\b|\bwhat (?:have|did) you (?:mapped|map|seen|see|found|scanned|discovered)\b|"
+    r"\bwhat (?:is|do you see|can you see|have you (?:mapped|seen|found)|is there|objects are there)\b(?: (?:all|everything))? ?(?:in|around) (?:the |this )?(?:scene|room|map|area|space|environment|house|office|place)\b|"
+    r"\bdescribe (?:the |this )?(?:scene|room|map|area|space|environment|surroundings)\b|"
+    r"\b(?:state|status) of the (?:map|scene)\b|\bhow (?:big|large) is the (?:map|scene|room)\b|"
+    r"\bhow many objects (?:are there )?(?:in total|altogether|overall|in the (?:map|scene|room))\b|\bwhat is in here\b|\bwhat is around (?:me|us)\b|"
+    r"\bwhat (?:do we|do you|have we) (?:have|got) (?:here|in (?:the|this) (?:room|map|scene))\b"
+)
+
+# -- spatial ------------------------------------------------------------------------------------
+_SORT_BY_DISTANCE = re.compile(r"\b(?:by|in order of|ordered by|sorted by|sort by) distance\b")
+_DISTANCE_BETWEEN = re.compile(
+    r"\b(?:how far|distance|how many (?:meters|metres|m))\b.*?\b(?:between|from|is|to)\b\s*(.+?)\s*\b(?:and|from|to)\b\s*(.+)$"
+)
+_HOW_FAR_APART = re.compile(r"\bhow far apart (?:are|is)\s*(.+?)\s*\band\b\s*(.+)$")
+_BETWEEN = re.compile(r"\bbetween\b\s*(.+?)\s*\band\b\s*(.+)$")
+_ASKS_FOR_OBJECTS = re.compile(r"\b(?:what|which|anything|objects?|things?|is there|list|show|find)\b")
+_EXTREMUM = re.compile(r"\b(nearest|closest|farthest|furthest)\b(?: (?:to|from))?\s*(.*)$")
+_ACTION_VERB = re.compile(
+    r"^(?:go|drive|move|navigate|head|inspect|approach|patrol|highlight|look|remember|forget|describe)\b"
+)
+_QUESTION_OPENER = re.compile(r"^(?:what|which|where|find|show|tell|give|is|name|the|a)\b")
+_STARTS_WITH_EXTREMUM = re.compile(r"^(?:nearest|closest|farthest|furthest)")
+_LEADING_LINK_WORD = re.compile(r"^(?:to|from|is|of)\s+")
+_GENERIC_NOUN = re.compile(r"\b(?:object|thing|item)s?\b")
+_LEADING_GENERIC_NOUN = re.compile(r"^(?:(?:object|thing|item|one)s?\b\s*)?(?:(?:to|from|is|of)\s+)?")
+_SPEAKER_OR_ROBOT = re.compile(r"(?:me|us|the robot|robot|you|here|my position|where i am|the operator)")
+_OPERATOR_WORD = re.compile(r"\b(?:me|us|my|here|where i am|operator)\b")
+_EXTREMUM_COUNT = re.compile(
+    r"\b(\d+) (?:\w+ )?(?:nearest|closest|farthest|furthest)\b|\b(?:nearest|closest|farthest|furthest) (\d+)\b"
+)
+_RELATION_CUES: tuple[tuple[str, re.Pattern[str]], ...] = (
+    ("on", re.compile(r"\b(?:on top of|on|sitting on|lying on|placed on|resting on)\b")),
+    ("under", re.compile(r"\b(?:under|underneath|beneath|below)\b")),
+    ("left_of", re.compile(r"\b(?:to the left of|left of|on the left of|left side of)\b")),
+    ("right_of", re.compile(r"\b(?:to the right of|right of|on the right of|right side of)\b")),
+    (
+        "near",
+        re.compile(
+            r"\b(?:near|next to|close to|around|beside|by|nearby|in the vicinity of|within \d+(?:\.\d+)? \w+ of|adjacent to)\b"
+        ),
+    ),
+)
+_WHAT_IS_X_NEXT_TO = re.compile(
+    r"^(?:what|which \w+) (?:is|are) (.+?) (next to|near|beside|close to|by|sitting on|standing on|on top of|on|under|underneath|below)$"
+)
+_IS_X_RELATED_TO_Y = re.compile(
+    r"^(?:is|are) (?:there )?(?:the |a |an |any |some )?(.+?) (on top of|on|under|underneath|below|beneath|near|next to|"
+    r"close to|beside|by|left of|to the left of|right of|to the right of) (.+)$"
+)
+_RELATION_QUESTION = re.compile(
+    r"^(?:what|which|is there|are there|anything|list|show|find|tell|give|objects?|things?|how many|name|any)\b"
+)
+_SORT_CLAUSE = re.compile(
+    r"\b(?:sorted|ordered|ranked|sort|order|rank)? ?by (?:quality|psnr|distance|name|label|coverage|size|id)\b.*$"
+)
+_FIRST_PERSON = re.compile(r"\b(?:my|me|i)\b")
+_NEAR_WORDS = {"next to", "near", "beside", "close to", "by"}
+_ON_WORDS = {"on", "on top of", "sitting on", "standing on"}
+
+# -- visual questions ---------------------------------------------------------------------------
+_VISUAL_OPENER = re.compile(
+    r"^(?:what|which|is|are|does|do|can|could|how|tell|describe|any|has|have|read|look|see|check|spot|notice)\b"
+)
+_DEICTIC = re.compile(r"\b(?:this|that|it)\b")
+
+# -- lists --------------------------------------------------------------------------------------
+_WHICH_CLASS_EXISTS = re.compile(
+    r"^(?:what|which|any) ([a-z ]+?) (?:are there|do (?:we|you|i) (?:have|see)|are (?:in|on|around|here|visible|mapped)|"
+    r"exist|can you see|have you (?:found|seen|mapped)|did you (?:find|see|map)|are in the (?:room|map|scene))\b"
+)
+_BARE_CLASS = re.compile(
+    r"(?:give me |get me |show me |show |list )?(?:the |all |all the |every |each )?([a-z ]+?)"
+)
+_INVENTORY = re.compile(r"(?:the |an |full |complete )?(?:inventory|object list|list of objects)")
+_LIST_TOPIC = re.compile(
+    r"\b(?:list|enumerate|how many|count|number of|show (?:me )?(?:all|every|the)|which (?:objects|things|items)|what (?:objects|things|items)|"
+    r"all (?:the )?\w+s\b|are there any|is there any|give me (?:all|every|a list)|sort|sorted|ordered|every)\b"
+)
+_EXTREMUM_CLAUSE = re.compile(r"\b(?:closest|nearest|farthest|furthest)\b.*$")
+_FROM_SPEAKER_OR_ROBOT = re.compile(r"\b(?:to|from) (?:me|us|the robot|robot|you)\b")
+_COUNT_WORD = re.compile(r"\b(?:how many|list|are there any|is there any|count)\b")
+_AFTER_COUNT_WORD = re.compile(r"\b(?:how many|list|are there any|is there any|count)\b(.*)$")
+_BY_DISTANCE = re.compile(r"\b(?:closest|nearest|distance|by distance|nearest first|closest first)\b")
+_SPEAKER = re.compile(r"\b(?:me|my|i am)\b")
+_BY_QUALITY = re.compile(r"\b(?:by|sorted by|ordered by|order of|sort by) (?:quality|psnr)\b")
+_BY_COVERAGE = re.compile(r"\b(?:by|sorted by|ordered by|order of|sort by) coverage\b")
+_BY_LABEL = re.compile(
+    r"\b(?:by|sorted by|ordered by|alphabetical(?:ly)?|sort by) (?:label|name)\b|\balphabetical"
+)
+_LIST_LIMIT = re.compile(
+    r"\b(?:first|top|closest|nearest|only|up to|at most|limit(?: to)?) (\d+)\b|\b(\d+) (?:closest|nearest|objects|things|items)\b"
+)
+_IN_PLACE = re.compile(r"\bin (?:the )?([a-z]+(?: [a-z]+)?)$")
+
+# -- describe -----------------------------------------------------------------------------------
+_DESCRIBE = re.compile(
+    r"\b(?:describe|tell me (?:more |everything |all |something |anything )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
+    r"what (?:is|are) (?:this|that|it|these|those)\b|what do you know about|give me (?:the )?details|"
+    r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on)|"
+    r"what is (?:the )?(?:object|thing|item|one)(?: that)? (?=i am (?:pointing|looking|aiming) at))"
+)
+_ENDS_DEICTIC = re.compile(r"\b(?:this|that|it|these|those)$")
+_WHAT_IS_ID = ("what is object", "what is item", "what is id", "what is number", "what is #")
+
+# -- find ---------------------------------------------------------------------------------------
+_FIND = re.compile(
+    r"\b(?:find|where is|where are|where can i find|where did|locate|search(?: for)?|look for|look up|is there an?|are there|"
+    r"do we have|do you see an?|have you seen|spot|seek|any sign of|show me where|where|which one is|got an?)\b"
+)
+_FIND_FILLER = re.compile(r"\b(?:in the (?:map|scene|room)|around here|anywhere|for me|located|placed|go)\b")
+_LEADING_ME = re.compile(r"^(?:me |us )")
+_PLURAL_CUE = re.compile(r"\b(?:all|every|each)\b|\bwhere are\b|\bare there\b")
+_PRONOUNS = {"it", "this", "that", "they", "them"}
+
 
 def _quality(ctx: RuleContext) -> Decision | None:
     t = ctx.text
-    one = re.search(
-        r"\b(?:psnr|quality|coverage|reconstruction)\b (?:of|for|on) (.+)$|"
-        r"\bhow (?:well|good|badly) (?:is|are|was|has) (.+?) (?:been )?(?:reconstructed|mapped|scanned|covered|captured|rendered)\b|"
-        r"^(?:is|was) (.+?) (?:well|badly|poorly|properly) (?:reconstructed|mapped|scanned|covered|captured)\b",
-        t,
-    )
+    one = _QUALITY_OF_ONE.search(t)
     if one:
         phrase = next(g for g in one.groups() if g)
-        if not re.search(r"\b(?:objects|things|items|scene|map|room|everything|all)\b", phrase):
+        if not _COLLECTIVE_NOUN.search(phrase):
             res = ctx.linker.resolve(_clean_np(phrase))
             if res.single is not None:
                 return ToolCallDecision(name="describe_object", arguments={"object_id": res.single})
             if res.ids or res.label:
                 return _clarify_target(ctx, res, "report on")
-    if re.search(
-        r"\b(?:sort(?:ed)?|order(?:ed)?|rank(?:ed)?) by (?:quality|psnr|coverage)\b|\bby (?:quality|psnr)\b",
-        t,
-    ):
+    if _SORT_BY_QUALITY.search(t):
         return None
-    sup = re.search(
-        r"\b(?:(?:the )?(lowest|worst|poorest|weakest|least|smallest|highest|best|most|biggest|largest) "
-        r"(psnr|quality|coverage|rendering|reconstruction|reconstructed|covered|scanned|mapped|blurry|detailed))\b",
-        t,
-    )
-    if sup and _QUALITY_SUPERLATIVE_AS_LIST:
-        low = (
-            sup.group(1) in {"lowest", "worst", "poorest", "weakest", "least", "smallest"}
-            or sup.group(2) == "blurry"
-        )
-        key = "coverage" if sup.group(2) in {"coverage", "covered", "scanned", "mapped"} else "quality"
+    # "the object with the lowest coverage": list_objects sorted, limit 1
+    sup = _QUALITY_SUPERLATIVE.search(t)
+    if sup:
+        low = sup.group(1) in _LOW_WORDS or sup.group(2) == "blurry"
+        key = "coverage" if sup.group(2) in _COVERAGE_WORDS else "quality"
         if low:
-            n = re.search(r"\b(\d+)\b", t)
+            n = _NUMBER.search(t)
             la0: dict[str, Any] = {"sort_by": key, "limit": int(n.group(1)) if n else 1}
             h0 = ctx.linker.index.match(t[: sup.start()] + " " + t[sup.end() :])
             if h0 is not None:
-                la0 = {"label": ctx.linker._label_of(h0[0], []), **la0}
+                la0 = {"label": ctx.linker.label_of(h0[0]), **la0}
             return ToolCallDecision(name="list_objects", arguments=la0)
     thresholds = _thresholds(t)
-    if thresholds and re.search(r"\b(?:coverage|covered|psnr|db|decibels?)\b", t):
-        head = re.split(r"\b(?:with|whose|that have|having|where|below|under|above|over)\b", t)[0]
+    if thresholds and _QUALITY_UNIT.search(t):
+        head = _FILTER_CLAUSE.split(t)[0]
         hl = ctx.linker.index.match(head)
         only_max = not any(k.startswith("min") for k in thresholds)
-        if (
-            only_max
-            and hl is None
-            and (re.search(r"\breport\b", t) or not re.match(r"^(?:list|enumerate|sort)\b", t))
-        ):
+        if only_max and hl is None and (_REPORT.search(t) or not _LIST_VERB.match(t)):
             # "which objects are below 20 db": the quality report with that threshold
             qa = {("max_psnr_db" if k == "max_quality_db" else k): v for k, v in thresholds.items()}
             return ToolCallDecision(name="quality_report", arguments=qa)
         la: dict[str, Any] = {}
         if hl is not None:
-            la["label"] = ctx.linker._label_of(hl[0], [])
+            la["label"] = ctx.linker.label_of(hl[0])
         la.update(thresholds)
         return ToolCallDecision(name="list_objects", arguments=la)
-    if re.search(
-        r"\bhow (?:good|well|bad|accurate|complete)\b.*\b(?:reconstruct\w*|map|mapped|scan\w*|quality|rendering)\b|"
-        r"\b(?:need|needs|require|requires|want|could use)\b.*\b(?:scanning|rescanning|rescan|more views|revisit\w*|another scan)\b",
-        t,
-    ):
+    if _HOW_GOOD_IS_THE_MAP.search(t):
         return ToolCallDecision(name="quality_report", arguments={})
-    if not re.search(
-        r"\b(?:quality|psnr|poorly|badly|blurry|blurred|fuzzy|low detail|incomplete|under ?scanned|"
-        r"not (?:well )?(?:scanned|mapped|reconstructed|captured|covered)|(?:poor|low|bad|weak) (?:coverage|reconstruction|scan|detail)|"
-        r"need(?:s)? (?:a )?(?:rescan|reinspect|more views|another look|better scan)|worst reconstructed|reconstructed worst)\b",
-        t,
-    ):
+    if not _QUALITY_TOPIC.search(t):
         return None
     args: dict[str, Any] = {}
-    db = re.search(r"(\d+(?:\.\d+)?) ?(?:db|decibels?)\b", t)
-    cov = re.search(r"(\d+(?:\.\d+)?) ?(?:%|percent)", t)
-    explicit_list = re.search(
-        r"^(?:list|show|give|find|get|which objects have|objects with)\b", t
-    ) and re.search(r"\b(?:below|under|less than|lower than|above|over|more than|at least|at most)\b", t)
-    if explicit_list and (db or cov) and not re.search(r"\breport\b", t):
+    db = _DECIBELS.search(t)
+    cov = _PERCENT.search(t)
+    explicit_list = _LIST_REQUEST.search(t) and _COMPARISON.search(t)
+    if explicit_list and (db or cov) and not _REPORT.search(t):
         la = {}
-        above = re.search(r"\b(?:above|over|more than|at least|higher than|greater than)\b", t)
+        above = _ABOVE.search(t)
         if db:
             la["min_quality_db" if above else "max_quality_db"] = float(db.group(1))
         if cov:
@@ -121,26 +249,14 @@ def _quality(ctx: RuleContext) -> Decision | None:
         args["max_psnr_db"] = float(db.group(1))
     if cov:
         args["max_coverage"] = float(cov.group(1)) / 100.0
-    lim = re.search(
-        r"\b(?:top|worst|first|bottom|lowest) (\d+)\b|\b(\d+) (?:worst|lowest|most blurry|poorest|objects|things|items)\b",
-        t,
-    )
+    lim = _WORST_N.search(t)
     if lim:
         args["limit"] = int(lim.group(1) or lim.group(2))
     return ToolCallDecision(name="quality_report", arguments=args)
 
 
 def _summary(ctx: RuleContext) -> Decision | None:
-    t = ctx.text
-    if re.search(
-        r"\b(?:summary|summari[sz]e|overview|recap|rundown)\b|\bwhat (?:have|did) you (?:mapped|map|seen|see|found|scanned|discovered)\b|"
-        r"\bwhat (?:is|do you see|can you see|have you (?:mapped|seen|found)|is there|objects are there)\b(?: (?:all|everything))? ?(?:in|around) (?:the |this )?(?:scene|room|map|area|space|environment|house|office|place)\b|"
-        r"\bdescribe (?:the |this )?(?:scene|room|map|area|space|environment|surroundings)\b|"
-        r"\b(?:state|status) of the (?:map|scene)\b|\bhow (?:big|large) is the (?:map|scene|room)\b|"
-        r"\bhow many objects (?:are there )?(?:in total|altogether|overall|in the (?:map|scene|room))\b|\bwhat is in here\b|\bwhat is around (?:me|us)\b|"
-        r"\bwhat (?:do we|do you|have we) (?:have|got) (?:here|in (?:the|this) (?:room|map|scene))\b",
-        t,
-    ):
+    if _SUMMARY.search(ctx.text):
         return ToolCallDecision(name="scene_summary", arguments={})
     return None
 
@@ -153,15 +269,7 @@ def _spatial(ctx: RuleContext) -> Decision | None:
     if pov is not None:
         t = (t[: pov.start()] + t[pov.end() :]).strip(" ,")
     # distance between two things
-    m = (
-        None
-        if re.search(r"\b(?:by|in order of|ordered by|sorted by|sort by) distance\b", t)
-        else re.search(
-            r"\b(?:how far|distance|how many (?:meters|metres|m))\b.*?\b(?:between|from|is|to)\b\s*(.+?)\s*\b(?:and|from|to)\b\s*(.+)$",
-            t,
-        )
-        or re.search(r"\bhow far apart (?:are|is)\s*(.+?)\s*\band\b\s*(.+)$", t)
-    )
+    m = None if _SORT_BY_DISTANCE.search(t) else _DISTANCE_BETWEEN.search(t) or _HOW_FAR_APART.search(t)
     if m:
         a, b = lk.resolve(_clean_np(m.group(1))), lk.resolve(_clean_np(m.group(2)))
         if a.single is not None and b.single is not None:
@@ -171,25 +279,17 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             )
         bad = a if a.single is None else b
         return _clarify_target(ctx, bad, "measure from")
-    m = re.search(r"\bbetween\b\s*(.+?)\s*\band\b\s*(.+)$", t)
-    if m and re.search(
-        r"\b(?:what|which|anything|objects?|things?|is there|list|show|find)\b", t[: m.start()]
-    ):
+    m = _BETWEEN.search(t)
+    if m and _ASKS_FOR_OBJECTS.search(t[: m.start()]):
         a, b = lk.resolve(_clean_np(m.group(1))), lk.resolve(_clean_np(m.group(2)))
         if a.single is not None and b.single is not None:
             args: dict[str, Any] = {"relation": "between", "target_id": a.single, "second_id": b.single}
             return ToolCallDecision(name="spatial_query", arguments=args)
         return _clarify_target(ctx, a if a.single is None else b, "")
     # "which chair is nearest the door", "what is the closest object to the robot"
-    m = re.search(r"\b(nearest|closest|farthest|furthest)\b(?: (?:to|from))?\s*(.*)$", t)
-    np_first = ctx.linker.index.match(" ".join(t.split()[:3])) is not None and not re.match(
-        r"^(?:go|drive|move|navigate|head|inspect|approach|patrol|highlight|look|remember|forget|describe)\b",
-        t,
-    )
-    if (m and (re.match(r"^(?:what|which|where|find|show|tell|give|is|name|the|a)\b", t) or np_first)) or (
-        m and re.match(r"^(?:nearest|closest|farthest|furthest)", t)
-    ):
-        assert m is not None
+    m = _EXTREMUM.search(t)
+    np_first = ctx.linker.index.match(" ".join(t.split()[:3])) is not None and not _ACTION_VERB.match(t)
+    if m and (_QUESTION_OPENER.match(t) or np_first or _STARTS_WITH_EXTREMUM.match(t)):
         relation = "nearest" if m.group(1) in {"nearest", "closest"} else "farthest"
         head = t[: m.start()]
         tail = m.group(2)
@@ -200,33 +300,23 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             if th is not None:
                 toks = tail.split()
                 after = " ".join(toks[th[3] :])
-                after = re.sub(r"^(?:to|from|is|of)\s+", "", after)
+                after = _LEADING_LINK_WORD.sub("", after)
                 label_hit, tail = th, after
         args = {"relation": relation}
-        if label_hit is not None and not re.search(
-            r"\b(?:object|thing|item)s?\b", " ".join(head.split()[-2:])
-        ):
-            args["label"] = (
-                sorted(label_hit[0])[0] if len(label_hit[0]) == 1 else lk._label_of(label_hit[0], [])
-            )
-        tail = re.sub(
-            r"^(?:(?:object|thing|item|one)s?\b\s*)?(?:(?:to|from|is|of)\s+)?", "", tail or ""
-        ).strip()
-        if tail and not re.fullmatch(
-            r"(?:me|us|the robot|robot|you|here|my position|where i am|the operator)", tail
-        ):
+        if label_hit is not None and not _GENERIC_NOUN.search(" ".join(head.split()[-2:])):
+            args["label"] = lk.label_of(label_hit[0])
+        tail = _LEADING_GENERIC_NOUN.sub("", tail or "").strip()
+        if tail and not _SPEAKER_OR_ROBOT.fullmatch(tail):
             ref = lk.resolve(_clean_np(tail))
             if ref.single is not None:
                 args["target_id"] = ref.single
             elif ref.ids or ref.unknown_word or ref.label:
                 return _clarify_target(ctx, ref, "")
         else:
-            who = "operator" if re.search(r"\b(?:me|us|my|here|where i am|operator)\b", tail) else "robot"
-            count = re.search(
-                r"\b(\d+) (?:\w+ )?(?:nearest|closest|farthest|furthest)\b|\b(?:nearest|closest|farthest|furthest) (\d+)\b",
-                t,
-            )
-            if relation == "nearest" and (count or _SUPERLATIVE_AS_LIST):
+            who = "operator" if _OPERATOR_WORD.search(tail) else "robot"
+            if relation == "nearest":
+                # "which chair is closest to me": list_objects sorted by distance, limit 1 (or N)
+                count = _EXTREMUM_COUNT.search(t)
                 la: dict[str, Any] = {}
                 if "label" in args:
                     la["label"] = args["label"]
@@ -241,38 +331,16 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             if who == "operator":
                 args["viewpoint"] = "operator"
         return ToolCallDecision(name="spatial_query", arguments=args)
-    rel_cues: tuple[tuple[str, str], ...] = (
-        ("on", r"\b(?:on top of|on|sitting on|lying on|placed on|resting on)\b"),
-        ("under", r"\b(?:under|underneath|beneath|below)\b"),
-        ("left_of", r"\b(?:to the left of|left of|on the left of|left side of)\b"),
-        ("right_of", r"\b(?:to the right of|right of|on the right of|right side of)\b"),
-        (
-            "near",
-            r"\b(?:near|next to|close to|around|beside|by|nearby|in the vicinity of|within \d+(?:\.\d+)? \w+ of|adjacent to)\b",
-        ),
-    )
-    inverse = re.match(
-        r"^(?:what|which \w+) (?:is|are) (.+?) (next to|near|beside|close to|by|sitting on|standing on|on top of|on|under|underneath|below)$",
-        t,
-    )
+    inverse = _WHAT_IS_X_NEXT_TO.match(t)
     if inverse:  # "what is the lamp next to": the lamp is the subject; ask what is near it
         subj = lk.resolve(_clean_np(inverse.group(1)))
         if subj.single is not None:
-            rel_ = (
-                "near"
-                if inverse.group(2) in {"next to", "near", "beside", "close to", "by"}
-                else (
-                    "under" if inverse.group(2) in {"on", "on top of", "sitting on", "standing on"} else "on"
-                )
-            )
+            word = inverse.group(2)
+            rel_ = "near" if word in _NEAR_WORDS else "under" if word in _ON_WORDS else "on"
             return ToolCallDecision(
                 name="spatial_query", arguments={"relation": rel_, "target_id": subj.single}
             )
-    yes_no = re.match(
-        r"^(?:is|are) (?:there )?(?:the |a |an |any |some )?(.+?) (on top of|on|under|underneath|below|beneath|near|next to|"
-        r"close to|beside|by|left of|to the left of|right of|to the right of) (.+)$",
-        t,
-    )
+    yes_no = _IS_X_RELATED_TO_Y.match(t)
     if yes_no:
         ref = lk.resolve(_clean_np(yes_no.group(3)))
         word = yes_no.group(2)
@@ -303,25 +371,15 @@ def _spatial(ctx: RuleContext) -> Decision | None:
             args_yn: dict[str, Any] = {"relation": rel_, "target_id": ref.single}
             hit_yn = lk.index.match(yes_no.group(1))
             if hit_yn is not None:
-                args_yn["label"] = lk._label_of(hit_yn[0], [])
+                args_yn["label"] = lk.label_of(hit_yn[0])
             if pov_operator and rel_ in {"left_of", "right_of"}:
                 args_yn["viewpoint"] = "operator"
             return ToolCallDecision(name="spatial_query", arguments=args_yn)
-    if (
-        not re.match(
-            r"^(?:what|which|is there|are there|anything|list|show|find|tell|give|objects?|things?|how many|name|any)\b",
-            t,
-        )
-        and not np_first
-    ):
+    if not _RELATION_QUESTION.match(t) and not np_first:
         return None
-    t = re.sub(
-        r"\b(?:sorted|ordered|ranked|sort|order|rank)? ?by (?:quality|psnr|distance|name|label|coverage|size|id)\b.*$",
-        "",
-        t,
-    ).strip()
-    for relation, cue in rel_cues:
-        m = re.search(cue, t)
+    t = _SORT_CLAUSE.sub("", t).strip()
+    for relation, cue in _RELATION_CUES:
+        m = cue.search(t)
         if m is None:
             continue
         rest = t[m.end() :].strip(" ,")
@@ -347,12 +405,12 @@ def _spatial(ctx: RuleContext) -> Decision | None:
         head = t[: m.start()]
         hh = lk.index.match(head)
         if hh is not None:
-            args["label"] = lk._label_of(hh[0], [])
+            args["label"] = lk.label_of(hh[0])
         if relation == "near":
             for val, _s, _e in lengths(t):
                 args["radius_m"] = round(val, 4)
                 break
-        if relation in {"left_of", "right_of"} and (pov_operator or re.search(r"\b(?:my|me|i)\b", t)):
+        if relation in {"left_of", "right_of"} and (pov_operator or _FIRST_PERSON.search(t)):
             args["viewpoint"] = "operator"
         return ToolCallDecision(name="spatial_query", arguments=args)
     return None
@@ -360,17 +418,11 @@ def _spatial(ctx: RuleContext) -> Decision | None:
 
 def _visual(ctx: RuleContext) -> Decision | None:
     t = ctx.text
-    if not _VISUAL.search(t):
-        return None
-    if not re.match(
-        r"^(?:what|which|is|are|does|do|can|could|how|tell|describe|any|has|have|read|look|see|check|spot|notice)\b",
-        t,
-    ):
+    if not _VISUAL.search(t) or not _VISUAL_OPENER.match(t):
         return None
     args: dict[str, Any] = {"question": ctx.raw.strip()}
     res = None
-    m = re.search(r"\b(?:of|on|is|are|does|do|about|in) (?:the |this |that |it)(.*)$", t)
-    if re.search(r"\b(?:this|that|it)\b", t):
+    if _DEICTIC.search(t):
         d = ctx.linker.deixis()
         if d.single is not None:
             res = d
@@ -380,7 +432,6 @@ def _visual(ctx: RuleContext) -> Decision | None:
             res = cand
         elif cand.ambiguous and cand.ids:
             return _clarify_target(ctx, cand, "ask about")
-    _ = m
     if res is not None and res.single is not None:
         args["object_id"] = res.single
     return ToolCallDecision(name="answer_visual_question", arguments=args)
@@ -388,61 +439,46 @@ def _visual(ctx: RuleContext) -> Decision | None:
 
 def _list(ctx: RuleContext) -> Decision | None:
     t = ctx.text
-    wh = re.match(
-        r"^(?:what|which|any) ([a-z ]+?) (?:are there|do (?:we|you|i) (?:have|see)|are (?:in|on|around|here|visible|mapped)|"
-        r"exist|can you see|have you (?:found|seen|mapped)|did you (?:find|see|map)|are in the (?:room|map|scene))\b",
-        t,
-    )
+    wh = _WHICH_CLASS_EXISTS.match(t)
     if wh:
         lab = _plural_class(ctx, wh.group(1))
         if lab is not None:
             return ToolCallDecision(name="list_objects", arguments={"label": lab})
-    bare = re.fullmatch(
-        r"(?:give me |get me |show me |show |list )?(?:the |all |all the |every |each )?([a-z ]+?)", t
-    )
+    bare = _BARE_CLASS.fullmatch(t)
     if bare and len(bare.group(1).split()) <= 3:
         lab = _plural_class(ctx, bare.group(1))
         if lab is not None and ctx.linker.index.match(bare.group(1)) is not None:
             return ToolCallDecision(name="list_objects", arguments={"label": lab})
-    if re.fullmatch(r"(?:the |an |full |complete )?(?:inventory|object list|list of objects)", t):
+    if _INVENTORY.fullmatch(t):
         return ToolCallDecision(name="list_objects", arguments={})
-    if not re.search(
-        r"\b(?:list|enumerate|how many|count|number of|show (?:me )?(?:all|every|the)|which (?:objects|things|items)|what (?:objects|things|items)|"
-        r"all (?:the )?\w+s\b|are there any|is there any|give me (?:all|every|a list)|sort|sorted|ordered|every)\b",
-        t,
-    ):
+    if not _LIST_TOPIC.search(t):
         return None
     args: dict[str, Any] = {}
-    scope = re.sub(r"\b(?:closest|nearest|farthest|furthest)\b.*$", "", t)
-    scope = re.sub(r"\b(?:to|from) (?:me|us|the robot|robot|you)\b", "", scope)
+    scope = _EXTREMUM_CLAUSE.sub("", t)
+    scope = _FROM_SPEAKER_OR_ROBOT.sub("", scope)
     hit = ctx.linker.index.match(scope or t)
     if hit is not None:
-        args["label"] = ctx.linker._label_of(hit[0], [])
-    elif re.search(r"\b(?:how many|list|are there any|is there any|count)\b", t):
-        m = re.search(r"\b(?:how many|list|are there any|is there any|count)\b(.*)$", t)
+        args["label"] = ctx.linker.label_of(hit[0])
+    elif _COUNT_WORD.search(t):
+        m = _AFTER_COUNT_WORD.search(t)
         label = _unknown_class_word(m.group(1) if m else "")
         if label and singular(label.split()[-1]) not in KNOWN_CLASSES and label not in KNOWN_CLASSES:
             return NoCallDecision(reply="I can only count and list objects in the map.")
         if label:
             args["label"] = label
-    if re.search(r"\b(?:closest|nearest|distance|by distance|nearest first|closest first)\b", t):
+    if _BY_DISTANCE.search(t):
         args["sort_by"] = "distance"
-        args["reference"] = "operator" if re.search(r"\b(?:me|my|i am)\b", t) else "robot"
-    elif re.search(r"\b(?:by|sorted by|ordered by|order of|sort by) (?:quality|psnr)\b", t):
+        args["reference"] = "operator" if _SPEAKER.search(t) else "robot"
+    elif _BY_QUALITY.search(t):
         args["sort_by"] = "quality"
-    elif re.search(r"\b(?:by|sorted by|ordered by|order of|sort by) coverage\b", t):
+    elif _BY_COVERAGE.search(t):
         args["sort_by"] = "coverage"
-    elif re.search(
-        r"\b(?:by|sorted by|ordered by|alphabetical(?:ly)?|sort by) (?:label|name)\b|\balphabetical", t
-    ):
+    elif _BY_LABEL.search(t):
         args["sort_by"] = "label"
-    lim = re.search(
-        r"\b(?:first|top|closest|nearest|only|up to|at most|limit(?: to)?) (\d+)\b|\b(\d+) (?:closest|nearest|objects|things|items)\b",
-        t,
-    )
+    lim = _LIST_LIMIT.search(t)
     if lim:
         args["limit"] = int(lim.group(1) or lim.group(2))
-    m = re.search(r"\bin (?:the )?([a-z]+(?: [a-z]+)?)$", t)
+    m = _IN_PLACE.search(t)
     if m:
         place = _place(ctx, m.group(1))
         if place is not None:
@@ -452,19 +488,13 @@ def _list(ctx: RuleContext) -> Decision | None:
 
 def _describe(ctx: RuleContext) -> Decision | None:
     t = ctx.text
-    m = re.search(
-        r"\b(?:describe|tell me (?:more |everything |all |something |anything )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
-        r"what (?:is|are) (?:this|that|it|these|those)\b|what do you know about|give me (?:the )?details|"
-        r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on)|"
-        r"what is (?:the )?(?:object|thing|item|one)(?: that)? (?=i am (?:pointing|looking|aiming) at))",
-        t,
-    )
+    m = _DESCRIBE.search(t)
     if m is None:
         return None
     rest = t[m.end() :].strip(" ,")
-    if m.group(0).startswith("what") and re.search(r"\b(?:this|that|it|these|those)$", m.group(0)):
+    if m.group(0).startswith("what") and _ENDS_DEICTIC.search(m.group(0)):
         rest = m.group(0).split()[-1] + (" " + rest if rest else "")
-    if m.group(0).startswith(("what is object", "what is item", "what is id", "what is number", "what is #")):
+    if m.group(0).startswith(_WHAT_IS_ID):
         rest = m.group(0)[len("what is ") :]
     res = _target(ctx, rest or None)
     if res.single is not None:
@@ -474,28 +504,22 @@ def _describe(ctx: RuleContext) -> Decision | None:
 
 def _find(ctx: RuleContext) -> Decision | None:
     t = ctx.text
-    m = re.search(
-        r"\b(?:find|where is|where are|where can i find|where did|locate|search(?: for)?|look for|look up|is there an?|are there|"
-        r"do we have|do you see an?|have you seen|spot|seek|any sign of|show me where|where|which one is|got an?)\b",
-        t,
-    )
+    m = _FIND.search(t)
     if m is None:
         return None
     rest = t[m.end() :].strip(" ,")
-    rest = re.sub(
-        r"\b(?:in the (?:map|scene|room)|around here|anywhere|for me|located|placed|go)\b", " ", rest
-    )
-    rest = re.sub(r"^(?:me |us )", "", rest).strip()
+    rest = _FIND_FILLER.sub(" ", rest)
+    rest = _LEADING_ME.sub("", rest).strip()
     q = _query_text(rest)
-    if not q or q in {"it", "this", "that", "they", "them"}:
+    if not q or q in _PRONOUNS:
         d = ctx.linker.deixis()
         if d.single is not None:
             return ToolCallDecision(name="describe_object", arguments={"object_id": d.single})
         return ClarifyDecision(question="What should I look for?", reason=ClarifyReason.MISSING_ARGUMENT)
     hit = ctx.linker.index.match(rest)
-    plural = bool(re.search(r"\b(?:all|every|each)\b|\bwhere are\b|\bare there\b", t)) or (
+    plural = bool(_PLURAL_CUE.search(t)) or (
         hit is not None and any(w != singular(w) for w in rest.split()[hit[2] : hit[3]])
     )
     if hit is not None and plural and len(_clean_np(rest).split()) <= 4:
-        return ToolCallDecision(name="list_objects", arguments={"label": ctx.linker._label_of(hit[0], [])})
+        return ToolCallDecision(name="list_objects", arguments={"label": ctx.linker.label_of(hit[0])})
     return ToolCallDecision(name="find_objects", arguments={"query": q[:200]})

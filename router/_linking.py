@@ -323,9 +323,7 @@ class Linker:
                 d = self.deixis()
                 picked = [i for i in d.ids if i in {c.id for c in cands}]
                 if picked:
-                    return Resolved(
-                        ids=picked, label=self._label_of(labels, cands), source="deixis", point=d.point
-                    )
+                    return Resolved(ids=picked, label=self.label_of(labels), source="deixis", point=d.point)
         # a pronoun head ("the one by the window", "anything on the table") only without deixis or a number
         pronoun_ok = hit is not None or not (
             re.search(r"\b\d+\b", p)
@@ -363,7 +361,9 @@ class Linker:
             ids=best, source="label", ambiguous=len(best) > 1 and want_single, notes=["semantic search"]
         )
 
-    def _label_of(self, labels: set[str], cands: Sequence[SceneObject]) -> str:
+    def label_of(self, labels: set[str]) -> str:
+        """The one label to name a phrase that matched ``labels`` (an index hit's label set): the
+        label itself when there is one, else the one with the most objects (ties: alphabetical)."""
         if len(labels) == 1:
             return next(iter(labels))
         counts = {lab: len(self.index.by_label.get(lab, [])) for lab in labels}

@@ -237,13 +237,6 @@ def _thresholds(t: str) -> dict[str, float]:
     return out
 
 
-# conventions where two tools could answer (measured, see docs/router.md)
-_SUPERLATIVE_AS_LIST = (
-    True  # "which chair is closest to me": spatial_query nearest (True: list_objects limit 1)
-)
-
-_QUALITY_SUPERLATIVE_AS_LIST = True  # "the object with the lowest coverage": list_objects sorted, limit 1
-
 _POV = re.compile(
     r"\s*,?\s*\b(?:from my (?:point of view|perspective|side|position|viewpoint)|from where i (?:stand|am)|as i see it|"
     r"from my view|(?:as )?seen from (?:me|here)|from the robot'?s? (?:point of view|perspective|view|viewpoint))\b"
@@ -266,7 +259,7 @@ def _plural_class(ctx: RuleContext, phrase: str) -> str | None:
     toks = phrase.split()[hit[2] : hit[3]]
     if not toks or toks[-1] == singular(toks[-1]):
         return None
-    return ctx.linker._label_of(hit[0], [])
+    return ctx.linker.label_of(hit[0])
 
 
 _NOT_CLASS = {
