@@ -41,7 +41,7 @@ from ._live import (
     start_live_mapping,
 )
 from ._model_fetch import fetch_model, model_files_present
-from ._publish import PublishConfig, ScenePublisher
+from ._publish import MapState, PublishConfig, ScenePublisher
 from ._quality import QualityTracker, masked_sse, psnr_from_sse
 from ._runner import RunnerStats, SegmenterRunner
 from ._segmenter import (
@@ -100,6 +100,7 @@ __all__ = [
     "LiveMappingResult",
     "LocalAuditor",
     "MapHooks",
+    "MapState",
     "MiniLMEmbedder",
     "ModelFetchError",
     "ObjectState",

@@ -28,7 +28,7 @@ from ._learned import LearnedSegmenter
 from ._learned_config import LearnedSegmenterConfig
 from ._model_fetch import model_files_present
 from ._process import ProcessSegmenter
-from ._publish import PublishConfig, ScenePublisher
+from ._publish import MapState, PublishConfig, ScenePublisher
 from ._runner import RunnerStats
 from ._segmenter import GroundTruthSegmenter, HttpSegmenter, Segmenter
 from ._semantic_mapper import SemanticMapper, SemanticsConfig
@@ -278,16 +278,7 @@ def run_live_mapping(
                 if len(gm.model) == len(ids):
                     gm.model.instance = ids  # the Gaussians carry their object's id
         state: Any = sem if sem is not None else _Empty()
-        v = publisher.maybe_publish(
-            state,
-            clock_t,
-            bounds=base.bounds.aabb,
-            floor_z=base.bounds.floor_z,
-            gaussian_count=base.gaussian_count,
-            stats=base.mapper,
-            robot=base.robot,
-            force=True,
-        )
+        v = publisher.maybe_publish(state, clock_t, MapState.of(base), force=True)
         nonlocal last_artifacts
         every = cfg.publish.artifacts_interval_s
         if v is not None and every is not None and (force or clock_t - last_artifacts >= every):

@@ -7,7 +7,7 @@ EXPORTS = {
     "AuditorUnavailableError", "Assignment", "ColorKeySegmenter", "Detection", "EmbeddingError",
     "FusionHooks", "GroundTruthSegmenter", "HttpSegmenter", "HttpVLMAuditor", "Instance",
     "InstanceConfig", "InstanceMap", "LabelSplatConfig", "LabelSplats", "LiveConfig",
-    "LiveMappingHandle", "LiveMappingResult", "LocalAuditor", "MapHooks", "MiniLMEmbedder",
+    "LiveMappingHandle", "LiveMappingResult", "LocalAuditor", "MapHooks", "MapState", "MiniLMEmbedder",
     "ObjectState", "PendingMerge", "PendingSplit", "Proposal", "PublishConfig", "QualityTracker",
     "RunnerStats", "ScenePublisher", "SegmentInput", "SegmentRequest", "SegmentResponse",
     "Segmentation", "Segmenter", "SegmenterError", "SegmenterResponseError", "SegmenterRunner",

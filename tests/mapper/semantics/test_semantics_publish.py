@@ -11,6 +11,7 @@ from mapper.semantics import (
     FusionHooks,
     GroundTruthSegmenter,
     LiveConfig,
+    MapState,
     PublishConfig,
     ScenePublisher,
     SemanticMapper,
@@ -31,7 +32,7 @@ def test_publisher_versions_and_merge_lineage(store, sem_synthetic) -> None:  # 
         published = []
         for f in ds:
             sm.add(f)
-            v = pub.maybe_publish(sm, f.timestamp, bounds=BOX)
+            v = pub.maybe_publish(sm, f.timestamp, MapState(BOX))
             if v is not None:
                 published.append((v, f.timestamp))
         # dataset clock at 10 fps: t = 0, 1, 2, 3 s
@@ -40,7 +41,7 @@ def test_publisher_versions_and_merge_lineage(store, sem_synthetic) -> None:  # 
         # force an explicit merge of two active instances and publish it
         a, b = sorted(i.id for i in sm.instances.active())[:2]
         sm.instances.merge(b, a, 0.8, 3.9)
-        v = pub.maybe_publish(sm, 3.9, bounds=BOX, force=True)
+        v = pub.maybe_publish(sm, 3.9, MapState(BOX), force=True)
     finally:
         sm.close()
     snap = store.latest()
@@ -182,8 +183,8 @@ def test_published_objects_carry_measured_attributes(store, sem_synthetic) -> No
     try:
         for f in ds:
             sm.add(f)
-            pub.maybe_publish(sm, f.timestamp, bounds=BOX)
-        pub.maybe_publish(sm, 4.0, bounds=BOX, force=True)
+            pub.maybe_publish(sm, f.timestamp, MapState(BOX))
+        pub.maybe_publish(sm, 4.0, MapState(BOX), force=True)
     finally:
         sm.close()
     snap = store.latest()
