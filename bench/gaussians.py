@@ -194,9 +194,10 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=None)
     ap.add_argument("--voxel", type=float, default=0.02)
     ap.add_argument("--set", nargs="*", default=[], help="GaussianConfig overrides key=json")
-    ap.add_argument("--out", type=Path, default=Path("/tmp/gaussians_bench.json"))
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_gaussians.json")
     ap.add_argument("--images", type=Path, default=None)
     args = ap.parse_args()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.scene == "icl" and not args.data.is_dir():
         print(f"skip: {args.data} is absent (see ../shared/data/README.md)")
         return 0

@@ -17,7 +17,7 @@ ground-truth object (>= 400 pixels in view) is *found* when a detection's mask o
 with IoU >= 0.5 and the label agrees (the detector's COCO names through the label map; "chair" also
 counts for an armchair, "table" for a coffee/side table); precision = detections that find an object.
 The renderer's flat-coloured boxes are far from COCO photographs, so these numbers are a floor.
-Prints a table and writes ``bench/learned_segmenter.json``.
+Prints a table and writes ``out/bench_learned_segmenter.json`` (``--json`` elsewhere).
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def main() -> int:
     p.add_argument("--frames", type=int, default=8, help="ICL frames timed per size")
     p.add_argument("--synthetic-frames", type=int, default=12)
     p.add_argument("--model", default="centernet", choices=["centernet", "nanodet"])
-    p.add_argument("--json", type=Path, default=ROOT / "bench" / "learned_segmenter.json")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "bench_learned_segmenter.json")
     args = p.parse_args()
     seg = LearnedSegmenter(LearnedSegmenterConfig(model=args.model))
     import torch
@@ -161,6 +161,7 @@ def main() -> int:
         f"(recall {q['recall']}), precision {q['precision']} of {q['detections']} detections; "
         f"{q['per_label_found_of']}"
     )
+    args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1) + "\n")
     return 0
 

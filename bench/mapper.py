@@ -8,7 +8,7 @@
 4. Gaussians over the TSDF vs TSDF colour alone on held-out views (every 8th frame, never used for
    optimisation), within a stated wall-time budget; comparison images.
 
-Usage: .venv/bin/python bench/mapper.py [--budget 60] [--out /tmp/mapper_bench.json] [--images docs/images]
+Usage: .venv/bin/python bench/mapper.py [--budget 60] [--out out/bench_mapper.json] [--images docs/images]
 """
 
 from __future__ import annotations
@@ -187,10 +187,11 @@ def main() -> int:
     ap.add_argument("--tracker", nargs="+", default=["klt"], choices=["klt", "orb"])
     ap.add_argument("--image-scale", type=float, default=0.5, help="tracker image scale")
     ap.add_argument("--repeat", type=int, default=1, help="run each tracking+fusion config this many times")
-    ap.add_argument("--out", type=Path, default=Path("/tmp/mapper_bench.json"))
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_mapper.json")
     ap.add_argument("--images", type=Path, default=None)
     ap.add_argument("--skip", nargs="*", default=[], choices=["tracking", "intrinsics", "gaussians"])
     args = ap.parse_args()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     if not args.data.is_dir():
         print(f"skip: {args.data} is absent (see ../shared/data/README.md)")
         return 0

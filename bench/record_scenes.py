@@ -1,4 +1,4 @@
-"""Re-record evaluation scenes from the mapper's real output (issue 7 section 6, issue 5 section 1).
+"""Re-record evaluation scenes from the mapper's real output.
 
 For each named scene, the mapper maps the scene's ground-truth layout with its synthetic RGB-D renderer
 (``mapper.semantics.run_live_mapping``: TSDF fusion on the renderer's poses, the ground-truth segmenter,
@@ -8,12 +8,15 @@ store; the published versions are then exported to ``<out>/<scene>_mapped/`` as 
 ``"source": "mapper"`` and no ``gt_of``, so the corpus associates online ids by box IoU).
 
 ```
-.venv/bin/python bench/record_scenes.py                         # living_room and office, defaults below
+.venv/bin/python bench/record_scenes.py                         # living_room and office into out/scenes
 .venv/bin/python bench/record_scenes.py --scenes lab --size 160x120 --frames 90
+.venv/bin/python bench/record_scenes.py --out eval_corpus/scenes --json bench/record_scenes.json
 python -m eval_corpus                                           # then regenerate the cases
 ```
 
-Prints a table and writes ``bench/record_scenes.json``. Segmentation is synchronous on the dataset
+By default nothing tracked changes: the scenes go to ``out/scenes/<scene>_mapped/`` and the table's
+rows to ``out/bench_record_scenes.json``; the third line replaces the committed scenes (and their
+recorded rows), which the corpus generator reads. Prints a table and writes the JSON. Segmentation is synchronous on the dataset
 clock and versions are cut on the dataset clock, so a rerun publishes the same versions with the same
 object ids, labels, statuses and merges (checked for living_room: identical), but the mapper's threaded
 fusion moves centroids and boxes by up to ~2 mm and ``mapper.fps`` is wall-clock; that is why the
@@ -273,7 +276,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scenes", default="living_room,office", help="comma-separated layout names")
     p.add_argument("--from", dest="src", type=Path, default=ROOT / "eval_corpus" / "scenes")
-    p.add_argument("--out", type=Path, default=ROOT / "eval_corpus" / "scenes")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=ROOT / "out" / "scenes",
+        help="eval_corpus/scenes replaces the committed scenes",
+    )
     p.add_argument("--size", default="160x120", help="renderer width x height")
     p.add_argument("--frames", type=int, default=90, help="orbit frames (30 fps dataset clock)")
     p.add_argument("--rate", type=float, default=10.0, help="segmentations per dataset second")
@@ -282,7 +290,7 @@ def main() -> int:
     p.add_argument("--icl-rate", type=float, default=5.0, help="ICL: learned segmentations per second")
     p.add_argument("--icl-interval", type=float, default=0.5, help="ICL: dataset seconds between versions")
     p.add_argument("--icl-model", default="centernet", choices=["centernet", "nanodet"], help="ICL: detector")
-    p.add_argument("--json", type=Path, default=ROOT / "bench" / "record_scenes.json")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "bench_record_scenes.json")
     args = p.parse_args()
     w, h = (int(x) for x in args.size.lower().split("x"))
     rows = []
@@ -311,6 +319,7 @@ def main() -> int:
     if args.json.is_file():
         done = {r["scene"] for r in rows}
         kept = [r for r in json.loads(args.json.read_text()) if r.get("scene") not in done]
+    args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(kept + rows, indent=1) + "\n")
     return 0
 

@@ -1,7 +1,7 @@
 """Semantic mapping benchmark on the bundled synthetic living room (ground truth from its layout).
 
     .venv/bin/python bench/semantics.py [--size 160x120] [--frames 240] [--fps 10] [--rate 2]
-        [--fps-repeats 10] [--fps-pace 2] [--out bench/semantics.json]
+        [--fps-repeats 10] [--fps-pace 2] [--out out/bench_semantics.json]
 
 Prints a table and writes JSON: mIoU/mAcc/f-mIoU/f-Acc (k=5 label transfer to the ground-truth
 surface), semantic coverage with and without Label Splats, centroid errors (box centre vs the layout
@@ -21,11 +21,12 @@ import os
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
-from mapper.semantics import GroundTruthSegmenter, LabelSplatConfig, SemanticsConfig
-from mapper.semantics._evaluate import evaluate_semantics
+from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset  # noqa: E402
+from mapper.semantics import GroundTruthSegmenter, LabelSplatConfig, SemanticsConfig  # noqa: E402
+from mapper.semantics._evaluate import evaluate_semantics  # noqa: E402
 
 
 def main() -> int:
@@ -40,7 +41,7 @@ def main() -> int:
     ap.add_argument(
         "--fps-pace", type=float, default=2.0, help="x the dataset clock; 0 = as fast as possible"
     )
-    ap.add_argument("--out", default="bench/semantics.json")
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_semantics.json")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))
     K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(w, h)
@@ -71,8 +72,9 @@ def main() -> int:
     for k, v in row.items():
         if k not in ("per_class_iou", "config", "centroid_errors_cm"):
             print(f"{k:36s} {v:.2f}" if isinstance(v, float) else f"{k:36s} {v}")
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(row, indent=2))
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(row, indent=2) + "\n")
+    print(f"wrote {a.out}")
     return 0
 
 

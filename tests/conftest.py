@@ -1,4 +1,4 @@
-"""Shared store fixtures (owned by the store engineer).
+"""Shared store fixtures.
 
 * ``store``: a fresh ``SceneStore``, parametrized over a SQLite file in ``tmp_path`` and a
   PostgreSQL schema of its own at 127.0.0.1:5432 (dropped afterwards). PostgreSQL cases skip with

@@ -205,7 +205,7 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def build_mapper(dataset: Any, config: LiveConfig) -> Any:
-    """The mapping engineer's ``Mapper`` for ``dataset`` (its poses as the external source)."""
+    """The mapper's ``Mapper`` for ``dataset`` (its poses as the external source)."""
     from mapper._config import load_preset, preset_names
     from mapper._mapper import Mapper
     from mapper._poses import ExternalPoses
