@@ -105,6 +105,12 @@ class _Frames:
         return ref or None
 
 
+def late_frames(ends_s: list[float], arrivals_s: list[float]) -> int:
+    """Frames whose work ended (``ends_s[i]``, seconds from the start) after the next frame arrived
+    (``arrivals_s[i + 1]``): the mapper fell behind the camera. The last frame has no next one."""
+    return sum(int(end > nxt) for end, nxt in zip(ends_s, arrivals_s[1:], strict=False))
+
+
 def _one_pass(
     frames: list[Any],
     dataset: Any,
@@ -128,13 +134,13 @@ def _one_pass(
     load0 = _load()
     times: list[float] = []
     cpu = 0.0
-    late = 0
+    ends: list[float] = []  # when each frame's work ended, seconds from the start
     t_wall = time.perf_counter()
     mapper.start()
     ts0 = frames[0].timestamp if frames else 0.0
     speed = pace if pace is not None and pace > 0 else 0.0  # 0: as fast as possible
     try:
-        for i, f in enumerate(frames):
+        for f in frames:
             if speed:  # frames arrive at the dataset's rate (x pace), as a camera's would
                 ahead = (f.timestamp - ts0) / speed - (time.perf_counter() - t_wall)
                 if ahead > 0:
@@ -159,9 +165,7 @@ def _one_pass(
             t1 = time.perf_counter()
             times.append(t1 - t0)
             cpu += time.thread_time() - c0
-            if speed and i + 1 < len(frames):
-                due_next = (frames[i + 1].timestamp - ts0) / speed
-                late += int(t1 - t_wall > due_next)
+            ends.append(t1 - t_wall)
         wall = time.perf_counter() - t_wall
         if sem is not None:
             sem.finish()
@@ -190,7 +194,7 @@ def _one_pass(
         frame_ms_median=1000 * float(np.median(times)) if times else 0.0,
         frame_ms_p90=1000 * float(np.percentile(times, 90)) if times else 0.0,
         cpu_ms=1000 * cpu / max(1, n),
-        late=late,
+        late=late_frames(ends, [(f.timestamp - ts0) / speed for f in frames]) if speed else 0,
         sustained_fps=n / wall if wall > 0 else 0.0,
         load_avg_1min=(load0 + _load()) / 2,
         **extra,

@@ -61,6 +61,7 @@ class SegmenterRunner:
         self._clock = clock
         self._cv = threading.Condition()
         self._pending: SegmentInput | Callable[[], SegmentInput] | None = None
+        self._armed = False  # the pending request may start (False between offer(wake=False) and wake())
         self._busy = False
         self._closed = False
         if max_results < 1:
@@ -95,8 +96,8 @@ class SegmenterRunner:
 
     def offer(self, request: SegmentInput, *, wake: bool = True) -> bool:
         """Offer one frame; True when it was handed to the worker. ``wake=False`` hands it over without
-        waking the worker: ``wake()`` starts it later (the mapper's thread finishes its frame first, so
-        the worker does not compete with it for the interpreter)."""
+        starting it: the worker takes it at ``wake()`` (or ``close()``), never before (the mapper's thread
+        finishes its frame first, so the worker does not compete with it for the interpreter)."""
         return self.offer_lazy(request.timestamp, request, wake=wake)
 
     def offer_lazy(
@@ -122,6 +123,7 @@ class SegmenterRunner:
                 self._dropped_backlog += 1
                 return False
             self._pending = request
+            self._armed = wake
             self._requested += 1
             if wake:
                 self._cv.notify()
@@ -131,6 +133,7 @@ class SegmenterRunner:
         """Start the worker on a request handed over with ``offer(..., wake=False)`` (no-op otherwise)."""
         with self._cv:
             if self._pending is not None:
+                self._armed = True
                 self._cv.notify()
 
     def poll(self) -> list[Segmentation]:
@@ -197,12 +200,13 @@ class SegmenterRunner:
         background_priority()
         while True:
             with self._cv:
-                while self._pending is None and not self._closed:
+                while not self._closed and (self._pending is None or not self._armed):
                     self._cv.wait()
                 if self._closed and self._pending is None:
                     return
                 req = self._pending
                 self._pending = None
+                self._armed = False
                 self._busy = True
             assert req is not None
             result: Segmentation | None = None

@@ -1,4 +1,5 @@
-"""Nothing semantic runs on the ingest thread in background mode; the ingest-fps measurement's shape."""
+"""Nothing semantic runs on the ingest thread in background mode; the ingest-fps measurement's shape
+(its numbers are measured by bench/semantics.py, not asserted here)."""
 
 from __future__ import annotations
 
@@ -90,21 +91,15 @@ def test_ingest_fps_measurement_alternates_and_counts(sem_synthetic) -> None:  #
     assert r.frame_ms_ratio > 0 and r.cpu_ratio > 0
 
 
-def test_ingest_fps_counts_late_frames_when_the_camera_outruns_the_mapper(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
-    from mapper.semantics._ingest_fps import measure_ingest_fps
+def test_a_frame_is_late_when_its_work_ends_after_the_next_one_arrives() -> None:
+    # how late a real mapper runs is a measurement (bench/semantics.py reports it); the rule is not
+    from mapper.semantics._ingest_fps import late_frames
 
-    ds = sem_synthetic  # 10 fps: at pace 1000 a frame is due every 0.1 ms, far below one ingest
-    r = measure_ingest_fps(
-        ds,
-        GroundTruthSegmenter(ds.layout),
-        SemanticsConfig(),
-        repeats=1,
-        frames=10,
-        pace=1000.0,
-        warmup_frames=0,
-    )
-    assert r.late >= 8 and r.late_no_semantics >= 8  # of the 9 frames that have a next one
-    assert all(p.late <= 9 for p in r.passes) and r.sustained_fps > 0
+    arrivals = [0.0, 0.1, 0.2, 0.3]
+    assert late_frames([0.05, 0.15, 0.25, 0.9], arrivals) == 0  # the last frame has no next one
+    assert late_frames([0.15, 0.15, 0.35, 0.4], arrivals) == 2  # frames 0 and 2
+    assert late_frames([0.1, 0.2, 0.3], arrivals[:3]) == 0  # done exactly on arrival is on time
+    assert late_frames([], []) == 0
 
 
 def test_bootstrap_interval_of_the_mean() -> None:
@@ -187,41 +182,50 @@ def test_add_frame_does_not_wait_for_the_semantic_lock(sem_synthetic) -> None:  
         sm.close()
 
 
-class _Clocked:
-    """A segmenter that records when (perf_counter) each request started."""
+class _Watching:
+    """A segmenter that records, as each request starts, whether its frame's block is still open."""
 
-    name = "clocked"
+    name = "watching"
 
     def __init__(self, inner: GroundTruthSegmenter) -> None:
         self.inner = inner
-        self.started: list[float] = []
+        self.open_frames: set[int] = set()  # frames inside their ingesting() block (the test keeps it)
+        self.started_inside: list[tuple[int, bool]] = []
 
     def segment(self, request):  # type: ignore[no-untyped-def]
-        self.started.append(time.perf_counter())
+        self.started_inside.append((request.frame_index, request.frame_index in self.open_frames))
         return self.inner.segment(request)
+
+
+def _segmented(sm: SemanticMapper, timeout_s: float = 30.0) -> None:
+    """Wait until every request handed to the segmenter has finished (or failed)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        st = sm.stats()
+        if st.completed + st.errors >= st.requested:
+            return
+        threading.Event().wait(0.005)
+    raise AssertionError(f"segmenter still busy after {timeout_s} s: {sm.stats()}")
 
 
 def test_requests_made_inside_ingesting_start_after_the_frame(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
     ds = sem_synthetic
-    seg = _Clocked(GroundTruthSegmenter(ds.layout))
+    seg = _Watching(GroundTruthSegmenter(ds.layout))
     sm = SemanticMapper(seg, SemanticsConfig(rate_hz=5, background_integration=True))
-    blocks: list[tuple[float, float]] = []
     try:
         for f in list(ds)[:12]:
             with sm.ingesting():
-                t0 = time.perf_counter()
+                seg.open_frames.add(f.index)
                 sm.add(f)
-                time.sleep(0.03)  # the rest of the mapper's frame: the segmenter must not start yet
-                t1 = time.perf_counter()
-            blocks.append((t0, t1))
-            time.sleep(0.02)
+                threading.Event().wait(0.01)  # the rest of the mapper's frame (gives a woken worker time)
+                seg.open_frames.discard(f.index)  # the frame is done; the block exits right after
+            _segmented(sm)  # this frame's request (if due) done before the next frame
         sm.finish()
     finally:
         sm.close()
-    assert len(seg.started) >= 3 and sm.segmentations == len(seg.started)
-    # no request started inside a frame's block (each began after the block it was made in)
-    for t in seg.started:
-        assert not any(a <= t < b for a, b in blocks), (t, blocks)
+    assert len(seg.started_inside) >= 3 and sm.segmentations == len(seg.started_inside)
+    # no request started while the block it was made in was open: it is handed over at the exit
+    assert [inside for _i, inside in seg.started_inside] == [False] * len(seg.started_inside)
 
 
 def test_add_frame_refuses_bad_colour_on_every_frame(sem_synthetic) -> None:  # type: ignore[no-untyped-def]

@@ -171,8 +171,12 @@ def test_runner_deferred_wake_and_lazy_requests() -> None:
             return SegmentInput(frame_index=0, timestamp=0.0, color=img)
 
         assert runner.offer_lazy(0.0, build, wake=False)
-        time.sleep(0.2)
-        assert seg.calls == [] and built == []  # handed over, not started
+        # handed over, not started: the worker takes a deferred request at wake() only, even when its
+        # condition is notified for another reason (poked here as any other notify would)
+        with runner._cv:
+            runner._cv.notify_all()
+        assert not runner.wait_idle(0.3)  # still pending
+        assert seg.calls == [] and built == []
         runner.wake()
         assert runner.wait_idle(5) and seg.calls == [0]
         assert built and built[0] != threading.get_native_id()  # built in the worker's thread
