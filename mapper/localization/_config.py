@@ -82,6 +82,46 @@ class RelocConfig(BaseModel):
     bow_words: int = Field(default=256, gt=1)
 
 
+class AnchorConfig(BaseModel):
+    """Drift correction of the shadow tracker while it covers an outage: ICP of the frame's depth
+    against the nearest keyframes' clouds, accepted under a gate, applied part of the way."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    enabled: bool = True
+    every: int = Field(default=3, gt=0, description="covered frames between two alignments")
+    keyframes: int = Field(default=3, gt=0, description="nearest keyframes whose clouds are the target")
+    keyframe_sources: tuple[str, ...] = Field(
+        default=("primary", "reloc"), description="keyframes of these sources only (never 'shadow')"
+    )
+    min_overlap: float = Field(default=0.3, gt=0, le=1, description="a target keyframe sees this much")
+    cols: int = Field(default=64, gt=0, description="frame depth sampled on this many columns")
+    depth_max: float = Field(default=3.0, gt=0, description="frame depth used up to this (noise ~ z^2)")
+    max_corr_m: float = Field(default=0.05, gt=0)
+    iterations: int = Field(default=15, gt=0)
+    min_fitness: float = Field(default=0.6, gt=0, le=1)
+    max_rmse_m: float = Field(default=0.025, gt=0)
+    min_constraint: float = Field(
+        default=0.02,
+        ge=0,
+        le=0.34,
+        description="translation corrected only along eigenvectors of mean(n n^T) over the matches with "
+        "an eigenvalue of at least this (1/3 each: a corner of three planes)",
+    )
+    max_shift_m: float = Field(
+        default=0.03,
+        gt=0,
+        description="correction allowed right after an anchor (plus what it left, plus the drift since)",
+    )
+    max_shift_deg: float = Field(default=3.0, gt=0)
+    sigma_m: float = Field(
+        default=0.002, gt=0, description="position noise of an accepted alignment (sets the Kalman gain)"
+    )
+    gain: float = Field(default=0.3, gt=0, le=1, description="share of an accepted correction at most")
+    max_step_m: float = Field(default=0.005, gt=0, description="camera moved at most this per anchor")
+    max_step_deg: float = Field(default=0.3, gt=0)
+
+
 class LocalizationConfig(BaseModel):
     """The primary source (external poses), the shadow tracker and the hand-over between them."""
 
@@ -116,6 +156,7 @@ class LocalizationConfig(BaseModel):
     blend_frames: int = Field(default=30, gt=0, description="frames over which the correction is blended out")
     keyframes: KeyframeConfig = KeyframeConfig()
     reloc: RelocConfig = RelocConfig()
+    anchor: AnchorConfig = AnchorConfig()
     keyframes_from_shadow: bool = Field(
         default=False, description="shadow-tracked frames may become keyframes (default: only trusted ones)"
     )

@@ -7,6 +7,9 @@ Per frame (``Localizer.estimate``):
    trusted, ``T_map_shadow`` is re-estimated from the overlap of both (the average over the last
    ``anchor_window`` frames of ``T_map_cam(primary) @ inv(T_shadow_cam)``), so the shadow's prediction
    ``T_map_shadow @ T_shadow_cam`` is the primary pose to within the shadow's drift over a few frames.
+   While the shadow covers an outage, every ``anchor.every`` frames its prediction is aligned to the
+   keyframes' clouds (``ShadowAnchor``); an alignment that passes the gate moves ``T_map_shadow`` part
+   of the way, so the shadow's drift is corrected against the map without a jump.
 2. The primary is *trusted* when it has a sample (no timeout: ``ExternalPoses.max_gap``), its reported
    sigma is small enough, and it agrees with the shadow's prediction (``jump_m``, ``jump_deg``): a wrong
    primary pose (a jump) is rejected and the shadow covers for it.
@@ -36,6 +39,7 @@ from .._errors import ConfigError
 from .._poses import ExternalPoses, PoseEstimate
 from .._tracking import KLTTracker, TrackerConfig
 from ..datasets._frame import F64, Frame, Intrinsics
+from ._anchor import ShadowAnchor, anchor_correction, anchor_gain
 from ._config import LocalizationConfig
 from ._keyframes import KeyframeDB, Relocalizer, RelocResult, rotation_deg
 
@@ -101,6 +105,7 @@ class Localizer:
         self.shadow = KLTTracker(K, c.shadow or tracker or TrackerConfig())
         self.db = KeyframeDB(K, c.keyframes, c.reloc.bow_words, c.reloc.icp_depth_max)
         self.reloc = Relocalizer(self.db, c.reloc)
+        self.anchor = ShadowAnchor(self.db, c.anchor)
         self.state = LocState.NOT_LOCALIZED
         self.source = "none"
         self.confidence = 0.0
@@ -114,13 +119,20 @@ class Localizer:
         self._offset: tuple[F64, float] | None = None  # a consistent primary offset and when it began
         self._blend: tuple[F64, int] | None = None  # correction, frames into the blend
         self._unverified_run = 0
+        self._covered = 0  # frames the shadow has covered since the outage began or it was seeded
+        self._anchored_t = 0.0  # when the shadow was last aligned to the map (or began covering)
+        self._anchor_left_m = 0.0  # the part of the last accepted correction not applied yet
+        self._shadow_var = 0.0  # position variance of the shadow's prediction (m^2)
+        self._var_t = 0.0  # when it was last grown
         self.events: list[LocEvent] = []
         self.reloc_ms: list[float] = []
+        self.anchor_ms: list[float] = []
+        self.anchor_steps_cm: list[float] = []
         self.corrections_cm: list[float] = []
         self.counts = {
             "primary": 0, "shadow": 0, "reloc": 0, "not_localized": 0, "primary_rejected": 0,
             "primary_timeout": 0, "takeovers": 0, "handbacks": 0, "reloc_attempts": 0, "reloc_accepted": 0,
-            "keyframes": 0,
+            "keyframes": 0, "anchor_attempts": 0, "anchor_accepted": 0,
         }  # fmt: skip
 
     # -- helpers -----------------------------------------------------------------------------------
@@ -137,7 +149,7 @@ class Localizer:
             return None
         return P
 
-    def _seed_shadow(self, frame: Frame, T: F64) -> None:
+    def _seed_shadow(self, frame: Frame, T: F64, by_primary: bool = True) -> None:
         """Restart the shadow tracker at this frame, its frame = the map frame here."""
         self.shadow.reset()
         self.shadow.observe(frame.color, frame.depth, T, frame.index)
@@ -145,6 +157,9 @@ class Localizer:
         self._anchors.append(np.eye(4))
         self.T_map_shadow = np.eye(4)
         self._shadow_live = True
+        self._covered, self._anchored_t, self._anchor_left_m = 0, frame.timestamp, 0.0
+        self._var_t = frame.timestamp
+        self._shadow_var = 0.0 if by_primary else self.config.anchor.sigma_m**2
 
     def _keyframe(self, frame: Frame, T: F64, source: str, reloc: RelocResult | None = None) -> None:
         kc = self.config.keyframes
@@ -213,6 +228,8 @@ class Localizer:
             # take over
             self.state, self._outage_since, self._return_run, self._offset = LocState.OUTAGE, t, 0, None
             self._blend = None
+            self._covered, self._anchored_t, self._anchor_left_m = 0, t, 0.0
+            self._shadow_var, self._var_t = 0.0, t
             self.counts["takeovers"] += 1
             self._event(frame, "takeover", reason="jump" if P is not None else "no primary")
             return self._covering(frame, pred, P, T_sh, blank, sh_inliers)
@@ -251,6 +268,7 @@ class Localizer:
         rr: RelocResult | None = None
         if T is not None:
             conf = min(1.0, sh_inl / 150.0) * math.exp(-(t - self._outage_since) / 60.0)
+            T = self._anchored(frame, T)
         else:
             rr = self._relocalize(frame)
             if rr.accepted and rr.T_world_cam is not None:
@@ -259,7 +277,7 @@ class Localizer:
                 if self.state is LocState.NOT_LOCALIZED:
                     self._event(frame, "relocalized", keyframe=int(rr.keyframe or 0), inliers=rr.inliers)
                 if not blank:
-                    self._seed_shadow(frame, T)
+                    self._seed_shadow(frame, T, by_primary=False)
                     self._event(frame, "shadow_seeded", by="reloc")
         if T is None:
             if P is not None:  # primary alone, no witness: accept it once it has been steady for a while
@@ -293,6 +311,34 @@ class Localizer:
         elif c.keyframes_from_shadow:
             self._keyframe(frame, T, "shadow")
         return self._out(frame, T, src, conf, sh_inl)
+
+    def _anchored(self, frame: Frame, pred: F64) -> F64:
+        """The shadow's prediction, aligned to the map every ``anchor.every`` covered frames."""
+        c = self.config
+        self._covered += 1
+        if not c.anchor.enabled or self._covered % c.anchor.every:
+            return pred
+        self.counts["anchor_attempts"] += 1
+        self._shadow_var += (c.drift_m_per_s * max(0.0, frame.timestamp - self._var_t)) ** 2
+        self._var_t = frame.timestamp
+        dt = max(0.0, frame.timestamp - self._anchored_t)
+        slack = c.anchor.max_shift_m + self._anchor_left_m + c.drift_m_per_s * dt
+        r = self.anchor.register(frame.depth, pred, slack)
+        self.anchor_ms.append(r.ms)
+        if not r.accepted or r.T_world_cam is None:
+            return pred
+        S, share = anchor_correction(pred, r.T_world_cam, c.anchor, anchor_gain(self._shadow_var, c.anchor))
+        self._anchor_left_m = (1.0 - share) * r.shift_m
+        self._shadow_var *= 1.0 - share
+        self.T_map_shadow = S @ self.T_map_shadow
+        # the samples averaged into T_map_shadow at the hand-back move with it (else the stale ones
+        # would pull the prediction back by the drift just corrected)
+        self._anchors = deque((S @ A for A in self._anchors), maxlen=self._anchors.maxlen)
+        self.counts["anchor_accepted"] += 1
+        self._anchored_t = frame.timestamp
+        out: F64 = S @ pred
+        self.anchor_steps_cm.append(100 * float(np.linalg.norm(out[:3, 3] - pred[:3, 3])))
+        return out
 
     def _handback(
         self, frame: Frame, P: F64, C: F64, T_sh: F64 | None, blank: bool, sh_inl: int

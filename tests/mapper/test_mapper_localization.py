@@ -1,17 +1,23 @@
-"""Map-continuous localization: outage wrapper, shadow take-over / hand-back, jump rejection, keyframe
+"""Map-continuous localization: outage wrapper, shadow take-over / hand-back, jump rejection, the
+shadow's drift corrected against the keyframes (and its ICP pinned to a slow reference), keyframe
 relocalisation of a kidnapped frame, and the outage policy (nothing fused while not localized)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from mapper import ConfigError, ExternalPoses, Mapper, load_preset
+from mapper._tracking import TrackResult
 from mapper.datasets import DepthNoise, Frame, Intrinsics, OrbitTrajectory, PoseSample, SyntheticDataset
 from mapper.localization import (
+    AnchorConfig,
     JumpSpec,
     KeyframeDB,
     LocalizationConfig,
@@ -19,8 +25,12 @@ from mapper.localization import (
     OutageDataset,
     OutagePlan,
     Relocalizer,
+    ShadowAnchor,
+    anchor_correction,
+    icp_point_to_plane_reference,
     parse_outage,
     primary_trajectory,
+    translation_constraint,
 )
 
 K = Intrinsics(width=200, height=150, fx=164.0, fy=164.0, cx=99.5, cy=74.5)
@@ -156,6 +166,139 @@ def test_wrong_primary_jump_is_rejected(frames: list[Frame]) -> None:
     # the shadow covers the jump, then return_frames - 1 more frames until the primary is consistent again
     assert jumped <= loc.counts["shadow"] <= jumped + loc.config.return_frames
     assert loc.state.value in ("nominal", "handback")
+
+
+class _Drifting:
+    """The shadow tracker with a known drift added to its output from frame ``start`` on: ``v`` m/s
+    along ``axis`` (its own state is untouched, as a visual odometry's drift would not be seen by it)."""
+
+    def __init__(self, inner: Any, start: int, v: float, axis: tuple[float, float, float]) -> None:
+        self.inner, self.start, self.v, self.axis = inner, start, v, np.asarray(axis)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def track(self, color: np.ndarray, depth: np.ndarray, index: int = 0) -> TrackResult:
+        r: TrackResult = self.inner.track(color, depth, index)
+        if r.T_world_cam is None or index < self.start:
+            return r
+        T = r.T_world_cam.copy()
+        T[:3, 3] += self.axis * self.v * (index - self.start) / 30.0
+        return dataclasses.replace(r, T_world_cam=T)
+
+
+def _there_and_back(frames: list[Frame], n: int) -> list[Frame]:
+    """The first ``n`` frames, then the same views in reverse (re-stamped): a return through mapped space."""
+    seq = frames[:n] + frames[n - 1 :: -1]
+    return [f.model_copy(update={"index": k, "timestamp": k / 30.0}) for k, f in enumerate(seq)]
+
+
+def _run_drifting(frames: list[Frame], anchor: AnchorConfig) -> tuple[list[float], list[float], Localizer]:
+    """Out along the orbit with the primary, back through the same views in an outage with 2 cm/s of
+    injected shadow drift: errors in the outage, and each frame's extra motion over the reference."""
+    seq = _there_and_back(frames, 60)
+    ds = OutageDataset(_Frames(seq), OutagePlan(start_s=2.0, duration_s=5.0))
+    cfg = LocalizationConfig(anchor=anchor, drift_m_per_s=0.03)  # how fast this shadow may drift
+    loc = Localizer(K, cfg, ExternalPoses(primary_trajectory(ds), 0.0, 0.1))
+    loc.shadow = _Drifting(loc.shadow, 60, 0.02, (0.0, 0.6, 0.8))  # type: ignore[assignment]
+    errs, jumps = [], []
+    prev: tuple[np.ndarray, np.ndarray] | None = None
+    for f in seq:
+        p = loc.estimate(f)
+        assert p is not None and f.T_world_cam is not None
+        if ds.plan.in_window(f.timestamp):
+            assert p.source == "shadow"
+            errs.append(100 * float(np.linalg.norm(p.T_world_cam[:3, 3] - f.T_world_cam[:3, 3])))
+        if prev is not None:
+            jumps.append(_extra_motion_cm(prev[0], p.T_world_cam, prev[1], f.T_world_cam))
+        prev = (p.T_world_cam, f.T_world_cam)
+    return errs, jumps, loc
+
+
+def test_shadow_drift_is_corrected_against_the_keyframes(frames: list[Frame]) -> None:
+    """A known drift of the shadow (2 cm/s along y and z, which the floor and the far wall constrain)
+    through a 2 s outage: uncorrected the error reaches ~6 cm; anchored to the keyframes' clouds it is
+    held near 2 cm, and no pose jumps."""
+    off, jumps_off, loc_off = _run_drifting(frames, AnchorConfig(enabled=False))
+    on, jumps, loc = _run_drifting(frames, AnchorConfig())
+    assert loc_off.counts["anchor_attempts"] == 0
+    assert np.mean(off[-10:]) > 4.5, off[-10:]  # the injected drift (4 cm) and the shadow's own
+    assert loc.counts["anchor_accepted"] >= 0.8 * loc.counts["anchor_attempts"] >= 15
+    assert np.mean(on[-10:]) < 2.5 and max(on) < 3.0, on
+    assert np.mean(on) < 0.5 * np.mean(off)
+    # each anchor moves the camera at most max_step_m: no jump beyond the shadow's frame-to-frame noise
+    assert max(loc.anchor_steps_cm) <= 100 * AnchorConfig().max_step_m + 1e-6
+    assert max(jumps) < max(jumps_off) + 0.5 and max(jumps) < 1.5, (max(jumps), max(jumps_off))
+
+
+def test_anchor_gate_refuses_what_the_geometry_or_the_drift_cannot_explain(frames: list[Frame]) -> None:
+    db = _database(frames, 30)
+    anchor = ShadowAnchor(db)
+    q = frames[17]  # between keyframes, a view of the floor and two walls
+    assert q.T_world_cam is not None
+    T_off = q.T_world_cam.copy()
+    T_off[:3, 3] += (0.02, -0.015, 0.01)  # 2.7 cm of drift
+    r = anchor.register(q.depth, T_off, slack_m=0.05)
+    assert r.accepted, r.reason
+    assert r.T_world_cam is not None and r.constrained_dims == 3
+    assert 100 * np.linalg.norm(r.T_world_cam[:3, 3] - q.T_world_cam[:3, 3]) < 1.0
+    # the same correction when the shadow cannot have drifted that far: refused, reason given
+    r2 = anchor.register(q.depth, T_off, slack_m=0.01)
+    assert not r2.accepted and "beyond the drift" in r2.reason
+    # the frame sees one flat wall only: no more than its normal is corrected
+    wall = np.full(q.depth.shape, 1.5, np.float32)
+    r3 = anchor.register(wall, T_off, slack_m=0.05)
+    assert r3.constrained_dims <= 1 and (not r3.accepted or r3.constraint < 0.02)
+    # a correction is applied a bounded part of the way, about the camera
+    cfg = AnchorConfig()
+    S, s = anchor_correction(T_off, q.T_world_cam, cfg, cfg.gain)
+    moved = 100 * np.linalg.norm((S @ T_off)[:3, 3] - T_off[:3, 3])
+    assert s == pytest.approx(min(cfg.gain, cfg.max_step_m / 0.02693), rel=1e-2)
+    assert moved == pytest.approx(100 * s * 0.02693, rel=1e-2)
+
+
+def test_translation_constraint() -> None:
+    z = np.tile([0.0, 0.0, 1.0], (100, 1))
+    assert translation_constraint(z) == pytest.approx(0.0, abs=1e-9)  # one plane: degenerate
+    corner = np.concatenate([np.tile(v, (100, 1)) for v in np.eye(3)])
+    assert translation_constraint(corner) == pytest.approx(1 / 3)
+    two = corner[:200]
+    assert translation_constraint(two) == pytest.approx(0.0, abs=1e-9)  # a corridor: slides along it
+
+
+def test_anchor_icp_matches_the_slow_reference(frames: list[Frame]) -> None:
+    """Open3D's point-to-plane ICP (the fast path) against the numpy / scipy reference."""
+    import open3d as o3d
+
+    db = _database(frames, 30)
+    anchor = ShadowAnchor(db)
+    q = frames[17]
+    assert q.T_world_cam is not None
+    kfs = db.nearest(q.T_world_cam, 3)
+    tgt = o3d.geometry.PointCloud()
+    for k, _ in kfs:
+        tgt += k.cloud
+    src = anchor.source_points(q.depth)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        T0 = q.T_world_cam.copy()
+        T0[:3, 3] += rng.uniform(-0.03, 0.03, 3)
+        reg = o3d.pipelines.registration
+        r = reg.registration_icp(
+            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)), tgt, 0.05, T0,
+            reg.TransformationEstimationPointToPlane(), reg.ICPConvergenceCriteria(max_iteration=15),
+        )  # fmt: skip
+        T_ref, fit, rmse = icp_point_to_plane_reference(
+            src, np.asarray(tgt.points), np.asarray(tgt.normals), T0, 0.05, 15
+        )
+        T_fast = np.asarray(r.transformation)
+        assert np.linalg.norm(T_fast[:3, 3] - T_ref[:3, 3]) < 1e-3
+        assert (
+            np.degrees(np.linalg.norm(Rotation.from_matrix(T_fast[:3, :3].T @ T_ref[:3, :3]).as_rotvec()))
+            < 0.05
+        )
+        assert fit == pytest.approx(r.fitness, abs=0.01) and rmse == pytest.approx(r.inlier_rmse, rel=0.05)
+        assert 100 * np.linalg.norm(T_ref[:3, 3] - q.T_world_cam[:3, 3]) < 1.0
 
 
 def _database(frames: list[Frame], upto: int) -> KeyframeDB:
