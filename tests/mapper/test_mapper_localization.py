@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mapper import ConfigError, ExternalPoses, Mapper, load_preset
-from mapper._tracking import TrackResult
+from mapper import ConfigError, ExternalPoses, Mapper, TrackResult, load_preset
 from mapper.datasets import DepthNoise, Frame, Intrinsics, OrbitTrajectory, PoseSample, SyntheticDataset
 from mapper.localization import (
     AnchorConfig,
