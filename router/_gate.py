@@ -289,9 +289,7 @@ class ConfirmationGate:
         return self.ctx.proposals.get(proposal_id)  # tools.UnknownProposalError names proposal_id
 
     def _mission_of(self, p: Proposal) -> MissionInfo | None:
-        if p.mission_id is None:
-            return None
-        return self.ctx.robot.mission(p.mission_id)
+        return self.ctx.mission_of(p)
 
     @staticmethod
     def _refused(p: Proposal | None, policy: str, reason: str) -> GateOutcome:

@@ -1,5 +1,7 @@
 """The Scene Model: typed, versioned map state, its SQL store and merge lineage."""
 
+from ._agent_records import MissionRecord, OutboxRecord, ProposalRecord, SessionRecord
+from ._agent_store import AgentStateStore
 from ._annotate import with_attributes
 from ._api import SceneStoreAPI
 from ._artifacts import ARTIFACT_KINDS, Artifact, ArtifactInfo
@@ -15,6 +17,7 @@ from ._attributes import (
     srgb_to_lab,
 )
 from ._codec import canonical_snapshot, parse_snapshot
+from ._dispatch_lease import DispatchLease
 from ._errors import (
     LineageError,
     SceneModelError,
@@ -64,10 +67,12 @@ __all__ = [
     "SCHEMA_VERSION",
     "SPLATS_TYPE",
     "STORE_SCHEMA_VERSION",
+    "AgentStateStore",
     "Artifact",
     "ArtifactInfo",
     "ColorAttribute",
     "DeltaHeader",
+    "DispatchLease",
     "LabelCandidate",
     "LayoutObject",
     "LineageError",
@@ -76,11 +81,14 @@ __all__ = [
     "MemoryRecord",
     "MemoryRecordIn",
     "MergeEvent",
+    "MissionRecord",
     "NamedPlace",
     "ObjectAttributes",
     "ObjectQuality",
     "ObjectStatus",
+    "OutboxRecord",
     "Primitive",
+    "ProposalRecord",
     "Resolution",
     "ResolveMode",
     "ResolveStatus",
@@ -92,6 +100,7 @@ __all__ = [
     "SceneObject",
     "SceneStore",
     "SceneStoreAPI",
+    "SessionRecord",
     "SizeAttribute",
     "SnapshotValidationError",
     "SplatsHeader",

@@ -8,6 +8,7 @@ from sqlmodel import SQLModel
 from ._codec import decode_object, object_json, state_hash
 from ._errors import StoreRuntimeError
 from ._tables import (
+    AGENT_TABLES,
     STORE_SCHEMA_VERSION,
     TABLES,
     ArtifactRow,
@@ -62,6 +63,9 @@ def ensure_schema(conn: Connection, backend: str) -> int:
     if v == 3:
         table_of(ArtifactRow).create(conn)
         v = 4
+    if v == 4:
+        SQLModel.metadata.create_all(conn, tables=AGENT_TABLES)
+        v = 5
     if v != found:
         conn.execute(update(SchemaMetaRow).where(_M.key == _KEY).values(value=str(v)))
     return found

@@ -14,6 +14,8 @@ Layout versions (``schema_meta.store_schema_version``):
    changed between two versions).
 4. adds ``scene_artifact``: the map's heavy artefacts of a version (TSDF mesh, Gaussians PLY) as blobs,
    so that every server on the same store serves them (no shared file system needed).
+5. adds the agent's state (``_agent_tables.py``): ``agent_proposal``, ``dispatch_outbox``,
+   ``agent_mission``, ``agent_session``.
 
 ``_migrate.ensure_schema`` upgrades an older database in place, one step at a time.
 """
@@ -34,7 +36,9 @@ from sqlalchemy import (
 )
 from sqlmodel import Field, SQLModel
 
-STORE_SCHEMA_VERSION = 4
+from ._agent_tables import AGENT_MODELS
+
+STORE_SCHEMA_VERSION = 5
 OPEN_END = 2**62  # valid_to of an object state that is still current
 
 
@@ -175,8 +179,10 @@ TABLES = [
         SplitRow,
         MemoryRow,
         ArtifactRow,
+        *AGENT_MODELS,
     )
 ]
+AGENT_TABLES = [table_of(m) for m in AGENT_MODELS]
 
 # Layout 1, kept verbatim so tests can build a database "written by an older release".
 LAYOUT_V1_DDL = (

@@ -26,6 +26,7 @@ from tools import (
     ToolKind,
     ToolRuntimeError,
     WallClock,
+    agent_state_for,
     execute,
     get_registry,
     validate_arguments,
@@ -147,7 +148,8 @@ def create_app(
     check_exposure(settings.host, settings.tokens)  # settings built with model_copy skip the validator
     owns_store = ctx is None and store is None
     if ctx is None:
-        ctx = ToolContext(store or open_store(settings.db_url), settings.tools, clock=WallClock())
+        scene_store = store or open_store(settings.db_url)
+        ctx = ToolContext(scene_store, settings.tools, clock=WallClock(), state=agent_state_for(scene_store))
     tool_ctx: ToolContext = ctx
     from router import ConfirmationGate
 
@@ -196,6 +198,7 @@ def create_app(
                     await t
             tool_pool.shutdown(wait=False, cancel_futures=True)
             if owns_store:
+                tool_ctx.close_state()
                 tool_ctx.store.close()
 
     dev_note = (

@@ -52,10 +52,27 @@ class SessionGuard:
         self._used: dict[str, float] = {}
         self._held: dict[str, set[str]] = {}
         self.on_drop: list[Callable[[str], None]] = []
+        ctx.owner_of = self._held_owner  # stored with the session, so another worker or a restart knows it
+
+    def _held_owner(self, session_id: str) -> str | None:
+        with self._lock:
+            return self._owner.get(session_id)
 
     def owner(self, session_id: str) -> str | None:
         with self._lock:
-            return self._owner.get(session_id)
+            return self._known_owner(session_id)
+
+    def _known_owner(self, session_id: str) -> str | None:
+        """The owner held here, else the one the store recorded (another worker, an earlier run);
+        call with ``self._lock`` held."""
+        owner = self._owner.get(session_id)
+        if owner is None and self.ctx.has_session(session_id):
+            owner = self.ctx.session(session_id, create=False).owner
+            if owner is not None:
+                self._owner[session_id] = owner
+                self._held.setdefault(owner, set()).add(session_id)
+                self._used[session_id] = self._clock()
+        return owner
 
     def held(self, principal: Principal) -> int:
         with self._lock:
@@ -65,7 +82,7 @@ class SessionGuard:
         """For a write: the session becomes ``principal``'s if nobody holds it (within the cap);
         ``PermissionDeniedError`` when another principal does, ``TooManyError`` at the cap."""
         with self._lock:
-            owner = self._owner.get(session_id)
+            owner = self._known_owner(session_id)
             if owner is None:
                 mine = self._held.setdefault(principal.id, set())
                 if len(mine) >= self.max_per_principal:
@@ -94,7 +111,7 @@ class SessionGuard:
         """For a read: True when the session exists (it is ``principal``'s); False when nobody holds it;
         ``PermissionDeniedError`` when another principal does (unless ``operator_may`` and an operator)."""
         with self._lock:
-            owner = self._owner.get(session_id)
+            owner = self._known_owner(session_id)
             if owner is None:
                 return False
             if owner != principal.id and not (operator_may and principal.role is Role.OPERATOR):
@@ -118,7 +135,7 @@ class SessionGuard:
         if session_id is None or principal.role is Role.OPERATOR:
             return True
         with self._lock:
-            return self._owner.get(session_id) == principal.id
+            return self._known_owner(session_id) == principal.id
 
     def prune(self, busy: Callable[[str], bool] | None = None) -> list[str]:
         """Drop sessions idle for ``idle_s`` (``busy(session_id)`` True keeps one: a pending proposal)."""

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     adapter = None
     if getattr(args, "robot", "sim") != "sim":
         from scene_model import open_store
-        from tools import ToolContext
+        from tools import ToolContext, agent_state_for
         from tools._events import WallClock
         from tools.robots._factory import make_adapter, make_gateway
 
@@ -100,8 +100,13 @@ def run(args: argparse.Namespace) -> int:
             vda_manufacturer=args.vda_manufacturer,
             vda_serial=args.vda_serial,
         )
+        scene_store = open_store(settings.db_url)
         ctx = ToolContext(
-            open_store(settings.db_url), settings.tools, robot=make_gateway(adapter), clock=WallClock()
+            scene_store,
+            settings.tools,
+            robot=make_gateway(adapter),
+            clock=WallClock(),
+            state=agent_state_for(scene_store),
         )
         app = create_app(settings, ctx=ctx)
         print(f"cogreal serve: robot over {args.robot} ({adapter.name})")

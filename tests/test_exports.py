@@ -3,6 +3,12 @@
 import scene_model
 
 SCENE_MODEL_EXPORTS = {
+    "AgentStateStore",
+    "DispatchLease",
+    "MissionRecord",
+    "OutboxRecord",
+    "ProposalRecord",
+    "SessionRecord",
     "COLOR_NAMES",
     "COLOR_TABLE",
     "ColorAttribute",

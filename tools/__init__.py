@@ -26,6 +26,7 @@ from ._args import (
 from ._catalog import get_registry, tool_schemas
 from ._config import PlannerConfig, SearchConfig, ToolConfig
 from ._context import ToolContext
+from ._dispatch import Dispatcher, agent_state_for
 from ._errors import (
     FieldIssue,
     NoFreeGoalError,
@@ -101,6 +102,7 @@ __all__ = [
     "DescribeObjectArgs",
     "DescribeObjectResult",
     "DialogueTurn",
+    "Dispatcher",
     "Event",
     "EventBus",
     "FieldIssue",
@@ -179,6 +181,7 @@ __all__ = [
     "VisualAnswer",
     "WallClock",
     "Waypoint",
+    "agent_state_for",
     "execute",
     "get_registry",
     "point_problem",

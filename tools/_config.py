@@ -55,6 +55,18 @@ class ToolConfig(BaseModel):
     )
     safety: SafetyConfig = SafetyConfig()
     robot: SimRobotConfig = SimRobotConfig()
+    robot_id: str = Field(
+        default="robot",
+        min_length=1,
+        max_length=200,
+        description="the robot this server releases proposals to (one dispatcher per robot id)",
+    )
+    dispatch_wait_s: float = Field(
+        default=5.0,
+        gt=0.0,
+        le=60.0,
+        description="how long an acceptance in a worker that is not the dispatcher waits for the release",
+    )
     planner: PlannerConfig = PlannerConfig()
     search: SearchConfig = SearchConfig()
     vlm: VLMConfig = VLMConfig()

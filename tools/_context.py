@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 from scene_model import (
+    AgentStateStore,
     MemoryKind,
     MemoryRecord,
     ObjectStatus,
@@ -25,6 +26,7 @@ from scene_model import (
 )
 
 from ._config import ToolConfig
+from ._dispatch import Dispatcher
 from ._errors import (
     ProposalStateError,
     SceneEmptyError,
@@ -59,14 +61,35 @@ class ToolContext:
         *,
         robot: RobotGateway | None = None,
         clock: Clock | None = None,
+        state: AgentStateStore | None = None,
     ) -> None:
         self.store = store
         self.config = config or ToolConfig()
         self.clock: Clock = clock or SimClock()
         self.robot: RobotGateway = robot or SimulatedRobot(self.config.robot)
         self.events = EventBus(self.clock)
-        self.proposals = ProposalBook(self.clock.now, self.config.proposal_ttl_s, self._proposal_changed)
+        # the agent's state: the server passes the store's database (``agent_state_for``); alone, a
+        # private in-memory SQLite database runs the same statements
+        self.state = state or AgentStateStore("sqlite://")
+        self.proposals = ProposalBook(
+            self.state,
+            self.clock.now,
+            self.config.proposal_ttl_s,
+            self._proposal_changed,
+            scene_id=self.config.scene_id,
+            robot_id=self.config.robot_id,
+        )
+        self.dispatcher = Dispatcher(
+            self.state,
+            self.robot,
+            robot_id=self.config.robot_id,
+            now=self.clock.now,
+            proposal=self.proposals.get,
+            released=self.proposals.released,
+            wait_s=self.config.dispatch_wait_s,
+        )
         self._sessions: dict[str, SessionState] = {}
+        self.owner_of: Callable[[str], str | None] | None = None  # the server's session owners
         self._lock = threading.RLock()
         self._view: SceneView | None = None
         self._checked_at = -math.inf
@@ -77,24 +100,50 @@ class ToolContext:
 
     # -- sessions -----------------------------------------------------------------------------
     def session(self, session_id: str = "default", *, create: bool = True) -> SessionState:
-        """The session's state; with ``create=False`` an unknown session gets a throw-away state that is
-        not kept (a read in a session nobody opened creates nothing)."""
+        """The session's state (cached here, loaded from the store when another process or an earlier
+        run wrote it); with ``create=False`` an unknown session gets a throw-away state that is not kept
+        (a read in a session nobody opened creates nothing)."""
         with self._lock:
             s = self._sessions.get(session_id)
-            if s is None:
-                s = SessionState(session_id, self.config.history_limit)
-                if create:
-                    self._sessions[session_id] = s
+            if s is not None:
+                return s
+            rec = self.state.load_session(session_id)
+            if rec is not None:
+                s = SessionState.from_body(session_id, self.config.history_limit, rec.body)
+                s.owner = rec.owner
+                self._sessions[session_id] = s
+                return s
+            s = SessionState(session_id, self.config.history_limit)
+            if create:
+                self._sessions[session_id] = s
             return s
+
+    def save_session(self, session_id: str) -> None:
+        """Write a kept session's state to the store (after every tool call and pose update)."""
+        with self._lock:
+            s = self._sessions.get(session_id)
+        if s is None:
+            return
+        if self.owner_of is not None:
+            s.owner = self.owner_of(session_id) or s.owner
+        self.state.save_session(
+            session_id, scene_id=self.config.scene_id, owner=s.owner, now=self.clock.now(), body=s.to_body()
+        )
+
+    def close_state(self) -> None:
+        """Give up the dispatcher lease and close the agent state store (the server's shutdown)."""
+        self.dispatcher.close()
+        self.state.close()
 
     def has_session(self, session_id: str) -> bool:
         with self._lock:
-            return session_id in self._sessions
+            return session_id in self._sessions or self.state.load_session(session_id) is not None
 
     def drop_session(self, session_id: str) -> bool:
         """Forget a session's state (highlights, view, operator pose, history); True when it existed."""
         with self._lock:
-            return self._sessions.pop(session_id, None) is not None
+            here = self._sessions.pop(session_id, None) is not None
+        return self.state.delete_session(session_id) or here
 
     # -- scene --------------------------------------------------------------------------------
     def view(self, version: int | None = None) -> SceneView:
@@ -260,25 +309,30 @@ class ToolContext:
 
     def set_operator_pose(self, session_id: str, pose: Pose2D) -> None:
         self.session(session_id).operator_pose = pose
+        self.save_session(session_id)
 
     # -- robot ----------------------------------------------------------------------------------
     def execute_proposal(self, proposal_id: str) -> MissionInfo:
-        """Release an ACCEPTED proposal to the robot; at most once (a second call returns the same mission).
+        """Release an ACCEPTED proposal to the robot; once, across every process on the store (a second
+        call returns the same mission).
 
         The gate (router/gate.py) calls this after marking the proposal accepted and re-validating it.
         """
-        with self._lock:
-            p = self.proposals.get(proposal_id)
-            if p.status != "accepted":
-                raise ProposalStateError(
-                    f"proposal {proposal_id} is {p.status}; only an accepted proposal is released",
-                    field="proposal_id",
-                )
-            if p.mission_id is not None:
-                return self.robot.mission(p.mission_id)
-            info = self.robot.start(p, self.clock.now())
-            self.proposals.set_mission(proposal_id, info.mission_id)
-            return info
+        p = self.proposals.get(proposal_id)
+        if p.status != "accepted":
+            raise ProposalStateError(
+                f"proposal {proposal_id} is {p.status}; only an accepted proposal is released",
+                field="proposal_id",
+            )
+        if p.mission_id is not None:
+            return self.dispatcher.mission(p)
+        return self.dispatcher.release(proposal_id)  # claims the outbox row: sent once across processes
+
+    def mission_of(self, proposal: Proposal) -> MissionInfo | None:
+        """A released proposal's mission (from this process's robot or the store), else None."""
+        if proposal.mission_id is None:
+            return None
+        return self.dispatcher.mission(proposal)
 
     def cancel_all(self, mission_id: str | None = None) -> list[str]:
         return self.robot.cancel(mission_id, self.clock.now())
@@ -291,6 +345,7 @@ class ToolContext:
             self.clock.advance(dt)
         self.robot.advance(self.clock.now())
         self.proposals.expire_due()
+        self.dispatcher.drain()
         self.poll_scene()
 
     def poll_scene(self) -> int | None:
@@ -309,4 +364,5 @@ class ToolContext:
         self.events.publish("proposal", p.model_dump(mode="json"), session_id=p.session_id)
 
     def _mission_changed(self, info: MissionInfo) -> None:
+        self.dispatcher.record(info)
         self.events.publish("mission", info.model_dump(mode="json"))

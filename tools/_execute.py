@@ -94,10 +94,19 @@ def run_validated(
                 role="tool", text=str(exc), timestamp=ctx.clock.now(), tool=name, arguments=dumped, ok=False
             )
         )
+        _save(ctx, session_id)
         raise
     except StoreRuntimeError as exc:
         raise StoreFailureError(f"the scene store failed: {exc.reason}") from exc
     scope.session.add_turn(
         DialogueTurn(role="tool", text="ok", timestamp=ctx.clock.now(), tool=name, arguments=dumped, ok=True)
     )
+    _save(ctx, session_id)
     return result
+
+
+def _save(ctx: ToolContext, session_id: str) -> None:
+    try:
+        ctx.save_session(session_id)
+    except StoreRuntimeError as exc:
+        raise StoreFailureError(f"the session store failed: {exc.reason}") from exc

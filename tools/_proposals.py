@@ -1,15 +1,18 @@
-"""Pending robot proposals: the bookkeeping that the confirmation gate (router/gate.py) drives.
+"""Pending robot proposals, kept in the store (``scene_model.AgentStateStore``): the bookkeeping
+that the confirmation gate (router/gate.py) drives.
 
-Transitions: pending -> accepted | declined | expired | superseded. Only ``pending`` moves; an
-accepted proposal is released to the robot at most once (``ToolContext.execute_proposal``).
+Transitions: pending -> accepted | declined | expired | superseded. Only ``pending`` moves, through
+a conditional update in the database, so several server processes sharing one store agree: of two
+acceptances of one proposal, wherever they run, exactly one succeeds. Accepting also queues the
+release (the outbox row) in the same transaction; ``tools._dispatch`` sends it once.
 """
 
 from __future__ import annotations
 
 import builtins
-import itertools
-import threading
 from collections.abc import Callable
+
+from scene_model import AgentStateStore, ProposalRecord
 
 from ._errors import ProposalStateError, UnknownProposalError
 from ._results import Proposal, ProposalStatus, Waypoint
@@ -22,18 +25,49 @@ _MOVES: dict[ProposalStatus, frozenset[ProposalStatus]] = {
     "expired": frozenset(),
     "superseded": frozenset(),
 }
+_COLUMNS = ("proposal_id", "session_id", "status", "message", "mission_id", "created_at", "expires_at")
+EXPIRED_MESSAGE = "expired before it was accepted"
+
+
+def _to_proposal(r: ProposalRecord) -> Proposal:
+    return Proposal.model_validate(
+        {
+            **r.body,
+            "proposal_id": r.proposal_id,
+            "session_id": r.session_id,
+            "status": r.state,
+            "message": r.message,
+            "mission_id": r.mission_id,
+            "scene_version": r.scene_version,
+            "created_at": r.created_at,
+            "expires_at": r.expires_at,
+        }
+    )
+
+
+def _body(p: Proposal) -> dict[str, object]:
+    return p.model_dump(mode="json", exclude=set(_COLUMNS) | {"scene_version"})
 
 
 class ProposalBook:
-    """Thread-safe store of proposals, by id."""
+    """Proposals by id, read from and written to the agent state store (thread- and process-safe)."""
 
-    def __init__(self, now: Callable[[], float], ttl_s: float, on_change: Callable[[Proposal], None]) -> None:
+    def __init__(
+        self,
+        state: AgentStateStore,
+        now: Callable[[], float],
+        ttl_s: float,
+        on_change: Callable[[Proposal], None],
+        *,
+        scene_id: str = "default",
+        robot_id: str = "robot",
+    ) -> None:
+        self.state = state
         self._now = now
         self.ttl_s = ttl_s
         self._on_change = on_change
-        self._lock = threading.RLock()
-        self._items: dict[str, Proposal] = {}
-        self._ids = itertools.count(1)
+        self.scene_id = scene_id
+        self.robot_id = robot_id
 
     def create(
         self,
@@ -49,118 +83,128 @@ class ProposalBook:
     ) -> tuple[Proposal, builtins.list[str]]:
         """A new pending proposal; older pending proposals of the same session become superseded."""
         now = self._now()
-        with self._lock:
-            superseded = [
-                p.proposal_id
-                for p in self._items.values()
-                if p.session_id == session_id and p.status == "pending"
-            ]
-            changed = [self._move(pid, "superseded", "replaced by a newer proposal") for pid in superseded]
-            pid = f"p{next(self._ids)}"
-            proposal = Proposal.model_validate(
-                {
-                    "proposal_id": pid,
-                    "session_id": session_id,
-                    "tool": tool,
-                    "arguments": arguments,
-                    "mission": mission,
-                    "targets": targets,
-                    "waypoints": waypoints,
-                    "scene_version": scene_version,
-                    "created_at": now,
-                    "expires_at": now + self.ttl_s,
-                    "status": "pending",
-                    "message": message,
-                }
-            )
-            self._items[pid] = proposal
+        draft = Proposal.model_validate(
+            {
+                "proposal_id": "p0",
+                "session_id": session_id,
+                "tool": tool,
+                "arguments": arguments,
+                "mission": mission,
+                "targets": targets,
+                "waypoints": waypoints,
+                "scene_version": scene_version,
+                "created_at": now,
+                "expires_at": now + self.ttl_s,
+                "status": "pending",
+                "message": message,
+            }
+        )
+        rec, sup = self.state.create_proposal(
+            scene_id=self.scene_id,
+            session_id=session_id,
+            scene_version=scene_version,
+            created_at=now,
+            expires_at=now + self.ttl_s,
+            message=message,
+            body=_body(draft),
+        )
+        proposal = _to_proposal(rec)
+        changed = [_to_proposal(r) for r in sup]
         for p in [*changed, proposal]:
             self._on_change(p)
-        return proposal, superseded
+        return proposal, [p.proposal_id for p in changed]
+
+    def _read(self, proposal_id: str) -> Proposal:
+        rec = self.state.get_proposal(proposal_id)
+        if rec is None:
+            raise UnknownProposalError(f"no proposal {proposal_id!r}", field="proposal_id")
+        return _to_proposal(rec)
 
     def get(self, proposal_id: str) -> Proposal:
         """The proposal (a pending one past its expiry is marked expired first)."""
-        self.expire_due()
-        with self._lock:
-            if proposal_id not in self._items:
-                raise UnknownProposalError(f"no proposal {proposal_id!r}", field="proposal_id")
-            return self._items[proposal_id]
+        p = self._read(proposal_id)
+        if p.status == "pending" and self._now() >= p.expires_at:
+            self.expire_due()
+            p = self._read(proposal_id)
+        return p
 
     def list(
         self, session_id: str | None = None, status: ProposalStatus | None = None
     ) -> builtins.list[Proposal]:
-        self.expire_due()
-        with self._lock:
-            return [
-                p
-                for p in self._items.values()
-                if (session_id is None or p.session_id == session_id)
-                and (status is None or p.status == status)
-            ]
+        """Proposals (oldest first); pending ones past their expiry are marked expired first."""
+        now = self._now()
+        if status in (None, "pending"):
+            due = [r for r in self.state.list_proposals(session_id, "pending") if now >= r.expires_at]
+            if due:
+                self.expire_due()
+        return [_to_proposal(r) for r in self.state.list_proposals(session_id, status)]
 
     def mark(self, proposal_id: str, status: ProposalStatus, message: str = "") -> Proposal:
         """Move a pending proposal to ``status``; anything else raises ``ProposalStateError``.
 
-        Accepting a proposal whose expiry has passed marks it expired and raises.
+        Accepting is one transaction that also queues the release for the robot's dispatcher; a
+        proposal whose expiry has passed is marked expired and the acceptance raises.
         """
-        self.expire_due()
-        with self._lock:
-            p = self.get(proposal_id)
-            if status == "accepted" and p.status == "expired":
-                raise ProposalStateError(
-                    f"proposal {proposal_id} expired at t={p.expires_at:.1f}; nothing was sent"
-                )
-            out = self._move(proposal_id, status, message)
-        self._on_change(out)
-        return out
-
-    def update(self, proposal_id: str, **fields: object) -> Proposal:
-        """Replace fields of a proposal (the gate's re-validation: redirected targets, new waypoints)."""
-        with self._lock:
-            p = self.get(proposal_id)
-            out = Proposal.model_validate({**p.model_dump(), **fields})
-            self._items[proposal_id] = out
-        self._on_change(out)
-        return out
-
-    def set_mission(self, proposal_id: str, mission_id: str) -> Proposal:
-        with self._lock:
-            p = self._items[proposal_id]
-            out = p.model_copy(update={"mission_id": mission_id})
-            self._items[proposal_id] = out
-        self._on_change(out)
-        return out
-
-    def expire_due(self) -> builtins.list[Proposal]:
-        now = self._now()
-        with self._lock:
-            due = [
-                p.proposal_id for p in self._items.values() if p.status == "pending" and now >= p.expires_at
-            ]
-            changed = [self._move(pid, "expired", "expired before it was accepted") for pid in due]
-        for p in changed:
-            self._on_change(p)
-        return changed
-
-    def _move(self, proposal_id: str, status: ProposalStatus, message: str) -> Proposal:
-        p = self._items[proposal_id]
+        p = self.get(proposal_id)
         if status not in _MOVES[p.status]:
             raise ProposalStateError(
                 f"proposal {proposal_id} is {p.status}; it cannot become {status}", field="proposal_id"
             )
-        out = p.model_copy(update={"status": status, "message": message or p.message})
-        self._items[proposal_id] = out
+        now = self._now()
+        msg = message or p.message
+        if status == "accepted":
+            rec = self.state.accept_proposal(proposal_id, msg, now, self.robot_id)
+        else:
+            rec = self.state.move_proposal(proposal_id, status, msg, now)
+        if rec is None:  # moved by another writer (or it expired) since it was read
+            self.expire_due()
+            got = self._read(proposal_id)
+            if status == "accepted" and got.status == "expired":
+                raise ProposalStateError(
+                    f"proposal {proposal_id} expired at t={got.expires_at:.1f}; nothing was sent"
+                )
+            raise ProposalStateError(
+                f"proposal {proposal_id} is {got.status}; it cannot become {status}", field="proposal_id"
+            )
+        out = _to_proposal(rec)
+        self._on_change(out)
         return out
+
+    def update(self, proposal_id: str, **fields: object) -> Proposal:
+        """Replace fields of a pending proposal (the gate's re-validation: redirected targets, new
+        waypoints); a proposal that is no longer pending is returned unchanged."""
+        p = self._read(proposal_id)
+        out = Proposal.model_validate({**p.model_dump(), **fields})
+        rec = self.state.update_pending_body(proposal_id, _body(out), out.scene_version, self._now())
+        if rec is None:
+            return self._read(proposal_id)
+        out = _to_proposal(rec)
+        self._on_change(out)
+        return out
+
+    def released(self, rec: ProposalRecord) -> Proposal:
+        """Announce a proposal whose release the dispatcher just recorded."""
+        out = _to_proposal(rec)
+        self._on_change(out)
+        return out
+
+    def set_mission(self, proposal_id: str, mission_id: str) -> Proposal:
+        rec = self.state.set_proposal_mission(proposal_id, mission_id, self._now())
+        out = _to_proposal(rec) if rec is not None else self._read(proposal_id)
+        self._on_change(out)
+        return out
+
+    def expire_due(self) -> builtins.list[Proposal]:
+        changed = [_to_proposal(r) for r in self.state.expire_due(self._now(), EXPIRED_MESSAGE)]
+        for p in changed:
+            self._on_change(p)
+        return changed
 
     def prune(self, before: float) -> builtins.list[str]:
         """Forget finished (not pending) proposals created before ``before``; returns their ids.
 
         A released proposal's mission keeps its proposal id; the robot's own retention drops it."""
-        with self._lock:
-            old = [pid for pid, p in self._items.items() if p.status != "pending" and p.created_at < before]
-            for pid in old:
-                del self._items[pid]
-        return old
+        return self.state.prune_proposals(before)
 
     def find(
         self, session_id: str | None = None, status: ProposalStatus | None = None

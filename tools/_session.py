@@ -32,8 +32,32 @@ class SessionState:
         self.look_at_object: int | None = None
         self.operator_pose: Pose2D | None = None
         self.history: deque[DialogueTurn] = deque(maxlen=history_limit)
+        self.owner: str | None = None  # the principal that opened it (set by the server)
         self.lock = threading.RLock()
 
     def add_turn(self, turn: DialogueTurn) -> None:
         with self.lock:
             self.history.append(turn)
+
+    def to_body(self) -> dict[str, Any]:
+        """What the store keeps of the session (``agent_session.body_json``)."""
+        with self.lock:
+            return {
+                "highlights": list(self.highlights),
+                "look_at": self.look_at,
+                "look_at_object": self.look_at_object,
+                "operator_pose": None if self.operator_pose is None else self.operator_pose.model_dump(),
+                "history": [t.model_dump(mode="json") for t in self.history],
+            }
+
+    @classmethod
+    def from_body(cls, session_id: str, history_limit: int, body: dict[str, Any]) -> SessionState:
+        s = cls(session_id, history_limit)
+        s.highlights = [int(i) for i in body.get("highlights", [])]
+        s.look_at = body.get("look_at")
+        s.look_at_object = body.get("look_at_object")
+        pose = body.get("operator_pose")
+        s.operator_pose = None if pose is None else Pose2D.model_validate(pose)
+        for t in body.get("history", []):
+            s.history.append(DialogueTurn.model_validate(t))
+        return s

@@ -3,6 +3,7 @@
 import tools
 
 TOOLS_EXPORTS = {
+    "Dispatcher", "agent_state_for",
     "AnswerVisualQuestionArgs", "ArgsModel", "Box", "CallScope", "CancelMissionArgs", "CancelResult", "Clock",
     "DescribeObjectArgs", "DescribeObjectResult", "DialogueTurn", "Event", "EventBus", "FieldIssue",
     "FindObjectsArgs", "FindObjectsResult", "ForgetArgs", "ForgetResult", "HighlightObjectsArgs",

@@ -1,0 +1,160 @@
+"""Exactly-once release across processes: the conditional accept, the outbox and the dispatcher lease."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from scene_fixture import FAST, publish
+
+from router import ConfirmationGate
+from scene_model import AgentStateStore, open_store
+from tools import Pose2D, ProposalStateError, ToolContext, WallClock, execute
+from tools._proposals import ProposalBook
+
+WORKER = Path(__file__).with_name("accept_race_worker.py")
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _stage(state: AgentStateStore, n: int) -> list[str]:
+    """``n`` pending proposals, one per session (a new one in a session supersedes the older)."""
+    book = ProposalBook(state, time.time, 600.0, lambda p: None)
+    ids = []
+    for i in range(n):
+        p, _ = book.create(
+            session_id=f"s{i}",
+            tool="navigate_to",
+            arguments={"place": "dock"},
+            mission="navigate",
+            targets=[],
+            waypoints=[{"pose": {"x": 1.0 + i * 1e-3, "y": 0.5, "yaw": 0.0}}],  # type: ignore[list-item]
+            scene_version=1,
+        )
+        ids.append(p.proposal_id)
+    return ids
+
+
+@pytest.mark.postgres
+@pytest.mark.slow
+def test_two_workers_race_every_acceptance(pg_url: str, tmp_path: Path) -> None:
+    n = int(os.environ.get("COGREAL_RACE_N", "200"))
+    state = AgentStateStore(pg_url)
+    try:
+        ids = _stage(state, n)
+        (tmp_path / "ids.json").write_text(json.dumps(ids))
+        start_at = time.time() + 4.0  # both imported and connected by then
+        env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    str(WORKER),
+                    pg_url,
+                    str(tmp_path / "ids.json"),
+                    str(start_at),
+                    str(tmp_path / f"w{k}.json"),
+                ],
+                env=env,
+            )
+            for k in range(2)
+        ]
+        try:
+            for p in procs:
+                assert p.wait(timeout=50) == 0
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
+        outs = [json.loads((tmp_path / f"w{k}.json").read_text()) for k in range(2)]
+        assert outs[0]["errors"] == [] and outs[1]["errors"] == []
+        for pid in ids:  # each proposal: one worker released it, the other was told duplicate
+            got = sorted(o["statuses"][pid] for o in outs)
+            assert got == ["duplicate", "executed"], (pid, got)
+        starts = outs[0]["starts"] + outs[1]["starts"]
+        assert sorted(starts) == sorted(ids)  # every proposal reached the robot exactly once
+        assert outs[0]["sent"] + outs[1]["sent"] == n
+        rows = state.outbox_rows()
+        assert len(rows) == n and {r.state for r in rows} == {"sent"}
+        assert {p.state for p in state.list_proposals()} == {"accepted"}
+        missions = state.missions()
+        assert sorted(m.proposal_id for m in missions) == sorted(ids)
+        # one dispatcher per robot: whoever held the lease sent them all (the other only waited)
+        assert {m.worker for m in missions} == {rows[0].claimed_by}
+        assert sorted(o["sent"] for o in outs) == [0, n]
+    finally:
+        state.close()
+
+
+def test_accept_is_conditional_and_queues_one_release(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'a.db'}"
+    a, b = AgentStateStore(url), AgentStateStore(url)  # two handles, as two processes would hold
+    (pid,) = _stage(a, 1)
+    assert a.accept_proposal(pid, "ok", time.time(), "robot") is not None
+    assert b.accept_proposal(pid, "ok", time.time(), "robot") is None  # no longer pending
+    assert b.move_proposal(pid, "declined", "late", time.time()) is None
+    assert [r.proposal_id for r in b.outbox_rows()] == [pid]
+    claimed = a.claim_queued_one(pid, "w1", time.time())
+    assert claimed is not None and b.claim_queued_one(pid, "w2", time.time()) is None
+    assert b.claim_queued("robot", "w2", time.time()) == []
+    a.close()
+    b.close()
+
+
+def test_accepting_an_expired_proposal_queues_nothing(tmp_path: Path) -> None:
+    st = AgentStateStore(f"sqlite:///{tmp_path / 'e.db'}")
+    (pid,) = _stage(st, 1)
+    rec = st.get_proposal(pid)
+    assert rec is not None
+    assert st.accept_proposal(pid, "late", rec.expires_at + 1.0, "robot") is None
+    assert st.outbox_rows() == []
+    assert [r.proposal_id for r in st.expire_due(rec.expires_at + 1.0, "expired")] == [pid]
+    st.close()
+
+
+def test_restart_keeps_pending_proposals_and_never_resends(tmp_path: Path) -> None:
+    """A server that stops (any way) and starts again on the same store: a pending proposal is still
+    pending (or expired with a reason), a claimed-but-unfinished release is failed, not re-sent."""
+    url = f"sqlite:///{tmp_path / 'r.db'}"
+    store = open_store(url)
+    publish(store, 1)
+    ctx = ToolContext(store, FAST, clock=WallClock(), state=AgentStateStore(url))
+    kept = execute(ctx, "navigate_to", {"object_id": 1}, "s1").proposal  # type: ignore[attr-defined]
+    sent = execute(ctx, "navigate_to", {"object_id": 1}, "s2").proposal  # type: ignore[attr-defined]
+    ConfirmationGate(ctx).accept(sent.proposal_id, role="operator")
+    torn = execute(ctx, "navigate_to", {"object_id": 1}, "s3").proposal  # type: ignore[attr-defined]
+    ctx.proposals.mark(torn.proposal_id, "accepted")
+    assert ctx.state.claim_queued_one(torn.proposal_id, "dead-worker", time.time()) is not None
+    # the process is gone: a fresh context on the same database (nothing shared in memory)
+    ctx2 = ToolContext(open_store(url), FAST, clock=WallClock(), state=AgentStateStore(url))
+    ctx2.robot.set_pose(Pose2D(x=0.0, y=0.0, yaw=0.0))
+    assert ctx2.proposals.get(kept.proposal_id).status == "pending"
+    assert ctx2.session("s1", create=False).history  # the dialogue survived too
+    assert ctx2.dispatcher.drain() == []  # nothing queued: the accepted one was sent before
+    row = ctx2.state.outbox(torn.proposal_id)
+    assert row is not None and row.state == "failed" and "server_restarted" in (row.error or "")
+    m = ctx2.state.mission_of(sent.proposal_id)
+    assert m is not None and m.state == "failed" and m.cause == "server_restarted"
+    with pytest.raises(ProposalStateError):
+        ctx2.proposals.mark(sent.proposal_id, "accepted")
+    out = ConfirmationGate(ctx2).accept(sent.proposal_id, role="operator")
+    assert out.status.value == "duplicate"
+    p = ctx2.proposals.get(kept.proposal_id)
+    ctx_future = ToolContext(
+        open_store(url), FAST, clock=_Later(p.expires_at + 1), state=AgentStateStore(url)
+    )
+    gone = ctx_future.proposals.get(kept.proposal_id)
+    assert gone.status == "expired" and gone.message == "expired before it was accepted"
+
+
+class _Later(WallClock):
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+    def now(self) -> float:
+        return self.t

@@ -1,0 +1,214 @@
+"""Exactly-once release of accepted proposals: the outbox rows that acceptance queued, sent by the
+one dispatcher of the robot.
+
+``Dispatcher.release(pid)`` runs in the accepting request. In the process that holds the robot's
+lease it claims that proposal's outbox row (``queued`` -> ``sending``, a conditional update) and
+sends it at once, so the operator gets the mission back; elsewhere it waits for the lease holder
+to send it (``drain`` from the holder's timer), taking the lease over if the holder died. A row is
+claimed once, so it is sent at most once; a row a dead holder claimed but never finished is marked
+``failed`` (``server_restarted``), never re-sent, because the robot may have got it.
+
+When a process takes the lease, missions of this robot that another (dead) dispatcher left running
+are failed with cause ``server_restarted``: the simulated robot cannot re-attach to a goal it did
+not start (a robot adapter that reports its goals could re-attach them instead).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Callable
+
+from scene_model import AgentStateStore, MissionRecord, OutboxRecord, ProposalRecord
+
+from ._errors import RobotUnavailableError, ToolError, UnknownMissionError
+from ._results import MissionInfo, Proposal
+from ._robot import RobotGateway
+
+RESTARTED = "server_restarted"
+_ACTIVE = ("accepted", "running")
+
+
+def agent_state_for(store: object) -> AgentStateStore:
+    """The agent state store in ``store``'s database (a SQL scene store on a file or PostgreSQL),
+    else a private in-memory one."""
+    url = getattr(store, "url", None)
+    if isinstance(url, str) and getattr(store, "backend", None) in ("sqlite", "postgresql"):
+        if ":memory:" not in url and url not in ("sqlite://", "sqlite:///"):
+            return AgentStateStore(url)
+    return AgentStateStore("sqlite://")
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+
+
+class Dispatcher:
+    """Sends one robot's outbox rows; thread-safe. ``now`` is the tools' clock."""
+
+    def __init__(
+        self,
+        state: AgentStateStore,
+        robot: RobotGateway,
+        *,
+        robot_id: str,
+        now: Callable[[], float],
+        proposal: Callable[[str], Proposal],
+        released: Callable[[ProposalRecord], object],
+        wait_s: float = 5.0,
+        worker: str | None = None,
+    ) -> None:
+        self.state = state
+        self.robot = robot
+        self.robot_id = robot_id
+        self.worker = worker or worker_name()
+        self.adapter = type(robot).__name__
+        self._now = now
+        self._proposal = proposal
+        self._released = released
+        self._sending: set[str] = set()
+        self.wait_s = wait_s
+        self._lease = state.lease(robot_id)
+        self._led = False
+        self._lock = threading.RLock()
+        self.sent = 0  # rows this process sent to the robot (tests and benchmarks count them)
+
+    # -- election --------------------------------------------------------------------------------
+    def lead(self) -> bool:
+        """True when this process is the robot's dispatcher (taking the lease if it is free)."""
+        with self._lock:
+            if not self._lease.try_acquire():
+                return False
+            if not self._led:
+                self._led = True
+                self._recover()
+            return True
+
+    def _recover(self) -> None:
+        now = self._now()
+        self.state.fail_in_flight(self.robot_id, now, f"{RESTARTED}: its dispatcher died while sending")
+        for m in self.state.missions(self.robot_id, _ACTIVE):
+            if m.worker == self.worker:
+                continue
+            body = {**m.body, "status": "failed", "cause": RESTARTED, "updated_at": now}
+            body["message"] = "the server that dispatched it stopped; the mission's outcome is unknown"
+            self.state.record_mission(
+                proposal_id=m.proposal_id,
+                mission_id=m.mission_id,
+                robot_id=m.robot_id,
+                adapter=m.adapter,
+                worker=m.worker,
+                state="failed",
+                cause=RESTARTED,
+                now=now,
+                body=body,
+            )
+
+    def close(self) -> None:
+        with self._lock:
+            self._lease.release()
+            self._led = False
+
+    # -- sending ---------------------------------------------------------------------------------
+    def drain(self) -> list[str]:
+        """Send every queued row of the robot if this process dispatches it; returns the proposal ids."""
+        if not self.lead():
+            return []
+        out = []
+        for row in self.state.claim_queued(self.robot_id, self.worker, self._now()):
+            try:
+                self._send(row)
+            except ToolError:
+                pass  # recorded on the row
+            out.append(row.proposal_id)
+        return out
+
+    def _send(self, row: OutboxRecord) -> MissionInfo:
+        now = self._now()
+        pid = row.proposal_id
+        with self._lock:
+            self._sending.add(pid)
+        try:
+            p = self._proposal(pid)
+            if p.status != "accepted":
+                raise RobotUnavailableError(f"proposal {pid} is {p.status}; nothing was sent")
+            info = self.robot.start(p, now)
+        except ToolError as exc:
+            self.state.finish_outbox(row.outbox_id, sent=False, now=self._now(), error=exc.reason)
+            raise
+        finally:
+            with self._lock:
+                self._sending.discard(pid)
+        self.sent += 1
+        rec = self.state.complete_release(
+            row.outbox_id,
+            now=self._now(),
+            mission_id=info.mission_id,
+            robot_id=self.robot_id,
+            adapter=self.adapter,
+            worker=self.worker,
+            state=info.status,
+            cause=info.cause,
+            body=info.model_dump(mode="json"),
+            proposal_id=pid,
+        )
+        if rec is not None:
+            self._released(rec)
+        return info
+
+    def release(self, proposal_id: str) -> MissionInfo:
+        """The mission of an accepted proposal, sent once (see the module docstring)."""
+        deadline = time.monotonic() + self.wait_s
+        while True:
+            if self.lead():
+                claimed = self.state.claim_queued_one(proposal_id, self.worker, self._now())
+                if claimed is not None:
+                    return self._send(claimed)
+            row = self.state.outbox(proposal_id)
+            if row is None:
+                raise RobotUnavailableError(f"proposal {proposal_id} was never queued; nothing was sent")
+            if row.state == "sent":
+                m = self.state.mission_of(proposal_id)
+                if m is not None:
+                    return MissionInfo.model_validate(m.body)
+            if row.state == "failed":
+                raise RobotUnavailableError(row.error or f"the release of {proposal_id} failed")
+            if time.monotonic() >= deadline:
+                raise RobotUnavailableError(
+                    f"no dispatcher sent proposal {proposal_id} within {self.wait_s:g} s; it stays queued"
+                )
+            time.sleep(0.01)
+
+    # -- missions --------------------------------------------------------------------------------
+    def record(self, info: MissionInfo) -> None:
+        """Store a mission's state (called on every robot update in the dispatching process; the
+        release itself records the mission it starts in its own transaction)."""
+        with self._lock:
+            if info.proposal_id in self._sending:
+                return
+        self.state.record_mission(
+            proposal_id=info.proposal_id,
+            mission_id=info.mission_id,
+            robot_id=self.robot_id,
+            adapter=self.adapter,
+            worker=self.worker,
+            state=info.status,
+            cause=info.cause,
+            now=self._now(),
+            body=info.model_dump(mode="json"),
+        )
+
+    def mission(self, proposal: Proposal) -> MissionInfo:
+        """A released proposal's mission: the robot's live record here, else the stored one."""
+        if proposal.mission_id is not None:
+            try:
+                return self.robot.mission(proposal.mission_id)
+            except UnknownMissionError:
+                pass
+        m: MissionRecord | None = self.state.mission_of(proposal.proposal_id)
+        if m is None:
+            raise UnknownMissionError(f"proposal {proposal.proposal_id} has no mission", field="proposal_id")
+        return MissionInfo.model_validate(m.body)
