@@ -117,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"  operator client: {client_url(settings.host, settings.port)}")
     try:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+        # the asyncio loop: aiortc (remote stereo) does not run on uvloop
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning", loop="asyncio")
     finally:
         if adapter is not None:
             adapter.close()

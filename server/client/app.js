@@ -8,6 +8,7 @@ import { SparkRenderer, SplatMesh } from "@sparkjsdev/spark";
 import { encodeWav, Recorder } from "./audio.js";
 import { Api, ApiError, EventStream } from "./api.js";
 import { SceneStream } from "./stream.js";
+import { RemoteStereo } from "./stereo.js";
 
 const $ = (id) => document.getElementById(id);
 const SESSION = sessionStorage.getItem("cogreal.session") || `op-${Math.random().toString(36).slice(2, 10)}`;
@@ -262,6 +263,42 @@ function startStream() {
   stream.setHighlights(state.highlights);
   window.cogreal.stream = stream;
 }
+
+// -- remote stereo: the host renders both eyes from this head pose (desktop: the orbit camera, +-32 mm) ----
+let stereo = null;
+const IPD = 0.064;
+function eyePoses() {
+  const inv = new THREE.Matrix4().copy(mapRoot.matrixWorld).invert();
+  const xrCams = renderer.xr.isPresenting ? renderer.xr.getCamera().cameras : null;
+  return [0, 1].map((i) => {
+    const cam = xrCams && xrCams[i] ? xrCams[i] : camera;
+    const world = cam.matrixWorld.clone();
+    if (!xrCams) world.multiply(new THREE.Matrix4().makeTranslation((i === 0 ? -1 : 1) * IPD / 2, 0, 0));
+    const fov = cam.isPerspectiveCamera && !xrCams ? cam.fov : THREE.MathUtils.radToDeg(2 * Math.atan(1 / cam.projectionMatrix.elements[5]));
+    return { matrix: new THREE.Matrix4().multiplyMatrices(inv, world).toArray(), fov_y_deg: fov };
+  });
+}
+let lastStereoPose = "", lastStereoSent = 0;
+function sendStereoPose() {
+  if (!stereo) return;
+  const eyes = eyePoses(), key = JSON.stringify(eyes), now = performance.now();
+  if (key === lastStereoPose && now - lastStereoSent < 500) return;  // unchanged: a keep-alive twice a second
+  lastStereoPose = key;
+  lastStereoSent = now;
+  stereo.sendPose(eyes);
+}
+async function setRemoteStereo(on) {
+  $("stereo").hidden = !on;
+  if (!on) { stereo?.stop(); stereo = null; window.cogreal.stereo = null; return; }
+  try {
+    stereo = await new RemoteStereo({ api, canvases: [$("eye-left"), $("eye-right")] }).start();
+    window.cogreal.stereo = stereo;
+    lastStereoPose = "";
+    sendStereoPose();
+  } catch (e) { $("remote-stereo").checked = false; $("stereo").hidden = true; stereo = null; showError(e); }
+}
+$("remote-stereo").addEventListener("change", () => setRemoteStereo($("remote-stereo").checked));
+setInterval(sendStereoPose, 33);
 
 // -- scene + session polling ----------------------------------------------------------------------
 let fitted = false;

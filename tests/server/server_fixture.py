@@ -57,10 +57,12 @@ def start_live(tmp_path: Path, **settings: object) -> Iterator[Live]:
     yield from serve(app, ctx)
 
 
-def serve(app: FastAPI, ctx: ToolContext) -> Iterator[Live]:
-    """Run ``app`` on a real uvicorn on loopback until the generator is closed."""
+def serve(app: FastAPI, ctx: ToolContext, loop: str = "auto") -> Iterator[Live]:
+    """Run ``app`` on a real uvicorn on loopback until the generator is closed (``loop="asyncio"`` for
+    aiortc, which does not run on uvloop)."""
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", loop=loop)  # type: ignore[arg-type]
+    server = uvicorn.Server(config)
     th = threading.Thread(target=server.run, daemon=True)
     th.start()
     deadline = time.monotonic() + 20

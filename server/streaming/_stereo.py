@@ -1,0 +1,122 @@
+"""Host-side rendering for remote stereo: both eyes of the operator's newest head pose from the newest
+Gaussians in the store (the mapper's ``gaussians`` artefact), with the mapper's CPU tile rasterizer (or
+gsplat where CUDA has it), encoded as JPEG.
+
+An eye pose is what a WebXR view gives: the camera-to-map matrix (column-major, a GL camera looking down
+-z with y up) and the vertical field of view.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import torch
+from PIL import Image
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from mapper.datasets import Intrinsics
+from mapper.gaussians import Camera, GaussianModel, GaussianParams, default_rasterizer
+from scene_model import SceneStoreAPI
+
+from .._bounds import COORD_LIMIT_M
+
+Entry = Annotated[float, Field(allow_inf_nan=False, ge=-COORD_LIMIT_M, le=COORD_LIMIT_M)]
+GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+class EyePose(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    matrix: list[Entry] = Field(min_length=16, max_length=16, description="camera -> map, column-major")
+    fov_y_deg: float = Field(ge=10.0, le=150.0, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _rigid(self) -> EyePose:
+        m = np.array(self.matrix, float).reshape(4, 4).T
+        r = m[:3, :3]
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-3) or not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
+            raise ValueError("matrix must be a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+        return self
+
+    def T_world_cam(self) -> np.ndarray:
+        """The OpenCV camera (x right, y down, z forward) -> map transform."""
+        out: np.ndarray = np.array(self.matrix, float).reshape(4, 4).T @ GL_TO_CV
+        return out
+
+
+class PoseMessage(BaseModel):
+    """``ctl`` in: the head pose to render from (both eyes) with the client's id and clock."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    type: Literal["pose"]
+    id: int = Field(ge=0, le=2**31 - 1)
+    t: float = Field(allow_inf_nan=False, ge=0, le=1e13, description="the client's clock, ms")
+    eyes: list[EyePose] = Field(min_length=2, max_length=2)
+
+
+class StereoRenderer:
+    """The newest Gaussians of the store, rendered per eye (thread-safe; one render at a time)."""
+
+    def __init__(
+        self, store: SceneStoreAPI, scene_id: str, width: int, height: int, quality: int = 80
+    ) -> None:
+        self.store = store
+        self.scene_id = scene_id
+        self.width, self.height, self.quality = width, height, quality
+        self.rasterizer = default_rasterizer("cuda" if torch.cuda.is_available() else "cpu")
+        self.device = "cuda" if torch.cuda.is_available() else "cpu"
+        self._params: GaussianParams | None = None
+        self._sha: str | None = None
+        self._checked = 0.0
+        self._lock = threading.Lock()
+        self.background = torch.full((height, width, 3), 0.08, device=self.device)
+
+    def refresh(self, every_s: float = 1.0) -> None:
+        now = time.monotonic()
+        if now - self._checked < every_s and self._params is not None:
+            return
+        self._checked = now
+        info = self.store.artifact_info("gaussians", None, self.scene_id)
+        if info is None or info.sha256 == self._sha:
+            return
+        art = self.store.get_artifact("gaussians", info.version, self.scene_id)
+        if art is None:
+            return
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "g.ply"
+            path.write_bytes(art.data)
+            model = GaussianModel.load_ply(path, self.device)
+        with torch.no_grad():
+            self._params = model.activated()
+        self._sha = art.sha256
+
+    def render(self, eye: EyePose) -> tuple[bytes, float]:
+        """(JPEG bytes, render milliseconds) of one eye."""
+        with self._lock:
+            self.refresh()
+            t0 = time.perf_counter()
+            w, h = self.width, self.height
+            f = 0.5 * h / math.tan(math.radians(eye.fov_y_deg) / 2)
+            K = Intrinsics(width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2)
+            T_cam_world = torch.from_numpy(np.linalg.inv(eye.T_world_cam()).astype(np.float32))
+            if self._params is None or self._params.means.shape[0] == 0:
+                rgb = self.background
+            else:
+                with torch.no_grad():
+                    out = self.rasterizer.render(
+                        self._params, Camera(K=K, T_cam_world=T_cam_world), self.background
+                    )
+                rgb = out.color
+            img = (rgb.clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
+            ms = (time.perf_counter() - t0) * 1000
+        buf = io.BytesIO()
+        Image.fromarray(img).save(buf, format="JPEG", quality=self.quality)
+        return buf.getvalue(), ms

@@ -1,0 +1,133 @@
+"""Remote stereo over WebRTC: the refusals of ``POST /v1/webrtc/offer`` (no token, viewer and agent roles,
+a bad Origin, a malformed offer), and in Debian's chromium the operator client's remote-stereo mode:
+it connects with ``iceServers: []``, receives non-blank frames for both eyes rendered by the host from its
+head pose, and the frames change when the view turns."""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+import torch
+from server_fixture import Live, make_app, serve
+
+from mapper.gaussians import GaussianModel
+from server.client_static import client_installed
+from server.streaming import StereoSettings
+
+CHROMIUM = "/usr/bin/chromium"
+OUT = Path(__file__).resolve().parents[2] / "out" / "client"
+GL_ARGS = [
+    "--use-gl=angle",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist",
+]
+RTC_ARGS = ["--allow-loopback-in-peer-connection", "--disable-features=WebRtcHideLocalIpsWithMdns"]
+
+
+def _gaussians_ply() -> bytes:
+    """A ring of Gaussians around the room's centre, red on one side and blue on the other."""
+    n = 3000
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    z = np.tile(np.linspace(0.1, 2.0, 10), n // 10)
+    means = np.c_[4 + 2.5 * np.cos(a), 3 + 2.5 * np.sin(a), z]
+    rgb = np.c_[(np.cos(a) > 0) * 0.9 + 0.05, np.full(n, 0.3), (np.cos(a) <= 0) * 0.9 + 0.05]
+    m = GaussianModel()
+    m.append(torch.tensor(means), torch.full((n,), 0.08), torch.tensor(rgb), 0.9)
+    with tempfile.TemporaryDirectory() as d:
+        m.save_ply(Path(d) / "g.ply")
+        return (Path(d) / "g.ply").read_bytes()
+
+
+@pytest.fixture
+def live(tmp_path: Path) -> Iterator[Live]:
+    app, ctx = make_app(tmp_path)
+    app.state.stereo_settings = StereoSettings(eye_width=128, eye_height=128)
+    v = ctx.store.latest_version()
+    assert v is not None
+    ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
+    yield from serve(app, ctx, loop="asyncio")
+
+
+def _offer(live: Live, token: str | None, body: Any, **headers: str) -> httpx.Response:
+    h = dict(headers)
+    if token:
+        h["Authorization"] = f"Bearer {token}"
+    return httpx.post(live.url + "/v1/webrtc/offer", json=body, headers=h, timeout=30)
+
+
+def test_offer_refusals(live: Live) -> None:
+    offer = {"sdp": "v=0\r\nm=application 9 UDP/DTLS/SCTP webrtc-datachannel\r\n", "type": "offer"}
+    r = _offer(live, None, offer)
+    assert r.status_code == 401 and r.json()["error"] == "unauthenticated"
+    for token in ("dev-viewer", "dev-agent"):
+        r = _offer(live, token, offer)
+        assert r.status_code == 403 and "remote-stereo" in r.json()["message"], r.text
+    r = _offer(live, "dev-operator", offer, Origin="http://evil.example")
+    assert r.status_code == 403 and r.json()["error"] == "forbidden_origin"
+    r = _offer(live, "dev-operator", {"sdp": "v=0", "type": "answer"})
+    assert r.status_code == 422 and "type" in r.text
+    r = _offer(live, "dev-operator", {"sdp": "x" * 100_001, "type": "offer"})  # the app's body limit
+    assert r.status_code == 413 and r.json()["error"] == "payload_too_large"
+    r = _offer(live, "dev-operator", {"sdp": "not an sdp", "type": "offer"})
+    assert r.status_code == 422 and "data-channel" in r.text, r.text
+    assert not getattr(live.app.state, "stereo_sessions", set())  # nothing left open
+
+
+def _eye(page: Any, eye: str) -> np.ndarray:
+    data = page.evaluate(
+        f"Array.from(document.getElementById('{eye}').getContext('2d').getImageData(0, 0, 128, 128).data)"
+    )
+    return np.array(data, np.float32).reshape(128, 128, 4)[..., :3]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium (make setup)")
+@pytest.mark.skipif(not client_installed(), reason="needs the client's npm packages (make setup)")
+def test_remote_stereo_in_the_client(live: Live) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[*GL_ARGS, *RTC_ARGS])
+        try:
+            page = browser.new_context(viewport={"width": 1000, "height": 600}).new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(live.url + "/client/?nostream", timeout=120_000, wait_until="domcontentloaded")
+            page.fill("#token", "dev-operator")
+            page.click("#login button")
+            page.wait_for_function("window.cogreal.state.loadedAt !== null", timeout=120_000)
+            page.check("#remote-stereo")
+            page.wait_for_function(
+                "window.cogreal.stereo && window.cogreal.stereo.frames[0] >= 1 && window.cogreal.stereo.frames[1] >= 1",
+                timeout=120_000,
+            )
+            left, right = _eye(page, "eye-left"), _eye(page, "eye-right")
+            assert left.std() > 8 and right.std() > 8, (left.std(), right.std())  # not blank
+            assert np.abs(left - right).mean() > 0.5  # two eyes, two viewpoints
+            OUT.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(OUT / "remote-stereo.png"))
+            # turn the view (an orbit drag): new frames from the new pose differ
+            seen = page.evaluate("window.cogreal.stereo.poseId")
+            page.mouse.move(300, 300)
+            page.mouse.down()
+            page.mouse.move(520, 300, steps=8)
+            page.mouse.up()
+            page.wait_for_function(
+                f"window.cogreal.stereo.lastPose[0] > {seen} && window.cogreal.stereo.lastPose[1] > {seen}",
+                timeout=120_000,
+            )
+            page.wait_for_timeout(500)
+            turned = _eye(page, "eye-left")
+            assert np.abs(turned - left).mean() > 3, np.abs(turned - left).mean()
+            st = page.evaluate("window.cogreal.stereo")
+            assert st["latencies"] and all(0 < x < 60_000 for x in st["latencies"]), st["latencies"]
+            assert st["errors"] == [] and not errors, (st["errors"], errors)
+        finally:
+            browser.close()
