@@ -96,7 +96,7 @@ def _agent(request: Request) -> Agent:
     state = request.app.state
     agent: Agent | None = getattr(state, "ptt_agent", None)
     if agent is None:
-        cfg: RouterConfig = getattr(state, "router_config", None) or RouterConfig.from_env()
+        cfg: RouterConfig = state.router_config  # read once by create_app
         agent = Agent(Router(cfg, tools=state.ctx), state.ctx, gate=state.gate)
         state.ptt_agent = agent
     return agent

@@ -9,7 +9,7 @@ from typing import Any
 from fastapi.testclient import TestClient
 from server_fixture import AGENT, VIEWER, make_app
 
-from server._app import _ToolFastPath
+from server._routes_tools import ToolFastPath
 
 LONG_SESSION = {**AGENT, "X-Session-Id": "s" * 201}
 JSON_CT = {"Content-Type": "application/json"}
@@ -53,8 +53,8 @@ def test_fast_path_answers_as_the_routes(tmp_path: Path) -> None:
     (tmp_path / "slow").mkdir()
     fast_app, _ = make_app(tmp_path / "fast")
     slow_app, _ = make_app(tmp_path / "slow")
-    assert any(m.cls is _ToolFastPath for m in fast_app.user_middleware)
-    slow_app.user_middleware = [m for m in slow_app.user_middleware if m.cls is not _ToolFastPath]
+    assert any(m.cls is ToolFastPath for m in fast_app.user_middleware)
+    slow_app.user_middleware = [m for m in slow_app.user_middleware if m.cls is not ToolFastPath]
     base = "http://127.0.0.1:8765"  # an allowed Host
     with TestClient(fast_app, base_url=base) as fast, TestClient(slow_app, base_url=base) as slow:
         got, want = _answers(fast), _answers(slow)
