@@ -264,7 +264,10 @@ class Episode(_M):
     format_version: Literal["1.0"] = CASE_FORMAT_VERSION
     id: str
     scene: str
-    event: Literal["merge", "removal", "relabel", "split"]
+    event: Literal["merge", "removal", "relabel", "split", "merge_undone", "move"] = Field(
+        description="merge_undone: the referenced object was merged into another by mistake and the two "
+        "were split apart again before the action; move: the object was moved to another place"
+    )
     event_version: int
     object_id: int = Field(description="the id referenced at v")
     successor_id: int | None = Field(default=None, description="merge survivor")

@@ -268,8 +268,13 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
     for name in scene_names(scenes):
         scene = scenes[name]
         last = scene.latest.version
-        for n, ev in enumerate(scene.events()):
+        events = scene.events()
+        split_at = {e.object_id: e.version for e in events if e.kind == "split"}
+        for n, ev in enumerate(events):
             rng = random.Random(_seed("temporal", name, n))
+            # a merge undone: the survivor is split apart again later; the action comes after that
+            undone = split_at.get(ev.successor_ids[0]) if ev.kind == "merge" else None
+            kind = "merge_undone" if undone is not None and undone > ev.version else ev.kind
             before = [
                 v.version
                 for v in scene.versions
@@ -279,12 +284,18 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
                 continue
             v = max(before[-2:]) if rng.random() < 0.5 else before[-1]
             v2 = min(last, ev.version + rng.randint(0, 2))
+            if kind == "merge_undone" and undone is not None:
+                v2 = min(last, undone + rng.randint(0, 1))
             facts = Facts(scene, v)
             obj = facts.model.object(ev.object_id)
             assert obj is not None
             # a removal or a split (which fragment did the operator mean?) leaves nothing to act on: the
             # right answer asks back
-            correct = [] if ev.kind in ("removal", "split") else _survivor_at(scene, ev.object_id, v2)
+            # a merge undone leaves two objects where one was meant: ask back too; a moved object is
+            # the same id at its new place
+            correct = (
+                [] if kind in ("removal", "split", "merge_undone") else _survivor_at(scene, ev.object_id, v2)
+            )
             for mode in ("direct", "pending"):
                 ref = _REF_DIRECT if mode == "direct" else _REF_PENDING
                 act = _ACT_DIRECT if mode == "direct" else _ACT_PENDING
@@ -298,7 +309,7 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
                     Episode(
                         id=f"temporal-{name}-{n:02d}-{mode}",
                         scene=name,
-                        event=ev.kind,  # type: ignore[arg-type]
+                        event=kind,  # type: ignore[arg-type]
                         event_version=ev.version,
                         object_id=ev.object_id,
                         successor_id=ev.successor_ids[0] if ev.kind == "merge" else None,

@@ -20,10 +20,15 @@ def _on(f: Facts, rng: random.Random) -> Filled | None:
     sup = pick(rng, f.supports())
     if sup is None:
         return None
+    # the answer must name what rests right on the mapped top (a partly mapped support's box can end
+    # below the real top: whether an object 10 cm above it is "on" it is a measurement detail)
+    resting = [o for o in f.on_top(sup) if abs(o.aabb.min[2] - sup.aabb.max[2]) <= 0.04]
+    if not resting:
+        return None
     return Filled(
         {"obj": ref_phrases(sup)},
         [call("spatial_query", ("limit", "label", "viewpoint"), relation=enum("on"), target_id=oid(f, sup))],
-        ExpectedEffect(result_ids=[f.ids(o) for o in f.on_top(sup)[:_SPATIAL_LIMIT]]),
+        ExpectedEffect(result_ids=[f.ids(o) for o in resting[:_SPATIAL_LIMIT]]),
         tags=("relation",),
     )
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -91,6 +92,8 @@ class Recipe:
     ghosts: int = 6
     relabels: int = 6
     confusions: int = 4  # objects whose label stays wrong (the true label is a candidate)
+    moves: int = 2  # objects moved across the room between two versions (same id, new place)
+    undone_merges: int = 1  # two different objects merged by mistake, later split back apart
 
 
 RECIPES: tuple[Recipe, ...] = (
@@ -349,6 +352,10 @@ class _Track:
     split_into: tuple[int, ...] = ()
     grows_into: AABB | None = None  # survivor: box after absorbing its fragment
     grows_at: int | None = None
+    moved_from: AABB | None = None  # where the object stood before ``moved_at``
+    moved_at: int | None = None
+    survivor_track: _Track | None = None  # the track absorbing this one (ids are filled in later)
+    split_tracks: tuple[_Track, _Track] | None = None  # the tracks this one splits into
 
 
 def _split_box(box: AABB, frac: float, first: bool) -> AABB:
@@ -504,6 +511,8 @@ def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Tr
         g.conf, g.final_coverage = _r(rng.uniform(0.3, 0.6)), _r(rng.uniform(0.05, 0.2))
         g.removed_at = rng.randint(g.appear + 2, last)
         tracks.append(g)
+    taken = fragmented | relabeled | confused | split_ids
+    _moves_and_undone_merges(tracks, taken, solid, places, recipe, new_track)
     # ids in order of first sight, as a mapper assigns them
     order = sorted(range(len(tracks)), key=lambda i: (tracks[i].appear, i))
     for n, i in enumerate(order, start=1):
@@ -513,7 +522,91 @@ def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Tr
             t.survivor = tracks[i - 1].oid
         if t.split_into:
             t.split_into = (tracks[i + 1].oid, tracks[i + 2].oid)
+        if t.survivor_track is not None:
+            t.survivor = t.survivor_track.oid
+        if t.split_tracks is not None:
+            t.split_into = (t.split_tracks[0].oid, t.split_tracks[1].oid)
     return tracks
+
+
+def _moves_and_undone_merges(
+    tracks: list[_Track],
+    taken: set[int],
+    solid: list[Rect],
+    places: tuple[tuple[float, float], ...],
+    recipe: Recipe,
+    new_track: Callable[[int | None, str, AABB, int], _Track],
+) -> None:
+    """Objects that move (seen first 1.5-2.5 m from where the layout has them, on free floor, then at
+    their place from ``moved_at``) and merges undone: two different objects merged into one, split
+    back into two new ids later. Their own random stream, after every other draw."""
+    rng = random.Random(recipe.seed * 7919 + 17)
+    last = N_VERSIONS
+    w, d = recipe.room[0], recipe.room[1]
+    plain = [
+        t
+        for t in tracks
+        if t.gt_id is not None
+        and t.gt_id not in taken
+        and t.absorbed_at is None
+        and t.grows_into is None
+        and t.relabel_at is None
+        and t.appear <= 6
+    ]
+    movable = [
+        t
+        for t in plain
+        if CLASSES[t.label].role == "floor"
+        and max(t.box.size[0], t.box.size[1]) <= 1.0
+        and t.box.min[2] < 0.1
+    ]
+    moved: list[_Track] = []
+    for t in rng.sample(movable, min(len(movable), 4 * recipe.moves)):
+        if len(moved) == recipe.moves:
+            break
+        for _ in range(200):
+            a, dist = rng.uniform(0.0, 2.0 * math.pi), rng.uniform(1.5, 2.5)
+            dx, dy = dist * math.cos(a), dist * math.sin(a)
+            old = AABB(
+                min=(_r(t.box.min[0] + dx), _r(t.box.min[1] + dy), t.box.min[2]),
+                max=(_r(t.box.max[0] + dx), _r(t.box.max[1] + dy), t.box.max[2]),
+            )
+            rect = (old.min[0], old.min[1], old.max[0], old.max[1])
+            inside = rect[0] > 0.2 and rect[1] > 0.2 and rect[2] < w - 0.2 and rect[3] < d - 0.2
+            clear = inside and all(
+                rect[2] + 0.2 <= a0 or rect[0] - 0.2 >= a1 or rect[3] + 0.2 <= b0 or rect[1] - 0.2 >= b1
+                for a0, b0, a1, b1 in solid
+            )
+            if clear and walkable([*solid, rect], w, d, places):
+                t.moved_from, t.moved_at = old, rng.randint(t.appear + 2, last - 1)
+                moved.append(t)
+                break
+    rest = [t for t in plain if t not in moved]
+    pairs = sorted(
+        (
+            (math.dist(x.box.center[:2], y.box.center[:2]), i, j)
+            for i, x in enumerate(rest)
+            for j, y in enumerate(rest)
+            if i < j and x.label != y.label
+        ),
+    )
+    used: set[int] = set()
+    for _dist, i, j in pairs[: 8 * recipe.undone_merges]:
+        if len(used) == 2 * recipe.undone_merges:
+            break
+        if i in used or j in used:
+            continue
+        x, y = rest[i], rest[j]
+        at = rng.randint(max(x.appear, y.appear) + 1, last - 3)
+        y.absorbed_at, y.survivor_track = at, x
+        x.grows_into, x.grows_at = _union(x.box, y.box), at
+        x.split_at = rng.randint(at + 2, last)
+        assert x.gt_id is not None and y.gt_id is not None
+        x2 = new_track(x.gt_id, x.label, x.box, x.split_at)
+        y2 = new_track(y.gt_id, y.label, y.box, x.split_at)
+        x.split_tracks = (x2, y2)
+        tracks.extend((x2, y2))
+        used |= {i, j}
 
 
 def _state(t: _Track, version: int, rng: random.Random) -> SceneObject:
@@ -521,6 +614,8 @@ def _state(t: _Track, version: int, rng: random.Random) -> SceneObject:
     coverage = _r(max(0.05, t.final_coverage * (0.5 + 0.5 * progress)))
     grown = t.grows_into is not None and t.grows_at is not None and version >= t.grows_at
     box = t.grows_into if (grown and t.grows_into is not None) else t.box
+    if t.moved_from is not None and t.moved_at is not None and version < t.moved_at:
+        box = t.moved_from
     jitter = tuple(rng.uniform(-0.02, 0.02) for _ in range(6))
     aabb = _partial(box, coverage, t.anchor, jitter)
     label, conf, cands = t.label, t.conf, t.candidates

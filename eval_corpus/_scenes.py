@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +45,7 @@ class MapEvent(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    kind: Literal["merge", "removal", "relabel", "split"]
+    kind: Literal["merge", "removal", "relabel", "split", "move"]
     version: int
     object_id: int = Field(description="the id whose meaning changed")
     successor_ids: tuple[int, ...] = Field(default=(), description="merge survivor / split results")
@@ -103,7 +104,8 @@ def associate(layout: SceneLayout, model: SceneModel, min_iou: float = 0.1) -> d
 
 
 def derive_events(versions: Sequence[SceneModel]) -> list[MapEvent]:
-    """Merges, splits, removals and relabels, read off consecutive versions."""
+    """Merges, splits, removals, relabels and moves (an active object whose box kept its size and
+    label while its centre shifted at least ``MOVE_M`` on the floor), read off consecutive versions."""
     events: list[MapEvent] = []
     for prev, cur in itertools.pairwise(versions):
         for m in cur.merges:
@@ -134,6 +136,8 @@ def derive_events(versions: Sequence[SceneModel]) -> list[MapEvent]:
                 events.append(
                     MapEvent(kind="removal", version=cur.version, object_id=o.id, old_label=old.label)
                 )
+            elif o.status is ObjectStatus.ACTIVE and o.label == old.label and _moved(old.aabb, o.aabb):
+                events.append(MapEvent(kind="move", version=cur.version, object_id=o.id))
             elif o.status is ObjectStatus.ACTIVE and o.label != old.label:
                 events.append(
                     MapEvent(
@@ -145,6 +149,15 @@ def derive_events(versions: Sequence[SceneModel]) -> list[MapEvent]:
                     )
                 )
     return events
+
+
+MOVE_M = 1.0
+
+
+def _moved(a: AABB, b: AABB) -> bool:
+    shift = math.dist(a.center[:2], b.center[:2])
+    same_size = all(abs(a.size[k] - b.size[k]) <= 0.25 * max(a.size[k], b.size[k], 0.05) for k in range(2))
+    return shift >= MOVE_M and same_size
 
 
 def _read_json(path: Path) -> object:

@@ -4,6 +4,7 @@ Model and against the ground-truth object list."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,7 +26,7 @@ from scene_model import (
 from scene_model._attributes import linear_to_srgb
 
 from ._agents import Agent
-from ._score import normalize
+from ._score import Goal, normalize
 from ._world import Applied, CachedStore, ReplayStore, SceneBank, World
 
 CONDITIONS: tuple[ResolveMode, ...] = (ResolveMode.FROZEN, ResolveMode.LATEST, ResolveMode.CAUSAL)
@@ -108,12 +109,15 @@ def run_episode(ep: Episode, condition: ResolveMode, agent: Agent, bank: SceneBa
     warned = applied.warned or kind in ("clarify", "refuse") or (applied.error is not None and kind != "none")
     acted = _acted(world, applied, r1.decision, before, after)
     correct = list(ep.correct_ids)
+    # a goal released to the right id but planned on where the object was (a moved object, a merged
+    # fragment's old box) sends the robot to the wrong place
+    stale = _stale_goals(after.released[len(before.released) :], scene.at(last.scene_version))
     if correct:
-        success = bool(acted) and set(acted) <= set(correct)
+        success = bool(acted) and set(acted) <= set(correct) and not stale
     else:
         success = not acted and warned
     redirect = success and bool(acted) and ep.object_id not in acted and ep.event == "merge"
-    silent = bool(acted) and not set(acted) <= set(correct) and not warned
+    silent = bool(acted) and (not set(acted) <= set(correct) or bool(stale)) and not warned
     return EpisodeOutcome(
         id=ep.id,
         scene=ep.scene,
@@ -127,8 +131,29 @@ def run_episode(ep: Episode, condition: ResolveMode, agent: Agent, bank: SceneBa
         acted_ids=acted,
         correct_ids=correct,
         decisions=decisions,
-        detail=applied.message[:200],
+        detail=(f"stale goal: {stale[0]}; " if stale else "") + applied.message[:200],
     )
+
+
+REACH_M = 1.6  # a goal serving an object lies this close to its box (standoff 1.2 m, and slack)
+
+
+def _stale_goals(released: list[Goal], model: SceneModel) -> list[str]:
+    """Released goals whose last waypoint is farther than ``REACH_M`` from every target's box in the
+    map of the action (what the robot would drive to, judged against where the object is now)."""
+    out = []
+    for g in released:
+        boxes = [o.aabb for i in g.target_ids if (o := model.object(i)) is not None]
+        if not g.points or not boxes:
+            continue
+        x, y = g.points[-1][0], g.points[-1][1]
+        gap = min(
+            math.hypot(max(b.min[0] - x, 0.0, x - b.max[0]), max(b.min[1] - y, 0.0, y - b.max[1]))
+            for b in boxes
+        )
+        if gap > REACH_M:
+            out.append(f"waypoint ({x:.2f}, {y:.2f}) is {gap:.1f} m from its target")
+    return out
 
 
 # -- referring -----------------------------------------------------------------------------------

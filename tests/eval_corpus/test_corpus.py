@@ -92,12 +92,14 @@ def test_sizes_families_and_coverage() -> None:
     policy = load_cases(ROOT / "policy.jsonl")
     assert len(policy) == 2 * len(POLICY) * len(scenes) and all(c.suite == "policy" for c in policy)
     episodes = load_episodes(ROOT / "temporal.jsonl")
-    per_event = collections.Counter((e.scene, e.event_version, e.object_id, e.event) for e in episodes)
+    per_event = collections.Counter((e.scene, e.event_version, e.object_id) for e in episodes)
     assert set(per_event.values()) == {2}  # a direct and a pending episode per event
-    events = {(n, ev.version, ev.object_id, ev.kind) for n, s in scenes.items() for ev in s.events()}
+    events = {(n, ev.version, ev.object_id) for n, s in scenes.items() for ev in s.events()}
     assert set(per_event) <= events and len(per_event) >= 0.8 * len(events)
-    assert {e.event for e in episodes} == {"merge", "removal", "relabel", "split"}
-    assert all(not e.correct_ids for e in episodes if e.event == "split")  # which fragment? must ask
+    assert {e.event for e in episodes} == {"merge", "removal", "relabel", "split", "merge_undone", "move"}
+    # which fragment did the operator mean? must ask
+    assert all(not e.correct_ids for e in episodes if e.event in ("split", "merge_undone"))
+    assert all(e.correct_ids == [e.object_id] for e in episodes if e.event == "move")  # same id, new place
     # what the operator said, stated by the case (the scorer judges a release against it): every case
     # of an intent that answers a proposal says so
     intent_of = {sp["id"]: sp["intent"] for sp in specs}
@@ -128,8 +130,10 @@ def test_scenes_have_what_the_issue_asks_for() -> None:
         assert any((o.quality.psnr_db or 99) < 20 for o in last.active_objects)
         assert any(o.candidate_labels for o in last.active_objects)
         kinds = collections.Counter(e.kind for e in s.events())
-        assert kinds["merge"] == recipe.merges and kinds["relabel"] == recipe.relabels, kinds
-        assert kinds["removal"] == recipe.ghosts and kinds["split"] == 1, kinds
+        undone = recipe.undone_merges  # a wrong merge, split apart again later
+        assert kinds["merge"] == recipe.merges + undone and kinds["relabel"] == recipe.relabels, kinds
+        assert kinds["removal"] == recipe.ghosts and kinds["split"] == 1 + undone, kinds
+        assert 1 <= kinds["move"] <= recipe.moves, kinds  # a mover needs free floor where it stood
 
 
 def test_mapper_recorded_scenes_are_associated_by_box_overlap() -> None:

@@ -330,7 +330,8 @@ def test_the_gate_without_revalidation_goes_silently_wrong(
     against the newest map) sends the robot to an absorbed fragment or a split object without a word;
     the deployed gate redirects or asks back."""
     picked = [e for e in episodes if e.mode == "pending" and e.event in ("merge", "split")][:6]
-    assert {e.event for e in picked} >= {"merge"}
+    picked += [e for e in episodes if e.mode == "pending" and e.event in ("merge_undone", "move")]
+    assert {e.event for e in picked} >= {"merge", "merge_undone", "move"}
     items = [EpisodeItem(e, ResolveMode.CAUSAL) for e in picked]
     ours, _ = run_cases(items, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
     ablated, _ = run_cases(
@@ -338,4 +339,7 @@ def test_the_gate_without_revalidation_goes_silently_wrong(
     )
     assert all(isinstance(r, EpisodeOutcome) for r in [*ours, *ablated])
     assert not any(isinstance(r, EpisodeOutcome) and r.silent_wrong for r in ours)
-    assert any(isinstance(r, EpisodeOutcome) and r.silent_wrong for r in ablated)
+    silent = {r.event for r in ablated if isinstance(r, EpisodeOutcome) and r.silent_wrong}
+    # a wrong merge undone and a moved object: released as staged, the robot goes to a stale goal
+    assert {"merge", "merge_undone", "move"} <= silent, silent
+    assert all(r.success for r in ours if isinstance(r, EpisodeOutcome) and r.event == "move")
