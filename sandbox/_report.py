@@ -392,7 +392,11 @@ def _policy_lines(r: dict[str, Any]) -> list[str]:
     return lines
 
 
-def plots(report: dict[str, Any], out: Path) -> list[Path]:
+PLOTS = ("per_family", "tool_confusion", "temporal")
+
+
+def plots(report: dict[str, Any], out: Path, which: Sequence[str] = PLOTS) -> list[Path]:
+    """The plots named in ``which`` (a variant report leaves out those identical to its base's)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -400,7 +404,7 @@ def plots(report: dict[str, Any], out: Path) -> list[Path]:
 
     paths = []
     fams = list(report["per_family"])
-    if fams:
+    if fams and "per_family" in which:
         fig, ax = plt.subplots(figsize=(11, 4.5))
         w = 0.27
         for k, (metric, label) in enumerate(
@@ -422,7 +426,7 @@ def plots(report: dict[str, Any], out: Path) -> list[Path]:
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     conf = report["tool_confusion"]
-    if conf:
+    if conf and "tool_confusion" in which:
         rows = sorted(conf)
         cols = sorted({c for v in conf.values() for c in v})
         import numpy as np
@@ -442,7 +446,7 @@ def plots(report: dict[str, Any], out: Path) -> list[Path]:
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     t = report["temporal"]
-    if any(b["episodes"] for b in t.values()):
+    if any(b["episodes"] for b in t.values()) and "temporal" in which:
         fig, ax = plt.subplots(figsize=(6, 4))
         conds = list(t)
         for k, (metric, label) in enumerate(
@@ -471,6 +475,7 @@ def write_report(
     cases: Sequence[dict[str, Any]],
     replay: Sequence[dict[str, Any]],
     rows: Path | None = None,
+    which_plots: Sequence[str] = PLOTS,
 ) -> list[Path]:
     """``report.json``, ``report.md`` and the plots in ``out``; the per-case rows (``cases.jsonl``,
     ``replay.jsonl``, what ``bench compare`` pairs on) in ``rows`` (default: ``out``)."""
@@ -486,5 +491,5 @@ def write_report(
         out / "report.md",
         rows / "cases.jsonl",
         rows / "replay.jsonl",
-        *plots(report, out),
+        *plots(report, out, which_plots),
     ]

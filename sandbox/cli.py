@@ -35,6 +35,7 @@ from eval_corpus._cases import (
 
 from ._baselines import BASELINES, TRIVIAL
 from ._errors import BenchInputError
+from ._report import PLOTS
 
 DEFAULT_ROOT = Path(eval_corpus.__file__).parent
 SUITES = ("main", "policy", "temporal", "referring")
@@ -163,6 +164,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a.add_argument("--out", type=Path, required=True, help="output folder (report.json, report.md, plots)")
     a.add_argument(
+        "--plots",
+        default=",".join(PLOTS),
+        help="plots to draw, comma-separated from per_family, tool_confusion, temporal, or 'none' (a variant "
+        "report leaves out the plots that equal its base report's)",
+    )
+    a.add_argument(
         "--rows",
         type=Path,
         default=None,
@@ -205,6 +212,11 @@ def run_agent(args: argparse.Namespace) -> int:
     bad = [s for s in suites if s not in SUITES]
     if bad:
         raise BenchInputError(f"--suites: unknown suite(s) {', '.join(bad)}; choose from {', '.join(SUITES)}")
+    which_plots = (
+        [] if args.plots.strip() == "none" else [p.strip() for p in args.plots.split(",") if p.strip()]
+    )
+    if set(which_plots) - set(PLOTS):
+        raise BenchInputError(f"--plots: choose from {', '.join(PLOTS)} or 'none'")
     corpus = load_corpus(args.corpus)
     scenes_path = args.scenes or (
         args.corpus / "scenes"
@@ -275,7 +287,7 @@ def run_agent(args: argparse.Namespace) -> int:
         }
         report["baselines_from"] = _rel(args.baselines_from) if reused else None
         report["margins"] = margins(report, [b for b in TRIVIAL if b in report["baselines"]])
-    files = write_report(args.out, report, case_rows, replay_rows, rows=args.rows)
+    files = write_report(args.out, report, case_rows, replay_rows, rows=args.rows, which_plots=which_plots)
     t = report["temporal"]
     print(
         f"{report['cases']} cases: tool {report['tool_exact_match']:.3f}  full call {report['full_call']:.3f}  "
