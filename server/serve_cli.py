@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from typing import TYPE_CHECKING
 
@@ -117,9 +119,23 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"  operator client: {client_url(settings.host, settings.port)}")
     try:
+        _exit_zero_after_shutdown()
         # the asyncio loop: aiortc (remote stereo) does not run on uvloop
         uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning", loop="asyncio")
     finally:
         if adapter is not None:
             adapter.close()
-    return 0
+    # the app's shutdown has closed the agent state and the store; a model still loading in a
+    # background thread (C++: it cannot be interrupted) must not keep the process or abort it
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _exit_zero_after_shutdown() -> None:
+    """uvicorn stops gracefully on SIGTERM/SIGINT (requests drained, the app's shutdown run: the agent
+    state and the store closed) and then re-raises the signal to the handler installed before it;
+    with these handlers that re-raise returns, so a clean stop exits 0 instead of dying of the signal."""
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: None)
+

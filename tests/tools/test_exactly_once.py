@@ -158,3 +158,43 @@ class _Later(WallClock):
 
     def now(self) -> float:
         return self.t
+
+
+_HOLDER = """
+import sys, time
+from scene_model import AgentStateStore
+lease = AgentStateStore(sys.argv[1]).lease("robot")
+assert lease.try_acquire()
+print("held", flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.mark.postgres
+def test_dispatcher_lease_fails_over_when_its_process_is_killed(pg_url: str, tmp_path: Path) -> None:
+    """``kill -9`` of the dispatching process: PostgreSQL drops its connection and with it the
+    advisory lock, and another process's dispatcher takes the robot over."""
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, pg_url], env=env, stdout=subprocess.PIPE, text=True
+    )
+    state = AgentStateStore(pg_url)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        lease = state.lease("robot")
+        assert not lease.try_acquire()  # one dispatcher per robot
+        assert state.lease("another-robot").try_acquire()  # per robot, not global
+        holder.kill()
+        holder.wait()
+        t0 = time.monotonic()
+        while not lease.try_acquire():
+            assert time.monotonic() - t0 < 5.0, "the lease was not free 5 s after its holder died"
+            time.sleep(0.05)
+        lease.release()
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+            holder.wait()
+        if holder.stdout is not None:
+            holder.stdout.close()
+        state.close()

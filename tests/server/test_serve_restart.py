@@ -1,0 +1,121 @@
+"""`cogreal serve` as a real process: SIGTERM/SIGINT stop it cleanly, and after ``kill -9`` and a
+restart on the same store the agent state is there (pending proposals pending, nothing sent twice)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from scene_fixture import publish
+from server_fixture import free_port
+
+from scene_model import AgentStateStore, open_store
+
+ROOT = Path(__file__).resolve().parents[2]
+OP = {"Authorization": "Bearer dev-operator"}
+
+
+class Served:
+    def __init__(self, db: str, log: Path) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self._log = log.open("ab")
+        cmd = [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "serve",
+            "--db",
+            db,
+            "--port",
+            str(self.port),
+            "--no-embeddings",
+        ]
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+        self.log = log
+        deadline = time.monotonic() + 90
+        while True:
+            assert self.proc.poll() is None, log.read_text()[-2000:]
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            assert time.monotonic() < deadline, "cogreal serve did not come up"
+            time.sleep(0.2)
+
+    def kill(self) -> None:
+        """``kill -9``: no shutdown code runs."""
+        self.proc.kill()
+        self.proc.wait()
+        self._log.close()
+
+    def stop(self, sig: int) -> tuple[int, float]:
+        t0 = time.monotonic()
+        self.proc.send_signal(sig)
+        try:
+            rc = self.proc.wait(15)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+            self._log.close()
+        return rc, time.monotonic() - t0
+
+
+def _propose(s: Served, session: str) -> str:
+    r = httpx.post(
+        f"{s.url}/v1/tools/navigate_to", json={"object_id": 1}, headers={**OP, "X-Session-Id": session}
+    )
+    assert r.status_code == 200, r.text
+    return str(r.json()["proposal"]["proposal_id"])
+
+
+@pytest.mark.slow
+def test_serve_stops_cleanly_and_restarts_with_its_state(tmp_path: Path) -> None:
+    db = f"sqlite:///{tmp_path / 'serve.db'}"
+    store = open_store(db)
+    publish(store, 1)
+    store.close()
+    log = tmp_path / "serve.log"
+    s = Served(db, log)
+    try:
+        kept = _propose(s, "a")
+        sent = _propose(s, "b")
+        r = httpx.post(f"{s.url}/v1/proposals/{sent}/accept", headers=OP)
+        assert r.status_code == 200 and r.json()["status"] == "executed", r.text
+    finally:
+        s.kill()
+    s = Served(db, log)
+    try:
+        assert httpx.get(f"{s.url}/v1/proposals/{kept}", headers=OP).json()["status"] == "pending"
+        again = httpx.post(f"{s.url}/v1/proposals/{sent}/accept", headers=OP).json()
+        assert again["status"] == "duplicate"
+        hist = httpx.get(f"{s.url}/v1/sessions/a", headers=OP)
+        assert hist.status_code == 200 and "navigate_to" in hist.text  # the session outlived the process
+    finally:
+        rc, took = s.stop(signal.SIGINT)
+    assert rc == 0 and took < 5.0, (rc, took, log.read_text()[-2000:])
+    s = Served(db, log)
+    try:
+        assert httpx.get(f"{s.url}/v1/proposals/{kept}", headers=OP).json()["status"] == "pending"
+    finally:
+        rc, took = s.stop(signal.SIGTERM)
+    assert rc == 0 and took < 5.0, (rc, took, log.read_text()[-2000:])
+    state = AgentStateStore(db)
+    try:
+        rows = state.outbox_rows()
+        assert [(r.proposal_id, r.state) for r in rows] == [(sent, "sent")]  # released once
+        m = state.mission_of(sent)
+        assert m is not None and m.state == "failed" and m.cause == "server_restarted"
+        k = state.get_proposal(kept)
+        assert k is not None and k.state == "pending"
+    finally:
+        state.close()
