@@ -342,6 +342,12 @@ class SceneStore:
         snap = assemble_snapshot(str(hdr), objs, lin.index.merges_upto(v), lin.index.splits_upto(v))
         return snap, by_id
 
+    def scenes(self) -> dict[str, int]:
+        """Every scene that has a published version, with its newest version."""
+        with mapped_db_errors("scenes"), self._read_tx() as conn:
+            res = conn.execute(text("SELECT scene_id, max(version) FROM scene_version GROUP BY scene_id"))
+            return {str(r[0]): int(r[1]) for r in sorted(res, key=lambda r: str(r[0]))}
+
     def versions(self, scene_id: str = "default") -> Sequence[int]:
         with mapped_db_errors("versions"), self._read_tx() as conn:
             res = conn.execute(select(V.version).where(V.scene_id == scene_id).order_by(V.version))

@@ -30,6 +30,7 @@ from . import (
     _routes_sessions,
     _routes_tools,
     map_routes,
+    scenes_route,
     ptt,
     streaming,
     whoami,
@@ -58,6 +59,7 @@ _ROUTERS: tuple[APIRouter, ...] = (
     _routes_events.router,  # GET /v1/events (SSE)
     ptt.router,  # POST /v1/ptt
     map_routes.router,  # GET /v1/scene/mesh, /v1/scene/gaussians
+    scenes_route.router,  # GET /v1/scenes
     streaming.router,  # WebSocket /v1/stream, GET /v1/scene/splats.spz
     whoami.router,  # GET /v1/me
 )

@@ -27,6 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--db", default=None, help="store URL (sqlite:///FILE.db or postgresql+psycopg://...)"
     )
+    parser.add_argument(
+        "--scene",
+        default=None,
+        help="the scene id to serve (default: the store's only scene, else 'default'); GET /v1/scenes lists them",
+    )
     parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=None, help="port (default 8765)")
     parser.add_argument(
@@ -68,7 +73,13 @@ def settings_from_args(args: argparse.Namespace) -> ServerSettings:
     search = (
         tools_cfg.search.model_copy(update={"embeddings": False}) if args.no_embeddings else tools_cfg.search
     )
-    over["tools"] = tools_cfg.model_copy(update={"vlm": vlm, "search": search})
+    tools_upd: dict[str, object] = {"vlm": vlm, "search": search}
+    scene = getattr(args, "scene", None)
+    if scene is not None:
+        if not 1 <= len(scene) <= 200 or any(ord(c) < 0x20 or ord(c) == 0x7F for c in scene):
+            raise ValueError("--scene must be 1 to 200 printable characters")
+        tools_upd["scene_id"] = scene
+    over["tools"] = tools_cfg.model_copy(update=tools_upd)
     return base.model_copy(update=over)
 
 
@@ -85,6 +96,9 @@ def run(args: argparse.Namespace) -> int:
 
     from ._app import create_app
     from .client_static import client_url
+
+    if getattr(args, "scene", None) is None and settings.tools.scene_id == "default":
+        settings = _only_scene(settings)
 
     adapter = None
     if getattr(args, "robot", "sim") != "sim":
@@ -115,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         app = create_app(settings)
     print(
-        f"cogreal serve: http://{settings.host}:{settings.port} (docs /docs, MCP /mcp), store {settings.db_url}"
+        f"cogreal serve: http://{settings.host}:{settings.port} (docs /docs, MCP /mcp), store {settings.db_url}, "
+        f"scene {settings.tools.scene_id!r}"
     )
     print(f"  operator client: {client_url(settings.host, settings.port)}")
     try:
@@ -139,3 +154,19 @@ def _exit_zero_after_shutdown() -> None:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: None)
 
+
+def _only_scene(settings: ServerSettings) -> ServerSettings:
+    """Serve the store's only scene when there is exactly one (else ``default``)."""
+    from scene_model import StoreUnavailableError, open_store
+
+    from .scenes_route import choose_scene
+
+    try:
+        store = open_store(settings.db_url)
+    except StoreUnavailableError:
+        return settings  # create_app reports it
+    try:
+        sid = choose_scene(store, None, settings.tools.scene_id)
+    finally:
+        store.close()
+    return settings.model_copy(update={"tools": settings.tools.model_copy(update={"scene_id": sid})})

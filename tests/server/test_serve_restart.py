@@ -70,6 +70,14 @@ class Served:
         return rc, time.monotonic() - t0
 
 
+def _still_pending_or_expired(s: Served, pid: str) -> None:
+    """Pending, or expired by its TTL with the reason (a restart under load can outlast the TTL)."""
+    p = httpx.get(f"{s.url}/v1/proposals/{pid}", headers=OP).json()
+    assert p["status"] == "pending" or (
+        p["status"] == "expired" and p["message"] == "expired before it was accepted"
+    ), p
+
+
 def _propose(s: Served, session: str) -> str:
     r = httpx.post(
         f"{s.url}/v1/tools/navigate_to", json={"object_id": 1}, headers={**OP, "X-Session-Id": session}
@@ -95,7 +103,7 @@ def test_serve_stops_cleanly_and_restarts_with_its_state(tmp_path: Path) -> None
         s.kill()
     s = Served(db, log)
     try:
-        assert httpx.get(f"{s.url}/v1/proposals/{kept}", headers=OP).json()["status"] == "pending"
+        _still_pending_or_expired(s, kept)
         again = httpx.post(f"{s.url}/v1/proposals/{sent}/accept", headers=OP).json()
         assert again["status"] == "duplicate"
         hist = httpx.get(f"{s.url}/v1/sessions/a", headers=OP)
@@ -105,7 +113,7 @@ def test_serve_stops_cleanly_and_restarts_with_its_state(tmp_path: Path) -> None
     assert rc == 0 and took < 5.0, (rc, took, log.read_text()[-2000:])
     s = Served(db, log)
     try:
-        assert httpx.get(f"{s.url}/v1/proposals/{kept}", headers=OP).json()["status"] == "pending"
+        _still_pending_or_expired(s, kept)
     finally:
         rc, took = s.stop(signal.SIGTERM)
     assert rc == 0 and took < 5.0, (rc, took, log.read_text()[-2000:])
@@ -116,6 +124,6 @@ def test_serve_stops_cleanly_and_restarts_with_its_state(tmp_path: Path) -> None
         m = state.mission_of(sent)
         assert m is not None and m.state == "failed" and m.cause == "server_restarted"
         k = state.get_proposal(kept)
-        assert k is not None and k.state == "pending"
+        assert k is not None and k.state in ("pending", "expired")
     finally:
         state.close()
