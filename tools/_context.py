@@ -344,8 +344,11 @@ class ToolContext:
                 raise TypeError("advance(dt) needs a SimClock; with a wall clock call advance()")
             self.clock.advance(dt)
         self.robot.advance(self.clock.now())
-        self.proposals.expire_due()
-        self.dispatcher.drain()
+        try:
+            self.proposals.expire_due()
+            self.dispatcher.drain()
+        except StoreRuntimeError:
+            pass  # the store is unreachable: nothing moved; the next tick retries
         self.poll_scene()
 
     def poll_scene(self) -> int | None:

@@ -15,6 +15,7 @@ not start (a robot adapter that reports its goals could re-attach them instead).
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import threading
@@ -22,12 +23,13 @@ import time
 import uuid
 from collections.abc import Callable
 
-from scene_model import AgentStateStore, MissionRecord, OutboxRecord, ProposalRecord
+from scene_model import AgentStateStore, MissionRecord, OutboxRecord, ProposalRecord, StoreRuntimeError
 
 from ._errors import RobotUnavailableError, ToolError, UnknownMissionError
 from ._results import MissionInfo, Proposal
 from ._robot import RobotGateway
 
+_log = logging.getLogger(__name__)
 RESTARTED = "server_restarted"
 _ACTIVE = ("accepted", "running")
 
@@ -75,6 +77,7 @@ class Dispatcher:
         self._led = False
         self._lock = threading.RLock()
         self.sent = 0  # rows this process sent to the robot (tests and benchmarks count them)
+        self.unrecorded = 0  # mission updates the store refused
 
     # -- election --------------------------------------------------------------------------------
     def lead(self) -> bool:
@@ -189,6 +192,13 @@ class Dispatcher:
         with self._lock:
             if info.proposal_id in self._sending:
                 return
+        try:
+            self._record(info)
+        except StoreRuntimeError as exc:  # a robot update must not fail because the store is down
+            self.unrecorded += 1
+            _log.warning("mission %s: state %s not recorded: %s", info.mission_id, info.status, exc.reason)
+
+    def _record(self, info: MissionInfo) -> None:
         self.state.record_mission(
             proposal_id=info.proposal_id,
             mission_id=info.mission_id,

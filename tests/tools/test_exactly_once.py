@@ -13,7 +13,7 @@ import pytest
 from scene_fixture import FAST, publish
 
 from router import ConfirmationGate
-from scene_model import AgentStateStore, open_store
+from scene_model import AgentStateStore, StoreUnavailableError, open_store
 from tools import Pose2D, ProposalStateError, ToolContext, WallClock, execute
 from tools._proposals import ProposalBook
 
@@ -198,3 +198,24 @@ def test_dispatcher_lease_fails_over_when_its_process_is_killed(pg_url: str, tmp
         if holder.stdout is not None:
             holder.stdout.close()
         state.close()
+
+
+def test_a_store_outage_does_not_stop_the_robot_or_the_tick(tmp_path: Path) -> None:
+    """The robot's updates and the timer's expiry/dispatch run against the store; when it is
+    unreachable they are skipped (and counted), the robot keeps its mission, the tick goes on."""
+    url = f"sqlite:///{tmp_path / 'o.db'}"
+    store = open_store(url)
+    publish(store, 1)
+    ctx = ToolContext(store, FAST, state=AgentStateStore(url))
+    p = execute(ctx, "navigate_to", {"object_id": 1}, "s").proposal  # type: ignore[attr-defined]
+    ConfirmationGate(ctx).accept(p.proposal_id, role="operator")
+
+    def down(*_a: object, **_k: object) -> None:
+        raise StoreUnavailableError("connection refused")
+
+    ctx.state.record_mission = down  # type: ignore[method-assign]
+    ctx.state.expire_due = down  # type: ignore[method-assign,assignment]
+    for _ in range(40):
+        ctx.advance(0.5)
+    assert ctx.dispatcher.unrecorded > 0
+    assert ctx.robot.missions()[0].status in ("running", "arrived")

@@ -1,0 +1,189 @@
+"""Scale-out benchmark of the agent state on PostgreSQL: acceptance latency, the two-process
+acceptance race and the dispatcher's failover after ``kill -9``.
+
+    python bench/scale.py --db postgresql+psycopg://postgres@127.0.0.1:5432/test --proposals 1000 --out out/scale.json
+
+Runs in a fresh schema of its own (dropped afterwards). Keys: ``accept_ms_p50`` / ``accept_ms_p99``
+(one process, ``ConfirmationGate.accept`` with the release, re-validation off), ``accept_race_releases``,
+``accept_race_duplicates``, ``accept_race_lost`` and ``accept_race_s`` (two worker processes accept
+every proposal at the same instant), ``failover_s`` (``kill -9`` of the lease holder until another
+process holds the robot's dispatcher lease). ``calls_per_s_by_workers``, ``p99_ms_by_workers`` and
+``event_fanout_ms_p50`` are null: several serving workers and cross-worker events are not built.
+A benchmark, not a test: it asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import psycopg
+from sqlalchemy.engine import make_url
+
+from router import ConfirmationGate
+from scene_model import AgentStateStore, open_store
+from tools import Pose2D, ToolConfig, ToolContext, WallClock
+from tools._proposals import ProposalBook
+
+ROOT = Path(__file__).resolve().parents[1]
+WORKER = ROOT / "tests" / "tools" / "accept_race_worker.py"
+HOLDER = """
+import sys, time
+from scene_model import AgentStateStore
+lease = AgentStateStore(sys.argv[1]).lease("robot")
+assert lease.try_acquire()
+print("held", flush=True)
+time.sleep(600)
+"""
+
+
+def _pct(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))]
+
+
+def _stage(state: AgentStateStore, n: int) -> list[str]:
+    book = ProposalBook(state, time.time, 3600.0, lambda p: None)
+    return [
+        book.create(
+            session_id=f"s{i}",
+            tool="navigate_to",
+            arguments={},
+            mission="navigate",
+            targets=[],
+            waypoints=[{"pose": {"x": 1.0, "y": 0.5, "yaw": 0.0}}],  # type: ignore[list-item]
+            scene_version=1,
+        )[0].proposal_id
+        for i in range(n)
+    ]
+
+
+def accept_latency(url: str, n: int) -> list[float]:
+    state = AgentStateStore(url)
+    ids = _stage(state, n)
+    ctx = ToolContext(open_store(url), ToolConfig(), clock=WallClock(), state=state)
+    ctx.robot.set_pose(Pose2D(x=0.0, y=0.0, yaw=0.0))
+    gate = ConfirmationGate(ctx, revalidate=False)
+    out = []
+    for pid in ids:
+        t = time.perf_counter()
+        gate.accept(pid, role="operator")
+        out.append((time.perf_counter() - t) * 1e3)
+    ctx.close_state()
+    return out
+
+
+def race(url: str, n: int, tmp: Path) -> dict[str, Any]:
+    state = AgentStateStore(url)
+    ids = _stage(state, n)
+    (tmp / "ids.json").write_text(json.dumps(ids))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    start_at = time.time() + 5.0
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(WORKER), url, str(tmp / "ids.json"), str(start_at), str(tmp / f"w{k}.json")],
+            env=env,
+        )
+        for k in range(2)
+    ]
+    for p in procs:
+        p.wait()
+    t_end = time.time()
+    outs = [json.loads((tmp / f"w{k}.json").read_text()) for k in range(2)]
+    statuses = [s for o in outs for s in o["statuses"].values()]
+    starts = [s for o in outs for s in o["starts"]]
+    sent_once = {r.proposal_id for r in state.outbox_rows() if r.state == "sent"}
+    state.close()
+    return {
+        "accept_race_proposals": n,
+        "accept_race_releases": len(starts),
+        "accept_race_distinct_releases": len(set(starts)),
+        "accept_race_duplicates": statuses.count("duplicate"),
+        "accept_race_lost": len(set(ids) - sent_once),
+        "accept_race_errors": sum(len(o["errors"]) for o in outs),
+        "accept_race_s": round(t_end - start_at, 2),
+    }
+
+
+def failover(url: str) -> float:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, url], env=env, stdout=subprocess.PIPE, text=True)
+    state = AgentStateStore(url)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        lease = state.lease("robot")
+        holder.kill()
+        t0 = time.monotonic()
+        holder.wait()
+        while not lease.try_acquire():
+            time.sleep(0.01)
+        took = time.monotonic() - t0
+        lease.release()
+        return took
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+            holder.wait()
+        if holder.stdout is not None:
+            holder.stdout.close()
+        state.close()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
+    ap.add_argument("--workers", default="2", help="only 2 (the acceptance race) is built")
+    ap.add_argument("--proposals", type=int, default=1000)
+    ap.add_argument("--latency-n", type=int, default=200)
+    ap.add_argument("--out", type=Path, default=Path("out/scale.json"))
+    args = ap.parse_args()
+    u = make_url(args.db)
+    if u.get_backend_name() != "postgresql":
+        print("bench/scale.py needs a postgresql+psycopg:// URL", file=sys.stderr)
+        return 2
+    schema = f"cr_bench_{uuid.uuid4().hex[:10]}"
+    dsn = f"host={u.host} port={u.port or 5432} user={u.username} dbname={u.database}"
+    with psycopg.connect(dsn, autocommit=True) as c:
+        c.execute(f'CREATE SCHEMA "{schema}"')
+    url = f"{args.db}?options=-csearch_path%3D{schema}"
+    try:
+        load0 = os.getloadavg()
+        lat = accept_latency(url, args.latency_n)
+        with tempfile.TemporaryDirectory() as d:
+            r = race(url, args.proposals, Path(d))
+        fo = failover(url)
+        res: dict[str, Any] = {
+            "machine": f"{platform.node()} {os.cpu_count()} cpus",
+            "load_avg_before": [round(x, 2) for x in load0],
+            "load_avg_after": [round(x, 2) for x in os.getloadavg()],
+            "accept_ms_p50": round(_pct(lat, 50), 2),
+            "accept_ms_p99": round(_pct(lat, 99), 2),
+            **r,
+            "failover_s": round(fo, 3),
+            "calls_per_s_by_workers": None,
+            "p99_ms_by_workers": None,
+            "event_fanout_ms_p50": None,
+            "not_built": ["several serving workers (cogreal serve --workers)", "cross-worker events"],
+        }
+    finally:
+        with psycopg.connect(dsn, autocommit=True) as c:
+            c.execute("SET lock_timeout = '20s'")
+            c.execute(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE')
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2))
+    for k, v in res.items():
+        print(f"{k:32s} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
