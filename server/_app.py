@@ -30,8 +30,8 @@ from . import (
     _routes_sessions,
     _routes_tools,
     map_routes,
-    scenes_route,
     ptt,
+    scenes_route,
     streaming,
     whoami,
 )
