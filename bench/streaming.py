@@ -7,7 +7,10 @@ operator client's frame rate in headless Chromium with the stream applied to Spa
 
 Deltas are made the way the online optimiser changes a map between two publishes: ``--moved`` of the
 Gaussians take an Adam-sized step (means by ``--step`` metres, colours, opacities, scales), ``--churn`` are
-pruned and as many seeded. Remote stereo (RSIS) is not built: its keys are null.
+pruned and as many seeded. Remote stereo (RSIS): the client's remote-stereo mode with the view turning by
+itself (``#orbit``), the host rendering both eyes of the same map at ``--eye`` pixels with the mapper's CPU
+rasterizer (gsplat on CUDA), JPEG over a WebRTC data channel; latency is pose sent -> the right eye's
+frame decoded in the page.
 """
 
 from __future__ import annotations
@@ -258,6 +261,78 @@ def _browser_fps(url: str, args: argparse.Namespace, e: Evolver) -> dict[str, ob
     }
 
 
+def _ply(p: dict[str, np.ndarray]) -> bytes:
+    import torch
+
+    from mapper.gaussians import GaussianModel
+
+    m = GaussianModel()
+    m.means = torch.from_numpy(p["means"])
+    m.log_scales = torch.from_numpy(p["log_scales"])
+    m.quats = torch.from_numpy(p["quats"])
+    m.opacity_logits = torch.from_numpy(p["opacity_logits"])
+    m.sh_dc = torch.from_numpy(p["sh_dc"])[:, None, :]
+    m.sh_rest = torch.zeros(len(p["means"]), 0, 3)
+    with tempfile.TemporaryDirectory() as d:
+        m.save_ply(Path(d) / "g.ply")
+        return (Path(d) / "g.ply").read_bytes()
+
+
+def bench_rsis(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
+    from playwright.sync_api import sync_playwright
+    from server_fixture import make_app, serve
+
+    from server.streaming import StereoSettings
+
+    w, h = (int(x) for x in args.eye.split("x"))
+    with tempfile.TemporaryDirectory() as d:
+        app, ctx = make_app(Path(d))
+        app.state.stereo_settings = StereoSettings(eye_width=w, eye_height=h)
+        v = ctx.store.latest_version()
+        assert v is not None
+        ctx.store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
+        gen = serve(app, ctx, loop="asyncio")
+        live = next(gen)
+        try:
+            with sync_playwright() as pw:
+                b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=[
+                    *GL_ARGS, "--allow-loopback-in-peer-connection", "--disable-features=WebRtcHideLocalIpsWithMdns"])  # fmt: skip
+                page = b.new_page(viewport={"width": 1000, "height": 600})
+                page.add_init_script("sessionStorage.setItem('cogreal.token', 'dev-operator')")
+                page.goto(live.url + "/client/?nostream#orbit")
+                page.wait_for_function("window.cogreal.state.loadedAt !== null", timeout=120_000)
+                page.check("#remote-stereo")
+                page.wait_for_function(
+                    "window.cogreal.stereo && window.cogreal.stereo.frames[1] >= 3", timeout=300_000
+                )
+                f0 = page.evaluate("[window.cogreal.stereo.frames[1], window.cogreal.stereo.latencies.length, "
+                                   "window.cogreal.stereo.hostRenderMs.length]")  # fmt: skip
+                t0 = time.perf_counter()
+                page.wait_for_timeout(args.rsis_seconds * 1000)
+                dt = time.perf_counter() - t0
+                st = page.evaluate("window.cogreal.stereo")
+                b.close()
+        finally:
+            gen.close()
+    lat = st["latencies"][f0[1] :]
+    ren = st["hostRenderMs"][f0[2] :]
+
+    def q(xs: list[float], k: float) -> float | None:
+        return float(np.percentile(xs, k)) if xs else None
+
+    return {
+        "rsis_fps": (st["frames"][1] - f0[0]) / dt,
+        "rsis_eye_resolution": f"{w}x{h}",
+        "rsis_latency_ms_p50": q(lat, 50),
+        "rsis_latency_ms_p90": q(lat, 90),
+        "rsis_host_render_ms_p50": q(ren, 50),  # both eyes
+        "rsis_frames": st["frames"][1] - f0[0],
+        "rsis_gaussians": len(p["means"]),
+        "rsis_note": "host: the mapper's numba CPU tile rasterizer, JPEG q80, aiortc data channel; client: "
+        "headless Chromium on the same machine (loopback)",
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--db", default=None, help="a store with a Gaussians artefact (default: synthetic)")
@@ -270,15 +345,26 @@ def main() -> int:
     ap.add_argument("--stream-deltas", type=int, default=50)
     ap.add_argument("--resync-trials", type=int, default=5)
     ap.add_argument("--fps-seconds", type=float, default=8)
+    ap.add_argument(
+        "--parts", default="3slr,rsis", help="3slr, rsis or both (rsis alone keeps --out's 3SLR keys)"
+    )
+    ap.add_argument("--eye", default="256x256", help="remote-stereo resolution per eye")
+    ap.add_argument("--rsis-seconds", type=int, default=15)
+    ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
     load0 = os.getloadavg()
     out: dict[str, object] = {"source": source}
-    out.update(bench_bytes(p, args))
-    out.update(bench_stream(p, args))
+    parts = set(args.parts.split(","))
+    if "3slr" in parts:
+        out.update(bench_bytes(p, args))
+        out.update(bench_stream(p, args))
+    elif Path(args.out).is_file():  # keep the 3SLR numbers of an earlier run
+        out = {**json.loads(Path(args.out).read_text()), **out}
+    if "rsis" in parts:
+        sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
+        out.update(bench_rsis(sub, args))
     out.update({
-        "rsis_fps": None, "rsis_eye_resolution": None, "rsis_latency_ms_p50": None, "rsis_latency_ms_p90": None,
-        "rsis_host_render_ms_p50": None, "rsis_note": "remote stereo (RSIS) is not built",
         "load_avg_1m_start": load0[0], "load_avg_1m_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
     })  # fmt: skip
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

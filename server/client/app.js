@@ -289,6 +289,9 @@ function sendStereoPose() {
 }
 async function setRemoteStereo(on) {
   $("stereo").hidden = !on;
+  // the host renders the map: the page keeps only its overlays (boxes, robot, paths)
+  layers.gaussians.visible = !on && $("show-gaussians").checked;
+  window.cogreal.redraw();
   if (!on) { stereo?.stop(); stereo = null; window.cogreal.stereo = null; return; }
   try {
     stereo = await new RemoteStereo({ api, canvases: [$("eye-left"), $("eye-right")] }).start();
@@ -614,11 +617,13 @@ setInterval(() => { if (state.role) pollArtifacts(); }, 5000);
 // Frames are drawn when something changed (software GL on a laptop stays cool, the CPU stays free for
 // the rest); in VR every frame; with #continuous in the URL every frame too (the fps benchmark).
 const continuous = location.hash.includes("continuous");
+controls.autoRotate = location.hash.includes("orbit");  // #orbit: the view turns by itself (benchmarks)
 window.cogreal.redraw = () => { dirty = Math.max(dirty, 2); };
 controls.addEventListener("change", window.cogreal.redraw);
 new MutationObserver(window.cogreal.redraw).observe($("panel"), { subtree: true, childList: true });
 let fpsT = performance.now();
 renderer.setAnimationLoop(() => {
+  if (controls.autoRotate) controls.update();
   if (!dirty && !continuous && !renderer.xr.isPresenting) return;
   dirty = Math.max(0, dirty - 1);
   renderer.render(scene3, camera);

@@ -80,6 +80,28 @@ def test_offer_refusals(live: Live) -> None:
     assert not getattr(live.app.state, "stereo_sessions", set())  # nothing left open
 
 
+def test_pose_messages_are_bounded() -> None:
+    from pydantic import ValidationError
+
+    from server.streaming._stereo import PoseMessage
+
+    eye = {"matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1], "fov_y_deg": 60}
+    ok = PoseMessage.model_validate({"type": "pose", "id": 1, "t": 5.0, "eyes": [eye, eye]})
+    assert ok.eyes[0].T_world_cam()[:3, 3].tolist() == [4, 3, 1.5]
+    bad = [
+        {**eye, "matrix": [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]},  # not a rotation
+        {**eye, "matrix": [float("nan")] * 16},
+        {**eye, "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1e9, 0, 0, 1]},  # beyond +-10 km
+        {**eye, "fov_y_deg": 179},
+        {**eye, "matrix": [1.0] * 15},
+    ]
+    for e in bad:
+        with pytest.raises(ValidationError):
+            PoseMessage.model_validate({"type": "pose", "id": 1, "t": 5.0, "eyes": [e, eye]})
+    with pytest.raises(ValidationError):
+        PoseMessage.model_validate({"type": "pose", "id": 1, "t": 5.0, "eyes": [eye]})
+
+
 def _eye(page: Any, eye: str) -> np.ndarray:
     data = page.evaluate(
         f"Array.from(document.getElementById('{eye}').getContext('2d').getImageData(0, 0, 128, 128).data)"
