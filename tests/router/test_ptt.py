@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
+import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-import uvicorn
 from fastapi import FastAPI, UploadFile
+from live_http import serve_in_thread
 from router_scenes import room
 
 from router import ASRConfig, RouterConfig
@@ -26,31 +24,8 @@ OP = {"Authorization": "Bearer dev-operator"}
 VIEWER = {"Authorization": "Bearer dev-viewer"}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class _Server:
-    def __init__(self, app: FastAPI) -> None:
-        self.port = _free_port()
-        cfg = uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on")
-        self.server = uvicorn.Server(cfg)
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-
-    def __enter__(self) -> str:
-        self.thread.start()
-        deadline = time.time() + 10
-        while not self.server.started:
-            if time.time() > deadline:
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
-        return f"http://127.0.0.1:{self.port}"
-
-    def __exit__(self, *exc: object) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=10)
+def _Server(app: FastAPI) -> contextlib.AbstractContextManager[str]:
+    return serve_in_thread(app, lifespan="on")
 
 
 def asr_app(heard: list[bytes]) -> FastAPI:

@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import socket
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
-import uvicorn
 from fastapi import FastAPI
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "tools"))
 
+from live_http import serve_in_thread
 from scene_fixture import publish
 
 from scene_model import open_store
@@ -25,12 +22,6 @@ from tools import SearchConfig, ToolConfig, ToolContext
 AGENT = {"Authorization": "Bearer dev-agent"}
 VIEWER = {"Authorization": "Bearer dev-viewer"}
 OPERATOR = {"Authorization": "Bearer dev-operator"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -60,18 +51,8 @@ def start_live(tmp_path: Path, **settings: object) -> Iterator[Live]:
 def serve(app: FastAPI, ctx: ToolContext, loop: str = "auto") -> Iterator[Live]:
     """Run ``app`` on a real uvicorn on loopback until the generator is closed (``loop="asyncio"`` for
     aiortc, which does not run on uvloop)."""
-    port = free_port()
-    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", loop=loop)  # type: ignore[arg-type]
-    server = uvicorn.Server(config)
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        assert time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.02)
     try:
-        yield Live(url=f"http://127.0.0.1:{port}", app=app, ctx=ctx)
+        with serve_in_thread(app, loop=loop) as url:
+            yield Live(url=url, app=app, ctx=ctx)
     finally:
-        server.should_exit = True
-        th.join(10)
         ctx.store.close()

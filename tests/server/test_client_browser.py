@@ -9,8 +9,6 @@ import json
 import shutil
 import subprocess
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -18,7 +16,6 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-import uvicorn
 
 from mapper._artifacts import mesh_ply
 from router import whisper_dir
@@ -28,6 +25,7 @@ from server.client_static import CLIENT_DIR, client_installed
 from tools import SearchConfig, ToolConfig
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "router"))
+from live_http import serve_in_thread
 from router_scenes import room
 
 CHROMIUM = "/usr/bin/chromium"
@@ -46,14 +44,6 @@ GL_ARGS = [
     "--enable-unsafe-swiftshader",
     "--ignore-gpu-blocklist",
 ]
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _box_mesh(
@@ -111,24 +101,15 @@ class LiveServer:
         self.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
         settings = ServerSettings(tools=ToolConfig(search=SearchConfig(embeddings=False)))
         self.app = create_app(settings, store=self.store)  # wall clock: the robot drives
-        self.port = _free_port()
-        self.server = uvicorn.Server(
-            uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning")
-        )
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-        self.url = f"http://127.0.0.1:{self.port}"
+        self._served = serve_in_thread(self.app)
+        self.url = ""
 
     def __enter__(self) -> LiveServer:
-        self.thread.start()
-        deadline = time.monotonic() + 30
-        while not self.server.started:
-            assert time.monotonic() < deadline, "uvicorn did not start"
-            time.sleep(0.05)
+        self.url = self._served.__enter__()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.server.should_exit = True
-        self.thread.join(10)
+        self._served.__exit__(None, None, None)
         self.store.close()
 
 

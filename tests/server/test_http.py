@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
-import time
 
+import pytest
+from live_http import wait_until
 from server_fixture import AGENT, OPERATOR, VIEWER, Live
 
 import tools
+from router import RouterInputError, RouterRuntimeError
+from server._http_errors import error_response
 
 
 def test_health_and_tool_listing(live: Live) -> None:
@@ -128,6 +132,7 @@ def test_session_state_is_the_owners_and_streamed_as_events(live: Live) -> None:
             live.client(OPERATOR) as c,
             c.stream("GET", "/v1/events", params={"session_id": "vr", "limit": 2}) as r,
         ):
+            opened.set()  # the answer's headers are back: the server has subscribed this stream
             event = None
             for line in r.iter_lines():
                 if line.startswith("event: "):
@@ -135,9 +140,10 @@ def test_session_state_is_the_owners_and_streamed_as_events(live: Live) -> None:
                 elif line.startswith("data: "):
                     got.append({"event": event, **json.loads(line[6:])})
 
+    opened = threading.Event()
     th = threading.Thread(target=listen)
     th.start()
-    time.sleep(0.5)
+    assert opened.wait(10)
     with (
         live.client({**AGENT, "X-Session-Id": "vr"}) as a,
         live.client({**VIEWER, "X-Session-Id": "vr"}) as b,
@@ -172,6 +178,7 @@ def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
 
     def listen() -> None:
         with live.client(OPERATOR) as c, c.stream("GET", "/v1/events", params={"limit": 6}) as r:
+            opened.set()
             event = ""
             for line in r.iter_lines():
                 if line.startswith("event: "):
@@ -179,12 +186,18 @@ def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
                 elif line.startswith("data: "):
                     got.append((event, json.loads(line[6:])))
 
-    time.sleep(0.3)  # the server's timer has announced version 2 by now
+    def announced(version: int) -> bool:
+        return any(
+            e.type == "scene_version" and e.data == {"version": version} for e in live.ctx.events.since(0)
+        )
+
+    wait_until(lambda: announced(2))  # the server's timer announced version 2 before the stream opens
+    opened = threading.Event()
     th = threading.Thread(target=listen)
     th.start()
-    time.sleep(0.5)
+    assert opened.wait(10)
     live.ctx.store.publish(scene(3))  # the mapper publishes
-    time.sleep(0.5)  # the server's timer polls every 0.1 s
+    wait_until(lambda: any(k == "scene_version" for k, _ in got))  # the timer polled and announced it
     with live.client(AGENT) as agent, live.client(OPERATOR) as op:
         pid = agent.post("/v1/tools/navigate_to", json={"object_id": 1}).json()["proposal"]["proposal_id"]
         assert op.post(f"/v1/proposals/{pid}/accept").json()["status"] == "executed"
@@ -194,3 +207,26 @@ def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
     assert "proposal" in kinds and "mission" in kinds
     mission = next(d for k, d in got if k == "mission")
     assert mission["data"]["status"] == "accepted"  # type: ignore[index]
+
+
+def test_errors_map_by_type_and_a_router_fault_is_a_logged_500(
+    live: Live, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The server used to match the router's errors on a class-name string and answer every other
+    router error, a developer fault included, with 400."""
+    with live.client(OPERATOR) as c:
+        r = c.post("/v1/proposals/p999/accept")
+        assert (
+            r.status_code == 404
+            and r.json()["error"] == "unknown_proposal"
+            and r.json()["field"] == "proposal_id"
+        )
+    with caplog.at_level(logging.ERROR, logger="server"):
+        resp = error_response(RouterRuntimeError("the prompt file is missing", field="prompt_version"))
+    assert resp is not None and resp.status_code == 500
+    assert json.loads(bytes(resp.body))["error"] == "router_runtime_error"
+    assert any(rec.exc_info and rec.exc_info[0] is RouterRuntimeError for rec in caplog.records)
+    bad = error_response(RouterInputError("the ray direction is zero", field="ray.direction"))
+    assert bad is not None and bad.status_code == 400
+    assert json.loads(bytes(bad.body))["field"] == "ray.direction"
+    assert error_response(ValueError("not ours")) is None

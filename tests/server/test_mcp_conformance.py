@@ -14,17 +14,15 @@ import re
 import shutil
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
+from live_http import free_port, serve_in_thread
 from mcp_proxy import make_proxy
 from scene_fixture import publish
-from server_fixture import free_port
 
 from scene_model import open_store
 
@@ -60,15 +58,12 @@ def served(tmp_path: Path) -> Iterator[str]:
     store = open_store(db)
     publish(store, 2)
     store.close()
-    port, pport = free_port(), free_port()
+    port = free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "server.cli", "serve", "--db", db, "--port", str(port), "--no-embeddings"]
     log = (tmp_path / "serve.log").open("wb")
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-    proxy = uvicorn.Server(uvicorn.Config(make_proxy(f"http://127.0.0.1:{port}", "dev-agent"),
-                                          host="127.0.0.1", port=pport, log_level="warning", loop="asyncio"))  # fmt: skip
-    th = threading.Thread(target=proxy.run, daemon=True)
-    th.start()
+    proxy = serve_in_thread(make_proxy(f"http://127.0.0.1:{port}", "dev-agent"), loop="asyncio")
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -80,14 +75,11 @@ def served(tmp_path: Path) -> Iterator[str]:
                 pass
             assert time.monotonic() < deadline, "cogreal serve did not come up"
             time.sleep(0.2)
-        while not proxy.started:
-            time.sleep(0.05)
-        yield f"http://127.0.0.1:{pport}/mcp"
+        with proxy as proxy_url:
+            yield f"{proxy_url}/mcp"
     finally:
-        proxy.should_exit = True
         proc.terminate()
         proc.wait(10)
-        th.join(10)
         log.close()
 
 

@@ -4,32 +4,23 @@ configured' is a documented typed answer and is excluded from that check)."""
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import schemathesis
-import uvicorn
 from hypothesis import HealthCheck, given, settings
-from server_fixture import OPERATOR, free_port, make_app
+from live_http import serve_in_thread
+from server_fixture import OPERATOR, make_app
 
 
 @pytest.fixture(scope="module")
 def api_schema(tmp_path_factory: pytest.TempPathFactory) -> Iterator[schemathesis.BaseSchema]:
     app, ctx = make_app(Path(tmp_path_factory.mktemp("st")))
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    while not server.started:
-        time.sleep(0.02)
     try:
-        yield schemathesis.openapi.from_url(f"http://127.0.0.1:{port}/openapi.json")
+        with serve_in_thread(app) as url:
+            yield schemathesis.openapi.from_url(f"{url}/openapi.json")
     finally:
-        server.should_exit = True
-        th.join(10)
         ctx.store.close()
 
 

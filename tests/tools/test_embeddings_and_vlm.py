@@ -4,15 +4,12 @@ HTTP server speaking the OpenAI chat-completions protocol."""
 from __future__ import annotations
 
 import base64
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
-import uvicorn
 from fastapi import FastAPI, Request
+from live_http import serve_in_thread
 
 from scene_model import SceneStore
 from tools import SearchConfig, ToolConfig, ToolContext, VLMConfig, VLMError, execute
@@ -57,12 +54,6 @@ def test_search_index_with_embeddings_matches_reference(limit: int | None) -> No
         assert [(o.id, s, w) for o, s, w in fast] == [(o.id, s, w) for o, s, w in slow[:limit]]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def vlm_url() -> Iterator[tuple[str, list[dict[str, Any]]]]:
     seen: list[dict[str, Any]] = []
@@ -82,17 +73,8 @@ def vlm_url() -> Iterator[tuple[str, list[dict[str, Any]]]]:
     async def broken() -> dict[str, Any]:
         return {"nope": True}
 
-    port = _free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    while not server.started:
-        time.sleep(0.02)
-    try:
-        yield f"http://127.0.0.1:{port}", seen
-    finally:
-        server.should_exit = True
-        th.join(5)
+    with serve_in_thread(app) as url:
+        yield url, seen
 
 
 def test_visual_question_sends_a_rendered_plan(
