@@ -4,13 +4,14 @@ that reads the environment (``COGREAL_LLM_BASE_URL``, ``COGREAL_LLM_MODEL``, ``C
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from tools import SafetyConfig
+
+from ._settings import RouterSettings, router_settings
 
 
 class LLMConfig(BaseModel):
@@ -79,22 +80,24 @@ class RouterConfig(BaseModel):
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> RouterConfig:
-        e = os.environ if env is None else env
+        """From the router's settings (``router_settings()``, read once; ``env``: parse this mapping
+        instead), then ``overrides``."""
+        e = router_settings() if env is None else RouterSettings.from_env(env)
         llm: dict[str, object] = {}
-        if "COGREAL_LLM_BASE_URL" in e:
-            llm["base_url"] = e["COGREAL_LLM_BASE_URL"]
-        if "COGREAL_LLM_MODEL" in e:
-            llm["model"] = e["COGREAL_LLM_MODEL"]
-        if "COGREAL_LLM_API_KEY" in e:
-            llm["api_key"] = e["COGREAL_LLM_API_KEY"]
+        if e.llm_base_url is not None:
+            llm["base_url"] = e.llm_base_url
+        if e.llm_model is not None:
+            llm["model"] = e.llm_model
+        if e.llm_api_key is not None:
+            llm["api_key"] = e.llm_api_key
         asr: dict[str, object] = {}
-        if "COGREAL_ASR_URL" in e:
-            asr["base_url"] = e["COGREAL_ASR_URL"]
-        if "COGREAL_ASR_EMBEDDED" in e:
-            asr["embedded"] = e["COGREAL_ASR_EMBEDDED"].strip().lower() not in ("0", "false", "no", "off")
+        if e.asr_url is not None:
+            asr["base_url"] = e.asr_url
+        if e.asr_embedded is not None:
+            asr["embedded"] = e.asr_embedded
         data: dict[str, object] = {"llm": LLMConfig(**llm), "asr": ASRConfig(**asr)}  # type: ignore[arg-type]
-        if "COGREAL_ROUTER_MODE" in e:
-            data["mode"] = e["COGREAL_ROUTER_MODE"]
+        if e.router_mode is not None:
+            data["mode"] = e.router_mode
         data.update(overrides)
         return cls.model_validate(data)
 

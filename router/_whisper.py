@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._errors import ASRError
+from ._settings import router_settings
 
 
 @dataclass(frozen=True)
@@ -60,9 +61,8 @@ class ASRModelError(ASRError):
 
 
 def models_root() -> Path:
-    """``$COGREAL_MODEL_DIR``, else ``<repository>/var/models``."""
-    env = os.environ.get("COGREAL_MODEL_DIR")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "var" / "models"
+    """``$COGREAL_MODEL_DIR``, else ``<repository>/var/models`` (``router_settings().models_root``)."""
+    return router_settings().models_root
 
 
 def whisper_dir(size: str = "base", root: Path | None = None) -> Path:
