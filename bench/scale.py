@@ -26,13 +26,16 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-import psycopg
-from sqlalchemy.engine import make_url
+# bench/router.py sits beside this script: keep the folder off sys.path so ``import router`` is the package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-from router import ConfirmationGate
-from scene_model import AgentStateStore, open_store
-from tools import Pose2D, ToolConfig, ToolContext, WallClock
-from tools._proposals import ProposalBook
+import psycopg  # noqa: E402
+from sqlalchemy.engine import make_url  # noqa: E402
+
+from router import ConfirmationGate  # noqa: E402
+from scene_model import AgentStateStore, open_store  # noqa: E402
+from tools import Pose2D, ToolConfig, ToolContext, WallClock  # noqa: E402
+from tools._proposals import ProposalBook  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKER = ROOT / "tests" / "tools" / "accept_race_worker.py"

@@ -348,18 +348,46 @@ class AgentStateStore:
             ).all()
         return [_outbox(r) for r in rows]
 
-    def claim_queued(self, robot_id: str, worker: str, now: float, limit: int = 64) -> list[OutboxRecord]:
-        """Claim this robot's queued rows for ``worker`` (``queued`` -> ``sending``), oldest first."""
+    def claim_queued(
+        self, robot_id: str, worker: str, now: float, limit: int = 64, *, not_before: float | None = None
+    ) -> list[OutboxRecord]:
+        """Claim this robot's queued rows for ``worker`` (``queued`` -> ``sending``), oldest first;
+        with ``not_before``, only rows queued at or after it."""
+        cond = "" if not_before is None else " AND created_at >= :nb"
         with mapped_db_errors("claim outbox"), self._tx() as conn:
             rows = conn.execute(
                 text(
                     "UPDATE dispatch_outbox SET state = 'sending', claimed_by = :w, claimed_at = :t "
-                    "WHERE id IN (SELECT id FROM dispatch_outbox WHERE robot_id = :r AND state = 'queued' "
+                    f"WHERE id IN (SELECT id FROM dispatch_outbox WHERE robot_id = :r AND state = 'queued'{cond} "
                     f"ORDER BY id LIMIT :n) AND state = 'queued' RETURNING {_O_COLS}"
                 ),
-                {"w": worker, "t": now, "r": robot_id, "n": limit},
+                {"w": worker, "t": now, "r": robot_id, "n": limit, "nb": not_before},
             ).all()
         return sorted((_outbox(r) for r in rows), key=lambda r: r.outbox_id)
+
+    def fail_queued_one(self, proposal_id: str, now: float, reason: str) -> bool:
+        """One proposal's row, if still queued, becomes ``failed``; False when it was claimed first."""
+        with mapped_db_errors("expire outbox"), self._tx() as conn:
+            n = conn.execute(
+                text(
+                    "UPDATE dispatch_outbox SET state = 'failed', finished_at = :t, error = :e "
+                    "WHERE proposal_id = :p AND state = 'queued'"
+                ),
+                {"t": now, "e": reason, "p": proposal_id},
+            ).rowcount
+        return bool(n)
+
+    def fail_stale_queued(self, robot_id: str, before: float, now: float, reason: str) -> list[OutboxRecord]:
+        """Queued rows older than ``before`` become ``failed`` (never sent)."""
+        with mapped_db_errors("expire outbox"), self._tx() as conn:
+            rows = conn.execute(
+                text(
+                    "UPDATE dispatch_outbox SET state = 'failed', finished_at = :t, error = :e "
+                    f"WHERE robot_id = :r AND state = 'queued' AND created_at < :b RETURNING {_O_COLS}"
+                ),
+                {"t": now, "e": reason, "r": robot_id, "b": before},
+            ).all()
+        return [_outbox(r) for r in rows]
 
     def claim_queued_one(self, proposal_id: str, worker: str, now: float) -> OutboxRecord | None:
         """Claim one proposal's queued row; None when it is not queued (claimed or sent already)."""

@@ -4,7 +4,8 @@ one dispatcher of the robot.
 ``Dispatcher.release(pid)`` runs in the accepting request. In the process that holds the robot's
 lease it claims that proposal's outbox row (``queued`` -> ``sending``, a conditional update) and
 sends it at once, so the operator gets the mission back; elsewhere it waits for the lease holder
-to send it (``drain`` from the holder's timer), taking the lease over if the holder died. A row is
+to send it (``drain`` from the holder's timer), taking the lease over if the holder died. A row still
+queued ``wait_s`` after its acceptance (no dispatcher was alive) is failed, never sent late. A row is
 claimed once, so it is sent at most once; a row a dead holder claimed but never finished is marked
 ``failed`` (``server_restarted``), never re-sent, because the robot may have got it.
 
@@ -120,8 +121,16 @@ class Dispatcher:
         """Send every queued row of the robot if this process dispatches it; returns the proposal ids."""
         if not self.lead():
             return []
+        now = self._now()
+        cutoff = now - self.wait_s
+        self.state.fail_stale_queued(
+            self.robot_id,
+            cutoff,
+            now,
+            f"not sent within {self.wait_s:g} s of its acceptance; nothing was sent",
+        )
         out = []
-        for row in self.state.claim_queued(self.robot_id, self.worker, self._now()):
+        for row in self.state.claim_queued(self.robot_id, self.worker, now, not_before=cutoff):
             try:
                 self._send(row)
             except ToolError:
@@ -180,9 +189,10 @@ class Dispatcher:
             if row.state == "failed":
                 raise RobotUnavailableError(row.error or f"the release of {proposal_id} failed")
             if time.monotonic() >= deadline:
-                raise RobotUnavailableError(
-                    f"no dispatcher sent proposal {proposal_id} within {self.wait_s:g} s; it stays queued"
-                )
+                why = f"no dispatcher sent proposal {proposal_id} within {self.wait_s:g} s; nothing was sent"
+                if self.state.fail_queued_one(proposal_id, self._now(), why):
+                    raise RobotUnavailableError(why)
+                deadline = time.monotonic() + self.wait_s  # claimed meanwhile: wait for its outcome
             time.sleep(0.01)
 
     # -- missions --------------------------------------------------------------------------------

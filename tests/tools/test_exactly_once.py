@@ -219,3 +219,29 @@ def test_a_store_outage_does_not_stop_the_robot_or_the_tick(tmp_path: Path) -> N
         ctx.advance(0.5)
     assert ctx.dispatcher.unrecorded > 0
     assert ctx.robot.missions()[0].status in ("running", "arrived")
+
+
+def test_a_release_nobody_sent_in_time_is_failed_not_sent_late(tmp_path: Path) -> None:
+    """Accepted while no dispatcher was alive (the accepting process died before sending): the
+    next dispatcher, coming up later than ``dispatch_wait_s``, fails it instead of driving the robot
+    on a goal the operator was told had not been sent."""
+    url = f"sqlite:///{tmp_path / 'q.db'}"
+    state = AgentStateStore(url)
+    (fresh,) = _stage(state, 1)
+    t_accept = time.time()
+    assert state.accept_proposal(fresh, "ok", t_accept, "robot") is not None
+    store = open_store(url)
+    publish(store, 1)
+    ctx = ToolContext(
+        store, FAST, clock=_Later(t_accept + FAST.dispatch_wait_s + 1), state=AgentStateStore(url)
+    )
+    ctx.robot.set_pose(Pose2D(x=0.0, y=0.0, yaw=0.0))
+    assert ctx.dispatcher.drain() == []
+    row = ctx.state.outbox(fresh)
+    assert row is not None and row.state == "failed" and "nothing was sent" in (row.error or "")
+    assert ctx.robot.missions() == [] and ctx.dispatcher.sent == 0
+    # a row queued just now is sent by the same drain
+    (now_one,) = _stage(state, 1)
+    assert state.accept_proposal(now_one, "ok", t_accept + FAST.dispatch_wait_s + 1, "robot") is not None
+    assert ctx.dispatcher.drain() == [now_one]
+    assert [m.proposal_id for m in ctx.robot.missions()] == [now_one]
