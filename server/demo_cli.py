@@ -10,6 +10,8 @@ arrival) so a first run shows the whole loop. It keeps serving until ``--duratio
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 import threading
 import time
@@ -80,6 +82,10 @@ def _bound_port(server: Any) -> int:
     return int(server.config.port)
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _pose(p: Any) -> str:
     return "unknown" if p is None else f"({p.x:.2f}, {p.y:.2f}) yaw {p.yaw:.2f} rad"
 
@@ -100,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     except (ExposureError, ValueError, OSError) as exc:
         print(f"cogreal demo: {exc}", file=sys.stderr)
         return 2
+    signal.signal(signal.SIGTERM, _interrupt)  # stop like Ctrl-C: mapper, server and store closed, exit 0
     t_start = time.monotonic()
     _fresh_sqlite(args.db, args.keep)
     cfg = LiveConfig(pace=None if args.fast else 1.0, max_frames=args.frames)
@@ -107,72 +114,76 @@ def run(args: argparse.Namespace) -> int:
     # file race on creating its schema
     store = open_store(args.db)
     handle = start_live_mapping(args.data, args.db, cfg)
-    print(
-        f"cogreal demo: mapping {'the bundled living room' if args.data is None else args.data} -> {args.db}"
-    )
+    served: list[tuple[Any, threading.Thread]] = []
+    try:
+        print(
+            f"cogreal demo: mapping {'the bundled living room' if args.data is None else args.data} -> {args.db}"
+        )
 
-    while store.latest_version() is None:
+        while store.latest_version() is None:
+            if handle.error is not None:
+                raise handle.error
+            if not handle.thread.is_alive():
+                raise RuntimeError("the mapper stopped before publishing a version")
+            time.sleep(0.1)
+        print(f"  first Scene Model version published after {time.monotonic() - t_start:.1f} s")
+
+        settings = ServerSettings.from_env(db_url=args.db, host=args.host, port=args.port)
+        app = create_app(settings, store=store)
+        server, thread = _serve(app, args.host, args.port)
+        served.append((server, thread))
+        port = _bound_port(server)
+        print(f"  tool server: http://{args.host}:{port}  (docs /docs, MCP /mcp, PTT /v1/ptt)")
+        print("  local-dev tokens: dev-viewer, dev-agent, dev-operator (Authorization: Bearer ...)")
+        print(f"  operator client: {client_url(args.host, port)}  (open it in a browser, token dev-operator)")
+
+        ctx, gate = app.state.ctx, app.state.gate
+        # the server's start loaded the speech model and the text embeddings in the background
+        seen = 0
+        while handle.thread.is_alive() and (
+            args.duration is None or time.monotonic() - t_start < args.duration / 2
+        ):
+            v = store.latest_version() or 0
+            if v != seen:
+                seen = v
+                snap = store.latest()
+                print(
+                    f"  v{v}: {len(snap.active_objects)} objects, {snap.mapper.frames} frames, {snap.gaussian_count} Gaussians"
+                )
+            time.sleep(0.2)
         if handle.error is not None:
             raise handle.error
-        if not handle.thread.is_alive():
-            raise RuntimeError("the mapper stopped before publishing a version")
-        time.sleep(0.1)
-    print(f"  first Scene Model version published after {time.monotonic() - t_start:.1f} s")
-
-    settings = ServerSettings.from_env(db_url=args.db, host=args.host, port=args.port)
-    app = create_app(settings, store=store)
-    server, thread = _serve(app, args.host, args.port)
-    port = _bound_port(server)
-    print(f"  tool server: http://{args.host}:{port}  (docs /docs, MCP /mcp, PTT /v1/ptt)")
-    print("  local-dev tokens: dev-viewer, dev-agent, dev-operator (Authorization: Bearer ...)")
-    print(f"  operator client: {client_url(args.host, port)}  (open it in a browser, token dev-operator)")
-
-    ctx, gate = app.state.ctx, app.state.gate
-    # the server's start loaded the speech model and the text embeddings in the background
-    seen = 0
-    while handle.thread.is_alive() and (
-        args.duration is None or time.monotonic() - t_start < args.duration / 2
-    ):
-        v = store.latest_version() or 0
-        if v != seen:
-            seen = v
-            snap = store.latest()
+        agent = Agent(Router(RouterConfig(), tools=ctx), ctx, gate=gate)
+        for utterance in args.say or DEFAULT_SCRIPT:
+            result = agent.handle(RouterInput(utterance=utterance, session_id="demo", role="operator"))
+            d = result.decision
+            name = getattr(d, "name", None)
+            kind = d.kind + (f" {name}" if name else "")
+            ms = result.latency_ms.get("total", 0.0)
             print(
-                f"  v{v}: {len(snap.active_objects)} objects, {snap.mapper.frames} frames, {snap.gaussian_count} Gaussians"
+                f"  you> {utterance}\n  cr > [{kind}, v{store.latest_version()}, {ms:.1f} ms] {result.reply}"
             )
-        time.sleep(0.2)
-    if handle.error is not None:
-        raise handle.error
-    agent = Agent(Router(RouterConfig(), tools=ctx), ctx, gate=gate)
-    for utterance in args.say or DEFAULT_SCRIPT:
-        result = agent.handle(RouterInput(utterance=utterance, session_id="demo", role="operator"))
-        d = result.decision
-        name = getattr(d, "name", None)
-        kind = d.kind + (f" {name}" if name else "")
-        ms = result.latency_ms.get("total", 0.0)
-        print(f"  you> {utterance}\n  cr > [{kind}, v{store.latest_version()}, {ms:.1f} ms] {result.reply}")
 
-    # the operator's "yes" released a goal: follow the simulated robot (0.40 m/s) to its arrival
-    deadline = time.monotonic() + 60
-    reported: dict[str, str] = {}
-    while time.monotonic() < deadline and any(
-        m.status in ("accepted", "running") for m in ctx.robot.missions()
-    ):
+        # the operator's "yes" released a goal: follow the simulated robot (0.40 m/s) to its arrival
+        deadline = time.monotonic() + 60
+        reported: dict[str, str] = {}
+        while time.monotonic() < deadline and any(
+            m.status in ("accepted", "running") for m in ctx.robot.missions()
+        ):
+            for m in ctx.robot.missions():
+                if reported.get(m.mission_id) != m.status:
+                    reported[m.mission_id] = m.status
+                    print(
+                        f"  robot: mission {m.mission_id} {m.mission} -> {m.status}, pose {_pose(ctx.robot.pose())}"
+                    )
+            time.sleep(0.5)
         for m in ctx.robot.missions():
             if reported.get(m.mission_id) != m.status:
-                reported[m.mission_id] = m.status
                 print(
                     f"  robot: mission {m.mission_id} {m.mission} -> {m.status}, pose {_pose(ctx.robot.pose())}"
                 )
-        time.sleep(0.5)
-    for m in ctx.robot.missions():
-        if reported.get(m.mission_id) != m.status:
-            print(
-                f"  robot: mission {m.mission_id} {m.mission} -> {m.status}, pose {_pose(ctx.robot.pose())}"
-            )
 
-    told = False
-    try:
+        told = False
         while args.duration is None or time.monotonic() - t_start < args.duration:
             if handle.error is not None:
                 raise handle.error
@@ -180,15 +191,20 @@ def run(args: argparse.Namespace) -> int:
             if not told and not handle.thread.is_alive():
                 told = True
                 print(f"  mapping finished at version {store.latest_version()}; still serving")
-    except KeyboardInterrupt:
-        pass
+        print(
+            f"cogreal demo: done; latest version {store.latest_version()}; robot pose {_pose(ctx.robot.pose())}"
+        )
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (turned into the same)
+        print(f"cogreal demo: stopped; latest version {store.latest_version()}")
     finally:
         handle.stop()
-        handle.thread.join(timeout=30)
-        server.should_exit = True
-        thread.join(timeout=10)
-    print(
-        f"cogreal demo: done; latest version {store.latest_version()}; robot pose {_pose(ctx.robot.pose())}"
-    )
-    store.close()
-    return 0
+        for server, thread in served:
+            server.should_exit = True
+            thread.join(timeout=3)
+        handle.thread.join(timeout=3)  # a frame in flight may not finish: its version is not published
+        store.close()
+    # a model still loading in a background thread (C++: it cannot be interrupted) must not keep the
+    # process alive or abort its exit; the store is closed and SQLite's WAL keeps it consistent
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)

@@ -30,3 +30,46 @@ def test_demo_maps_publishes_serves_and_confirms(tmp_path: Path) -> None:
     # the robot moved only after the confirmation, and got there
     assert log.index("you> yes") < log.index("robot: mission")
     assert re.search(r"robot: mission \S+ navigate -> arrived", log)
+
+
+def test_demo_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
+    """Old code: SIGTERM killed `cogreal demo` mid-run (exit -15, mapper and store not closed)."""
+    import signal
+    import time
+
+    from scene_model import open_store
+
+    db = f"sqlite:///{tmp_path / 'term.db'}"
+    cmd = [sys.executable, "-m", "server.cli", "demo", "--fast", "--frames", "24", "--duration", "600"]
+    proc = subprocess.Popen(
+        [*cmd, "--port", "0", "--db", db],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    try:
+        seen = []
+        for line in proc.stdout:
+            seen.append(line)
+            if "tool server: http://" in line:
+                break
+        assert any("tool server" in x for x in seen), "".join(seen)[-2000:]
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.communicate(timeout=30)[0]
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+    assert proc.returncode == 0, "".join(seen)[-1500:] + rest[-1500:]
+    assert "cogreal demo: stopped; latest version" in rest
+    assert took < 5.0, took
+    store = open_store(db)  # closed cleanly: opens, and its versions are readable
+    try:
+        assert store.latest_version() is not None
+    finally:
+        store.close()
