@@ -12,8 +12,8 @@ from pathlib import Path
 
 import httpx
 import pytest
+from live_http import free_port
 from scene_fixture import publish
-from server_fixture import free_port
 
 from scene_model import AgentStateStore, open_store
 
