@@ -121,6 +121,8 @@ class Dispatcher:
         """Send every queued row of the robot if this process dispatches it; returns the proposal ids."""
         if not self.lead():
             return []
+        if not self.state.outbox_rows(self.robot_id, "queued"):
+            return []  # a read first: the timer calls this every tick, writers stay free
         now = self._now()
         cutoff = now - self.wait_s
         self.state.fail_stale_queued(

@@ -195,7 +195,11 @@ class ProposalBook:
         return out
 
     def expire_due(self) -> builtins.list[Proposal]:
-        changed = [_to_proposal(r) for r in self.state.expire_due(self._now(), EXPIRED_MESSAGE)]
+        now = self._now()
+        due = self.state.next_expiry()  # a read: the timer calls this every tick, writers stay free
+        if due is None or now < due:
+            return []
+        changed = [_to_proposal(r) for r in self.state.expire_due(now, EXPIRED_MESSAGE)]
         for p in changed:
             self._on_change(p)
         return changed
