@@ -138,7 +138,7 @@ def test_scenes_have_what_the_issue_asks_for() -> None:
 
 def test_mapper_recorded_scenes_are_associated_by_box_overlap() -> None:
     mapped = {n: s for n, s in load_scenes(ROOT / "scenes").items() if s.meta.source == "mapper"}
-    assert len(mapped) >= 2  # issue 5 section 1: at least two scenes from the mapper's real output
+    assert len(mapped) >= 2  # at least two scenes from the mapper's real output
     for s in mapped.values():
         assert s.meta.gt_of is None  # association computed from box IoU, not written by hand
         matched = [g for g in s.gt_of.values() if g is not None]

@@ -1,5 +1,5 @@
 """The rules router on the hand-made room: intents, slots, entity linking, relations, ordinals, units,
-deixis and clarifications. The phrasings here are the router engineer's own."""
+deixis and clarifications. The phrasings here are written for these tests, not taken from the corpus."""
 
 from __future__ import annotations
 
@@ -129,7 +129,7 @@ CASES: list[tuple[str, Any]] = [
         MissionDecision(name="reinspect", arguments={"target_ids": [2, 20]}),
     ),
     ("what's the mission status", call("mission_status")),
-    # second round of the engineer's own paraphrases
+    # a second round of paraphrases written for these tests
     ("Give me all lamps sorted by quality", call("list_objects", label="lamp", sort_by="quality")),
     ("which objects have coverage below 40 percent", call("quality_report", max_coverage=0.4)),
     ("list chairs with psnr above 30 db", call("list_objects", label="chair", min_quality_db=30.0)),

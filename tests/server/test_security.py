@@ -1,4 +1,4 @@
-"""Attack tests (issue 12): each reproduces an attack or a bad input against a real uvicorn on
+"""Attack tests: each reproduces an attack or a bad input against a real uvicorn on
 loopback. The docstring of each says what the code before the fix did; every one of them failed
 there (checked against main at 5105d61) and passes now. Run them: ``make test`` runs them, or
 ``.venv/bin/python -m pytest -q tests/server/test_security.py``."""
