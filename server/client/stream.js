@@ -7,6 +7,7 @@ import { PackedSplats, SplatMesh } from "@sparkjsdev/spark";
 
 const FRAME_BYTES = 20;  // kind u8, flags u8, reserved u16, seq u32, version u32, published_at f64
 const KIND = { SNAPSHOT: 1, DELTA: 2, MESH: 3 };
+const RESYNC_RETRY_MS = 2000;  // a resync not answered by a snapshot within this is asked for again
 const SPLATS_HEADER = 24, DELTA_HEADER = 32;
 const SH_C0 = 0.28209479177387814;
 const HIGHLIGHT = new THREE.Color(1.0, 0.8, 0.2);
@@ -66,6 +67,7 @@ export class SceneStream {
     this._rng = 12345;
     this._tmp = { center: new THREE.Vector3(), scales: new THREE.Vector3(), quat: new THREE.Quaternion(), color: new THREE.Color(), opacity: 0 };
     this._chain = Promise.resolve();
+    this._resyncAt = Date.now();  // the first snapshot is asked for by connecting
   }
 
   connect() {
@@ -89,6 +91,10 @@ export class SceneStream {
     else if (msg.type === "stats") this.serverStats = msg;
     else if (msg.type === "tick" && msg.seq > this.seq && !this.awaitingSnapshot) {  // the newest frames were lost
       this._chain = this._chain.then(() => { if (msg.seq > this.seq && !this.awaitingSnapshot) { this.stats.gaps += 1; this.resync(); } });
+    } else if (msg.type === "tick" && this.awaitingSnapshot && Date.now() - this._resyncAt > RESYNC_RETRY_MS) {
+      // still waiting for a snapshot a tick later: the request was coalesced away by the server's rate
+      // limit or the snapshot failed to load; ask again (otherwise the client would wait forever)
+      this._chain = this._chain.then(() => { if (this.awaitingSnapshot && Date.now() - this._resyncAt > RESYNC_RETRY_MS) this.resync(); });
     }
   }
 
@@ -99,6 +105,7 @@ export class SceneStream {
 
   resync() {
     this.awaitingSnapshot = true;
+    this._resyncAt = Date.now();
     this.stats.resyncs += 1;
     this.ws.send(JSON.stringify({ type: "resync" }));
   }
@@ -109,6 +116,7 @@ export class SceneStream {
     if (kind === KIND.DELTA && this.dropRate > 0 && this._random() < this.dropRate) { this.stats.dropped += 1; return; }
     this.stats.frames += 1;
     this.stats.bytes += buf.byteLength;
+    if (kind === KIND.DELTA && this.awaitingSnapshot && Date.now() - this._resyncAt > RESYNC_RETRY_MS) this.resync();
     const gap = seq !== this.seq + 1;
     this.seq = seq;
     const body = new Uint8Array(buf, FRAME_BYTES);
