@@ -4,6 +4,7 @@ running the same test command."""
 from __future__ import annotations
 
 import importlib.util
+import os
 import re
 import subprocess
 import sys
@@ -28,7 +29,16 @@ def test_readme_gives_exactly_two_commands() -> None:
 
 def _dry_run(*args: str) -> list[str]:
     """The commands ``make -n ARGS`` would run (continuation lines and make's comments kept)."""
-    out = subprocess.run(["make", "-n", *args], cwd=ROOT, capture_output=True, text=True, check=False)
+    # run as a top-level make even inside `make test` (a sub-make prints "Entering directory" lines)
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKELEVEL", "MAKEFLAGS", "MFLAGS")}
+    out = subprocess.run(
+        ["make", "--no-print-directory", "-n", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+    )
     assert out.returncode == 0, out.stderr
     return [line.strip() for line in out.stdout.splitlines() if line.strip()]
 

@@ -7,7 +7,7 @@ import { PackedSplats, SplatMesh } from "@sparkjsdev/spark";
 
 const FRAME_BYTES = 20;  // kind u8, flags u8, reserved u16, seq u32, version u32, published_at f64
 const KIND = { SNAPSHOT: 1, DELTA: 2, MESH: 3 };
-const RESYNC_RETRY_MS = 2000;  // a resync not answered by a snapshot within this is asked for again
+const RESYNC_RETRY_MS = 2000;  // a resync still unanswered at an idle tick this long after it is asked for again
 const SPLATS_HEADER = 24, DELTA_HEADER = 32;
 const SH_C0 = 0.28209479177387814;
 const HIGHLIGHT = new THREE.Color(1.0, 0.8, 0.2);
@@ -116,7 +116,6 @@ export class SceneStream {
     if (kind === KIND.DELTA && this.dropRate > 0 && this._random() < this.dropRate) { this.stats.dropped += 1; return; }
     this.stats.frames += 1;
     this.stats.bytes += buf.byteLength;
-    if (kind === KIND.DELTA && this.awaitingSnapshot && Date.now() - this._resyncAt > RESYNC_RETRY_MS) this.resync();
     const gap = seq !== this.seq + 1;
     this.seq = seq;
     const body = new Uint8Array(buf, FRAME_BYTES);
