@@ -79,7 +79,7 @@ from ._results import (
     VisualAnswer,
     Waypoint,
 )
-from ._robot import RobotGateway, SimRobotConfig, SimulatedRobot
+from ._robot import RobotGateway, SimRobotConfig
 from ._safety import SafetyConfig, point_problem
 from ._scope import CallScope
 from ._session import DialogueTurn, SessionState
@@ -151,7 +151,6 @@ __all__ = [
     "SetViewpointArgs",
     "SimClock",
     "SimRobotConfig",
-    "SimulatedRobot",
     "SpatialQueryArgs",
     "SpatialQueryResult",
     "StartMissionArgs",

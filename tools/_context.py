@@ -41,16 +41,18 @@ from ._events import Clock, EventBus, SimClock
 from ._geometry import initial_robot_pose
 from ._proposals import ProposalBook
 from ._results import MissionInfo, Proposal
-from ._robot import RobotGateway, SimulatedRobot
+from ._robot import RobotGateway
 from ._session import SessionState
 from ._types import Pose2D, ResolvedRef
 from ._view import SceneView
+from .robots import sim_gateway
 
 
 class ToolContext:
     """The long-lived state the tools run against. Thread-safe; one per server process.
 
-    ``ToolContext(store)`` uses a simulated clock and the simulated robot; the server passes a
+    ``ToolContext(store)`` uses a simulated clock and the simulated robot (``tools.robots.sim_gateway``: the
+    ``SimAdapter`` behind the ``AdapterGateway``, like every robot); the server passes a
     ``WallClock`` and steps ``advance()`` from a timer.
     """
 
@@ -66,7 +68,7 @@ class ToolContext:
         self.store = store
         self.config = config or ToolConfig()
         self.clock: Clock = clock or SimClock()
-        self.robot: RobotGateway = robot or SimulatedRobot(self.config.robot)
+        self.robot: RobotGateway = robot or sim_gateway(self.config.robot)
         self.events = EventBus(self.clock)
         # the agent's state: the server passes the store's database (``agent_state_for``); alone, a
         # private in-memory SQLite database runs the same statements

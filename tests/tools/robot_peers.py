@@ -1,13 +1,18 @@
-"""Helpers for the robot-adapter tests: the wall room scene file, peer processes, a wall-clock loop."""
+"""Helpers for the robot-adapter tests: the wall room scene, peer processes, a wall-clock loop, and
+the checks every adapter's tests share (a released goal through the door, nothing new for a lost
+robot)."""
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+import pytest
 
 from scene_model import (
     AABB,
@@ -19,6 +24,9 @@ from scene_model import (
     SceneModel,
     SceneObject,
 )
+from tools import ProposalResult, RobotUnavailableError, ToolContext, execute
+from tools._planning import Footprint, pose_collisions
+from tools.robots import AdapterGateway
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -42,8 +50,8 @@ def box(oid: int, label: str, lo: tuple[float, float, float], hi: tuple[float, f
 
 
 def wall_room(version: int = 1, gap: bool = True) -> SceneModel:
-    """8 x 6 m room split by a wall at x = 4 (a door at y in [4.4, 5.6] when ``gap``); a table on the
-    far side; the robot at (1, 1) facing +x."""
+    """8 x 6 m room split by a wall at x = 4 (a 1.2 m door at y in [4.4, 5.6] when ``gap``); a
+    table on the far side; the robot at (1, 1) facing +x."""
     objs = [box(1, "table", (6.0, 1.0, 0.0), (7.0, 2.0, 0.75))]
     if gap:
         objs += [
@@ -89,3 +97,46 @@ def wait_for(
             return True
         time.sleep(step)
     return False
+
+
+def release(ctx: ToolContext, **args: object) -> str:
+    """Propose ``navigate_to(**args)``, accept it and release it; the mission id."""
+    r = execute(ctx, "navigate_to", args)
+    assert isinstance(r, ProposalResult)
+    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
+    return ctx.execute_proposal(r.proposal.proposal_id).mission_id
+
+
+def drive_through_the_door(ctx: ToolContext, gw: AdapterGateway, mid: str, radius_m: float) -> None:
+    """Follow mission ``mid`` (to (6, 4) beyond the wall) to its end: it arrives, within 5 cm, and
+    no reported pose came within ``radius_m`` of a ground-truth footprint (it took the door)."""
+    trail: list[tuple[float, float]] = []
+
+    def tick() -> None:
+        ctx.advance()
+        p = gw.pose()
+        if p is not None:
+            trail.append((p.x, p.y))
+
+    assert wait_for(lambda: gw.mission(mid).status in ("arrived", "failed", "timed_out"), 120.0, tick=tick)
+    assert gw.mission(mid).status == "arrived", gw.mission(mid)
+    p = gw.pose()
+    assert p is not None and math.hypot(p.x - 6.0, p.y - 4.0) < 0.05
+    truth = [
+        Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
+        for o in wall_room().objects
+    ]
+    assert pose_collisions(trail, truth, (0.0, 0.0, 8.0, 6.0), radius_m) == 0
+    assert max(y for _, y in trail) > 4.4  # it went through the door, not through the wall
+    assert gw.ack_latencies_s  # the robot acknowledged (latency is bench/robot_loop.py's business)
+
+
+def nothing_new_for_a_lost_robot(ctx: ToolContext, gw: AdapterGateway) -> None:
+    """An accepted proposal for a robot the gateway lost raises and sends nothing."""
+    n = len(gw.missions())
+    r = execute(ctx, "navigate_to", {"object_id": 1})
+    assert isinstance(r, ProposalResult)
+    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
+    with pytest.raises(RobotUnavailableError):
+        ctx.execute_proposal(r.proposal.proposal_id)
+    assert len(gw.missions()) == n

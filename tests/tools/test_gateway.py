@@ -15,7 +15,7 @@ from tools.robots import AdapterGateway, GatewayConfig, GoalState, NavGoal, SimA
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from robot_peers import wall_room
+from robot_peers import nothing_new_for_a_lost_robot, release, wall_room
 from scene_fixture import FAST
 
 
@@ -30,13 +30,6 @@ def _ctx(store: SceneStore) -> tuple[ToolContext, AdapterGateway, SimAdapter]:
     sim = SimAdapter()
     gw = AdapterGateway(sim, GatewayConfig())
     return ToolContext(store, FAST, robot=gw, clock=SimClock()), gw, sim
-
-
-def _release(ctx: ToolContext, **args: object) -> str:
-    r = execute(ctx, "navigate_to", args)
-    assert isinstance(r, ProposalResult)
-    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
-    return ctx.execute_proposal(r.proposal.proposal_id).mission_id
 
 
 def _run(ctx: ToolContext, mid: str, seconds: float) -> None:
@@ -85,7 +78,7 @@ def test_faults_are_attributed_to_the_robot(store: SceneStore, fault: str, statu
     ctx, gw, sim = _ctx(store)
     ctx.view()
     sim.inject_fault(fault)  # type: ignore[arg-type]
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     _run(ctx, mid, 300)
     m = gw.mission(mid)
     assert (m.status, m.cause) == (status, cause) and m.message.endswith("[robot]")
@@ -95,7 +88,7 @@ def test_faults_are_attributed_to_the_robot(store: SceneStore, fault: str, statu
 
 def test_cancel_and_the_typed_noop(store: SceneStore) -> None:
     ctx, gw, sim = _ctx(store)
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     ctx.advance(1.0)
     assert gw.cancel(mid, ctx.clock.now()) == [mid]
     assert gw.mission(mid).status == "cancelled"
@@ -108,18 +101,13 @@ def test_cancel_and_the_typed_noop(store: SceneStore) -> None:
 
 def test_silent_robot_fails_the_mission_and_gets_nothing_new(store: SceneStore) -> None:
     ctx, gw, sim = _ctx(store)
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     ctx.advance(1.0)
     sim.inject_fault("die")
     ctx.advance(0.1)
     m = gw.mission(mid)
     assert (m.status, m.cause) == ("failed", "connection_lost")
-    r = execute(ctx, "navigate_to", {"object_id": 1})
-    assert isinstance(r, ProposalResult)
-    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
-    with pytest.raises(RobotUnavailableError):
-        ctx.execute_proposal(r.proposal.proposal_id)
-    assert len(gw.missions()) == 1
+    nothing_new_for_a_lost_robot(ctx, gw)
 
 
 def test_goal_model_refuses_bad_numbers() -> None:

@@ -14,18 +14,11 @@ import pytest
 
 from router import ConfirmationGate, GateStatus
 from scene_model import (
-    AABB,
-    OBB,
-    LabelCandidate,
-    ObjectQuality,
-    RobotPose,
-    SceneBounds,
     SceneModel,
-    SceneObject,
     SceneStore,
     open_store,
 )
-from tools import NoPathError, ProposalResult, SimulatedRobot, ToolContext, execute
+from tools import NoPathError, ProposalResult, ToolContext, execute
 from tools._planning import (
     Footprint,
     OccupancyGrid,
@@ -38,52 +31,16 @@ from tools._planning import (
     segment_rect_distance,
     shortest_cells,
 )
+from tools.robots import AdapterGateway, SimAdapter
 
 sys.path.insert(0, str(Path(__file__).parent))
 
 import itertools
 
+from robot_peers import wall_room
 from scene_fixture import FAST
 
 R = FAST.safety.robot_radius_m
-
-
-def _box(oid: int, label: str, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> SceneObject:
-    c = tuple((a + b) / 2 for a, b in zip(lo, hi, strict=True))
-    s = tuple(b - a for a, b in zip(lo, hi, strict=True))
-    return SceneObject(
-        id=oid,
-        label=label,
-        label_confidence=0.9,
-        candidate_labels=(LabelCandidate(label=label, confidence=0.9),),
-        centroid=c,  # type: ignore[arg-type]
-        aabb=AABB(min=lo, max=hi),
-        obb=OBB(center=c, extent=s),  # type: ignore[arg-type]
-        coverage=0.5,
-        quality=ObjectQuality(psnr_db=20.0, views=3, pixels=100, last_observed=1.0),
-        first_seen=1.0,
-        last_seen=1.0,
-    )
-
-
-def wall_room(version: int, gap: bool) -> SceneModel:
-    """8 x 6 m room split by a wall at x = 4 (a 1.2 m door at y in [4.4, 5.6] when ``gap``); a
-    table on the far side; the robot at (1, 1)."""
-    objs = [_box(1, "table", (6.0, 1.0, 0.0), (7.0, 2.0, 0.75))]
-    if gap:
-        objs += [
-            _box(2, "wall", (3.9, 0.0, 0.0), (4.1, 4.4, 2.5)),
-            _box(3, "wall", (3.9, 5.6, 0.0), (4.1, 6.0, 2.5)),
-        ]
-    else:
-        objs += [_box(2, "wall", (3.9, 0.0, 0.0), (4.1, 6.0, 2.5))]
-    return SceneModel(
-        version=version,
-        timestamp=float(version),
-        bounds=SceneBounds(aabb=AABB(min=(0.0, 0.0, 0.0), max=(8.0, 6.0, 3.0))),
-        robot=RobotPose(position=(1.0, 1.0, 0.0), yaw=0.0, timestamp=1.0),
-        objects=tuple(objs),
-    )
 
 
 @pytest.fixture
@@ -247,9 +204,10 @@ def test_simulated_robot_follows_the_path_and_never_enters_an_obstacle(wall_stor
         assert path_collisions([(prev.x, prev.y), (pose.x, pose.y)], fps, bounds, R) == 0, (prev, pose)
         prev = pose
     assert ctx.robot.mission(m.mission_id).status == "arrived"
-    robot = ctx.robot
-    assert isinstance(robot, SimulatedRobot)
-    assert robot.max_observed_speed <= 0.40 + 1e-9 and robot.max_observed_turn <= 0.45 + 1e-9
+    robot = ctx.robot  # the default robot: the simulator adapter behind the gateway
+    assert isinstance(robot, AdapterGateway) and isinstance(robot.adapter, SimAdapter)
+    d = robot.adapter.drive
+    assert d is not None and d.max_observed_speed <= 0.40 + 1e-9 and d.max_observed_turn <= 0.45 + 1e-9
     last = r.proposal.waypoints[-1].pose
     assert (prev.x, prev.y) == pytest.approx((last.x, last.y))
 

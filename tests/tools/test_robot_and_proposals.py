@@ -1,4 +1,5 @@
-"""Robot tools only propose; the simulated robot obeys its limits; proposal bookkeeping for the gate."""
+"""Robot tools only propose; the default robot (the simulator adapter behind the gateway) obeys its
+limits; proposal bookkeeping for the gate."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ from tools import (
     ProposalResult,
     ProposalStateError,
     RobotUnavailableError,
-    SimulatedRobot,
     ToolContext,
     UnresolvableObjectError,
     execute,
@@ -24,6 +24,7 @@ from tools import (
 )
 from tools._boxes import point_box_distance
 from tools._robot import estimate_duration
+from tools.robots import AdapterGateway, SimAdapter
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -96,8 +97,9 @@ def test_accept_release_and_drive_within_limits(ctx: ToolContext) -> None:
     # The stepped integration agrees with the closed-form duration (the reference).
     assert t == pytest.approx(expected, abs=0.11)
     robot = ctx.robot
-    assert isinstance(robot, SimulatedRobot)
-    assert robot.max_observed_speed <= 0.40 + 1e-9 and robot.max_observed_turn <= 0.45 + 1e-9
+    drive_model = _sim(ctx).drive
+    assert drive_model is not None and drive_model.max_observed_speed > 0.0
+    assert drive_model.max_observed_speed <= 0.40 + 1e-9 and drive_model.max_observed_turn <= 0.45 + 1e-9
     goal = p.waypoints[0].pose
     pose = robot.pose()
     assert (
@@ -107,6 +109,12 @@ def test_accept_release_and_drive_within_limits(ctx: ToolContext) -> None:
     )
     assert ctx.scene_with_robot().robot is not None
     assert ctx.scene_with_robot().robot.position[:2] == pytest.approx((goal.x, goal.y))  # type: ignore[union-attr]
+
+
+def _sim(ctx: ToolContext) -> SimAdapter:
+    """The default robot is the simulator adapter behind the gateway, not a special case."""
+    assert isinstance(ctx.robot, AdapterGateway) and isinstance(ctx.robot.adapter, SimAdapter)
+    return ctx.robot.adapter
 
 
 def test_cancel_is_immediate_and_declines_pending(ctx: ToolContext) -> None:
@@ -125,22 +133,24 @@ def test_cancel_is_immediate_and_declines_pending(ctx: ToolContext) -> None:
 
 
 @pytest.mark.parametrize(
-    ("fault", "status"), [("fail", "failed"), ("stall", "timed_out"), ("crash", "failed")]
+    ("fault", "status", "cause"),
+    [("abort", "failed", "aborted"), ("stall", "timed_out", "timeout"), ("die", "failed", "connection_lost")],
 )
-def test_faults(ctx: ToolContext, fault: str, status: str) -> None:
+def test_faults(ctx: ToolContext, fault: str, status: str, cause: str) -> None:
     robot = ctx.robot
-    assert isinstance(robot, SimulatedRobot)
+    sim = _sim(ctx)
     p = propose(ctx, "navigate_to", object_id=1).proposal
     ctx.proposals.mark(p.proposal_id, "accepted")
-    if fault != "crash":
-        robot.inject_fault(fault)  # type: ignore[arg-type]
+    if fault != "die":
+        sim.inject_fault(fault)  # type: ignore[arg-type]
     m = ctx.execute_proposal(p.proposal_id)
-    if fault == "crash":
+    if fault == "die":
         drive(ctx, 1.0)
-        robot.inject_fault("crash")
+        sim.inject_fault("die")
     drive(ctx, 60.0, dt=0.5)
-    assert robot.mission(m.mission_id).status == status
-    if fault == "crash":
+    done = robot.mission(m.mission_id)
+    assert done.status == status and done.cause == cause and "[robot]" in done.message
+    if fault == "die":
         p2 = propose(ctx, "navigate_to", object_id=5).proposal
         ctx.proposals.mark(p2.proposal_id, "accepted")
         with pytest.raises(RobotUnavailableError):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 import time
@@ -14,15 +13,22 @@ import pytest
 rclpy = pytest.importorskip("rclpy", reason="rclpy (the ros extra: ros-kilted-rclpy wheels) is not installed")
 
 from scene_model import open_store  # noqa: E402
-from tools import ProposalResult, RobotUnavailableError, ToolContext, execute  # noqa: E402
+from tools import ToolContext  # noqa: E402
 from tools._events import WallClock  # noqa: E402
-from tools._planning import Footprint, pose_collisions  # noqa: E402
 from tools.robots import AdapterGateway, GatewayConfig, GoalState  # noqa: E402
 from tools.robots.ros2 import Ros2Adapter, Ros2Config  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from robot_peers import domain_id, spawn, wait_for, wall_room  # noqa: E402
+from robot_peers import (  # noqa: E402
+    domain_id,
+    drive_through_the_door,
+    nothing_new_for_a_lost_robot,
+    release,
+    spawn,
+    wait_for,
+    wall_room,
+)
 from scene_fixture import FAST  # noqa: E402
 
 SCALE = 4.0  # slow enough that the pose trail is sampled densely under load
@@ -66,13 +72,6 @@ def bridge(
         store.close()
 
 
-def _release(ctx: ToolContext, **args: object) -> str:
-    r = execute(ctx, "navigate_to", args)
-    assert isinstance(r, ProposalResult)
-    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
-    return ctx.execute_proposal(r.proposal.proposal_id).mission_id
-
-
 def _fault(dom: int, what: str) -> None:
     from rclpy.context import Context
     from std_msgs.msg import String
@@ -94,34 +93,15 @@ def test_goal_through_the_door_arrives_over_ros2(
     bridge: tuple[ToolContext, AdapterGateway, Ros2Adapter, subprocess.Popen[str]],
 ) -> None:
     ctx, gw, _adapter, _ = bridge
-    mid = _release(ctx, point=[6.0, 4.0, 0.0])
-    trail: list[tuple[float, float]] = []
-
-    def tick() -> None:
-        ctx.advance()
-        p = gw.pose()
-        if p is not None:
-            trail.append((p.x, p.y))
-
-    assert wait_for(lambda: gw.mission(mid).status in ("arrived", "failed", "timed_out"), 120.0, tick=tick)
-    m = gw.mission(mid)
-    assert m.status == "arrived", m
-    p = gw.pose()
-    assert p is not None and math.hypot(p.x - 6.0, p.y - 4.0) < 0.05
-    truth = [
-        Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
-        for o in wall_room().objects
-    ]
-    assert pose_collisions(trail, truth, (0.0, 0.0, 8.0, 6.0), FAST.safety.robot_radius_m - 0.01) == 0
-    assert max(y for _, y in trail) > 4.4  # it went through the door, not through the wall
-    assert gw.ack_latencies_s  # the robot acknowledged (latency is bench/robot_loop.py's business)
+    mid = release(ctx, point=[6.0, 4.0, 0.0])
+    drive_through_the_door(ctx, gw, mid, FAST.safety.robot_radius_m - 0.01)
 
 
 def test_cancel_and_noop_and_unknown_status(
     bridge: tuple[ToolContext, AdapterGateway, Ros2Adapter, subprocess.Popen[str]],
 ) -> None:
     ctx, gw, adapter, _ = bridge
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status == "running", 60.0, tick=ctx.advance)
     assert gw.cancel(mid, ctx.clock.now()) == [mid]
     gid = gw._missions[mid].goal_ids[-1]
@@ -162,7 +142,7 @@ def test_abort_is_the_robots_failure(
 ) -> None:
     ctx, gw, adapter, _ = bridge
     _fault(adapter.config.domain_id or 0, "abort")
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status in ("failed", "arrived"), 60.0, tick=ctx.advance)
     m = gw.mission(mid)
     assert m.status == "failed" and m.cause == "aborted" and "[robot]" in m.message
@@ -172,7 +152,7 @@ def test_peer_killed_mid_goal_is_connection_lost(
     bridge: tuple[ToolContext, AdapterGateway, Ros2Adapter, subprocess.Popen[str]],
 ) -> None:
     ctx, gw, adapter, proc = bridge
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status == "running", 60.0, tick=ctx.advance)
     adapter.config = adapter.config.model_copy(update={"connection_timeout_s": 1.5})  # the 2 s budget
     proc.kill()
@@ -180,9 +160,4 @@ def test_peer_killed_mid_goal_is_connection_lost(
     assert wait_for(lambda: gw.mission(mid).status == "failed", 5.0, tick=ctx.advance)
     assert time.monotonic() - t0 < 2.0 + 0.2
     assert gw.mission(mid).cause == "connection_lost"
-    r = execute(ctx, "navigate_to", {"object_id": 1})
-    assert isinstance(r, ProposalResult)
-    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
-    with pytest.raises(RobotUnavailableError):
-        ctx.execute_proposal(r.proposal.proposal_id)
-    assert len(gw.missions()) == 1
+    nothing_new_for_a_lost_robot(ctx, gw)

@@ -14,7 +14,7 @@ TOOLS_EXPORTS = {
     "QualityReportResult", "REGISTRY", "RecallArgs", "RecallResult", "RememberArgs", "RememberResult",
     "ResolvedRef", "ResultModel", "RobotGateway", "RobotState", "RobotUnavailableError", "SafetyConfig", "SceneEmptyError",
     "SceneSummaryArgs", "SceneSummaryResult", "SceneView", "SearchConfig", "SessionState",
-    "SetViewpointArgs", "SimClock", "SimRobotConfig", "SimulatedRobot", "SpatialQueryArgs",
+    "SetViewpointArgs", "SimClock", "SimRobotConfig", "SpatialQueryArgs",
     "SpatialQueryResult", "StartMissionArgs", "StoreFailureError", "ToolAnnotations", "ToolArgumentError",
     "ToolConfig", "ToolContext", "ToolError", "ToolKind", "ToolRuntimeError", "ToolSpec",
     "UnknownMemoryError", "UnknownMissionError", "UnknownObjectIdError", "UnknownPlaceError",

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 import os
 import socket
 import subprocess
@@ -16,15 +15,21 @@ from pathlib import Path
 import pytest
 
 from scene_model import open_store
-from tools import ProposalResult, RobotUnavailableError, ToolContext, execute
+from tools import ToolContext
 from tools._events import WallClock
-from tools._planning import Footprint, pose_collisions
 from tools.robots import AdapterGateway, GatewayConfig, GoalState
 from tools.robots.vda5050 import VdaAdapter, VdaConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from robot_peers import spawn, wait_for, wall_room
+from robot_peers import (
+    drive_through_the_door,
+    nothing_new_for_a_lost_robot,
+    release,
+    spawn,
+    wait_for,
+    wall_room,
+)
 from scene_fixture import FAST
 
 SCALE = 4.0  # slow enough that the pose trail is sampled densely under load
@@ -76,13 +81,6 @@ def bridge(tmp_path: Path) -> Iterator[Bridge]:
         )  # clear the will
 
 
-def _release(ctx: ToolContext, **args: object) -> str:
-    r = execute(ctx, "navigate_to", args)
-    assert isinstance(r, ProposalResult)
-    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
-    return ctx.execute_proposal(r.proposal.proposal_id).mission_id
-
-
 def _fault(adapter: VdaAdapter, what: str) -> None:
     import paho.mqtt.publish as publish
 
@@ -91,36 +89,18 @@ def _fault(adapter: VdaAdapter, what: str) -> None:
 
 def test_order_from_the_planned_path_arrives(bridge: Bridge) -> None:
     ctx, gw, adapter, _ = bridge
-    mid = _release(ctx, point=[6.0, 4.0, 0.0])
+    mid = release(ctx, point=[6.0, 4.0, 0.0])
     wp = gw.mission(mid).waypoints[0]
     order = adapter.order_for(gw._goal(gw._missions[mid], 0, wp, wp.pose), (1.0, 1.0))
     assert [n.sequenceId for n in order.nodes] == list(range(0, 2 * len(order.nodes), 2))
     assert [e.sequenceId for e in order.edges] == list(range(1, 2 * len(order.nodes) - 1, 2))
     assert len(order.nodes) == len(wp.path) + 2 and order.nodes[-1].nodePosition is not None
-    trail: list[tuple[float, float]] = []
-
-    def tick() -> None:
-        ctx.advance()
-        p = gw.pose()
-        if p is not None:
-            trail.append((p.x, p.y))
-
-    assert wait_for(lambda: gw.mission(mid).status in ("arrived", "failed", "timed_out"), 120.0, tick=tick)
-    assert gw.mission(mid).status == "arrived", gw.mission(mid)
-    p = gw.pose()
-    assert p is not None and math.hypot(p.x - 6.0, p.y - 4.0) < 0.05
-    truth = [
-        Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
-        for o in wall_room().objects
-    ]
-    assert pose_collisions(trail, truth, (0.0, 0.0, 8.0, 6.0), FAST.safety.robot_radius_m - 0.01) == 0
-    assert max(y for _, y in trail) > 4.4
-    assert gw.ack_latencies_s  # the robot acknowledged (latency is bench/robot_loop.py's business)
+    drive_through_the_door(ctx, gw, mid, FAST.safety.robot_radius_m - 0.01)
 
 
 def test_cancel_noop_unknown_and_malformed_state(bridge: Bridge) -> None:
     ctx, gw, adapter, _ = bridge
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status == "running", 60.0, tick=ctx.advance)
     assert gw.cancel(mid, ctx.clock.now()) == [mid]
     gid = gw._missions[mid].goal_ids[-1]
@@ -140,7 +120,7 @@ def test_cancel_noop_unknown_and_malformed_state(bridge: Bridge) -> None:
     u0 = adapter.stats().unknown_status
     publish.single(adapter.config.topic("state"), json.dumps(stranger), hostname="127.0.0.1")
     assert wait_for(lambda: adapter.stats().unknown_status > u0, 5.0)
-    again = _release(ctx, object_id=1)
+    again = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(again).status in ("arrived", "failed"), 60.0, tick=ctx.advance)
     assert gw.mission(again).status == "arrived"
 
@@ -149,7 +129,7 @@ def test_fatal_error_is_the_robots_abort(bridge: Bridge) -> None:
     ctx, gw, adapter, _ = bridge
     _fault(adapter, "abort")
     time.sleep(0.3)
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status in ("failed", "arrived"), 60.0, tick=ctx.advance)
     m = gw.mission(mid)
     assert m.status == "failed" and m.cause == "aborted" and "[robot]" in m.message
@@ -157,7 +137,7 @@ def test_fatal_error_is_the_robots_abort(bridge: Bridge) -> None:
 
 def test_vehicle_killed_mid_order_is_connection_lost(bridge: Bridge) -> None:
     ctx, gw, adapter, proc = bridge
-    mid = _release(ctx, object_id=1)
+    mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status == "running", 60.0, tick=ctx.advance)
     adapter.config = adapter.config.model_copy(update={"state_timeout_s": 1.5})  # the 2 s budget
     proc.kill()
@@ -166,9 +146,4 @@ def test_vehicle_killed_mid_order_is_connection_lost(bridge: Bridge) -> None:
     assert time.monotonic() - t0 < 2.2
     assert gw.mission(mid).cause == "connection_lost"
     assert not adapter.connected()
-    r = execute(ctx, "navigate_to", {"object_id": 1})
-    assert isinstance(r, ProposalResult)
-    ctx.proposals.mark(r.proposal.proposal_id, "accepted")
-    with pytest.raises(RobotUnavailableError):
-        ctx.execute_proposal(r.proposal.proposal_id)
-    assert len(gw.missions()) == 1
+    nothing_new_for_a_lost_robot(ctx, gw)

@@ -17,7 +17,7 @@ from ._protocol import (
     RobotAdapter,
     SubmitResult,
 )
-from ._sim import SimAdapter
+from ._sim import SimAdapter, sim_gateway
 
 __all__ = [
     "GOAL_STATUS_CODES",
@@ -34,4 +34,5 @@ __all__ = [
     "RobotAdapter",
     "SimAdapter",
     "SubmitResult",
+    "sim_gateway",
 ]

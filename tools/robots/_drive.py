@@ -7,13 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-
-def wrap(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2 * math.pi)
-    if a <= 0:
-        a += 2 * math.pi
-    return a - math.pi
+from .._robot import wrap_angle as wrap
 
 
 @dataclass
@@ -27,6 +21,8 @@ class DriveModel:
     final_yaw: float | None = None
     travelled_m: float = 0.0
     trail: list[tuple[float, float]] = field(default_factory=list)
+    max_observed_speed: float = 0.0  # the fastest straight step and turn integrated (tests check limits)
+    max_observed_turn: float = 0.0
     _phase: str = "idle"
 
     def follow(self, points: list[tuple[float, float]], final_yaw: float | None) -> None:
@@ -70,7 +66,10 @@ class DriveModel:
                 px, py = self.points[0]
                 dist = math.hypot(px - self.x, py - self.y)
                 step = min(dist, self.max_speed_mps * budget)
-                budget -= step / self.max_speed_mps
+                used = step / self.max_speed_mps
+                if used > 0:
+                    self.max_observed_speed = max(self.max_observed_speed, step / used)
+                budget -= used
                 if step >= dist - 1e-12:
                     self.x, self.y = px, py
                     self.points.pop(0)
@@ -99,7 +98,10 @@ class DriveModel:
         delta = wrap(target - self.yaw)
         need = abs(delta) / self.max_turn_rps
         if need <= budget:
+            if need > 0:
+                self.max_observed_turn = max(self.max_observed_turn, abs(delta) / need)
             self.yaw = wrap(target)
             return budget - need
+        self.max_observed_turn = max(self.max_observed_turn, self.max_turn_rps)
         self.yaw = wrap(self.yaw + math.copysign(self.max_turn_rps * budget, delta))
         return 0.0

@@ -107,6 +107,7 @@ class AdapterGateway:
         )
 
     def start(self, proposal: Proposal, now: float) -> MissionInfo:
+        self.adapter.tick(now)  # a host-stepped robot (the simulator) starts the goal at ``now``
         changed: list[MissionInfo] = []
         with self._lock:
             if proposal.proposal_id in self._by_proposal:

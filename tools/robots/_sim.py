@@ -6,38 +6,37 @@
 from __future__ import annotations
 
 import math
-import threading
 import time
 from typing import Literal
 
+from .._robot import SimRobotConfig
 from .._types import Pose2D
+from ._book import GoalBook
 from ._drive import DriveModel
-from ._protocol import (
-    TERMINAL_STATES,
-    AdapterStats,
-    CancelResult,
-    FramedPose,
-    GoalState,
-    GoalUpdate,
-    NavGoal,
-    SubmitResult,
-)
+from ._gateway import AdapterGateway, GatewayConfig
+from ._protocol import TERMINAL_STATES, CancelResult, FramedPose, GoalState, NavGoal, SubmitResult
 
 SimFault = Literal["none", "abort", "stall", "reject", "die"]
 
 
-class SimAdapter:
+class SimAdapter(GoalBook):
     name = "sim"
 
     def __init__(
-        self, pose: Pose2D | None = None, *, fail_after_s: float = 1.0, time_scale: float = 1.0
+        self,
+        pose: Pose2D | None = None,
+        *,
+        fail_after_s: float = 1.0,
+        time_scale: float = 1.0,
+        max_speed_mps: float = 0.40,
+        max_turn_rps: float = 0.45,
     ) -> None:
-        self._lock = threading.RLock()
-        self._drive: DriveModel | None = None if pose is None else DriveModel(pose.x, pose.y, pose.yaw)
+        super().__init__()
+        self._limits = (max_speed_mps, max_turn_rps)
+        self._drive: DriveModel | None = None
+        if pose is not None:
+            self.set_pose(pose)
         self._goal: NavGoal | None = None
-        self._states: dict[str, GoalState] = {}
-        self._queue: list[GoalUpdate] = []
-        self._stats = AdapterStats()
         self._fault: SimFault = "none"
         self._alive = True
         self._now: float | None = None
@@ -54,7 +53,7 @@ class SimAdapter:
 
     def set_pose(self, pose: Pose2D) -> None:
         with self._lock:
-            self._drive = DriveModel(pose.x, pose.y, pose.yaw)
+            self._drive = DriveModel(pose.x, pose.y, pose.yaw, *self._limits)
 
     @property
     def drive(self) -> DriveModel | None:
@@ -100,25 +99,13 @@ class SimAdapter:
 
     def cancel(self, goal_id: str) -> CancelResult:
         with self._lock:
-            self._stats.cancels += 1
-            st = self._states.get(goal_id)
-            if st is None:
-                self._stats.cancel_noops += 1
-                return CancelResult(goal_id=goal_id, outcome="unknown_goal", message="no such goal")
-            if st in TERMINAL_STATES:
-                self._stats.cancel_noops += 1
-                return CancelResult(
-                    goal_id=goal_id, outcome="already_finished", message=f"goal is {st.value}"
-                )
+            noop = self._cancel_noop(goal_id, goal_id in self._states, "goal")
+            if noop is not None:
+                return noop
             if self._drive is not None:
                 self._drive.stop()
             self._push(goal_id, GoalState.CANCELED, "cancelled")
             return CancelResult(goal_id=goal_id, outcome="canceled")
-
-    def drain(self) -> list[GoalUpdate]:
-        with self._lock:
-            out, self._queue = self._queue, []
-            return out
 
     def tick(self, now: float) -> None:
         with self._lock:
@@ -145,9 +132,28 @@ class SimAdapter:
                 d = math.hypot(self._drive.x - self._goal.x, self._drive.y - self._goal.y)
                 self._push(gid, GoalState.SUCCEEDED, f"arrived ({d:.3f} m from the goal)")
 
-    def stats(self) -> AdapterStats:
-        return self._stats.model_copy()
 
-    def _push(self, goal_id: str, state: GoalState, message: str) -> None:
-        self._states[goal_id] = state
-        self._queue.append(GoalUpdate(goal_id=goal_id, state=state, stamp=time.monotonic(), message=message))
+def sim_gateway(
+    config: SimRobotConfig | None = None, pose: Pose2D | None = None, *, time_scale: float = 1.0
+) -> AdapterGateway:
+    """The default robot: ``AdapterGateway(SimAdapter(...))`` with ``config``'s limits and deadlines
+    (what ``ToolContext`` uses when it is given no robot, and ``cogreal serve --robot sim``)."""
+    c = config or SimRobotConfig()
+    adapter = SimAdapter(
+        pose,
+        fail_after_s=c.fail_after_s,
+        time_scale=time_scale,
+        max_speed_mps=c.max_speed_mps,
+        max_turn_rps=c.max_turn_rps,
+    )
+    return AdapterGateway(
+        adapter,
+        GatewayConfig(
+            max_speed_mps=c.max_speed_mps,
+            max_turn_rps=c.max_turn_rps,
+            tolerance_m=c.position_tolerance_m,
+            timeout_factor=c.timeout_factor,
+            timeout_slack_s=c.timeout_slack_s,
+            time_scale=time_scale,
+        ),
+    )

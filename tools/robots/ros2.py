@@ -29,17 +29,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ._protocol import (
-    GOAL_STATUS_CODES,
-    TERMINAL_STATES,
-    AdapterStats,
-    CancelResult,
-    FramedPose,
-    GoalState,
-    GoalUpdate,
-    NavGoal,
-    SubmitResult,
-)
+from ._book import GoalBook
+from ._protocol import GOAL_STATUS_CODES, CancelResult, FramedPose, GoalState, NavGoal, SubmitResult
 
 Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile", "transient_local"]
@@ -105,22 +96,18 @@ def uuid_hex(goal_info: Any) -> str:
     return bytes(int(b) for b in goal_info.goal_id.uuid).hex()
 
 
-class Ros2Adapter:
+class Ros2Adapter(GoalBook):
     """A ``RobotAdapter`` for a Nav2 robot over ROS 2."""
 
     name = "ros2"
 
     def __init__(self, config: Ros2Config | None = None) -> None:
+        super().__init__()
         self.config = config or Ros2Config()
-        self._lock = threading.RLock()
-        self._queue: list[GoalUpdate] = []
-        self._stats = AdapterStats()
-        self._pose: FramedPose | None = None
         self._last_heard = -math.inf
         self._awaiting: deque[tuple[str, float, float]] = deque()  # goal id, monotonic, ros seconds
         self._uuid_goal: dict[str, str] = {}
         self._goal_uuid: dict[str, str] = {}
-        self._states: dict[str, GoalState] = {}
         self._unknown: set[str] = set()
         self._sent: set[str] = set()
         self._thread: threading.Thread | None = None
@@ -193,17 +180,9 @@ class Ros2Adapter:
         from geometry_msgs.msg import PoseStamped
 
         with self._lock:
-            self._stats.submitted += 1
-            if not self.connected():
-                self._stats.rejected += 1
-                return SubmitResult(goal_id=goal.goal_id, accepted=False, reason="the robot is not connected")
-            if goal.frame_id != self.config.map_frame:
-                self._stats.rejected += 1
-                return SubmitResult(
-                    goal_id=goal.goal_id,
-                    accepted=False,
-                    reason=f"goal frame {goal.frame_id!r} is not the robot's map frame {self.config.map_frame!r}",
-                )
+            refused = self._refuse_submit(goal, "robot", self.config.map_frame)
+            if refused is not None:
+                return refused
             msg = PoseStamped()
             now = self._node.get_clock().now()
             msg.header.stamp = now.to_msg()
@@ -224,18 +203,9 @@ class Ros2Adapter:
         from action_msgs.srv import CancelGoal
 
         with self._lock:
-            self._stats.cancels += 1
-            st = self._states.get(goal_id)
-            if goal_id not in self._sent:
-                self._stats.cancel_noops += 1
-                return CancelResult(
-                    goal_id=goal_id, outcome="unknown_goal", message="this host sent no such goal"
-                )
-            if st is not None and st in TERMINAL_STATES:
-                self._stats.cancel_noops += 1
-                return CancelResult(
-                    goal_id=goal_id, outcome="already_finished", message=f"goal is {st.value}"
-                )
+            noop = self._cancel_noop(goal_id, goal_id in self._sent, "goal")
+            if noop is not None:
+                return noop
             uuid = self._goal_uuid.get(goal_id)
             if uuid is None:  # the navigator never announced it: forget it here
                 self._awaiting = deque(a for a in self._awaiting if a[0] != goal_id)
@@ -250,35 +220,17 @@ class Ros2Adapter:
             self._cancel_cli.call_async(req)  # the status topic reports CANCELING / CANCELED
             return CancelResult(goal_id=goal_id, outcome="canceling")
 
-    def drain(self) -> list[GoalUpdate]:
-        with self._lock:
-            now = time.monotonic()
-            while self._awaiting and now - self._awaiting[0][1] > self.config.accept_timeout_s:
-                gid, _, _ = self._awaiting.popleft()
-                self._stats.rejected += 1
-                self._push(gid, GoalState.REJECTED, "the navigator did not take the goal (no status)")
-            if not self.connected():
-                for gid in list(self._sent):
-                    st = self._states.get(gid)
-                    if st is None or st not in TERMINAL_STATES:
-                        self._awaiting = deque(a for a in self._awaiting if a[0] != gid)
-                        self._push(gid, GoalState.CONNECTION_LOST, "no pose from the robot")
-            out, self._queue = self._queue, []
-            return out
-
-    def tick(self, now: float) -> None:
-        return None
-
-    def stats(self) -> AdapterStats:
-        with self._lock:
-            return self._stats.model_copy()
+    def _sweep(self) -> None:
+        now = time.monotonic()
+        while self._awaiting and now - self._awaiting[0][1] > self.config.accept_timeout_s:
+            gid, _, _ = self._awaiting.popleft()
+            self._stats.rejected += 1
+            self._push(gid, GoalState.REJECTED, "the navigator did not take the goal (no status)")
+        if not self.connected():
+            lost = set(self._lose(list(self._sent), "no pose from the robot"))
+            self._awaiting = deque(a for a in self._awaiting if a[0] not in lost)
 
     # -- callbacks (executor thread) ------------------------------------------------------------
-    def _push(self, goal_id: str, state: GoalState, message: str) -> None:
-        self._states[goal_id] = state
-        self._queue.append(
-            GoalUpdate(goal_id=goal_id, state=state, stamp=time.monotonic(), pose=self._pose, message=message)
-        )
 
     def _on_pose(self, msg: Any) -> None:
         c = self.config
@@ -338,7 +290,6 @@ class Ros2Adapter:
                 if state is None:
                     self._stats.malformed += 1
                     continue
-                prev = self._states.get(gid)
-                if prev is not None and (prev in TERMINAL_STATES or prev == state):
+                if self._finished(gid) or self._states.get(gid) == state:
                     continue
                 self._push(gid, state, f"navigator status {code} ({state.value})")

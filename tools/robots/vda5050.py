@@ -21,23 +21,14 @@ import itertools
 import json
 import logging
 import math
-import threading
 import time
 import uuid
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ._protocol import (
-    TERMINAL_STATES,
-    AdapterStats,
-    CancelResult,
-    FramedPose,
-    GoalState,
-    GoalUpdate,
-    NavGoal,
-    SubmitResult,
-)
+from ._book import GoalBook
+from ._protocol import CancelResult, FramedPose, GoalState, NavGoal, SubmitResult
 from ._vda_models import (
     Action,
     ActionParameter,
@@ -84,20 +75,16 @@ class _Order:
         self.cancel_action: str | None = None
 
 
-class VdaAdapter:
+class VdaAdapter(GoalBook):
     """A ``RobotAdapter`` for a VDA 5050 vehicle."""
 
     name = "vda5050"
 
     def __init__(self, config: VdaConfig | None = None) -> None:
+        super().__init__()
         self.config = config or VdaConfig()
-        self._lock = threading.RLock()
-        self._queue: list[GoalUpdate] = []
-        self._stats = AdapterStats()
         self._orders: dict[str, _Order] = {}
-        self._states: dict[str, GoalState] = {}
         self._unknown: set[str] = set()
-        self._pose: FramedPose | None = None
         self._last_state = -math.inf
         self._online = False
         self._header_ids: dict[str, itertools.count[int]] = {}
@@ -190,19 +177,9 @@ class VdaAdapter:
 
     def submit(self, goal: NavGoal) -> SubmitResult:
         with self._lock:
-            self._stats.submitted += 1
-            if not self.connected():
-                self._stats.rejected += 1
-                return SubmitResult(
-                    goal_id=goal.goal_id, accepted=False, reason="the vehicle is not connected"
-                )
-            if goal.frame_id != self.config.map_id:
-                self._stats.rejected += 1
-                return SubmitResult(
-                    goal_id=goal.goal_id,
-                    accepted=False,
-                    reason=f"goal frame {goal.frame_id!r} is not mapId {self.config.map_id!r}",
-                )
+            refused = self._refuse_submit(goal, "vehicle", self.config.map_id)
+            if refused is not None:
+                return refused
             p = self._pose
             order = self.order_for(goal, None if p is None else (p.x, p.y))
             self._orders[goal.goal_id] = _Order(goal, order.nodes[-1].nodeId)
@@ -231,19 +208,11 @@ class VdaAdapter:
 
     def cancel(self, goal_id: str) -> CancelResult:
         with self._lock:
-            self._stats.cancels += 1
             o = self._orders.get(goal_id)
-            if o is None:
-                self._stats.cancel_noops += 1
-                return CancelResult(
-                    goal_id=goal_id, outcome="unknown_goal", message="this host sent no such order"
-                )
-            st = self._states.get(goal_id)
-            if st is not None and st in TERMINAL_STATES:
-                self._stats.cancel_noops += 1
-                return CancelResult(
-                    goal_id=goal_id, outcome="already_finished", message=f"order is {st.value}"
-                )
+            noop = self._cancel_noop(goal_id, o is not None, "order")
+            if noop is not None:
+                return noop
+            assert o is not None
             if not self.connected():
                 return CancelResult(
                     goal_id=goal_id, outcome="not_connected", message="the vehicle is not connected"
@@ -256,22 +225,9 @@ class VdaAdapter:
         """Stop (``startPause``) or resume (``stopPause``) the vehicle without dropping the order."""
         return self._instant("startPause" if paused else "stopPause")
 
-    def drain(self) -> list[GoalUpdate]:
-        with self._lock:
-            if not self.connected():
-                for gid in list(self._orders):
-                    st = self._states.get(gid)
-                    if st is None or st not in TERMINAL_STATES:
-                        self._push(gid, GoalState.CONNECTION_LOST, "no state / connection from the vehicle")
-            out, self._queue = self._queue, []
-            return out
-
-    def tick(self, now: float) -> None:
-        return None
-
-    def stats(self) -> AdapterStats:
-        with self._lock:
-            return self._stats.model_copy()
+    def _sweep(self) -> None:
+        if not self.connected():
+            self._lose(list(self._orders), "no state / connection from the vehicle")
 
     # -- receipt --------------------------------------------------------------------------------
     def _on_message(self, _client: Any, _ud: Any, msg: Any) -> None:
@@ -312,10 +268,9 @@ class VdaAdapter:
                     self._unknown.add(gid)
                     self._stats.unknown_status += 1
                 return
-            prev = self._states.get(gid)
-            if prev is not None and prev in TERMINAL_STATES:
+            if self._finished(gid):
                 return
-            if prev is None:
+            if gid not in self._states:
                 self._push(gid, GoalState.ACCEPTED, "order acknowledged in state")
             fatal = [e for e in s.errors if e.errorLevel == "FATAL"]
             failed = [a for a in s.actionStates if a.actionStatus == "FAILED"]
@@ -334,9 +289,3 @@ class VdaAdapter:
                 self._push(gid, GoalState.SUCCEEDED, f"reached node {s.lastNodeId}")
             elif s.driving and self._states.get(gid) is not GoalState.EXECUTING and o.cancel_action is None:
                 self._push(gid, GoalState.EXECUTING, "driving")
-
-    def _push(self, goal_id: str, state: GoalState, message: str) -> None:
-        self._states[goal_id] = state
-        self._queue.append(
-            GoalUpdate(goal_id=goal_id, state=state, stamp=time.monotonic(), pose=self._pose, message=message)
-        )
