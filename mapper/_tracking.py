@@ -132,7 +132,9 @@ class ORBTracker:
         if desc is None or not kps:
             return _View(T_world_cam, np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8),
                          np.zeros((0, 3), np.float32), index)  # fmt: skip
-        uv = (np.array([k.pt for k in kps], dtype=np.float32) + 0.5) / np.float32(sc) - 0.5
+        uv = ((np.array([k.pt for k in kps], dtype=np.float32) + 0.5) / np.float32(sc) - 0.5).astype(
+            np.float32
+        )
         ui = np.clip(np.round(uv[:, 0]).astype(int), 0, self.K.width - 1)
         vi = np.clip(np.round(uv[:, 1]).astype(int), 0, self.K.height - 1)
         z = depth[vi, ui].astype(np.float64)
@@ -262,7 +264,8 @@ class ORBTracker:
         )
         pw = pc @ v.T_world_cam[:3, :3].T + v.T_world_cam[:3, 3]
         pw[~ok] = np.nan
-        return pw.astype(np.float32)
+        out: F32 = pw.astype(np.float32)
+        return out
 
 
 class OdometryTracker:

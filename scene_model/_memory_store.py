@@ -69,6 +69,9 @@ def recall_query(session_id: str | None, object_id: int | None, text: str | None
 def select_memories(
     conn: Connection, session_id: str | None, object_id: int | None, text: str | None
 ) -> list[MemoryRecord]:
+    rows: list[Any] = list(
+        conn.execute(recall_query(session_id, object_id, text))
+    )  # SQLAlchemy 2.0 and 2.1 stubs
     return [
         MemoryRecord(
             id=int(r[0]),
@@ -81,7 +84,7 @@ def select_memories(
             scene_version=int(r[7]),
             created_at=float(r[8]),
         )
-        for r in list(conn.execute(recall_query(session_id, object_id, text)))
+        for r in rows
     ]
 
 

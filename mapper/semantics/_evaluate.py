@@ -82,7 +82,8 @@ def _sample_mesh(v: F64, tri: npt.NDArray[np.int32], n: int, rng: np.random.Gene
     t = rng.choice(len(tri), size=n, p=area / area.sum())
     r1, r2 = rng.random(n), rng.random(n)
     s1 = np.sqrt(r1)
-    return (1 - s1)[:, None] * a[t] + (s1 * (1 - r2))[:, None] * b[t] + (s1 * r2)[:, None] * c[t]
+    out: F64 = (1 - s1)[:, None] * a[t] + (s1 * (1 - r2))[:, None] * b[t] + (s1 * r2)[:, None] * c[t]
+    return out
 
 
 def transfer_labels(
