@@ -1,6 +1,7 @@
 """Gaussians over the TSDF: model + 3DGS PLY and SPZ, pluggable rasterizers (pure torch / gsplat), online
 optimiser, and the scene stream's snapshots and deltas."""
 
+from ._display import DisplayModel, render_display
 from ._model import GaussianModel
 from ._optimizer import GaussianConfig, GaussianMapper, GaussianStats, TrainView
 from ._rasterize import (
@@ -44,6 +45,7 @@ from ._stream import (
 
 __all__ = [
     "Camera",
+    "DisplayModel",
     "GaussianArrays",
     "GaussianConfig",
     "GaussianMapper",
@@ -77,6 +79,7 @@ __all__ = [
     "removal_delta",
     "removal_delta_reference",
     "render_dense_reference",
+    "render_display",
     "render_sorted",
     "render_tiled",
     "rgb_to_dc",

@@ -22,7 +22,14 @@ from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from mapper.datasets import Intrinsics
-from mapper.gaussians import Camera, GaussianModel, GaussianParams, default_rasterizer
+from mapper.gaussians import (
+    Camera,
+    DisplayModel,
+    GaussianModel,
+    GaussianParams,
+    default_rasterizer,
+    render_display,
+)
 from scene_model import SceneStoreAPI
 
 from .._bounds import COORD_LIMIT_M
@@ -63,7 +70,9 @@ class PoseMessage(BaseModel):
 
 
 class StereoRenderer:
-    """The newest Gaussians of the store, rendered per eye (thread-safe; one render at a time)."""
+    """The newest Gaussians of the store, rendered per eye (thread-safe; one render at a time): on CUDA with
+    the default rasterizer (gsplat), on the CPU with the display renderer (``render_display``: no gradients,
+    the camera-independent part prepared once per model version, early ray termination)."""
 
     def __init__(
         self, store: SceneStoreAPI, scene_id: str, width: int, height: int, quality: int = 80
@@ -71,13 +80,15 @@ class StereoRenderer:
         self.store = store
         self.scene_id = scene_id
         self.width, self.height, self.quality = width, height, quality
-        self.rasterizer = default_rasterizer("cuda" if torch.cuda.is_available() else "cpu")
         self.device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.rasterizer = default_rasterizer(self.device) if self.device == "cuda" else None
         self._params: GaussianParams | None = None
+        self._display: DisplayModel | None = None
         self._sha: str | None = None
         self._checked = 0.0
         self._lock = threading.Lock()
         self.background = torch.full((height, width, 3), 0.08, device=self.device)
+        self._background_np = np.full((height, width, 3), 0.08, np.float32)
 
     def refresh(self, every_s: float = 1.0) -> None:
         now = time.monotonic()
@@ -96,6 +107,7 @@ class StereoRenderer:
             model = GaussianModel.load_ply(path, self.device)
         with torch.no_grad():
             self._params = model.activated()
+        self._display = DisplayModel.of(self._params) if self.rasterizer is None else None
         self._sha = art.sha256
 
     def render(self, eye: EyePose) -> tuple[bytes, float]:
@@ -107,15 +119,16 @@ class StereoRenderer:
             f = 0.5 * h / math.tan(math.radians(eye.fov_y_deg) / 2)
             K = Intrinsics(width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2)
             T_cam_world = torch.from_numpy(np.linalg.inv(eye.T_world_cam()).astype(np.float32))
+            cam = Camera(K=K, T_cam_world=T_cam_world)
             if self._params is None or self._params.means.shape[0] == 0:
-                rgb = self.background
+                img = (self._background_np * 255 + 0.5).astype(np.uint8)
+            elif self.rasterizer is None:
+                assert self._display is not None
+                img = render_display(self._display, cam, self._background_np)
             else:
                 with torch.no_grad():
-                    out = self.rasterizer.render(
-                        self._params, Camera(K=K, T_cam_world=T_cam_world), self.background
-                    )
-                rgb = out.color
-            img = (rgb.clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
+                    out = self.rasterizer.render(self._params, cam, self.background)
+                img = (out.color.clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
             ms = (time.perf_counter() - t0) * 1000
         buf = io.BytesIO()
         Image.fromarray(img).save(buf, format="JPEG", quality=self.quality)

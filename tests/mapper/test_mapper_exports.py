@@ -26,13 +26,13 @@ DATASETS = {
 }  # fmt: skip
 
 GAUSSIANS = {
-    "Camera", "GaussianArrays", "GaussianConfig", "GaussianMapper", "GaussianModel",
+    "Camera", "DisplayModel", "GaussianArrays", "GaussianConfig", "GaussianMapper", "GaussianModel",
     "GaussianParams", "GaussianStats", "GsplatRasterizer", "Rasterizer", "RenderOutput",
     "SplatDelta", "SplatPublisher", "SplatState", "SpzContent", "TiledRasterizer",
     "TorchRasterizer", "TrainView", "arrays_of", "checksum", "decode_reference", "decode_spz",
     "default_rasterizer", "delta_bytes", "diff", "encode_spz", "eval_sh", "make_state", "project",
     "quantise", "quantise_reference", "quat_to_rotmat", "removal_delta", "removal_delta_reference",
-    "render_dense_reference", "render_sorted", "render_tiled", "rgb_to_dc", "sh_coeffs",
+    "render_dense_reference", "render_display", "render_sorted", "render_tiled", "rgb_to_dc", "sh_coeffs",
     "snapshot_bytes"
 }  # fmt: skip
 
