@@ -28,6 +28,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "server"))
 sys.path.insert(0, str(ROOT / "tests" / "tools"))
 
@@ -328,8 +329,52 @@ def bench_rsis(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, 
         "rsis_host_render_ms_p50": q(ren, 50),  # both eyes
         "rsis_frames": st["frames"][1] - f0[0],
         "rsis_gaussians": len(p["means"]),
-        "rsis_note": "host: the mapper's numba CPU tile rasterizer, JPEG q80, aiortc data channel; client: "
+        "rsis_note": "host: the display renderer (numba, early termination), JPEG q80, aiortc data channel; client: "
         "headless Chromium on the same machine (loopback)",
+    }
+
+
+def bench_rsis_python(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
+    """RSIS host side without a browser on the same cores: the aiortc client of
+    ``server.streaming.stereo_client`` sends head poses at 60 Hz and decodes both eyes."""
+    import asyncio
+
+    from server_fixture import make_app, serve_in_thread
+
+    from server.streaming import StereoSettings
+    from server.streaming.stereo_client import StereoClient, orbit_pose
+
+    w, h = (int(x) for x in args.eye.split("x"))
+    with tempfile.TemporaryDirectory() as d:
+        app, ctx = make_app(Path(d))
+        app.state.stereo_settings = StereoSettings(eye_width=w, eye_height=h)
+        v = ctx.store.latest_version()
+        assert v is not None
+        ctx.store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
+        try:
+            with serve_in_thread(app, loop="asyncio") as url:
+                warm = StereoClient(url, "dev-operator")  # JIT compile and the first model load
+                asyncio.run(warm.run(orbit_pose, 3.0))
+                client = StereoClient(url, "dev-operator")
+                t0 = time.perf_counter()
+                frames = asyncio.run(client.run(orbit_pose, float(args.rsis_seconds)))
+                dt = time.perf_counter() - t0
+        finally:
+            ctx.store.close()
+    lat = [f.latency_ms for f in frames[2:]]
+    ren = [float(s["render_ms"]) for s in client.host_stats[2:] if s.get("type") == "frame"]
+
+    def q(xs: list[float], k: float) -> float | None:
+        return float(np.percentile(xs, k)) if xs else None
+
+    return {
+        "rsis_py_fps": len(frames) / dt,
+        "rsis_py_latency_ms_p50": q(lat, 50),
+        "rsis_py_latency_ms_p90": q(lat, 90),
+        "rsis_py_host_render_ms_p50": q(ren, 50),
+        "rsis_py_frames": len(frames),
+        "rsis_py_note": "client: server.streaming.stereo_client (aiortc, PIL decode) in the bench process; "
+        "host: the display renderer (numba, early termination), JPEG q80",
     }
 
 
@@ -346,7 +391,9 @@ def main() -> int:
     ap.add_argument("--resync-trials", type=int, default=5)
     ap.add_argument("--fps-seconds", type=float, default=8)
     ap.add_argument(
-        "--parts", default="3slr,rsis", help="3slr, rsis or both (rsis alone keeps --out's 3SLR keys)"
+        "--parts",
+        default="3slr,rsis,rsis_py",
+        help="any of 3slr, rsis (the client in Chromium), rsis_py (an aiortc client); without 3slr --out's 3SLR keys stay",
     )
     ap.add_argument("--eye", default="256x256", help="remote-stereo resolution per eye")
     ap.add_argument("--rsis-seconds", type=int, default=15)
@@ -364,6 +411,9 @@ def main() -> int:
     if "rsis" in parts:
         sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
         out.update(bench_rsis(sub, args))
+    if "rsis_py" in parts:
+        sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
+        out.update(bench_rsis_python(sub, args))
     out.update({
         "load_avg_1m_start": load0[0], "load_avg_1m_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
     })  # fmt: skip

@@ -100,6 +100,7 @@ def _lifespan(settings: ServerSettings, mcp: RegistryMCPServer, owns_store: bool
                 t.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await t
+            await streaming.close_stereo_sessions(app)
             state.tool_pool.shutdown(wait=False, cancel_futures=True)
             if owns_store:
                 ctx.close_state()

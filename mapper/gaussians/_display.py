@@ -21,8 +21,9 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict
 
+from .._errors import RasterizerError
 from ._numba_raster import TILE, _bin_tiles, _parallel
-from ._rasterize import ALPHA_MAX, ALPHA_MIN, NEAR, Camera, GaussianParams, RasterizerError, quat_to_rotmat
+from ._rasterize import ALPHA_MAX, ALPHA_MIN, NEAR, Camera, GaussianParams, quat_to_rotmat
 from ._sh import eval_sh
 
 T_MIN = 1e-4

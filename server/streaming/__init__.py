@@ -4,6 +4,7 @@ over a WebSocket (``/v1/stream``), the newest ``.spz`` over HTTP, and remote ste
 
 from ._hub import FRAME, KIND_DELTA, KIND_MESH, KIND_SNAPSHOT, SplatHub, StreamSettings
 from ._routes import hub_of, router
+from ._webrtc import close_stereo_sessions
 from ._webrtc import router as _webrtc_router
 from ._webrtc_models import CHUNK, StereoSettings
 
@@ -18,6 +19,7 @@ __all__ = [
     "SplatHub",
     "StereoSettings",
     "StreamSettings",
+    "close_stereo_sessions",
     "hub_of",
     "router",
 ]

@@ -31,6 +31,7 @@ class StereoSession:
         self._wake = asyncio.Event()
         self.task = asyncio.create_task(self._run())
         self.expiry: asyncio.Task[None] | None = None
+        self.closed = False
 
     def on_ctl(self, message: object) -> None:
         if not isinstance(message, str) or len(message) > MAX_MESSAGE:
@@ -75,9 +76,15 @@ class StereoSession:
                                           "render_ms": ms, "bytes": sent}))  # fmt: skip
 
     async def close(self) -> None:
-        self.task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await self.task
+        if self.closed:
+            return
+        self.closed = True
+        current = asyncio.current_task()
+        for t in (self.task, self.expiry):
+            if t is not None and t is not current:
+                t.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await t
         await self.pc.close()
 
 

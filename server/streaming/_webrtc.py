@@ -34,6 +34,17 @@ def _sessions(app: FastAPI) -> set[Any]:
     return s
 
 
+async def close_stereo_sessions(app: FastAPI) -> int:
+    """Close every remote-stereo session of ``app`` (the app's shutdown): their render loops, expiry timers
+    and peer connections. Returns how many were open."""
+    sessions = _sessions(app)
+    open_now = list(sessions)
+    sessions.clear()
+    for s in open_now:
+        await s.close()
+    return len(open_now)
+
+
 @router.post("/v1/webrtc/offer", response_model=AnswerOut)
 async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
     """Open a remote-stereo session: the client's SDP offer (all its ICE candidates) -> the answer."""

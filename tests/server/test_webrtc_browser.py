@@ -153,3 +153,53 @@ def test_remote_stereo_in_the_client(live: Live) -> None:
             assert st["errors"] == [] and not errors, (st["errors"], errors)
         finally:
             browser.close()
+
+
+def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Path) -> None:
+    """The aiortc client of ``server.streaming.stereo_client`` against a real server: decoded frames for
+    both eyes that follow the head pose; the app's shutdown closes the session it still holds (render loop,
+    timers, peer connection) instead of leaving pending tasks."""
+    import asyncio
+    import threading
+    import time
+
+    from live_http import serve_in_thread
+
+    from server.streaming.stereo_client import StereoClient, orbit_pose
+
+    app, ctx = make_app(tmp_path)
+    app.state.stereo_settings = StereoSettings(eye_width=96, eye_height=64)
+    v = ctx.store.latest_version()
+    assert v is not None
+    ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
+    try:
+        with serve_in_thread(app, loop="asyncio") as url:
+            client = StereoClient(url, "dev-operator")
+            runner = threading.Thread(
+                target=lambda: asyncio.run(client.run(lambda i: orbit_pose(i, deg_per_pose=4.0), 60.0, 20.0)),
+                daemon=True,
+            )
+            runner.start()
+            deadline = time.monotonic() + 120
+            while len(client.frames) < 4 and time.monotonic() < deadline and runner.is_alive():
+                time.sleep(0.05)
+            assert len(client.frames) >= 4, (client.errors, client.host_stats[-3:])
+            sessions = set(app.state.stereo_sessions)
+            assert len(sessions) == 1
+        # the server has stopped: its session is closed, the client saw the channel go
+        (session,) = sessions
+        assert session.closed and session.pc.connectionState == "closed"
+        assert not app.state.stereo_sessions
+        runner.join(15)
+        assert not runner.is_alive()
+    finally:
+        ctx.store.close()
+    first, last = client.frames[0], client.frames[-1]
+    for f in (first, last):
+        left, right = f.eyes
+        assert left.shape == (64, 96, 3) and left.std() > 8 and right.std() > 8
+        assert np.abs(left.astype(float) - right.astype(float)).mean() > 0.5  # two viewpoints
+    assert last.pose > first.pose  # the newest pose is rendered, not a queue of old ones
+    assert np.abs(first.eyes[0].astype(float) - last.eyes[0].astype(float)).mean() > 3  # the view turned
+    assert all(0 < f.latency_ms < 60_000 for f in client.frames)
+    assert client.errors == []
