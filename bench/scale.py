@@ -1,15 +1,22 @@
-"""Scale-out benchmark of the agent state on PostgreSQL: acceptance latency, the two-process
-acceptance race and the dispatcher's failover after ``kill -9``.
+"""Scale-out benchmark on PostgreSQL: acceptance latency, the two-process acceptance race, the
+dispatcher's failover after ``kill -9``, ``cogreal serve --workers N`` throughput and the durable
+event bus (cost per publish, fan-out to an SSE client on another worker).
 
-    python bench/scale.py --db postgresql+psycopg://postgres@127.0.0.1:5432/test --proposals 1000 --out out/scale.json
+    python bench/scale.py --db postgresql+psycopg://postgres@127.0.0.1:5432/test --workers 1,2,4 \
+        --proposals 1000 --out out/scale.json
 
 Runs in a fresh schema of its own (dropped afterwards). Keys: ``accept_ms_p50`` / ``accept_ms_p99``
 (one process, ``ConfirmationGate.accept`` with the release, re-validation off), ``accept_race_releases``,
 ``accept_race_duplicates``, ``accept_race_lost`` and ``accept_race_s`` (two worker processes accept
 every proposal at the same instant), ``failover_s`` (``kill -9`` of the lease holder until another
-process holds the robot's dispatcher lease). ``calls_per_s_by_workers``, ``p99_ms_by_workers`` and
-``event_fanout_ms_p50`` are null: several serving workers and cross-worker events are not built.
-A benchmark, not a test: it asserts nothing.
+process holds the robot's dispatcher lease); ``calls_per_s_by_workers`` / ``p99_ms_by_workers`` /
+``server_cpu_ms_per_call_by_workers`` (``cogreal serve --workers N`` on one port, ``--clients``
+concurrent HTTP clients calling ``scene_summary`` for ``--seconds``; CPU is the server processes'
+user + system time over the calls), ``publish_ms_p50`` / ``publish_ms_p99`` (one
+``DurableEventBus.publish``: the insert + NOTIFY transaction) and ``event_fanout_ms_p50`` / ``_p99``
+(an event published by a tool call on worker A -> the SSE frame at a client of worker B: event
+timestamp to arrival, one clock). ``--redis`` adds ``redis_xadd_ms_p50`` (an XADD to a Redis Stream,
+the alternative weighed in docs/deploy.md). A benchmark, not a test: it asserts nothing.
 """
 
 from __future__ import annotations
@@ -31,6 +38,11 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 import psycopg  # noqa: E402
 from sqlalchemy.engine import make_url  # noqa: E402
+
+sys.path.append(
+    str(Path(__file__).resolve().parent)
+)  # after the packages: bench/router.py must not shadow them
+from scale_serve import event_fanout, publish_cost, redis_xadd, serve_throughput  # noqa: E402
 
 from router import ConfirmationGate  # noqa: E402
 from scene_model import AgentStateStore, open_store  # noqa: E402
@@ -144,7 +156,12 @@ def failover(url: str) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--db", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
-    ap.add_argument("--workers", default="2", help="only 2 (the acceptance race) is built")
+    ap.add_argument("--workers", default="1,2,4", help="comma-separated worker counts for the throughput run")
+    ap.add_argument("--clients", type=int, default=8, help="concurrent HTTP clients of the throughput run")
+    ap.add_argument("--seconds", type=float, default=10.0, help="length of each throughput run")
+    ap.add_argument("--events", type=int, default=300, help="publishes timed (cost per publish, fan-out)")
+    ap.add_argument("--redis", default=None, help="redis://HOST:PORT: also time XADD to a Redis Stream")
+    ap.add_argument("--skip-race", action="store_true", help="skip the acceptance latency and race")
     ap.add_argument("--proposals", type=int, default=1000)
     ap.add_argument("--latency-n", type=int, default=200)
     ap.add_argument("--out", type=Path, default=Path("out/scale.json"))
@@ -160,23 +177,24 @@ def main() -> int:
     url = f"{args.db}?options=-csearch_path%3D{schema}"
     try:
         load0 = os.getloadavg()
-        lat = accept_latency(url, args.latency_n)
-        with tempfile.TemporaryDirectory() as d:
-            r = race(url, args.proposals, Path(d))
-        fo = failover(url)
         res: dict[str, Any] = {
             "machine": f"{platform.node()} {os.cpu_count()} cpus",
             "load_avg_before": [round(x, 2) for x in load0],
-            "load_avg_after": [round(x, 2) for x in os.getloadavg()],
-            "accept_ms_p50": round(_pct(lat, 50), 2),
-            "accept_ms_p99": round(_pct(lat, 99), 2),
-            **r,
-            "failover_s": round(fo, 3),
-            "calls_per_s_by_workers": None,
-            "p99_ms_by_workers": None,
-            "event_fanout_ms_p50": None,
-            "not_built": ["several serving workers (cogreal serve --workers)", "cross-worker events"],
         }
+        if not args.skip_race:
+            lat = accept_latency(url, args.latency_n)
+            with tempfile.TemporaryDirectory() as d:
+                r = race(url, args.proposals, Path(d))
+            res |= {"accept_ms_p50": round(_pct(lat, 50), 2), "accept_ms_p99": round(_pct(lat, 99), 2), **r}
+        res["failover_s"] = round(failover(url), 3)
+        res |= publish_cost(url, args.events)
+        with tempfile.TemporaryDirectory() as d:
+            workers = [int(w) for w in args.workers.split(",") if w.strip()]
+            res |= serve_throughput(url, workers, args.clients, args.seconds, Path(d))
+            res |= event_fanout(url, args.events // 3, Path(d))
+        if args.redis:
+            res |= redis_xadd(args.redis, args.events)
+        res["load_avg_after"] = [round(x, 2) for x in os.getloadavg()]
     finally:
         with psycopg.connect(dsn, autocommit=True) as c:
             c.execute("SET lock_timeout = '20s'")

@@ -29,6 +29,7 @@ from ._errors import (
     VersionConflictError,
     WriterConflictError,
 )
+from ._event_log import EventListener, EventLog, EventRecord
 from ._layout import LAYOUT_SCHEMA_VERSION, LayoutObject, NamedPlace, Primitive, SceneLayout
 from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
 from ._models import (
@@ -73,6 +74,9 @@ __all__ = [
     "ColorAttribute",
     "DeltaHeader",
     "DispatchLease",
+    "EventListener",
+    "EventLog",
+    "EventRecord",
     "LabelCandidate",
     "LayoutObject",
     "LineageError",

@@ -40,6 +40,7 @@ from ._agent_records import (
 from ._db import mapped_db_errors
 from ._dispatch_lease import DispatchLease
 from ._errors import StoreRuntimeError, StoreUnavailableError
+from ._event_log import EventLog
 from ._migrate import ensure_schema, stored_schema_version
 from ._tables import STORE_SCHEMA_VERSION
 
@@ -638,3 +639,8 @@ class AgentStateStore:
     # -- dispatcher election ----------------------------------------------------------------------
     def lease(self, robot_id: str) -> DispatchLease:
         return DispatchLease(self._engine, self.backend, robot_id)
+
+    # -- events ---------------------------------------------------------------------------------
+    def event_log(self) -> EventLog:
+        """The durable event sequence in this database (``agent_event``)."""
+        return EventLog(self)

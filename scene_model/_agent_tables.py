@@ -1,4 +1,5 @@
-"""Storage rows of the agent's state (layout 5): proposals, the dispatch outbox, missions, sessions.
+"""Storage rows of the agent's state: proposals, the dispatch outbox, missions, sessions (layout 5) and
+the durable event log (layout 6).
 
 Bodies are the wire models' JSON (the tools package owns their types); the columns that a
 statement filters or moves (state, session, expiry, robot) are columns of their own. ``row_version``
@@ -7,7 +8,7 @@ counts the updates of a row, so a cache can tell a stale copy from the stored on
 
 from __future__ import annotations
 
-from sqlalchemy import BigInteger, Column, Index, Text, UniqueConstraint
+from sqlalchemy import BigInteger, Column, Index, Integer, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
 
@@ -91,4 +92,29 @@ class SessionRow(SQLModel, table=True):
     body_json: str = Field(sa_column=Column(Text, nullable=False))
 
 
-AGENT_MODELS = (ProposalRow, OutboxRow, MissionRow, SessionRow)
+class EventRow(SQLModel, table=True):
+    """One published event (``tools.Event``): ``seq`` is the global, monotonically increasing
+    sequence of the store (``Last-Event-ID``); ``dedupe`` (unique when set) makes a publish that
+    several workers make of the same fact (a new scene version) one row; ``size`` is the body's
+    bytes (retention by bytes)."""
+
+    __tablename__ = "agent_event"
+    __table_args__ = (
+        UniqueConstraint("dedupe", name="uq_agent_event_dedupe"),
+        {"sqlite_autoincrement": True},
+    )
+
+    seq: int | None = Field(
+        default=None,
+        sa_column=Column(BigInteger().with_variant(Integer, "sqlite"), primary_key=True, autoincrement=True),
+    )
+    type: str = Field(max_length=32)
+    session_id: str | None = Field(default=None, max_length=200)
+    timestamp: float
+    dedupe: str | None = Field(default=None, max_length=200)
+    size: int
+    body_json: str = Field(sa_column=Column(Text, nullable=False))
+
+
+AGENT_MODELS_V5 = (ProposalRow, OutboxRow, MissionRow, SessionRow)
+AGENT_MODELS = (*AGENT_MODELS_V5, EventRow)

@@ -8,7 +8,8 @@ from sqlmodel import SQLModel
 from ._codec import decode_object, object_json, state_hash
 from ._errors import StoreRuntimeError
 from ._tables import (
-    AGENT_TABLES,
+    AGENT_TABLES_V5,
+    EVENT_TABLE,
     STORE_SCHEMA_VERSION,
     TABLES,
     ArtifactRow,
@@ -64,8 +65,11 @@ def ensure_schema(conn: Connection, backend: str) -> int:
         table_of(ArtifactRow).create(conn)
         v = 4
     if v == 4:
-        SQLModel.metadata.create_all(conn, tables=AGENT_TABLES)
+        SQLModel.metadata.create_all(conn, tables=AGENT_TABLES_V5)
         v = 5
+    if v == 5:
+        EVENT_TABLE.create(conn)
+        v = 6
     if v != found:
         conn.execute(update(SchemaMetaRow).where(_M.key == _KEY).values(value=str(v)))
     return found

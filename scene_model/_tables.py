@@ -16,6 +16,8 @@ Layout versions (``schema_meta.store_schema_version``):
    so that every server on the same store serves them (no shared file system needed).
 5. adds the agent's state (``_agent_tables.py``): ``agent_proposal``, ``dispatch_outbox``,
    ``agent_mission``, ``agent_session``.
+6. adds ``agent_event``: the durable event log (global sequence, ``Last-Event-ID`` across workers and
+   restarts).
 
 ``_migrate.ensure_schema`` upgrades an older database in place, one step at a time.
 """
@@ -36,9 +38,9 @@ from sqlalchemy import (
 )
 from sqlmodel import Field, SQLModel
 
-from ._agent_tables import AGENT_MODELS
+from ._agent_tables import AGENT_MODELS, AGENT_MODELS_V5, EventRow
 
-STORE_SCHEMA_VERSION = 5
+STORE_SCHEMA_VERSION = 6
 OPEN_END = 2**62  # valid_to of an object state that is still current
 
 
@@ -183,6 +185,8 @@ TABLES = [
     )
 ]
 AGENT_TABLES = [table_of(m) for m in AGENT_MODELS]
+AGENT_TABLES_V5 = [table_of(m) for m in AGENT_MODELS_V5]
+EVENT_TABLE = table_of(EventRow)
 
 # Layout 1, kept verbatim so tests can build a database "written by an older release".
 LAYOUT_V1_DDL = (

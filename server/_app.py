@@ -20,7 +20,7 @@ from starlette.routing import BaseRoute
 
 from router import ConfirmationGate, RouterConfig
 from scene_model import SceneStoreAPI, open_store
-from tools import ToolContext, ToolKind, WallClock, agent_state_for
+from tools import ToolContext, ToolKind, server_context
 
 from . import (
     _routes_events,
@@ -144,7 +144,7 @@ def create_app(
     owns_store = ctx is None and store is None
     if ctx is None:
         scene_store = store or open_store(settings.db_url)
-        ctx = ToolContext(scene_store, settings.tools, clock=WallClock(), state=agent_state_for(scene_store))
+        ctx = server_context(scene_store, settings.tools, replay_bytes=settings.event_replay_bytes)
     tool_ctx: ToolContext = ctx
     router_config = router_config if router_config is not None else RouterConfig.from_env()
     gate = ConfirmationGate(tool_ctx)

@@ -3,7 +3,9 @@
 Each stream has a bounded queue (``ServerSettings.sse_queue_events``). A client that does not read
 falls behind; when its queue is full it gets one final ``event: overflow`` carrying the last sequence
 number it was sent, and the stream ends: it reconnects with ``?since=<last_seq>`` (the replay buffer,
-bounded by bytes, fills the gap when it still holds it). One token holds at most
+bounded by bytes, fills the gap when it still holds it; when it no longer does the stream starts with
+``event: gap``). The server's events are the store's (``DurableEventBus``): the sequence is global,
+so a client may reconnect to any worker on the same store, or after a restart. One token holds at most
 ``max_sse_per_principal`` streams at once (429 ``too_many``).
 """
 
@@ -118,6 +120,9 @@ class EventStreams:
 
         handle = self.ctx.events.subscribe(push)
         backlog = [e for e in self.ctx.events.since(since) if wanted(e)] if since else []
+        oldest = self.ctx.events.oldest_seq() if since else None
+        # events after ``since`` were pruned (retention): say so, the client resyncs its state
+        gap = oldest is not None and since < oldest - 1
         closed = False
 
         def done() -> None:
@@ -132,6 +137,13 @@ class EventStreams:
             last = since
             try:
                 yield ": connected\n\n"
+                if gap:
+                    data = {
+                        "since": since,
+                        "oldest_seq": oldest,
+                        "reason": "events after since are no longer kept; reload the state you follow",
+                    }
+                    yield f"event: gap\ndata: {json.dumps(data)}\n\n"
                 for e in backlog:
                     last = e.seq
                     yield _frame(e)

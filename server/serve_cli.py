@@ -32,6 +32,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="the scene id to serve (default: the store's only scene, else 'default'); GET /v1/scenes lists them",
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes (PostgreSQL only: they share the store, the gate, the dispatcher and the events)",
+    )
     parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=None, help="port (default 8765)")
     parser.add_argument(
@@ -92,6 +98,12 @@ def run(args: argparse.Namespace) -> int:
     except (ExposureError, ValueError, OSError) as exc:
         print(f"cogreal serve: {_reason(exc)}", file=sys.stderr)
         return 2
+    workers = int(getattr(args, "workers", 1) or 1)
+    try:
+        lock = _serving_lock(settings.db_url, workers, getattr(args, "robot", "sim"))
+    except ServeRefused as exc:
+        print(f"cogreal serve: {exc}", file=sys.stderr)
+        return 2
     import uvicorn
 
     from ._app import create_app
@@ -99,12 +111,13 @@ def run(args: argparse.Namespace) -> int:
 
     if getattr(args, "scene", None) is None and settings.tools.scene_id == "default":
         settings = _only_scene(settings)
+    if workers > 1:
+        return _run_workers(settings, workers)
 
     adapter = None
     if getattr(args, "robot", "sim") != "sim":
         from scene_model import open_store
-        from tools import ToolContext, agent_state_for
-        from tools._events import WallClock
+        from tools import server_context
         from tools.robots._factory import make_adapter, make_gateway
 
         adapter = make_adapter(
@@ -117,12 +130,8 @@ def run(args: argparse.Namespace) -> int:
             vda_serial=args.vda_serial,
         )
         scene_store = open_store(settings.db_url)
-        ctx = ToolContext(
-            scene_store,
-            settings.tools,
-            robot=make_gateway(adapter),
-            clock=WallClock(),
-            state=agent_state_for(scene_store),
+        ctx = server_context(
+            scene_store, settings.tools, robot=make_gateway(adapter), replay_bytes=settings.event_replay_bytes
         )
         app = create_app(settings, ctx=ctx)
         print(f"cogreal serve: robot over {args.robot} ({adapter.name})")
@@ -140,11 +149,77 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if adapter is not None:
             adapter.close()
+        del lock  # held until here: the SQLite store's one serving process
     # the app's shutdown has closed the agent state and the store; a model still loading in a
     # background thread (C++: it cannot be interrupted) must not keep the process or abort it
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+class ServeRefused(Exception):
+    """A configuration ``cogreal serve`` refuses to start with (the message says why)."""
+
+
+SETTINGS_ENV = "COGREAL_SERVE_SETTINGS_JSON"
+
+
+def _serving_lock(db_url: str, workers: int, robot: str) -> object | None:
+    """Several workers need PostgreSQL; on a SQLite file this process takes the file's serving lock
+    (``flock`` on ``FILE.serve-lock``, held until the process ends, released by the OS even on
+    ``kill -9``), so a second ``cogreal serve`` on the same file is refused."""
+    from ._serve_lock import SqliteServeLock, SqliteServeLockError
+
+    backend = db_url.split(":", 1)[0].split("+", 1)[0]
+    if workers < 1 or workers > 64:
+        raise ServeRefused("--workers must be 1 to 64")
+    if backend != "postgresql":
+        if workers > 1:
+            raise ServeRefused(
+                f"--workers {workers} needs a PostgreSQL store (--db postgresql+psycopg://...); SQLite "
+                "allows one writing server process"
+            )
+        try:
+            return SqliteServeLock.take(db_url)
+        except SqliteServeLockError as exc:
+            raise ServeRefused(str(exc)) from exc
+    if workers > 1 and robot != "sim":
+        raise ServeRefused(
+            f"--workers {workers} runs the simulated robot only; --robot {robot} needs --workers 1"
+        )
+    return None
+
+
+def _run_workers(settings: ServerSettings, workers: int) -> int:
+    """``workers`` uvicorn worker processes on one port, each building the app from ``worker_app``."""
+    import uvicorn
+
+    os.environ[SETTINGS_ENV] = settings.model_dump_json()
+    print(
+        f"cogreal serve: {workers} workers on http://{settings.host}:{settings.port}, store {settings.db_url}, "
+        f"scene {settings.tools.scene_id!r}"
+    )
+    sys.stdout.flush()
+    uvicorn.run(
+        "server.serve_cli:worker_app",
+        factory=True,
+        host=settings.host,
+        port=settings.port,
+        workers=workers,
+        log_level="warning",
+        loop="asyncio",
+    )
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def worker_app() -> object:
+    """The app of one ``--workers`` process (the settings come from the parent, as JSON)."""
+    from ._app import create_app
+    from ._settings import ServerSettings
+
+    return create_app(ServerSettings.model_validate_json(os.environ[SETTINGS_ENV]))
 
 
 def _exit_zero_after_shutdown() -> None:

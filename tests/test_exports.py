@@ -5,6 +5,9 @@ import scene_model
 SCENE_MODEL_EXPORTS = {
     "AgentStateStore",
     "DispatchLease",
+    "EventListener",
+    "EventLog",
+    "EventRecord",
     "MissionRecord",
     "OutboxRecord",
     "ProposalRecord",

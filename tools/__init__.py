@@ -53,7 +53,8 @@ from ._errors import (
     VLMError,
     VLMNotConfiguredError,
 )
-from ._events import Clock, Event, EventBus, SimClock, WallClock
+from ._events import Clock, Event, EventBus, EventSource, SimClock, WallClock
+from ._events_durable import DurableEventBus, server_context
 from ._execute import execute, run_validated, validate_arguments
 from ._mission_plan import revalidate_proposal
 from ._registry import JSON_SCHEMA_DIALECT, ToolAnnotations, ToolKind, ToolSpec
@@ -103,8 +104,10 @@ __all__ = [
     "DescribeObjectResult",
     "DialogueTurn",
     "Dispatcher",
+    "DurableEventBus",
     "Event",
     "EventBus",
+    "EventSource",
     "FieldIssue",
     "FindObjectsArgs",
     "FindObjectsResult",
@@ -186,6 +189,7 @@ __all__ = [
     "point_problem",
     "revalidate_proposal",
     "run_validated",
+    "server_context",
     "tool_schemas",
     "validate_arguments",
 ]

@@ -37,7 +37,7 @@ from ._errors import (
     UnresolvableObjectError,
     ViewpointUnavailableError,
 )
-from ._events import Clock, EventBus, SimClock
+from ._events import Clock, EventBus, EventSource, SimClock
 from ._geometry import initial_robot_pose
 from ._proposals import ProposalBook
 from ._results import MissionInfo, Proposal
@@ -64,12 +64,14 @@ class ToolContext:
         robot: RobotGateway | None = None,
         clock: Clock | None = None,
         state: AgentStateStore | None = None,
+        events: EventSource | None = None,
     ) -> None:
         self.store = store
         self.config = config or ToolConfig()
         self.clock: Clock = clock or SimClock()
         self.robot: RobotGateway = robot or sim_gateway(self.config.robot)
-        self.events = EventBus(self.clock)
+        # one process: an in-memory bus; the server passes ``DurableEventBus`` (the store's event log)
+        self.events: EventSource = events or EventBus(self.clock)
         # the agent's state: the server passes the store's database (``agent_state_for``); alone, a
         # private in-memory SQLite database runs the same statements
         self.state = state or AgentStateStore("sqlite://")
@@ -133,8 +135,10 @@ class ToolContext:
         )
 
     def close_state(self) -> None:
-        """Give up the dispatcher lease and close the agent state store (the server's shutdown)."""
+        """Give up the dispatcher lease, stop the event feed and close the agent state store (the
+        server's shutdown)."""
         self.dispatcher.close()
+        self.events.close()
         self.state.close()
 
     def has_session(self, session_id: str) -> bool:
@@ -361,7 +365,10 @@ class ToolContext:
             return None
         if latest is not None and latest != self._last_announced:
             self._last_announced = latest
-            self.events.publish("scene_version", {"version": latest})
+            # every worker polls: the key makes the announcements of one version one event
+            self.events.publish(
+                "scene_version", {"version": latest}, key=f"scene_version:{self.config.scene_id}:{latest}"
+            )
         return latest
 
     # -- events -------------------------------------------------------------------------------

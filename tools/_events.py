@@ -23,8 +23,39 @@ class Event(BaseModel):
     data: dict[str, object]
 
 
+class EventSource(Protocol):
+    """What the tools, the SSE streams and the MCP hub use: ``EventBus`` (one process, memory) or
+    ``DurableEventBus`` (the store's ``agent_event`` table, shared by every worker)."""
+
+    def publish(
+        self,
+        type_: EventType,
+        data: dict[str, object],
+        session_id: str | None = None,
+        *,
+        key: str | None = None,
+    ) -> Event: ...
+
+    def subscribe(self, callback: Callable[[Event], None]) -> int: ...
+
+    def unsubscribe(self, handle: int) -> None: ...
+
+    def since(self, seq: int) -> list[Event]: ...
+
+    def oldest_seq(self) -> int | None: ...
+
+    def limit_bytes(self, max_bytes: int | None) -> None: ...
+
+    @property
+    def buffered_bytes(self) -> int: ...
+
+    def close(self) -> None: ...
+
+
 class EventBus:
-    """Thread-safe fan-out of ``Event``s to subscribers, with a short replay buffer."""
+    """Thread-safe fan-out of ``Event``s to subscribers, with a short replay buffer (one process:
+    ``ToolContext(store)`` alone, tests, the sandbox). ``key`` is accepted for the ``EventSource``
+    interface; one process publishes a fact once, so nothing is de-duplicated here."""
 
     def __init__(self, clock: Clock, keep: int = 1000, max_bytes: int | None = None) -> None:
         self._clock = clock
@@ -37,7 +68,15 @@ class EventBus:
         self._subscribers: dict[int, Callable[[Event], None]] = {}
         self._next_sub = 0
 
-    def publish(self, type_: EventType, data: dict[str, object], session_id: str | None = None) -> Event:
+    def publish(
+        self,
+        type_: EventType,
+        data: dict[str, object],
+        session_id: str | None = None,
+        *,
+        key: str | None = None,
+    ) -> Event:
+        del key
         with self._lock:
             self._seq += 1
             event = Event(
@@ -96,6 +135,14 @@ class EventBus:
     def since(self, seq: int) -> list[Event]:
         with self._lock:
             return [e for e in self._recent if e.seq > seq]
+
+    def oldest_seq(self) -> int | None:
+        with self._lock:
+            return self._recent[0].seq if self._recent else None
+
+    def close(self) -> None:
+        with self._lock:
+            self._subscribers.clear()
 
 
 class Clock(Protocol):

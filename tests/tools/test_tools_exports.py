@@ -3,7 +3,7 @@
 import tools
 
 TOOLS_EXPORTS = {
-    "Dispatcher", "agent_state_for",
+    "Dispatcher", "agent_state_for", "DurableEventBus", "EventSource", "server_context",
     "AnswerVisualQuestionArgs", "ArgsModel", "Box", "CallScope", "CancelMissionArgs", "CancelResult", "Clock",
     "DescribeObjectArgs", "DescribeObjectResult", "DialogueTurn", "Event", "EventBus", "FieldIssue",
     "FindObjectsArgs", "FindObjectsResult", "ForgetArgs", "ForgetResult", "HighlightObjectsArgs",
