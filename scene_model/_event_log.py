@@ -75,25 +75,32 @@ class EventLog:
         body = json.dumps(data, separators=(",", ":"))
         pg = self.backend == "postgresql"
         channel = self.channel if pg else ""
+        args = {"ty": type_, "s": session_id, "t": timestamp, "d": dedupe, "n": len(body), "b": body}
         with mapped_db_errors("publish event"), self._state._tx() as conn:
-            if pg:
-                conn.execute(
-                    text("SELECT pg_advisory_xact_lock(hashtext(current_schema() || ':cogreal:events'))")
-                )
-            seq = conn.execute(
-                text(
-                    "INSERT INTO agent_event (type, session_id, timestamp, dedupe, size, body_json) "
-                    "VALUES (:ty, :s, :t, :d, :n, :b) ON CONFLICT (dedupe) DO NOTHING RETURNING seq"
-                ),
-                {"ty": type_, "s": session_id, "t": timestamp, "d": dedupe, "n": len(body), "b": body},
-            ).scalar()
+            if pg:  # one statement: the lock (taken before the insert draws its seq), the row, NOTIFY
+                seq = conn.execute(
+                    text(
+                        "INSERT INTO agent_event (type, session_id, timestamp, dedupe, size, body_json) "
+                        "SELECT CAST(:ty AS VARCHAR), CAST(:s AS VARCHAR), CAST(:t AS DOUBLE PRECISION), "
+                        "CAST(:d AS VARCHAR), CAST(:n AS INTEGER), CAST(:b AS TEXT) FROM (SELECT "
+                        "pg_advisory_xact_lock(hashtext(current_schema() || ':cogreal:events'))) AS lock "
+                        "ON CONFLICT (dedupe) DO NOTHING RETURNING seq, pg_notify(:c, CAST(seq AS TEXT))"
+                    ),
+                    {**args, "c": channel},
+                ).scalar()
+            else:
+                seq = conn.execute(
+                    text(
+                        "INSERT INTO agent_event (type, session_id, timestamp, dedupe, size, body_json) "
+                        "VALUES (:ty, :s, :t, :d, :n, :b) ON CONFLICT (dedupe) DO NOTHING RETURNING seq"
+                    ),
+                    args,
+                ).scalar()
             if seq is None:
                 old = conn.execute(
                     text("SELECT seq FROM agent_event WHERE dedupe = :d"), {"d": dedupe}
                 ).scalar_one()
                 return int(old), False
-            if pg:
-                conn.execute(text("SELECT pg_notify(:c, :p)"), {"c": channel, "p": str(seq)})
         return int(seq), True
 
     def since(self, seq: int, limit: int = 1000) -> list[EventRecord]:
