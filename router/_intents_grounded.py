@@ -1,5 +1,7 @@
 """Intent frames that need the grounding first: collision intent (refused), the operator's camera versus
-the robot, size questions, measurements and "between" questions, and what is near a named place.
+the robot, size questions, measurements and "between" questions, what is near a named place, category
+questions ("what furniture is in this room": every class of the category the map has) and extreme
+questions with or without a class ("which is the tallest thing in here", "what is the biggest table").
 
 Each is a general verb frame tried before the older, broader frames (see ``_rules._INTENTS``).
 """
@@ -10,6 +12,7 @@ import re
 from typing import Any
 
 from ._decisions import Decision, RefuseDecision, ToolCallDecision
+from ._lexicon import HYPERNYMS, singular
 from ._rules_base import RuleContext, _clarify_target, _clean_np, _place
 
 # driving the robot into something: "run the robot into the sofa", "crash into the chair", "ram the door"
@@ -143,3 +146,65 @@ def _near_place(ctx: RuleContext) -> Decision | None:
     if hit is not None:
         args["label"] = ctx.linker.label_of(hit[0])
     return ToolCallDecision(name="list_objects", arguments=args)
+
+
+# "what furniture is in this room", "which electronics do we have", "how many pieces of furniture are
+# there", "list the seats": a question or list verb and a category word (``_lexicon.HYPERNYMS``)
+_CATEGORY_Q = re.compile(
+    r"^(?:what|which|list|show me|show|count|how many|are there any|is there any|any|name|give me)"
+    r"(?: (?:all|every|the|of the|kinds? of|sorts? of|types? of|pieces? of|items? of|bits of))*"
+    r" ([a-z]+(?: [a-z]+)?)\b"
+)
+# size and side extremes; "the nearest / farthest ..." stay spatial queries (``_intents_read._spatial``)
+_EXTREME_WORDS = (
+    r"(?:tallest|biggest|largest|smallest|shortest|highest|lowest|leftmost|rightmost|widest|longest)"
+)
+_SCOPE_TAIL = re.compile(
+    r"\s*\b(?:in here|here|in (?:this|the) (?:room|map|scene|house|space|area)|of (?:them|all|these|those)|"
+    r"around|that you (?:see|know|have mapped|mapped)|you (?:see|know|have mapped))\s*$"
+)
+_EXTREME_A = re.compile(rf"^(?:which|what)(?: one)? (?:is|are) (?:the )?({_EXTREME_WORDS}\b.*)$")
+_EXTREME_B = re.compile(rf"^(?:which|what) (.+?) (?:is|are) (?:the )?({_EXTREME_WORDS})(?: one)?$")
+
+
+def _category(ctx: RuleContext) -> Decision | None:
+    """A question about a category the map has no label of: the objects of its member classes."""
+    m = _CATEGORY_Q.match(ctx.text)
+    if m is None:
+        return None
+    words = m.group(1).split()
+    for cand in (" ".join(words), words[0]):
+        word = cand if cand in HYPERNYMS else singular(cand)
+        if word not in HYPERNYMS or ctx.linker.index.tier_of(word) != "hypernym":
+            continue
+        labels = ctx.linker.index.surface.get(word, set())
+        if not labels:
+            return None
+        if len(labels) == 1:
+            return ToolCallDecision(name="list_objects", arguments={"label": next(iter(labels))})
+        return ToolCallDecision(name="list_objects", arguments={"labels": sorted(labels)})
+    return None
+
+
+def _extreme(ctx: RuleContext) -> Decision | None:
+    """ "which is the tallest thing in here", "what's the biggest object", "which table is the lowest":
+    the resolver's superlative over the named class, or over every object when none is named."""
+    t = _SCOPE_TAIL.sub("", ctx.text)
+    phrase: str | None = None
+    m = _EXTREME_A.match(t)
+    if m is not None:
+        phrase = m.group(1)
+        if len(phrase.split()) == 1:
+            phrase += " object"
+    else:
+        m = _EXTREME_B.match(t)
+        if m is not None:
+            phrase = f"{m.group(2)} {_clean_np(m.group(1))}"
+    if phrase is None:
+        return None
+    res = ctx.linker.resolve(_clean_np(phrase))
+    if res.single is not None:
+        return ToolCallDecision(name="describe_object", arguments={"object_id": res.single})
+    if res.ids or res.label or res.missing:
+        return _clarify_target(ctx, res, "describe")
+    return None

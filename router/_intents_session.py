@@ -149,6 +149,21 @@ def _remember(ctx: RuleContext) -> Decision | None:
     return ToolCallDecision(name="remember", arguments=args)
 
 
+_PLAIN = {"the", "a", "an", "my", "our", "that", "this", "those", "these", "one", "old", "new"}
+
+
+def _described(ctx: RuleContext, phrase: str) -> bool:
+    """The phrase says more than its class word: a word no predicate of the resolver used."""
+    hit = ctx.linker.index.match(phrase)
+    if hit is None:
+        return False
+    toks = phrase.split()
+    extra = [w for w in toks[: hit[2]] + toks[hit[3] :] if w not in _PLAIN]
+    parsed = ctx.linker.referring.parse(phrase)
+    used = bool(parsed.colors or parsed.size or parsed.ordinal or parsed.superlative or parsed.relations)
+    return bool(extra) and not used
+
+
 def _recall(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     if not (
@@ -188,8 +203,10 @@ def _recall(ctx: RuleContext) -> Decision | None:
         res = ctx.linker.resolve(_clean_np(rest))
         if res.single is not None:
             return ToolCallDecision(name="recall", arguments={"object_id": res.single})
-        if res.ambiguous and res.ids:
+        if res.ambiguous and res.ids and not _described(ctx, _clean_np(rest)):
             return _clarify_target(ctx, res, "recall the notes of")
+        # "what did I say about the broken chair": the words the map cannot resolve ("broken") are what
+        # the notes say, so the memories are searched before asking which chair
         q = _query_text(rest)
         if q and q not in {"it", "this", "that", "them", "here", "there"}:
             args["query"] = q

@@ -306,19 +306,24 @@ _ASR_FIXES: tuple[tuple[str, str], ...] = (
     (r"\bcould you\b", "could you"),
     # speech recognisers' usual slips on this domain's words (Whisper heard "robot" as "robert")
     (r"\b(?:robert|robbert|row bot|robo)\b", "robot"),
-    (r"\btoo (?=the |a |an |that |this |my |your )", "to "),
+    (r"\btoo (?=the |a |an |that |this |my |your |me\b)", "to "),
     (r"\btwo (?=the |a |an |my |your |me\b|you\b)", "to "),
     # spatial words misheard: "near is" / "near est", "closes to", "on the write"
     (r"\bnear (?:is|est)\b", "nearest"),
     (r"\b(the|a) closes\b", r"\1 closest"),
     (r"\bcloses (?=to\b)", "closest "),
     (r"\b(on|to|at) (the|your|my) write\b", r"\1 \2 right"),
+    (r"\b(from|on|to|at)(?: (?:the|a|your|my))? (?:write|rite)\b", r"\1 the right"),
+    (r"\b(from|on|to|at) an? (left|right)\b", r"\1 the \2"),
+    (r"\b(want|going|like|need|have) (?:too|two) (?=see|look|go|view|show|check|find|know)\b", r"\1 to "),
     (r"\bwrite of\b", "right of"),
 )
 # fillers and hesitations, removed before parsing
 _FILLERS = re.compile(
     r"(?:\b(?:uh+|um+|uhm+|erm*|ah+|eh|hmm+|mhm|i guess|so yeah|okay so|ok so|basically|sort of|kind of)\b|"
-    r"(?:^|(?<=,))\s*you know\b|\byou know(?=,)|\blike\s*(?=,)|^so\b|^well\b)\s*,?"
+    r"(?:^|(?<=,))\s*you know\b|\byou know(?=,)|(?<!\bdo )(?<!\bdid )(?<!\bwould )(?<!\bif )\byou know\b"
+    r"(?! (?:where|what|how|if|whether|which|who|when|why|about|anything|any|that|the|a|an|of)\b)|"
+    r"\blike\s*(?=,)|^so\b|^well\b)\s*,?"
 )
 # self-corrections: what follows the marker replaces the last phrase before it
 _CORRECTION = re.compile(
@@ -326,10 +331,41 @@ _CORRECTION = re.compile(
 )
 
 
+_RESTART_GAP = {",", "like", "i", "mean", "you", "know", "oh", "well"}
+
+
+def _restarts(t: str) -> str:
+    """A restarted phrase keeps its second saying: "highlight the, like, highlight the lamp" ->
+    "highlight the lamp" (a repeat of up to four words, with at most two filler words between)."""
+    toks = re.sub(r"\s*,\s*", " , ", t).split()
+    changed = True
+    while changed:
+        changed = False
+        for n in (4, 3, 2, 1):
+            for i in range(len(toks) - n):
+                a = toks[i : i + n]
+                if a[0] == "," or a[-1] == ",":
+                    continue
+                for gap in (0, 1, 2):
+                    j = i + n + gap
+                    if any(w not in _RESTART_GAP for w in toks[i + n : j]) or toks[j : j + n] != a:
+                        continue
+                    if n == 1 and gap and not (a[0].isalpha() and len(a[0]) > 1):
+                        continue
+                    toks = toks[:i] + toks[j:]
+                    changed = True
+                    break
+                if changed:
+                    break
+            if changed:
+                break
+    return re.sub(r"\s+,", ",", " ".join(toks))
+
+
 def _repair_speech(t: str) -> str:
     """Drop fillers and stutters; apply self-corrections ("the chair, no, the table" -> "the table")."""
     t = _FILLERS.sub(" ", t)
-    t = re.sub(r"\b(\w+)(?:\s+\1\b)+", r"\1", t)  # "the the", "go go"
+    t = _restarts(t)  # "highlight the, highlight the lamp", "the the", "go go"
     m = _CORRECTION.search(t)
     if m is not None and m.start() > 0:
         left, right = t[: m.start()].strip(" ,"), t[m.end() :].strip(" ,")
@@ -370,6 +406,9 @@ def normalize(text: str) -> str:
     t = t.replace("-", " ")
     t = re.sub(r"(?<!\d)\.|\.(?!\d)", " ", t)
     t = _repair_speech(re.sub(r"\s+", " ", t))
+    # once more: the fillers dropped may have joined a pattern ("from a, uh, left")
+    for pat, rep in _ASR_FIXES:
+        t = re.sub(pat, rep, t)
     t = re.sub(r"([,?!;:])", r" \1 ", t)
     t = _number_words(t)
     t = re.sub(r"\s+([,?!;:])", r"\1", t)

@@ -22,6 +22,7 @@ from scene_model import SceneModel, SceneObject, Vec3
 
 from ._grounding import GroundedReference
 from ._lexicon import HYPERNYMS, SYNONYMS, singular, singular_phrase
+from ._referents import Referent
 from ._referring import Candidate, ReferringResolver, ReferringResult
 
 DEICTIC = {"this", "that", "it", "these", "those", "them", "here", "there", "this one", "that one"}
@@ -230,6 +231,8 @@ class Linker:
         # where "me" is: the headset's reported position, else the viewer (ray origin / robot)
         self.operator_position = operator_position if operator_position is not None else self.viewer.position
         self.places: dict[str, Vec3] = dict(places or {})
+        # every noun phrase the referring resolver answered, in order (the LLM path's referent check)
+        self.referents: list[Referent] = []
         self.referring = ReferringResolver(
             self.index,
             self.viewer,
@@ -325,17 +328,21 @@ class Linker:
                 if picked:
                     return Resolved(ids=picked, label=self.label_of(labels), source="deixis", point=d.point)
         # a pronoun head ("the one by the window", "anything on the table") only without deixis or a number
+        relative = re.sub(r"\b(?:that|which) (?=is|are|was|were|has|have|looks|sits|stands|lies)\b", " ", p)
         pronoun_ok = hit is not None or not (
             re.search(r"\b\d+\b", p)
-            or any(w in {"this", "that", "it", "these", "those", "there", "here"} for w in words)
+            or any(w in {"this", "that", "it", "these", "those", "there", "here"} for w in relative.split())
         )
         ref = self.referring.resolve(p) if pronoun_ok else None
         if ref is not None and ref.status != "no_head":
+            self.referents.append(Referent(p, ref))
             return _from_referring(ref, want_single, p)
         if hit is not None:  # "any damage on the door": the class word alone
-            return _from_referring(
-                self.referring.resolve(" ".join(p.split()[hit[2] : hit[3]])), want_single, p
-            )
+            word = " ".join(p.split()[hit[2] : hit[3]])
+            ref = self.referring.resolve(word)
+            if ref.status != "no_head":
+                self.referents.append(Referent(word, ref))
+            return _from_referring(ref, want_single, p)
         # no class word: "<label> 4" with a bare number is an id
         num = re.search(r"\b(\d+)\b", p)
         if num and self.scene.object(int(num.group(1))) is not None:

@@ -29,6 +29,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
+from rapidfuzz import fuzz
+
 from scene_model import SceneObject, Vec3
 
 from ._lexicon import ORDINALS, singular, sound_skeleton
@@ -208,12 +210,41 @@ def _footprint_overlap(a: SceneObject, b: SceneObject) -> float:
     return ax * ay / area
 
 
-def rests_on(top: SceneObject, base: SceneObject) -> float:
-    """How well ``top`` rests on ``base`` (0..1): the support attribute when the map has it, else the
-    boxes: ``top``'s bottom within 15 cm of ``base``'s top and their footprints overlapping."""
+def support_chain(
+    top: SceneObject, base: SceneObject, lookup: Callable[[int], SceneObject | None] | None
+) -> bool:
+    """``base`` is under ``top`` through the objects' support attributes (at most three steps)."""
+    cur: SceneObject | None = top
+    for _ in range(3):
+        if lookup is None or cur is None or cur.attributes is None or cur.attributes.support is None:
+            return False
+        nxt = cur.attributes.support.object_id
+        if nxt is None:
+            return False
+        if nxt == base.id:
+            return True
+        cur = lookup(nxt)
+    return False
+
+
+def rests_on(
+    top: SceneObject, base: SceneObject, lookup: Callable[[int], SceneObject | None] | None = None
+) -> float:
+    """How well ``top`` rests on ``base`` (0..1): 1 when the support attribute names it, 0.9 through a
+    chain of supports, else the boxes' test (``top``'s bottom within 20 cm of ``base``'s top, footprints
+    overlapping), scaled by 0.8 when the attribute names another base."""
     att = top.attributes.support if top.attributes is not None else None
     if att is not None and att.object_id is not None:
-        return 1.0 if att.object_id == base.id else 0.0
+        if att.object_id == base.id:
+            return 1.0
+        if support_chain(top, base, lookup):
+            return 0.9  # the cup on the tray on the table is on the table
+        return 0.8 * _box_on(top, base)  # touching another base too (the cup half on the book)
+    return _box_on(top, base)
+
+
+def _box_on(top: SceneObject, base: SceneObject) -> float:
+    """The boxes' test: ``top``'s bottom within 20 cm of ``base``'s top and their footprints overlapping."""
     if top.id == base.id or top.centroid[2] <= base.centroid[2]:
         return 0.0
     gap = abs(top.aabb.min[2] - base.aabb.max[2])
@@ -328,19 +359,35 @@ class ReferringResolver:
             last = lab.split()[-1]
             if " " in lab and len(last) >= 4:
                 skel.setdefault(sound_skeleton(last), set()).add(lab)
+        spans = []
         for n in (2, 1):
             for i in range(len(toks) - n + 1):
                 span = toks[i : i + n]
-                if any(t in _NOT_HEADS or len(t) < 3 for t in span):
+                if any(t in _NOT_HEADS or len(t) < 2 for t in span) or (n == 1 and len(span[0]) < 3):
                     continue
                 sk = sound_skeleton("".join(span))
-                if len(sk) < 2:
-                    continue
-                exact = skel.get(sk)
-                near = {lab for k, labs in skel.items() if len(sk) >= 3 and _one_edit(sk, k) for lab in labs}
-                labels = exact or near
-                if labels and len(labels) == 1:
-                    return labels, next(iter(labels)), i, i + n
+                if len(sk) >= 2:
+                    spans.append((i, i + n, "".join(span), sk))
+        # an exact skeleton first ("cabin it" = cabinet), then one edit, the closest spelling deciding
+        for i, e, _word, sk in spans:
+            labels = skel.get(sk)
+            if labels and len(labels) == 1:
+                return labels, next(iter(labels)), i, e
+        for i, e, word, sk in spans:
+            if len(sk) < 3:
+                continue
+            near = {lab for k, labs in skel.items() if _one_edit(sk, k) for lab in labs}
+            lead = [
+                lab for lab in near if " " in lab and toks[max(0, i - lab.count(" ")) : i] == lab.split()[:-1]
+            ]
+            if len(lead) == 1:  # "side cable" -> side table: the label's other words are there
+                return {lead[0]}, lead[0], i - lead[0].count(" "), e
+            if len(near) == 1:
+                return near, next(iter(near)), i, e
+            if len(near) > 1:
+                ranked = sorted(((fuzz.ratio(word, lab.replace(" ", "")), lab) for lab in near), reverse=True)
+                if ranked[0][0] >= 60 and ranked[0][0] - ranked[1][0] >= 10:
+                    return {ranked[0][1]}, ranked[0][1], i, e
         return None
 
     def _has_head(self, text: str) -> bool:
@@ -638,11 +685,18 @@ class ReferringResolver:
                 for o in pool:
                     if o.id in ref.ids:
                         continue
-                    s = max(rests_on(o, b) if kind == "on" else rests_on(b, o) for b in bases)
+                    s = max(
+                        rests_on(o, b, self.scene.object)
+                        if kind == "on"
+                        else rests_on(b, o, self.scene.object)
+                        for b in bases
+                    )
                     if s > 0.0:
                         cands[o.id].predicates[kind] = round(s, 4)
                         keep.append(o)
-                return keep, None, 0.0
+                # ranked by how well it rests there: the cup standing on the book before the one that
+                # touches its corner; supports named by the map (1.0) tie with each other
+                return keep, [(-cands[o.id].predicates[kind], o.id) for o in keep], 0.15
         p = self._point(ref)
         assert p is not None
         ref_obj = self.scene.object(ref.ids[0]) if ref.ids else None

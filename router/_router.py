@@ -29,6 +29,7 @@ from ._inputs import RouteResult, RouterInput, Stage, ValidationReport
 from ._lexicon import normalize
 from ._linking import LabelIndex, Linker, Viewer
 from ._prerouter import policy_check, pre_route
+from ._referents import Referent
 from ._rules import RuleContext, rules_route
 from ._validator import PostValidator
 
@@ -185,6 +186,7 @@ class Router:
         stage: Stage = "pre"
         fallback: str | None = None
         overflow, n_ctx = False, 0
+        referents: list[Referent] | None = None
         if pre is not None:
             decision: Decision = pre
         else:
@@ -218,6 +220,11 @@ class Router:
                     lat["llm_model"] = out.model_ms
                     lat["llm_overhead"] = out.request_ms - out.model_ms
                     stage = "llm"
+                    if decision.kind in ("tool_call", "mission"):
+                        # the resolver's reading of the utterance's noun phrases, for the referent check
+                        linker.referents.clear()
+                        rules_route(ctx)
+                        referents = list(linker.referents)
                 except LLMError as exc:
                     fallback = f"{type(exc).__name__}: {exc}"
                     decision = rules_route(ctx)
@@ -246,6 +253,7 @@ class Router:
                 reference_version=inp.scene_version if inp.scene_version is not None else scene.version,
                 mission_ids=self._mission_ids(),
                 mission_active=inp.mission_active,
+                referents=referents,
             )
         elif decision.kind in ("tool_call", "mission"):
             refuse = policy_check(decision, scene, self.safety)

@@ -17,7 +17,15 @@ from ._decisions import (
     NoCallDecision,
     ToolCallDecision,
 )
-from ._intents_grounded import _camera, _collision, _measure, _near_place, _size_question
+from ._intents_grounded import (
+    _camera,
+    _category,
+    _collision,
+    _extreme,
+    _measure,
+    _near_place,
+    _size_question,
+)
 from ._intents_read import _describe, _find, _list, _quality, _spatial, _summary, _visual
 from ._intents_robot import _mission, _navigate
 from ._intents_session import _forget, _highlight, _mission_status, _recall, _remember, _show, _viewpoint
@@ -38,6 +46,8 @@ _INTENTS: tuple[Callable[[RuleContext], Decision | None], ...] = (
     _summary,
     _near_place,
     _size_question,
+    _extreme,
+    _category,
     _measure,
     _navigate,
     _describe,

@@ -6,7 +6,9 @@ the wrong case, missing required mode); argument completeness and types (jsonsch
 generated input schemas, then the tools' own argument model); object existence and merge resolution
 (a stale id becomes its survivor, reported; a removed / split / unknown id becomes a clarification);
 state consistency (no reinspect of an object that is not in the map, no cancel of an unknown mission);
-and the pre-router's policy bounds. Every repair is reported; anything else becomes a clarification.
+and the pre-router's policy bounds. On the LLM path, the model's object ids are checked against the
+referring-expression resolver's reading of the utterance first (``_referents.check_referents``): a
+different object for a unique expression is repaired, an ambiguous or unmatched one asked. Every repair is reported; anything else becomes a clarification.
 """
 
 from __future__ import annotations
@@ -30,9 +32,9 @@ from ._decisions import (
 )
 from ._inputs import ValidationIssue, ValidationReport
 from ._prerouter import policy_check
-
-_ID_FIELDS = ("object_id", "target_id", "second_id")
-_ID_LIST_FIELDS = ("object_ids", "target_ids")
+from ._referents import ID_FIELDS as _ID_FIELDS
+from ._referents import ID_LIST_FIELDS as _ID_LIST_FIELDS
+from ._referents import Referent, check_referents
 
 
 @lru_cache(maxsize=1)
@@ -96,7 +98,10 @@ class PostValidator:
         reference_version: int | None = None,
         mission_ids: set[str] | None = None,
         mission_active: bool | None = None,
+        referents: list[Referent] | None = None,
     ) -> tuple[Decision, ValidationReport]:
+        """``referents``: the utterance's noun phrases as the resolver resolved them (the LLM path
+        passes them: a model's object id is checked against the resolver's, ``router._referents``)."""
         resolve = resolver if resolver is not None else scene_resolver(scene)
         ref_v = reference_version if reference_version is not None else scene.version
         repairs: list[ValidationIssue] = []
@@ -119,6 +124,15 @@ class PostValidator:
                 repairs,
             )
         args = self._repair_types(name, args, scene, repairs)
+        if referents:
+            checked = check_referents(_with_args(decision, name, args), scene, referents)
+            repairs.extend(checked.repairs)
+            if checked.clarify is not None:
+                assert checked.issue is not None
+                return checked.clarify, ValidationReport(
+                    ok=False, checked=True, repairs=tuple(repairs), issues=(checked.issue,), original=decision
+                )
+            args = {**args, **checked.arguments}
         # object existence + merge resolution
         issues: list[ValidationIssue] = []
         cands: list[int] = []
@@ -334,6 +348,14 @@ class PostValidator:
         return d, ValidationReport(
             ok=False, checked=True, repairs=tuple(repairs), issues=tuple(issues), original=original
         )
+
+
+def _with_args(decision: Decision, name: str, args: dict[str, Any]) -> Decision:
+    """The decision with the type-repaired arguments (ids as ints) for the referent check."""
+    if isinstance(decision, MissionDecision):
+        ids = [v for v in args.get("target_ids", []) if isinstance(v, int)]
+        return MissionDecision(name=decision.name, arguments={"target_ids": ids})  # type: ignore[arg-type]
+    return ToolCallDecision(name=name, arguments=args)
 
 
 def _question(name: str, issue: ValidationIssue) -> str:

@@ -9,8 +9,8 @@ second-nearest name and the fraction of samples whose own nearest name agrees.
 Size: the box extent, height, footprint area and volume; the size class compares the volume with the
 median volume of the objects of the same label in the snapshot (< 0.6x small, > 1.6x large).
 
-Support: the object it rests on (its bottom within 12 cm of the other's top, footprints overlapping by
-at least a third of its own), else the floor (bottom within 15 cm of ``floor_z``), else unknown.
+Support: the object it rests on (its bottom within 12 cm of the other's top, the nearest such top,
+footprints overlapping by at least a third of its own), else the floor (bottom within 15 cm of ``floor_z``), else unknown.
 """
 
 from __future__ import annotations
@@ -197,7 +197,9 @@ def size_attribute(box: Box, floor_z: float, label_volumes: Sequence[float] = ()
 
 
 def support_of(index: int, boxes: Sequence[Box], ids: Sequence[int], floor_z: float) -> SupportAttribute:
-    """What ``boxes[index]`` rests on: the highest box below it that it overlaps, else the floor."""
+    """What ``boxes[index]`` rests on: the box below it, overlapping it, whose top is nearest its bottom
+    (a book beside the vase on the same table reaches higher but is not what the vase stands on), else
+    the floor."""
     lo, hi = boxes[index]
     area = max(1e-9, (hi[0] - lo[0]) * (hi[1] - lo[1]))
     best: tuple[float, int] | None = None
@@ -210,8 +212,9 @@ def support_of(index: int, boxes: Sequence[Box], ids: Sequence[int], floor_z: fl
         oy = max(0.0, min(hi[1], bhi[1]) - max(lo[1], blo[1]))
         if ox * oy / area < 0.33:
             continue
-        if best is None or bhi[2] > best[0]:
-            best = (bhi[2], ids[j])
+        gap = abs(lo[2] - bhi[2])  # the base whose top meets the bottom: not a neighbour on the same base
+        if best is None or gap < best[0]:
+            best = (gap, ids[j])
     if best is not None and lo[2] - floor_z > 0.1:
         return SupportAttribute(kind="object", object_id=best[1])
     if abs(lo[2] - floor_z) < 0.15:

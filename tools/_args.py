@@ -27,6 +27,11 @@ def _exactly_one(model: ArgsModel, names: tuple[str, ...]) -> None:
 # -- read -----------------------------------------------------------------------------------
 class ListObjectsArgs(ArgsModel):
     label: ShortText | None = Field(default=None, description="exact label (case-insensitive)")
+    labels: list[ShortText] | None = Field(
+        default=None,
+        max_length=50,
+        description="any of these exact labels (a category: 'what furniture is there' -> its classes)",
+    )
     region: ShortText | None = Field(default=None, description="a named place; objects within its radius")
     box: Box | None = Field(default=None, description="objects whose centroid lies inside this box")
     min_quality_db: FiniteFloat | None = None
@@ -44,6 +49,8 @@ class ListObjectsArgs(ArgsModel):
     def _check(self) -> ListObjectsArgs:
         if self.sort_by == "distance" and self.reference is None:
             raise ValueError("sort_by='distance' needs a reference ('robot', 'operator' or a point)")
+        if self.label is not None and self.labels is not None:
+            raise ValueError("give label or labels, not both")
         return self
 
 

@@ -75,6 +75,8 @@ def _mask(arr: SceneArrays, a: ListObjectsArgs, place: list[float] | None, place
     m = np.ones(len(arr.objects), dtype=bool)
     if a.label is not None:
         m &= arr.labels_lower == a.label.strip().lower()
+    if a.labels is not None:
+        m &= np.isin(arr.labels_lower, [lab.strip().lower() for lab in a.labels])
     if place is not None:
         m &= np.hypot(arr.centroid[:, 0] - place[0], arr.centroid[:, 1] - place[1]) <= place_radius
     if a.box is not None:
@@ -137,6 +139,8 @@ def select_reference(
     objs = list(active)
     if a.label is not None:
         objs = [o for o in objs if o.label.lower() == a.label.strip().lower()]
+    if a.labels is not None:
+        objs = [o for o in objs if o.label.lower() in {lab.strip().lower() for lab in a.labels}]
     if place is not None:
         objs = [o for o in objs if planar(o.centroid, place) <= place_radius]
     if a.box is not None:

@@ -98,3 +98,63 @@ def test_chairs_never_mean_armchairs(router: Router) -> None:
     assert d["arguments"] == {"mode": "set", "object_ids": [1, 2, 3]}, d
     d2 = _d(router, "highlight the armchairs")
     assert d2["arguments"] == {"mode": "set", "object_ids": [4]}, d2
+
+
+@pytest.mark.parametrize(
+    ("text", "labels"),
+    [("what furniture is in this room", ["armchair", "chair", "sofa", "table"]),
+     ("which pieces of furniture do we have", ["armchair", "chair", "sofa", "table"]),
+     ("what electronics are in the room", None),
+     ("how many seats are there", ["armchair", "chair", "sofa"]),
+     ("list the containers", ["cup"])],
+)  # fmt: skip
+def test_category_questions_list_the_member_classes(
+    router: Router, text: str, labels: list[str] | None
+) -> None:
+    d = _d(router, text)
+    assert d["kind"] == "tool_call" and d["name"] == "list_objects", d
+    args = d["arguments"]
+    assert isinstance(args, dict)
+    if labels is None:  # one member class in this room (the tv)
+        assert args == {"label": "tv"}, d
+    elif len(labels) == 1:
+        assert args == {"label": labels[0]}, d
+    else:
+        assert args == {"labels": labels}, d
+
+
+@pytest.mark.parametrize(
+    ("text", "oid"),
+    [("which is the tallest thing in here", 30), ("what's the biggest object", 20),
+     ("which object is the tallest", 30), ("what is the biggest table", 10),
+     ("which chair is the leftmost", 1)],
+)  # fmt: skip
+def test_extreme_questions_with_or_without_a_class(router: Router, text: str, oid: int) -> None:
+    assert _d(router, text) == {
+        "kind": "tool_call",
+        "name": "describe_object",
+        "arguments": {"object_id": oid},
+    }
+
+
+def test_an_extreme_tie_is_asked(router: Router) -> None:
+    d = _d(router, "what's the smallest thing in the room")  # the two cups are the same size
+    assert d["kind"] == "clarify" and sorted(d["candidates"]) == [60, 61], d  # type: ignore[arg-type]
+
+
+def test_recall_searches_the_notes_before_asking_which(router: Router) -> None:
+    # three chairs: a description the map cannot resolve ("broken") is what the notes say
+    d = _d(router, "what did I say about the broken chair")
+    assert d == {"kind": "tool_call", "name": "recall", "arguments": {"query": "broken chair"}}, d
+    # the class word alone is still a question of which
+    d = _d(router, "what did I say about the chair")
+    assert d["kind"] == "clarify" and d["candidates"] == [1, 2, 3], d
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["go to the reading corner", "drive to the reading area", "send the robot to the reading corner please"],
+)
+def test_named_places_before_asking(router: Router, text: str) -> None:
+    d = _d(router, text)
+    assert d == {"kind": "tool_call", "name": "navigate_to", "arguments": {"place": "reading corner"}}, d

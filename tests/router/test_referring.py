@@ -118,3 +118,43 @@ def test_router_asks_with_the_candidates_and_names_what_is_missing(scene: SceneM
     assert d2.kind == "clarify" and "green chair" in d2.question  # type: ignore[union-attr]
     d3 = r.route(RouterInput(utterance="highlight the red chair"), scene=scene).decision
     assert d3.kind == "tool_call" and d3.arguments == {"mode": "set", "object_ids": [1]}  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize(
+    ("spoken", "normal"),
+    [("highlight the, hmm, highlight the red chair please", "highlight the red chair please"),
+     ("highlight the like highlight the cup", "highlight the cup"),
+     ("mark the the second chair from a left", "mark the second chair from the left"),
+     ("i want two see the first chair from uh write", "i want to see the first chair from the right"),
+     ("the cup nearest too you know me", "the cup nearest to me"),
+     ("do you know where the chair is", "do you know where the chair is"),
+     ("go go to the door", "go to the door")],
+)  # fmt: skip
+def test_speech_repairs_keep_the_second_saying(spoken: str, normal: str) -> None:
+    from router._lexicon import normalize
+
+    assert normalize(spoken) == normal
+
+
+@pytest.mark.parametrize(
+    ("phrase", "label"),
+    [("the cop that is red", "cup"), ("the smallest tabel", "table"), ("the tall plan", "plant")],
+)
+def test_misheard_class_words(scene: SceneModel, phrase: str, label: str) -> None:
+    assert _resolver(scene).parse(phrase).labels == {label}
+
+
+def test_on_ranks_what_stands_on_the_base_before_what_touches_it() -> None:
+    """Cup 60 stands on book 90; cup 62 on the table touches the book's corner: "the cup on the book"."""
+    from scene_model import with_attributes
+
+    objs = [
+        obj(10, "table", (3.0, 5.0, 0.375), (1.2, 0.8, 0.75)),
+        obj(90, "book", (3.0, 5.0, 0.77), (0.3, 0.2, 0.04)),
+        obj(60, "cup", (3.0, 5.0, 0.84), (0.08, 0.08, 0.1)),
+        obj(62, "cup", (3.17, 5.12, 0.8), (0.08, 0.08, 0.1)),
+    ]
+    sc = with_attributes(room(objects=objs))
+    res = _resolver(sc).resolve("the cup on the book")
+    assert res.status == "unique" and res.best == 60, [(c.id, c.predicates) for c in res.candidates]
+    assert _resolver(sc).resolve("the cup on the table").status == "ambiguous"  # both, one through the book

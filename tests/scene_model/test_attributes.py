@@ -74,6 +74,25 @@ def test_size_class_and_support_from_the_boxes() -> None:
     assert got[1].size.height == 0.75 and got[1].size.footprint_m2 == 1.0  # type: ignore[union-attr]
 
 
+def test_support_is_the_base_whose_top_meets_the_bottom() -> None:
+    """A vase standing on the table beside (and overlapping) a book that reaches 4 cm higher stands on
+    the table; a cup on top of the book stands on the book."""
+    scene = SceneModel(
+        version=1,
+        timestamp=1.0,
+        bounds=SceneBounds(aabb=AABB(min=(0, 0, 0), max=(5, 5, 3))),
+        objects=(
+            _obj(1, "table", (1.0, 1.0, 0.0), (2.0, 2.0, 0.52)),
+            _obj(2, "book", (1.1, 1.1, 0.52), (1.35, 1.35, 0.56)),
+            _obj(3, "vase", (1.25, 1.25, 0.52), (1.45, 1.45, 0.8)),
+            _obj(4, "cup", (1.15, 1.15, 0.56), (1.22, 1.22, 0.66)),
+        ),
+    )
+    got = {o.id: o.attributes for o in with_attributes(scene).objects}
+    assert got[3].support.object_id == 1  # type: ignore[union-attr]
+    assert got[4].support.object_id == 2  # type: ignore[union-attr]
+
+
 def test_a_1_0_document_migrates_and_reads_back() -> None:
     snap = make_snapshot(6, seed=3)
     doc = json.loads(snap.model_dump_json())

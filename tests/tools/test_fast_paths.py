@@ -25,6 +25,7 @@ CASES = [
     {"sort_by": "coverage", "min_quality_db": 20.0, "max_quality_db": 30.0},
     {"sort_by": "label", "box": {"min": [1.0, 1.0, 0.0], "max": [6.0, 5.0, 2.0]}},
     {"label": "box", "sort_by": "distance", "reference": [9.0, 1.0, 0.0], "min_coverage": 0.3},
+    {"labels": ["Chair", "table", "no such class"], "sort_by": "label"},
 ]
 
 
