@@ -206,8 +206,10 @@ def render_display(
     background: np.ndarray | None = None,
     t_min: float = T_MIN,
     threads: int = 0,
+    rgb: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One view of ``model`` as an ``[H, W, 3]`` uint8 image (``background`` [H, W, 3] float in [0, 1])."""
+    """One view of ``model`` as an ``[H, W, 3]`` uint8 image (``background`` [H, W, 3] float in [0, 1];
+    ``rgb`` [N, 3] float32: colours that replace the model's, e.g. highlighted objects)."""
     K = cam.K
     H, W = K.height, K.width
     if background is None:
@@ -227,7 +229,9 @@ def render_display(
         kv = np.array([K.fx, K.fy, K.cx, K.cy], np.float64)
         args = (model.means, model.cov3, R, t, kv, W, H, xy, conic, depth, box)
         _parallel(_project, n, args, threads)  # index slices, GIL-free
-    rgb = model.rgb
+    if rgb is not None and rgb.shape != (n, 3):
+        raise RasterizerError(f"rgb: expected shape {(n, 3)}, got {rgb.shape}")
+    rgb = model.rgb if rgb is None else np.ascontiguousarray(rgb, dtype=np.float32)
     if rgb is None:
         cam_pos = -T[:3, :3].T @ T[:3, 3]
         dirs = torch.from_numpy(model.means) - torch.from_numpy(cam_pos.astype(np.float32))

@@ -294,7 +294,7 @@ async function setRemoteStereo(on) {
   window.cogreal.redraw();
   if (!on) { stereo?.stop(); stereo = null; window.cogreal.stereo = null; return; }
   try {
-    stereo = await new RemoteStereo({ api, canvases: [$("eye-left"), $("eye-right")] }).start();
+    stereo = await new RemoteStereo({ api, canvases: [$("eye-left"), $("eye-right")], session: SESSION, quality: () => $("show-quality").checked }).start();
     window.cogreal.stereo = stereo;
     lastStereoPose = "";
     sendStereoPose();

@@ -4,8 +4,9 @@
 const CHUNK_BYTES = 12;  // frame u32, pose u32, eye u8, chunk u8, chunks u8, reserved u8
 
 export class RemoteStereo {
-  constructor({ api, canvases, onState }) {
-    Object.assign(this, { api, canvases, onState: onState || (() => {}) });
+  // session: the agent session whose highlights and proposals the host draws; quality(): colour by quality
+  constructor({ api, canvases, onState, session, quality }) {
+    Object.assign(this, { api, canvases, session, quality: quality || (() => false), onState: onState || (() => {}) });
     this.poseId = 0;
     this.sentAt = new Map();  // pose id -> performance.now() when sent
     this.parts = new Map();  // `${frame}:${eye}` -> { chunks: [], got, pose }
@@ -35,7 +36,7 @@ export class RemoteStereo {
     if (pc.iceGatheringState !== "complete") {
       await new Promise((resolve) => pc.addEventListener("icegatheringstatechange", () => { if (pc.iceGatheringState === "complete") resolve(); }));
     }
-    const answer = await this.api.json("/v1/webrtc/offer", { method: "POST", body: JSON.stringify({ sdp: pc.localDescription.sdp, type: "offer" }) });
+    const answer = await this.api.json("/v1/webrtc/offer", { method: "POST", body: JSON.stringify({ sdp: pc.localDescription.sdp, type: "offer", ...(this.session ? { session_id: this.session } : {}) }) });
     await pc.setRemoteDescription(answer);
     await opened;
     this.onState("open");
@@ -50,7 +51,7 @@ export class RemoteStereo {
     const id = ++this.poseId, t = performance.now();
     this.sentAt.set(id, t);
     if (this.sentAt.size > 256) this.sentAt.delete(this.sentAt.keys().next().value);
-    this.ctl.send(JSON.stringify({ type: "pose", id, t, eyes }));
+    this.ctl.send(JSON.stringify({ type: "pose", id, t, eyes, quality: Boolean(this.quality()) }));
   }
 
   async _chunk(buf) {

@@ -14,15 +14,22 @@ from aiortc import RTCConfiguration, RTCIceServer, RTCPeerConnection, RTCSession
 from pydantic import ValidationError
 
 from .._errors import BadRequestError
+from ._overlays import Overlays
 from ._stereo import PoseMessage, StereoRenderer
 from ._webrtc_models import CHUNK, MAX_MESSAGE, StereoSettings
 
 
 class StereoSession:
     def __init__(
-        self, pc: RTCPeerConnection, renderer: StereoRenderer, settings: StereoSettings, who: str
+        self,
+        pc: RTCPeerConnection,
+        renderer: StereoRenderer,
+        settings: StereoSettings,
+        who: str,
+        overlays: Callable[[PoseMessage], Overlays] | None = None,
     ) -> None:
         self.pc, self.renderer, self.settings, self.principal = pc, renderer, settings, who
+        self.overlays = overlays
         self.ctl: Any = None
         self.frames: Any = None
         self.pose: PoseMessage | None = None
@@ -63,8 +70,9 @@ class StereoSession:
                 continue
             self.frame_id += 1
             sent, ms = 0, 0.0
+            ov = None if self.overlays is None else await anyio.to_thread.run_sync(self.overlays, pose)
             for eye, e in enumerate(pose.eyes):
-                jpeg, render_ms = await anyio.to_thread.run_sync(self.renderer.render, e)
+                jpeg, render_ms = await anyio.to_thread.run_sync(self.renderer.render, e, ov)
                 ms += render_ms
                 step = MAX_MESSAGE - CHUNK.size
                 parts = [jpeg[i : i + step] for i in range(0, len(jpeg), step)]
@@ -94,11 +102,11 @@ async def open_session(
     settings: StereoSettings,
     who: str,
     sessions: set[StereoSession],
-    on_close: Callable[[StereoSession], None] | None = None,
+    overlays: Callable[[PoseMessage], Overlays] | None = None,
 ) -> tuple[StereoSession, str]:
     """A session for ``offer_sdp`` and the answer's SDP (every ICE candidate in it: non-trickle)."""
     pc = RTCPeerConnection(RTCConfiguration(iceServers=[RTCIceServer(urls=u) for u in settings.ice_servers]))
-    session = StereoSession(pc, renderer, settings, who)
+    session = StereoSession(pc, renderer, settings, who, overlays)
     sessions.add(session)
 
     @pc.on("datachannel")

@@ -30,9 +30,12 @@ from mapper.gaussians import (
     default_rasterizer,
     render_display,
 )
-from scene_model import SceneStoreAPI
+from scene_model import SceneStoreAPI, SnapshotValidationError, SplatsHeader
 
 from .._bounds import COORD_LIMIT_M
+from .._errors import BadRequestError
+from ._mesh_raster import MeshArrays, parse_mesh_ply, rasterize_mesh
+from ._overlays import Overlays, draw, tint
 
 Entry = Annotated[float, Field(allow_inf_nan=False, ge=-COORD_LIMIT_M, le=COORD_LIMIT_M)]
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -67,12 +70,18 @@ class PoseMessage(BaseModel):
     id: int = Field(ge=0, le=2**31 - 1)
     t: float = Field(allow_inf_nan=False, ge=0, le=1e13, description="the client's clock, ms")
     eyes: list[EyePose] = Field(min_length=2, max_length=2)
+    quality: bool = Field(default=False, description="colour objects by their per-object quality")
 
 
 class StereoRenderer:
-    """The newest Gaussians of the store, rendered per eye (thread-safe; one render at a time): on CUDA with
-    the default rasterizer (gsplat), on the CPU with the display renderer (``render_display``: no gradients,
-    the camera-independent part prepared once per model version, early ray termination)."""
+    """The newest map of the store rendered per eye (thread-safe; one render at a time): the TSDF mesh
+    (``mesh`` artefact, z-buffered vertex colours) under the Gaussians (``gaussians``), on CUDA with the
+    default rasterizer (gsplat), on the CPU with the display renderer (``render_display``: no gradients, the
+    camera-independent part prepared once per model version, early ray termination); then the overlays.
+
+    Object ids per Gaussian come from the same version's ``splats`` snapshot: the mapper keeps its rows in
+    id order and the snapshot is sorted by id, so the two agree row for row when their counts do (else the
+    version is drawn without object colours)."""
 
     def __init__(
         self, store: SceneStoreAPI, scene_id: str, width: int, height: int, quality: int = 80
@@ -84,6 +93,9 @@ class StereoRenderer:
         self.rasterizer = default_rasterizer(self.device) if self.device == "cuda" else None
         self._params: GaussianParams | None = None
         self._display: DisplayModel | None = None
+        self._object_ids: np.ndarray | None = None
+        self._mesh: MeshArrays | None = None
+        self._mesh_sha: str | None = None
         self._sha: str | None = None
         self._checked = 0.0
         self._lock = threading.Lock()
@@ -95,6 +107,7 @@ class StereoRenderer:
         if now - self._checked < every_s and self._params is not None:
             return
         self._checked = now
+        self._refresh_mesh()
         info = self.store.artifact_info("gaussians", None, self.scene_id)
         if info is None or info.sha256 == self._sha:
             return
@@ -108,27 +121,63 @@ class StereoRenderer:
         with torch.no_grad():
             self._params = model.activated()
         self._display = DisplayModel.of(self._params) if self.rasterizer is None else None
+        self._object_ids = self._objects_of(info.version, len(model))
         self._sha = art.sha256
 
-    def render(self, eye: EyePose) -> tuple[bytes, float]:
-        """(JPEG bytes, render milliseconds) of one eye."""
+    def _objects_of(self, version: int, n: int) -> np.ndarray | None:
+        snap = self.store.get_artifact("splats", version, self.scene_id)
+        if snap is None:
+            return None
+        try:
+            h = SplatsHeader.parse(snap.data)
+        except SnapshotValidationError:
+            return None
+        if h.n != n:
+            return None
+        return np.frombuffer(snap.data, "<i4", n, offset=len(snap.data) - 4 * n).astype(np.int64)
+
+    def _refresh_mesh(self) -> None:
+        info = self.store.artifact_info("mesh", None, self.scene_id)
+        if info is None or info.sha256 == self._mesh_sha:
+            return
+        art = self.store.get_artifact("mesh", info.version, self.scene_id)
+        if art is None:
+            return
+        try:
+            self._mesh = parse_mesh_ply(art.data)
+        except BadRequestError:
+            self._mesh = None  # a mesh this renderer cannot read: the Gaussians alone
+        self._mesh_sha = art.sha256
+
+    def render(self, eye: EyePose, overlays: Overlays | None = None) -> tuple[bytes, float]:
+        """(JPEG bytes, render milliseconds) of one eye, with ``overlays`` drawn."""
         with self._lock:
             self.refresh()
             t0 = time.perf_counter()
             w, h = self.width, self.height
             f = 0.5 * h / math.tan(math.radians(eye.fov_y_deg) / 2)
             K = Intrinsics(width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2)
-            T_cam_world = torch.from_numpy(np.linalg.inv(eye.T_world_cam()).astype(np.float32))
+            T_np = np.linalg.inv(eye.T_world_cam())
+            T_cam_world = torch.from_numpy(T_np.astype(np.float32))
             cam = Camera(K=K, T_cam_world=T_cam_world)
+            kv = np.array([K.fx, K.fy, K.cx, K.cy])
+            bg = self._background_np
+            if self._mesh is not None:
+                bg, _ = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
             if self._params is None or self._params.means.shape[0] == 0:
-                img = (self._background_np * 255 + 0.5).astype(np.uint8)
+                img = (bg * 255 + 0.5).astype(np.uint8)
             elif self.rasterizer is None:
                 assert self._display is not None
-                img = render_display(self._display, cam, self._background_np)
-            else:
+                rgb = self._display.rgb
+                if overlays is not None and rgb is not None:
+                    rgb = tint(rgb, self._object_ids, overlays)
+                img = render_display(self._display, cam, bg, rgb=rgb)
+            else:  # CUDA: the object colours are not applied (gsplat takes SH, not per-frame colours)
                 with torch.no_grad():
-                    out = self.rasterizer.render(self._params, cam, self.background)
+                    out = self.rasterizer.render(self._params, cam, torch.from_numpy(bg).to(self.device))
                 img = (out.color.clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
+            if overlays is not None:
+                img = draw(np.ascontiguousarray(img), T_np, kv, overlays)
             ms = (time.perf_counter() - t0) * 1000
         buf = io.BytesIO()
         Image.fromarray(img).save(buf, format="JPEG", quality=self.quality)

@@ -57,9 +57,12 @@ async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
         raise TooManyError(f"the host renders for at most {settings.max_sessions} remote-stereo sessions")
     if sum(1 for s in sessions if s.principal == principal.id) >= settings.max_per_principal:
         raise TooManyError(f"one token may hold at most {settings.max_per_principal} remote-stereo sessions")
+    if offer.session_id is not None:
+        app.state.sessions.check_read(principal, offer.session_id, operator_may=True)
     # aiortc and the renderer (torch) load on the first offer: a server nobody asks for stereo never pays
+    from ._overlays import gather, new_trail
     from ._rtc import open_session
-    from ._stereo import StereoRenderer
+    from ._stereo import PoseMessage, StereoRenderer
 
     renderer = getattr(app.state, "stereo_renderer", None)
     if renderer is None:
@@ -67,5 +70,10 @@ async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
             app.state.ctx.store, app.state.settings.tools.scene_id, settings.eye_width, settings.eye_height,
             settings.jpeg_quality,
         )  # fmt: skip
-    _, sdp = await open_session(offer.sdp, renderer, settings, principal.id, sessions)
+    ctx, trail = app.state.ctx, new_trail()
+
+    def overlays(pose: PoseMessage) -> Any:
+        return gather(ctx, offer.session_id, trail, pose.quality)
+
+    _, sdp = await open_session(offer.sdp, renderer, settings, principal.id, sessions, overlays)
     return AnswerOut(sdp=sdp)

@@ -30,6 +30,10 @@ class OfferIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     sdp: str = Field(min_length=1, max_length=100_000)
     type: Literal["offer"]
+    session_id: str | None = Field(
+        default=None, min_length=1, max_length=200,
+        description="the agent session whose highlights and proposals the host draws (read access needed)",
+    )  # fmt: skip
 
     @model_validator(mode="after")
     def _data_channels(self) -> OfferIn:

@@ -1,0 +1,166 @@
+"""The remote-stereo host render beyond the Gaussians: the TSDF mesh under them (against a slow reference),
+the session's overlays (highlighted objects' Gaussians, routes, the robot) and the quality colours."""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "tools"))
+
+from scene_fixture import FAST, publish
+
+from mapper._artifacts import mesh_ply
+from mapper.gaussians import GaussianModel, SplatPublisher, arrays_of
+from scene_model import open_store
+from server._errors import BadRequestError
+from server.streaming._mesh_raster import parse_mesh_ply, rasterize_mesh, rasterize_mesh_reference
+from server.streaming._overlays import Overlays, Route, draw, gather, new_trail, quality_rgb, tint
+from server.streaming._stereo import EyePose, StereoRenderer
+from tools import ToolContext
+
+GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def _look(eye: tuple[float, float, float], at: tuple[float, float, float]) -> np.ndarray:
+    """camera -> map (OpenCV axes) looking from ``eye`` at ``at``, z up in the map."""
+    f = np.subtract(at, eye) / np.linalg.norm(np.subtract(at, eye))
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    d = np.cross(f, r)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, d, f, eye
+    return T
+
+
+def _box_mesh() -> bytes:
+    """Two coloured quads: a red wall at x = 3 and a green one at x = 5 half hidden behind it."""
+    v = np.array(
+        [[3, -1, 0], [3, 1, 0], [3, 1, 2], [3, -1, 2], [5, -2, -1], [5, 3, -1], [5, 3, 3], [5, -2, 3]], float
+    )
+    c = np.array([[1, 0, 0]] * 4 + [[0, 1, 0]] * 4, float)
+    t = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    return mesh_ply(v, t, c)
+
+
+def test_mesh_raster_matches_reference_and_keeps_the_nearest() -> None:
+    mesh = parse_mesh_ply(_box_mesh())
+    T = np.linalg.inv(_look((0.0, 0.5, 1.0), (4.0, 0.5, 1.0)))
+    K = np.array([12.0, 12.0, 11.5, 9.5])
+    bg = np.full((20, 24, 3), 0.1, np.float32)
+    fast, zf = rasterize_mesh(mesh, T, K, 24, 20, bg)
+    slow, zs = rasterize_mesh_reference(mesh, T, K, 24, 20, bg)
+    np.testing.assert_allclose(fast, slow, atol=1e-5)
+    np.testing.assert_allclose(np.where(np.isinf(zf), -1, zf), np.where(np.isinf(zs), -1, zs), atol=1e-9)
+    centre, side, corner = fast[10, 12], fast[10, 7], fast[1, 1]
+    assert centre[0] > 0.9 and centre[1] < 0.1  # the near red wall wins at the centre
+    assert side[1] > 0.9 and side[0] < 0.1  # the far green wall shows beside it (y = 2)
+    assert np.allclose(corner, 0.1)  # nothing there: the background
+    assert abs(zf[10, 12] - 3.0) < 1e-6
+
+
+def test_mesh_parse_refuses_what_it_cannot_read() -> None:
+    good = _box_mesh()
+    for bad, why in [(b"not a ply", "not a PLY"), (good[:-3], "size"), (good.replace(b"binary_little_endian", b"ascii"), "binary")]:  # fmt: skip
+        with pytest.raises(BadRequestError, match=why):
+            parse_mesh_ply(bad)
+    broken = bytearray(good)
+    broken[-4:] = (99).to_bytes(4, "little")  # a face pointing past the vertices
+    with pytest.raises(BadRequestError, match="face"):
+        parse_mesh_ply(bytes(broken))
+
+
+def test_tint_lights_only_the_highlighted_and_rated_objects() -> None:
+    rgb = np.full((6, 3), 0.5, np.float32)
+    ids = np.array([-1, 3, 3, 4, 7, 7])
+    out = tint(rgb, ids, Overlays(highlights=frozenset({3})))
+    assert (out[[0, 3, 4, 5]] == 0.5).all() and (out[1:3, 0] > 0.7).all() and (out[1:3, 2] < 0.4).all()
+    assert tint(rgb, None, Overlays(highlights=frozenset({3}))) is rgb  # no object ids: unchanged
+    q = tint(rgb, ids, Overlays(quality={7: quality_rgb(30.0, 1.0), 4: quality_rgb(15.0, 1.0)}))
+    assert q[4, 1] > q[4, 0] and q[3, 0] > q[3, 1] and (q[[0, 1, 2]] == 0.5).all()  # green good, red bad
+
+
+def test_draw_puts_the_route_and_robot_where_they_project() -> None:
+    img = np.zeros((64, 64, 3), np.uint8)
+    T = np.linalg.inv(_look((0.0, 0.0, 2.0), (3.0, 0.0, 0.0)))
+    K = np.array([40.0, 40.0, 31.5, 31.5])
+    ov = Overlays(
+        routes=[Route(points=[(2.0, -1.0), (2.0, 1.0)], color=(255, 204, 51))], robot=(4.0, 0.0, 0.0)
+    )
+    draw(img, T, K, ov)
+    yellow = (img[..., 0] > 200) & (img[..., 1] > 150) & (img[..., 2] < 120)
+    assert yellow.sum() > 20
+    ys, xs = np.nonzero(yellow)
+    pc = T[:3, :3] @ np.array([2.0, 0.0, 0.05]) + T[:3, 3]  # the route's midpoint projects near here
+    u, v = K[0] * pc[0] / pc[2] + K[2], K[1] * pc[1] / pc[2] + K[3]
+    assert np.min(np.hypot(xs - u, ys - v)) < 3
+    blue = (img[..., 2] > 200) & (img[..., 0] < 100)
+    assert blue.sum() > 10  # the robot's outline
+    behind = np.zeros_like(img)
+    draw(behind, np.linalg.inv(_look((0.0, 0.0, 2.0), (-3.0, 0.0, 0.0))), K, ov)
+    assert behind.sum() == 0  # behind the eye: nothing drawn
+
+
+def test_gather_reads_the_session_and_the_robot() -> None:
+    with tempfile.TemporaryDirectory() as d:
+        store = open_store(f"sqlite:///{Path(d) / 'g.db'}")
+        publish(store, 1)
+        ctx = ToolContext(store, FAST)
+        ctx.session("op").highlights = [3, 5]
+        trail = new_trail()
+        ov = gather(ctx, "op", trail, quality=True)
+        assert ov.highlights == {3, 5} and ov.robot is not None and len(trail) == 1
+        assert set(ov.quality) >= {1, 3, 8} and ov.quality[8][0] > ov.quality[8][1]  # lamp: 15 dB, red
+        assert gather(ctx, None, trail, quality=False).highlights == frozenset()
+        store.close()
+
+
+def _splat_model() -> GaussianModel:
+    """A grid of Gaussians on the plane x = 4 (y -1..1, z 0..2); the left half belongs to object 3."""
+    ys, zs = np.meshgrid(np.linspace(-1, 1, 30), np.linspace(0, 2, 30))
+    n = ys.size
+    means = np.c_[np.full(n, 4.0), ys.ravel(), zs.ravel()]
+    m = GaussianModel()
+    inst = torch.from_numpy(np.where(ys.ravel() < 0, 3, -1))
+    m.append(torch.tensor(means), torch.full((n,), 0.05), torch.full((n, 3), 0.4), 0.95, instance=inst)
+    return m
+
+
+def test_renderer_draws_mesh_gaussians_and_highlights(tmp_path: Path) -> None:
+    store = open_store(f"sqlite:///{tmp_path / 's.db'}")
+    publish(store, 1)
+    v = store.latest_version()
+    assert v is not None
+    m = _splat_model()
+    m.save_ply(tmp_path / "g.ply")
+    store.put_artifact(v, "gaussians", (tmp_path / "g.ply").read_bytes(), "application/x-ply")
+    snap = SplatPublisher().publish(v, arrays_of(m), m.ids.numpy(), m.instance.numpy()).snapshot
+    store.put_artifact(v, "splats", snap, "application/octet-stream")
+    store.put_artifact(v, "mesh", _box_mesh(), "application/x-ply")  # the red wall is in front at x = 3
+    r = StereoRenderer(store, "default", 192, 128)
+    eye = EyePose(
+        matrix=(_look((0.0, 0.0, 1.0), (4.0, 0.0, 1.0)) @ GL_TO_CV).T.reshape(-1).tolist(), fov_y_deg=90
+    )
+    from io import BytesIO
+
+    from PIL import Image
+
+    def img(ov: Overlays | None) -> np.ndarray:
+        return np.asarray(Image.open(BytesIO(r.render(eye, ov)[0])).convert("RGB")).astype(float)
+
+    plain = img(None)
+    # f = 64 px: the Gaussians' square (depth 4) spans columns 80-111 and rows 48-79, over the red wall
+    # (depth 3, columns 74-117) over the green one (depth 5, y = 2 at column 70)
+    assert plain[63, 76, 0] > 150 and plain[63, 76, 1] < 80  # red mesh beside the Gaussians
+    assert plain[63, 70, 1] > 150 and plain[63, 70, 0] < 80  # green mesh beyond it
+    assert abs(plain[63, 95] - 0.4 * 255).max() < 25  # the grey Gaussians in front
+    lit = img(Overlays(highlights=frozenset({3})))
+    left, right = np.s_[56:72, 82:93], np.s_[56:72, 98:109]  # object 3 is y < 0: the image's right side
+    assert np.abs(lit[right] - plain[right]).mean() > 10
+    assert np.abs(lit[left] - plain[left]).mean() < 3
+    store.close()
