@@ -3,6 +3,8 @@
 ``MapperError``
  - ``DatasetError`` (bad or missing input data: a path, a file format, a frame's shape) -> client mistake
    - ``DatasetNotFoundError``
+   - ``MessageError`` (one live message that cannot be fused: ``kind`` counts it, e.g. ``encoding``)
+ - ``StreamError`` (a live stream failed: ROS 2 missing or down, no CameraInfo in time) -> runtime
  - ``ConfigError`` (bad configuration value or unknown preset) -> client mistake
  - ``PoseError`` (no pose can be produced for a frame: outside the external trajectory, tracking lost)
  - ``FusionError`` (Open3D failed inside integration / raycasting) -> developer / runtime error
@@ -53,3 +55,16 @@ class RasterizerError(MapperError, ValueError):
 
 class PlyError(MapperError, ValueError):
     """A Gaussian PLY file cannot be parsed."""
+
+
+class MessageError(DatasetError):
+    """One live message (ROS 2) is unusable; ``kind`` is the counter it goes to (``encoding``, ``size``,
+    ``frame``, ``non_finite``, ``stamp``, ``no_info``, ...), ``field`` what was wrong."""
+
+    def __init__(self, kind: str, field: str, reason: str) -> None:
+        super().__init__(field, reason)
+        self.kind = kind
+
+
+class StreamError(MapperError, RuntimeError):
+    """A live input stream failed or never started (ROS 2 not installed, no CameraInfo in time)."""

@@ -64,6 +64,11 @@ class ExternalPoses:
             self._T.append(sample.T)
             self._sigma.append(sample.sigma)
 
+    def latest(self) -> float | None:
+        """The newest sample's timestamp (None: no sample yet)."""
+        with self._lock:
+            return self._t[-1] if self._t else None
+
     def pose_at(self, t: float) -> F64 | None:
         q = t + self.time_offset
         with self._lock:

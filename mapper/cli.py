@@ -1,4 +1,6 @@
-"""``cogreal map DATASET --preset NAME [--pose-source external|tracker|auto] --out DIR``.
+"""``cogreal map DATASET --preset NAME [--pose-source external|tracker|auto] --out DIR``; ``cogreal map ros2
+--color TOPIC --depth TOPIC --info TOPIC --pose TOPIC [--out DIR]`` maps live ROS 2 input instead
+(``mapper.ros2._cli``).
 
 Writes ``mesh.ply`` (TSDF), ``gaussians.ply`` (3DGS), ``trajectory.txt`` (TUM format), comparison images
 ``compare_<frame>.png`` (observed | TSDF colour | Gaussians over TSDF) and ``metrics.json``.
@@ -26,12 +28,14 @@ from .localization import JumpSpec, OutageDataset, OutagePlan, parse_outage, pri
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dataset", help="dataset folder or bag, a layout .json, or 'synthetic'")
+    parser.add_argument(
+        "dataset", help="dataset folder or bag, a layout .json, 'synthetic', or 'ros2' (live ROS 2 topics)"
+    )
     parser.add_argument(
         "--preset", default=None, help=f"one of {', '.join(preset_names())} (default: by kind)"
     )
     parser.add_argument("--pose-source", choices=[k.value for k in PoseSourceKind], default=None)
-    parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--out", default=None, type=Path, help="output folder (required but for ros2)")
     parser.add_argument("--max-frames", type=int, default=None)
     parser.add_argument("--stride", type=int, default=None)
     parser.add_argument("--optimise-seconds", type=float, default=None, help="optimisation after ingest")
@@ -62,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from .semantics import _cli as semantics_cli
 
     semantics_cli.add_arguments(parser)
+    from .ros2 import _cli as ros2_cli
+
+    ros2_cli.add_arguments(parser)
 
 
 def _config(args: argparse.Namespace) -> MapperConfig:
@@ -276,6 +283,13 @@ def localization_metrics(mapper: Mapper, outage: OutagePlan | None) -> dict[str,
 
 
 def run(args: argparse.Namespace) -> int:
+    if str(args.dataset) == "ros2":
+        from .ros2 import _cli as ros2_cli
+
+        return ros2_cli.run(args)
+    if args.out is None:
+        print("cogreal map: --out DIR is required (but for 'ros2')", file=sys.stderr)
+        return 2
     try:
         config = _config(args)
         metrics = map_dataset(

@@ -5,6 +5,10 @@ in a background thread, publishing a Scene Model version every ~2 s into a SQLit
 HTTP/JSON + MCP tool server on that live store; and plays a short scripted conversation through the
 rules router (inventory, search, quality, a navigation proposal, the operator's "yes", the robot's
 arrival) so a first run shows the whole loop. It keeps serving until ``--duration`` runs out or Ctrl-C.
+
+``--ros2`` feeds the mapper from a robot's ROS 2 topics instead (``--color``, ``--depth``, ``--info``,
+``--pose``; see docs/robots.md "Live RGB-D from ROS 2"); the conversation then starts ``--ros2-warmup``
+seconds after the first version, while the mapping goes on.
 """
 
 from __future__ import annotations
@@ -49,6 +53,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--say", action="append", default=None, help="utterance for the scripted conversation (repeat)"
     )
+    parser.add_argument("--ros2", action="store_true", help="map a robot's live ROS 2 RGB-D topics")
+    parser.add_argument(
+        "--ros2-warmup",
+        type=float,
+        default=20.0,
+        help="with --ros2: map this long before the conversation, s",
+    )
+    from mapper.ros2 import _cli as ros2_cli
+
+    ros2_cli.add_arguments(parser, for_demo=True)
 
 
 def _fresh_sqlite(url: str, keep: bool) -> None:
@@ -110,15 +124,30 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     _fresh_sqlite(args.db, args.keep)
     cfg = LiveConfig(pace=None if args.fast else 1.0, max_frames=args.frames)
+    source: Any = None
+    if getattr(args, "ros2", False):
+        from mapper._errors import MapperError
+        from mapper.ros2 import Ros2Source
+        from mapper.ros2 import _cli as ros2_cli
+
+        try:
+            icfg = ros2_cli.ingest_config(args)
+            cfg = ros2_cli.live_config(args, icfg).model_copy(update={"max_frames": args.frames})
+            source = Ros2Source(icfg)
+            source.start()
+        except MapperError as exc:
+            print(f"cogreal demo: {exc}", file=sys.stderr)
+            return 2
     # open (and so create) the store before the mapper thread does: two first opens of a new SQLite
     # file race on creating its schema
     store = open_store(args.db)
-    handle = start_live_mapping(args.data, args.db, cfg)
+    handle = start_live_mapping(source if source is not None else args.data, args.db, cfg)
     served: list[tuple[Any, threading.Thread]] = []
     try:
-        print(
-            f"cogreal demo: mapping {'the bundled living room' if args.data is None else args.data} -> {args.db}"
-        )
+        what = "the bundled living room" if args.data is None else args.data
+        if source is not None:
+            what = f"ROS 2 {source.config.color_topic} + {source.config.depth_topic}"
+        print(f"cogreal demo: mapping {what} -> {args.db}")
 
         while store.latest_version() is None:
             if handle.error is not None:
@@ -126,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
             if not handle.thread.is_alive():
                 raise RuntimeError("the mapper stopped before publishing a version")
             time.sleep(0.1)
-        print(f"  first Scene Model version published after {time.monotonic() - t_start:.1f} s")
+        t_first = time.monotonic()
+        print(f"  first Scene Model version published after {t_first - t_start:.1f} s")
 
         settings = ServerSettings.from_env(db_url=args.db, host=args.host, port=args.port)
         app = create_app(settings, store=store)
@@ -140,8 +170,10 @@ def run(args: argparse.Namespace) -> int:
         ctx, gate = app.state.ctx, app.state.gate
         # the server's start loaded the speech model and the text embeddings in the background
         seen = 0
-        while handle.thread.is_alive() and (
-            args.duration is None or time.monotonic() - t_start < args.duration / 2
+        while (
+            handle.thread.is_alive()
+            and (args.duration is None or time.monotonic() - t_start < args.duration / 2)
+            and (source is None or time.monotonic() - t_first < args.ros2_warmup)  # a live map never ends
         ):
             v = store.latest_version() or 0
             if v != seen:
@@ -198,6 +230,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"cogreal demo: stopped; latest version {store.latest_version()}")
     finally:
         handle.stop()
+        if source is not None:
+            source.close()
         for server, thread in served:
             server.should_exit = True
             thread.join(timeout=3)

@@ -20,6 +20,7 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 from mapper._artifacts import publish_artifacts
+from mapper._stream import FrameStream
 from mapper.datasets._align import GravityAlignConfig, gravity_align
 from scene_model import SceneLayout, open_store
 
@@ -224,6 +225,8 @@ def build_mapper(dataset: Any, config: LiveConfig) -> Any:
     if not config.gaussians:
         over["gaussians"] = {"enabled": False}
     mcfg = load_preset(name, _merge(over, config.mapper_overrides))
+    if isinstance(dataset, FrameStream):  # a live source: its camera once known, its pose stream as it fills
+        return Mapper(mcfg, dataset.wait_ready(), dataset.external_poses())
     ref = dataset.reference_trajectory()
     external = ExternalPoses(list(ref), mcfg.pose.time_offset, mcfg.pose.max_gap) if ref else None
     return Mapper(mcfg, dataset.intrinsics, external)
@@ -237,6 +240,7 @@ def run_live_mapping(
     *,
     segmenter: Segmenter | None = None,
     on_version: Callable[[int], None] | None = None,
+    on_done: Callable[[Any], None] | None = None,
 ) -> LiveMappingResult:
     """Map ``source`` and publish Scene Model versions into ``store_url`` as it goes (blocking).
 
@@ -247,12 +251,18 @@ def run_live_mapping(
     ``mapper.Mapper`` (pose source, TSDF fusion, Gaussians in a background thread); the semantic layer
     runs beside it at ``config.semantics.rate_hz``. Stops early when ``stop_event`` is set (a final
     version is still published). Every publish also writes the Gaussians' ``instance`` column.
+
+    ``source`` may also be a started ``mapper._stream.FrameStream`` (live ROS 2 input, ``mapper.ros2``):
+    it is mapped as its frames arrive (no pacing, no gravity alignment: a robot's map frame is already z
+    up) until it ends or ``stop_event`` is set; the caller closes it. ``on_done(mapper)`` runs after the
+    final version, before the mapper stops (to save its mesh, trajectory, ...).
     """
     import torch
 
     cfg = config or LiveConfig()
     stop = stop_event or threading.Event()
-    dataset = gravity_align(resolve_source(source, cfg), cfg.gravity_align)
+    stream = source if isinstance(source, FrameStream) else None
+    dataset = stream if stream is not None else gravity_align(resolve_source(source, cfg), cfg.gravity_align)
     seg = segmenter if segmenter is not None else make_segmenter(cfg, dataset)
     mapper = build_mapper(dataset, cfg)
     hooks = FusionHooks(mapper.fusion)
@@ -260,7 +270,13 @@ def run_live_mapping(
     store = open_store(store_url)
     publisher = ScenePublisher(store, cfg.publish)
     fps_hint = float(getattr(dataset, "fps", 30.0) or 30.0)
-    n = len(dataset) if cfg.max_frames is None else min(len(dataset), cfg.max_frames)
+    if stream is not None:
+        frames_in: Any = stream.frames(stop)
+        n = cfg.max_frames
+    else:
+        ds: Any = dataset
+        n = len(ds) if cfg.max_frames is None else min(len(ds), cfg.max_frames)
+        frames_in = (ds[i] for i in range(n))
     t0 = time.perf_counter()
     frames = 0
     last_ts = 0.0
@@ -290,10 +306,9 @@ def run_live_mapping(
     K = mapper.K.matrix()  # the camera the mapper fuses with (built once, not per frame)
     mapper.start()
     try:
-        for i in range(n):
-            if stop.is_set():
+        for i, f in enumerate(frames_in):
+            if stop.is_set() or (n is not None and i >= n):
                 break
-            f = dataset[i]
             if sem is not None:
                 with sem.ingesting():  # the semantic threads fill the mapper's idle time after the frame
                     res = mapper.ingest(f)
@@ -306,7 +321,7 @@ def run_live_mapping(
             last_ts = f.timestamp
             wall = time.perf_counter() - t0
             publish(f.timestamp if cfg.publish.clock == "dataset" else wall, force=False)
-            if cfg.pace is not None and cfg.pace > 0:
+            if stream is None and cfg.pace is not None and cfg.pace > 0:
                 ahead = (i + 1) / (fps_hint * cfg.pace) - (time.perf_counter() - t0)
                 if ahead > 0:
                     stop.wait(ahead)
@@ -315,6 +330,8 @@ def run_live_mapping(
         if frames:
             wall = time.perf_counter() - t0
             publish(last_ts if cfg.publish.clock == "dataset" else wall, force=True)
+        if on_done is not None:
+            on_done(mapper)
     finally:
         mapper.stop()
         if sem is not None:
