@@ -282,6 +282,7 @@ let lastStereoPose = "", lastStereoSent = 0;
 function sendStereoPose() {
   if (!stereo) return;
   const eyes = eyePoses(), key = JSON.stringify(eyes), now = performance.now();
+  stereo.reproject(eyes);  // a late frame follows the head until the host's next one arrives
   if (key === lastStereoPose && now - lastStereoSent < 500) return;  // unchanged: a keep-alive twice a second
   lastStereoPose = key;
   lastStereoSent = now;

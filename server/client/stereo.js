@@ -3,12 +3,33 @@
 // Non-trickle ICE: the offer goes out once gathering is complete; iceServers [] (a LAN, no STUN/TURN).
 const CHUNK_BYTES = 12;  // frame u32, pose u32, eye u8, chunk u8, chunks u8, reserved u8
 
+// Late-frame reprojection (server/streaming/_reproject.py is the same math): the affine that maps a frame
+// rendered from `frameM` to the view from `nowM` (camera -> map, column-major, GL axes) by their rotation,
+// the homography K R K^-1 linearised at the image centre; canvas setTransform(a, b, c, d, e, f) order.
+export function warpAffine(frameM, nowM, f, w, h) {
+  const R = (m) => [[m[0], -m[4], -m[8]], [m[1], -m[5], -m[9]], [m[2], -m[6], -m[10]]];  // OpenCV axes
+  const Rf = R(frameM), Rn = R(nowM);
+  const N = [0, 1, 2].map((i) => [0, 1, 2].map((j) => Rn[0][i] * Rf[0][j] + Rn[1][i] * Rf[1][j] + Rn[2][i] * Rf[2][j]));
+  const cx = (w - 1) / 2, cy = (h - 1) / 2;
+  const toNow = (u, v) => {
+    const x = (u - cx) / f, y = (v - cy) / f;
+    const d = N.map((r) => r[0] * x + r[1] * y + r[2]);
+    return [cx + f * d[0] / d[2], cy + f * d[1] / d[2]];
+  };
+  const o = toNow(cx, cy), ex = toNow(cx + 1, cy), ey = toNow(cx, cy + 1);
+  const a = ex[0] - o[0], b = ex[1] - o[1], c = ey[0] - o[0], d = ey[1] - o[1];
+  return [a, b, c, d, o[0] - a * cx - c * cy, o[1] - b * cx - d * cy];
+}
+
 export class RemoteStereo {
   // session: the agent session whose highlights and proposals the host draws; quality(): colour by quality
   constructor({ api, canvases, onState, session, quality }) {
     Object.assign(this, { api, canvases, session, quality: quality || (() => false), onState: onState || (() => {}) });
     this.poseId = 0;
     this.sentAt = new Map();  // pose id -> performance.now() when sent
+    this.sentEyes = new Map();  // pose id -> the eyes sent (for reprojection)
+    this.shown = [null, null];  // per eye: { img, pose } of the newest frame drawn
+    this.reprojected = 0;  // redraws of a late frame warped to the current head pose
     this.parts = new Map();  // `${frame}:${eye}` -> { chunks: [], got, pose }
     this.frames = [0, 0];
     this.lastPose = [-1, -1];
@@ -50,8 +71,31 @@ export class RemoteStereo {
     if (!this.ctl || this.ctl.readyState !== "open") return;
     const id = ++this.poseId, t = performance.now();
     this.sentAt.set(id, t);
+    this.sentEyes.set(id, eyes);
     if (this.sentAt.size > 256) this.sentAt.delete(this.sentAt.keys().next().value);
+    if (this.sentEyes.size > 256) this.sentEyes.delete(this.sentEyes.keys().next().value);
     this.ctl.send(JSON.stringify({ type: "pose", id, t, eyes, quality: Boolean(this.quality()) }));
+  }
+
+  // Each display frame: a frame rendered from an older pose than `eyesNow` is redrawn warped by the
+  // rotation between the two (translation ignored), so a late frame still follows the head.
+  reproject(eyesNow) {
+    for (const eye of [0, 1]) {
+      const s = this.shown[eye], then = s && this.sentEyes.get(s.pose);
+      if (!then || !eyesNow[eye]) continue;
+      const c = this.canvases[eye], w = c.width, h = c.height;
+      const f = 0.5 * h / Math.tan((then[eye].fov_y_deg * Math.PI / 180) / 2);
+      const A = warpAffine(then[eye].matrix, eyesNow[eye].matrix, f, w, h);
+      if (Math.abs(A[4]) + Math.abs(A[5]) < 0.25 && Math.abs(A[1]) + Math.abs(A[2]) < 1e-3) continue;  // on time
+      const g = c.getContext("2d");
+      g.setTransform(1, 0, 0, 1, 0, 0);
+      g.fillStyle = "#000";
+      g.fillRect(0, 0, w, h);
+      g.setTransform(...A);
+      g.drawImage(s.img, 0, 0);
+      g.setTransform(1, 0, 0, 1, 0, 0);
+      this.reprojected += 1;
+    }
   }
 
   async _chunk(buf) {
@@ -70,6 +114,8 @@ export class RemoteStereo {
     const c = this.canvases[eye];
     c.width = img.width; c.height = img.height;
     c.getContext("2d").drawImage(img, 0, 0);
+    this.shown[eye]?.img.close?.();
+    this.shown[eye] = { img, pose };
     this.frames[eye] += 1;
     const sent = this.sentAt.get(pose);
     if (sent != null && eye === 1) this.latencies.push(performance.now() - sent);

@@ -164,3 +164,46 @@ def test_renderer_draws_mesh_gaussians_and_highlights(tmp_path: Path) -> None:
     assert np.abs(lit[right] - plain[right]).mean() > 10
     assert np.abs(lit[left] - plain[left]).mean() < 3
     store.close()
+
+
+def _yawed(eye: tuple[float, float, float], yaw_deg: float, pitch_deg: float = 0.0) -> list[float]:
+    a, p = np.radians(yaw_deg), np.radians(pitch_deg)
+    at = np.add(eye, [np.cos(a) * np.cos(p), np.sin(a) * np.cos(p), np.sin(p)])
+    return (_look(eye, tuple(at)) @ GL_TO_CV).T.reshape(-1).tolist()
+
+
+def test_reprojection_brings_a_late_frame_to_the_current_view(tmp_path: Path) -> None:
+    from server.streaming._reproject import reproject, warp_affine
+
+    m = _yawed((0.0, 0.0, 1.0), 0.0)
+    np.testing.assert_allclose(warp_affine(m, m, 100.0, 64, 48), [[1, 0, 0], [0, 1, 0]], atol=1e-12)
+    A = warp_affine(m, _yawed((0.0, 0.0, 1.0), 2.0), 100.0, 64, 48)
+    # turning left (yaw +2 deg about the map's z): the old frame's content moves right by f tan(2 deg)
+    assert abs(A[0, 2] - 100 * np.tan(np.radians(2))) < 0.2 and abs(A[1, 2]) < 0.2
+    store = open_store(f"sqlite:///{tmp_path / 'r.db'}")
+    publish(store, 1)
+    v = store.latest_version()
+    assert v is not None
+    g = _splat_model()
+    g.save_ply(tmp_path / "g.ply")
+    store.put_artifact(v, "gaussians", (tmp_path / "g.ply").read_bytes(), "application/x-ply")
+    store.put_artifact(v, "mesh", _box_mesh(), "application/x-ply")
+    r = StereoRenderer(store, "default", 160, 120)
+    from io import BytesIO
+
+    from PIL import Image
+
+    def render(matrix: list[float]) -> np.ndarray:
+        jpeg = r.render(EyePose(matrix=matrix, fov_y_deg=70))[0]
+        return np.asarray(Image.open(BytesIO(jpeg)).convert("RGB")).astype(np.float32)
+
+    then = _yawed((0.0, 0.2, 1.0), 0.0)
+    for yaw, pitch in [(3.0, 0.0), (-2.0, 1.5)]:
+        now = _yawed((0.0, 0.2, 1.0), yaw, pitch)
+        old, truth = render(then), render(now)
+        warped = reproject(old.astype(np.uint8), then, now, 70).astype(np.float32)
+        inner = np.s_[15:-15, 20:-20]  # what the old frame covers
+        stale_err = np.abs(old - truth)[inner].mean()
+        warped_err = np.abs(warped - truth)[inner].mean()
+        assert warped_err < 0.5 * stale_err, (yaw, pitch, stale_err, warped_err)
+    store.close()

@@ -150,6 +150,22 @@ def test_remote_stereo_in_the_client(live: Live) -> None:
             assert np.abs(turned - left).mean() > 3, np.abs(turned - left).mean()
             st = page.evaluate("window.cogreal.stereo")
             assert st["latencies"] and all(0 < x < 60_000 for x in st["latencies"]), st["latencies"]
+            assert st["reprojected"] > 0  # late frames during the drag were warped to the head pose
+            # the page's reprojection is the same math as server.streaming._reproject
+            from server.streaming._reproject import warp_affine
+
+            a = [1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1]
+            c, s_ = np.cos(0.05), np.sin(0.05)
+            b = [c, s_, 0, 0, -s_, c, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1]  # rolled 0.05 rad
+            for m0, m1 in ((a, b), (b, a)):
+                js = page.evaluate(
+                    "([m0, m1]) => import('/client/stereo.js').then((m) => m.warpAffine(m0, m1, 100, 64, 48))",
+                    [m0, m1],
+                )
+                A = warp_affine(m0, m1, 100.0, 64, 48)
+                np.testing.assert_allclose(
+                    js, [A[0, 0], A[1, 0], A[0, 1], A[1, 1], A[0, 2], A[1, 2]], atol=1e-9
+                )
             assert st["errors"] == [] and not errors, (st["errors"], errors)
         finally:
             browser.close()
