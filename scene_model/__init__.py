@@ -55,6 +55,7 @@ from ._splats import DELTA_TYPE, SPLATS_TYPE, DeltaHeader, SplatsHeader, record_
 from ._store import DEFAULT_URL, SceneStore, open_store
 from ._synthetic import evolve_snapshot, make_snapshot
 from ._tables import STORE_SCHEMA_VERSION
+from ._watch import PublishWatcher, unwatch_publishes, watch_publishes
 
 __all__ = [
     "AABB",
@@ -93,6 +94,7 @@ __all__ = [
     "OutboxRecord",
     "Primitive",
     "ProposalRecord",
+    "PublishWatcher",
     "Resolution",
     "ResolveMode",
     "ResolveStatus",
@@ -128,5 +130,7 @@ __all__ = [
     "record_bytes",
     "scene_model_json_schema",
     "srgb_to_lab",
+    "unwatch_publishes",
+    "watch_publishes",
     "with_attributes",
 ]

@@ -50,6 +50,7 @@ from ._resolution import resolve_reference
 from ._resolve import Resolution, ResolveMode
 from ._retention import check_keep_last, compact_scene, postgres_bytes, sqlite_bytes
 from ._tables import OPEN_END, STORE_SCHEMA_VERSION, ObjectStateRow, VersionRow, table_of
+from ._watch import announce
 
 DEFAULT_URL = "sqlite:///cogreal.db"
 _ROW_CACHE_MAX = 200_000
@@ -179,6 +180,7 @@ class SceneStore:
             plan = plan_version(snap, by_id, prev, lin.index.first_version.keys(), merges, splits)
             write_version(conn, snap, plan)
         self._published(snap, by_id, plan, lin.index)
+        announce(self.url, sid, v)  # readers in this process wake now (scene_model._watch)
         return v
 
     def _published(

@@ -7,13 +7,13 @@ answer on every face.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 from tools import ToolKind
 
 from ._errors import AuthenticationError, PermissionDeniedError
+from ._exposure import principal_id
 from ._settings import Role
 
 _TOOL_KINDS: dict[Role, frozenset[ToolKind]] = {
@@ -32,10 +32,6 @@ class Principal:
 
     id: str
     role: Role
-
-
-def principal_id(token: str) -> str:
-    return "tok-" + hashlib.sha256(token.encode("utf-8", "surrogatepass")).hexdigest()[:16]
 
 
 def principal_from_header(authorization: str | None, tokens: Mapping[str, Role]) -> Principal:

@@ -3,8 +3,10 @@ refuse an exposed configuration before it imports anything heavy."""
 
 from __future__ import annotations
 
+import hashlib
 import ipaddress
 import os
+from collections.abc import Mapping
 from enum import StrEnum
 from pathlib import Path
 
@@ -21,6 +23,11 @@ DEV_TOKENS: dict[str, Role] = {
     "dev-agent": Role.AGENT,
     "dev-operator": Role.OPERATOR,
 }
+
+
+def principal_id(token: str) -> str:
+    """A token's stable id (a hash, never the token itself): sessions and audit records name it."""
+    return "tok-" + hashlib.sha256(token.encode("utf-8", "surrogatepass")).hexdigest()[:16]
 
 
 def is_loopback(host: str) -> bool:
@@ -70,10 +77,11 @@ def parse_tokens(text: str) -> dict[str, Role]:
     return out
 
 
-def env_tokens() -> dict[str, Role] | None:
+def env_tokens(environ: Mapping[str, str] | None = None) -> dict[str, Role] | None:
     """The tokens ``COGREAL_TOKENS`` and ``COGREAL_TOKENS_FILE`` configure (None: neither is set)."""
-    toks = os.environ.get("COGREAL_TOKENS", "")
-    if path := os.environ.get("COGREAL_TOKENS_FILE"):
+    env = os.environ if environ is None else environ
+    toks = env.get("COGREAL_TOKENS", "")
+    if path := env.get("COGREAL_TOKENS_FILE"):
         lines = Path(path).read_text(encoding="utf-8").splitlines()
         toks = ",".join([toks, *(ln for ln in lines if ln.strip() and not ln.lstrip().startswith("#"))])
     return parse_tokens(toks) if toks.strip(", \n") else None

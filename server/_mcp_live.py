@@ -2,10 +2,12 @@
 
 One ``LiveHub`` per server. It listens to the tools' event bus for ``scene_version`` events (the
 store's version feed: ``ToolContext.poll_scene`` is the one reader of the store's newest version, run
-by the server's feed loop, never per client), diffs the new version against the previous one once,
-and sends ``notifications/resources/updated`` to every connection subscribed to an affected URI
-(``latest``; ``quality`` when an object's quality changed; ``objects/{id}`` when that object's state
-changed or it took part in a merge or split). ``notifications/resources/list_changed`` goes to every
+by the server's feed loop, never per client; woken at once by a publish in this process through
+``scene_model.watch_publishes``, else every ``version_feed_s``). ``latest`` is announced as soon as
+the version is known (it needs nothing else); then the new version is diffed against the previous one
+once and ``notifications/resources/updated`` goes to every connection subscribed to an affected URI
+(``quality`` when an object's quality changed; ``objects/{id}`` when that object's state changed or it
+took part in a merge or split). ``notifications/resources/list_changed`` goes to every
 connection when the scene first appears or its set of objects changes. The same events are published
 on the SDK's subscription bus, so 2026-07-28 clients (``subscriptions/listen``) get them too.
 
@@ -18,6 +20,7 @@ message that gets through."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import contextvars
 import logging
 import math
@@ -31,7 +34,7 @@ from mcp.server.connection import Connection
 from mcp.server.context import ServerRequestContext
 from mcp.server.subscriptions import ResourcesListChanged, ResourceUpdated, SubscriptionBus
 
-from scene_model import SceneModel
+from scene_model import ObjectStatus, SceneModel, unwatch_publishes, watch_publishes
 from tools import Event, ToolContext
 
 from ._mcp_resources import latest_uri, object_uri, quality_uri
@@ -96,7 +99,14 @@ def diff_versions(old: SceneModel | None, new: SceneModel) -> VersionChange:
     if old is None:
         return VersionChange(new.version, None, frozenset(new_by), True, True)
     old_by = {o.id: o for o in old.objects}
-    changed = {i for i in new_by.keys() | old_by.keys() if new_by.get(i) != old_by.get(i)}
+    # objects are immutable and the store hands out one instance per stored row (its row cache, and
+    # the incremental snapshot keeps unchanged objects), so `is` settles nearly all of them; `==` only
+    # runs for the rest (a snapshot read by another path is still diffed correctly, just slower)
+    changed = set()
+    for i in new_by.keys() | old_by.keys():
+        a, b = new_by.get(i), old_by.get(i)
+        if a is not b and a != b:
+            changed.add(i)
     for m in new.merges:
         if m.version > old.version:
             changed.update((m.absorbed_id, m.survivor_id))
@@ -110,7 +120,7 @@ def diff_versions(old: SceneModel | None, new: SceneModel) -> VersionChange:
     )
 
     def active(by: dict[int, Any]) -> set[int]:
-        return {i for i, o in by.items() if o.status.value == "active"}
+        return {i for i, o in by.items() if o.status is ObjectStatus.ACTIVE}
 
     return VersionChange(
         new.version, old.version, frozenset(changed), quality, active(new_by) != active(old_by)
@@ -135,6 +145,7 @@ class LiveHub:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queue: asyncio.Queue[int] | None = None
         self._last: SceneModel | None = None
+        self._announced: int | None = None  # the newest version whose `latest` update went out
         self._handler = _ForwardHandler(self)
         self.sent_updates = 0
 
@@ -177,11 +188,22 @@ class LiveHub:
 
     # -- the version feed ------------------------------------------------------------------------
     async def run(self, feed_s: float) -> None:
-        """Poll the store's newest version every ``feed_s`` (one reader for all clients) and fan out."""
+        """The version feed: read the store's newest version (one reader for all clients) when a
+        publish in this process says so (``scene_model.watch_publishes``), else every ``feed_s``
+        (a writer in another process), and fan out."""
         self._loop = asyncio.get_running_loop()
         self._queue = asyncio.Queue()
         queue = self._queue
+        wake = asyncio.Event()
+        loop = self._loop
+        sid = self.ctx.config.scene_id
+
+        def on_publish(_url: str, scene_id: str, _version: int) -> None:
+            if scene_id == sid and not loop.is_closed():
+                loop.call_soon_threadsafe(wake.set)
+
         handle = self.ctx.events.subscribe(self._on_event)
+        watch = watch_publishes(on_publish)
         root = logging.getLogger("cogreal")
         root.addHandler(self._handler)
         # the server's own records go to the MCP sessions that asked; the console keeps warnings only
@@ -192,16 +214,17 @@ class LiveHub:
         if root.level == logging.NOTSET:
             root.setLevel(logging.INFO)
         try:
-            latest = await asyncio.to_thread(self.ctx.store.latest_version, self.ctx.config.scene_id)
+            latest = await asyncio.to_thread(self.ctx.store.latest_version, sid)
             if latest is not None:
-                self._last = await asyncio.to_thread(
-                    self.ctx.store.at_version, latest, self.ctx.config.scene_id
-                )
+                self._last = await asyncio.to_thread(self.ctx.store.at_version, latest, sid)
+                self._announced = latest
 
             async def poll() -> None:
                 while True:
+                    wake.clear()
                     await asyncio.to_thread(self.ctx.poll_scene)
-                    await asyncio.sleep(feed_s)
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(wake.wait(), feed_s)
 
             poller = asyncio.create_task(poll())
             try:
@@ -214,6 +237,7 @@ class LiveHub:
             finally:
                 poller.cancel()
         finally:
+            unwatch_publishes(watch)
             self.ctx.events.unsubscribe(handle)
             root.removeHandler(self._handler)
             root.removeHandler(console)
@@ -227,14 +251,21 @@ class LiveHub:
             self._loop.call_soon_threadsafe(self._queue.put_nowait, version)
 
     async def _publish(self, version: int) -> None:
-        if self._last is not None and version <= self._last.version:
+        """``latest`` first (it needs only the version number), then the diff's URIs."""
+        if self._announced is not None and version <= self._announced:
             return
+        self._announced = version
         sid = self.ctx.config.scene_id
+        await self.notify_uris({latest_uri(sid)}, list_changed=False)
+        t0 = time.perf_counter()
         new = await asyncio.to_thread(self.ctx.store.at_version, version, sid)
         change = diff_versions(self._last, new)
         self._last = new
-        await self.notify_change(change)
-        log.info("scene %s version %d published (%d objects changed)", sid, version, len(change.changed_ids))
+        await self.notify_change(change, skip={latest_uri(sid)})
+        log.info(
+            "scene %s version %d published (%d objects changed; diff sent after %.1f ms)",
+            sid, version, len(change.changed_ids), (time.perf_counter() - t0) * 1000,
+        )  # fmt: skip
 
     def affected(self, change: VersionChange) -> set[str]:
         sid = self.ctx.config.scene_id
@@ -244,20 +275,26 @@ class LiveHub:
         uris.update(object_uri(sid, i) for i in change.changed_ids)
         return uris
 
-    async def notify_change(self, change: VersionChange) -> None:
-        uris = self.affected(change)
+    async def notify_change(
+        self, change: VersionChange, skip: frozenset[str] | set[str] = frozenset()
+    ) -> None:
+        """``resources/updated`` for what ``change`` affected (less ``skip``, already sent), and
+        ``list_changed`` when the set of active objects changed."""
+        await self.notify_uris(self.affected(change) - set(skip), list_changed=change.list_changed)
+
+    async def notify_uris(self, uris: set[str], *, list_changed: bool) -> None:
         with self._lock:
             targets = [(p.connection, sorted(p.uris & uris)) for p in self.peers.values()]
         sends = []
         for conn, wanted in targets:
-            if change.list_changed:
+            if list_changed:
                 sends.append(conn.send_resource_list_changed())
             sends.extend(conn.send_resource_updated(u) for u in wanted)
             self.sent_updates += len(wanted)
         if sends:
             await asyncio.gather(*sends, return_exceptions=True)
         if self.bus is not None:
-            if change.list_changed:
+            if list_changed:
                 await self.bus.publish(ResourcesListChanged())
             for u in sorted(uris):
                 await self.bus.publish(ResourceUpdated(uri=u))

@@ -15,7 +15,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--role",
         choices=[r.value for r in Role],
         default=Role.AGENT.value,
-        help="what the stdio client may call and confirm (operator: robot motion confirmed over elicitation)",
+        help="what the stdio client may call and confirm; operator (robot motion confirmed over elicitation) "
+        "also needs COGREAL_MCP_TOKEN set to an operator token of COGREAL_TOKENS / COGREAL_TOKENS_FILE",
     )
     parser.add_argument(
         "--no-embeddings", action="store_true", help="find_objects without the MiniLM embeddings"
@@ -23,6 +24,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from ._stdio_role import StdioRoleError, stdio_role
+
+    try:  # before anything opens: a refused role starts nothing
+        role, principal = stdio_role(Role(args.role))
+    except StdioRoleError as exc:
+        print(f"cogreal mcp: refused: {exc.reason} (field {exc.field})", file=sys.stderr)
+        return 2
     import anyio
 
     from scene_model import open_store
@@ -36,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.model_copy(update={"search": cfg.search.model_copy(update={"embeddings": False})})
     store = open_store(settings.db_url)
     ctx = ToolContext(store, cfg, clock=WallClock())
-    server = RegistryMCPServer(ctx, fixed_role(Role(args.role)))
+    server = RegistryMCPServer(ctx, fixed_role(role))
+    print(f"cogreal mcp: stdio, role {role.value} (principal {principal})", file=sys.stderr)
 
     async def main() -> None:
         async with anyio.create_task_group() as tg:

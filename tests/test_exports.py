@@ -3,6 +3,9 @@
 import scene_model
 
 SCENE_MODEL_EXPORTS = {
+    "PublishWatcher",
+    "watch_publishes",
+    "unwatch_publishes",
     "AgentStateStore",
     "DispatchLease",
     "EventListener",
