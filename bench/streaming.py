@@ -378,6 +378,62 @@ def bench_rsis_python(p: dict[str, np.ndarray], args: argparse.Namespace) -> dic
     }
 
 
+def bench_reproject(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
+    """The page's late-frame reprojection on the map: a frame rendered from the head pose of ``d`` degrees
+    ago, shown stale vs warped to the current pose, against the true render (mean absolute error over the
+    pixels the warped frame covers, 0-255), for head turns of 1, 2, 5 and 10 degrees (yaw and pitch)."""
+    from server.streaming._reproject import reproject
+    from server.streaming._stereo import EyePose, StereoRenderer
+    from server.streaming.stereo_client import orbit_pose
+
+    w, h = (int(x) for x in args.eye.split("x"))
+    with tempfile.TemporaryDirectory() as d:
+        from scene_model import open_store
+
+        store = open_store(f"sqlite:///{Path(d) / 'r.db'}")
+        sys.path.insert(0, str(ROOT / "tests" / "tools"))
+        from scene_fixture import publish
+
+        publish(store, 1)
+        v = store.latest_version()
+        assert v is not None
+        store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
+        r = StereoRenderer(store, "default", w, h)
+        out: dict[str, dict[str, float]] = {}
+        import io
+
+        from PIL import Image
+
+        def render(m: list[float], fov: float) -> np.ndarray:
+            jpeg = r.render(EyePose(matrix=m, fov_y_deg=fov))[0]
+            return np.asarray(Image.open(io.BytesIO(jpeg)).convert("RGB"))
+
+        for deg in (1.0, 2.0, 5.0, 10.0):
+            stale, warped = [], []
+            for k in range(6):
+                base = orbit_pose(k * 20, deg_per_pose=1.0)["eyes"][0]
+                M = np.asarray(base["matrix"], float).reshape(4, 4).T
+                a, b = np.radians(deg * 0.8), np.radians(deg * 0.6)  # yaw and pitch of the head turn
+                Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+                Rx = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
+                M[:3, :3] = M[:3, :3] @ Ry @ Rx  # yaw about the camera's up axis, then pitch
+                now = M.T.reshape(-1).tolist()
+                old, truth = render(base["matrix"], base["fov_y_deg"]), render(now, base["fov_y_deg"])
+                warp = reproject(old, base["matrix"], now, base["fov_y_deg"])
+                cover = (
+                    reproject(np.full_like(old, 255), base["matrix"], now, base["fov_y_deg"])[..., 0] > 250
+                )
+                t = truth.astype(np.float32)
+                stale.append(float(np.abs(old.astype(np.float32) - t)[cover].mean()))
+                warped.append(float(np.abs(warp.astype(np.float32) - t)[cover].mean()))
+            out[f"{deg:g}"] = {
+                "stale_mae": statistics.median(stale),
+                "reprojected_mae": statistics.median(warped),
+            }
+        store.close()
+    return {"reproject_mae_by_turn_deg": out, "reproject_note": "median over 6 poses of the orbit; MAE 0-255"}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--db", default=None, help="a store with a Gaussians artefact (default: synthetic)")
@@ -411,6 +467,8 @@ def main() -> int:
     if "rsis" in parts:
         sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
         out.update(bench_rsis(sub, args))
+    if "reproject" in parts:
+        out.update(bench_reproject(p, args))
     if "rsis_py" in parts:
         sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
         out.update(bench_rsis_python(sub, args))
