@@ -434,6 +434,68 @@ def bench_reproject(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[
     return {"reproject_mae_by_turn_deg": out, "reproject_note": "median over 6 poses of the orbit; MAE 0-255"}
 
 
+def bench_codec(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
+    """JPEG (what RSIS sends) vs H.264 (aiortc's own ``H264Encoder``, libx264 through PyAV, as a video
+    track would use it) on both eyes side by side of an orbit over the map: encode ms and bytes per frame."""
+    import fractions
+    import io
+    import time as _time
+
+    import av
+    from aiortc.codecs.h264 import H264Encoder
+    from PIL import Image
+
+    from server.streaming._stereo import EyePose, StereoRenderer
+    from server.streaming.stereo_client import orbit_pose
+
+    w, h = (int(x) for x in args.eye.split("x"))
+    with tempfile.TemporaryDirectory() as d:
+        from scene_model import open_store
+
+        store = open_store(f"sqlite:///{Path(d) / 'c.db'}")
+        sys.path.insert(0, str(ROOT / "tests" / "tools"))
+        from scene_fixture import publish
+
+        publish(store, 1)
+        v = store.latest_version()
+        assert v is not None
+        store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
+        r = StereoRenderer(store, "default", w, h)
+        frames = []
+        for i in range(60):  # 2 s of a head turning at 30 deg/s, 30 fps
+            eyes = orbit_pose(i, deg_per_pose=1.0)["eyes"]
+            pair = [Image.open(io.BytesIO(r.render(EyePose(**e))[0])).convert("RGB") for e in eyes]
+            frames.append(np.concatenate([np.asarray(x) for x in pair], 1))
+        store.close()
+    jpeg_ms, jpeg_b = [], []
+    for f in frames:
+        t0 = _time.perf_counter()
+        for half in (f[:, :w], f[:, w:]):
+            buf = io.BytesIO()
+            Image.fromarray(half).save(buf, format="JPEG", quality=80)
+            jpeg_b.append(buf.tell())
+        jpeg_ms.append((_time.perf_counter() - t0) * 1000)
+    enc = H264Encoder()
+    h264_ms, h264_b = [], []
+    for i, f in enumerate(frames):
+        vf = av.VideoFrame.from_ndarray(f, format="rgb24").reformat(format="yuv420p")
+        vf.pts, vf.time_base = i * 3000, fractions.Fraction(1, 90000)
+        t0 = _time.perf_counter()
+        packets, _ = enc.encode(vf)
+        h264_ms.append((_time.perf_counter() - t0) * 1000)
+        h264_b.append(sum(len(x) for x in packets))
+    return {
+        "codec_frame": f"{2 * w}x{h} (both eyes)",
+        "jpeg_q80_encode_ms_p50": statistics.median(jpeg_ms),
+        "jpeg_q80_bytes_per_frame_p50": 2 * statistics.median(jpeg_b),
+        "h264_encode_ms_p50": statistics.median(h264_ms[1:]),
+        "h264_bytes_per_frame_p50": statistics.median(h264_b[1:]),
+        "h264_first_frame_bytes": h264_b[0],
+        "codec_note": "H.264: aiortc.codecs.h264.H264Encoder (libx264 via PyAV, its default bitrate); frames "
+        "rendered first, encode timed alone",
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--db", default=None, help="a store with a Gaussians artefact (default: synthetic)")
@@ -467,6 +529,8 @@ def main() -> int:
     if "rsis" in parts:
         sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
         out.update(bench_rsis(sub, args))
+    if "codec" in parts:
+        out.update(bench_codec(p, args))
     if "reproject" in parts:
         out.update(bench_reproject(p, args))
     if "rsis_py" in parts:
