@@ -511,27 +511,46 @@ class TSDFFusion:
         )
         return pts, cols
 
+    def _voxels(self, points: F32) -> tuple[np.ndarray, np.ndarray]:
+        """Flat voxel index [M] of the voxel nearest to each point and whether its block exists [M]
+        (call under ``self.lock``)."""
+        c = self.config
+        R = c.block_resolution
+        vox = np.round(np.asarray(points, dtype=np.float64).reshape(-1, 3) / c.voxel_size).astype(np.int64)
+        if vox.shape[0] == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
+        block = np.floor_divide(vox, R)
+        local = vox - block * R
+        buf, found = self.vbg.hashmap().find(o3c.Tensor.from_numpy(block.astype(np.int32)).to(self.device))
+        b = buf.cpu().numpy().astype(np.int64)
+        ok = found.cpu().numpy().astype(bool)
+        flat = b * R**3 + local[:, 0] + local[:, 1] * R + local[:, 2] * R * R
+        return np.where(ok, flat, 0), ok
+
     def sdf_at(self, points: F32) -> tuple[F32, F32]:
         """TSDF value (in units of the truncation, [-1, 1]) and weight at the voxel nearest to each of
         ``points`` [M, 3] (world). Unallocated voxels give (1, 0)."""
-        c = self.config
-        R = c.block_resolution
-        vox = np.round(np.asarray(points, dtype=np.float64) / c.voxel_size).astype(np.int64)
-        block = np.floor_divide(vox, R)
-        local = vox - block * R
         with self.lock:
-            buf, found = self.vbg.hashmap().find(
-                o3c.Tensor.from_numpy(block.astype(np.int32)).to(self.device)
-            )
-            b = buf.cpu().numpy().astype(np.int64)
-            ok = found.cpu().numpy().astype(bool)
-            flat = b * R**3 + local[:, 0] + local[:, 1] * R + local[:, 2] * R * R
+            flat, ok = self._voxels(points)
             tsdf = _torch(self.vbg.attribute("tsdf")).reshape(-1).cpu().numpy()
             wgt = _torch(self.vbg.attribute("weight")).reshape(-1).cpu().numpy()
-            flat = np.where(ok, flat, 0)
             t = np.where(ok, tsdf[flat], 1.0).astype(np.float32)
             w = np.where(ok, wgt[flat], 0.0).astype(np.float32)
         return t, w
+
+    def color_at(self, points: F32) -> tuple[F32, F32]:
+        """Fused colour (sRGB in [0, 1], the weighted mean over every view that saw the voxel) [M, 3] and
+        weight [M] at the voxel nearest to each of ``points`` [M, 3] (world). Unallocated: (0, 0)."""
+        with self.lock:
+            flat, ok = self._voxels(points)
+            col = _torch(self.vbg.attribute("color")).reshape(-1, 3)
+            wgt = _torch(self.vbg.attribute("weight")).reshape(-1)
+            idx = torch.from_numpy(flat).to(col.device)
+            c = col.index_select(0, idx).cpu().numpy().astype(np.float32) / 255.0
+            w = wgt.index_select(0, idx).cpu().numpy().astype(np.float32)
+        c = np.where(ok[:, None], np.clip(c, 0.0, 1.0), 0.0).astype(np.float32)
+        w = np.where(ok, w, 0.0).astype(np.float32)
+        return c, w
 
     def _active_keys(self) -> o3c.Tensor:
         hm = self.vbg.hashmap()

@@ -30,6 +30,7 @@ from scene_model import (
     with_attributes,
 )
 
+from ._colors import fused_source, object_color
 from ._semantic_mapper import ObjectState, SemanticMapper
 
 
@@ -207,14 +208,21 @@ class ScenePublisher:
                 merges=tuple(merges),
                 splits=tuple(splits),
             )
-            # measured attributes: colour from the observed pixels, size and support from the boxes
+            # measured attributes: colour from the fused TSDF voxels of the object (else the observed
+            # pixels, mapper/semantics/_colors.py), size and support from the boxes
             sampler = getattr(sem, "colors", None)
+            fusion = fused_source(getattr(sem, "hooks", None))
+            pts_of = getattr(sem, "object_points", None)
             colors = {}
-            if sampler is not None:
-                for oid in current:
-                    col = sampler.attribute(oid)
-                    if col is not None:
-                        colors[oid] = col
+            for oid in current:
+                col = object_color(
+                    oid,
+                    sampler,
+                    fusion,
+                    (lambda i: pts_of(i, self.config.use_label_splats)[0]) if pts_of else None,
+                )
+                if col is not None:
+                    colors[oid] = col
             snap = with_attributes(snap, colors)
         lineage = _Lineage(
             tuple(merges), tuple(splits), merges_done, splits_done, {o.id: o for o in snap.objects}
