@@ -3,6 +3,11 @@ each confirmed by an operator, driven by a robot peer (in-process simulator, a N
 process over DDS, or a VDA 5050 AGV simulator over MQTT).
 
     python bench/robot_loop.py --adapter sim|ros2|vda5050 --out out/robot_loop_sim.json [--time-scale 10]
+        [--nav 30] [--reobs 20]
+
+``--time-scale K``: the robot (simulator, ROS 2 peer, AGV) drives K times faster than real time; the
+host's deadlines scale with it (their 10 s slack does not); the camera runs at 2 frames per real
+second, so the map sees K times fewer frames per metre than a real robot's would.
 
 On the synthetic living room (``eval_corpus/scenes/living_room``, its last version is also the
 peer's map): ``--nav`` requests (two thirds "go to object N" over the scene's objects, one third
@@ -10,13 +15,23 @@ peer's map): ``--nav`` requests (two thirds "go to object N" over the scene's ob
 app (ASGI, in process) as the operator; a staged proposal is accepted by two operators at once
 (``POST /v1/proposals/{id}/accept`` from two threads) and the mission is followed to its end.
 
+Then ``--reobs`` re-observation requests ("reinspect object N", the same way) on the objects with the
+lowest quality. Every camera frame the robot takes is fused into the benchmark's live map
+(``bench/_live_map.py``: ``mapper.TSDFFusion``; quality = PSNR / coverage at fixed probe views against
+the renderer's ground truth, published as Scene Model versions): over ROS 2 the peer renders and
+publishes the RGB-D its camera sees (``camera/*`` topics, subscribed here); the simulator and the
+VDA 5050 vehicle (VDA 5050 has no camera channel) are filmed by the same renderer here, at the pose
+the robot reports, every 0.5 s and at every waypoint it reaches. The reinspect mission's own
+before / after report (``mission_status``'s ``reinspect``) is what is counted.
+
 Keys: ``nav_requests``, ``nav_proposed``, ``nav_arrived``, ``nav_refused_no_path``, ``nav_other``
 (clarify / other refusals), ``failures`` (cause -> count), ``collisions`` (planned path segments
 within the robot radius of a ground-truth obstacle footprint), ``trail_collisions`` (reported robot
 positions within the radius less 2 cm of a footprint), ``duplicate_dispatch`` (missions beyond one per
-accepted proposal), ``goal_latency_ms_p50`` (accept -> the robot acknowledges the goal), ``time_scale``,
-``wall_s``, ``load``. ``reobs_*`` are null: the peers do not render RGB-D yet and the mapper has no
-ROS 2 ingest, so re-observation cannot be measured here (see docs/robots.md).
+accepted proposal), ``goal_latency_ms_p50`` (accept -> the robot acknowledges the goal),
+``reobs_requests``, ``reobs_quality_rose`` (reinspect reports whose PSNR rose), ``reobs_psnr_gain_db_median``,
+``reobs_outcomes`` (report outcome / refusal -> count), ``reobs`` (one row per request), ``frames_fused``,
+``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start).
 
 A benchmark, not a test: it asserts nothing.
 """
@@ -36,13 +51,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(1, str(Path(__file__).resolve().parent))  # bench/_live_map.py
 
+from _live_map import CameraFrame, LiveMap  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
-from scene_model import SceneModel, open_store  # noqa: E402
+from scene_model import SceneLayout, SceneModel, open_store  # noqa: E402
 from server import ServerSettings, create_app  # noqa: E402
 from tools import SearchConfig, ToolConfig, ToolContext  # noqa: E402
 from tools._boxes import footprint_distance  # noqa: E402
@@ -52,6 +71,7 @@ from tools._planning import Footprint, path_collisions, pose_collisions  # noqa:
 from tools._safety import obstacles  # noqa: E402
 from tools._types import Pose2D  # noqa: E402
 from tools.robots import AdapterGateway, GatewayConfig, RobotAdapter, SimAdapter  # noqa: E402
+from tools.robots._camera import RobotCamera  # noqa: E402
 
 OP = {"Authorization": "Bearer dev-operator"}
 
@@ -73,12 +93,12 @@ def _spawn(module: str, *args: str) -> subprocess.Popen[bytes]:
 
 
 def _adapter(
-    kind: str, layout: Path, last: SceneModel, scale: float
-) -> tuple[RobotAdapter, subprocess.Popen[bytes] | None]:
+    kind: str, layout: Path, last: SceneModel, scale: float, gt_layout: Path
+) -> tuple[RobotAdapter, subprocess.Popen[bytes] | None, int | None]:
     r = last.robot
     start = Pose2D(x=r.position[0], y=r.position[1], yaw=r.yaw) if r else Pose2D(x=1.0, y=1.0, yaw=0.0)
     if kind == "sim":
-        return SimAdapter(start, time_scale=scale), None
+        return SimAdapter(start, time_scale=scale), None, None
     if kind == "ros2":
         from tools.robots.ros2 import Ros2Adapter, Ros2Config
 
@@ -91,15 +111,21 @@ def _adapter(
             str(dom),
             "--time-scale",
             str(scale),
+            "--layout",
+            str(gt_layout),
         )
-        return Ros2Adapter(Ros2Config(domain_id=dom, connection_timeout_s=3.0)), proc
+        return (
+            Ros2Adapter(Ros2Config(domain_id=dom, connection_timeout_s=10.0, liveliness_lease_s=1.0)),
+            proc,
+            dom,
+        )
     from tools.robots.vda5050 import VdaAdapter, VdaConfig
 
     serial = f"bench-{os.getpid()}"
     proc = _spawn(
         "tools.robots.vda5050_agv", "--scene", str(layout), "--serial", serial, "--time-scale", str(scale)
     )
-    return VdaAdapter(VdaConfig(serial_number=serial, state_timeout_s=3.0)), proc
+    return VdaAdapter(VdaConfig(serial_number=serial, state_timeout_s=10.0)), proc, None
 
 
 def _requests(last: SceneModel, tc: ToolConfig, n: int, rng: random.Random) -> list[str]:
@@ -119,18 +145,103 @@ def _requests(last: SceneModel, tc: ToolConfig, n: int, rng: random.Random) -> l
     return out
 
 
-def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any]:
+def _ros_camera(dom: int, live: LiveMap, stop: threading.Event) -> threading.Thread:
+    """Subscribe to the ROS 2 peer's camera topics and fuse every frame (colour, depth, camera pose
+    matched by their shared stamp)."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Image
+
+    from tools.robots.ros2 import matrix_from_pose
+
+    c = Context()
+    rclpy.init(context=c, domain_id=dom)
+    node = rclpy.create_node("bench_camera", context=c)
+    parts: dict[tuple[int, int], dict[str, Any]] = {}
+
+    def put(key: str, msg: Any) -> None:
+        st = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        d = parts.setdefault(st, {})
+        d[key] = msg
+        if len(d) == 3:
+            del parts[st]
+            col, dep, cp = d["color"], d["depth"], d["pose"]
+            h, w = col.height, col.width
+            pp, q = cp.pose.position, cp.pose.orientation
+            T = np.array(matrix_from_pose(pp.x, pp.y, pp.z, q.x, q.y, q.z, q.w))
+            live.add(
+                CameraFrame(
+                    color=np.frombuffer(bytes(col.data), np.uint8).reshape(h, w, 3).copy(),
+                    depth=np.frombuffer(bytes(dep.data), np.float32).reshape(h, w).copy(),
+                    T_world_cam=T,
+                    stamp=time.monotonic(),
+                )
+            )
+        for k in [k for k in parts if k < st][:-10]:
+            del parts[k]
+
+    node.create_subscription(Image, "camera/color/image_raw", lambda m: put("color", m), 10)
+    node.create_subscription(Image, "camera/depth/image_raw", lambda m: put("depth", m), 10)
+    node.create_subscription(PoseStamped, "camera/pose", lambda m: put("pose", m), 10)
+    ex = SingleThreadedExecutor(context=c)
+    ex.add_node(node)
+
+    def spin() -> None:
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.05)
+        node.destroy_node()
+        rclpy.shutdown(context=c)
+
+    t = threading.Thread(target=spin, daemon=True)
+    t.start()
+    return t
+
+
+def _host_camera(
+    gw: AdapterGateway, cam: RobotCamera, live: LiveMap, stop: threading.Event
+) -> threading.Thread:
+    """The simulator's / the VDA 5050 vehicle's camera: the renderer at the pose the robot reports,
+    every 0.5 s and at every waypoint it reaches."""
+    snap = threading.Event()
+    gw.on_update(lambda m: snap.set())
+
+    def loop() -> None:
+        last = 0.0
+        while not stop.is_set():
+            if snap.wait(0.02) or time.monotonic() - last >= 0.5:
+                snap.clear()
+                last = time.monotonic()
+                p = gw.pose()
+                if p is not None:
+                    color, depth, inst, T = cam.render(p.x, p.y, p.yaw)
+                    live.add(CameraFrame(color=color, depth=depth, T_world_cam=T, stamp=last, instance=inst))
+
+    t = threading.Thread(target=loop, daemon=True)
+    t.start()
+    return t
+
+
+TERMINAL = ("arrived", "failed", "timed_out", "cancelled")
+
+
+def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) -> dict[str, Any]:
     t_start = time.perf_counter()
+    load_start = os.getloadavg()
     scenes = _load(scene)
     last = scenes[-1]
+    corpus = ROOT / "eval_corpus" / "scenes" / scene
+    gt_layout = corpus / "layout.json"
+    gt_of = {int(k): v for k, v in json.loads((corpus / "meta.json").read_text())["gt_of"].items()}
     tmp = Path(tempfile.mkdtemp(prefix="robot_loop_"))
-    layout = tmp / "layout.json"
+    layout = tmp / "scene.json"
     layout.write_text(last.model_dump_json())
     store = open_store(f"sqlite:///{tmp / 'loop.db'}")
     for s in scenes:
         store.publish(s)
-    tc = ToolConfig(scene_id=last.scene_id, search=SearchConfig(embeddings=False))
-    adapter, proc = _adapter(kind, layout, last, scale)
+    tc = ToolConfig(scene_id=last.scene_id, search=SearchConfig(embeddings=False), reinspect_wait_s=20.0)
+    adapter, proc, dom = _adapter(kind, layout, last, scale, gt_layout)
     adapter.start()
     gw = AdapterGateway(adapter, GatewayConfig(time_scale=scale))
     ctx = ToolContext(store, tc, robot=gw, clock=WallClock())
@@ -142,6 +253,8 @@ def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any
     bb = last.bounds.aabb
     bounds = (bb.min[0], bb.min[1], bb.max[0], bb.max[1])
     radius = tc.safety.robot_radius_m
+    cam = RobotCamera(SceneLayout.model_validate_json(gt_layout.read_text()))
+    live = LiveMap(cam.layout, gt_of, cam, truth, bounds, radius)
     out: dict[str, Any] = {"adapter": kind, "time_scale": scale, "scene": scene, "seed": seed}
     trails: list[list[tuple[float, float]]] = []
     stop = threading.Event()
@@ -158,78 +271,134 @@ def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any
     failures: dict[str, int] = {}
     collisions = 0
     trail_collisions = 0
-    proposals: list[str] = []
+    reobs: list[dict[str, Any]] = []
+    reobs_outcomes: dict[str, int] = {}
+
+    def request(c: TestClient, text: str) -> tuple[str, Any]:
+        """Say ``text``; accept its proposal as two operators at once; follow the mission to its end.
+        ("refused:<policy>" | "other", None) or ("mission", MissionInfo)."""
+        nonlocal collisions, trail_collisions
+        r = c.post("/v1/ptt", json={"transcript": text, "session_id": "bench"}, headers=OP).json()
+        d = r.get("decision", {})
+        prop = r.get("proposal")
+        if prop is None or prop.get("status") != "pending":
+            pol = d.get("policy") if d.get("kind") == "refuse" else None
+            gate_pol = ((r.get("gate") or {}).get("refuse") or {}).get("policy")
+            if os.environ.get("ROBOT_LOOP_DEBUG"):
+                print(text, "->", d, r.get("error"), r.get("reply", "")[:160], file=sys.stderr)
+            return ("refused:no_path" if "no_path" in (pol, gate_pol) else "other"), None
+        pid = prop["proposal_id"]
+        got: list[dict[str, Any]] = []
+        current.clear()
+
+        def accept() -> None:
+            got.append(c.post(f"/v1/proposals/{pid}/accept", headers=OP).json())
+
+        ts = [threading.Thread(target=accept) for _ in range(2)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        p = ctx.proposals.get(pid)
+        if p.status != "accepted" or p.mission_id is None:
+            return "other", None
+        pts: list[tuple[float, float]] = []
+        for w in gw.mission(p.mission_id).waypoints:
+            pts += [(v.x, v.y) for v in w.path] + [(w.pose.x, w.pose.y)]
+        deadline = time.monotonic() + 120
+        while gw.mission(p.mission_id).status not in TERMINAL and time.monotonic() < deadline:
+            time.sleep(0.01)
+        m = gw.mission(p.mission_id)
+        trail = list(current)
+        trails.append(trail)
+        if pts:
+            first = trail[0] if trail else pts[0]
+            # a robot standing inside the inflation first leaves it (the planner's escape)
+            inside = any(footprint_distance(f.aabb, first[0], first[1]) < radius for f in truth)
+            hit = path_collisions([first, *pts], truth, bounds, radius - 1e-6, skip_first=inside)
+            collisions += hit
+            if hit and os.environ.get("ROBOT_LOOP_DEBUG"):
+                print("collision on", text, [first, *pts], file=sys.stderr)
+        esc = 0
+        while esc < len(trail) and any(
+            footprint_distance(f.aabb, trail[esc][0], trail[esc][1]) < radius - 0.02 for f in truth
+        ):
+            esc += 1  # the escape from a start inside the inflation
+        trail_collisions += pose_collisions(trail[esc:], truth, bounds, radius - 0.02)
+        return "mission", m
+
     try:
         end = time.monotonic() + 60
         while not adapter.connected() and time.monotonic() < end:
             time.sleep(0.05)
         if not adapter.connected():
             raise RuntimeError(f"the {kind} peer never connected")
+        if dom is not None:
+            _ros_camera(dom, live, stop)
+        else:
+            _host_camera(gw, cam, live, stop)
         app = create_app(ServerSettings(tools=tc, tick_s=0.01), ctx=ctx)
         threading.Thread(target=sample, daemon=True).start()
         with TestClient(app, base_url="http://127.0.0.1:8765") as c:
             for text in _requests(last, tc, n, random.Random(seed)):
-                r = c.post("/v1/ptt", json={"transcript": text, "session_id": "bench"}, headers=OP).json()
-                d = r.get("decision", {})
-                prop = r.get("proposal")
-                if prop is None or prop.get("status") != "pending":
-                    pol = d.get("policy") if d.get("kind") == "refuse" else None
-                    gate_pol = ((r.get("gate") or {}).get("refuse") or {}).get("policy")
-                    counts["no_path" if "no_path" in (pol, gate_pol) else "other"] += 1
-                    if os.environ.get("ROBOT_LOOP_DEBUG"):
-                        print(text, "->", d, r.get("error"), r.get("reply", "")[:160], file=sys.stderr)
-                    continue
-                counts["proposed"] += 1
-                pid = prop["proposal_id"]
-                proposals.append(pid)
-                got: list[dict[str, Any]] = []
-                current.clear()
-
-                def accept(pid: str = pid, got: list[dict[str, Any]] = got) -> None:
-                    got.append(c.post(f"/v1/proposals/{pid}/accept", headers=OP).json())
-
-                ts = [threading.Thread(target=accept) for _ in range(2)]
-                for t in ts:
-                    t.start()
-                for t in ts:
-                    t.join()
-                p = ctx.proposals.get(pid)
-                if p.status != "accepted" or p.mission_id is None:
-                    counts["other"] += 1
-                    continue
-                pts: list[tuple[float, float]] = []
-                start_pose = gw.mission(p.mission_id).waypoints
-                for w in start_pose:
-                    pts += [(v.x, v.y) for v in w.path] + [(w.pose.x, w.pose.y)]
-                deadline = time.monotonic() + 120
-                while gw.mission(p.mission_id).status not in ("arrived", "failed", "timed_out", "cancelled"):
-                    if time.monotonic() > deadline:
-                        break
-                    time.sleep(0.01)
-                m = gw.mission(p.mission_id)
-                if m.status == "arrived":
-                    counts["arrived"] += 1
+                what, m = request(c, text)
+                if what == "mission":
+                    counts["proposed"] += 1
+                    if m.status == "arrived":
+                        counts["arrived"] += 1
+                    else:
+                        failures[m.cause or m.status] = failures.get(m.cause or m.status, 0) + 1
                 else:
-                    failures[m.cause or m.status] = failures.get(m.cause or m.status, 0) + 1
-                trail = list(current)
-                trails.append(trail)
-                if pts:
-                    first = trail[0] if trail else pts[0]
-                    # a robot standing inside the inflation first leaves it (the planner's escape)
-                    inside = any(footprint_distance(f.aabb, first[0], first[1]) < radius for f in truth)
-                    hit = path_collisions([first, *pts], truth, bounds, radius - 1e-6, skip_first=inside)
-                    collisions += hit
-                    if hit and os.environ.get("ROBOT_LOOP_DEBUG"):
-                        print("collision on", text, [first, *pts], file=sys.stderr)
-                esc = 0
-                while esc < len(trail) and any(
-                    footprint_distance(f.aabb, trail[esc][0], trail[esc][1]) < radius - 0.02 for f in truth
-                ):
-                    esc += 1  # the escape from a start inside the inflation
-                trail_collisions += pose_collisions(trail[esc:], truth, bounds, radius - 0.02)
+                    counts["no_path" if what == "refused:no_path" else "other"] += 1
+            nav_s = time.perf_counter() - t_start
+            # quality of every object the map can be measured on, after the frames of the nav phase
+            live.wait_fused(time.monotonic() - 0.6, 30.0)
+            ids = sorted(
+                o.id for o in store.latest(last.scene_id).active_objects if gt_of.get(o.id) is not None
+            )
+            _, measured = live.publish(store, last.scene_id, ids)
+            ranked = sorted((m.psnr_db, sid) for sid, m in measured.items() if m.psnr_db is not None)
+            targets = [sid for _, sid in ranked][:n_reobs]
+            for sid in targets:
+                what, m = request(c, f"reinspect object {sid}")
+                row: dict[str, Any] = {"object_id": sid, "request": what}
+                if what != "mission":
+                    reobs_outcomes[what] = reobs_outcomes.get(what, 0) + 1
+                    reobs.append(row)
+                    continue
+                row["mission"] = m.status if m.cause is None else f"{m.status}:{m.cause}"
+                rep = None
+                published = time.monotonic()  # frames taken after the arrival
+                end = time.monotonic() + 60
+                while time.monotonic() < end:  # the map publishes each time it fused new frames
+                    rep = ctx.reinspect.report(m.mission_id)
+                    if rep is not None and rep.outcome != "awaiting_views":
+                        break
+                    if m.status == "arrived" and live.fused_stamp > published:
+                        published = live.fused_stamp
+                        live.publish(store, last.scene_id, [sid])
+                    time.sleep(0.05)
+                if rep is not None:
+                    t = rep.targets[0] if rep.targets else None
+                    row.update({"outcome": rep.outcome, "cause": rep.cause})
+                    if t is not None:
+                        row.update(
+                            {
+                                "psnr_before_db": t.psnr_before_db,
+                                "psnr_after_db": t.psnr_after_db,
+                                "coverage_before": t.coverage_before,
+                                "coverage_after": t.coverage_after,
+                                "gain_db": None if t.gain_db is None else round(t.gain_db, 3),
+                                "rose": t.rose,
+                            }
+                        )
+                key = row.get("outcome", "no_report")
+                reobs_outcomes[key] = reobs_outcomes.get(key, 0) + 1
+                reobs.append(row)
     finally:
         stop.set()
         adapter.close()
+        live.close()
         if proc is not None:
             proc.kill()
             proc.wait(5)
@@ -239,6 +408,7 @@ def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any
     for m in missions:
         per_prop[m.proposal_id] = per_prop.get(m.proposal_id, 0) + 1
     lat = sorted(gw.ack_latencies_s)
+    gains = [r["gain_db"] for r in reobs if r.get("gain_db") is not None]
     out.update(
         {
             "nav_requests": n,
@@ -247,9 +417,10 @@ def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any
             "nav_refused_no_path": counts["no_path"],
             "nav_other": counts["other"],
             "failures": failures,
-            "reobs_requests": None,
-            "reobs_quality_rose": None,
-            "reobs_psnr_gain_db_median": None,
+            "reobs_requests": len(targets),
+            "reobs_quality_rose": sum(1 for r in reobs if r.get("rose") is True),
+            "reobs_psnr_gain_db_median": round(statistics.median(gains), 3) if gains else None,
+            "reobs_outcomes": reobs_outcomes,
             "collisions": collisions,
             "trail_collisions": trail_collisions,
             "duplicate_dispatch": sum(v - 1 for v in per_prop.values()),
@@ -258,8 +429,12 @@ def run(kind: str, scale: float, n: int, seed: int, scene: str) -> dict[str, Any
             "goal_latency_ms_p50": round(statistics.median(lat) * 1000, 2) if lat else None,
             "goal_latency_ms_max": round(lat[-1] * 1000, 2) if lat else None,
             "adapter_stats": adapter.stats().model_dump(),
+            "frames_fused": live.frames,
+            "nav_phase_s": round(nav_s, 1),
             "wall_s": round(time.perf_counter() - t_start, 1),
+            "load_start": load_start,
             "load": os.getloadavg(),
+            "reobs": reobs,
         }
     )
     return out
@@ -271,10 +446,11 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--time-scale", type=float, default=10.0)
     ap.add_argument("--nav", type=int, default=30)
+    ap.add_argument("--reobs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scene", default="living_room")
     a = ap.parse_args()
-    res = run(a.adapter, a.time_scale, a.nav, a.seed, a.scene)
+    res = run(a.adapter, a.time_scale, a.nav, a.reobs, a.seed, a.scene)
     text = json.dumps(res, indent=2)
     print(text)
     if a.out is not None:

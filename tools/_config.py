@@ -68,5 +68,11 @@ class ToolConfig(BaseModel):
         description="how long an acceptance in a worker that is not the dispatcher waits for the release",
     )
     planner: PlannerConfig = PlannerConfig()
+    reinspect_wait_s: float = Field(
+        default=60.0,
+        gt=0.0,
+        le=3600.0,
+        description="how long after a reinspect mission arrives the map may take to show its new views",
+    )
     search: SearchConfig = SearchConfig()
     vlm: VLMConfig = VLMConfig()

@@ -31,6 +31,7 @@ from ._errors import (
     ProposalStateError,
     SceneEmptyError,
     StoreFailureError,
+    ToolError,
     UnknownObjectIdError,
     UnknownPlaceError,
     UnknownSceneVersionError,
@@ -40,6 +41,7 @@ from ._errors import (
 from ._events import Clock, EventBus, EventSource, SimClock
 from ._geometry import initial_robot_pose
 from ._proposals import ProposalBook
+from ._reinspect import ReinspectTracker
 from ._results import MissionInfo, Proposal
 from ._robot import RobotGateway
 from ._session import SessionState
@@ -100,6 +102,7 @@ class ToolContext:
         self._memory: tuple[MemoryRecord, ...] | None = None
         self._memory_at = -math.inf
         self._last_announced: int | None = None
+        self.reinspect = ReinspectTracker(self._current_object, self.config.reinspect_wait_s)
         self.robot.on_update(self._mission_changed)
 
     # -- sessions -----------------------------------------------------------------------------
@@ -355,7 +358,12 @@ class ToolContext:
             self.dispatcher.drain()
         except StoreRuntimeError:
             pass  # the store is unreachable: nothing moved; the next tick retries
-        self.poll_scene()
+        latest = self.poll_scene()
+        if latest is not None and self.reinspect.awaiting():
+            try:
+                self.reinspect.poll(self.view(), self.clock.now())
+            except (StoreRuntimeError, ToolError):
+                pass  # no readable view now: the next tick measures
 
     def poll_scene(self) -> int | None:
         """Announce a new scene version on the event bus (called from the server's timer)."""
@@ -375,6 +383,18 @@ class ToolContext:
     def _proposal_changed(self, p: Proposal) -> None:
         self.events.publish("proposal", p.model_dump(mode="json"), session_id=p.session_id)
 
+    def _current_object(self, view: SceneView, object_id: int) -> SceneObject | None:
+        """The object ``object_id`` is now (through merges), None when it is gone."""
+        try:
+            return self.resolve(view, object_id, field="target_ids")[0]
+        except ToolError:
+            return None
+
     def _mission_changed(self, info: MissionInfo) -> None:
         self.dispatcher.record(info)
+        if info.mission == "reinspect":
+            try:
+                self.reinspect.changed(info, self.view(), self.clock.now())
+            except (StoreRuntimeError, ToolError):
+                pass  # no readable view: the report starts at the next update
         self.events.publish("mission", info.model_dump(mode="json"))

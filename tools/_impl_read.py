@@ -276,14 +276,16 @@ def recall(scope: CallScope, a: RecallArgs) -> RecallResult:
 def mission_status(scope: CallScope, a: MissionStatusArgs) -> MissionStatusResult:
     """The robot's state (pose, moving, connected, speed limits) and its missions: one by id, else
     the running one, else all (newest last): accepted, running, arrived, failed, timed_out or
-    cancelled, with the waypoint being driven to."""
+    cancelled, with the waypoint being driven to; a reinspect mission also reports its targets'
+    quality before and after the new views were fused."""
     robot = scope.ctx.robot
     if a.mission_id is not None:
         missions = [robot.mission(a.mission_id)]
     else:
         state = robot.state()
         missions = [robot.mission(state.mission_id)] if state.mission_id else robot.missions()
-    return MissionStatusResult(robot=robot.state(), missions=missions)
+    reports = [r for r in (scope.ctx.reinspect.report(m.mission_id) for m in missions) if r is not None]
+    return MissionStatusResult(robot=robot.state(), missions=missions, reinspect=reports)
 
 
 @tool(ToolKind.READ, AnswerVisualQuestionArgs, VisualAnswer)

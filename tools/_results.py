@@ -295,9 +295,45 @@ class RecallResult(ResultModel):
         return "; ".join(m.text for m in self.memories[:3])
 
 
+class ReinspectTarget(ResultModel):
+    """One object of a reinspect mission: its quality (the Scene Model's ``quality`` and ``coverage``)
+    when the mission started and in the first version that fused views taken after it arrived."""
+
+    object_id: int
+    psnr_before_db: float | None
+    coverage_before: float
+    views_before: int
+    version_before: int
+    psnr_after_db: float | None = None
+    coverage_after: float | None = None
+    views_after: int | None = None
+    version_after: int | None = None
+    gain_db: float | None = Field(default=None, description="psnr_after - psnr_before (None if either is)")
+    rose: bool | None = Field(default=None, description="PSNR rose (or was never measured before and is now)")
+
+
+class ReinspectReport(ResultModel):
+    """Before / after of a reinspect mission. ``outcome``: ``awaiting_views`` (the robot is on its
+    way or the mapper has not yet published the new views), ``measured`` (every target re-measured),
+    ``not_remeasured`` (no version with new views of a target within the wait: our stack's, the
+    mapper's), ``mission_failed`` (the mission ended other than arrived; ``cause`` says whose)."""
+
+    mission_id: str
+    outcome: Literal["awaiting_views", "measured", "not_remeasured", "mission_failed"]
+    cause: str | None = None
+    arrived_at: float | None = None
+    targets: list[ReinspectTarget]
+
+    def named_ids(self) -> list[int]:
+        return [t.object_id for t in self.targets]
+
+
 class MissionStatusResult(ResultModel):
     robot: RobotState
     missions: list[MissionInfo]
+    reinspect: list[ReinspectReport] = Field(
+        default_factory=list, description="before / after quality of the listed reinspect missions"
+    )
 
     def named_ids(self) -> list[int]:
         return _ids(*(m.named_ids() for m in self.missions))

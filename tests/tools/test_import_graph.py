@@ -23,6 +23,7 @@ LAZY_THIRD_PARTY = {
     "geometry_msgs": "ROS 2 message package of the optional ros extra",
     "nav_msgs": "ROS 2 message package of the optional ros extra",
     "std_msgs": "ROS 2 message package of the optional ros extra",
+    "sensor_msgs": "ROS 2 message package of the optional ros extra (the peer's camera)",
     "paho": "the optional MQTT client (dev extra); only the VDA 5050 adapter and its AGV need it",
 }
 

@@ -57,8 +57,8 @@ def bridge(
 ) -> Iterator[tuple[ToolContext, AdapterGateway, Ros2Adapter, subprocess.Popen[str]]]:
     proc, dom, tmp = peer
     adapter = Ros2Adapter(
-        Ros2Config(domain_id=dom, connection_timeout_s=5.0, accept_timeout_s=20.0)
-    )  # lenient under load
+        Ros2Config(domain_id=dom, connection_timeout_s=10.0, accept_timeout_s=20.0, liveliness_lease_s=1.0)
+    )  # silence is lenient under load; a killed peer is found by its DDS liveliness lease
     adapter.start()
     store = open_store(f"sqlite:///{tmp / 'r.db'}")
     store.publish(wall_room())
@@ -154,7 +154,7 @@ def test_peer_killed_mid_goal_is_connection_lost(
     ctx, gw, adapter, proc = bridge
     mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status == "running", 60.0, tick=ctx.advance)
-    adapter.config = adapter.config.model_copy(update={"connection_timeout_s": 1.5})  # the 2 s budget
+    assert adapter.config.connection_timeout_s >= 10.0  # not silence: the lapsed liveliness lease
     proc.kill()
     t0 = time.monotonic()
     assert wait_for(lambda: gw.mission(mid).status == "failed", 5.0, tick=ctx.advance)

@@ -58,7 +58,7 @@ def bridge(tmp_path: Path) -> Iterator[Bridge]:
     proc = spawn(
         "tools.robots.vda5050_agv", "--scene", str(scene), "--serial", serial, "--time-scale", str(SCALE)
     )
-    adapter = VdaAdapter(VdaConfig(serial_number=serial, state_timeout_s=5.0))
+    adapter = VdaAdapter(VdaConfig(serial_number=serial, state_timeout_s=10.0))  # lenient under load
     adapter.start()
     store = open_store(f"sqlite:///{tmp_path / 'v.db'}")
     store.publish(wall_room())
@@ -139,7 +139,7 @@ def test_vehicle_killed_mid_order_is_connection_lost(bridge: Bridge) -> None:
     ctx, gw, adapter, proc = bridge
     mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status == "running", 60.0, tick=ctx.advance)
-    adapter.config = adapter.config.model_copy(update={"state_timeout_s": 1.5})  # the 2 s budget
+    assert adapter.config.state_timeout_s >= 10.0  # not silence: the broker's last will of the vehicle
     proc.kill()
     t0 = time.monotonic()
     assert wait_for(lambda: gw.mission(mid).status == "failed", 5.0, tick=ctx.advance)

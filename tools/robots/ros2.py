@@ -12,7 +12,9 @@ custom types:
 * cancel: ``action_msgs/srv/CancelGoal`` on ``navigate_to_pose/_action/cancel_goal``;
 * pose: ``geometry_msgs/PoseWithCovarianceStamped`` on ``amcl_pose`` (or ``nav_msgs/Odometry`` with
   a fixed ``map <- odom`` transform). The robot counts as connected while poses keep arriving
-  (``connection_timeout_s``).
+  (``connection_timeout_s``) and, with ``liveliness_lease_s``, while DDS reports the pose writer
+  alive (its participant's automatic liveliness: a killed process is lost within the lease, a
+  starved one whose Python threads fall behind is not).
 
 The executor spins on its own thread in its own ``rclpy`` context (its own domain id), so a ROS
 failure never blocks the host; every received message is validated (finite numbers, the expected
@@ -63,16 +65,34 @@ class Ros2Config(BaseModel):
     )
     goal_qos: QoSConfig = QoSConfig()
     pose_qos: QoSConfig = QoSConfig(durability="transient_local", depth=1)
-    connection_timeout_s: float = Field(default=1.5, gt=0.0, le=60.0)
+    connection_timeout_s: float = Field(
+        default=1.5, gt=0.0, le=60.0, description="no pose for this long: connection lost"
+    )
+    liveliness_lease_s: float | None = Field(
+        default=None,
+        gt=0.0,
+        le=60.0,
+        description="request DDS AUTOMATIC liveliness with this lease on the pose topic (the robot's "
+        "publisher must offer a lease at most this long); when its writer's lease lapses (the process "
+        "is gone) the robot is lost at once, so connection_timeout_s can be lenient for a starved one",
+    )
     accept_timeout_s: float = Field(
         default=10.0, gt=0.0, le=60.0, description="no status for a goal by then: rejected"
     )
 
 
-def _qos(c: QoSConfig) -> Any:
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+def _qos(c: QoSConfig, lease_s: float | None = None) -> Any:
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
+    extra: dict[str, Any] = {}
+    if lease_s is not None:
+        extra = {
+            "liveliness": LivelinessPolicy.AUTOMATIC,
+            "liveliness_lease_duration": Duration(nanoseconds=int(lease_s * 1e9)),
+        }
     return QoSProfile(
+        **extra,
         history=HistoryPolicy.KEEP_LAST,
         depth=c.depth,
         reliability=ReliabilityPolicy.RELIABLE
@@ -92,6 +112,39 @@ def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
     return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
 
 
+def quaternion_from_matrix(T: Any) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the rotation block of a 4x4 (or 3x3) matrix (Shepperd's method)."""
+    m = [[float(T[i][j]) for j in range(3)] for i in range(3)]
+    tr = m[0][0] + m[1][1] + m[2][2]
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        return (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s, 0.25 * s
+    if m[0][0] > m[1][1] and m[0][0] > m[2][2]:
+        s = math.sqrt(1.0 + m[0][0] - m[1][1] - m[2][2]) * 2
+        return 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s, (m[2][1] - m[1][2]) / s
+    if m[1][1] > m[2][2]:
+        s = math.sqrt(1.0 + m[1][1] - m[0][0] - m[2][2]) * 2
+        return (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s, (m[0][2] - m[2][0]) / s
+    s = math.sqrt(1.0 + m[2][2] - m[0][0] - m[1][1]) * 2
+    return (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s, (m[1][0] - m[0][1]) / s
+
+
+def matrix_from_pose(
+    px: float, py: float, pz: float, qx: float, qy: float, qz: float, qw: float
+) -> list[list[float]]:
+    """The 4x4 ``T`` of a position and a unit quaternion (x, y, z, w)."""
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError("not a rotation quaternion")
+    x, y, z, w = qx / n, qy / n, qz / n, qw / n
+    return [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), px],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), py],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), pz],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+
+
 def uuid_hex(goal_info: Any) -> str:
     return bytes(int(b) for b in goal_info.goal_id.uuid).hex()
 
@@ -105,6 +158,7 @@ class Ros2Adapter(GoalBook):
         super().__init__()
         self.config = config or Ros2Config()
         self._last_heard = -math.inf
+        self._alive_writers = 0  # pose writers DDS reports alive (liveliness_lease_s only)
         self._awaiting: deque[tuple[str, float, float]] = deque()  # goal id, monotonic, ros seconds
         self._uuid_goal: dict[str, str] = {}
         self._goal_uuid: dict[str, str] = {}
@@ -124,6 +178,7 @@ class Ros2Adapter(GoalBook):
         from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
         from nav_msgs.msg import Odometry
         from rclpy.context import Context
+        from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import qos_profile_action_status_default
         from rclpy.signals import SignalHandlerOptions
@@ -137,7 +192,13 @@ class Ros2Adapter(GoalBook):
             GoalStatusArray, c.status_topic, self._on_status, qos_profile_action_status_default
         )
         pose_type = PoseWithCovarianceStamped if c.pose_type == "amcl" else Odometry
-        self._node.create_subscription(pose_type, c.pose_topic, self._on_pose, _qos(c.pose_qos))
+        self._node.create_subscription(
+            pose_type,
+            c.pose_topic,
+            self._on_pose,
+            _qos(c.pose_qos, c.liveliness_lease_s),
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness),
+        )
         self._cancel_cli = self._node.create_client(CancelGoal, c.cancel_service)
         self._exec = SingleThreadedExecutor(context=self._ctx)
         self._exec.add_node(self._node)
@@ -170,6 +231,8 @@ class Ros2Adapter(GoalBook):
         DDS has matched the two would be lost on the volatile goal topic)."""
         if self._closed or time.monotonic() - self._last_heard >= self.config.connection_timeout_s:
             return False
+        if self.config.liveliness_lease_s is not None and self._alive_writers == 0:
+            return False  # the pose writer's liveliness lease lapsed: its process is gone
         return bool(self._goal_pub.get_subscription_count() > 0)
 
     def pose(self) -> FramedPose | None:
@@ -231,6 +294,10 @@ class Ros2Adapter(GoalBook):
             self._awaiting = deque(a for a in self._awaiting if a[0] not in lost)
 
     # -- callbacks (executor thread) ------------------------------------------------------------
+
+    def _on_liveliness(self, info: Any) -> None:
+        with self._lock:
+            self._alive_writers = int(info.alive_count)
 
     def _on_pose(self, msg: Any) -> None:
         c = self.config

@@ -1,6 +1,7 @@
 """A ROS 2 robot peer that behaves like a Nav2 robot, for tests and demos (a separate process, real DDS).
 
-``python -m tools.robots.ros2_peer --scene SCENE.json [--domain-id N] [--time-scale K] [--start X Y YAW]``
+``python -m tools.robots.ros2_peer --scene SCENE.json [--layout LAYOUT.json] [--domain-id N] [--time-scale K]
+[--start X Y YAW] [--camera-hz HZ]``
 
 It accepts goals on ``goal_pose`` (``geometry_msgs/PoseStamped``), plans each on the free floor of
 the scene layout (the host's occupancy-grid planner, ``tools._planning``, on the same inflated
@@ -9,6 +10,13 @@ footprints), drives at 0.40 m/s / 0.45 rad/s (times ``--time-scale``), publishes
 2 Hz), the planned path on ``plan`` (``nav_msgs/Path``), serves ``navigate_to_pose/_action/cancel_goal``
 and can be told to fail over ``peer/fault`` (``std_msgs/String``): ``abort`` (the running or next
 goal aborts), ``stall`` (it stops moving), ``die`` (the process exits at once), ``none``.
+
+With ``--layout`` (the scene's ground-truth ``SceneLayout``) it also publishes the RGB-D its camera
+would see at its current pose (``tools.robots._camera``: the synthetic renderer, 160 x 120), at
+``--camera-hz`` (real time) and once at every goal it reaches: ``camera/color/image_raw``
+(``sensor_msgs/Image`` rgb8), ``camera/depth/image_raw`` (32FC1, metres), ``camera/color/camera_info``
+(``sensor_msgs/CameraInfo``) and ``camera/pose`` (``geometry_msgs/PoseStamped``: the camera's pose in
+``map``, OpenCV axes), all four with the same stamp, frame ``camera``.
 """
 
 from __future__ import annotations
@@ -23,22 +31,34 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from scene_model import SceneModel
+from scene_model import SceneLayout, SceneModel
 
 from .._config import PlannerConfig, ToolConfig
 from .._errors import NoPathError
 from .._planning import build_grid, plan_path
 from .._types import Pose2D
 from .._view import SceneView
+from ._camera import RobotCamera
 from ._drive import DriveModel
-from .ros2 import quaternion_from_yaw, yaw_from_quaternion
+from .ros2 import quaternion_from_matrix, quaternion_from_yaw, yaw_from_quaternion
 
 STATUS = {"accepted": 1, "executing": 2, "canceling": 3, "succeeded": 4, "canceled": 5, "aborted": 6}
 
 
 class Nav2Peer:
-    def __init__(self, scene_path: Path, start: tuple[float, float, float], time_scale: float) -> None:
+    def __init__(
+        self,
+        scene_path: Path,
+        start: tuple[float, float, float],
+        time_scale: float,
+        layout: SceneLayout | None = None,
+        camera_hz: float = 2.0,
+    ) -> None:
         scene = SceneModel.model_validate_json(scene_path.read_text())
+        self.camera = RobotCamera(layout) if layout is not None else None
+        self.camera_hz = camera_hz
+        self.frames_sent = 0
+        self.snap = False  # publish a frame at the next camera tick (a goal was reached)
         self.grid = build_grid(SceneView(scene), ToolConfig())
         self.planner = PlannerConfig()
         self.drive = DriveModel(*start)
@@ -56,9 +76,11 @@ class Nav2Peer:
         from action_msgs.srv import CancelGoal
         from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
         from nav_msgs.msg import Path as PathMsg
+        from rclpy.duration import Duration
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import (
             DurabilityPolicy,
+            LivelinessPolicy,
             QoSProfile,
             ReliabilityPolicy,
             qos_profile_action_status_default,
@@ -74,8 +96,12 @@ class Nav2Peer:
             PoseStamped,
             PathMsg,
         )
-        pose_qos = QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        pose_qos = QoSProfile(  # offers automatic liveliness with a 0.4 s lease (the host may ask for it)
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            liveliness=LivelinessPolicy.AUTOMATIC,
+            liveliness_lease_duration=Duration(nanoseconds=400_000_000),
         )
         self.pose_pub = node.create_publisher(PoseWithCovarianceStamped, "amcl_pose", pose_qos)
         self.status_pub = node.create_publisher(
@@ -90,6 +116,18 @@ class Nav2Peer:
         self.last_status = 0.0
         node.create_timer(0.02, self.step)
         node.create_timer(0.05, self.publish_pose)
+        if self.camera is not None:
+            from geometry_msgs.msg import PoseStamped as CamPose
+            from sensor_msgs.msg import CameraInfo, Image
+
+            self.Image, self.CameraInfo, self.CamPose = Image, CameraInfo, CamPose
+            self.color_pub = node.create_publisher(Image, "camera/color/image_raw", 5)
+            self.depth_pub = node.create_publisher(Image, "camera/depth/image_raw", 5)
+            self.info_pub = node.create_publisher(CameraInfo, "camera/color/camera_info", 5)
+            self.cam_pose_pub = node.create_publisher(CamPose, "camera/pose", 5)
+            self.last_frame = 0.0
+            # rendering runs beside the executor, so goals and cancels are never queued behind a frame
+            threading.Thread(target=self.camera_loop, name="camera", daemon=True).start()
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         print("nav2_peer ready", flush=True)
@@ -116,6 +154,7 @@ class Nav2Peer:
             stamp = self.node.get_clock().now().to_msg()
             self.goals[gid] = {"status": "accepted", "stamp": stamp}
             self.active = gid
+            self._publish_status()  # accepted at once (as Nav2's action server does), then planned
             q = msg.pose.orientation
             yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
             gx, gy = float(msg.pose.position.x), float(msg.pose.position.y)
@@ -129,7 +168,7 @@ class Nav2Peer:
             self.goals[gid]["status"] = "executing"
             if self.fault == "abort":
                 self.abort_at = time.monotonic() + 1.0 / self.time_scale
-            self._publish_status()  # acknowledge at once, not on the next control tick
+            self._publish_status()
             out = self.PathMsg()
             out.header.frame_id = "map"
             out.header.stamp = stamp
@@ -177,6 +216,7 @@ class Nav2Peer:
                     self._finish(self.active, "aborted")
                 elif self.fault != "stall" and self.drive.step(dt):
                     self._finish(self.active, "succeeded")
+                    self.snap = True
             if self.dirty or now - self.last_status > 0.5:
                 self._publish_status()
 
@@ -191,6 +231,48 @@ class Nav2Peer:
         self.status_pub.publish(arr)
         self.dirty = False
         self.last_status = time.monotonic()
+
+    def camera_loop(self) -> None:
+        while True:
+            time.sleep(0.02)
+            now = time.monotonic()
+            if not self.snap and now - self.last_frame < 1.0 / self.camera_hz:
+                continue
+            self.snap = False
+            self.last_frame = now
+            self.publish_frame()
+
+    def publish_frame(self) -> None:
+        """Render the camera's view at the current pose and publish colour, depth, info and pose."""
+        assert self.camera is not None
+        with self.lock:
+            x, y, yaw = self.drive.x, self.drive.y, self.drive.yaw
+        color, depth, _inst, T = self.camera.render(x, y, yaw)
+        stamp = self.node.get_clock().now().to_msg()
+        K = self.camera.K
+        for pub, arr, enc, bpp in (
+            (self.color_pub, color, "rgb8", 3),
+            (self.depth_pub, depth, "32FC1", 4),
+        ):
+            im = self.Image()
+            im.header.stamp, im.header.frame_id = stamp, "camera"
+            im.height, im.width, im.encoding = K.height, K.width, enc
+            im.is_bigendian, im.step = 0, K.width * bpp
+            im.data = arr.tobytes()
+            pub.publish(im)
+        info = self.CameraInfo()
+        info.header.stamp, info.header.frame_id = stamp, "camera"
+        info.height, info.width = K.height, K.width
+        info.k = [K.fx, 0.0, K.cx, 0.0, K.fy, K.cy, 0.0, 0.0, 1.0]
+        self.info_pub.publish(info)
+        cp = self.CamPose()
+        cp.header.stamp, cp.header.frame_id = stamp, "map"
+        cp.pose.position.x, cp.pose.position.y, cp.pose.position.z = (float(v) for v in T[:3, 3])
+        qx, qy, qz, qw = quaternion_from_matrix(T)
+        cp.pose.orientation.x, cp.pose.orientation.y = qx, qy
+        cp.pose.orientation.z, cp.pose.orientation.w = qz, qw
+        self.cam_pose_pub.publish(cp)
+        self.frames_sent += 1
 
     def publish_pose(self) -> None:
         with self.lock:
@@ -211,7 +293,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--time-scale", type=float, default=1.0)
     ap.add_argument("--start", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"))
+    ap.add_argument("--layout", type=Path, default=None, help="the SceneLayout JSON its camera renders")
+    ap.add_argument("--camera-hz", type=float, default=2.0, help="camera frames per second (real time)")
     a = ap.parse_args(argv)
+    if not (0.0 < a.camera_hz <= 30.0 and math.isfinite(a.camera_hz)):
+        print("--camera-hz must be in (0, 30]", file=sys.stderr)
+        return 2
     if not (0.0 < a.time_scale <= 100.0 and math.isfinite(a.time_scale)):
         print("--time-scale must be in (0, 100]", file=sys.stderr)
         return 2
@@ -220,7 +307,8 @@ def main(argv: list[str] | None = None) -> int:
         sc = SceneModel.model_validate_json(a.scene.read_text())
         r = sc.robot
         start = (r.position[0], r.position[1], r.yaw) if r else (0.0, 0.0, 0.0)
-    Nav2Peer(a.scene, start, a.time_scale).run(a.domain_id)  # type: ignore[arg-type]
+    layout = SceneLayout.model_validate_json(a.layout.read_text()) if a.layout else None
+    Nav2Peer(a.scene, start, a.time_scale, layout, a.camera_hz).run(a.domain_id)  # type: ignore[arg-type]
     return 0
 
 
