@@ -288,6 +288,42 @@ function sendStereoPose() {
   lastStereoSent = now;
   stereo.sendPose(eyes);
 }
+// In a headset the host's eyes are the view: each eye's frame on a quad in front of that eye that only
+// that eye sees (three.js renders XR camera L with layer 1 and R with layer 2), filling its field of view.
+// The quads are children of the head camera (three.js moves it with the XR pose inside render), placed at
+// each eye's offset from the head, so they follow the head in the frame being drawn.
+scene3.add(camera);
+const eyeQuads = [0, 1].map((i) => {
+  const tex = new THREE.CanvasTexture($(i === 0 ? "eye-left" : "eye-right"));
+  tex.colorSpace = THREE.SRGBColorSpace;
+  const q = new THREE.Mesh(new THREE.PlaneGeometry(1, 1), new THREE.MeshBasicMaterial({ map: tex, depthTest: false, depthWrite: false }));
+  q.layers.set(i + 1);
+  q.renderOrder = 1000;
+  q.frustumCulled = false;
+  q.matrixAutoUpdate = false;
+  q.visible = false;
+  camera.add(q);
+  return q;
+});
+window.cogreal.eyeQuads = eyeQuads;
+function placeEyeQuads() {
+  const on = Boolean(stereo) && renderer.xr.isPresenting;
+  const head = on ? renderer.xr.getCamera() : null;
+  const cams = head ? head.cameras : [];
+  eyeQuads.forEach((q, i) => {
+    const cam = cams[i];
+    q.visible = Boolean(cam);
+    if (!cam) return;
+    const p = cam.projectionMatrix.elements, d = 1.0;
+    const h = 2 * d / p[5], w = 2 * d / p[0];  // the eye's frustum at distance d (symmetric part)
+    const eyeInHead = new THREE.Matrix4().copy(head.matrixWorld).invert().multiply(cam.matrixWorld);
+    q.matrix.copy(eyeInHead).multiply(new THREE.Matrix4().makeTranslation(0, 0, -d)).multiply(new THREE.Matrix4().makeScale(w, h, 1));
+    q.matrixWorldNeedsUpdate = true;
+    q.material.map.needsUpdate = true;  // new frame or a reprojected redraw of the eye's canvas
+    state.stereoXrDraws = (state.stereoXrDraws || 0) + 1;
+  });
+}
+
 async function setRemoteStereo(on) {
   $("stereo").hidden = !on;
   // the host renders the map: the page keeps only its overlays (boxes, robot, paths)
@@ -627,6 +663,7 @@ renderer.setAnimationLoop(() => {
   if (controls.autoRotate) controls.update();
   if (!dirty && !continuous && !renderer.xr.isPresenting) return;
   dirty = Math.max(0, dirty - 1);
+  placeEyeQuads();
   renderer.render(scene3, camera);
   state.frames += 1;
   state.fpsFrames += 1;

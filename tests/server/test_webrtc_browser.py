@@ -219,3 +219,66 @@ def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Pat
     assert np.abs(first.eyes[0].astype(float) - last.eyes[0].astype(float)).mean() > 3  # the view turned
     assert all(0 < f.latency_ms < 60_000 for f in client.frames)
     assert client.errors == []
+
+
+IWER = """
+import { XRDevice, metaQuest3 } from "/client/node_modules/iwer/build/iwer.module.js";
+const d = new XRDevice(metaQuest3);
+d.installRuntime({ forceInstall: true });
+window.xrDevice = d;
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium (make setup)")
+@pytest.mark.skipif(not client_installed(), reason="needs the client's npm packages (make setup)")
+def test_remote_stereo_is_the_view_in_an_emulated_headset(live: Live) -> None:
+    """In an emulated Quest (npm iwer) the host's eyes are drawn on one quad per eye, each seen by its eye
+    only (XR layers 1 and 2), head-locked 1 m in front of that eye and filling its field of view; the host
+    renders from the XR views' poses."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[*GL_ARGS, *RTC_ARGS])
+        try:
+            page = browser.new_context(viewport={"width": 1000, "height": 600}).new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(live.url + "/client/?nostream", timeout=120_000, wait_until="domcontentloaded")
+            page.fill("#token", "dev-operator")
+            page.click("#login button")
+            page.wait_for_function("window.cogreal.state.loadedAt !== null", timeout=120_000)
+            page.add_script_tag(type="module", content=IWER)
+            page.wait_for_function("window.xrDevice !== undefined", timeout=60_000)
+            page.evaluate("window.cogreal.setupXR()")
+            page.locator("#enter-xr").wait_for(state="visible", timeout=60_000)
+            page.check("#remote-stereo")  # chosen on the page, then the headset goes on
+            page.wait_for_function(
+                "window.cogreal.stereo && window.cogreal.stereo.frames[1] >= 1", timeout=120_000
+            )
+            page.click("#enter-xr")
+            page.wait_for_function("window.cogreal.state.xr === true", timeout=60_000)
+            page.wait_for_function(
+                "window.cogreal.stereo && window.cogreal.stereo.frames[0] >= 2 && window.cogreal.stereo.frames[1] >= 2"
+                " && (window.cogreal.state.stereoXrDraws || 0) > 6",
+                timeout=180_000,
+            )
+            q = page.evaluate("""() => window.cogreal.eyeQuads.map((m) => {
+                const w = new m.position.constructor(), c = new m.position.constructor();
+                m.getWorldPosition(w); m.parent.getWorldPosition(c);
+                return { visible: m.visible, mask: m.layers.mask, dist: w.distanceTo(c),
+                         texW: m.material.map.image.width, scale: [m.matrix.elements[0], m.matrix.elements[5]] };
+            })""")
+            assert [x["visible"] for x in q] == [True, True]
+            assert [x["mask"] for x in q] == [2, 4]  # layer 1: the left eye only; layer 2: the right
+            assert all(0.95 < x["dist"] < 1.1 for x in q), (
+                q
+            )  # 1 m ahead of each eye (eyes ~3 cm off the head)
+            assert all(x["texW"] == 128 for x in q)  # the host's eye frames
+            assert all(x["scale"][0] > 0.5 and x["scale"][1] > 0.5 for x in q)  # a field of view, not a dot
+            st = page.evaluate("window.cogreal.stereo")
+            assert st["errors"] == [] and not errors, (st["errors"], errors)
+            OUT.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(OUT / "remote-stereo-xr.png"))
+        finally:
+            browser.close()
