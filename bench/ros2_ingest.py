@@ -2,10 +2,11 @@
 
 ``python bench/ros2_ingest.py [--frames N] [--rate 30] [--out out/ros2_ingest.json] [--gaussians]``
 
-1. live: ``python -m mapper.ros2.replay`` plays the sequence at ``--rate`` Hz (sensor-data QoS, 16UC1
-   depth, PoseStamped) while ``cogreal map ros2`` (another process) maps it; reported: what arrived, was
-   paired, reached the mapper and was fused, the drop counters, and frames per second handed to the
-   mapper (first to last frame);
+1. live: ``python -m mapper.ros2.replay`` plays 45 frames (warm-up: the mapper builds its segmenter and
+   TSDF on the first CameraInfo), then the sequence at ``--rate`` Hz (sensor-data QoS, 16UC1 depth,
+   PoseStamped) while ``cogreal map ros2`` (another process) maps it; reported for the whole run: what
+   arrived, was paired, reached the mapper, the drop counters; for the measured pass: frames handed to the
+   mapper and fused, and frames per second handed to it (first to last);
 2. offline: the same live loop (``run_live_mapping``, same config) over the same frames read from disk,
    as fast as it goes.
 Prints one JSON object and writes it to ``--out``, with the load average before and after each part.
@@ -34,7 +35,7 @@ def live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     dom = str(args.domain_id)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     cmd = [sys.executable, "-m", "server.cli", "map", "ros2", "--ros-domain-id", dom, "--out", str(out)]
-    cmd += ["--pose", "camera_pose", "--pose-type", "pose", "--idle-timeout", "8", "--wait-info", "120"]
+    cmd += ["--pose", "camera_pose", "--pose-type", "pose", "--idle-timeout", "40", "--wait-info", "120"]
     cmd += ["--qos", args.qos, "--frame-queue", str(args.frame_queue)]
     if not args.gaussians:
         cmd.append("--no-gaussians")
@@ -57,20 +58,40 @@ def live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         "--rate",
         str(args.rate),
     ]
-    rep += ["--qos", args.qos, "--pose-topic", "camera_pose", "--log", str(out / "published.jsonl")]
-    if args.frames:
-        rep += ["--frames", str(args.frames)]
+    rep += ["--qos", args.qos, "--pose-topic", "camera_pose"]
+    # warm-up: the mapper builds its segmenter and TSDF once the first CameraInfo is in; not measured
+    w = subprocess.run(
+        [*rep, "--frames", "45"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600
+    )
+    if w.returncode != 0:
+        mapper.kill()
+        raise SystemExit(f"warm-up replay failed: {w.stdout[-2000:]}")
+    time.sleep(5.0)
+    rep += ["--log", str(out / "published.jsonl")] + (["--frames", str(args.frames)] if args.frames else [])
     load0 = load()
     r = subprocess.run(rep, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     if r.returncode != 0:
         mapper.kill()
         raise SystemExit(f"replay failed: {r.stdout[-2000:]} {r.stderr[-2000:]}")
+    load1 = load()
     _, err = mapper.communicate(timeout=900)
     if mapper.returncode != 0:
         raise SystemExit(f"the mapper failed: {err[-3000:]}")
     m = json.loads((out / "metrics.json").read_text())
     ing = m["ingest"]
+    first = min(json.loads(x)["stamp_ns"] for x in (out / "published.jsonl").read_text().splitlines())
+    rows = [ln.split(",") for ln in (out / "frames.csv").read_text().splitlines()[1:]]
+    meas = [(float(t), float(h)) for _, t, ns, h in rows if int(ns) >= first]  # the measured pass
+    fused = {round(float(ln.split()[0]), 6) for ln in (out / "trajectory.txt").read_text().splitlines()}
+    span = meas[-1][1] - meas[0][1] if len(meas) > 1 else 0.0
     return {
+        "measured_pass": {
+            "frames_to_mapper": len(meas),
+            "frames_fused": sum(1 for t, _ in meas if round(t, 6) in fused),
+            "ingest_fps": round((len(meas) - 1) / span, 3) if span > 0 else None,
+            "load_before": load0,
+            "load_after": load1,
+        },
         "published": json.loads(r.stdout.strip().splitlines()[-1]),
         "received": ing["received"],
         "bad": ing["bad"],
@@ -79,11 +100,9 @@ def live(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         "frames_fused": m["frames_fused"],
         "dropped_busy": ing["dropped_busy"],
         "pose_late": ing["pose_late"],
-        "ingest_fps": ing["frames_out_fps"],
+        "ingest_fps_whole_run": ing["frames_out_fps"],
         "objects": m["objects"],
         "versions": len(m["versions"]),
-        "load_before": load0,
-        "load_after": load(),
     }
 
 

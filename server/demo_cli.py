@@ -143,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
     store = open_store(args.db)
     handle = start_live_mapping(source if source is not None else args.data, args.db, cfg)
     served: list[tuple[Any, threading.Thread]] = []
+    code = 0
     try:
         what = "the bundled living room" if args.data is None else args.data
         if source is not None:
@@ -228,6 +229,13 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (turned into the same)
         print(f"cogreal demo: stopped; latest version {store.latest_version()}")
+    except Exception as exc:
+        from mapper._errors import StreamError
+
+        if not isinstance(exc, StreamError):
+            raise
+        print(f"cogreal demo: {exc}", file=sys.stderr)  # the robot's stream failed: a clean exit 2
+        code = 2
     finally:
         handle.stop()
         if source is not None:
@@ -241,4 +249,4 @@ def run(args: argparse.Namespace) -> int:
     # process alive or abort its exit; the store is closed and SQLite's WAL keeps it consistent
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(0)
+    os._exit(code)

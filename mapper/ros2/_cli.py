@@ -1,7 +1,8 @@
 """``cogreal map ros2 --color TOPIC --depth TOPIC --info TOPIC --pose TOPIC [--out DIR]``: map the robot's
 live RGB-D over ROS 2, publishing Scene Model versions into ``--db`` as it goes (the same loop as
 ``cogreal demo``), until Ctrl-C / SIGTERM, ``--idle-timeout`` or ``--max-frames``. With ``--out`` it also
-writes ``mesh.ply``, ``trajectory.txt`` (TUM), ``frames.csv`` (every frame handed to the mapper) and
+writes ``mesh.ply``, ``trajectory.txt`` (TUM), ``frames.csv`` (every frame handed to the
+mapper, with when, in seconds after the first) and
 ``metrics.json`` (frame rate, the ingest's counters)."""
 
 from __future__ import annotations
@@ -150,15 +151,16 @@ def write_outputs(out: Path, mapper: Any, source: Ros2Source) -> int:
     from .._geometry import tq_from_pose
 
     out.mkdir(parents=True, exist_ok=True)
-    triangles: int = mapper.save_mesh(out / "mesh.ply")
+    triangles: int = mapper.save_mesh(out / "mesh.ply") if mapper.timings.frames else 0  # empty: no mesh
     with open(out / "trajectory.txt", "w") as fh:
         for _, t, T in mapper.trajectory:
             tt, q = tq_from_pose(T)
             fh.write(f"{t:.9f} " + " ".join(f"{v:.9f}" for v in [*tt, *q]) + "\n")
     with open(out / "frames.csv", "w") as fh:
-        fh.write("index,timestamp,stamp_ns\n")
-        for index, t, ns in source.delivered:
-            fh.write(f"{index},{t:.9f},{ns}\n")
+        fh.write("index,timestamp,stamp_ns,handed_s\n")
+        t0 = source.delivered[0][3] if source.delivered else 0.0
+        for index, t, ns, mono in source.delivered:
+            fh.write(f"{index},{t:.9f},{ns},{mono - t0:.4f}\n")
     return triangles
 
 

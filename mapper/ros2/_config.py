@@ -78,7 +78,11 @@ class Ros2IngestConfig(BaseModel):
         default=30, ge=1, le=1000, description="unpaired messages kept per stream (30: 1 s of skew at 30 Hz)"
     )
     pose_wait_s: float = Field(
-        default=1.0, ge=0, le=10.0, description="a paired frame waits this long for a pose after it"
+        default=3.0,
+        ge=0,
+        le=30.0,
+        description="a paired frame waits this long for a pose after it (3 s: Fast DDS repairs a lost reliable "
+        "sample on its next heartbeat, and a reliable reader delivers nothing after the gap until then)",
     )
     time_offset_s: float = Field(
         default=0.0, ge=-10.0, le=10.0, description="pose clock - image clock (the mapper's time offset)"

@@ -94,7 +94,8 @@ class Ros2Source:
         self._matcher: ApproxTimeMatcher[Any] = ApproxTimeMatcher(round(c.slop_s * 1e9), c.queue_size)
         self._pending: deque[_Pending] = deque()
         self._ready: deque[tuple[Frame, int]] = deque()
-        self.delivered: list[tuple[int, float, int]] = []  # (index, timestamp, stamp ns) handed out
+        # (index, timestamp, stamp ns, monotonic s) of every frame handed out
+        self.delivered: list[tuple[int, float, int, float]] = []
         self._received: Counter[str] = Counter()
         self._bad: Counter[str] = Counter()
         self._dropped_busy = 0
@@ -245,8 +246,8 @@ class Ros2Source:
                     self._release_locked()
                 f, ns = self._ready.popleft()
                 self._frames_out += 1
-                self.delivered.append((f.index, f.timestamp, ns))
                 now = time.monotonic()
+                self.delivered.append((f.index, f.timestamp, ns, now))
                 self._first_out = now if self._first_out is None else self._first_out
                 self._last_out = now
             last = time.monotonic()

@@ -40,6 +40,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--gravity-align", choices=["auto", "off"], default="auto")
     p.add_argument("--wait-subscribers", type=float, default=30.0, help="wait for the mapper this long, s")
     p.add_argument(
+        "--settle", type=float, default=1.0, help="after matching, wait this long (the readers match too), s"
+    )
+    p.add_argument(
         "--linger", type=float, default=1.0, help="keep the node up this long after the last frame"
     )
     p.add_argument("--prefetch", type=int, default=30, help="frames decoded ahead of publishing")
@@ -142,7 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     while time.monotonic() < end and not all(p.get_subscription_count() > 0 for p in pubs.values()):
         time.sleep(0.05)
     matched = {k: p.get_subscription_count() for k, p in pubs.items()}
-    time.sleep(0.5)  # discovery settles both ways (the subscriber's readers match the writers too)
+    # discovery settles both ways (a reader drops samples of writers it has not matched yet); CameraInfo
+    # goes out meanwhile, as a camera driver's does, so the mapper knows the camera before the first frame
+    K0 = ds[0].intrinsics
+    settle_end = time.monotonic() + args.settle
+    while time.monotonic() < settle_end:
+        pubs["info"].publish(info_msg(K0, time.time_ns(), args.camera_frame))
+        time.sleep(0.1)
     log = open(args.log, "w") if args.log else None
     frames: queue.Queue[Any] = queue.Queue(maxsize=max(1, args.prefetch))
 

@@ -139,6 +139,8 @@ def test_live_ros2_matches_offline(tmp_path: Path) -> None:
                 str(FRAMES + 10),
                 "--pose-topic",
                 "camera_pose",
+                "--settle",
+                "6",  # a loaded host needs seconds before the readers match the writers
                 "--log",
                 str(log),
             ],
@@ -169,12 +171,12 @@ def test_live_ros2_matches_offline(tmp_path: Path) -> None:
         r["stamp_ns"]: r["index"] for r in map(json.loads, log.read_text().splitlines())
     }  # published frame -> dataset index
     delivered = [ln.split(",") for ln in (live_out / "frames.csv").read_text().splitlines()[1:]]
-    assert [by_stamp[int(ns)] for _, _, ns in delivered] == sorted(
-        by_stamp[int(ns)] for _, _, ns in delivered
+    assert [by_stamp[int(ns)] for _, _, ns, _ in delivered] == sorted(
+        by_stamp[int(ns)] for _, _, ns, _ in delivered
     )
     # the frames it fused (a frame whose pose came later than pose_wait_s is skipped, counted 'lost')
     fused = [float(ln.split()[0]) for ln in (live_out / "trajectory.txt").read_text().splitlines()]
-    stamp_of_t = {round(float(t), 6): int(ns) for _, t, ns in delivered}
+    stamp_of_t = {round(float(t), 6): int(ns) for _, t, ns, _ in delivered}
     picks = [(by_stamp[stamp_of_t[round(t, 6)]], t) for t in fused]
     assert len(picks) >= 20, f"only {len(picks)} of {FRAMES} frames were fused: {metrics}"
     assert metrics["frames_fused"] == len(picks) == metrics["pose_counts"]["external"]
