@@ -398,6 +398,11 @@ def semantic_primitives(
         keep = np.array([int(i) in labels_of for i in ids], dtype=bool)
         pts.append(sem.splats.positions[keep])
         labs += [labels_of[int(i)] for i in ids[keep]]
+        if sem.completed_ids.size:  # the fused surface completed from them (finish())
+            cids = np.array([sem.instances.resolve(int(i)) for i in sem.completed_ids], np.int64)
+            ck = np.array([int(i) in labels_of for i in cids], dtype=bool)
+            pts.append(sem.completed_points[ck])
+            labs += [labels_of[int(i)] for i in cids[ck]]
     if gaussian_means is not None and gaussian_instance is not None and len(gaussian_means):
         keep = np.array([int(i) in labels_of for i in gaussian_instance], dtype=bool)
         pts.append(np.asarray(gaussian_means, dtype=np.float64)[keep])

@@ -9,6 +9,7 @@ dataset's poses, semantics beside it at ``rate_hz``) and publishes a Scene Model
 from __future__ import annotations
 
 import functools
+import hashlib
 import threading
 import time
 from collections.abc import Callable
@@ -119,7 +120,12 @@ class FusionHooks:
         from mapper.datasets import Intrinsics
 
         fused = int(getattr(self.fusion, "frames", 0))  # a new fused frame invalidates the cache
-        tag = "-" if prior is None else f"{id(prior[0])}/{prior[1]}"  # the same view's depth: same raycast
+        # the same prior (by content: an id() can be reused by a later array) at the same map: same raycast
+        tag = (
+            "-"
+            if prior is None
+            else f"{hashlib.blake2b(prior[0].tobytes(), digest_size=8).hexdigest()}/{prior[1]}"
+        )
         key = T_world_cam.tobytes() + K.tobytes() + bytes(f"{width}x{height}@{fused}:{tag}", "ascii")
         with self._lock:
             if key != self._key:
@@ -132,6 +138,16 @@ class FusionHooks:
                 )
                 self._key = key
             return self._result
+
+    def surface_points(self) -> F64:
+        """``[N, 3]`` the fused surface's points (surface completion at the end of a run)."""
+        pts, _ = self.fusion.surface_points()
+        out: F64 = np.asarray(pts, np.float64)
+        return out
+
+    def generation(self) -> int:
+        """Frames the TSDF has fused: a rendering taken at a lower count is stale (per-object quality)."""
+        return int(getattr(self.fusion, "frames", 0))
 
     def surface_depth(
         self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None

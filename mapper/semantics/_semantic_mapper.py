@@ -26,6 +26,7 @@ from scene_model import AABB, OBB, LabelCandidate, ObjectQuality, ObjectStatus
 from .._threads import background_priority, shorter_gil_slices
 from ._auditor import AuditorLoops, AuditRequest
 from ._colors import ColorSampler
+from ._completion import CompletionConfig, complete_surfaces
 from ._errors import SemanticsInputError
 from ._geometry import aabb, centroid, obb_pca, object_box, surface_coverage
 from ._instances import Assignment, InstanceConfig, InstanceMap, _erode
@@ -54,6 +55,11 @@ class SemanticsConfig(BaseModel):
     )
     instances: InstanceConfig = InstanceConfig()
     label_splats: LabelSplatConfig = LabelSplatConfig()
+    completion: CompletionConfig = Field(
+        default_factory=CompletionConfig,
+        description="at finish(): the fused surface no segmented view labelled, given to the object whose box "
+        "holds it and whose Label Splats are nearest (the hooks' surface_points())",
+    )
     splat_stride: int = Field(default=1, ge=1, description="pixel stride for Label Splat candidates")
     surface_agreement: tuple[float, float] = Field(
         default=(0.03, 0.02),
@@ -69,7 +75,30 @@ class SemanticsConfig(BaseModel):
         "march the whole range): ~10x less work than marching every ray from depth_min in a 5 m room; None "
         "marches every ray fully",
     )
-    quality_window: int = Field(default=8, ge=1)
+    quality_window: int = Field(
+        default=8,
+        ge=1,
+        description="per-object PSNR pools up to this many viewpoint-diverse segmented views of the object "
+        "(its newest among them)",
+    )
+    quality_min_pixels: int = Field(
+        default=20, ge=1, description="an object's mask in a view with fewer pixels is left out of its PSNR"
+    )
+    quality_refresh_views: int = Field(
+        default=2,
+        ge=0,
+        description="after each integrated segmentation, render this many of the views whose rendering is "
+        "older than the map (the new view first, then the least recently rendered), so per-object PSNR is "
+        "the current map's; finish() and refresh_quality() render every stale one",
+    )
+    quality_raycast_window: float | None = Field(
+        default=None,
+        gt=0,
+        description="the quality rendering searches each mask pixel's surface within this many metres of "
+        "its sensor depth; None marches the whole ray, as a full rendering does (a window renders the pixels "
+        "of a thin object the map missed black instead of the surface behind it: measured, that broke the "
+        "agreement with an offline evaluation, rho 0.49 instead of 0.98)",
+    )
     centroid: Literal["fit", "box", "mean"] = Field(
         default="fit",
         description="object box and centroid: fit (box, upright cylinder or sphere, whichever the points fit "
@@ -125,14 +154,13 @@ class VocabularyLike(Protocol):
 
 
 class _View:
-    __slots__ = ("K", "T", "color", "depth", "index", "instance", "rendered", "timestamp")
+    __slots__ = ("K", "T", "color", "depth", "index", "instance", "timestamp")
 
     def __init__(
         self, index: int, timestamp: float, color: U8, depth: F32, K: F64, T: F64, instance: I32 | None
     ) -> None:
         self.index, self.timestamp, self.color, self.depth = index, timestamp, color, depth
         self.K, self.T, self.instance = K, T, instance
-        self.rendered: U8 | None = None
 
 
 class ObjectState(BaseModel):
@@ -172,7 +200,10 @@ class SemanticMapper:
         self.vocabulary = vocabulary
         self.instances = InstanceMap(self.config.instances)
         self.splats = LabelSplats(self.config.label_splats)
-        self.quality = QualityTracker(self.config.quality_window)
+        self.quality = QualityTracker(self.config.quality_window, self.config.quality_min_pixels)
+        # completed surface points (finish(): complete_surfaces()) and their instance ids
+        self.completed_points: F64 = np.zeros((0, 3), np.float64)
+        self.completed_ids: I64 = np.zeros(0, np.int64)
         self.colors = ColorSampler()  # the colour attribute's samples (mapper/semantics/_colors.py)
         if self.config.background_integration and not self.config.synchronous:
             shorter_gil_slices(self.config.gil_switch_interval_s)
@@ -230,10 +261,9 @@ class SemanticMapper:
         """Offer one frame; returns True when it was sent for segmentation. Never waits (unless
         ``config.synchronous``).
 
-        Call it *before* the geometric mapper fuses the frame: for a frame sent for segmentation the
-        map's rendering at its pose is taken now, so per-object PSNR measures how well the map
-        predicted a view it had not seen. ``process=False`` defers integrating finished segmentations
-        to ``process_ready()`` (call it after fusing, so Label Splats see this frame's surface)."""
+        ``process=False`` defers integrating finished segmentations to ``process_ready()`` (call it after
+        the geometric mapper fused the frame, so Label Splats and per-object quality see this frame's
+        surface)."""
         if index < 0:
             raise SemanticsInputError("index", f"must be >= 0, got {index}")
         if color.ndim != 3 or color.shape[2] != 3 or color.dtype != np.uint8:
@@ -268,11 +298,6 @@ class SemanticMapper:
             np.asarray(T_world_cam, np.float64),
             instance,
         )
-        if self.hooks is not None and self._integrator is None:
-            # the map's prediction of a view it has not fused yet (in background mode the
-            # integration thread renders instead: no raycast on the ingest thread)
-            h, w = depth.shape
-            view.rendered = self.hooks.render_color(view.T, view.K, w, h)
         with self._views_lock:  # not self.lock: a semantic stage may hold that for ~100 ms
             self._views[index] = view
             while len(self._views) > self.config.buffer_frames:
@@ -333,8 +358,44 @@ class SemanticMapper:
                 dets, assigns = self._associate(seg, view)
             with self._stage(), self.lock:
                 self._place(dets, assigns, view, surface)
+            if self.config.quality_refresh_views:
+                with self._stage():
+                    self._refresh_quality(self.config.quality_refresh_views)
             n += 1
         return n
+
+    def map_generation(self) -> int:
+        """How many frames the map has fused (the hooks' ``generation()``; else frames offered): a view's
+        rendering older than this is stale."""
+        g = getattr(self.hooks, "generation", None)
+        return int(g()) if callable(g) else self.frames
+
+    def refresh_quality(self, max_views: int | None = None) -> int:
+        """Re-render (at most ``max_views``, all when None) the segmented views whose rendering is older
+        than the current map, so every object's ``quality`` is the current map's PSNR on its recent
+        views; returns how many were rendered. Safe from any thread (one integrating caller at a
+        time); the reinspect mission calls it after fusing new views, before reading the qualities."""
+        with self._process_lock:
+            return self._refresh_quality(max_views)
+
+    def _refresh_quality(self, max_views: int | None) -> int:
+        hooks = self.hooks
+        if hooks is None:
+            return 0
+        gen = self.map_generation()
+        with self.lock:
+            todo = self.quality.stale(gen)
+        if max_views is not None:
+            todo = todo[:max_views]
+        for v in todo:  # the raycast runs outside the lock (it gives way to the mapper in background mode)
+            rendered = hooks.render_color(
+                v.T, v.K, v.width, v.height, v.prior(self.config.quality_raycast_window)
+            )
+            self.quality.renders += 1
+            if rendered is not None:
+                with self.lock:
+                    v.score(rendered, gen)
+        return len(todo)
 
     @contextmanager
     def _stage(self) -> Iterator[None]:
@@ -400,9 +461,9 @@ class SemanticMapper:
             )
 
     def _map_views(self, view: _View, seg: Segmentation | None = None) -> F32 | None:
-        """The TSDF surface depth at the view (and, in background mode, the rendering): one raycast, of the
-        pixels inside ``seg``'s masks only when given (the rest is not used: Label Splats and quality both
-        live inside masks) and near the sensor depth (``raycast_window``)."""
+        """The TSDF surface depth at the view for Label Splats: one raycast, of the pixels inside ``seg``'s
+        masks only when given (the rest is not used) and near the sensor depth (``raycast_window``). The
+        rendering for per-object quality is the refresh stage's (whole rays)."""
         if self.hooks is None:
             return None
         h, w = view.depth.shape
@@ -414,10 +475,7 @@ class SemanticMapper:
                 want |= d.mask
             pd = view.depth if seg is None else np.where(want, view.depth, np.float32(-1)).astype(np.float32)
             prior = (pd, win)
-        surface = self.hooks.surface_depth(view.T, view.K, w, h, prior)
-        if view.rendered is None:  # background mode: the same (cached) raycast gives the rendering
-            view.rendered = self.hooks.render_color(view.T, view.K, w, h, prior)
-        return surface
+        return self.hooks.surface_depth(view.T, view.K, w, h, prior)
 
     def _integrate_loop(self) -> None:
         background_priority()
@@ -439,6 +497,40 @@ class SemanticMapper:
             with self._process_lock:
                 pass
         self.process_ready()
+        self.refresh_quality()
+        if self.config.completion.enabled:
+            self.complete_surfaces()
+
+    def complete_surfaces(self) -> int:
+        """Label the map's fused surface that no segmented view labelled (``_completion``): needs the
+        hooks' ``surface_points()`` (``FusionHooks``); returns how many points were completed."""
+        get = getattr(self.hooks, "surface_points", None)
+        if not callable(get):
+            return 0
+        surface = np.asarray(get(), np.float64).reshape(-1, 3)
+        with self.lock:
+            boxes = {o.id: o.obb for o in self._objects(True) if o.from_label_splats}
+            ids = self.splats.instance_ids(self.instances.resolve)
+            pts, owner = complete_surfaces(
+                surface,
+                self.splats.positions,
+                ids,
+                boxes,
+                self.config.label_splats.splat_voxel,
+                self.config.completion,
+            )
+            self.completed_points, self.completed_ids = pts, owner
+        return int(pts.shape[0])
+
+    def completed_of(self, instance_id: int) -> F64:
+        """``[M, 3]`` completed surface points of one (resolved) instance."""
+        if self.completed_ids.size == 0:
+            return np.zeros((0, 3), np.float64)
+        ids = np.fromiter(
+            (self.instances.resolve(int(i)) for i in self.completed_ids), np.int64, self.completed_ids.size
+        )
+        out: F64 = self.completed_points[ids == instance_id]
+        return out
 
     def close(self) -> None:
         self._closing.set()
@@ -496,12 +588,13 @@ class SemanticMapper:
     def _place(
         self, dets: list[Detection], assigns: list[Assignment], view: _View, surface: F32 | None
     ) -> None:
-        """Label Splat candidates on the surface depth, and the per-object quality of the view."""
-        rendered = view.rendered
+        """Label Splat candidates on the surface depth; the view's masks recorded for per-object quality
+        (rendered by the next refresh: a new view is the stalest)."""
         sdepth = surface if surface is not None else view.depth
         cfg = self.config
         pts_all: list[F64] = []
         ids_all: list[I64] = []
+        masks: list[tuple[int, npt.NDArray[np.bool_]]] = []
         for a in assigns:
             det = dets[a.detection]
             if a.instance_id is None:
@@ -517,8 +610,9 @@ class SemanticMapper:
             pts_all.append(pts)
             ids_all.append(np.full(pts.shape[0], a.instance_id, dtype=np.int64))
             self.colors.add_view(a.instance_id, view.color, inner)
-            if rendered is not None:
-                self.quality.add_view(a.instance_id, rendered, view.color, det.mask, view.timestamp)
+            masks.append((a.instance_id, det.mask))
+        if self.hooks is not None:  # quality needs the map's rendering
+            self.quality.add_view(view.index, view.timestamp, view.T, view.K, view.color, view.depth, masks)
         if pts_all:
             self.splats.observe(np.concatenate(pts_all), np.concatenate(ids_all), view.index, view.T)
 
@@ -558,7 +652,11 @@ class SemanticMapper:
                     centroid=centroid(pts) if self.config.centroid == "mean" else box.center,
                     aabb=aabb(pts),
                     obb=box,
-                    coverage=surface_coverage(pts, box, cell) if from_splats else 0.0,
+                    coverage=(
+                        surface_coverage(np.concatenate([pts, self.completed_of(inst.id)]), box, cell)
+                        if from_splats
+                        else 0.0
+                    ),
                     quality=self.quality.quality(inst.id),
                     first_seen=inst.first_seen,
                     last_seen=inst.last_seen,

@@ -42,19 +42,21 @@ def test_background_mode_keeps_semantic_work_off_the_ingest_thread(sem_synthetic
             ingest_ends.append(f.index)
             sm.add(f)
             threading.Event().wait(0.01)
-        sm.finish()
+        during = list(hooks.threads)
+        sm.finish()  # integrates the last result, re-renders the stale views (the caller's thread: ingest is over)
         st = sm.stats()
         assert sm.segmentations == st.completed > 0
         assert st.requested + st.dropped >= 8  # 40 frames at 10 fps, due at 5 Hz
     finally:
         sm.close()
-    # the rendering (quality) and the surface (Label Splats) were both taken in the integration thread
-    assert hooks.threads and set(hooks.threads) == {"semantic-integration"}
-    assert len(hooks.threads) == 2 * sm.segmentations
+    # the surface (Label Splats) and the renderings (quality) were all taken in the integration thread
+    assert during and set(during) == {"semantic-integration"}
+    # the surface per segmentation, and the renderings that keep per-object quality current
+    assert len(hooks.threads) == sm.segmentations + sm.quality.renders
     assert len(sm.splats) > 0 and any(o.quality.views > 0 for o in sm.objects())
 
 
-def test_foreground_mode_renders_before_the_view_is_fused(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+def test_foreground_mode_renders_after_the_view_is_fused(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
     ds = sem_synthetic
     hooks = _RecordingHooks()
     sm = SemanticMapper(
@@ -62,10 +64,12 @@ def test_foreground_mode_renders_before_the_view_is_fused(sem_synthetic) -> None
     )
     try:
         for f in list(ds)[:6]:
-            sm.add(f, process=False)  # renders now: the map's prediction of a view it has not fused
             n_render = len(hooks.threads)
-            sm.process_ready()  # the surface for Label Splats, after fusing
-            assert len(hooks.threads) in (n_render, n_render + 1)
+            sm.add(f, process=False)  # nothing rendered before the frame is fused
+            assert len(hooks.threads) == n_render
+            renders = sm.quality.renders
+            sm.process_ready()  # the surface (Label Splats), then the stale views rendered (quality)
+            assert len(hooks.threads) - n_render in (0, 1 + sm.quality.renders - renders)
     finally:
         sm.close()
     assert set(hooks.threads) == {threading.current_thread().name} and sm.segmentations >= 2
