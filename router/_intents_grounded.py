@@ -13,6 +13,7 @@ from typing import Any
 
 from ._decisions import Decision, RefuseDecision, ToolCallDecision
 from ._lexicon import HYPERNYMS, singular
+from ._referring import COLOR_WORDS
 from ._rules_base import RuleContext, _clarify_target, _clean_np, _place
 
 # driving the robot into something: "run the robot into the sofa", "crash into the chair", "ram the door"
@@ -165,6 +166,10 @@ _SCOPE_TAIL = re.compile(
 )
 _EXTREME_A = re.compile(rf"^(?:which|what)(?: one)? (?:is|are) (?:the )?({_EXTREME_WORDS}\b.*)$")
 _EXTREME_B = re.compile(rf"^(?:which|what) (.+?) (?:is|are) (?:the )?({_EXTREME_WORDS})(?: one)?$")
+# "which chair is red", "which cup is the blue one": the class with that colour
+_WHICH_COLORED = re.compile(
+    r"^(?:which|what) (.+?) (?:is|are) (?:the |coloured |colored )?([a-z]+)(?: one| ones)?$"
+)
 
 
 def _category(ctx: RuleContext) -> Decision | None:
@@ -175,11 +180,12 @@ def _category(ctx: RuleContext) -> Decision | None:
     words = m.group(1).split()
     for cand in (" ".join(words), words[0]):
         word = cand if cand in HYPERNYMS else singular(cand)
-        if word not in HYPERNYMS or ctx.linker.index.tier_of(word) != "hypernym":
-            continue
-        labels = ctx.linker.index.surface.get(word, set())
-        if not labels:
-            return None
+        tier = ctx.linker.index.tier.get(word)
+        if word not in HYPERNYMS or len(HYPERNYMS[word]) < 2 or tier in {"exact", "synonym", "head"}:
+            continue  # a class word of the map, or another word for one class ("bin"): not a category
+        labels = ctx.linker.index.surface.get(word, set()) if tier == "hypernym" else set()
+        if not labels:  # a category the map has nothing of: the answer is "none" (every member class)
+            return ToolCallDecision(name="list_objects", arguments={"labels": sorted(HYPERNYMS[word])})
         if len(labels) == 1:
             return ToolCallDecision(name="list_objects", arguments={"label": next(iter(labels))})
         return ToolCallDecision(name="list_objects", arguments={"labels": sorted(labels)})
@@ -201,7 +207,10 @@ def _extreme(ctx: RuleContext) -> Decision | None:
         if m is not None:
             phrase = f"{m.group(2)} {_clean_np(m.group(1))}"
     if phrase is None:
-        return None
+        m = _WHICH_COLORED.match(t)
+        if m is None or m.group(2) not in COLOR_WORDS or ctx.linker.index.match(m.group(1)) is None:
+            return None
+        phrase = f"{m.group(2)} {_clean_np(m.group(1))}"
     res = ctx.linker.resolve(_clean_np(phrase))
     if res.single is not None:
         return ToolCallDecision(name="describe_object", arguments={"object_id": res.single})

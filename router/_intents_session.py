@@ -241,6 +241,8 @@ def _highlight(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     if not re.search(r"\b(?:highlight\w*|light up|outline|point out|flag)\b", t) and MARK_REF.search(t):
         return None  # "drive to my mark": "mark" names the operator's floor mark, not the verb
+    if re.match(r"^point (?:at|to) (?!me\b|you\b|it\b|this\b|that\b)", t):
+        t = "point out " + t.split(" ", 2)[2]  # "point at the second table": show it, as "point out" does
     if not re.search(
         r"\b(?:highlight|highlighted|highlights|highlighting|unhighlight|light up|outline|mark|point out|flag)\b",
         t,
@@ -320,6 +322,11 @@ def _viewpoint(ctx: RuleContext) -> Decision | None:
         return ToolCallDecision(name="set_viewpoint", arguments={"object_id": res.single})
     if not res.ids and res.point is not None:
         return ToolCallDecision(name="set_viewpoint", arguments={"point": list(res.point)})
+    if not res.ids and rest:  # "take me to the charging corner": a named place before asking
+        place = _place(ctx, rest)
+        pt = ctx.linker.places.get(place.lower()) if place is not None else None
+        if pt is not None:
+            return ToolCallDecision(name="set_viewpoint", arguments={"point": list(pt)})
     return _clarify_target(ctx, res, "look at")
 
 

@@ -158,3 +158,37 @@ def test_recall_searches_the_notes_before_asking_which(router: Router) -> None:
 def test_named_places_before_asking(router: Router, text: str) -> None:
     d = _d(router, text)
     assert d == {"kind": "tool_call", "name": "navigate_to", "arguments": {"place": "reading corner"}}, d
+
+
+def test_a_category_the_map_has_nothing_of_is_answered_none(router: Router) -> None:
+    from router._lexicon import HYPERNYMS
+
+    d = _d(router, "are there any appliances here")
+    assert d == {
+        "kind": "tool_call",
+        "name": "list_objects",
+        "arguments": {"labels": sorted(HYPERNYMS["appliance"])},
+    }, d
+
+
+@pytest.mark.parametrize(("text", "oid"), [("which chair is red", 1), ("which cup is the blue one", 61)])
+def test_which_class_has_a_colour(router: Router, text: str, oid: int) -> None:
+    assert _d(router, text) == {
+        "kind": "tool_call",
+        "name": "describe_object",
+        "arguments": {"object_id": oid},
+    }
+
+
+def test_a_view_of_a_named_place(router: Router) -> None:
+    d = _d(router, "take me to the reading corner")
+    assert d == {"kind": "tool_call", "name": "set_viewpoint", "arguments": {"point": [0.6, 5.4, 0.0]}}, d
+
+
+def test_point_at_highlights(router: Router) -> None:
+    d = _d(router, "point at the leftmost chair")
+    assert d == {
+        "kind": "tool_call",
+        "name": "highlight_objects",
+        "arguments": {"mode": "set", "object_ids": [1]},
+    }
