@@ -123,6 +123,7 @@ def main() -> int:
     ap.add_argument("--out", default="out/bench_ptt_audio.json")
     ap.add_argument("--n", type=int, default=30)
     args = ap.parse_args()
+    load_start = os.getloadavg()
     import uvicorn
 
     from server import ServerSettings, create_app
@@ -170,7 +171,7 @@ def main() -> int:
                     rows.append({
                         "text": text, "heard": body.get("transcript"), "status": r.status_code,
                         "audio_s": round(secs, 2), "asr_ms": body.get("latency_ms", {}).get("asr"),
-                        "total_ms": round(total, 1), "agree": body.get("decision") == typed.get("decision"),
+                        "total_ms": round(total, 1), "server_ms": body.get("latency_ms", {}), "agree": body.get("decision") == typed.get("decision"),
                         "errors": e, "words": n,
                         "decision": body.get("decision"), "typed_decision": typed.get("decision"),
                     })  # fmt: skip
@@ -192,7 +193,9 @@ def main() -> int:
         "decision_agreement": float(np.mean([r["agree"] for r in rows])),
         "word_error_rate": float(sum(r["errors"] for r in rows) / max(1, sum(r["words"] for r in rows))),
         "audio_s_range": [min(r["audio_s"] for r in rows), max(r["audio_s"] for r in rows)],
+        "server_total_ms_p50": float(np.percentile([r["server_ms"].get("total", 0.0) for r in rows], 50)),
         "load_avg_1m": os.getloadavg()[0],
+        "load_avg_start": load_start,
         "cpu_count": os.cpu_count(),
         "rows": rows,
     }

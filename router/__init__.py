@@ -7,7 +7,7 @@ post-validator; robot-directed decisions are staged by the ``ConfirmationGate``.
 from tools import UnknownProposalError  # one class: the gate's proposals are the tools'
 
 from ._agent import Agent, AgentResult
-from ._asr import ASRNotConfiguredError, transcribe, vocabulary_prompt
+from ._asr import ASRNotConfiguredError, Vocabulary, transcribe, vocabulary, vocabulary_prompt
 from ._audio import MAX_AUDIO_S, AudioError, decode_audio
 from ._config import PRESETS, ASRConfig, LLMConfig, RouterConfig
 from ._decisions import (
@@ -45,7 +45,7 @@ from ._prerouter import policy_check, pre_route
 from ._router import Router
 from ._serialize import SceneContext, serialize_scene
 from ._validator import PostValidator
-from ._whisper import ASRModelError, WhisperASR, assemble_whisper, whisper_dir
+from ._whisper import ASRModelError, DecodeOptions, WhisperASR, assemble_whisper, rescore, whisper_dir
 
 __all__ = [
     "DECISION_KINDS",
@@ -64,6 +64,7 @@ __all__ = [
     "ConfirmDecision",
     "ConfirmationGate",
     "Decision",
+    "DecodeOptions",
     "GateOutcome",
     "GateStatus",
     "GroundedReference",
@@ -96,6 +97,7 @@ __all__ = [
     "UnknownProposalError",
     "ValidationIssue",
     "ValidationReport",
+    "Vocabulary",
     "WhisperASR",
     "assemble_whisper",
     "cast_ray",
@@ -109,8 +111,10 @@ __all__ = [
     "parse_decision",
     "policy_check",
     "pre_route",
+    "rescore",
     "serialize_scene",
     "transcribe",
+    "vocabulary",
     "vocabulary_prompt",
     "whisper_dir",
 ]

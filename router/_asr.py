@@ -6,7 +6,9 @@ vLLM, the OpenAI API). Both block: call ``transcribe`` from a worker thread."""
 
 from __future__ import annotations
 
+import re
 import time
+from dataclasses import dataclass
 
 import httpx
 import numpy as np
@@ -14,7 +16,7 @@ import numpy as np
 from ._audio import decode_audio, wav_bytes
 from ._config import ASRConfig
 from ._errors import ASRError
-from ._whisper import WhisperASR
+from ._whisper import DecodeOptions, WhisperASR
 
 
 class ASRNotConfiguredError(ASRError):
@@ -29,12 +31,42 @@ class ASRNotConfiguredError(ASRError):
 # (a plain sentence, not a list of verbs: a comma list invited Whisper to loop "go to, go to, ...")
 COMMAND_PROMPT = "An operator talks to a robot: send the robot to the sofa. Highlight the chairs."
 
+# The words the operator's commands are made of (the rules router's verbs, question words, spatial
+# words, what the robot and the map are called): with the map's labels and places, the vocabulary
+# the embedded recogniser's n-best is rescored with.
+COMMAND_WORDS = frozenset(
+    """
+    find search locate show highlight mark point describe tell list count select clear forget remember
+    recall send go move drive walk head navigate travel bring take return come park stop cancel pause
+    resume wait inspect patrol look turn face follow check measure compare
+    what where which who how many much big large small far close near next beside behind front left
+    right above below under between closest nearest farthest center middle corner
+    robot map scene room object objects thing things place places mission path view camera quality
+    poorly reconstructed coverage yes no confirm accept decline
+    """.split()
+)
+
+
+@dataclass(frozen=True)
+class Vocabulary:
+    """What the recogniser is told for one request: the initial prompt and the rescoring words."""
+
+    prompt: str
+    words: frozenset[str]
+
+
+def vocabulary(labels: list[str], places: list[str], *, limit: int = 60) -> Vocabulary:
+    """The command words plus the live map's labels and named places (the prompt is capped: Whisper
+    reads at most ~224 prompt tokens)."""
+    names = list(dict.fromkeys(w.strip() for w in [*labels, *places] if w and w.strip()))[:limit]
+    prompt = COMMAND_PROMPT + (" Objects and places: " + ", ".join(names) + "." if names else "")
+    words = {w for name in names for w in re.findall(r"[a-z0-9']+", name.lower())}
+    return Vocabulary(prompt=prompt, words=COMMAND_WORDS | frozenset(words))
+
 
 def vocabulary_prompt(labels: list[str], places: list[str], *, limit: int = 60) -> str:
-    """The prompt for one request: the command words and the map's labels and named places (capped:
-    Whisper reads at most ~224 prompt tokens)."""
-    words = list(dict.fromkeys(w.strip() for w in [*labels, *places] if w and w.strip()))[:limit]
-    return COMMAND_PROMPT + (" Objects and places: " + ", ".join(words) + "." if words else "")
+    """The prompt alone (``vocabulary(...).prompt``)."""
+    return vocabulary(labels, places, limit=limit).prompt
 
 
 def transcribe(
@@ -44,8 +76,10 @@ def transcribe(
     *,
     content_type: str = "audio/wav",
     prompt: str | None = None,
+    words: frozenset[str] = frozenset(),
 ) -> tuple[str, float]:
-    """(transcript, milliseconds of recognition) for one uploaded file."""
+    """(transcript, milliseconds of recognition) for one uploaded file; ``prompt`` and ``words`` from
+    ``vocabulary`` (the remote endpoint is sent the prompt only)."""
     if config.base_url is None and not config.embedded:
         raise ASRNotConfiguredError(
             "audio needs speech recognition: the embedded model is off (COGREAL_ASR_EMBEDDED=0) and "
@@ -55,7 +89,10 @@ def transcribe(
     samples = decode_audio(audio, max_s=config.max_audio_s)
     if config.base_url is None:
         asr = WhisperASR.shared(config.embedded_model)
-        out = asr.transcribe(samples, prompt=prompt)
+        opts = DecodeOptions(
+            beam_size=config.beam_size, window_pad_s=config.window_pad_s, hotword_bonus=config.hotword_bonus
+        )
+        out = asr.transcribe(samples, prompt=prompt, vocabulary=words or COMMAND_WORDS, options=opts)
         return out.text, out.ms
     return _remote(samples, filename, config, prompt)
 

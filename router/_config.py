@@ -54,6 +54,13 @@ class ASRConfig(BaseModel):
     )
     embedded_model: str = Field(default="base", description="whisper-<size> under var/models")
     max_audio_s: float = Field(default=30.0, gt=0.0, le=120.0, description="longer audio gets a 422")
+    beam_size: int = Field(default=5, ge=1, le=10, description="embedded: beam width = n-best rescored")
+    window_pad_s: float = Field(
+        default=5.0, ge=1.0, le=30.0, description="embedded: silence after the clip in the encoder window"
+    )
+    hotword_bonus: float = Field(
+        default=1.0, ge=0.0, le=5.0, description="embedded: nats per hypothesis word in the vocabulary"
+    )
 
 
 class RouterConfig(BaseModel):

@@ -8,6 +8,16 @@ place (a half-written model is never seen). ``python -m router.fetch_asr`` runs 
 
 ``WhisperASR.shared()`` is the one model of the process: loaded once (thread-safe), used from worker
 threads (never on an event loop).
+
+Decoding (``WhisperASR.transcribe``, the fast path): Whisper's encoder is built for 30 s windows and
+faster-whisper always pads a clip to one, which costs about 1.2 s of CPU for a 3 s command on two
+cores. Here the encoder sees the clip plus ``DecodeOptions.window_pad_s`` of silence (5 s: with less,
+Whisper loses track of where the speech ends and repeats it), a tenth of the work. The decoder runs a
+beam and keeps its n-best; each hypothesis is rescored by its log-probability plus
+``hotword_bonus`` nats per word that the domain vocabulary holds (command words, the live map's labels
+and places), so that an acoustically close "highlight the part" loses to "highlight the pot" when the
+map has a pot and not a part. ``transcribe_reference`` is the slow reference: faster-whisper's own
+30 s window, greedy, no rescoring.
 """
 
 from __future__ import annotations
@@ -15,9 +25,11 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import re
 import shutil
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -136,6 +148,42 @@ class Transcript:
     no_speech_prob: float
 
 
+@dataclass(frozen=True)
+class DecodeOptions:
+    """How the fast path decodes (``ASRConfig`` carries the same three numbers)."""
+
+    beam_size: int = 5  # also the number of hypotheses rescored
+    window_pad_s: float = 5.0  # silence after the clip inside the encoder window (30: the full window)
+    hotword_bonus: float = 1.0  # nats per hypothesis word found in the domain vocabulary
+
+
+# words that carry no choice between hypotheses: never rewarded as vocabulary hits
+_FUNCTION_WORDS = frozenset(
+    "a an the to of in on at by for from with and or is are it its me my this that these those there "
+    "here be".split()
+)
+
+
+def _words(text: str) -> list[str]:
+    return re.sub(r"[^a-z0-9' ]+", " ", text.lower()).split()
+
+
+def vocabulary_hits(text: str, vocabulary: frozenset[str]) -> int:
+    """How many of ``text``'s words (not function words) the domain vocabulary holds."""
+    return sum(1 for w in _words(text) if w in vocabulary and w not in _FUNCTION_WORDS)
+
+
+def rescore(hypotheses: Iterable[tuple[str, float]], vocabulary: frozenset[str], bonus: float) -> str:
+    """The best of ``(text, summed log-probability)`` hypotheses once each vocabulary word adds
+    ``bonus`` nats; the first (the decoder's own best) on ties."""
+    best, best_score = "", -float("inf")
+    for text, logprob in hypotheses:
+        score = logprob + bonus * vocabulary_hits(text, vocabulary)
+        if score > best_score:
+            best, best_score = text, score
+    return best
+
+
 class WhisperASR:
     """One loaded faster-whisper model. ``transcribe`` is blocking: call it from a worker thread."""
 
@@ -146,6 +194,7 @@ class WhisperASR:
         self.model_dir = model_dir
         self.threads = threads
         self._model: Any = None
+        self._tok: Any = None
         self._lock = threading.Lock()
         self.load_ms: float | None = None
 
@@ -190,9 +239,87 @@ class WhisperASR:
                 raise ASRModelError(f"the speech model failed to load: {exc}", field="audio") from exc
             self.load_ms = (time.perf_counter() - t0) * 1000
 
-    def transcribe(self, samples: np.ndarray, *, prompt: str | None = None) -> Transcript:
-        """English transcript of 16 kHz mono samples; segments Whisper itself flags as non-speech are
-        dropped (its well-known "Thank you." on noise)."""
+    def transcribe(
+        self,
+        samples: np.ndarray,
+        *,
+        prompt: str | None = None,
+        vocabulary: frozenset[str] = frozenset(),
+        options: DecodeOptions = DecodeOptions(),
+    ) -> Transcript:
+        """English transcript of 16 kHz mono samples (``[N] float32``): a short encoder window, a beam,
+        the n-best rescored with ``vocabulary``. A clip Whisper itself flags as non-speech (its
+        well-known "Thank you." on noise) gives an empty text."""
+        if samples.ndim != 1:
+            raise ValueError(f"samples must be [N] mono, got shape {samples.shape}")
+        self.load()
+        t0 = time.perf_counter()
+        try:
+            import ctranslate2
+
+            model = self._model
+            fe = model.feature_extractor
+            clip = samples.astype(np.float32, copy=False)
+            # the window: the clip plus window_pad_s of real (sample-domain) silence, at most 30 s
+            frames = min(fe.nb_max_frames, clip.size // fe.hop_length + int(options.window_pad_s * 100))
+            frames -= frames % 2  # the encoder's stride-2 convolution
+            padded = np.zeros(frames * fe.hop_length, np.float32)
+            n = min(clip.size, padded.size)
+            padded[:n] = clip[:n]
+            feats = fe(padded)[:, :frames]  # [80, frames] log-Mel
+            enc = model.model.encode(
+                ctranslate2.StorageView.from_array(np.ascontiguousarray(feats[None])), to_cpu=False
+            )
+            tok = self._tokenizer()
+            head: list[int] = []
+            if prompt:
+                head = [tok.sot_prev, *tok.encode(" " + prompt.strip())[-(model.max_length // 2 - 1) :]]
+            head += [*tok.sot_sequence, tok.no_timestamps]
+            # a command is a sentence or two: about 8 tokens a second of audio bounds a runaway repeat
+            new_tokens = min(96, 8 + int(8 * clip.size / fe.sampling_rate))
+            res = model.model.generate(
+                enc,
+                [head],
+                beam_size=options.beam_size,
+                num_hypotheses=options.beam_size,
+                length_penalty=1.0,
+                max_length=len(head) + new_tokens,
+                return_scores=True,
+                return_no_speech_prob=True,
+                suppress_blank=True,
+                suppress_tokens=self._suppress(),
+                no_repeat_ngram_size=4,
+            )[0]
+        except (RuntimeError, ValueError) as exc:
+            raise ASRError(f"speech recognition failed: {exc}", field="audio") from exc
+        hyps = [
+            (tok.decode(ids).strip(), float(score) * max(1, len(ids)))  # scores are per-token means
+            for ids, score in zip(res.sequences_ids, res.scores, strict=True)
+        ]
+        no_speech = float(res.no_speech_prob)
+        top_avg = hyps[0][1] / max(1, len(res.sequences_ids[0])) if hyps else -float("inf")
+        if not hyps or (no_speech > 0.6 and top_avg < -1.0):
+            text = ""
+        else:
+            text = rescore(hyps, vocabulary, options.hotword_bonus)
+        return Transcript(text=text, ms=(time.perf_counter() - t0) * 1000, no_speech_prob=no_speech)
+
+    def _tokenizer(self) -> Any:
+        if self._tok is None:
+            from faster_whisper.tokenizer import Tokenizer
+
+            self._tok = Tokenizer(
+                self._model.hf_tokenizer, self._model.model.is_multilingual, task="transcribe", language="en"
+            )
+        return self._tok
+
+    def _suppress(self) -> list[int]:
+        from faster_whisper.transcribe import get_suppressed_tokens
+
+        return list(get_suppressed_tokens(self._tokenizer(), [-1]))
+
+    def transcribe_reference(self, samples: np.ndarray, *, prompt: str | None = None) -> Transcript:
+        """The slow reference: faster-whisper's own path (the full 30 s window, greedy, no rescoring)."""
         self.load()
         t0 = time.perf_counter()
         try:
@@ -205,7 +332,7 @@ class WhisperASR:
                 initial_prompt=prompt or None,
                 without_timestamps=True,
                 vad_filter=False,
-                max_new_tokens=96,  # a command is a sentence or two; a runaway repetition stops here
+                max_new_tokens=96,
                 no_repeat_ngram_size=4,
             )
             kept: list[str] = []

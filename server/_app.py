@@ -42,6 +42,7 @@ from ._mcp import RegistryMCPServer, http_principal, http_role_resolver
 from ._mcpguard import MCPGuard
 from ._models import ModelWarmup
 from ._retention import Retention
+from ._robot_feed import RobotPoseFeed
 from ._sessions import SessionGuard, check_session_id
 from ._settings import ServerSettings, check_exposure
 from ._streams import EventStreams
@@ -84,6 +85,7 @@ def _lifespan(settings: ServerSettings, mcp: RegistryMCPServer, owns_store: bool
         async def ticker() -> None:
             while True:
                 await anyio.to_thread.run_sync(ctx.advance)
+                await anyio.to_thread.run_sync(state.robot_feed.tick)
                 await anyio.to_thread.run_sync(state.retention.maybe_prune)
                 await asyncio.sleep(settings.tick_s)
 
@@ -187,7 +189,8 @@ def create_app(
     state.router_config = router_config
     state.mcp = mcp
     state.sessions = sessions
-    state.streams = EventStreams(tool_ctx, sessions, settings)
+    state.robot_feed = RobotPoseFeed(tool_ctx, settings.robot_event_hz)
+    state.streams = EventStreams(tool_ctx, sessions, settings, state.robot_feed)
     state.retention = Retention(tool_ctx, sessions, settings)
     # A small pool: more threads than cores only add GIL hand-offs for these CPU-bound calls.
     state.tool_pool = concurrent.futures.ThreadPoolExecutor(

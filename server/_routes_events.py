@@ -22,8 +22,12 @@ async def events(
     since: Annotated[int, Query(ge=0, le=2**53)] = 0,
     limit: Annotated[int | None, Query(ge=1, le=100_000)] = None,
     last_event_id: Annotated[str | None, Header(max_length=20)] = None,
+    robot: Annotated[bool, Query(description="also the robot's pose ('robot' events)")] = False,
 ) -> StreamingResponse:
-    """Server-sent events: scene_version, highlights, viewpoint, memory, proposal, mission.
+    """Server-sent events: scene_version, highlights, viewpoint, memory, proposal, mission; with
+    ``robot=true`` also ``robot``: the robot's pose whenever it moved, at most ``robot_event_hz`` a
+    second (``{"pose": {"x", "y", "yaw"}, "moving", "mission_id"}``; never replayed: the next sample
+    supersedes it).
 
     ``since`` (or a reconnecting client's ``Last-Event-ID`` header) replays buffered events after
     that sequence number; ``limit`` closes the stream after that many events (for scripts and
@@ -38,4 +42,4 @@ async def events(
     if session_id is not None:
         request.app.state.sessions.check_read(principal, session_id, operator_may=True)
     streams: EventStreams = request.app.state.streams
-    return streams.open(principal, session_id, since, limit)
+    return streams.open(principal, session_id, since, limit, robot)

@@ -46,6 +46,9 @@ class ServerSettings(BaseModel):
         default=True, description="load the embedded ASR and the text embeddings in the background at start"
     )
     tick_s: float = Field(default=0.1, gt=0.0, description="robot / expiry / scene-poll timer period")
+    robot_event_hz: float = Field(
+        default=5.0, gt=0.0, le=30.0, description="most 'robot' pose events per second on /v1/events"
+    )
     version_feed_s: float = Field(
         default=0.01,
         gt=0.0,

@@ -24,6 +24,7 @@ from tools import Event, ToolContext
 
 from ._auth import Principal
 from ._errors import TooManyError
+from ._robot_feed import RobotPoseFeed
 from ._sessions import SessionGuard
 from ._settings import ServerSettings
 
@@ -46,12 +47,21 @@ class _EventStreamResponse(StreamingResponse):
 
 
 def _frame(e: Event) -> str:
+    if e.type == "robot":  # a pose sample (server._robot_feed): no id, Last-Event-ID stays put
+        return f"event: robot\ndata: {e.model_dump_json()}\n\n"
     return f"id: {e.seq}\nevent: {e.type}\ndata: {e.model_dump_json()}\n\n"
 
 
 class EventStreams:
-    def __init__(self, ctx: ToolContext, sessions: SessionGuard, settings: ServerSettings) -> None:
+    def __init__(
+        self,
+        ctx: ToolContext,
+        sessions: SessionGuard,
+        settings: ServerSettings,
+        robot_feed: RobotPoseFeed | None = None,
+    ) -> None:
         self.ctx = ctx
+        self.robot_feed = robot_feed
         self.sessions = sessions
         self.settings = settings
         self._lock = threading.Lock()
@@ -80,17 +90,19 @@ class EventStreams:
                 self._open[principal.id] = n
 
     def open(
-        self, principal: Principal, session_id: str | None, since: int, limit: int | None
+        self, principal: Principal, session_id: str | None, since: int, limit: int | None, robot: bool = False
     ) -> StreamingResponse:
+        """``robot``: also the robot's pose samples (``server._robot_feed``; off by default, so that a
+        script counting events with ``limit`` is not flooded by them)."""
         self._acquire(principal)
         try:
-            return self._stream(principal, session_id, since, limit)
+            return self._stream(principal, session_id, since, limit, robot)
         except BaseException:
             self._release(principal)
             raise
 
     def _stream(
-        self, principal: Principal, session_id: str | None, since: int, limit: int | None
+        self, principal: Principal, session_id: str | None, since: int, limit: int | None, robot: bool
     ) -> StreamingResponse:
         loop = asyncio.get_running_loop()
         queue: asyncio.Queue[Event | None] = asyncio.Queue(maxsize=self.settings.sse_queue_events)
@@ -119,6 +131,12 @@ class EventStreams:
                 loop.call_soon_threadsafe(put, e)
 
         handle = self.ctx.events.subscribe(push)
+        feed = self.robot_feed if robot else None
+
+        def push_sample(e: Event) -> None:  # on the server's tick thread
+            loop.call_soon_threadsafe(put, e)
+
+        feed_handle = feed.subscribe(push_sample) if feed is not None else None
         backlog = [e for e in self.ctx.events.since(since) if wanted(e)] if since else []
         oldest = self.ctx.events.oldest_seq() if since else None
         # events after ``since`` were pruned (retention): say so, the client resyncs its state
@@ -130,6 +148,8 @@ class EventStreams:
             if not closed:
                 closed = True
                 self.ctx.events.unsubscribe(handle)
+                if feed is not None and feed_handle is not None:
+                    feed.unsubscribe(feed_handle)
                 self._release(principal)
 
         async def stream() -> AsyncIterator[str]:
@@ -163,10 +183,13 @@ class EventStreams:
                         }
                         yield f"event: overflow\ndata: {json.dumps(data)}\n\n"
                         return
-                    if item.seq <= last:
+                    if item.type == "robot":
+                        yield _frame(item)
+                    elif item.seq <= last:
                         continue
-                    last = item.seq
-                    yield _frame(item)
+                    else:
+                        last = item.seq
+                        yield _frame(item)
                     sent += 1
                     if limit is not None and sent >= limit:
                         return

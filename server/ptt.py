@@ -44,8 +44,9 @@ from router import (
     RouterConfig,
     RouterInput,
     ValidationReport,
+    Vocabulary,
     transcribe,
-    vocabulary_prompt,
+    vocabulary,
 )
 from tools import get_registry
 
@@ -102,15 +103,15 @@ def _agent(request: Request) -> Agent:
     return agent
 
 
-def _prompt(agent: Agent) -> str:
-    """The recogniser's vocabulary: the live map's object labels and named places."""
+def _vocabulary(agent: Agent) -> Vocabulary:
+    """The recogniser's vocabulary: the command words, the live map's object labels and named places."""
     ctx = agent.ctx
     try:
         labels = [o.label for o in ctx.view().scene.active_objects]
         places = [r.name or "" for r in ctx.places().values()]
     except Exception:  # no published version yet, or the store is down: the plain command prompt
         labels, places = [], []
-    return vocabulary_prompt(labels, places)
+    return vocabulary(labels, places)
 
 
 def _has_words(text: str) -> bool:
@@ -160,17 +161,21 @@ async def _parse_form(form: Any, agent: Agent) -> tuple[PTTRequest | None, float
     asr_ms: float | None = None
     if isinstance(audio, UploadFile):
         data = await audio.read()
-        prompt = _prompt(agent)
-        try:
-            text, asr_ms = await anyio.to_thread.run_sync(
-                lambda: transcribe(
-                    data,
-                    audio.filename or "audio.wav",
-                    agent.router.config.asr,
-                    content_type=audio.content_type or "audio/wav",
-                    prompt=prompt,
-                )
+        cfg = agent.router.config.asr
+
+        def recognise() -> tuple[str, float]:
+            vocab = _vocabulary(agent)  # reads the store: off the event loop too
+            return transcribe(
+                data,
+                audio.filename or "audio.wav",
+                cfg,
+                content_type=audio.content_type or "audio/wav",
+                prompt=vocab.prompt,
+                words=vocab.words,
             )
+
+        try:
+            text, asr_ms = await anyio.to_thread.run_sync(recognise)
         except (AudioError, ASRError) as exc:  # each carries its code and status (422, 502, 503)
             return None, None, _error(exc.http_status, exc.code, exc.reason, "audio")
         except Exception as exc:  # a fault inside the ASR library answers 502; the server goes on

@@ -166,9 +166,14 @@ function robotXY(pose) {  // a Scene Model RobotPose {position, yaw} or a tools 
   if (!pose) return null;
   return pose.position ? { x: pose.position[0], y: pose.position[1], yaw: pose.yaw ?? 0 } : { x: pose.x, y: pose.y, yaw: pose.yaw ?? 0 };
 }
-function updateRobot(raw) {
+// The pose arrives as 'robot' events on /v1/events (bounded rate, server side); the scene poll's pose
+// only counts while no event has come for 3 s (no stream, or an old server), so that a poll's older
+// sample never drags the trail back.
+function updateRobot(raw, source = "poll") {
   const pose = robotXY(raw);
   if (!pose) return;
+  if (source === "event") { state.robotEventAt = performance.now(); state.robotEvents = (state.robotEvents || 0) + 1; }
+  else if (state.robotEventAt && performance.now() - state.robotEventAt < 3000) return;
   window.cogreal.redraw?.();
   state.robot = pose;
   robot.visible = true;
@@ -607,15 +612,15 @@ function logEvent(text) {
   $("events").prepend(li);
   while ($("events").children.length > 60) $("events").lastChild.remove();
 }
-const events = new EventStream(api, `/v1/events?session_id=${encodeURIComponent(SESSION)}`, {
+const events = new EventStream(api, `/v1/events?robot=true&session_id=${encodeURIComponent(SESSION)}`, {
   onEvent: async (type, data) => {
     if (type === "scene_version") { await refreshScene().catch(showError); logEvent(`map v${data.version}`); }
     else if (type === "highlights") { state.highlights = new Set(data.object_ids || []); renderObjects(); }
     else if (type === "proposal") { state.proposals.set(data.proposal_id, data); renderCards(); renderProposals(); logEvent(`proposal ${data.mission} ${data.status}`); }
     else if (type === "mission") { logEvent(`robot: ${data.mission} ${data.status}`); state.lastMission = data; await refreshScene().catch(() => {}); }
-    else if (type === "robot") { updateRobot(data.pose || data); }
+    else if (type === "robot") { updateRobot(data.pose, "event"); }
   },
-  onState: (s) => { if (s === "lost") status("Connection lost: reconnecting…"); else if (s === "open") status("Connected."); },
+  onState: (s) => { state.eventsOpen = s === "open"; if (s === "lost") status("Connection lost: reconnecting…"); else if (s === "open") status("Connected."); },
 });
 
 // -- connect --------------------------------------------------------------------------------------
@@ -647,7 +652,16 @@ for (const id of ["show-mesh", "show-gaussians", "show-quality"]) $(id).addEvent
 });
 if (sessionStorage.getItem("cogreal.token")) { $("token").value = sessionStorage.getItem("cogreal.token"); connect(); }
 
-setInterval(() => { if (state.role) refreshScene().catch(() => {}); }, 1000);
+// the scene: on each scene_version / mission event; polled at 1 Hz only while the event stream is
+// down, else every 10 s as a safety net
+let lastScenePoll = 0;
+setInterval(() => {
+  if (!state.role) return;
+  const due = state.eventsOpen ? 10000 : 1000;
+  if (performance.now() - lastScenePoll < due) return;
+  lastScenePoll = performance.now();
+  refreshScene().catch(() => {});
+}, 1000);
 setInterval(() => { if (state.role) pollArtifacts(); }, 5000);
 
 // -- the frame loop -------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ ROUTER_EXPORTS = {
     "cast_ray_reference", "decision_json_schema", "ground", "is_robot_directed", "load_prompt", "normalize",
     "parse_decision", "policy_check", "pre_route", "serialize_scene", "transcribe",
     "MAX_AUDIO_S", "ASRModelError", "AudioError", "WhisperASR", "assemble_whisper", "decode_audio",
-    "vocabulary_prompt", "whisper_dir",
+    "vocabulary_prompt", "whisper_dir", "Vocabulary", "vocabulary", "DecodeOptions", "rescore",
 }  # fmt: skip
 
 

@@ -221,6 +221,11 @@ def test_desktop_select_ask_accept_arrive(browser: Any, server: LiveServer) -> N
     )
     img = _shot(page, "desktop-arrived")
     assert img[:, :-360].std() > 12
+    # the drive reached the page as 'robot' pose events (not the scene poll), and the trail follows them
+    assert page.evaluate("window.cogreal.state.robotEvents") >= 2
+    trail = page.evaluate("window.cogreal.state.trail")
+    goal = server.app.state.ctx.robot.pose()
+    assert len(trail) >= 2 and abs(trail[-1][0] - goal.x) < 0.3 and abs(trail[-1][1] - goal.y) < 0.3
     assert server.app.state.ctx.proposals.get(pid).status == "accepted"
     assert not page.errors  # type: ignore[attr-defined]
 

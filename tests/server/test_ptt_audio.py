@@ -54,14 +54,49 @@ def test_spoken_command_is_transcribed_and_routed(live_asr: Live, tmp_path: Path
 
 
 def test_vocabulary_prompt_names_the_maps_labels(live_asr: Live) -> None:
-    from server.ptt import _agent, _prompt
+    from server.ptt import _agent, _vocabulary
 
     class _Req:
         app = live_asr.app
 
-    prompt = _prompt(_agent(_Req()))  # type: ignore[arg-type]
+    vocab = _vocabulary(_agent(_Req()))  # type: ignore[arg-type]
     labels = {o.label for o in live_asr.ctx.view().scene.active_objects}
-    assert labels and all(lab in prompt for lab in labels)
+    assert labels and all(lab in vocab.prompt for lab in labels)
+    assert labels <= vocab.words and {"send", "highlight", "navigate"} <= vocab.words
+
+
+# Held out: none of these is one of bench/ptt_audio.py's sentences or templates, the map is the test
+# room (table, cup, chairs, sofa, door, box, lamp at version 2), not the bench's; two voices speak them.
+HELD_OUT = (
+    "send the robot to the door",
+    "navigate to the box",
+    "where is the cup",
+    "take the robot to the lamp",
+    "highlight the cup",
+    "what is on the table",
+)
+
+
+@pytest.mark.parametrize(("voice", "speed"), [("en-us", 150), ("en-gb", 170)])
+def test_held_out_spoken_commands_route_like_typed(
+    live_asr: Live, tmp_path: Path, voice: str, speed: int
+) -> None:
+    agree = []
+    with live_asr.client(OPERATOR) as c:
+        c.timeout = 120
+        for i, text in enumerate(HELD_OUT):
+            raw = tmp_path / f"h{i}.wav"
+            subprocess.run(["espeak-ng", "-v", voice, "-s", str(speed), "-w", str(raw), text], check=True)
+            r = c.post(
+                "/v1/ptt",
+                files={"audio": ("h.wav", raw.read_bytes(), "audio/wav")},
+                data={"session_id": f"s{i}"},
+            )
+            typed = c.post("/v1/ptt", json={"transcript": text, "session_id": f"t{i}"})
+            assert r.status_code == 200 and typed.status_code == 200, r.text
+            agree.append((r.json()["decision"] == typed.json()["decision"], text, r.json()["transcript"]))
+    # real recognition errs: at most one of six may be misheard into another decision
+    assert sum(a for a, _, _ in agree) >= len(HELD_OUT) - 1, agree
 
 
 def _long_tone(seconds: float) -> bytes:
@@ -115,9 +150,7 @@ def test_audio_without_words_is_i_did_not_catch_that(live_asr: Live, monkeypatch
         if body["transcript"].strip():  # Whisper may still "hear" words in a hum: then force none
             from router._whisper import Transcript
 
-            monkeypatch.setattr(
-                WhisperASR, "transcribe", lambda self, s, prompt=None: Transcript(" . ", 1.0, 0.9)
-            )
+            monkeypatch.setattr(WhisperASR, "transcribe", lambda self, s, **kw: Transcript(" . ", 1.0, 0.9))
             r = c.post("/v1/ptt", files={"audio": ("h.wav", hum, "audio/wav")}, data={"session_id": "hum"})
             body = r.json()
         assert body["decision"]["kind"] == "clarify"
@@ -130,7 +163,7 @@ def test_asr_failure_never_takes_the_server_down(
 ) -> None:
     audio = speak("highlight the chairs", tmp_path / "q.wav")
 
-    def boom(self: WhisperASR, samples: np.ndarray, prompt: str | None = None) -> None:
+    def boom(self: WhisperASR, samples: np.ndarray, **kw: object) -> None:
         raise RuntimeError("ctranslate2 exploded")
 
     with live_asr.client(OPERATOR) as c:
