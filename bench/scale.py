@@ -39,18 +39,19 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 import psycopg  # noqa: E402
 from sqlalchemy.engine import make_url  # noqa: E402
 
-sys.path.append(
-    str(Path(__file__).resolve().parent)
-)  # after the packages: bench/router.py must not shadow them
+# after the packages (bench/router.py must not shadow ``router``): this folder and the race harness
+sys.path += [
+    str(Path(__file__).resolve().parent),
+    str(Path(__file__).resolve().parents[1] / "tests" / "tools"),
+]
+from accept_race_worker import race, stage  # noqa: E402
 from scale_serve import event_fanout, publish_cost, redis_xadd, serve_throughput  # noqa: E402
 
 from router import ConfirmationGate  # noqa: E402
 from scene_model import AgentStateStore, open_store  # noqa: E402
 from tools import Pose2D, ToolConfig, ToolContext, WallClock  # noqa: E402
-from tools._proposals import ProposalBook  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-WORKER = ROOT / "tests" / "tools" / "accept_race_worker.py"
 HOLDER = """
 import sys, time
 from scene_model import AgentStateStore
@@ -66,25 +67,9 @@ def _pct(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))]
 
 
-def _stage(state: AgentStateStore, n: int) -> list[str]:
-    book = ProposalBook(state, time.time, 3600.0, lambda p: None)
-    return [
-        book.create(
-            session_id=f"s{i}",
-            tool="navigate_to",
-            arguments={},
-            mission="navigate",
-            targets=[],
-            waypoints=[{"pose": {"x": 1.0, "y": 0.5, "yaw": 0.0}}],  # type: ignore[list-item]
-            scene_version=1,
-        )[0].proposal_id
-        for i in range(n)
-    ]
-
-
 def accept_latency(url: str, n: int) -> list[float]:
     state = AgentStateStore(url)
-    ids = _stage(state, n)
+    ids = stage(state, n, ttl_s=3600.0)
     ctx = ToolContext(open_store(url), ToolConfig(), clock=WallClock(), state=state)
     ctx.robot.set_pose(Pose2D(x=0.0, y=0.0, yaw=0.0))
     gate = ConfirmationGate(ctx, revalidate=False)
@@ -97,23 +82,12 @@ def accept_latency(url: str, n: int) -> list[float]:
     return out
 
 
-def race(url: str, n: int, tmp: Path) -> dict[str, Any]:
+def race_keys(url: str, n: int, tmp: Path) -> dict[str, Any]:
     state = AgentStateStore(url)
-    ids = _stage(state, n)
-    (tmp / "ids.json").write_text(json.dumps(ids))
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    start_at = time.time() + 5.0
-    procs = [
-        subprocess.Popen(
-            [sys.executable, str(WORKER), url, str(tmp / "ids.json"), str(start_at), str(tmp / f"w{k}.json")],
-            env=env,
-        )
-        for k in range(2)
-    ]
-    for p in procs:
-        p.wait()
+    ids = stage(state, n, ttl_s=3600.0)
+    t0 = time.time()
+    outs = race(url, ids, tmp)
     t_end = time.time()
-    outs = [json.loads((tmp / f"w{k}.json").read_text()) for k in range(2)]
     statuses = [s for o in outs for s in o["statuses"].values()]
     starts = [s for o in outs for s in o["starts"]]
     sent_once = {r.proposal_id for r in state.outbox_rows() if r.state == "sent"}
@@ -125,7 +99,7 @@ def race(url: str, n: int, tmp: Path) -> dict[str, Any]:
         "accept_race_duplicates": statuses.count("duplicate"),
         "accept_race_lost": len(set(ids) - sent_once),
         "accept_race_errors": sum(len(o["errors"]) for o in outs),
-        "accept_race_s": round(t_end - start_at, 2),
+        "accept_race_s": round(t_end - t0 - 4.0, 2),  # from the common start instant
     }
 
 
@@ -184,7 +158,7 @@ def main() -> int:
         if not args.skip_race:
             lat = accept_latency(url, args.latency_n)
             with tempfile.TemporaryDirectory() as d:
-                r = race(url, args.proposals, Path(d))
+                r = race_keys(url, args.proposals, Path(d))
             res |= {"accept_ms_p50": round(_pct(lat, 50), 2), "accept_ms_p99": round(_pct(lat, 99), 2), **r}
         res["failover_s"] = round(failover(url), 3)
         res |= publish_cost(url, args.events)

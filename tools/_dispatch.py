@@ -224,12 +224,17 @@ class Dispatcher:
         )
 
     def mission(self, proposal: Proposal) -> MissionInfo:
-        """A released proposal's mission: the robot's live record here, else the stored one."""
+        """A released proposal's mission: the robot's live record here, else the stored one. Mission
+        ids count per process, so a live record with this id counts only when it is this proposal's
+        (after a restart or a failover the new dispatcher's ``m1`` is another mission)."""
         if proposal.mission_id is not None:
             try:
-                return self.robot.mission(proposal.mission_id)
+                live = self.robot.mission(proposal.mission_id)
             except UnknownMissionError:
                 pass
+            else:
+                if live.proposal_id == proposal.proposal_id:
+                    return live
         m: MissionRecord | None = self.state.mission_of(proposal.proposal_id)
         if m is None:
             raise UnknownMissionError(f"proposal {proposal.proposal_id} has no mission", field="proposal_id")

@@ -18,7 +18,8 @@ import pytest
 from scene_fixture import publish
 from served_process import ROOT, Served
 
-from scene_model import open_store
+from scene_model import AgentStateStore, MissionRecord, open_store
+from scene_model._agent_records import MISSION_TERMINAL
 
 OP = {"Authorization": "Bearer dev-operator"}
 
@@ -146,3 +147,80 @@ def test_sqlite_refuses_several_workers_and_a_second_server(tmp_path: Path) -> N
     again = Served(db, tmp_path / "again.log")  # kill -9 left the lock file; the OS dropped the lock
     rc, _ = again.stop(signal.SIGTERM)
     assert rc == 0
+
+
+def _navigate(s: Served, session: str, point: tuple[float, float]) -> str:
+    r = httpx.post(
+        f"{s.url}/v1/tools/navigate_to",
+        json={"point": [point[0], point[1], 0.0]},
+        headers={**OP, "X-Session-Id": session},
+        timeout=30,
+    )
+    assert r.status_code == 200, r.text
+    return str(r.json()["proposal"]["proposal_id"])
+
+
+def _ended(state: AgentStateStore, pid: str, timeout: float = 90.0) -> MissionRecord:
+    deadline = time.monotonic() + timeout
+    while True:
+        m = state.mission_of(pid)
+        if m is not None and m.state in MISSION_TERMINAL:
+            return m
+        assert time.monotonic() < deadline, (pid, m)
+        time.sleep(0.1)
+
+
+@pytest.mark.postgres
+@pytest.mark.slow
+def test_kill_9_of_the_dispatchers_worker_during_20_missions(pg_url: str, tmp_path: Path) -> None:
+    """Two workers; 20 missions proposed on one worker and accepted on the other; the worker that
+    holds the robot's dispatcher is killed (``kill -9``) while mission 10 drives. The other takes
+    over: the next acceptance is executed (within the accepting request's 5 s wait), the mission the
+    dead worker was driving ends ``failed`` / ``server_restarted``, every other one arrives, and every
+    proposal was claimed and sent once."""
+    store = open_store(pg_url)
+    publish(store, 1)
+    store.close()
+    servers = {
+        s.proc.pid: s for s in (Served(pg_url, tmp_path / "a.log"), Served(pg_url, tmp_path / "b.log"))
+    }
+    state = AgentStateStore(pg_url)
+    goals = [(6.0, 1.7), (6.0, 1.1)]  # 0.6 m apart in front of the robot's start (6.0, 1.0)
+    killed: int | None = None
+    pids: list[str] = []
+    try:
+        for i in range(20):
+            live = [s for s in servers.values() if s.proc.poll() is None]
+            on, via = live[i % len(live)], live[(i + 1) % len(live)]
+            pid = _navigate(on, f"m{i}", goals[i % 2])
+            pids.append(pid)
+            r = httpx.post(f"{via.url}/v1/proposals/{pid}/accept", headers=OP, timeout=30)
+            assert r.status_code == 200 and r.json()["status"] == "executed", r.text
+            if i == 9:  # mid-mission: kill the dispatcher's worker
+                m = state.mission_of(pid)
+                assert m is not None and m.state not in MISSION_TERMINAL, m
+                killed = int(m.worker.split(":")[1])
+                servers[killed].kill()
+                continue
+            _ended(state, pid)
+        assert killed is not None
+        missions = {p: _ended(state, p) for p in pids}
+        survivor = next(p for p in servers if p != killed)
+        for i, p in enumerate(pids):
+            m = missions[p]
+            if i == 9:
+                assert (m.state, m.cause) == ("failed", "server_restarted"), m
+            else:
+                assert m.state == "arrived", (i, m)
+            assert int(m.worker.split(":")[1]) == (killed if i <= 9 else survivor), (i, m.worker)
+        rows = state.outbox_rows()
+        assert sorted(r.proposal_id for r in rows) == sorted(pids)  # one row each: claimed once
+        assert all(r.state == "sent" and r.mission_id == missions[r.proposal_id].mission_id for r in rows)
+        # mission ids count per process (the survivor's m1 is not the dead worker's m1): a mission is
+        # its proposal's row, named by (dispatcher, mission id)
+        assert len({(m.worker, m.mission_id) for m in missions.values()}) == 20
+    finally:
+        state.close()
+        for s in servers.values():
+            if s.proc.poll() is None:
+                s.stop(signal.SIGTERM)

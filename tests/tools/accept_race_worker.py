@@ -1,4 +1,5 @@
-"""One server worker of the acceptance race: the gate and the dispatcher over a shared store.
+"""The acceptance race: ``stage`` and ``race`` (used by tests/tools/test_exactly_once.py and
+bench/scale.py) and one server worker of it.
 
 ``python accept_race_worker.py URL IDS_FILE START_AT OUT_JSON``: waits for the wall-clock instant
 ``START_AT``, then accepts every proposal id in ``IDS_FILE`` through ``ConfirmationGate.accept``
@@ -8,14 +9,65 @@ while a timer thread drains the dispatcher (the server's tick); writes what it s
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from router import ConfirmationGate
 from scene_model import AgentStateStore, open_store
 from tools import Pose2D, ToolConfig, ToolContext, WallClock
+from tools._proposals import ProposalBook
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def stage(state: AgentStateStore, n: int, ttl_s: float = 600.0) -> list[str]:
+    """``n`` pending proposals, one per session (a new one in a session supersedes the older)."""
+    book = ProposalBook(state, time.time, ttl_s, lambda p: None)
+    ids = []
+    for i in range(n):
+        p, _ = book.create(
+            session_id=f"s{i}",
+            tool="navigate_to",
+            arguments={"place": "dock"},
+            mission="navigate",
+            targets=[],
+            waypoints=[{"pose": {"x": 1.0 + i * 1e-3, "y": 0.5, "yaw": 0.0}}],  # type: ignore[list-item]
+            scene_version=1,
+        )
+        ids.append(p.proposal_id)
+    return ids
+
+
+def race(
+    url: str, ids: list[str], tmp: Path, *, workers: int = 2, timeout_s: float | None = None
+) -> list[dict[str, Any]]:
+    """``workers`` processes accept every id at the same instant; what each saw (``statuses``,
+    ``errors``, ``starts``: the robot's start calls, ``sent``)."""
+    (tmp / "ids.json").write_text(json.dumps(ids))
+    start_at = time.time() + 4.0  # all imported and connected by then
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    procs = [
+        subprocess.Popen(
+            [sys.executable, __file__, url, str(tmp / "ids.json"), str(start_at), str(tmp / f"w{k}.json")],
+            env=env,
+        )
+        for k in range(workers)
+    ]
+    try:
+        for p in procs:
+            if p.wait(timeout=timeout_s) != 0:
+                raise RuntimeError(f"race worker exited {p.returncode}")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return [json.loads((tmp / f"w{k}.json").read_text()) for k in range(workers)]
 
 
 def main(url: str, ids_file: str, start_at: float, out: str) -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -10,33 +9,14 @@ import time
 from pathlib import Path
 
 import pytest
+from accept_race_worker import race, stage
 from scene_fixture import FAST, publish
 
 from router import ConfirmationGate
 from scene_model import AgentStateStore, StoreUnavailableError, open_store
 from tools import Pose2D, ProposalStateError, ToolContext, WallClock, execute
-from tools._proposals import ProposalBook
 
-WORKER = Path(__file__).with_name("accept_race_worker.py")
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _stage(state: AgentStateStore, n: int) -> list[str]:
-    """``n`` pending proposals, one per session (a new one in a session supersedes the older)."""
-    book = ProposalBook(state, time.time, 600.0, lambda p: None)
-    ids = []
-    for i in range(n):
-        p, _ = book.create(
-            session_id=f"s{i}",
-            tool="navigate_to",
-            arguments={"place": "dock"},
-            mission="navigate",
-            targets=[],
-            waypoints=[{"pose": {"x": 1.0 + i * 1e-3, "y": 0.5, "yaw": 0.0}}],  # type: ignore[list-item]
-            scene_version=1,
-        )
-        ids.append(p.proposal_id)
-    return ids
 
 
 @pytest.mark.postgres
@@ -45,33 +25,8 @@ def test_two_workers_race_every_acceptance(pg_url: str, tmp_path: Path) -> None:
     n = int(os.environ.get("COGREAL_RACE_N", "200"))
     state = AgentStateStore(pg_url)
     try:
-        ids = _stage(state, n)
-        (tmp_path / "ids.json").write_text(json.dumps(ids))
-        start_at = time.time() + 4.0  # both imported and connected by then
-        env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-        procs = [
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    str(WORKER),
-                    pg_url,
-                    str(tmp_path / "ids.json"),
-                    str(start_at),
-                    str(tmp_path / f"w{k}.json"),
-                ],
-                env=env,
-            )
-            for k in range(2)
-        ]
-        try:
-            for p in procs:
-                assert p.wait(timeout=50) == 0
-        finally:
-            for p in procs:
-                if p.poll() is None:
-                    p.kill()
-                    p.wait()
-        outs = [json.loads((tmp_path / f"w{k}.json").read_text()) for k in range(2)]
+        ids = stage(state, n)
+        outs = race(pg_url, ids, tmp_path, timeout_s=50)
         assert outs[0]["errors"] == [] and outs[1]["errors"] == []
         for pid in ids:  # each proposal: one worker released it, the other was told duplicate
             got = sorted(o["statuses"][pid] for o in outs)
@@ -94,7 +49,7 @@ def test_two_workers_race_every_acceptance(pg_url: str, tmp_path: Path) -> None:
 def test_accept_is_conditional_and_queues_one_release(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'a.db'}"
     a, b = AgentStateStore(url), AgentStateStore(url)  # two handles, as two processes would hold
-    (pid,) = _stage(a, 1)
+    (pid,) = stage(a, 1)
     assert a.accept_proposal(pid, "ok", time.time(), "robot") is not None
     assert b.accept_proposal(pid, "ok", time.time(), "robot") is None  # no longer pending
     assert b.move_proposal(pid, "declined", "late", time.time()) is None
@@ -108,7 +63,7 @@ def test_accept_is_conditional_and_queues_one_release(tmp_path: Path) -> None:
 
 def test_accepting_an_expired_proposal_queues_nothing(tmp_path: Path) -> None:
     st = AgentStateStore(f"sqlite:///{tmp_path / 'e.db'}")
-    (pid,) = _stage(st, 1)
+    (pid,) = stage(st, 1)
     rec = st.get_proposal(pid)
     assert rec is not None
     assert st.accept_proposal(pid, "late", rec.expires_at + 1.0, "robot") is None
@@ -227,7 +182,7 @@ def test_a_release_nobody_sent_in_time_is_failed_not_sent_late(tmp_path: Path) -
     on a goal the operator was told had not been sent."""
     url = f"sqlite:///{tmp_path / 'q.db'}"
     state = AgentStateStore(url)
-    (fresh,) = _stage(state, 1)
+    (fresh,) = stage(state, 1)
     t_accept = time.time()
     assert state.accept_proposal(fresh, "ok", t_accept, "robot") is not None
     store = open_store(url)
@@ -241,7 +196,32 @@ def test_a_release_nobody_sent_in_time_is_failed_not_sent_late(tmp_path: Path) -
     assert row is not None and row.state == "failed" and "nothing was sent" in (row.error or "")
     assert ctx.robot.missions() == [] and ctx.dispatcher.sent == 0
     # a row queued just now is sent by the same drain
-    (now_one,) = _stage(state, 1)
+    (now_one,) = stage(state, 1)
     assert state.accept_proposal(now_one, "ok", t_accept + FAST.dispatch_wait_s + 1, "robot") is not None
     assert ctx.dispatcher.drain() == [now_one]
     assert [m.proposal_id for m in ctx.robot.missions()] == [now_one]
+
+
+def test_a_mission_id_reused_by_the_next_dispatcher_does_not_answer_for_an_older_proposal(
+    tmp_path: Path,
+) -> None:
+    """Old code: mission ids count per process (``m1``, ``m2``...), so after a restart (or a
+    failover) the new dispatcher's ``m1`` answered for the dead one's ``m1``: the status of an older
+    proposal was another proposal's live mission. Now the live record counts only when it is that
+    proposal's; else the stored mission answers."""
+    url = f"sqlite:///{tmp_path / 'ids.db'}"
+    store = open_store(url)
+    publish(store, 1)
+    ctx = ToolContext(store, FAST, clock=WallClock(), state=AgentStateStore(url))
+    old = execute(ctx, "navigate_to", {"object_id": 1}, "s1").proposal  # type: ignore[attr-defined]
+    first = ConfirmationGate(ctx).accept(old.proposal_id, role="operator")
+    assert first.mission is not None
+    ctx.close_state()
+    ctx2 = ToolContext(open_store(url), FAST, clock=WallClock(), state=AgentStateStore(url))
+    new = execute(ctx2, "navigate_to", {"object_id": 2}, "s2").proposal  # type: ignore[attr-defined]
+    second = ConfirmationGate(ctx2).accept(new.proposal_id, role="operator")
+    assert second.mission is not None and second.mission.mission_id == first.mission.mission_id  # reused
+    got = ctx2.dispatcher.mission(ctx2.proposals.get(old.proposal_id))
+    assert got.proposal_id == old.proposal_id
+    assert (got.status, got.cause) == ("failed", "server_restarted")
+    ctx2.close_state()
