@@ -51,7 +51,7 @@ class _Server:
         cmd += ["--no-embeddings", "--workers", str(workers)]
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
         self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=self._log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300
         while True:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"cogreal serve exited: {log.read_text()[-2000:]}")
@@ -63,7 +63,18 @@ class _Server:
             if time.monotonic() > deadline:
                 raise RuntimeError("cogreal serve did not come up")
             time.sleep(0.2)
-        time.sleep(1.0 if workers == 1 else 3.0)  # every worker up (the first answer may be the first worker)
+        # every worker up and its models (speech) loaded: 3 s of answers, each on a new connection
+        # (the kernel spreads them over the workers), all saying models_ready
+        ready_since = None
+        while ready_since is None or time.monotonic() - ready_since < 3.0:
+            if time.monotonic() > deadline:
+                raise RuntimeError("cogreal serve's models did not load")
+            try:
+                ok = httpx.get(f"{self.base}/healthz", timeout=5).json().get("models_ready") is True
+            except httpx.HTTPError:
+                ok = False
+            ready_since = (ready_since or time.monotonic()) if ok else None
+            time.sleep(0.1)
 
     def cpu_s(self) -> float:
         """User + system seconds of the server and its worker processes so far."""

@@ -21,7 +21,6 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event, text
-from sqlalchemy.engine import make_url
 from sqlalchemy.pool import StaticPool
 
 from ._agent_records import (
@@ -37,9 +36,9 @@ from ._agent_records import (
     _proposal,
     proposal_key,
 )
-from ._db import mapped_db_errors
+from ._db import mapped_db_errors, store_backend
 from ._dispatch_lease import DispatchLease
-from ._errors import StoreRuntimeError, StoreUnavailableError
+from ._errors import StoreRuntimeError
 from ._event_log import EventLog
 from ._migrate import ensure_schema, stored_schema_version
 from ._tables import STORE_SCHEMA_VERSION
@@ -50,15 +49,8 @@ class AgentStateStore:
 
     def __init__(self, url: str, *, lock_timeout_s: float = 5.0) -> None:
         self.url = url
-        try:
-            parsed = make_url(url)
-        except Exception as exc:  # sqlalchemy raises ArgumentError for malformed URLs
-            raise StoreUnavailableError(f"not a database URL: {url!r}", field="url") from exc
-        self.backend = parsed.get_backend_name()
-        if self.backend not in ("sqlite", "postgresql"):
-            raise StoreUnavailableError(f"unsupported backend {self.backend!r}", field="url")
+        self.backend, self.in_memory = store_backend(url)  # the same URL rules as SceneStore
         self._lock_timeout_s = lock_timeout_s
-        self.in_memory = self.backend == "sqlite" and parsed.database in (None, "", ":memory:")
         self._mem_lock = threading.Lock()
         with mapped_db_errors("open agent state"):
             self._engine = self._make_engine(url)
@@ -597,24 +589,36 @@ class AgentStateStore:
     # -- sessions -------------------------------------------------------------------------------
     def save_session(
         self, session_id: str, *, scene_id: str, owner: str | None, now: float, body: dict[str, Any]
-    ) -> None:
+    ) -> int:
+        """Write the session; returns its new ``row_version``."""
         b = json.dumps(body, separators=(",", ":"))
+        args = {"sc": scene_id, "o": owner, "t": now, "b": b, "s": session_id}
         with mapped_db_errors("save session"), self._tx() as conn:
-            n = conn.execute(
+            v = conn.execute(
                 text(
                     "UPDATE agent_session SET scene_id = :sc, owner = :o, updated_at = :t, "
-                    "row_version = row_version + 1, body_json = :b WHERE session_id = :s"
+                    "row_version = row_version + 1, body_json = :b WHERE session_id = :s RETURNING row_version"
                 ),
-                {"sc": scene_id, "o": owner, "t": now, "b": b, "s": session_id},
-            ).rowcount
-            if n == 0:
+                args,
+            ).scalar()
+            if v is None:
                 conn.execute(
                     text(
                         "INSERT INTO agent_session (session_id, scene_id, owner, updated_at, row_version, "
                         "body_json) VALUES (:s, :sc, :o, :t, 1, :b)"
                     ),
-                    {"sc": scene_id, "o": owner, "t": now, "b": b, "s": session_id},
+                    args,
                 )
+                v = 1
+        return int(v)
+
+    def session_version(self, session_id: str) -> int | None:
+        """The stored ``row_version`` of a session (None: not stored): a cache's freshness check."""
+        with mapped_db_errors("read session"), self._rd() as conn:
+            v = conn.execute(
+                text("SELECT row_version FROM agent_session WHERE session_id = :s"), {"s": session_id}
+            ).scalar()
+        return None if v is None else int(v)
 
     def load_session(self, session_id: str) -> SessionRecord | None:
         with mapped_db_errors("read session"), self._rd() as conn:

@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event
+from sqlalchemy.engine import make_url
 from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError, SQLAlchemyError
 
 from ._errors import SceneModelError, StoreRuntimeError, StoreUnavailableError, WriterConflictError
@@ -34,6 +35,21 @@ def mapped_db_errors(what: str) -> Iterator[None]:
         raise StoreUnavailableError(f"{what}: {exc.orig}") from exc
     except SQLAlchemyError as exc:
         raise StoreUnavailableError(f"{what}: {exc}") from exc
+
+
+def store_backend(url: str) -> tuple[str, bool]:
+    """(backend, in memory) of a store URL; ``StoreUnavailableError`` (field ``url``) for a malformed
+    URL or a backend other than SQLite and PostgreSQL (``SceneStore`` and ``AgentStateStore``)."""
+    try:
+        parsed = make_url(url)
+    except Exception as exc:  # sqlalchemy raises ArgumentError for malformed URLs
+        raise StoreUnavailableError(f"not a database URL: {url!r}", field="url") from exc
+    backend = parsed.get_backend_name()
+    if backend not in ("sqlite", "postgresql"):
+        raise StoreUnavailableError(
+            f"unsupported backend {backend!r}: use sqlite:///FILE.db or postgresql+psycopg://...", field="url"
+        )
+    return backend, backend == "sqlite" and parsed.database in (None, "", ":memory:")
 
 
 def make_engines(

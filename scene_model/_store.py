@@ -26,15 +26,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import Connection, select, text
-from sqlalchemy.engine import make_url
 
 from ._api import SceneStoreAPI
 from ._artifacts import Artifact, ArtifactInfo, check_artifact, read_artifact, write_artifact
 from ._codec import assemble_snapshot, decode_object, parse_snapshot
-from ._db import make_engines, mapped_db_errors
+from ._db import make_engines, mapped_db_errors, store_backend
 from ._errors import (
     SnapshotValidationError,
-    StoreUnavailableError,
     UnknownObjectError,
     UnknownVersionError,
     VersionConflictError,
@@ -96,16 +94,7 @@ class SceneStore:
     def __init__(self, url: str, *, writer_timeout_s: float = 5.0, echo: bool = False) -> None:
         self.url = url
         self._writer_timeout_s = writer_timeout_s
-        try:
-            parsed = make_url(url)
-        except Exception as exc:  # sqlalchemy raises ArgumentError for malformed URLs
-            raise StoreUnavailableError(f"not a database URL: {url!r}", field="url") from exc
-        self.backend = parsed.get_backend_name()
-        if self.backend not in ("sqlite", "postgresql"):
-            raise StoreUnavailableError(
-                f"unsupported backend {self.backend!r}: use sqlite:///FILE.db or postgresql+psycopg://...",
-                field="url",
-            )
+        self.backend, _ = store_backend(url)
         self._lock = threading.Lock()
         self._scene_cache: dict[str, _SceneCache] = {}
         self._lineage: dict[str, _LineageCache] = {}

@@ -95,6 +95,9 @@ class ToolContext:
             wait_s=self.config.dispatch_wait_s,
         )
         self._sessions: dict[str, SessionState] = {}
+        # several server processes share a PostgreSQL store: a cached session is checked against the
+        # stored row_version before use (one indexed read); SQLite has one serving process
+        self.shared_state = self.state.backend == "postgresql"
         self.owner_of: Callable[[str], str | None] | None = None  # the server's session owners
         self._lock = threading.RLock()
         self._view: SceneView | None = None
@@ -112,14 +115,17 @@ class ToolContext:
         (a read in a session nobody opened creates nothing)."""
         with self._lock:
             s = self._sessions.get(session_id)
-            if s is not None:
+            if s is not None and (not self.shared_state or self._fresh(session_id, s)):
                 return s
             rec = self.state.load_session(session_id)
             if rec is not None:
                 s = SessionState.from_body(session_id, self.config.history_limit, rec.body)
                 s.owner = rec.owner
+                s.stored_version = rec.row_version
                 self._sessions[session_id] = s
                 return s
+            if s is not None:
+                return s  # kept here, not stored yet
             s = SessionState(session_id, self.config.history_limit)
             if create:
                 self._sessions[session_id] = s
@@ -133,9 +139,17 @@ class ToolContext:
             return
         if self.owner_of is not None:
             s.owner = self.owner_of(session_id) or s.owner
-        self.state.save_session(
+        s.stored_version = self.state.save_session(
             session_id, scene_id=self.config.scene_id, owner=s.owner, now=self.clock.now(), body=s.to_body()
         )
+
+    def _fresh(self, session_id: str, s: SessionState) -> bool:
+        """Whether the cached copy is the stored one (another worker may have written it since)."""
+        try:
+            v = self.state.session_version(session_id)
+        except StoreRuntimeError:
+            return True  # the store is away: serve the cached copy
+        return v is None or v == s.stored_version
 
     def close_state(self) -> None:
         """Give up the dispatcher lease, stop the event feed and close the agent state store (the

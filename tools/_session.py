@@ -33,6 +33,7 @@ class SessionState:
         self.operator_pose: Pose2D | None = None
         self.history: deque[DialogueTurn] = deque(maxlen=history_limit)
         self.owner: str | None = None  # the principal that opened it (set by the server)
+        self.stored_version = 0  # the store row's row_version this copy was loaded from or saved as
         self.lock = threading.RLock()
 
     def add_turn(self, turn: DialogueTurn) -> None:

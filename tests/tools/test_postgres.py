@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from scene_fixture import FAST, publish
 
-from scene_model import open_store
+from scene_model import AgentStateStore, open_store
 from tools import ToolContext, UnresolvableObjectError, execute
 
 
@@ -28,3 +28,23 @@ def test_tools_on_postgres(pg_url: str) -> None:
         assert ctx.execute_proposal(p.proposal_id).status == "accepted"
     finally:
         store.close()
+
+
+def test_a_session_cached_by_one_worker_sees_what_another_wrote(pg_url: str) -> None:
+    """Old code: each process kept its copy of a session once loaded, so on two workers the dialogue
+    each saw (and wrote back) lost the other's turns. Now a cached session is checked against the
+    stored ``row_version`` and reloaded when another process wrote it."""
+    store = open_store(pg_url)
+    publish(store, 1)
+    a = ToolContext(store, FAST, state=AgentStateStore(pg_url))
+    b = ToolContext(open_store(pg_url), FAST, state=AgentStateStore(pg_url))
+    try:
+        execute(a, "scene_summary", {}, "s1")
+        execute(b, "list_objects", {}, "s1")
+        execute(a, "quality_report", {}, "s1")
+        tools = [t.tool for t in b.session("s1").history if t.tool]
+        assert tools == ["scene_summary", "list_objects", "quality_report"], tools
+    finally:
+        for c in (a, b):
+            c.close_state()
+            c.store.close()
