@@ -34,7 +34,12 @@ class CompletionConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     enabled: bool = Field(default=True, description="complete objects' surfaces at finish()")
-    margin: float = Field(default=0.02, ge=0, description="the object's box is grown by this much, metres")
+    margin: float = Field(
+        default=0.0,
+        ge=0,
+        description="the object's box is grown by this much, metres (2 cm: 23% of the completed points off the "
+        "object, mostly floor around its foot; 0: 13%)",
+    )
     reach: float = Field(
         default=0.3, gt=0, description="a surface point's nearest Label Splat must be within this, metres"
     )
