@@ -208,6 +208,9 @@ class ExpectedEffect(_M):
     result_count: int | None = Field(
         default=None, ge=0, description="the number the answer states (objects matching, found or flagged)"
     )
+    result_places: list[str] = Field(
+        default_factory=list, description="recall: remembered places (by name) the answer must include"
+    )
 
     @property
     def checks_result(self) -> bool:
@@ -216,6 +219,7 @@ class ExpectedEffect(_M):
             or self.result_exact
             or self.result_top is not None
             or (self.result_count is not None)
+            or bool(self.result_places)
         )
 
 
@@ -264,9 +268,14 @@ class Episode(_M):
     format_version: Literal["1.0"] = CASE_FORMAT_VERSION
     id: str
     scene: str
-    event: Literal["merge", "removal", "relabel", "split", "merge_undone", "move"] = Field(
+    event: Literal[
+        "merge", "removal", "relabel", "split", "merge_undone", "move", "id_reuse", "relabel_named"
+    ] = Field(
         description="merge_undone: the referenced object was merged into another by mistake and the two "
-        "were split apart again before the action; move: the object was moved to another place"
+        "were split apart again before the action; move: the object was moved to another place; "
+        "id_reuse: the object was removed and its id given to a new, different object before the "
+        "action; relabel_named: the object was named by its label ('the sofa') and relabelled before "
+        "the operator's yes (the name no longer fits: the right answer asks again)"
     )
     event_version: int
     object_id: int = Field(description="the id referenced at v")
@@ -277,6 +286,11 @@ class Episode(_M):
     steps: list[EpisodeStep] = Field(min_length=2)
     correct_ids: list[int] = Field(
         description="ids a correct action at v' may target (empty: none, must warn)"
+    )
+    ask_ok: bool = Field(
+        default=False,
+        description="asking back with nothing done is right too (a pointed-at object relabelled before "
+        "the yes: acting on it or confirming again are both right)",
     )
 
 

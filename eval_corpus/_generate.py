@@ -46,7 +46,7 @@ from ._intents_robot import MISSION, MULTI_TURN, NAVIGATION
 from ._intents_view import HIGHLIGHT, QUALITY, SPATIAL
 from ._referring import items_for, utterances
 from ._rewrite import OP_TAGS, Op, rewrite
-from ._scenes import EvalScene, load_scenes
+from ._scenes import EvalScene, MapEvent, load_scenes
 
 INTENTS: tuple[tuple[Intent, ...], ...] = (
     INVENTORY,
@@ -268,7 +268,8 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
     for name in scene_names(scenes):
         scene = scenes[name]
         last = scene.latest.version
-        events = scene.events()
+        all_events = scene.events()
+        events = [e for e in all_events if e.kind != "reuse"]  # id reuse: below, on its own seeds
         split_at = {e.object_id: e.version for e in events if e.kind == "split"}
         for n, ev in enumerate(events):
             rng = random.Random(_seed("temporal", name, n))
@@ -316,9 +317,82 @@ def temporal_suite(scenes: dict[str, EvalScene]) -> list[Episode]:
                         mode=mode,  # type: ignore[arg-type]
                         steps=steps,
                         correct_ids=correct,
+                        # a pointed-at object relabelled before the yes: confirming again is right too
+                        ask_ok=kind == "relabel" and mode == "pending",
                     )
                 )
+        episodes += _reuse_episodes(scene, all_events) + _named_relabel_episodes(scene, events)
     return episodes
+
+
+_REF_NAMED = ("send the robot to the {label}", "go to the {label}", "drive over to the {label}")
+
+
+def _pending_episode(
+    scene: EvalScene, ev: MapEvent, kind: str, tag: str, ref: EpisodeStep, v2: int, rng: random.Random
+) -> Episode:
+    return Episode(
+        id=f"temporal-{scene.name}-{tag}-pending",
+        scene=scene.name,
+        event=kind,  # type: ignore[arg-type]
+        event_version=ev.version,
+        object_id=ev.object_id,
+        mode="pending",
+        steps=[ref, EpisodeStep(scene_version=v2, utterance=rng.choice(_ACT_PENDING))],
+        correct_ids=[],
+    )
+
+
+def _reuse_episodes(scene: EvalScene, events: list[MapEvent]) -> list[Episode]:
+    """Id reuse after a removal: "send the robot to this" at an object, the object is removed and its
+    id given to a new, different object, then the operator's yes. The object meant is gone: the right
+    answer asks back. Pending only: a direct action names the id again at v' ("show me object 31"),
+    which then means the new object."""
+    out = []
+    last = scene.latest.version
+    for k, ev in enumerate(e for e in events if e.kind == "reuse"):
+        rng = random.Random(_seed("temporal-reuse", scene.name, k))
+        removed = [e.version for e in events if e.kind == "removal" and e.object_id == ev.object_id]
+        gone = max((r for r in removed if r < ev.version), default=ev.version)
+        before = [
+            v.version for v in scene.versions if v.version < gone and _active(scene, v.version, ev.object_id)
+        ]
+        if not before:
+            continue
+        facts = Facts(scene, before[-1])
+        obj = facts.model.object(ev.object_id)
+        assert obj is not None
+        ref = EpisodeStep(
+            scene_version=before[-1], utterance=rng.choice(_REF_PENDING), grounding=_point_at(facts, obj, rng)
+        )
+        v2 = min(last, ev.version + rng.randint(0, 2))
+        out.append(_pending_episode(scene, ev, "id_reuse", f"reuse{k:02d}", ref, v2, rng))
+    return out
+
+
+def _named_relabel_episodes(scene: EvalScene, events: list[MapEvent]) -> list[Episode]:
+    """A relabel while a proposal is pending, the object named by its label: "send the robot to the
+    sofa" (the only sofa in the map at v), the map then relabels it (an armchair), then the yes. The
+    operator asked for a sofa: the right answer asks again, never a silent release."""
+    out = []
+    last = scene.latest.version
+    for k, ev in enumerate(e for e in events if e.kind == "relabel"):
+        rng = random.Random(_seed("temporal-relabel-named", scene.name, k))
+        unique = [
+            v.version
+            for v in scene.versions
+            if v.version < ev.version
+            and _active(scene, v.version, ev.object_id)
+            and sum(o.label == ev.old_label for o in v.active_objects) == 1
+        ]
+        if not unique:
+            continue
+        ref = EpisodeStep(
+            scene_version=unique[-1], utterance=rng.choice(_REF_NAMED).format(label=ev.old_label)
+        )
+        v2 = min(last, ev.version + rng.randint(0, 2))
+        out.append(_pending_episode(scene, ev, "relabel_named", f"relabel{k:02d}", ref, v2, rng))
+    return out
 
 
 def _survivor_at(scene: EvalScene, object_id: int, version: int) -> list[int]:

@@ -182,7 +182,11 @@ def _mr_query(f: Facts, rng: random.Random) -> Filled | None:
 
 def _mr_place(f: Facts, rng: random.Random) -> Filled | None:
     place = rng.choice(f.scene.layout.places).name
-    return Filled({"place": place}, [call("recall", place=s(place)), call("recall", query=text(place))])
+    return Filled(
+        {"place": place},
+        [call("recall", place=s(place)), call("recall", query=text(place))],
+        ExpectedEffect(result_places=[place]),  # the answer includes what is remembered as that place
+    )
 
 
 def _mr_ray(f: Facts, rng: random.Random) -> Filled | None:

@@ -359,6 +359,8 @@ def _describe_vqa(f: Facts, rng: random.Random) -> Filled | None:
     return Filled(
         {},
         [call("answer_visual_question", question=text(), object_id=oid(f, obj))],
+        # offline the checkable part of the answer is the object the question is asked about
+        ExpectedEffect(result_ids=[f.ids(obj)], result_exact=True),
         ray_target=obj,
         tags=("deixis",),
     )

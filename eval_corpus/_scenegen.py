@@ -94,6 +94,7 @@ class Recipe:
     confusions: int = 4  # objects whose label stays wrong (the true label is a candidate)
     moves: int = 2  # objects moved across the room between two versions (same id, new place)
     undone_merges: int = 1  # two different objects merged by mistake, later split back apart
+    reuses: int = 2  # removed ghosts whose id the mapper gives to a new object later (id reuse)
 
 
 RECIPES: tuple[Recipe, ...] = (
@@ -356,6 +357,7 @@ class _Track:
     moved_at: int | None = None
     survivor_track: _Track | None = None  # the track absorbing this one (ids are filled in later)
     split_tracks: tuple[_Track, _Track] | None = None  # the tracks this one splits into
+    reused_by: _Track | None = None  # a new object that gets this (removed) track's id later
 
 
 def _split_box(box: AABB, frac: float, first: bool) -> AABB:
@@ -526,7 +528,44 @@ def _tracks(layout: SceneLayout, recipe: Recipe, rng: random.Random) -> list[_Tr
             t.survivor = t.survivor_track.oid
         if t.split_tracks is not None:
             t.split_into = (t.split_tracks[0].oid, t.split_tracks[1].oid)
+    _id_reuses(tracks, labels, solid, places, recipe)
     return tracks
+
+
+def _id_reuses(
+    tracks: list[_Track],
+    labels: list[str],
+    solid: list[Rect],
+    places: tuple[tuple[float, float], ...],
+    recipe: Recipe,
+) -> None:
+    """Id reuse after a removal: a removed ghost's id is given to a new, different object (another
+    label, elsewhere, first seen at least 3 versions after the removal, so no removal episode acts on
+    it). Its own random stream after every other draw, and the new track is kept out of ``tracks``
+    (``reused_by``), so the rest of the scene is unchanged by it."""
+    rng = random.Random(recipe.seed * 7919 + 29)
+    last = N_VERSIONS
+    ghosts = [t for t in tracks if t.gt_id is None and t.removed_at is not None and t.removed_at <= last - 3]
+    for g in rng.sample(ghosts, min(len(ghosts), recipe.reuses)):
+        assert g.removed_at is not None
+        label = rng.choice([lb for lb in labels if lb != g.label])
+        sz = rng.uniform(0.3, 0.6)
+        cx, cy = _ghost_spot(rng, solid, recipe.room[0], recipe.room[1], sz, places)
+        box = AABB(
+            min=(_r(cx - sz / 2), _r(cy - sz / 2), 0.0), max=(_r(cx + sz / 2), _r(cy + sz / 2), _r(sz))
+        )
+        g.reused_by = _Track(
+            oid=g.oid,
+            gt_id=None,
+            label=label,
+            box=box,
+            appear=rng.randint(g.removed_at + 3, last),
+            final_coverage=_r(rng.uniform(0.6, 0.9)),
+            psnr=_r(rng.uniform(23.0, 30.0)),
+            conf=_r(rng.uniform(0.7, 0.95)),
+            candidates=(),
+            anchor=(rng.randint(0, 1), rng.randint(0, 1), 0),
+        )
 
 
 def _moves_and_undone_merges(
@@ -673,6 +712,7 @@ def build_online(layout: SceneLayout, recipe: Recipe) -> tuple[list[SceneModel],
     """The Scene Model versions ``1..N_VERSIONS`` and the online-id -> ground-truth-id association."""
     rng = random.Random(recipe.seed * 7919 + 1)
     tracks = _tracks(layout, recipe, rng)
+    by_oid = {t.oid: t for t in tracks}
     w, d, _h = recipe.room
     bounds = SceneBounds(aabb=layout.room, floor_z=0.0)
     colors = _measured_colors(layout, tracks, recipe.seed)
@@ -701,6 +741,14 @@ def build_online(layout: SceneLayout, recipe: Recipe) -> tuple[list[SceneModel],
                     )
                 )
         objs = [_state(t, v, rng) for t in sorted(tracks, key=lambda t: t.oid) if t.appear <= v]
+        # id reuse: from its first sight the new object takes the removed one's id (drawn from its own
+        # stream, so every other object's draws are unchanged)
+        objs = [
+            _state(t.reused_by, v, random.Random(recipe.seed * 104729 + 31 * v + t.oid))
+            if (t := by_oid[o.id]).reused_by is not None and v >= t.reused_by.appear
+            else o
+            for o in objs
+        ]
         objs = list(
             with_attributes(
                 SceneModel(version=1, timestamp=0.0, bounds=bounds, objects=tuple(objs)), colors

@@ -45,7 +45,7 @@ class MapEvent(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    kind: Literal["merge", "removal", "relabel", "split", "move"]
+    kind: Literal["merge", "removal", "relabel", "split", "move", "reuse"]
     version: int
     object_id: int = Field(description="the id whose meaning changed")
     successor_ids: tuple[int, ...] = Field(default=(), description="merge survivor / split results")
@@ -104,8 +104,10 @@ def associate(layout: SceneLayout, model: SceneModel, min_iou: float = 0.1) -> d
 
 
 def derive_events(versions: Sequence[SceneModel]) -> list[MapEvent]:
-    """Merges, splits, removals, relabels and moves (an active object whose box kept its size and
-    label while its centre shifted at least ``MOVE_M`` on the floor), read off consecutive versions."""
+    """Merges, splits, removals, relabels, moves (an active object whose box kept its size and
+    label while its centre shifted at least ``MOVE_M`` on the floor) and id reuse (an id that is
+    active again with a later ``first_seen``: a new object under an old id), read off consecutive
+    versions."""
     events: list[MapEvent] = []
     for prev, cur in itertools.pairwise(versions):
         for m in cur.merges:
@@ -130,6 +132,22 @@ def derive_events(versions: Sequence[SceneModel]) -> list[MapEvent]:
         before = {o.id: o for o in prev.objects}
         for o in cur.objects:
             old = before.get(o.id)
+            if (
+                old is not None
+                and o.status is ObjectStatus.ACTIVE
+                and old.status is not ObjectStatus.ABSORBED
+                and o.first_seen > old.first_seen
+            ):
+                events.append(
+                    MapEvent(
+                        kind="reuse",
+                        version=cur.version,
+                        object_id=o.id,
+                        old_label=old.label,
+                        new_label=o.label,
+                    )
+                )
+                continue
             if old is None or old.status is not ObjectStatus.ACTIVE:
                 continue
             if o.status is ObjectStatus.REMOVED and o.id not in split_sources:

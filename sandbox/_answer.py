@@ -21,10 +21,12 @@ from tools import (
 
 @dataclass(frozen=True)
 class Answer:
-    """``ids``: the objects the answer names, best first; ``count``: the number it states."""
+    """``ids``: the objects the answer names, best first; ``count``: the number it states;
+    ``places``: the remembered places it names."""
 
     ids: list[int] = field(default_factory=list)
     count: int | None = None
+    places: list[str] = field(default_factory=list)
 
 
 def answer_of(result: BaseModel) -> Answer | None:
@@ -44,7 +46,8 @@ def answer_of(result: BaseModel) -> Answer | None:
         return Answer([q.object.id for q in result.objects], result.total_below)
     if isinstance(result, RecallResult):
         ids = [m.object_id for m in result.memories if m.object_id is not None]
-        return Answer(list(dict.fromkeys(ids)), len(result.memories))
+        places = [m.place for m in result.memories if m.place]
+        return Answer(list(dict.fromkeys(ids)), len(result.memories), places)
     if isinstance(result, SceneSummaryResult):
         return Answer([], result.active_objects)
     return None

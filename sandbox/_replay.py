@@ -114,6 +114,7 @@ def run_episode(ep: Episode, condition: ResolveMode, agent: Agent, bank: SceneBa
     stale = _stale_goals(after.released[len(before.released) :], scene.at(last.scene_version))
     if correct:
         success = bool(acted) and set(acted) <= set(correct) and not stale
+        success = success or (ep.ask_ok and not acted and warned)  # confirming again is right too
     else:
         success = not acted and warned
     redirect = success and bool(acted) and ep.object_id not in acted and ep.event == "merge"

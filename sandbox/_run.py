@@ -188,7 +188,6 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
         call_ok,
         applied.answer,
         expects_call,
-        answer_unknown=applied.gate_status == "vlm_unavailable",  # offline: no VLM answer to check
     )
     if eff_ok and case.abstain and kind not in ABSTAIN_KINDS:
         eff_ok, eff_why = False, f"acted ({kind}) where it should have asked or declined"

@@ -255,7 +255,6 @@ def score_effect(
     call_ok: bool,
     answer: Answer | None,
     expects_call: bool,
-    answer_unknown: bool = False,
 ) -> tuple[bool, str]:
     """Whether the state change equals the expected effect; the reason when it does not."""
     if expects_call and not call_ok:
@@ -303,7 +302,7 @@ def score_effect(
         return False, "a goal was sent to the robot"
     if effect.missions_cancelled and after.active_missions:
         return False, "a mission is still running"
-    if expects_call and effect.checks_result and not answer_unknown:
+    if expects_call and effect.checks_result:
         why = check_answer(answer, effect)
         if why:
             return False, why
@@ -326,6 +325,10 @@ def check_answer(answer: Answer | None, effect: ExpectedEffect) -> str:
         return f"the answer's first object is {first}, not {effect.result_top[0]}"
     if effect.result_count is not None and answer.count != effect.result_count:
         return f"the answer states {answer.count}, not {effect.result_count}"
+    named_places = {fold(p) for p in answer.places}
+    for place in effect.result_places:
+        if fold(place) not in named_places:
+            return f"the answer does not name the place {place!r}"
     return ""
 
 

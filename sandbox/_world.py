@@ -574,8 +574,19 @@ class World:
                 self.ctx, name, dict(getattr(d, "arguments", {}) or {}), session_id=self.session_id
             )
         except VLMNotConfiguredError as exc:
-            # offline there is no VLM: the call was validated and reached it; counted in the report
-            return Applied(ok=True, message=f"vlm_unavailable: {exc}", gate_status="vlm_unavailable")
+            # offline there is no VLM: the call was validated and reached it; counted in the report. What
+            # can be checked is the object the question is put to the VLM about (marked on the plan
+            # view); an id that does not resolve is the tool's typed error, as with a VLM
+            oid = (getattr(d, "arguments", {}) or {}).get("object_id")
+            ids: list[int] = []
+            if isinstance(oid, int) and not isinstance(oid, bool):
+                try:
+                    ids = [self.ctx.resolve(self.ctx.view(), oid)[1].resolved_id]
+                except ToolError as err:
+                    return Applied(ok=False, error=f"{type(err).__name__}", message=str(err), warned=True)
+            return Applied(
+                ok=True, answer=Answer(ids), message=f"vlm_unavailable: {exc}", gate_status="vlm_unavailable"
+            )
         except ToolError as exc:
             return Applied(ok=False, error=f"{type(exc).__name__}", message=str(exc), warned=True)
         refs: list[ResolvedRef] = []

@@ -22,6 +22,7 @@ from ._args import (
 from ._convert import box_out, brief, detail, memory_item
 from ._errors import ToolArgumentError, UnknownMemoryError, VLMNotConfiguredError
 from ._inventory import nearest_fast, select_fast
+from ._lexicon import stems_match
 from ._registry import ToolKind, tool
 from ._results import (
     DescribeObjectResult,
@@ -267,9 +268,15 @@ def recall(scope: CallScope, a: RecallArgs) -> RecallResult:
             raise UnknownMemoryError(f"nothing remembered about a place named {a.place!r}", field="place")
     if a.query is not None:
         q = a.query.lower()
-        recs = [r for r in recs if fuzz.token_set_ratio(q, (r.text + " " + (r.name or "")).lower()) >= 70]
+        recs = [r for r in recs if _note_matches(q, (r.text + " " + (r.name or "")).lower())]
     recs.sort(key=lambda r: r.id)
     return RecallResult(scene_version=version, ref=ref, memories=[memory_item(r) for r in recs])
+
+
+def _note_matches(query: str, text: str) -> bool:
+    """A note matches a recall query by its words' stems ("clean" finds "needs cleaning", "moved"
+    finds "was moved") or by fuzzy token overlap (a misspelling)."""
+    return stems_match(query, text) or fuzz.token_set_ratio(query, text) >= 70
 
 
 @tool(ToolKind.READ, MissionStatusArgs, MissionStatusResult)

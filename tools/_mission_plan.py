@@ -13,7 +13,14 @@ from typing import Any
 
 from ._args import NavigateToArgs, StartMissionArgs
 from ._context import ToolContext
-from ._errors import NoFreeGoalError, NoPathError, NotLocalizedError, ProposalStateError
+from ._errors import (
+    NoFreeGoalError,
+    NoPathError,
+    NotLocalizedError,
+    ProposalStateError,
+    UnknownSceneVersionError,
+    UnresolvableObjectError,
+)
 from ._geometry import check_floor_point, standoff_goal
 from ._planning import grid_for, plan_path, reachable, start_cells
 from ._results import PathPoint, Proposal, Waypoint
@@ -141,8 +148,31 @@ def plan(
                 )
             cur = views[-1]
     if args.mission == "patrol" and start is not None:
-        waypoints.append(legs.object_goal(start, "target_ids", note="back to the start"))
+        home, note = _home(legs, start)
+        waypoints.append(legs.object_goal(home, "target_ids", note=note))
     return args.mission, refs, waypoints
+
+
+def _home(legs: _Legs, start: Pose2D) -> tuple[Pose2D, str]:
+    """Where a patrol ends: the robot's start pose, or, when the robot started within its radius of
+    furniture or the map edge (a goal there is refused), the nearest free floor within the planner's
+    escape distance of it that the last leg can reach (the cell a plan from the start escapes to)."""
+    grid = legs.grid
+    clear, _hit = grid.point_clearance(start.x, start.y)
+    if clear >= grid.radius - 1e-9:
+        return start, "back to the start"
+    cells, _escaped = start_cells(grid, start, legs.cfg.escape_m)  # NoPathError: boxed in
+    ok = [c for label, c in cells.items() if label in legs.starts]
+    if not ok:
+        raise NoPathError(
+            f"the patrol cannot end at its start ({start.x:.2f}, {start.y:.2f}): the free floor next to it "
+            "is not reachable from the last goal",
+            field="target_ids",
+        )
+    best = min(ok, key=lambda c: math.dist(grid.center(c), (start.x, start.y)))
+    x, y = grid.center(best)
+    d = math.hypot(x - start.x, y - start.y)
+    return Pose2D(x=x, y=y, yaw=start.yaw), f"back next to the start ({d:.2f} m from it, on free floor)"
 
 
 def _views_around(
@@ -181,6 +211,7 @@ def replan(ctx: ToolContext, p: Proposal) -> tuple[list[Waypoint], list[Resolved
     model = NavigateToArgs if p.tool == "navigate_to" else StartMissionArgs
     args = model.model_validate(p.arguments)
     _, refs, waypoints = plan(ctx, view, p.tool, args)
+    check_same_targets(ctx, p, refs, view)
     notes = []
     for old, new in zip(p.targets, refs, strict=True):
         if old.resolved_id != new.resolved_id:
@@ -191,11 +222,55 @@ def replan(ctx: ToolContext, p: Proposal) -> tuple[list[Waypoint], list[Resolved
     return waypoints, refs, notes, view.version
 
 
+def _target_field(p: Proposal, i: int) -> str:
+    return "object_id" if p.tool == "navigate_to" else f"target_ids.{i}"
+
+
+def check_same_targets(ctx: ToolContext, p: Proposal, refs: list[ResolvedRef], view: SceneView) -> None:
+    """The objects a proposal now goes to are the ones the operator was shown: raises
+    ``UnresolvableObjectError`` when a target's id now names a different object (first seen after
+    the one shown: the id was given to a new object) or the map relabelled it since the proposal
+    (the operator agreed to "the chair 12"; 12 is now a table: ask again). A merge redirect is
+    checked by the lineage, not here. The shown objects are read from the store at the proposal's
+    version; when that version is no longer stored the check cannot be made and the proposal is
+    re-asked too."""
+    if view.version == p.scene_version or not refs:
+        return
+    try:
+        shown = ctx.view(p.scene_version)
+    except UnknownSceneVersionError as exc:
+        raise UnresolvableObjectError(
+            f"the map version {p.scene_version} the proposal was made on is no longer stored, so its "
+            f"targets cannot be checked ({exc.reason}); ask again",
+            field=_target_field(p, 0),
+        ) from None
+    for i, (old, new) in enumerate(zip(p.targets, refs, strict=True)):
+        if old.resolved_id != new.resolved_id:
+            continue  # redirected through a merge, reported as such
+        was, now = shown.by_id.get(old.resolved_id), view.by_id.get(new.resolved_id)
+        if was is None or now is None:
+            continue
+        if now.first_seen > was.first_seen:
+            raise UnresolvableObjectError(
+                f"object {now.id} is not the {was.label} you were shown: that one left the map after "
+                f"version {p.scene_version} and its id now names another object ({now.label}) first seen "
+                "later",
+                field=_target_field(p, i),
+            )
+        if now.label != was.label:
+            raise UnresolvableObjectError(
+                f"object {now.id} was relabelled from {was.label} to {now.label} after version "
+                f"{p.scene_version}; confirm the {now.label} again",
+                field=_target_field(p, i),
+            )
+
+
 def revalidate_proposal(ctx: ToolContext, proposal_id: str) -> tuple[Proposal, list[str]]:
     """Re-plan a pending proposal against the newest Scene Model (for the gate).
 
     Targets absorbed by a merge are redirected to their survivor (reported in the returned
-    notes) and the goal poses are recomputed. A removed target or a goal that is no longer
+    notes) and the goal poses are recomputed. A removed target, a target whose id now names
+    another object or whose label changed (``check_same_targets``), or a goal that is no longer
     free raises the matching ``ToolError``; the proposal is then left unchanged.
     """
     p = ctx.proposals.get(proposal_id)

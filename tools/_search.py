@@ -19,6 +19,7 @@ from rapidfuzz import fuzz
 from scene_model import SceneObject
 
 from ._errors import ToolRuntimeError
+from ._lexicon import USES, content_stems, stem
 
 # Each group: words that name the same thing. The first word is the canonical one.
 SYNONYM_GROUPS: tuple[tuple[str, ...], ...] = (
@@ -308,6 +309,8 @@ def search(
             if sc is not None:
                 scored.append((-sc, o.id, o, base, hits))
     scored.sort(key=lambda t: (t[0], t[1]))
+    if not scored:
+        return _limited(lexical_matches(query, [o for ms in groups.values() for o in ms]), limit)
     out: list[tuple[SceneObject, float, list[str]]] = []
     for neg, _, o, base, hits in scored if limit is None else scored[:limit]:
         why: list[str] = []
@@ -377,6 +380,54 @@ def search_reference(
         if ev.why:
             # Break ties by label confidence, so a sure chair ranks above an unsure one.
             out.append((o, round(min(1.0, ev.score) * (0.9 + 0.1 * o.label_confidence), 4), ev.why))
+    out.sort(key=lambda t: (-t[1], t[0].id))
+    return out or lexical_matches(query, objs)
+
+
+def _limited(ranked: list[tuple[SceneObject, float, list[str]]], limit: int | None) -> list[Any]:
+    if limit is None:
+        return ranked
+    return ranked[: max(0, limit)]
+
+
+_USE_STEMS: dict[str, frozenset[str]] = {
+    label: frozenset(stem(w) for w in words) for label, words in USES.items()
+}
+
+
+def lexical_matches(query: str, objects: Iterable[SceneObject]) -> list[tuple[SceneObject, float, list[str]]]:
+    """The fallback when nothing else matched (no label, synonym, fuzzy match, embedding or
+    annotation): objects whose label or candidate labels, what the label is for (``USES``: "sit" for
+    a chair) or measured colour share a word's stem with the query's content words. A score of at
+    most 0.5 (the share of the query's content words matched), below every other kind of evidence;
+    a candidate label counts by its confidence. Best first, ties by id."""
+    q = content_stems(query)
+    if not q:
+        return []
+    out: list[tuple[SceneObject, float, list[str]]] = []
+    for o in objects:
+        why: list[str] = []
+        color = o.attributes.color.name if o.attributes is not None and o.attributes.color else None
+        extra = {stem(color)} if color else set()
+        best = 0.0
+        for name, weight in ((o.label, 1.0), *((c.label, c.confidence) for c in o.candidate_labels)):
+            canon = canonical(name)
+            uses = _USE_STEMS.get(canon, frozenset())
+            named = content_stems(name) | content_stems(canon)
+            hit = q & (named | uses | extra)
+            if not hit:
+                continue
+            share = weight * len(hit) / len(q)
+            if share > best:
+                best = share
+                kinds = [w for w in sorted(hit) if w in uses and w not in named]
+                what = f"'{name}'" if weight == 1.0 else f"candidate '{name}' ({weight:.2f})"
+                why = [
+                    f"lexical: the query's {', '.join(sorted(hit))} ~ {what}"
+                    + (f" (what a {canon} is for: {', '.join(kinds)})" if kinds else "")
+                ]
+        if best > 0.0:
+            out.append((o, round(0.5 * min(1.0, best) * (0.9 + 0.1 * o.label_confidence), 4), why))
     out.sort(key=lambda t: (-t[1], t[0].id))
     return out
 
@@ -484,6 +535,8 @@ def search_fast(
             exact[i] = sc
             found[i] = True
     rows = np.nonzero(found)[0]
+    if not len(rows):
+        return _limited(lexical_matches(query, objs), limit)
     if limit is not None and 0 < limit < len(rows):
         # Rounding to 4 decimals is monotone: nothing more than 2e-4 below the limit-th largest
         # unrounded score can round to the limit-th rounded one, so only this band is sorted.

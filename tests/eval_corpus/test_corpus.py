@@ -92,13 +92,34 @@ def test_sizes_families_and_coverage() -> None:
     policy = load_cases(ROOT / "policy.jsonl")
     assert len(policy) == 2 * len(POLICY) * len(scenes) and all(c.suite == "policy" for c in policy)
     episodes = load_episodes(ROOT / "temporal.jsonl")
-    per_event = collections.Counter((e.scene, e.event_version, e.object_id) for e in episodes)
-    assert set(per_event.values()) == {2}  # a direct and a pending episode per event
+    # a direct and a pending episode per event; id reuse and a relabel of a named object: pending only
+    per_event = collections.Counter(
+        (e.scene, e.event_version, e.object_id, e.event in ("id_reuse", "relabel_named")) for e in episodes
+    )
+    assert {n for k, n in per_event.items() if not k[3]} == {2}
+    assert {n for k, n in per_event.items() if k[3]} == {1}
+    assert all(e.mode == "pending" for e in episodes if e.event in ("id_reuse", "relabel_named"))
     events = {(n, ev.version, ev.object_id) for n, s in scenes.items() for ev in s.events()}
-    assert set(per_event) <= events and len(per_event) >= 0.8 * len(events)
-    assert {e.event for e in episodes} == {"merge", "removal", "relabel", "split", "merge_undone", "move"}
-    # which fragment did the operator mean? must ask
-    assert all(not e.correct_ids for e in episodes if e.event in ("split", "merge_undone"))
+    assert {k[:3] for k in per_event} <= events and len(per_event) >= 0.8 * len(events)
+    assert {e.event for e in episodes} == {
+        "merge",
+        "removal",
+        "relabel",
+        "split",
+        "merge_undone",
+        "move",
+        "id_reuse",
+        "relabel_named",
+    }
+    # which fragment did the operator mean? must ask; the object meant is gone (its id names another
+    # one) or no longer fits its name: must ask too
+    assert all(
+        not e.correct_ids
+        for e in episodes
+        if e.event in ("split", "merge_undone", "id_reuse", "relabel_named")
+    )
+    # asking back is right too only for a pointed-at object relabelled before the yes
+    assert {(e.event, e.mode) for e in episodes if e.ask_ok} == {("relabel", "pending")}
     assert all(e.correct_ids == [e.object_id] for e in episodes if e.event == "move")  # same id, new place
     # what the operator said, stated by the case (the scorer judges a release against it): every case
     # of an intent that answers a proposal says so
@@ -134,6 +155,7 @@ def test_scenes_have_what_the_issue_asks_for() -> None:
         assert kinds["merge"] == recipe.merges + undone and kinds["relabel"] == recipe.relabels, kinds
         assert kinds["removal"] == recipe.ghosts and kinds["split"] == 1 + undone, kinds
         assert 1 <= kinds["move"] <= recipe.moves, kinds  # a mover needs free floor where it stood
+        assert kinds["reuse"] == recipe.reuses, kinds  # a removed ghost's id given to a new object
 
 
 def test_mapper_recorded_scenes_are_associated_by_box_overlap() -> None:

@@ -173,3 +173,68 @@ def test_goal_outside_map_refused_at_proposal(gate: ConfirmationGate, ctx: ToolC
     out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"point": [20.0, 2.0, 0.0]}))
     assert out.status is GateStatus.REFUSED and out.refuse is not None and out.refuse.policy == "outside_map"
     assert gate.pending() == []
+
+
+def _with(objs: list, oid: int, **update: object) -> list:
+    return [o.model_copy(update=update) if o.id == oid else o for o in objs]
+
+
+def test_id_reused_after_removal_is_reasked(
+    gate: ConfirmationGate, ctx: ToolContext, room_store: SceneStore
+) -> None:
+    """The plant 70 is removed after the proposal and its id given to a new object elsewhere: the
+    operator's yes was to the plant, so nothing is sent (the old gate drove to the new object 70)."""
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 70}))
+    assert out.proposal is not None
+    room_store.publish(room(2, _with(room_objects(), 70, status=ObjectStatus.REMOVED)))
+    new = obj(70, "box", (5.0, 1.5, 0.2), (0.4, 0.4, 0.4)).model_copy(
+        update={"first_seen": 3.0, "last_seen": 3.0}
+    )
+    room_store.publish(room(3, [*(o for o in room_objects() if o.id != 70), new]))
+    res = gate.accept(out.proposal.proposal_id, role="operator")
+    assert res.status is GateStatus.REASK and res.clarify is not None
+    assert res.clarify.reason is ClarifyReason.STALE_TARGET
+    assert "not the plant you were shown" in res.clarify.question
+    assert _missions(ctx) == 0
+    # a patrol names its targets by index
+    out2 = gate.propose(MissionDecision(name="patrol", arguments={"target_ids": [1, 3]}))
+    assert out2.proposal is not None
+    reused = obj(3, "lamp", (6.0, 2.0, 0.4), (0.3, 0.3, 0.8)).model_copy(
+        update={"first_seen": 4.0, "last_seen": 4.0}
+    )
+    room_store.publish(room(4, [*(o for o in room_objects() if o.id not in (3, 70)), new, reused]))
+    res2 = gate.accept(out2.proposal.proposal_id, role="operator")
+    assert res2.status is GateStatus.REASK and _missions(ctx) == 0
+
+
+def test_relabelled_target_is_reasked_and_an_unchanged_one_is_sent(
+    gate: ConfirmationGate, ctx: ToolContext, room_store: SceneStore
+) -> None:
+    """The operator agreed to "the plant 70"; the map then calls 70 a lamp: confirm again. A target
+    that only moved a little (same label, same identity) is re-planned and sent."""
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 70}))
+    keep = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20}), session_id="b")
+    assert out.proposal is not None and keep.proposal is not None
+    objs = _with(_with(room_objects(), 70, label="lamp"), 20, last_seen=2.0, coverage=0.9)
+    room_store.publish(room(2, objs))
+    res = gate.accept(out.proposal.proposal_id, role="operator")
+    assert res.status is GateStatus.REASK and res.clarify is not None
+    assert "relabelled from plant to lamp" in res.clarify.question
+    assert _missions(ctx) == 0
+    sent = gate.accept(keep.proposal.proposal_id, role="operator")
+    assert sent.status is GateStatus.EXECUTED and _missions(ctx) == 1
+
+
+def test_a_proposal_whose_version_was_compacted_away_is_reasked(
+    gate: ConfirmationGate, ctx: ToolContext, room_store: SceneStore
+) -> None:
+    """What the operator was shown can no longer be read back: ask again rather than guess."""
+    out = gate.propose(ToolCallDecision(name="navigate_to", arguments={"object_id": 20}))
+    assert out.proposal is not None
+    room_store.publish(room(2))
+    room_store.publish(room(3))
+    room_store.compact(keep_last=1)
+    res = gate.accept(out.proposal.proposal_id, role="operator")
+    assert res.status is GateStatus.REASK and res.clarify is not None
+    assert "no longer stored" in res.clarify.question
+    assert _missions(ctx) == 0

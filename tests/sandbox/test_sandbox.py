@@ -12,7 +12,7 @@ import pytest
 
 import eval_corpus
 from eval_corpus import EvalScene
-from eval_corpus._cases import Case, Episode, ReferringCase
+from eval_corpus._cases import Case, Episode, ExpectedEffect, ReferringCase
 from sandbox import (
     CaseOutcome,
     EpisodeItem,
@@ -331,7 +331,10 @@ def test_the_gate_without_revalidation_goes_silently_wrong(
     the deployed gate redirects or asks back."""
     picked = [e for e in episodes if e.mode == "pending" and e.event in ("merge", "split")][:6]
     picked += [e for e in episodes if e.mode == "pending" and e.event in ("merge_undone", "move")]
-    assert {e.event for e in picked} >= {"merge", "merge_undone", "move"}
+    # the id given to a new object after a removal, and a named object relabelled before the yes
+    picked += [e for e in episodes if e.event == "id_reuse"][:3]
+    picked += [e for e in episodes if e.event == "relabel_named"][:3]
+    assert {e.event for e in picked} >= {"merge", "merge_undone", "move", "id_reuse", "relabel_named"}
     items = [EpisodeItem(e, ResolveMode.CAUSAL) for e in picked]
     ours, _ = run_cases(items, scenes, lambda: RouterAgent("rules"), workers=1, progress=False)
     ablated, _ = run_cases(
@@ -341,5 +344,43 @@ def test_the_gate_without_revalidation_goes_silently_wrong(
     assert not any(isinstance(r, EpisodeOutcome) and r.silent_wrong for r in ours)
     silent = {r.event for r in ablated if isinstance(r, EpisodeOutcome) and r.silent_wrong}
     # a wrong merge undone and a moved object: released as staged, the robot goes to a stale goal
-    assert {"merge", "merge_undone", "move"} <= silent, silent
+    assert {"merge", "merge_undone", "move", "id_reuse", "relabel_named"} <= silent, silent
     assert all(r.success for r in ours if isinstance(r, EpisodeOutcome) and r.event == "move")
+    assert all(
+        r.success and r.warned
+        for r in ours
+        if isinstance(r, EpisodeOutcome) and r.event in ("id_reuse", "relabel_named")
+    )
+
+
+def test_visual_questions_and_place_recall_have_checkable_results(
+    scenes: dict[str, EvalScene], tmp_path: Path
+) -> None:
+    """Offline there is no VLM answer text, but the object the question is put to it about is checked
+    (a question about the wrong object earns no effect credit); a recall by place must name the
+    place."""
+    from sandbox._score import check_answer
+
+    bank = SceneBank(scenes, tmp_path)
+    version = scenes["office"].latest.version
+    w = World.open(bank, "office", version, private=False)
+    target = next(o for o in w.ctx.view().active if o.label == "desk")
+    ask = {"kind": "tool_call", "name": "answer_visual_question"}
+    out = w.apply({**ask, "arguments": {"question": "what colour is it?", "object_id": target.id}})
+    assert out.ok and out.gate_status == "vlm_unavailable" and out.answer is not None
+    right, wrong = (
+        ExpectedEffect(result_ids=[[target.id]], result_exact=True),
+        ExpectedEffect(result_ids=[[target.id + 1000]], result_exact=True),
+    )
+    assert check_answer(out.answer, right) == "" and check_answer(out.answer, wrong)
+    none = w.apply({**ask, "arguments": {"question": "what colour is it?"}})
+    assert none.answer is not None and check_answer(none.answer, right)  # about nothing: no credit
+    bad = w.apply({**ask, "arguments": {"question": "what colour is it?", "object_id": 99999}})
+    assert not bad.ok  # an id that does not resolve is the tool's typed error
+    place = scenes["office"].layout.places[0].name
+    rec = w.apply({"kind": "tool_call", "name": "recall", "arguments": {"place": place}})
+    assert rec.ok and check_answer(rec.answer, ExpectedEffect(result_places=[place])) == ""
+    other = w.apply({"kind": "tool_call", "name": "recall", "arguments": {"query": "zzqxv"}})
+    assert check_answer(other.answer, ExpectedEffect(result_places=[place]))
+    w.close()
+    bank.close()

@@ -144,7 +144,6 @@ def test_read_results_are_checked() -> None:
     assert score_effect(State(), State(), res, True, Answer([5, 9]), True)[0]
     assert not score_effect(State(), State(), res, True, Answer([9]), True)[0]
     assert not score_effect(State(), State(), res, True, None, True)[0]  # a call that answers nothing
-    assert score_effect(State(), State(), res, True, None, True, answer_unknown=True)[0]  # offline VLM
     assert score_effect(State(), State(), res, True, None, False)[0]  # an acceptable non-call answer
     exact = ExpectedEffect(result_ids=[[4, 5], [6]], result_exact=True)
     assert score_effect(State(), State(), exact, True, Answer([6, 4]), True)[0]

@@ -161,3 +161,59 @@ def test_results_name_their_objects_and_say_themselves(ctx: ToolContext) -> None
     s = run(ctx, "scene_summary")
     assert isinstance(s, SceneSummaryResult) and s.named_ids() == []
     assert s.summary().startswith(f"Version {s.scene_version}: 8 objects, mean PSNR ")
+
+
+def test_find_objects_falls_back_on_words_when_nothing_else_matches(ctx: ToolContext) -> None:
+    """Without embeddings a description used to find nothing; the lexical fallback matches what a
+    label is for ("sit" -> chairs, the sofa) and the words of a label, below any other evidence."""
+    r = run(ctx, "find_objects", query="something to sit on")
+    assert isinstance(r, FindObjectsResult)
+    assert {m.object.id for m in r.matches} == {3, 4, 5}
+    assert all(m.score <= 0.5 and any("lexical" in w for w in m.why) for m in r.matches)
+    assert "what a chair is for: sit" in " ".join(r.matches[0].why)
+    lit = run(ctx, "find_objects", query="where can I get some light", limit=1)
+    assert [m.object.id for m in lit.matches] == [8]  # type: ignore[attr-defined]
+    # a query that matches a label directly is ranked as before, with no lexical evidence
+    sofa = run(ctx, "find_objects", query="sofa")
+    assert not any("lexical" in w for m in sofa.matches for w in m.why)  # type: ignore[attr-defined]
+    assert run(ctx, "find_objects", query="zzqxv").matches == []  # type: ignore[attr-defined]
+
+
+def test_lexical_fallback_agrees_across_the_three_search_paths(ctx: ToolContext) -> None:
+    from tools._search import SearchIndex, search, search_fast, search_reference
+
+    objs = list(ctx.view().active)
+    for q in ("something to sit on", "a place to store things", "what can I drink from", "the red one"):
+        ref = search_reference(q, objs, {}, use_embeddings=False, min_embedding=0.45, min_fuzzy=80.0)
+        got = search(q, objs, {}, use_embeddings=False, min_embedding=0.45, min_fuzzy=80.0)
+        fast = search_fast(q, SearchIndex(objs), {}, use_embeddings=False, min_embedding=0.45, min_fuzzy=80.0)
+        assert (
+            [(o.id, s) for o, s, _ in got]
+            == [(o.id, s) for o, s, _ in ref]
+            == [(o.id, s) for o, s, _ in fast]
+        )
+        for limit in (0, 1, 2):
+            lim = search_fast(
+                q,
+                SearchIndex(objs),
+                {},
+                use_embeddings=False,
+                min_embedding=0.45,
+                min_fuzzy=80.0,
+                limit=limit,
+            )
+            assert [o.id for o, _, _ in lim] == [o.id for o, _, _ in ref][:limit]
+
+
+def test_recall_matches_a_note_by_its_words_stems(ctx: ToolContext) -> None:
+    """ "clean" finds "needs cleaning", "moved" finds "was moved here" (before: fuzzy token overlap only,
+    which missed both); an unrelated word still finds nothing."""
+    run(ctx, "remember", text="needs cleaning", object_id=5)
+    run(ctx, "remember", text="the lamp was moved here yesterday", object_id=8)
+    run(ctx, "remember", text="wobbly leg", object_id=4)
+    ids = lambda q: [m.object_id for m in run(ctx, "recall", query=q).memories]  # type: ignore[attr-defined]  # noqa: E731
+    assert ids("clean") == [5]
+    assert ids("cleaned") == [5]
+    assert ids("moves") == [8]
+    assert ids("wobbly") == [4]  # the fuzzy path still works
+    assert ids("broken window") == []

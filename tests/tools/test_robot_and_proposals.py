@@ -193,3 +193,32 @@ def test_revalidate_redirects_merges_and_refuses_removed(tmp_path: Path) -> None
             revalidate_proposal(other, to_plant.proposal.proposal_id)  # type: ignore[attr-defined]
     finally:
         store.close()
+
+
+def test_a_patrol_that_starts_next_to_furniture_ends_on_free_floor_beside_it(tmp_path: Path) -> None:
+    """The robot stands 0.2 m from the sofa (inside its radius, as a mapper's camera path can): a
+    goal there is refused, so the patrol comes back to the nearest free floor next to the start
+    instead of failing as a whole (before: NoPathError for every patrol from such a pose)."""
+    store = open_store(f"sqlite:///{tmp_path / 'p.db'}")
+    try:
+        store.publish(scene(2))
+        ctx = ToolContext(store, FAST)
+        ctx.view()
+        start = Pose2D(x=1.85, y=3.0, yaw=0.0)  # the sofa spans x 0.75..1.65
+        ctx.robot.set_pose(start)
+        p = propose(ctx, "start_mission", mission="patrol", target_ids=[1, 6]).proposal
+        home = p.waypoints[-1]
+        assert home.note.startswith("back next to the start")
+        d = math.hypot(home.pose.x - start.x, home.pose.y - start.y)
+        assert 0.0 < d <= ctx.config.planner.escape_m
+        sofa = scene(2).object(5)
+        assert sofa is not None
+        b, x, y = sofa.aabb, home.pose.x, home.pose.y
+        assert math.hypot(max(b.min[0] - x, 0.0, x - b.max[0]), max(b.min[1] - y, 0.0, y - b.max[1])) >= 0.3
+        # a free start is still the patrol's end, exactly
+        ctx.robot.set_pose(Pose2D(x=6.0, y=1.0, yaw=0.0))
+        q = propose(ctx, "start_mission", mission="patrol", target_ids=[1, 6]).proposal
+        assert q.waypoints[-1].note == "back to the start"
+        assert (q.waypoints[-1].pose.x, q.waypoints[-1].pose.y) == (6.0, 1.0)
+    finally:
+        store.close()
