@@ -329,7 +329,12 @@ def _reused_baselines(args: argparse.Namespace, suites: list[str]) -> dict[str, 
         raise BenchInputError(
             f"--baselines-from {args.baselines_from}: its corpus / limit / families differ, it lacks one of --suites, or it has no baselines"
         )
-    return dict(old["baselines"])
+    out = dict(old["baselines"])
+    if old.get("router") == "oracle" and "oracle" not in out:
+        # an oracle report is the oracle baseline itself (it does not depend on the router either)
+        skip = ("baselines", "baselines_from", "margins")
+        out["oracle"] = {k: v for k, v in old.items() if k not in skip}
+    return out
 
 
 def _baseline_names(spec: str) -> list[str]:

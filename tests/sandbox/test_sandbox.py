@@ -154,7 +154,7 @@ def test_cli_report_compare_and_bad_input(tmp_path: Path, capsys: pytest.Capture
         "--suites",
         "main,policy,temporal,referring",
     ]
-    assert _cli(["agent", "--router", "oracle", *common, "--baselines", "none", "--out", str(a)]) == 0
+    assert _cli(["agent", "--router", "oracle", *common, "--baselines", "refuse_all", "--out", str(a)]) == 0
     rows = tmp_path / "rows"
     argv = ["agent", "--router", "rules", *common, "--baselines", "refuse_all,always_confirm"]
     assert _cli([*argv, "--out", str(b), "--rows", str(rows)]) == 0
@@ -183,6 +183,12 @@ def test_cli_report_compare_and_bad_input(tmp_path: Path, capsys: pytest.Capture
         assert set(rep["temporal"][cond]) >= {"episodes", "success", "redirects", "silent_wrong"}
     assert (b / "per_family.png").stat().st_size > 0 and (b / "tool_confusion.png").stat().st_size > 0
     assert json.loads((a / "report.json").read_text())["full_call"] == 1.0
+    # an oracle report's baselines are reused with the oracle itself as the oracle baseline
+    c = tmp_path / "c"
+    reuse = ["--baselines-from", str(a / "report.json"), "--plots", "none", "--out", str(c)]
+    assert _cli(["agent", "--router", "rules", *common, *reuse]) == 0
+    got = json.loads((c / "report.json").read_text())["baselines"]
+    assert set(got) == {"refuse_all", "oracle"} and got["oracle"]["full_call"] == 1.0
     capsys.readouterr()
     assert _cli(["compare", str(a / "report.json"), str(b / "report.json")]) == 0
     assert "McNemar" in capsys.readouterr().out
