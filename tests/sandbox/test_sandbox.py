@@ -186,7 +186,8 @@ def test_cli_report_compare_and_bad_input(tmp_path: Path, capsys: pytest.Capture
     # an oracle report's baselines are reused with the oracle itself as the oracle baseline
     c = tmp_path / "c"
     reuse = ["--baselines-from", str(a / "report.json"), "--plots", "none", "--out", str(c)]
-    assert _cli(["agent", "--router", "rules", *common, *reuse]) == 0
+    quick = ["--limit", "24", "--workers", "1", "--no-progress", "--suites", "main"]
+    assert _cli(["agent", "--router", "oracle", *quick, *reuse]) == 0
     got = json.loads((c / "report.json").read_text())["baselines"]
     assert set(got) == {"refuse_all", "oracle"} and got["oracle"]["full_call"] == 1.0
     capsys.readouterr()
