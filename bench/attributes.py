@@ -12,9 +12,10 @@ version's objects are associated with the layout's objects the way the corpus do
 
 ```
 python bench/attributes.py --scenes out/scenes --json out/bench_attributes.json
-python bench/attributes.py --scenes eval_corpus/scenes          # the committed recordings
+python bench/attributes.py --scenes eval_corpus/scenes          # the committed recordings (no attributes yet)
 ```
-Prints a table and writes the JSON rows.
+Prints a table and writes the JSON rows. Measured rows (frame pixels vs fused voxels, on re-recorded
+scenes): ``bench/attributes.json``; the table is in docs/agent_benchmark.md.
 """
 
 from __future__ import annotations
