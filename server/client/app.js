@@ -429,6 +429,8 @@ async function decide(id, verb) {
   } catch (e) { showError(e); }
 }
 window.cogreal.decide = decide;
+// show a proposal the server sent elsewhere (tests: the card a role would get, rendered for this role)
+window.cogreal.showProposal = (p) => { state.proposals.set(p.proposal_id, p); renderCards(); };
 
 // -- selection: the same ray as the VR controller, in the map frame --------------------------------
 const raycaster = new THREE.Raycaster();

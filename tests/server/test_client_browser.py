@@ -193,6 +193,12 @@ def _post(server: LiveServer, path: str, token: str, body: dict[str, Any], sessi
     return httpx.post(server.url + path, json=body, headers={"Authorization": f"Bearer {token}", "X-Session-Id": session}, timeout=30)  # fmt: skip
 
 
+def _get(server: LiveServer, path: str, token: str) -> Any:
+    r = httpx.get(server.url + path, headers={"Authorization": f"Bearer {token}"}, timeout=30)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
 def _select_chair(page: Any) -> None:
     """A click on the chair's projection casts the ray that selects it."""
     p = page.evaluate(f"window.cogreal.project({CHAIR})")
@@ -270,9 +276,15 @@ def test_viewer_sees_no_accept_and_agents_accept_is_refused(browser: Any, server
     # a viewer sees the map and never an Accept button; its accept is refused too
     viewer = _open(browser, server, "dev-viewer", "viewer-s")
     _check_render(_shot(viewer, "viewer"), viewer, SOFA)
-    assert viewer.locator("button.accept").count() == 0
+    # the server shows a viewer no other token's proposal; the card that proposal would make, rendered
+    # for the viewer's role, has no Accept (the page's own role gate, not an empty list)
+    card_data = _get(server, f"/v1/proposals/{pid}", "dev-operator")
+    viewer.evaluate(f"window.cogreal.showProposal({json.dumps(card_data)})")
+    viewer.locator(f'[data-proposal="{pid}"]').wait_for(timeout=30_000)
+    assert viewer.locator("button.accept").count() == 0 and viewer.locator("button.decline").count() == 0
     viewer.evaluate(f"window.cogreal.decide({json.dumps(pid)}, 'accept')")
     viewer.wait_for_function("window.cogreal.state.errors.length > 0", timeout=60_000)
+    assert "Not allowed for your role" in viewer.evaluate("window.cogreal.state.errors.at(-1)")
     assert server.app.state.ctx.proposals.get(pid).status != "accepted"
 
 
