@@ -54,6 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             **os.environ,
             "COGREAL_LLM_BASE_URL": url,
             "COGREAL_LLM_MODEL": MODEL_ALIAS,
+            "COGREAL_LLM_RESPONSE_FORMAT": "json_object",  # llama-cpp-python refuses {type: json_schema}
             "PYTHONPATH": str(ROOT),
         }
         cmd = [sys.executable, "-m", "server.cli", "bench", "agent", "--router", "llm", "--limit", str(args.limit),

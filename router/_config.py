@@ -31,6 +31,12 @@ class LLMConfig(BaseModel):
         description="json_schema: response_format with the decision schema; tool_choice: a named tool once "
         "the pre-router picked the tool",
     )
+    response_format: Literal["json_schema", "json_object"] = Field(
+        default="json_schema",
+        description="how the decision schema is sent: json_schema: {type: json_schema, json_schema: {schema}} "
+        "(OpenAI, vLLM, llama.cpp's llama-server); json_object: {type: json_object, schema} "
+        "(llama-cpp-python's server, which refuses json_schema)",
+    )
     prompt_version: str = Field(default="v1", description="router/prompts/system_<version>.md")
     context_budget_tokens: int = Field(default=1800, ge=100, description="budget for the scene serialization")
     whole_map: bool = Field(default=False, description="serialize every object (comparison mode)")
@@ -97,6 +103,8 @@ class RouterConfig(BaseModel):
             llm["model"] = e.llm_model
         if e.llm_api_key is not None:
             llm["api_key"] = e.llm_api_key
+        if e.llm_response_format is not None:
+            llm["response_format"] = e.llm_response_format  # validated by LLMConfig (a typed error names it)
         asr: dict[str, object] = {}
         if e.asr_url is not None:
             asr["base_url"] = e.asr_url

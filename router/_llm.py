@@ -186,6 +186,8 @@ class LLMRouter:
                 }
             ]
             body["tool_choice"] = {"type": "function", "function": {"name": tool}}
+        elif self.config.response_format == "json_object":  # llama-cpp-python: the schema becomes a grammar
+            body["response_format"] = {"type": "json_object", "schema": decision_json_schema()}
         else:
             body["response_format"] = {
                 "type": "json_schema",

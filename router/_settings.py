@@ -5,7 +5,8 @@
 and the embedded Whisper model is looked up under its ``models_root``. No other module of the router
 reads ``os.environ``. Tests build their own with ``RouterSettings.from_env({...})``.
 
-- ``COGREAL_LLM_BASE_URL``, ``COGREAL_LLM_MODEL``, ``COGREAL_LLM_API_KEY``: the LLM endpoint.
+- ``COGREAL_LLM_BASE_URL``, ``COGREAL_LLM_MODEL``, ``COGREAL_LLM_API_KEY``: the LLM endpoint;
+  ``COGREAL_LLM_RESPONSE_FORMAT``: ``json_schema`` (vLLM, default) or ``json_object`` (llama-cpp-python).
 - ``COGREAL_ASR_URL``: a transcription endpoint; ``COGREAL_ASR_EMBEDDED=0`` turns the embedded model off.
 - ``COGREAL_ROUTER_MODE``: ``rules`` or ``llm``.
 - ``COGREAL_MODEL_DIR``: where the Whisper weights are installed (default: the checkout's ``var/models``).
@@ -31,6 +32,7 @@ class RouterSettings(BaseModel):
     llm_base_url: str | None = None
     llm_model: str | None = None
     llm_api_key: str | None = Field(default=None, repr=False)
+    llm_response_format: str | None = None
     asr_url: str | None = None
     asr_embedded: bool | None = None
     router_mode: str | None = None
@@ -45,6 +47,7 @@ class RouterSettings(BaseModel):
             llm_base_url=e.get("COGREAL_LLM_BASE_URL"),
             llm_model=e.get("COGREAL_LLM_MODEL"),
             llm_api_key=e.get("COGREAL_LLM_API_KEY"),
+            llm_response_format=e.get("COGREAL_LLM_RESPONSE_FORMAT"),
             asr_url=e.get("COGREAL_ASR_URL"),
             asr_embedded=None
             if embedded is None

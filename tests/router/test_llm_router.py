@@ -61,7 +61,9 @@ def openai_app(s: Scripted) -> FastAPI:
                 problems.append("tool_choice must name the one tool given")
         else:
             rf = body.get("response_format") or {}
-            if rf.get("type") != "json_schema" or rf["json_schema"]["schema"] != decision_json_schema():
+            openai = rf.get("type") == "json_schema" and rf["json_schema"]["schema"] == decision_json_schema()
+            llama_cpp = rf == {"type": "json_object", "schema": decision_json_schema()}  # llama-cpp-python
+            if not (openai or llama_cpp):
                 problems.append("response_format must carry the decision schema")
         if problems:
             s.shape_errors.extend(problems)
@@ -244,6 +246,23 @@ def test_named_tool_choice(server: tuple[str, Scripted]) -> None:
     assert s.requests[0]["tool_choice"] == {"type": "function", "function": {"name": "set_viewpoint"}}
     assert s.shape_errors == []
     r.close()
+
+
+def test_json_object_dialect_for_llama_cpp_python(server: tuple[str, Scripted]) -> None:
+    """llama-cpp-python's server refuses {type: json_schema} (HTTP 500, 'Input should be 'text' or
+    'json_object''); response_format="json_object" sends the schema its way."""
+    url, s = server
+    s.answers.clear()
+    s.requests.clear()
+    s.shape_errors.clear()
+    cfg = LLMConfig(base_url=url, response_format="json_object", max_retries=0)
+    with Router(RouterConfig(mode="llm", llm=cfg)) as r:
+        s.answers.append(
+            content({"kind": "tool_call", "name": "navigate_to", "arguments": {"object_id": 20}})
+        )
+        res = r.route(RouterInput(utterance="go to the sofa"), scene=room())
+    assert s.requests[0]["response_format"] == {"type": "json_object", "schema": decision_json_schema()}
+    assert res.stage == "llm" and res.decision.kind == "tool_call" and s.shape_errors == []
 
 
 def test_serialization_budget_and_overflow() -> None:

@@ -25,3 +25,15 @@ def test_settings_parse_the_environment_once(tmp_path: Path) -> None:
     assert empty.asr_embedded is None and empty.models_root.name == "models"
     assert RouterConfig.from_env({}).mode == "rules"
     assert router_settings() is router_settings()  # read once, then the same object
+
+
+def test_llm_response_format_from_the_environment() -> None:
+    import pytest
+    from pydantic import ValidationError
+
+    assert RouterConfig.from_env({}).llm.response_format == "json_schema"
+    cfg = RouterConfig.from_env({"COGREAL_LLM_RESPONSE_FORMAT": "json_object"})
+    assert cfg.llm.response_format == "json_object"
+    with pytest.raises(ValidationError) as info:
+        RouterConfig.from_env({"COGREAL_LLM_RESPONSE_FORMAT": "yaml"})
+    assert info.value.errors()[0]["loc"] == ("response_format",)
