@@ -91,3 +91,14 @@ def store(store_url: str) -> Iterator[SceneStore]:
         yield s
     finally:
         s.close()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Let servers' background model loads (``server._models.ModelWarmup``, native code on a daemon
+    thread) finish before the interpreter exits: a process that exits while ctranslate2 is still loading
+    Whisper aborts ("terminate called without an active exception", exit 134) after every test passed."""
+    import threading
+
+    for t in threading.enumerate():
+        if t.name == "model-warmup" and t.is_alive():
+            t.join(timeout=120)
