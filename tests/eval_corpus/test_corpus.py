@@ -263,10 +263,10 @@ def test_the_sealed_split() -> None:
 
 
 def test_every_read_case_states_its_result() -> None:
-    """A read case says what a right answer contains (ids, the best-ranked object or a number,
-    computed by the generator from the scene), so a read that changes nothing earns no effect credit
-    by itself. Exceptions: visual questions (offline there is no VLM answer to check) and recall by
-    place (no object to name)."""
+    """A read case says what a right answer contains (ids, the best-ranked object, a number or a
+    remembered place, computed by the generator from the scene), so a read that changes nothing
+    earns no effect credit by itself. No exceptions: a visual question states the object it must be
+    about (offline the VLM's text cannot be checked), a recall by place the place it must name."""
     read = {
         "list_objects",
         "find_objects",
@@ -275,13 +275,12 @@ def test_every_read_case_states_its_result() -> None:
         "quality_report",
         "recall",
         "scene_summary",
+        "answer_visual_question",
     }
     unchecked = []
     for c in load_cases(ROOT / "cases.jsonl") + load_cases(ROOT / "policy.jsonl"):
         names = {e.name for e in c.expected if e.kind == "tool_call" and e.name is not None}
         if c.abstain or not names & read or c.effect.checks_result:
             continue
-        by_place = names == {"recall"} and any("place" in e.arguments for e in c.expected)
-        if not by_place:
-            unchecked.append((c.id, sorted(names)))
+        unchecked.append((c.id, sorted(names)))
     assert not unchecked, unchecked[:5]
