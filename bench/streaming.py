@@ -16,13 +16,16 @@ frame decoded in the page.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -378,35 +381,51 @@ def bench_rsis_python(p: dict[str, np.ndarray], args: argparse.Namespace) -> dic
     }
 
 
+@contextlib.contextmanager
+def _host_eyes(p: dict[str, np.ndarray], w: int, h: int) -> Iterator[Callable[[dict[str, Any]], np.ndarray]]:
+    """The remote-stereo host renderer over the Gaussians ``p`` in a throw-away store (the tests' room as
+    its Scene Model): yields ``render(eye) -> [h, w, 3] uint8``, the eye's JPEG as the page decodes it."""
+    import io
+
+    from PIL import Image
+
+    from scene_model import open_store
+    from server.streaming._stereo import EyePose, StereoRenderer
+
+    sys.path.insert(0, str(ROOT / "tests" / "tools"))
+    from scene_fixture import publish
+
+    with tempfile.TemporaryDirectory() as d:
+        store = open_store(f"sqlite:///{Path(d) / 'host.db'}")
+        try:
+            publish(store, 1)
+            v = store.latest_version()
+            assert v is not None
+            store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
+            r = StereoRenderer(store, "default", w, h)
+
+            def render(eye: dict[str, Any]) -> np.ndarray:
+                jpeg = r.render(EyePose(**eye))[0]
+                return np.asarray(Image.open(io.BytesIO(jpeg)).convert("RGB"))
+
+            yield render
+        finally:
+            store.close()
+
+
 def bench_reproject(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
     """The page's late-frame reprojection on the map: a frame rendered from the head pose of ``d`` degrees
     ago, shown stale vs warped to the current pose, against the true render (mean absolute error over the
     pixels the warped frame covers, 0-255), for head turns of 1, 2, 5 and 10 degrees (yaw and pitch)."""
     from server.streaming._reproject import reproject
-    from server.streaming._stereo import EyePose, StereoRenderer
     from server.streaming.stereo_client import orbit_pose
 
     w, h = (int(x) for x in args.eye.split("x"))
-    with tempfile.TemporaryDirectory() as d:
-        from scene_model import open_store
-
-        store = open_store(f"sqlite:///{Path(d) / 'r.db'}")
-        sys.path.insert(0, str(ROOT / "tests" / "tools"))
-        from scene_fixture import publish
-
-        publish(store, 1)
-        v = store.latest_version()
-        assert v is not None
-        store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
-        r = StereoRenderer(store, "default", w, h)
-        out: dict[str, dict[str, float]] = {}
-        import io
-
-        from PIL import Image
+    out: dict[str, dict[str, float]] = {}
+    with _host_eyes(p, w, h) as eye_rgb:
 
         def render(m: list[float], fov: float) -> np.ndarray:
-            jpeg = r.render(EyePose(matrix=m, fov_y_deg=fov))[0]
-            return np.asarray(Image.open(io.BytesIO(jpeg)).convert("RGB"))
+            return eye_rgb({"matrix": m, "fov_y_deg": fov})
 
         for deg in (1.0, 2.0, 5.0, 10.0):
             stale, warped = [], []
@@ -430,7 +449,6 @@ def bench_reproject(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[
                 "stale_mae": statistics.median(stale),
                 "reprojected_mae": statistics.median(warped),
             }
-        store.close()
     return {"reproject_mae_by_turn_deg": out, "reproject_note": "median over 6 poses of the orbit; MAE 0-255"}
 
 
@@ -445,28 +463,14 @@ def bench_codec(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str,
     from aiortc.codecs.h264 import H264Encoder
     from PIL import Image
 
-    from server.streaming._stereo import EyePose, StereoRenderer
     from server.streaming.stereo_client import orbit_pose
 
     w, h = (int(x) for x in args.eye.split("x"))
-    with tempfile.TemporaryDirectory() as d:
-        from scene_model import open_store
-
-        store = open_store(f"sqlite:///{Path(d) / 'c.db'}")
-        sys.path.insert(0, str(ROOT / "tests" / "tools"))
-        from scene_fixture import publish
-
-        publish(store, 1)
-        v = store.latest_version()
-        assert v is not None
-        store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
-        r = StereoRenderer(store, "default", w, h)
-        frames = []
+    frames = []
+    with _host_eyes(p, w, h) as eye_rgb:
         for i in range(60):  # 2 s of a head turning at 30 deg/s, 30 fps
             eyes = orbit_pose(i, deg_per_pose=1.0)["eyes"]
-            pair = [Image.open(io.BytesIO(r.render(EyePose(**e))[0])).convert("RGB") for e in eyes]
-            frames.append(np.concatenate([np.asarray(x) for x in pair], 1))
-        store.close()
+            frames.append(np.concatenate([eye_rgb(e) for e in eyes], 1))
     jpeg_ms, jpeg_b = [], []
     for f in frames:
         t0 = _time.perf_counter()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -102,6 +103,26 @@ def test_pose_messages_are_bounded() -> None:
         PoseMessage.model_validate({"type": "pose", "id": 1, "t": 5.0, "eyes": [eye]})
 
 
+@contextmanager
+def _operator_page(live: Live) -> Iterator[tuple[Any, list[str]]]:
+    """The operator client in Debian's chromium (software GL, loopback WebRTC), logged in as operator with
+    the map loaded; yields the page and the page errors seen so far (a list that keeps growing)."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[*GL_ARGS, *RTC_ARGS])
+        try:
+            page = browser.new_context(viewport={"width": 1000, "height": 600}).new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(live.url + "/client/?nostream", timeout=120_000, wait_until="domcontentloaded")
+            page.fill("#token", "dev-operator")
+            page.click("#login button")
+            page.wait_for_function("window.cogreal.state.loadedAt !== null", timeout=120_000)
+            yield page, errors
+        finally:
+            browser.close()
+
+
 def _eye(page: Any, eye: str) -> np.ndarray:
     data = page.evaluate(
         f"Array.from(document.getElementById('{eye}').getContext('2d').getImageData(0, 0, 128, 128).data)"
@@ -114,61 +135,47 @@ def _eye(page: Any, eye: str) -> np.ndarray:
 @pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium (make setup)")
 @pytest.mark.skipif(not client_installed(), reason="needs the client's npm packages (make setup)")
 def test_remote_stereo_in_the_client(live: Live) -> None:
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[*GL_ARGS, *RTC_ARGS])
-        try:
-            page = browser.new_context(viewport={"width": 1000, "height": 600}).new_page()
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(live.url + "/client/?nostream", timeout=120_000, wait_until="domcontentloaded")
-            page.fill("#token", "dev-operator")
-            page.click("#login button")
-            page.wait_for_function("window.cogreal.state.loadedAt !== null", timeout=120_000)
-            page.check("#remote-stereo")
-            page.wait_for_function(
-                "window.cogreal.stereo && window.cogreal.stereo.frames[0] >= 1 && window.cogreal.stereo.frames[1] >= 1",
-                timeout=120_000,
-            )
-            left, right = _eye(page, "eye-left"), _eye(page, "eye-right")
-            assert left.std() > 8 and right.std() > 8, (left.std(), right.std())  # not blank
-            assert np.abs(left - right).mean() > 0.5  # two eyes, two viewpoints
-            OUT.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(OUT / "remote-stereo.png"))
-            # turn the view (an orbit drag): new frames from the new pose differ
-            seen = page.evaluate("window.cogreal.stereo.poseId")
-            page.mouse.move(300, 300)
-            page.mouse.down()
-            page.mouse.move(520, 300, steps=8)
-            page.mouse.up()
-            page.wait_for_function(
-                f"window.cogreal.stereo.lastPose[0] > {seen} && window.cogreal.stereo.lastPose[1] > {seen}",
-                timeout=120_000,
-            )
-            page.wait_for_timeout(500)
-            turned = _eye(page, "eye-left")
-            assert np.abs(turned - left).mean() > 3, np.abs(turned - left).mean()
-            st = page.evaluate("window.cogreal.stereo")
-            assert st["latencies"] and all(0 < x < 60_000 for x in st["latencies"]), st["latencies"]
-            assert st["reprojected"] > 0  # late frames during the drag were warped to the head pose
-            # the page's reprojection is the same math as server.streaming._reproject
-            from server.streaming._reproject import warp_affine
+    with _operator_page(live) as (page, errors):
+        page.check("#remote-stereo")
+        page.wait_for_function(
+            "window.cogreal.stereo && window.cogreal.stereo.frames[0] >= 1 && window.cogreal.stereo.frames[1] >= 1",
+            timeout=120_000,
+        )
+        left, right = _eye(page, "eye-left"), _eye(page, "eye-right")
+        assert left.std() > 8 and right.std() > 8, (left.std(), right.std())  # not blank
+        assert np.abs(left - right).mean() > 0.5  # two eyes, two viewpoints
+        OUT.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(OUT / "remote-stereo.png"))
+        # turn the view (an orbit drag): new frames from the new pose differ
+        seen = page.evaluate("window.cogreal.stereo.poseId")
+        page.mouse.move(300, 300)
+        page.mouse.down()
+        page.mouse.move(520, 300, steps=8)
+        page.mouse.up()
+        page.wait_for_function(
+            f"window.cogreal.stereo.lastPose[0] > {seen} && window.cogreal.stereo.lastPose[1] > {seen}",
+            timeout=120_000,
+        )
+        page.wait_for_timeout(500)
+        turned = _eye(page, "eye-left")
+        assert np.abs(turned - left).mean() > 3, np.abs(turned - left).mean()
+        st = page.evaluate("window.cogreal.stereo")
+        assert st["latencies"] and all(0 < x < 60_000 for x in st["latencies"]), st["latencies"]
+        assert st["reprojected"] > 0  # late frames during the drag were warped to the head pose
+        # the page's reprojection is the same math as server.streaming._reproject
+        from server.streaming._reproject import warp_affine
 
-            a = [1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1]
-            c, s_ = np.cos(0.05), np.sin(0.05)
-            b = [c, s_, 0, 0, -s_, c, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1]  # rolled 0.05 rad
-            for m0, m1 in ((a, b), (b, a)):
-                js = page.evaluate(
-                    "([m0, m1]) => import('/client/stereo.js').then((m) => m.warpAffine(m0, m1, 100, 64, 48))",
-                    [m0, m1],
-                )
-                A = warp_affine(m0, m1, 100.0, 64, 48)
-                np.testing.assert_allclose(
-                    js, [A[0, 0], A[1, 0], A[0, 1], A[1, 1], A[0, 2], A[1, 2]], atol=1e-9
-                )
-            assert st["errors"] == [] and not errors, (st["errors"], errors)
-        finally:
-            browser.close()
+        a = [1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1]
+        c, s_ = np.cos(0.05), np.sin(0.05)
+        b = [c, s_, 0, 0, -s_, c, 0, 0, 0, 0, 1, 0, 4, 3, 1.5, 1]  # rolled 0.05 rad
+        for m0, m1 in ((a, b), (b, a)):
+            js = page.evaluate(
+                "([m0, m1]) => import('/client/stereo.js').then((m) => m.warpAffine(m0, m1, 100, 64, 48))",
+                [m0, m1],
+            )
+            A = warp_affine(m0, m1, 100.0, 64, 48)
+            np.testing.assert_allclose(js, [A[0, 0], A[1, 0], A[0, 1], A[1, 1], A[0, 2], A[1, 2]], atol=1e-9)
+        assert st["errors"] == [] and not errors, (st["errors"], errors)
 
 
 def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Path) -> None:
@@ -237,48 +244,34 @@ def test_remote_stereo_is_the_view_in_an_emulated_headset(live: Live) -> None:
     """In an emulated Quest (npm iwer) the host's eyes are drawn on one quad per eye, each seen by its eye
     only (XR layers 1 and 2), head-locked 1 m in front of that eye and filling its field of view; the host
     renders from the XR views' poses."""
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[*GL_ARGS, *RTC_ARGS])
-        try:
-            page = browser.new_context(viewport={"width": 1000, "height": 600}).new_page()
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(live.url + "/client/?nostream", timeout=120_000, wait_until="domcontentloaded")
-            page.fill("#token", "dev-operator")
-            page.click("#login button")
-            page.wait_for_function("window.cogreal.state.loadedAt !== null", timeout=120_000)
-            page.add_script_tag(type="module", content=IWER)
-            page.wait_for_function("window.xrDevice !== undefined", timeout=60_000)
-            page.evaluate("window.cogreal.setupXR()")
-            page.locator("#enter-xr").wait_for(state="visible", timeout=60_000)
-            page.check("#remote-stereo")  # chosen on the page, then the headset goes on
-            page.wait_for_function(
-                "window.cogreal.stereo && window.cogreal.stereo.frames[1] >= 1", timeout=120_000
-            )
-            page.click("#enter-xr")
-            page.wait_for_function("window.cogreal.state.xr === true", timeout=60_000)
-            page.wait_for_function(
-                "window.cogreal.stereo && window.cogreal.stereo.frames[0] >= 2 && window.cogreal.stereo.frames[1] >= 2"
-                " && (window.cogreal.state.stereoXrDraws || 0) > 6",
-                timeout=180_000,
-            )
-            q = page.evaluate("""() => window.cogreal.eyeQuads.map((m) => {
-                const w = new m.position.constructor(), c = new m.position.constructor();
-                m.getWorldPosition(w); m.parent.getWorldPosition(c);
-                return { visible: m.visible, mask: m.layers.mask, dist: w.distanceTo(c),
-                         texW: m.material.map.image.width, scale: [m.matrix.elements[0], m.matrix.elements[5]] };
-            })""")
-            assert [x["visible"] for x in q] == [True, True]
-            assert [x["mask"] for x in q] == [2, 4]  # layer 1: the left eye only; layer 2: the right
-            assert all(0.95 < x["dist"] < 1.1 for x in q), (
-                q
-            )  # 1 m ahead of each eye (eyes ~3 cm off the head)
-            assert all(x["texW"] == 128 for x in q)  # the host's eye frames
-            assert all(x["scale"][0] > 0.5 and x["scale"][1] > 0.5 for x in q)  # a field of view, not a dot
-            st = page.evaluate("window.cogreal.stereo")
-            assert st["errors"] == [] and not errors, (st["errors"], errors)
-            OUT.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(OUT / "remote-stereo-xr.png"))
-        finally:
-            browser.close()
+    with _operator_page(live) as (page, errors):
+        page.add_script_tag(type="module", content=IWER)
+        page.wait_for_function("window.xrDevice !== undefined", timeout=60_000)
+        page.evaluate("window.cogreal.setupXR()")
+        page.locator("#enter-xr").wait_for(state="visible", timeout=60_000)
+        page.check("#remote-stereo")  # chosen on the page, then the headset goes on
+        page.wait_for_function(
+            "window.cogreal.stereo && window.cogreal.stereo.frames[1] >= 1", timeout=120_000
+        )
+        page.click("#enter-xr")
+        page.wait_for_function("window.cogreal.state.xr === true", timeout=60_000)
+        page.wait_for_function(
+            "window.cogreal.stereo && window.cogreal.stereo.frames[0] >= 2 && window.cogreal.stereo.frames[1] >= 2"
+            " && (window.cogreal.state.stereoXrDraws || 0) > 6",
+            timeout=180_000,
+        )
+        q = page.evaluate("""() => window.cogreal.eyeQuads.map((m) => {
+            const w = new m.position.constructor(), c = new m.position.constructor();
+            m.getWorldPosition(w); m.parent.getWorldPosition(c);
+            return { visible: m.visible, mask: m.layers.mask, dist: w.distanceTo(c),
+                     texW: m.material.map.image.width, scale: [m.matrix.elements[0], m.matrix.elements[5]] };
+        })""")
+        assert [x["visible"] for x in q] == [True, True]
+        assert [x["mask"] for x in q] == [2, 4]  # layer 1: the left eye only; layer 2: the right
+        assert all(0.95 < x["dist"] < 1.1 for x in q), q  # 1 m ahead of each eye (eyes ~3 cm off the head)
+        assert all(x["texW"] == 128 for x in q)  # the host's eye frames
+        assert all(x["scale"][0] > 0.5 and x["scale"][1] > 0.5 for x in q)  # a field of view, not a dot
+        st = page.evaluate("window.cogreal.stereo")
+        assert st["errors"] == [] and not errors, (st["errors"], errors)
+        OUT.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(OUT / "remote-stereo-xr.png"))
