@@ -17,7 +17,7 @@ from scene_fixture import FAST, publish
 
 from mapper._artifacts import mesh_ply
 from mapper.gaussians import GaussianModel, SplatPublisher, arrays_of
-from scene_model import open_store
+from scene_model import SceneStoreAPI, open_store
 from server._errors import BadRequestError
 from server.streaming._mesh_raster import parse_mesh_ply, rasterize_mesh, rasterize_mesh_reference
 from server.streaming._overlays import Overlays, Route, draw, gather, new_trail, quality_rgb, tint
@@ -131,8 +131,10 @@ def _splat_model() -> GaussianModel:
     return m
 
 
-def test_renderer_draws_mesh_gaussians_and_highlights(tmp_path: Path) -> None:
-    store = open_store(f"sqlite:///{tmp_path / 's.db'}")
+def _host_store(tmp_path: Path) -> SceneStoreAPI:
+    """The hand-made room's Scene Model with the host's artefacts: the Gaussians of ``_splat_model`` with
+    their object ids (the ``splats`` snapshot) and ``_box_mesh``'s walls."""
+    store = open_store(f"sqlite:///{tmp_path / 'host.db'}")
     publish(store, 1)
     v = store.latest_version()
     assert v is not None
@@ -142,6 +144,11 @@ def test_renderer_draws_mesh_gaussians_and_highlights(tmp_path: Path) -> None:
     snap = SplatPublisher().publish(v, arrays_of(m), m.ids.numpy(), m.instance.numpy()).snapshot
     store.put_artifact(v, "splats", snap, "application/octet-stream")
     store.put_artifact(v, "mesh", _box_mesh(), "application/x-ply")  # the red wall is in front at x = 3
+    return store
+
+
+def test_renderer_draws_mesh_gaussians_and_highlights(tmp_path: Path) -> None:
+    store = _host_store(tmp_path)
     r = StereoRenderer(store, "default", 192, 128)
     eye = EyePose(
         matrix=(_look((0.0, 0.0, 1.0), (4.0, 0.0, 1.0)) @ GL_TO_CV).T.reshape(-1).tolist(), fov_y_deg=90
@@ -180,14 +187,7 @@ def test_reprojection_brings_a_late_frame_to_the_current_view(tmp_path: Path) ->
     A = warp_affine(m, _yawed((0.0, 0.0, 1.0), 2.0), 100.0, 64, 48)
     # turning left (yaw +2 deg about the map's z): the old frame's content moves right by f tan(2 deg)
     assert abs(A[0, 2] - 100 * np.tan(np.radians(2))) < 0.2 and abs(A[1, 2]) < 0.2
-    store = open_store(f"sqlite:///{tmp_path / 'r.db'}")
-    publish(store, 1)
-    v = store.latest_version()
-    assert v is not None
-    g = _splat_model()
-    g.save_ply(tmp_path / "g.ply")
-    store.put_artifact(v, "gaussians", (tmp_path / "g.ply").read_bytes(), "application/x-ply")
-    store.put_artifact(v, "mesh", _box_mesh(), "application/x-ply")
+    store = _host_store(tmp_path)
     r = StereoRenderer(store, "default", 160, 120)
     from io import BytesIO
 
