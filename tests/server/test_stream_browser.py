@@ -5,7 +5,6 @@ client sees the gaps and resyncs); an object highlighted through the tool lights
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -82,19 +81,20 @@ def test_snapshot_and_100_deltas_with_drops_match_the_mapper(live: Live) -> None
             assert page.evaluate("window.cogreal.stream.checksum()") == mp.checksum()
             page.wait_for_function("window.cogreal.state.meshVersion !== null", timeout=30_000)
 
-            # 100 deltas, 10% of their frames lost on arrival
+            # 100 deltas, 10% of their frames lost on arrival. Each publish waits until the client holds
+            # it (by the delta, or by the snapshot its resync brought): a client slower than the mapper
+            # is given snapshots instead of deltas by design, so an unpaced loop on a slow machine could
+            # apply no delta at all. A lost last frame is seen through the server's idle tick.
             page.evaluate("window.cogreal.stream.dropRate = 0.1")
-            for i in range(100):
+            for _ in range(100):
                 mp.evolve()
                 mp.publish()
-                if i % 10 == 9:
-                    time.sleep(0.1)
-            _wait_version(page, mp.version)
+                _wait_version(page, mp.version, timeout_s=60)
             page.wait_for_function("window.cogreal.stream.stats.snapshots >= 2", timeout=30_000)
-            _wait_version(page, mp.version)
             stats = page.evaluate("window.cogreal.stream.stats")
             assert stats["dropped"] >= 3 and stats["gaps"] >= 1 and stats["resyncs"] >= 1, stats
-            assert stats["deltas"] >= 20, stats  # the deltas in flight during a resync are skipped
+            # every delta that was not lost is applied in place: a lost one costs one snapshot
+            assert stats["deltas"] + stats["dropped"] >= 90 and stats["deltas"] >= 50, stats
             assert page.evaluate("window.cogreal.stream.checksum()") == mp.checksum(), stats
             spark = page.evaluate("window.cogreal.stream.sparkCheck()")
             assert spark["live"] == spark["resident"] == len(mp.ids) and spark["maxCenterError"] < 2e-3, spark

@@ -120,8 +120,14 @@ def drive_through_the_door(ctx: ToolContext, gw: AdapterGateway, mid: str, radiu
 
     assert wait_for(lambda: gw.mission(mid).status in ("arrived", "failed", "timed_out"), 120.0, tick=tick)
     assert gw.mission(mid).status == "arrived", gw.mission(mid)
-    p = gw.pose()
-    assert p is not None and math.hypot(p.x - 6.0, p.y - 4.0) < 0.05
+
+    def at_goal() -> bool:
+        p = gw.pose()
+        return p is not None and math.hypot(p.x - 6.0, p.y - 4.0) < 0.05
+
+    # the pose and the goal status are separate topics: DDS orders neither against the other, so the
+    # last pose may land a little after the status that says the robot arrived
+    assert wait_for(at_goal, 5.0, tick=tick), gw.pose()
     truth = [
         Footprint(o.id, o.label, o.aabb.min[0], o.aabb.min[1], o.aabb.max[0], o.aabb.max[1])
         for o in wall_room().objects

@@ -216,6 +216,7 @@ class Nav2Peer:
                     self._finish(self.active, "aborted")
                 elif self.fault != "stall" and self.drive.step(dt):
                     self._finish(self.active, "succeeded")
+                    self._send_pose()  # the final pose goes out before the status that says so
                     self.snap = True
             if self.dirty or now - self.last_status > 0.5:
                 self._publish_status()
@@ -276,7 +277,11 @@ class Nav2Peer:
 
     def publish_pose(self) -> None:
         with self.lock:
-            x, y, yaw = self.drive.x, self.drive.y, self.drive.yaw
+            self._send_pose()
+
+    def _send_pose(self) -> None:
+        """Publish the drive's pose (the caller holds ``self.lock``)."""
+        x, y, yaw = self.drive.x, self.drive.y, self.drive.yaw
         m = self.PoseMsg()
         m.header.frame_id = "map"
         m.header.stamp = self.node.get_clock().now().to_msg()
