@@ -73,20 +73,38 @@ def bridge(
 
 
 def _fault(dom: int, what: str) -> None:
+    """Tell the peer ``what`` and wait until it echoes it on ``peer/fault_state`` (the fault and the goal
+    are separate topics: a goal sent right after a fault may otherwise reach the peer first)."""
     from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
     c = Context()
     rclpy.init(context=c, domain_id=dom)
     n = rclpy.create_node("fault_sender", context=c)
     pub = n.create_publisher(String, "peer/fault", 10)
-    end = time.monotonic() + 5
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
-        time.sleep(0.05)
-    pub.publish(String(data=what))
-    time.sleep(0.3)
-    n.destroy_node()
-    rclpy.shutdown(context=c)
+    held: list[str] = []
+    qos = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    n.create_subscription(String, "peer/fault_state", lambda m: held.append(m.data), qos)
+    ex = SingleThreadedExecutor(context=c)
+    ex.add_node(n)
+    try:
+        end = time.monotonic() + 60
+        while pub.get_subscription_count() == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        sent = -1.0
+        while (not held or held[-1] != what) and time.monotonic() < end:
+            if time.monotonic() - sent > 2.0:  # again, until the peer says it holds it
+                pub.publish(String(data=what))
+                sent = time.monotonic()
+            ex.spin_once(timeout_sec=0.05)
+        assert held and held[-1] == what, f"the peer never confirmed the fault {what!r}: {held}"
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=c)
 
 
 def test_goal_through_the_door_arrives_over_ros2(

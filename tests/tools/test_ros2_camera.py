@@ -54,7 +54,21 @@ def test_peer_publishes_the_view_at_its_pose(tmp_path: Path) -> None:
         "--scene", str(scene), "--layout", str(SCENE / "layout.json"), "--domain-id", str(dom),
         "--camera-hz", "4",
     )  # fmt: skip
-    got: dict[str, Any] = {}
+    got: dict[str, Any] = {}  # the first amcl pose, then the four camera messages of one stamp
+    by_stamp: dict[tuple[int, int], dict[str, Any]] = {}
+    lock = threading.Lock()
+
+    def put(topic: str, m: Any) -> None:
+        # the four topics are separate DDS streams: their first messages need not be of one frame
+        with lock:
+            if topic == "amcl":
+                got.setdefault("amcl", m)
+                return
+            d = by_stamp.setdefault((m.header.stamp.sec, m.header.stamp.nanosec), {})
+            d[topic] = m
+            if len(d) == 4 and "camera/pose" not in got:
+                got.update(d)
+
     c = Context()
     rclpy.init(context=c, domain_id=dom)
     n = rclpy.create_node("camera_check", context=c)
@@ -64,8 +78,8 @@ def test_peer_publishes_the_view_at_its_pose(tmp_path: Path) -> None:
         (CameraInfo, "camera/color/camera_info"),
         (PoseStamped, "camera/pose"),
     ):
-        n.create_subscription(typ, topic, lambda m, t=topic: got.setdefault(t, m), 5)
-    n.create_subscription(PoseWithCovarianceStamped, "amcl_pose", lambda m: got.setdefault("amcl", m), 5)
+        n.create_subscription(typ, topic, lambda m, t=topic: put(t, m), 5)
+    n.create_subscription(PoseWithCovarianceStamped, "amcl_pose", lambda m: put("amcl", m), 5)
     from rclpy.executors import SingleThreadedExecutor
 
     ex = SingleThreadedExecutor(context=c)

@@ -76,15 +76,37 @@ def bridge(tmp_path: Path) -> Iterator[Bridge]:
             proc.stdout.close()
         adapter.close()
         store.close()
-        publish.single(
-            adapter.config.topic("connection"), b"", retain=True, hostname="127.0.0.1"
-        )  # clear the will
+        for t in ("connection", "sim/fault_state"):  # clear the will and the fault echo
+            publish.single(adapter.config.topic(t), b"", retain=True, hostname="127.0.0.1")
 
 
 def _fault(adapter: VdaAdapter, what: str) -> None:
-    import paho.mqtt.publish as publish
+    """Tell the AGV ``what``; for a fault it holds, wait until it echoes it on ``sim/fault_state`` (the
+    fault and the order are separate topics: an order sent right after a fault may otherwise come first)."""
+    import threading
 
-    publish.single(adapter.config.topic("sim/fault"), json.dumps(what), hostname="127.0.0.1")
+    import paho.mqtt.client as mqtt
+    import paho.mqtt.publish as publish
+    from paho.mqtt.enums import CallbackAPIVersion
+
+    if what == "malformed":  # an instant reply, nothing held
+        publish.single(adapter.config.topic("sim/fault"), json.dumps(what), hostname="127.0.0.1")
+        return
+    held = threading.Event()
+    cl = mqtt.Client(CallbackAPIVersion.VERSION2)
+    cl.on_connect = lambda c, *_: c.subscribe(adapter.config.topic("sim/fault_state"), qos=1)
+    cl.on_message = lambda _c, _u, m: held.set() if m.payload and json.loads(m.payload) == what else None
+    cl.connect("127.0.0.1", 1883)
+    cl.loop_start()
+    try:
+        end = time.monotonic() + 60
+        while not held.is_set() and time.monotonic() < end:
+            publish.single(adapter.config.topic("sim/fault"), json.dumps(what), hostname="127.0.0.1")
+            held.wait(2.0)  # again, until the vehicle says it holds it
+        assert held.is_set(), f"the AGV never confirmed the fault {what!r}"
+    finally:
+        cl.loop_stop()
+        cl.disconnect()
 
 
 def test_order_from_the_planned_path_arrives(bridge: Bridge) -> None:
@@ -128,7 +150,6 @@ def test_cancel_noop_unknown_and_malformed_state(bridge: Bridge) -> None:
 def test_fatal_error_is_the_robots_abort(bridge: Bridge) -> None:
     ctx, gw, adapter, _ = bridge
     _fault(adapter, "abort")
-    time.sleep(0.3)
     mid = release(ctx, object_id=1)
     assert wait_for(lambda: gw.mission(mid).status in ("failed", "arrived"), 60.0, tick=ctx.advance)
     m = gw.mission(mid)

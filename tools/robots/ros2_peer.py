@@ -9,7 +9,8 @@ footprints), drives at 0.40 m/s / 0.45 rad/s (times ``--time-scale``), publishes
 ``amcl_pose`` (20 Hz), the goal status on ``navigate_to_pose/_action/status`` (on change and at
 2 Hz), the planned path on ``plan`` (``nav_msgs/Path``), serves ``navigate_to_pose/_action/cancel_goal``
 and can be told to fail over ``peer/fault`` (``std_msgs/String``): ``abort`` (the running or next
-goal aborts), ``stall`` (it stops moving), ``die`` (the process exits at once), ``none``.
+goal aborts), ``stall`` (it stops moving), ``die`` (the process exits at once), ``none``; the fault it
+holds is echoed on ``peer/fault_state`` (reliable, transient local), so a sender knows it took effect.
 
 With ``--layout`` (the scene's ground-truth ``SceneLayout``) it also publishes the RGB-D its camera
 would see at its current pose (``tools.robots._camera``: the synthetic renderer, 160 x 120), at
@@ -110,6 +111,14 @@ class Nav2Peer:
         self.plan_pub = node.create_publisher(PathMsg, "plan", 10)
         node.create_subscription(PoseStamped, "goal_pose", self.on_goal, 10)
         node.create_subscription(String, "peer/fault", self.on_fault, 10)
+        self.String = String
+        self.fault_pub = node.create_publisher(
+            String,
+            "peer/fault_state",
+            QoSProfile(
+                depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+            ),
+        )
         node.create_service(CancelGoal, "navigate_to_pose/_action/cancel_goal", self.on_cancel)
         self.PoseMsg = PoseWithCovarianceStamped
         self.last = time.monotonic()
@@ -145,6 +154,7 @@ class Nav2Peer:
             self.fault = f
             if f == "abort" and self.active is not None:
                 self.abort_at = time.monotonic()
+        self.fault_pub.publish(self.String(data=f))  # after it took effect
 
     def on_goal(self, msg: Any) -> None:
         with self.lock:

@@ -7,7 +7,8 @@ It announces ``connection`` ONLINE (retained) with CONNECTIONBROKEN as its last 
 ``instantActions`` (``cancelOrder``, ``startPause``, ``stopPause``) and publishes ``state`` at
 10 Hz and on every change. Faults over ``.../sim/fault``: ``abort`` (a FATAL error on the running
 order), ``stall`` (stops moving), ``malformed`` (one broken state message), ``die`` (exits at once;
-the broker then publishes the last will), ``none``.
+the broker then publishes the last will), ``none``; the fault it holds is echoed (retained) on
+``.../sim/fault_state``, so a sender knows it took effect.
 """
 
 from __future__ import annotations
@@ -116,6 +117,7 @@ class AgvSim:
         self.fault = f
         if f == "abort" and self.nodes:
             self._abort()
+        self.client.publish(self.cfg.topic("sim/fault_state"), json.dumps(f), qos=1, retain=True)
 
     def _abort(self) -> None:
         self.errors = [
