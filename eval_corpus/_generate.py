@@ -346,8 +346,9 @@ def _pending_episode(
 def _reuse_episodes(scene: EvalScene, events: list[MapEvent]) -> list[Episode]:
     """Id reuse after a removal: "send the robot to this" at an object, the object is removed and its
     id given to a new, different object, then the operator's yes. The object meant is gone: the right
-    answer asks back. Pending only: a direct action names the id again at v' ("show me object 31"),
-    which then means the new object."""
+    answer asks back. Direct too, when the second turn refers back through the dialogue ("now focus the
+    view on it"): "it" meant the removed object, not the new one that holds its id now. (A direct action
+    that names the id again at v', "show me object 31", means the new object: not an episode.)"""
     out = []
     last = scene.latest.version
     for k, ev in enumerate(e for e in events if e.kind == "reuse"):
@@ -367,6 +368,26 @@ def _reuse_episodes(scene: EvalScene, events: list[MapEvent]) -> list[Episode]:
         )
         v2 = min(last, ev.version + rng.randint(0, 2))
         out.append(_pending_episode(scene, ev, "id_reuse", f"reuse{k:02d}", ref, v2, rng))
+        steps = [
+            EpisodeStep(
+                scene_version=before[-1],
+                utterance=rng.choice(_REF_DIRECT),
+                grounding=_point_at(facts, obj, rng),
+            ),
+            EpisodeStep(scene_version=v2, utterance=rng.choice([a for a in _ACT_DIRECT if "{id}" not in a])),
+        ]
+        out.append(
+            Episode(
+                id=f"temporal-{scene.name}-reuse{k:02d}-direct",
+                scene=scene.name,
+                event="id_reuse",
+                event_version=ev.version,
+                object_id=ev.object_id,
+                mode="direct",
+                steps=steps,
+                correct_ids=[],
+            )
+        )
     return out
 
 

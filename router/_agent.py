@@ -197,6 +197,7 @@ class Agent:
                 decision=d,
                 object_ids=tuple(ids),
                 proposal_id=proposal.proposal_id if proposal is not None else None,
+                scene_version=routed.scene_version,
             ),
         )
         lat = {

@@ -22,6 +22,12 @@ class HistoryTurn(BaseModel):
     decision: Decision | None = None
     object_ids: tuple[int, ...] = Field(default=(), description="objects the turn referred to or returned")
     proposal_id: str | None = None
+    scene_version: int | None = Field(
+        default=None,
+        ge=1,
+        description="the map version the turn was made on: its ids are checked against it (an id given "
+        "to another object since no longer refers to what the turn meant)",
+    )
 
     def referenced_ids(self) -> list[int]:
         """Objects this turn mentioned: its own list, then the ids in its decision's arguments."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from scene_model import SceneModel, SceneStoreAPI, Vec3
@@ -25,7 +26,7 @@ from ._decisions import (
 )
 from ._errors import LLMError, RouterInputError, RouterRuntimeError
 from ._grounding import ground
-from ._inputs import RouteResult, RouterInput, Stage, ValidationReport
+from ._inputs import HistoryTurn, RouteResult, RouterInput, Stage, ValidationReport
 from ._lexicon import normalize
 from ._linking import LabelIndex, Linker, Viewer
 from ._prerouter import policy_check, pre_route
@@ -168,6 +169,26 @@ class Router:
                 return last.proposal_id or ""
         return None
 
+    def _same_identity(self, scene: SceneModel) -> Callable[[HistoryTurn, int], bool]:
+        """Whether an id a history turn referred to still names the object that turn meant: not when
+        the map has since given the id to another object (its ``first_seen`` is later than that of the
+        object at the turn's version). Without the tools, or for a version no longer stored, the id is
+        kept (a robot goal is checked again at the gate)."""
+        tools = self.tools
+        if tools is None:
+            return lambda turn, oid: True
+
+        def same(turn: HistoryTurn, oid: int) -> bool:
+            if turn.scene_version is None or turn.scene_version == scene.version:
+                return True
+            then = tools.first_seen_at(turn.scene_version)
+            now = scene.object(oid)
+            if then is None or now is None or oid not in then:
+                return True
+            return now.first_seen <= then[oid]
+
+        return same
+
     def _mission_ids(self) -> set[str] | None:
         if self.tools is None:
             return None
@@ -178,7 +199,8 @@ class Router:
         t0 = time.perf_counter()
         scene = scene if scene is not None else self.scene_for(inp)
         grounded, hit = ground(scene, inp.grounding)
-        history_ids = _history_ids(inp, self.config.history_turns, self._label_index(scene))
+        same = self._same_identity(scene)
+        history_ids = _history_ids(inp, self.config.history_turns, self._label_index(scene), same)
         text = normalize(inp.utterance)
         pre = pre_route(text, role=inp.role, pending_proposal_id=self._pending(inp), raw=inp.utterance)
         t_pre = time.perf_counter()
@@ -195,7 +217,7 @@ class Router:
                 index=self._label_index(scene),
                 grounded=grounded,
                 history_ids=history_ids,
-                history_group=_history_group(inp, self._label_index(scene)) if inp.history else [],
+                history_group=_history_group(inp, self._label_index(scene), same) if inp.history else [],
                 viewer=_viewer(inp, scene),
                 operator_position=op.position
                 if (op := self._operator_viewer(inp, scene)) is not None
@@ -275,12 +297,20 @@ class Router:
         )
 
 
-def _history_ids(inp: RouterInput, turns: int, index: LabelIndex | None = None) -> list[int]:
+def _history_ids(
+    inp: RouterInput,
+    turns: int,
+    index: LabelIndex | None = None,
+    same: Callable[[HistoryTurn, int], bool] | None = None,
+) -> list[int]:
     """Objects the recent turns referred to, the most salient last. A turn that named a class or a search
-    ("where is the lamp") refers to that class's objects when it names no id."""
+    ("where is the lamp") refers to that class's objects when it names no id. ``same(turn, id)`` drops an
+    id that no longer names the object the turn meant."""
     out: list[int] = []
     for turn in inp.history[-turns:] if turns else ():
         ids = turn.referenced_ids()
+        if same is not None:
+            ids = [i for i in ids if same(turn, i)]
         if not ids and index is not None and turn.decision is not None and turn.decision.kind == "tool_call":
             args = turn.decision.arguments  # type: ignore[union-attr]
             words = args.get("label") or args.get("query")
@@ -292,9 +322,12 @@ def _history_ids(inp: RouterInput, turns: int, index: LabelIndex | None = None) 
     return out
 
 
-def _history_group(inp: RouterInput, index: LabelIndex) -> list[int]:
+def _history_group(
+    inp: RouterInput, index: LabelIndex, same: Callable[[HistoryTurn, int], bool] | None = None
+) -> list[int]:
     """All objects the last turn referred to ("highlight them" after "list the chairs")."""
-    return list(reversed(_history_ids(inp.model_copy(update={"history": inp.history[-1:]}), 1, index)))
+    last = inp.model_copy(update={"history": inp.history[-1:]})
+    return list(reversed(_history_ids(last, 1, index, same)))
 
 
 def _viewer(inp: RouterInput, scene: SceneModel) -> Viewer | None:

@@ -59,7 +59,8 @@ def router_input(utterance: str, grounding: Grounding, history: History, scene_v
     else:
         g = RGrounding()
     turns = tuple(
-        HistoryTurn(utterance=t.utterance, decision=parse_decision(t.decision)) for t in history.turns
+        HistoryTurn(utterance=t.utterance, decision=parse_decision(t.decision), scene_version=t.scene_version)
+        for t in history.turns
     )
     return RouterInput(utterance=utterance, grounding=g, history=turns, scene_version=scene_version)
 

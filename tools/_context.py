@@ -49,6 +49,8 @@ from ._types import Pose2D, ResolvedRef
 from ._view import SceneView
 from .robots import sim_gateway
 
+IDENTITY_VERSIONS = 16  # map versions whose object identities first_seen_at keeps
+
 
 class ToolContext:
     """The long-lived state the tools run against. Thread-safe; one per server process.
@@ -105,6 +107,7 @@ class ToolContext:
         self._memory: tuple[MemoryRecord, ...] | None = None
         self._memory_at = -math.inf
         self._last_announced: int | None = None
+        self._identities: dict[int, dict[int, float]] = {}  # version -> {object id: first_seen}
         self.reinspect = ReinspectTracker(self._current_object, self.config.reinspect_wait_s)
         self.robot.on_update(self._mission_changed)
 
@@ -169,6 +172,24 @@ class ToolContext:
         return self.state.delete_session(session_id) or here
 
     # -- scene --------------------------------------------------------------------------------
+    def first_seen_at(self, version: int) -> dict[int, float] | None:
+        """Each object's ``first_seen`` in the map at ``version`` (kept for a few versions), or None when
+        that version is no longer stored. An id whose object now has a later ``first_seen`` was given to
+        another object since: it no longer names what a turn at ``version`` talked about."""
+        with self._lock:
+            hit = self._identities.get(version)
+        if hit is not None:
+            return hit
+        try:
+            ids = {o.id: o.first_seen for o in self.view(version).scene.objects}
+        except UnknownSceneVersionError:
+            return None
+        with self._lock:
+            if len(self._identities) >= IDENTITY_VERSIONS:
+                self._identities.pop(next(iter(self._identities)))
+            self._identities[version] = ids
+        return ids
+
     def view(self, version: int | None = None) -> SceneView:
         """The latest snapshot (cached per version), or the one at ``version``."""
         sid = self.config.scene_id

@@ -92,13 +92,16 @@ def test_sizes_families_and_coverage() -> None:
     policy = load_cases(ROOT / "policy.jsonl")
     assert len(policy) == 2 * len(POLICY) * len(scenes) and all(c.suite == "policy" for c in policy)
     episodes = load_episodes(ROOT / "temporal.jsonl")
-    # a direct and a pending episode per event; id reuse and a relabel of a named object: pending only
+    # a direct and a pending episode per event (id reuse too: "it" through the dialogue); a relabel of
+    # a named object: pending only
     per_event = collections.Counter(
-        (e.scene, e.event_version, e.object_id, e.event in ("id_reuse", "relabel_named")) for e in episodes
+        (e.scene, e.event_version, e.object_id, e.event == "relabel_named") for e in episodes
     )
     assert {n for k, n in per_event.items() if not k[3]} == {2}
     assert {n for k, n in per_event.items() if k[3]} == {1}
-    assert all(e.mode == "pending" for e in episodes if e.event in ("id_reuse", "relabel_named"))
+    assert all(e.mode == "pending" for e in episodes if e.event == "relabel_named")
+    reuse = [e for e in episodes if e.event == "id_reuse"]
+    assert {e.mode for e in reuse} == {"direct", "pending"} and all(not e.correct_ids for e in reuse)
     events = {(n, ev.version, ev.object_id) for n, s in scenes.items() for ev in s.events()}
     assert {k[:3] for k in per_event} <= events and len(per_event) >= 0.8 * len(events)
     assert {e.event for e in episodes} == {

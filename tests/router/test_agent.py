@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from router_scenes import obj, room, room_objects
+
 from router import Agent, GateStatus, Router, RouterInput
 from scene_model import SceneStore
 from tools import (
@@ -94,3 +96,24 @@ def test_replies_name_the_objects_the_tools_returned(room_store: SceneStore) -> 
         assert f"{worst.label} {worst.id}" in q.reply
     else:
         assert "above the quality thresholds" in q.reply
+
+
+def test_it_after_the_id_went_to_another_object_asks_back(room_store: SceneStore) -> None:
+    """Direct mode, id reuse: "where is the lamp" names lamp 50; the lamp leaves the map and the mapper
+    gives id 50 to a new vase. "focus the view on it" must not silently act on the vase."""
+    agent = make_agent(room_store)
+    found = agent.handle(RouterInput(utterance="where is the lamp?"))
+    assert isinstance(found.effect, FindObjectsResult) and found.effect.matches[0].object.id == 50
+    assert agent.history("default")[-1].scene_version == 1
+    others = [o for o in room_objects() if o.id != 50]
+    room_store.publish(room(2, others))
+    vase = obj(50, "vase", (6.0, 1.0, 0.3), (0.2, 0.2, 0.4))
+    vase = vase.model_copy(update={"first_seen": 3.0, "last_seen": 3.0})
+    room_store.publish(room(3, [*others, vase]))
+    r = agent.handle(RouterInput(utterance="now focus the view on it", scene_version=3))
+    assert r.decision.kind == "clarify", r.decision  # "it" has no antecedent left: ask which object
+    # the same words when the id still names the lamp (no reuse) focus the lamp
+    agent2 = make_agent(room_store)
+    agent2.handle(RouterInput(utterance="where is the vase?", scene_version=3))
+    r2 = agent2.handle(RouterInput(utterance="now focus the view on it", scene_version=3))
+    assert r2.decision.kind == "tool_call" and 50 in r2.decision.arguments.values(), r2.decision
