@@ -35,6 +35,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "server"))
 sys.path.insert(0, str(ROOT / "tests" / "tools"))
 
+from _stream_ingest import bench_ingest  # noqa: E402
+
 GL_ARGS = [
     "--use-gl=angle",
     "--use-angle=swiftshader",
@@ -515,10 +517,20 @@ def main() -> int:
     ap.add_argument(
         "--parts",
         default="3slr,rsis,rsis_py",
-        help="any of 3slr, rsis (the client in Chromium), rsis_py (an aiortc client); without 3slr --out's 3SLR keys stay",
+        help="any of 3slr, rsis (the client in Chromium), rsis_py (an aiortc client), codec, reproject, ingest "
+        "(the mapper's ingest rate with one RSIS + one 3SLR client connected and without); without 3slr --out's 3SLR keys stay",
     )
     ap.add_argument("--eye", default="256x256", help="remote-stereo resolution per eye")
     ap.add_argument("--rsis-seconds", type=int, default=15)
+    ap.add_argument(
+        "--ingest-frames", type=int, default=600, help="ingest: frames of the bundled room per pass"
+    )
+    ap.add_argument(
+        "--ingest-repeats", type=int, default=3, help="ingest: pairs of passes (without, with clients)"
+    )
+    ap.add_argument(
+        "--ingest-pace", type=float, default=1.0, help="ingest: x the dataset clock (0: flat out)"
+    )
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -537,6 +549,8 @@ def main() -> int:
         out.update(bench_codec(p, args))
     if "reproject" in parts:
         out.update(bench_reproject(p, args))
+    if "ingest" in parts:
+        out.update(bench_ingest(args.ingest_frames, args.ingest_repeats, args.ingest_pace or None))
     if "rsis_py" in parts:
         sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
         out.update(bench_rsis_python(sub, args))

@@ -33,6 +33,7 @@ from ._poses import (
     SupervisionGate,
     sharpness,
 )
+from ._threads import background_priority
 from ._tracking import OdometryTracker, ORBTracker, TrackerConfig, TrackResult, make_tracker
 from .datasets import DepthNoise
 
@@ -71,6 +72,7 @@ __all__ = [
     "TrackResult",
     "TrackerConfig",
     "ate_rmse",
+    "background_priority",
     "interpolate_poses",
     "load_preset",
     "look_at",

@@ -106,7 +106,9 @@ class DeltaHeader:
         return self.SIZE + rec * (self.n_added + self.n_changed) + 4 * self.n_removed + 8 * self.n_relabel
 
     @classmethod
-    def parse(cls, data: bytes) -> DeltaHeader:
+    def parse(cls, data: bytes, *, same_version: bool = False) -> DeltaHeader:
+        """The header of a delta (checked against its length). ``same_version``: also accept a delta
+        whose base is its own version (a server's change of a client's resident set; never stored)."""
         if len(data) < cls.SIZE:
             raise SnapshotValidationError(f"splat delta of {len(data)} bytes has no header", field="data")
         magic, *rest = _DELTA.unpack_from(data)
@@ -117,7 +119,7 @@ class DeltaHeader:
             raise SnapshotValidationError(
                 f"splat delta of {len(data)} bytes does not match its header", field="data"
             )
-        if h.base_version >= h.version:
+        if h.base_version > h.version or (h.base_version == h.version and not same_version):
             raise SnapshotValidationError(
                 f"splat delta base version {h.base_version} is not before {h.version}", field="base_version"
             )

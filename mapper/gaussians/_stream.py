@@ -92,9 +92,15 @@ def diff(prev: SplatState, cur: SplatState) -> tuple[np.ndarray, np.ndarray, np.
     return cur.ids[added_mask], common[moved], prev.ids[removed_mask], relabelled
 
 
-def delta_bytes(prev: SplatState, cur: SplatState) -> tuple[bytes, tuple[np.ndarray, ...]]:
-    """The ``splat_delta`` artefact from ``prev`` to ``cur`` and its (added, changed, removed, relabelled)."""
-    if cur.version <= prev.version:
+def delta_bytes(
+    prev: SplatState, cur: SplatState, *, same_version: bool = False
+) -> tuple[bytes, tuple[np.ndarray, ...]]:
+    """The ``splat_delta`` artefact from ``prev`` to ``cur`` and its (added, changed, removed, relabelled).
+    ``same_version``: both are the same map version and only the set differs (a server's choice of a
+    client's bounded resident set, ``server.streaming._resident``)."""
+    if same_version and cur.version != prev.version:
+        raise ValueError(f"same_version needs one version ({cur.version} vs {prev.version})")
+    if not same_version and cur.version <= prev.version:
         raise ValueError(f"a delta needs a newer version ({cur.version} after {prev.version})")
     if (cur.sh_degree, cur.fractional_bits) != (prev.sh_degree, prev.fractional_bits):
         raise ValueError("a delta cannot change the SH degree or the fixed point")

@@ -675,8 +675,14 @@ window.cogreal.redraw = () => { dirty = Math.max(dirty, 2); };
 controls.addEventListener("change", window.cogreal.redraw);
 new MutationObserver(window.cogreal.redraw).observe($("panel"), { subtree: true, childList: true });
 let fpsT = performance.now();
+const headInMap = new THREE.Vector3(), mapInverse = new THREE.Matrix4();
 renderer.setAnimationLoop(() => {
   if (controls.autoRotate) controls.update();
+  if (stream) {  // the server picks a bounded resident set around the head
+    const head = renderer.xr.isPresenting ? renderer.xr.getCamera() : camera;
+    head.getWorldPosition(headInMap).applyMatrix4(mapInverse.copy(mapRoot.matrixWorld).invert());
+    stream.setPose(headInMap.x, headInMap.y, headInMap.z);
+  }
   if (!dirty && !continuous && !renderer.xr.isPresenting) return;
   dirty = Math.max(0, dirty - 1);
   placeEyeQuads();

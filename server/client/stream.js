@@ -7,6 +7,7 @@ import { PackedSplats, SplatMesh } from "@sparkjsdev/spark";
 
 const FRAME_BYTES = 20;  // kind u8, flags u8, reserved u16, seq u32, version u32, published_at f64
 const KIND = { SNAPSHOT: 1, DELTA: 2, MESH: 3 };
+const POSE_MS = 250, POSE_STEP_M = 0.1;  // the head's position goes out at most 4 times a second, when it moved
 const RESYNC_RETRY_MS = 2000;  // a resync still unanswered at an idle tick this long after it is asked for again
 const SPLATS_HEADER = 24, DELTA_HEADER = 32;
 const SH_C0 = 0.28209479177387814;
@@ -85,6 +86,17 @@ export class SceneStream {
   }
 
   close() { this.ws?.close(); }
+
+  // the operator's head in the map frame (metres): a server whose map exceeds what a client keeps chooses
+  // the resident set by it (nearest and most visible first) and sends the drops and adds as it moves
+  setPose(x, y, z) {
+    const now = Date.now(), last = this._pose;
+    if (!this.ws || this.ws.readyState !== WebSocket.OPEN || now - (this._poseAt || 0) < POSE_MS) return;
+    if (last && Math.hypot(x - last[0], y - last[1], z - last[2]) < POSE_STEP_M) return;
+    this._pose = [x, y, z];
+    this._poseAt = now;
+    this.ws.send(JSON.stringify({ type: "pose", position: this._pose }));
+  }
 
   _text(msg) {
     if (msg.type === "hello") this.onState("open", msg);

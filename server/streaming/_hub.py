@@ -4,7 +4,11 @@ artefacts from the store and hands frames to every connected client, each with i
 Backpressure: a client whose queue is full (it reads slower than the mapper publishes) loses its queued
 frames and gets the newest snapshot next instead: it skips ahead, the server never buffers without
 bound. A client that reports a sequence gap (a frame lost on the way) asks for a resync and gets the same.
-The hub never decodes Gaussians: snapshots and deltas are forwarded as the mapper wrote them.
+While the map fits a client's resident set (``resident_cap``) the hub never decodes Gaussians: snapshots
+and deltas are forwarded as the mapper wrote them. A larger map is decoded once per version and each
+client gets the subset chosen for it (``_resident``: by distance to its operator's pose and by quality),
+as a snapshot and then as deltas from what it holds to each new choice (a new version, or the operator
+moved by ``reselect_m``).
 """
 
 from __future__ import annotations
@@ -17,14 +21,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import anyio.to_thread
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from mapper.gaussians import SplatState
 from scene_model import Artifact, DeltaHeader, SceneStoreAPI, SnapshotValidationError, SplatsHeader
+
+from ._resident import Ranked, choose, decode_state, subset_delta, subset_snapshot
 
 # A frame (20 bytes): kind u8, flags u8, reserved u16, seq u32, version u32 (the Scene Model version of the
 # artefact), published_at f64 (its store time, Unix seconds); then the artefact's bytes as written.
 FRAME = struct.Struct("<BBHIId")
 KIND_SNAPSHOT, KIND_DELTA, KIND_MESH = 1, 2, 3
+KIND_RESIDENT = 4  # queued only (never on the wire): send the delta to the client's newest choice
 
 
 class StreamSettings(BaseModel):
@@ -41,6 +50,12 @@ class StreamSettings(BaseModel):
     max_chain: int = Field(default=64, ge=1, description="deltas walked back after a late poll")
     tick_s: float = Field(default=1.0, gt=0, le=60, description="idle time before a tick (the newest seq)")
     min_resync_s: float = Field(default=0.05, ge=0, description="resync requests closer than this coalesce")
+    resident_cap: int = Field(
+        default=200_000, ge=1, le=16_000_000, description="Gaussians a client keeps (the server chooses)"
+    )
+    reselect_m: float = Field(
+        default=0.5, gt=0, le=100, description="operator movement that makes the server choose again"
+    )
 
 
 @dataclass
@@ -52,6 +67,7 @@ class ClientStats:
     meshes: int = 0
     skipped: int = 0  # times its queue overflowed and it skipped to a snapshot
     resyncs: int = 0  # resyncs it asked for
+    reselections: int = 0  # deltas sent because its operator moved (capped resident set)
 
 
 @dataclass(eq=False)  # one per connection, hashed by identity
@@ -63,6 +79,10 @@ class StreamClient:
     snapshot_queued: bool = False
     last_resync: float = 0.0
     stats: ClientStats = field(default_factory=ClientStats)
+    position: np.ndarray | None = None  # [3] metres, map frame: the operator's, from its pose messages
+    held: SplatState | None = None  # capped: the Gaussians it holds (what it was last sent)
+    chose_at: np.ndarray | None = None  # the position ``held`` was chosen from
+    resident_queued: bool = False
 
     def want_snapshot(self) -> None:
         """Drop what is queued and send the newest snapshot next (a skip or a resync)."""
@@ -72,6 +92,17 @@ class StreamClient:
             self.queue.get_nowait()
         self.snapshot_queued = True
         self.queue.put_nowait((KIND_SNAPSHOT, None))
+
+    def offer_resident(self) -> None:
+        """Queue the delta to its newest choice (once; a queued snapshot already carries it)."""
+        if self.snapshot_queued or self.resident_queued:
+            return
+        try:
+            self.queue.put_nowait((KIND_RESIDENT, None))
+            self.resident_queued = True
+        except asyncio.QueueFull:
+            self.stats.skipped += 1
+            self.want_snapshot()
 
     def offer(self, kind: int, art: Artifact) -> None:
         if self.snapshot_queued and kind == KIND_DELTA:
@@ -92,6 +123,7 @@ class SplatHub:
         self.settings = settings
         self.clients: set[StreamClient] = set()
         self.snapshot: Artifact | None = None
+        self.ranked: Ranked | None = None  # the newest snapshot decoded, while it exceeds resident_cap
         self.mesh: Artifact | None = None
         self.broken_chains = 0
         self._task: asyncio.Task[None] | None = None
@@ -143,9 +175,10 @@ class SplatHub:
         snap = self.store.get_artifact("splats", info.version, self.scene_id)
         if snap is None or snap.version != info.version:
             return  # replaced between the two reads: next poll
-        SplatsHeader.parse(snap.data)
-        chain = self._chain(have, snap.version) if have is not None else None
-        self._call(self._publish, snap, chain)
+        h = SplatsHeader.parse(snap.data)
+        ranked = decode_state(snap.data) if h.n > self.settings.resident_cap else None
+        chain = self._chain(have, snap.version) if have is not None and ranked is None else None
+        self._call(self._publish, snap, chain, ranked)
 
     def _chain(self, have: int, newest: int) -> list[Artifact] | None:
         """The deltas from ``have`` to ``newest``, oldest first, or None when the store no longer holds
@@ -174,9 +207,16 @@ class SplatHub:
         for c in self.clients:
             c.offer(KIND_MESH, art)
 
-    def _publish(self, snap: Artifact, chain: list[Artifact] | None) -> None:
-        self.snapshot = snap
+    def _publish(self, snap: Artifact, chain: list[Artifact] | None, ranked: Ranked | None = None) -> None:
+        self.snapshot, self.ranked = snap, ranked
         for c in list(self.clients):
+            if ranked is not None:  # a client holding its choice gets a delta, any other its snapshot
+                c.offer_resident() if c.held is not None else c.want_snapshot()
+                continue
+            if c.held is not None:  # the map fits again: the mapper's own snapshot, then its deltas
+                c.held = None
+                c.want_snapshot()
+                continue
             if chain is None:
                 self.broken_chains += 1
                 c.want_snapshot()
@@ -185,6 +225,54 @@ class SplatHub:
                 c.offer(KIND_DELTA, d)
 
     # -- sending -------------------------------------------------------------------------------------
+    async def frame_for(self, c: StreamClient, kind: int, art: Artifact | None) -> bytes | None:
+        """``next_frame``, with a capped client's snapshot or choice made in a worker thread."""
+        if kind == KIND_RESIDENT or (kind == KIND_SNAPSHOT and self.ranked is not None):
+            return await self._resident_frame(c, kind)
+        return self.next_frame(c, kind, art)
+
+    def move(self, c: StreamClient, position: np.ndarray) -> None:
+        """The operator is at ``position``: a capped client far enough from its last choice gets a new one."""
+        c.position = position
+        if c.held is not None and (
+            c.chose_at is None or float(np.linalg.norm(position - c.chose_at)) > self.settings.reselect_m
+        ):
+            c.offer_resident()
+
+    async def _resident_frame(self, c: StreamClient, kind: int) -> bytes | None:
+        if kind == KIND_SNAPSHOT:
+            c.snapshot_queued = False
+        else:
+            c.resident_queued = False
+        ranked, snap, pos = self.ranked, self.snapshot, c.position
+        held = c.held if kind == KIND_RESIDENT else None
+        if ranked is None or snap is None:  # the map fits again: _publish queued its snapshot
+            return None
+        if kind == KIND_RESIDENT and held is None:
+            return None
+        cap = self.settings.resident_cap
+        chosen, data = await anyio.to_thread.run_sync(_resident_bytes, ranked, pos, cap, held)
+        if data is None:
+            return None
+        if kind == KIND_RESIDENT and c.held is not held:
+            return None  # a snapshot was sent meanwhile (a resync): it holds that choice
+        c.held, c.chose_at, c.version = chosen, pos, chosen.version
+        if kind == KIND_SNAPSHOT:
+            c.stats.snapshots += 1
+        else:
+            c.stats.deltas += 1
+            c.stats.reselections += int(held is not None and held.version == chosen.version)
+        return self._frame(
+            c, KIND_SNAPSHOT if held is None else KIND_DELTA, chosen.version, snap.created_at, data
+        )
+
+    def _frame(self, c: StreamClient, kind: int, version: int, published: float, data: bytes) -> bytes:
+        c.seq += 1
+        frame = FRAME.pack(kind, 0, 0, c.seq, version, published) + data
+        c.stats.frames += 1
+        c.stats.bytes += len(frame)
+        return frame
+
     def next_frame(self, c: StreamClient, kind: int, art: Artifact | None) -> bytes | None:
         """The bytes to send for a dequeued item (None: nothing, e.g. a delta the client already has)."""
         if kind == KIND_SNAPSHOT:
@@ -206,11 +294,7 @@ class SplatHub:
         else:
             assert art is not None
             c.stats.meshes += 1
-        c.seq += 1
-        frame = FRAME.pack(kind, 0, 0, c.seq, art.version, art.created_at) + art.data
-        c.stats.frames += 1
-        c.stats.bytes += len(frame)
-        return frame
+        return self._frame(c, kind, art.version, art.created_at, art.data)
 
     def resync(self, c: StreamClient) -> None:
         now = time.monotonic()
@@ -219,3 +303,16 @@ class SplatHub:
         c.last_resync = now
         c.stats.resyncs += 1
         c.want_snapshot()
+
+
+def _resident_bytes(
+    ranked: Ranked, position: np.ndarray | None, cap: int, held: SplatState | None
+) -> tuple[SplatState, bytes | None]:
+    """The choice for ``position`` and its bytes: a snapshot (``held`` None), a delta from ``held``, or
+    None when the choice is what it holds."""
+    chosen = choose(ranked, position, cap)
+    if held is None:
+        return chosen, subset_snapshot(chosen)
+    if held.version == chosen.version and np.array_equal(held.ids, chosen.ids):
+        return chosen, None
+    return chosen, subset_delta(held, chosen)

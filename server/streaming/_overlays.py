@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools import ToolContext
+from tools import SceneEmptyError, ToolContext
 
 NEAR = 0.05
 HIGHLIGHT = np.array([1.0, 0.85, 0.1], np.float32)
@@ -50,10 +50,14 @@ def quality_rgb(psnr_db: float | None, coverage: float | None) -> tuple[float, f
 def gather(
     ctx: ToolContext, session_id: str | None, trail: deque[tuple[float, float]], quality: bool
 ) -> Overlays:
-    """The overlays of ``session_id`` (none of a session's own without one) from the newest state."""
+    """The overlays of ``session_id`` (none of a session's own without one) from the newest state; none
+    before the mapper's first version (the eyes show the background until then)."""
     highlights: frozenset[int] = frozenset()
     routes: list[Route] = []
-    view = ctx.view()  # the newest snapshot; it also places a robot that has no pose yet
+    try:
+        view = ctx.view()  # the newest snapshot; it also places a robot that has no pose yet
+    except SceneEmptyError:
+        return Overlays(highlights=highlights, quality={}, routes=routes, robot=None, trail=list(trail))
     pose = ctx.robot.pose()
     robot = None if pose is None else (pose.x, pose.y, pose.yaw)
     if robot is not None and (not trail or np.hypot(trail[-1][0] - robot[0], trail[-1][1] - robot[1]) > 0.05):

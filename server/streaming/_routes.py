@@ -10,7 +10,9 @@ many streams, 4400 a malformed message) and the reason; a message above ``max_me
 with 1009.
 
 Client messages (JSON text): ``{"type": "resync"}`` (a sequence gap: send the newest snapshot) and
-``{"type": "stats"}`` (answered with the connection's counters). Server frames: binary, see ``_hub.FRAME``;
+``{"type": "stats"}`` (answered with the connection's counters) and ``{"type": "pose", "position": [x, y,
+z]}`` (the operator's head in the map frame, metres: the server chooses a capped client's resident set by
+it, see ``_resident``). Server frames: binary, see ``_hub.FRAME``;
 one text ``hello`` after authentication, the ``stats`` answers, and a ``tick`` (``{"seq", "version"}``)
 after ``tick_s`` without frames, so a client notices that the last frame it should have had was lost.
 """
@@ -22,6 +24,7 @@ import contextlib
 import json
 from typing import Annotated, Literal
 
+import numpy as np
 from fastapi import APIRouter, FastAPI, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
@@ -29,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from scene_model import SplatsHeader
 
 from .._auth import Principal, principal_from_header, role_from_header
+from .._bounds import Coord
 from .._errors import (
     AuthenticationError,
     BadRequestError,
@@ -58,7 +62,17 @@ class StatsMessage(BaseModel):
     type: Literal["stats"]
 
 
-ClientMessage = TypeAdapter(Annotated[ResyncMessage | StatsMessage, Field(discriminator="type")])
+class PoseMessage(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    type: Literal["pose"]
+    position: list[Coord] = Field(
+        min_length=3, max_length=3, description="the operator's head, map frame, metres"
+    )
+
+
+ClientMessage = TypeAdapter(
+    Annotated[ResyncMessage | StatsMessage | PoseMessage, Field(discriminator="type")]
+)
 
 
 def hub_of(app: FastAPI) -> SplatHub:
@@ -121,7 +135,7 @@ async def _sender(ws: WebSocket, hub: SplatHub, c: StreamClient) -> None:
         except TimeoutError:  # idle: say where the sequence is, so a client sees a lost last frame
             await ws.send_text(json.dumps({"type": "tick", "seq": c.seq, "version": c.version}))
             continue
-        frame = hub.next_frame(c, kind, art)
+        frame = await hub.frame_for(c, kind, art)
         if frame is not None:
             await ws.send_bytes(frame)  # waits while the socket's buffer is full: the queue fills instead
 
@@ -154,11 +168,15 @@ async def stream(ws: WebSocket) -> None:
             try:
                 msg = ClientMessage.validate_json(text)
             except ValidationError as exc:
+                e = exc.errors()[0]
+                where = ".".join(map(str, e["loc"][1:])) or "type"
                 raise BadRequestError(
-                    f"unknown message: {exc.errors()[0]['msg']} (send resync or stats)", field="type"
+                    f"bad message: {where}: {e['msg']} (send resync, stats or pose)", field=where
                 ) from exc
             if isinstance(msg, ResyncMessage):
                 hub.resync(client)
+            elif isinstance(msg, PoseMessage):
+                hub.move(client, np.array(msg.position, np.float64))
             else:
                 s = client.stats
                 await ws.send_text(json.dumps({"type": "stats", "version": client.version, "seq": client.seq,

@@ -72,7 +72,10 @@ class StereoSession:
             sent, ms = 0, 0.0
             ov = None if self.overlays is None else await anyio.to_thread.run_sync(self.overlays, pose)
             for eye, e in enumerate(pose.eyes):
-                jpeg, render_ms = await anyio.to_thread.run_sync(self.renderer.render, e, ov)
+                render = self.renderer.render
+                jpeg, render_ms = await asyncio.get_running_loop().run_in_executor(
+                    self.renderer.executor, render, e, ov
+                )
                 ms += render_ms
                 step = MAX_MESSAGE - CHUNK.size
                 parts = [jpeg[i : i + step] for i in range(0, len(jpeg), step)]

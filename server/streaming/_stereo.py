@@ -8,6 +8,7 @@ An eye pose is what a WebXR view gives: the camera-to-map matrix (column-major, 
 
 from __future__ import annotations
 
+import concurrent.futures
 import io
 import math
 import tempfile
@@ -21,6 +22,7 @@ import torch
 from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from mapper import background_priority
 from mapper.datasets import Intrinsics
 from mapper.gaussians import (
     Camera,
@@ -81,10 +83,19 @@ class StereoRenderer:
 
     Object ids per Gaussian come from the same version's ``splats`` snapshot: the mapper keeps its rows in
     id order and the snapshot is sorted by id, so the two agree row for row when their counts do (else the
-    version is drawn without object colours)."""
+    version is drawn without object colours).
+
+    ``executor`` is the one thread that renders (``render_nice`` steps below the server: on a host that
+    also maps, the mapper's ingest gets the cores first and the eyes what is left)."""
 
     def __init__(
-        self, store: SceneStoreAPI, scene_id: str, width: int, height: int, quality: int = 80
+        self,
+        store: SceneStoreAPI,
+        scene_id: str,
+        width: int,
+        height: int,
+        quality: int = 80,
+        render_nice: int = 10,
     ) -> None:
         self.store = store
         self.scene_id = scene_id
@@ -99,8 +110,14 @@ class StereoRenderer:
         self._sha: str | None = None
         self._checked = 0.0
         self._lock = threading.Lock()
+        self.executor = concurrent.futures.ThreadPoolExecutor(
+            1, thread_name_prefix="rsis-render", initializer=background_priority, initargs=(render_nice,)
+        )
         self.background = torch.full((height, width, 3), 0.08, device=self.device)
         self._background_np = np.full((height, width, 3), 0.08, np.float32)
+
+    def close(self) -> None:
+        self.executor.shutdown(wait=False, cancel_futures=True)
 
     def refresh(self, every_s: float = 1.0) -> None:
         now = time.monotonic()

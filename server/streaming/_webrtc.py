@@ -42,6 +42,10 @@ async def close_stereo_sessions(app: FastAPI) -> int:
     sessions.clear()
     for s in open_now:
         await s.close()
+    renderer = getattr(app.state, "stereo_renderer", None)
+    if renderer is not None:
+        renderer.close()
+        app.state.stereo_renderer = None
     return len(open_now)
 
 
@@ -68,7 +72,7 @@ async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
     if renderer is None:
         renderer = app.state.stereo_renderer = StereoRenderer(
             app.state.ctx.store, app.state.settings.tools.scene_id, settings.eye_width, settings.eye_height,
-            settings.jpeg_quality,
+            settings.jpeg_quality, settings.render_nice,
         )  # fmt: skip
     ctx, trail = app.state.ctx, new_trail()
 

@@ -24,6 +24,11 @@ class StereoSettings(BaseModel):
     max_per_principal: int = Field(default=2, ge=1)
     max_buffered: int = Field(default=1_000_000, ge=65536, description="bytes queued before frames skip")
     connect_timeout_s: float = Field(default=30.0, gt=0, description="a session not connected by then closes")
+    render_nice: int = Field(
+        default=10, ge=0, le=19,
+        description="nice steps of the host's render thread: it yields the cores to the mapper's ingest "
+        "(as the mapper's own background threads do; 0: the server's priority)",
+    )  # fmt: skip
 
 
 class OfferIn(BaseModel):

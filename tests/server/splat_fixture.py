@@ -93,7 +93,7 @@ class Mirror:
             self.resident = {int(i): (bytes(recs[k]), int(inst[k])) for k, i in enumerate(ids)}
             self.version = h.version
         elif kind == KIND_DELTA:
-            d = DeltaHeader.parse(body)
+            d = DeltaHeader.parse(body, same_version=True)  # a server's change of a capped choice
             assert d.base_version == self.version
             at, rec = d.SIZE, 4 + d.record_bytes
             for _ in range(d.n_added + d.n_changed):

@@ -207,3 +207,20 @@ def test_reprojection_brings_a_late_frame_to_the_current_view(tmp_path: Path) ->
         warped_err = np.abs(warped - truth)[inner].mean()
         assert warped_err < 0.5 * stale_err, (yaw, pitch, stale_err, warped_err)
     store.close()
+
+
+def test_no_overlays_before_the_first_version_and_a_lower_priority_render_thread(tmp_path: Path) -> None:
+    import os
+    import threading
+
+    store = open_store(f"sqlite:///{tmp_path / 'empty.db'}")
+    try:
+        ctx = ToolContext(store, FAST)
+        assert gather(ctx, None, new_trail(), quality=True) == Overlays()  # an RSIS session waits, not dies
+        r = StereoRenderer(store, "default", 64, 64, render_nice=5)
+        mine = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+        got = r.executor.submit(lambda: os.getpriority(os.PRIO_PROCESS, threading.get_native_id())).result()
+        assert got == min(19, mine + 5)  # the eyes yield the cores to the mapper's ingest
+        r.close()
+    finally:
+        store.close()

@@ -125,7 +125,7 @@ def test_refusals(live: Live) -> None:
         _auth(ws)
         ws.send(json.dumps({"type": "subscribe"}))
         code, reason = _closed(ws)
-        assert code == 4400 and reason.startswith("unknown message")
+        assert code == 4400 and reason.startswith("bad message")
 
 
 def test_streams_per_token_are_capped(live: Live) -> None:

@@ -1,0 +1,187 @@
+"""The host's mapper ingest rate with and without one RSIS and one 3SLR client connected
+(``bench/streaming.py --parts ingest``).
+
+Each pass is ``cogreal demo``'s process layout on a fresh SQLite store: the tool server (``create_app`` on
+uvicorn, asyncio loop) in a thread, and ``run_live_mapping`` of the bundled living room (the demo's
+``LiveConfig``: Gaussians, the semantic layer, a version every 2 s and the mesh / Gaussians / splat
+artefacts every 6 s, frames at the dataset's clock) in another thread of the same process. In a pass *with
+clients* a second process (``bench/_stream_clients.py``, a stand-in for the headset) holds one remote-stereo
+session (head orbiting the room, 60 poses a second, both eyes decoded) and one ``/v1/stream`` connection
+from before the first frame to the last.
+
+Measured as ``mapper.semantics.measure_ingest_fps`` measures the semantic layer's cost: the mapper's
+capacity is frames / the time spent in ``Mapper.ingest`` (tracking, fusion, handing the frame to the
+optimiser); passes alternate (without, with, with, without, ...) after one unrecorded warm-up pass with
+clients, and the result keeps every pass, the paired ratios (with / without, back to back) and a bootstrap
+95% interval of their mean. Beside it: the optimiser's steps per second (its thread is the mapper's too),
+frames / wall time (the camera's rate when kept), and what the clients received.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mapper.datasets import Frame, Intrinsics, OrbitTrajectory, SyntheticDataset
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class Prerendered(SyntheticDataset):
+    """The bundled room as ``cogreal demo`` maps it (``LiveConfig``'s 320x240 orbit), rendered once: a
+    camera hands the mapper its frames, the synthetic renderer's time is not the host's."""
+
+    def __init__(self, frames: int) -> None:
+        K = Intrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5).scaled(320, 240)
+        super().__init__(intrinsics=K, trajectory=OrbitTrajectory(frames=frames))
+        self._frames = [super(Prerendered, self)._load(i) for i in range(len(self))]
+
+    def _load(self, index: int) -> Frame:
+        return self._frames[index]
+
+
+def _bootstrap_ci(values: list[float], draws: int = 4000) -> tuple[float, float]:
+    if not values:
+        return (float("nan"), float("nan"))
+    v = np.asarray(values, float)
+    means = v[np.random.default_rng(0).integers(0, len(v), (draws, len(v)))].mean(axis=1)
+    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+
+
+def _start_clients(url: str, centre: tuple[float, float, float]) -> subprocess.Popen[str]:
+    cmd = [sys.executable, str(ROOT / "bench" / "_stream_clients.py"), url,
+           "--centre", ",".join(f"{c:.3f}" for c in centre)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    if not line or not json.loads(line).get("ready"):
+        raise RuntimeError("the stream clients did not start")
+    return proc
+
+
+def _stop_clients(proc: subprocess.Popen[str]) -> dict[str, Any]:
+    proc.terminate()
+    out, _ = proc.communicate(timeout=60)
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    return dict(json.loads(lines[-1])) if lines else {}
+
+
+def _wait(cond: Any, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            raise RuntimeError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def one_pass(clients: bool, data: Prerendered, pace: float | None) -> dict[str, Any]:
+    from live_http import serve_in_thread
+
+    from mapper.semantics import LiveConfig, run_live_mapping
+    from scene_model import open_store
+    from server import ServerSettings, create_app
+    from server.streaming import hub_of
+    from tools import SearchConfig, ToolConfig
+
+    cfg = LiveConfig(pace=pace)
+    centre = data.layout.room.center
+    got: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as d:
+        db = f"sqlite:///{Path(d) / 'demo.db'}"
+        store = open_store(db)  # created before the mapper opens it, as the demo does
+        settings = ServerSettings(
+            db_url=db, preload_models=False, tools=ToolConfig(search=SearchConfig(embeddings=False))
+        )
+        app = create_app(settings, store=store)
+        load0 = os.getloadavg()[0]
+        with serve_in_thread(app, loop="asyncio") as url:
+            proc = _start_clients(url, (centre[0], centre[1], 1.2)) if clients else None
+            try:
+                if proc is not None:  # both connected before the first frame
+                    _wait(lambda: any(s.frame_id > 0 for s in getattr(app.state, "stereo_sessions", ())),
+                          60, "the RSIS session's first frame")  # fmt: skip
+                    _wait(lambda: len(hub_of(app).clients) == 1, 60, "the 3SLR client")
+                res: dict[str, Any] = {}
+
+                def done(mapper: Any) -> None:
+                    t = mapper.timings
+                    res["ingest_s"] = t.tracking_s + t.fusion_s + t.submit_s
+                    res["frames_fused"] = t.frames
+                    gm = mapper.gaussians
+                    res["optimiser_steps"] = gm.stats.steps if gm is not None else 0
+
+                def run() -> None:
+                    res["result"] = run_live_mapping(data, db, config=cfg, on_done=done)
+
+                th = threading.Thread(target=run, name="live-mapping")
+                th.start()
+                th.join()
+                if "result" not in res:
+                    raise RuntimeError("the live mapping failed")
+                r = res["result"]
+                got.update(
+                    clients=clients,
+                    fps=r.frames / res["ingest_s"],
+                    frames=r.frames,
+                    ingest_s=round(res["ingest_s"], 3),
+                    sustained_fps=round(r.fps, 3),
+                    wall_s=round(r.wall_s, 2),
+                    optimiser_steps_per_s=round(res["optimiser_steps"] / r.wall_s, 3),
+                    versions=len(r.versions),
+                    load_avg_1min=round((load0 + os.getloadavg()[0]) / 2, 2),
+                )
+            finally:
+                if proc is not None:
+                    got["received"] = _stop_clients(proc)
+        store.close()
+    return got
+
+
+def bench_ingest(frames: int, repeats: int, pace: float | None) -> dict[str, object]:
+    sys.path.insert(0, str(ROOT / "tests"))
+    data = Prerendered(frames)
+    one_pass(True, Prerendered(min(frames, 60)), pace)  # warm-up: compiled kernels, first loads (unrecorded)
+    passes: list[dict[str, Any]] = []
+    ratios: list[float] = []
+    steps_ratios: list[float] = []
+    for r in range(max(1, repeats)):
+        pair: dict[bool, dict[str, Any]] = {}
+        for with_clients in (False, True) if r % 2 == 0 else (True, False):
+            p = one_pass(with_clients, data, pace)
+            print(json.dumps(p), flush=True)
+            pair[with_clients] = p
+            passes.append(p)
+        ratios.append(pair[True]["fps"] / pair[False]["fps"])
+        if pair[False]["optimiser_steps_per_s"] > 0:
+            steps_ratios.append(pair[True]["optimiser_steps_per_s"] / pair[False]["optimiser_steps_per_s"])
+    on = [p for p in passes if p["clients"]]
+    off = [p for p in passes if not p["clients"]]
+    return {
+        "ingest_fps_clients": statistics.median(p["fps"] for p in on),
+        "ingest_fps_alone": statistics.median(p["fps"] for p in off),
+        "ingest_ratio": statistics.median(ratios),
+        "ingest_ratio_min": min(ratios),
+        "ingest_ratio_max": max(ratios),
+        "ingest_ratio_ci95": _bootstrap_ci(ratios),
+        "optimiser_steps_ratio": statistics.median(steps_ratios) if steps_ratios else None,
+        "sustained_fps_clients": statistics.median(p["sustained_fps"] for p in on),
+        "sustained_fps_alone": statistics.median(p["sustained_fps"] for p in off),
+        "rsis_fps_during_ingest": statistics.median(p["received"]["rsis"].get("fps", 0.0) for p in on),
+        "ingest_passes": passes,
+        "ingest_config": {
+            "frames": frames,
+            "repeats": repeats,
+            "pace": pace,
+            "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
+        },
+    }
