@@ -57,6 +57,8 @@ PY
 
 cd "$ROOT"
 START=$(date +%s)
+# realtime: the paper's mode, gsplat optimising in its thread during ingest (SCHEDULE=recording: every view
+# taken in with a fixed number of steps, the load-independent schedule the CPU numbers use)
 "$PY" -m server.cli map "$DATA" --preset icl --pose-source external --device cuda \
-    --optimise-seconds "$OPTIMISE_S" --no-progress --out "$OUT"
+    --schedule "${SCHEDULE:-realtime}" --optimise-seconds "$OPTIMISE_S" --no-progress --out "$OUT"
 echo "wall $(( $(date +%s) - START )) s; metrics: $OUT/metrics.json"

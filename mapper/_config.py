@@ -65,7 +65,21 @@ class EvalConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     holdout_every: int = Field(default=8, gt=1, description="frames i % n == n-1 are held out")
-    final_optimise_seconds: float = Field(default=30.0, ge=0, description="extra optimisation after ingest")
+    schedule: Literal["recording", "realtime"] = Field(
+        default="recording",
+        description="how `cogreal map` runs the Gaussian optimiser over a recording: 'recording' takes in "
+        "every supervision view after its frame with gaussians.steps_per_view steps (no thread, nothing "
+        "dropped: the result does not depend on the machine's load); 'realtime' runs the live pipeline's "
+        "thread, which steps while it has time and drops the views it cannot take in. Live ingest "
+        "(run_live_mapping, ROS 2) always uses the thread.",
+    )
+    final_optimise_steps: int = Field(default=300, ge=0, description="optimisation steps after ingest")
+    final_optimise_seconds: float | None = Field(
+        default=None,
+        ge=0,
+        description="wall-clock cap on the optimisation after ingest (None: none; a cap makes the result "
+        "depend on the machine's load)",
+    )
     comparison_images: int = Field(default=3, ge=0)
 
 

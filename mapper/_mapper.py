@@ -42,6 +42,7 @@ class Timings:
     fusion_s: float = 0.0
     ingest_s: float = 0.0
     submit_s: float = 0.0
+    gaussians_s: float = 0.0  # a recording: the optimiser's take-in after each frame (not in ingest_s)
     not_localized: int = 0  # frames neither fused nor supervised: no trusted pose
 
 
@@ -169,6 +170,18 @@ class Mapper:
                 supervised = True
         self.timings.submit_s += time.perf_counter() - t2
         return FrameResult(frame.index, pose, held, supervised)
+
+    def ingest_recorded(self, frame: Frame) -> FrameResult:
+        """A recording's frame (``eval.schedule='recording'``, no thread): ingest, then the Gaussian
+        optimiser takes the view in with its ``steps_per_view`` steps before the next frame, so what it
+        learns does not depend on the machine's load. That time is ``timings.gaussians_s``; the caller keeps
+        it out of ``timings.ingest_s``."""
+        res = self.ingest(frame)
+        if self.gaussians is not None:
+            t0 = time.perf_counter()
+            self.gaussians.take_in()
+            self.timings.gaussians_s += time.perf_counter() - t0
+        return res
 
     def run(self, dataset: Dataset, frames: list[int] | None = None) -> None:
         idx = frames if frames is not None else list(range(len(dataset)))

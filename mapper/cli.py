@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ from ._geometry import tq_from_pose
 from ._mapper import EvalResult, Mapper
 from ._poses import ExternalPoses, PoseSourceKind
 from .datasets import SequenceDataset, open_dataset
+from .gaussians import GaussianMapper
 from .localization import JumpSpec, OutageDataset, OutagePlan, parse_outage, primary_trajectory
 
 
@@ -38,7 +40,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, type=Path, help="output folder (required but for ros2)")
     parser.add_argument("--max-frames", type=int, default=None)
     parser.add_argument("--stride", type=int, default=None)
-    parser.add_argument("--optimise-seconds", type=float, default=None, help="optimisation after ingest")
+    parser.add_argument(
+        "--optimise-steps", type=int, default=None, help="optimisation steps after ingest (preset's)"
+    )
+    parser.add_argument(
+        "--optimise-seconds",
+        type=float,
+        default=None,
+        help="wall-clock cap on the optimisation after ingest (the result then depends on the load)",
+    )
+    parser.add_argument(
+        "--schedule",
+        choices=["recording", "realtime"],
+        default=None,
+        help="recording (default): every view taken in, a fixed number of optimiser steps per frame, "
+        "independent of the machine's load; realtime: the live pipeline's optimiser thread (drops views "
+        "it cannot take in)",
+    )
     parser.add_argument("--voxel-size", type=float, default=None)
     parser.add_argument("--weighting", choices=["noise", "uniform"], default=None)
     parser.add_argument("--no-gaussians", action="store_true")
@@ -92,6 +110,10 @@ def _config(args: argparse.Namespace) -> MapperConfig:
         over.setdefault("dataset", {})["stride"] = args.stride
     if args.optimise_seconds is not None:
         over.setdefault("eval", {})["final_optimise_seconds"] = args.optimise_seconds
+    if args.optimise_steps is not None:
+        over.setdefault("eval", {})["final_optimise_steps"] = args.optimise_steps
+    if args.schedule is not None:
+        over.setdefault("eval", {})["schedule"] = args.schedule
     if args.voxel_size:
         over.setdefault("fusion", {})["voxel_size"] = args.voxel_size
     if args.weighting:
@@ -169,6 +191,14 @@ def frame_indices(n: int, config: MapperConfig) -> list[int]:
     return idx[: config.dataset.max_frames] if config.dataset.max_frames else idx
 
 
+def final_optimise(gaussians: GaussianMapper, config: MapperConfig) -> int:
+    """The optimisation after ingest: ``eval.final_optimise_steps`` steps, stopped early only by an
+    explicit ``eval.final_optimise_seconds`` cap; returns the steps taken."""
+    e = config.eval
+    cap = math.inf if e.final_optimise_seconds is None else e.final_optimise_seconds
+    return gaussians.optimise_for(cap, max_steps=e.final_optimise_steps)
+
+
 def save_comparison(path: Path, obs: np.ndarray, tsdf: np.ndarray, gs: np.ndarray) -> None:
     import cv2
 
@@ -193,16 +223,19 @@ def map_dataset(
     ds, mapper = build(spec, config, plan.torch_device if plan is not None else "cpu", outage)
     idx = frame_indices(len(ds), config)
     wall0 = time.perf_counter()
-    mapper.start()
+    recording = config.eval.schedule == "recording"
+    if not recording:
+        mapper.start()
+    feed = mapper.ingest_recorded if recording else mapper.ingest
     t0 = time.perf_counter()
     for i in tqdm(idx, desc=f"map {ds.name}", unit="frame", disable=not progress):
-        mapper.ingest(ds[i])
-    mapper.timings.ingest_s = time.perf_counter() - t0
+        feed(ds[i])
+    mapper.timings.ingest_s = time.perf_counter() - t0 - mapper.timings.gaussians_s
     mapper.stop()
     steps_online = mapper.gaussians.stats.steps if mapper.gaussians else 0
     t_opt = time.perf_counter()
     if mapper.gaussians is not None:
-        mapper.gaussians.optimise_for(config.eval.final_optimise_seconds)
+        final_optimise(mapper.gaussians, config)
     final_opt_s = time.perf_counter() - t_opt
     ev: EvalResult | None = mapper.evaluate(images=config.eval.comparison_images)
     triangles = mapper.save_mesh(out / "mesh.ply")
@@ -239,6 +272,9 @@ def map_dataset(
         "gaussians": n_gauss,
         "gaussian_steps": 0 if gs_stats is None else gs_stats.steps,
         "gaussian_steps_during_ingest": steps_online,
+        "schedule": config.eval.schedule,
+        "gaussian_views": 0 if gs_stats is None else gs_stats.views,
+        "gaussian_take_in_s": round(mapper.timings.gaussians_s, 2),
         "gaussian_dropped_frames": 0 if gs_stats is None else gs_stats.dropped_frames,
         "gaussian_pruned": 0 if gs_stats is None else gs_stats.pruned,
         "gaussian_pruned_harmful": 0 if gs_stats is None else gs_stats.pruned_harmful,

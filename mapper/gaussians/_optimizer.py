@@ -1,7 +1,9 @@
 """Online Gaussian mapping over the TSDF (GPS-SLAM style).
 
 Frames are handed over with :meth:`GaussianMapper.submit` (a non-blocking append; ingest never waits).
-A background thread raycasts the TSDF at each new view (base colour, depth, confidence), seeds Gaussians
+Live, a background thread takes them in (dropping the oldest when it falls behind); a recording calls
+:meth:`GaussianMapper.take_in` after each frame instead (no thread, no drops, a fixed number of steps
+per view). The thread raycasts the TSDF at each new view (base colour, depth, confidence), seeds Gaussians
 on the surface where the current render's photometric error is high and the TSDF is confident, and runs
 optimisation steps over the recent frames and the keyframes. Rendering composites the Gaussians over the
 TSDF base colour. Pruning removes transparent, oversized and geometrically inconsistent Gaussians
@@ -24,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .._fusion import TSDFFusion
 from ..datasets._frame import F32, F64, U8, Intrinsics
+from ._adam import RowAdam
 from ._model import GaussianModel
 from ._rasterize import Camera, Rasterizer, RenderOutput, default_rasterizer, quat_to_rotmat, removal_delta
 from ._stream import SplatPublisher
@@ -236,6 +239,19 @@ class GaussianMapper:
             elif not did:
                 self._wake.wait(0.05)
                 self._wake.clear()
+
+    def take_in(self) -> int:
+        """The thread's loop without its clock, for a recording: every queued view is taken in, each
+        followed by ``steps_per_view`` steps, before the caller's next frame. Nothing is dropped and the
+        steps do not depend on the machine's load (the thread, live, steps as long as it has time and
+        drops views it cannot take in); returns the views taken in."""
+        torch.set_num_threads(self.config.threads)
+        n = 0
+        while self.process_pending(max_views=1):
+            n += 1
+            for _ in range(self.config.steps_per_view):
+                self.step()
+        return n
 
     def optimise_for(self, seconds: float, max_steps: int | None = None) -> int:
         """Synchronous optimisation (after ingest, or in tests); returns the steps taken. Views are then drawn
@@ -552,63 +568,3 @@ class GaussianMapper:
         for v in self.keyframes + [v for v in self.recent if v not in self.keyframes]:
             self._prepare(v)
         self._refreshed_at = self.fusion.frames
-
-
-class RowAdam:
-    """Adam whose moments live per Gaussian row, so adding, splitting or pruning Gaussians keeps the state of
-    the others (torch's Adam would have to be rebuilt). Each row has its own step count (bias correction),
-    and only rows visible in the current render are updated (the others keep their parameters and state)."""
-
-    def __init__(
-        self, beta1: float = 0.9, beta2: float = 0.999, eps: float = 1e-15, device: torch.device | None = None
-    ) -> None:
-        self.b1, self.b2, self.eps = beta1, beta2, eps
-        self.device = device or torch.device("cpu")
-        self.m: dict[str, torch.Tensor] = {}
-        self.v: dict[str, torch.Tensor] = {}
-        self.t = torch.zeros(0, device=self.device)
-        self.n = 0
-
-    def extend(self, k: int) -> None:
-        self.t = torch.cat([self.t, torch.zeros(k, device=self.device)])
-        self.n += k
-        for d in (self.m, self.v):
-            for f, x in d.items():
-                d[f] = torch.cat([x, torch.zeros(k, *x.shape[1:], dtype=x.dtype, device=x.device)])
-
-    def keep(self, mask: torch.Tensor) -> None:
-        self.t = self.t[mask]
-        self.n = int(self.t.shape[0])
-        for d in (self.m, self.v):
-            for f in d:
-                d[f] = d[f][mask]
-
-    def reset_rows(self, rows: torch.Tensor) -> None:
-        self.t[rows] = 0
-        for d in (self.m, self.v):
-            for x in d.values():
-                x[rows] = 0
-
-    @torch.no_grad()
-    def step(self, params: dict[str, torch.Tensor], rows: torch.Tensor, lrs: dict[str, float]) -> None:
-        idx = torch.nonzero(rows).squeeze(1)
-        if len(idx) == 0:
-            return
-        self.t[idx] += 1
-        t = self.t[idx]
-        bc1 = 1 - self.b1**t
-        bc2 = 1 - self.b2**t
-        for f, p in params.items():
-            if p.grad is None or p.numel() == 0:
-                continue
-            if f not in self.m or self.m[f].shape != p.shape:
-                self.m[f] = torch.zeros_like(p)
-                self.v[f] = torch.zeros_like(p)
-            g = p.grad[idx]
-            m = self.m[f][idx].mul_(self.b1).add_(g, alpha=1 - self.b1)
-            v = self.v[f][idx].mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
-            self.m[f][idx] = m
-            self.v[f][idx] = v
-            shape = (-1,) + (1,) * (p.dim() - 1)
-            upd = (m / bc1.view(shape)) / ((v / bc2.view(shape)).sqrt() + self.eps)
-            p[idx] -= lrs[f] * upd

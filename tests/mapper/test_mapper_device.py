@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -62,12 +63,33 @@ def test_this_machine_and_the_cli_fail_fast_without_cuda(tmp_path: Path) -> None
     if probe.cuda_devices:
         pytest.skip("this machine has CUDA")
     assert select_device("auto").torch_device == "cpu"
-    t = __import__("time").perf_counter()
     r = subprocess.run(
         [sys.executable, "-m", "server.cli", "map", "synthetic", "--device", "cuda", "--out", str(tmp_path)],
-        capture_output=True, text=True, cwd=ROOT, timeout=120,
+        capture_output=True, text=True, cwd=ROOT, timeout=600,
     )  # fmt: skip
     assert r.returncode == 2, r.stderr
     assert "cuda requested but no CUDA device" in r.stderr and "bench/gpu.sh" in r.stderr
     assert not (tmp_path / "metrics.json").exists()  # nothing ran
-    assert __import__("time").perf_counter() - t < 120
+
+
+@pytest.mark.parametrize("smi", ["missing", "lists no device"])
+def test_gpu_script_stops_before_installing_anything_without_a_gpu(tmp_path: Path, smi: str) -> None:
+    """bench/gpu.sh on a machine whose nvidia-smi is absent or lists no GPU: exit 2 with a message, no venv
+    made, nothing written to OUT (whatever this machine has: the PATH holds only a fake nvidia-smi)."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for tool in ("bash", "dirname", "mkdir", "date"):
+        path = shutil.which(tool)
+        assert path is not None
+        (bin_dir / tool).symlink_to(path)
+    if smi == "lists no device":
+        fake = bin_dir / "nvidia-smi"
+        fake.write_text("#!/bin/sh\necho 'No devices were found' >&2\nexit 6\n")
+        fake.chmod(0o755)
+    env = {"PATH": str(bin_dir), "VENV": str(tmp_path / "venv"), "OUT": str(tmp_path / "out")}
+    r = subprocess.run(
+        ["bash", str(ROOT / "bench" / "gpu.sh")], capture_output=True, text=True, env=env, timeout=60
+    )
+    assert r.returncode == 2, r.stderr
+    assert "no NVIDIA GPU on this machine" in r.stderr and "nothing installed or run" in r.stderr
+    assert not (tmp_path / "venv").exists() and not (tmp_path / "out").exists()

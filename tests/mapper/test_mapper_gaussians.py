@@ -178,7 +178,7 @@ def test_tiled_rasterizer_empty_and_background() -> None:
 
 
 def test_row_adam_matches_torch_adam_and_keeps_state() -> None:
-    from mapper.gaussians._optimizer import RowAdam
+    from mapper.gaussians._adam import RowAdam
 
     gen = torch.Generator().manual_seed(0)
     a = torch.randn(6, 3, generator=gen)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from mapper import ConfigError, Mapper, load_preset, preset_names
 from mapper.cli import add_arguments, run
@@ -136,3 +137,37 @@ def test_cogreal_map_writes_outputs(tmp_path: Path) -> None:
     assert len(g) == metrics["gaussians"]
     assert list(out.glob("compare_*.png"))
     assert len((out / "trajectory.txt").read_text().splitlines()) == metrics["frames"]
+
+
+def test_recording_schedule_takes_every_view_with_fixed_steps(tiny_synthetic: SyntheticDataset) -> None:
+    """A recording (``eval.schedule='recording'``): no thread, every supervision view taken in after its
+    frame with ``steps_per_view`` steps, the final optimisation a step count: two runs learn the same
+    Gaussians whatever the machine's load (the thread, live, would take what its clock allows)."""
+    from mapper import ExternalPoses
+    from mapper.cli import final_optimise
+
+    cfg = load_preset("synthetic", {**TINY, "eval": {"holdout_every": 4, "final_optimise_steps": 7}})
+    assert cfg.eval.schedule == "recording" and cfg.eval.final_optimise_seconds is None
+    ref = tiny_synthetic.reference_trajectory()
+    assert ref is not None
+
+    def once() -> tuple[Mapper, int]:
+        m = Mapper(cfg, tiny_synthetic.intrinsics, ExternalPoses(list(ref)))
+        results = [m.ingest_recorded(f) for f in tiny_synthetic]
+        g = m.gaussians
+        assert g is not None and m.timings.gaussians_s > 0
+        supervised = sum(r.supervised for r in results)
+        assert g.stats.views == supervised and g.stats.dropped_frames == 0
+        assert g.stats.steps == cfg.gaussians.steps_per_view * supervised
+        assert final_optimise(g, cfg) == 7
+        return m, supervised
+
+    a, n = once()
+    b, _ = once()
+    assert n > 0
+    ga, gb = a.gaussians, b.gaussians
+    assert ga is not None and gb is not None and len(ga.model) == len(gb.model) > 0
+    for f in ga.model.FIELDS:
+        assert torch.equal(getattr(ga.model, f), getattr(gb.model, f)), f
+    ea, eb = a.evaluate(), b.evaluate()
+    assert ea is not None and eb is not None and ea.gains == eb.gains
