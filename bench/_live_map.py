@@ -1,193 +1,289 @@
-"""The benchmark's live map: the robot camera's RGB-D frames fused into a TSDF (the project's
-``mapper.TSDFFusion``), and each object's quality measured on it and published as the next Scene
-Model version (``quality.psnr_db`` / ``quality.views`` / ``quality.last_observed`` / ``coverage``), the
-fields the host's reinspect missions read.
+"""The benchmark's live map: the robot camera's RGB-D mapped by the project's own live mapper
+(``mapper.semantics.run_live_mapping``, the loop ``cogreal demo`` and ``cogreal map ros2`` run: TSDF
+fusion on the robot's poses, the semantic layer, per-object quality), and that mapper's per-object
+quality copied onto the benchmark's Scene Model (the one the tools and the reinspect missions read).
 
-Quality of an object (what ``bench/robot_loop.py`` reports as before / after): PSNR over the object's
-pixels at ``probes`` fixed viewpoints around it (at half the camera's resolution) (the robot camera at ``probe_standoff_m`` from its
-footprint, on free floor), the map's raycast colour against what the camera sees there (the
-synthetic renderer; its instance mask selects the object's pixels); a pixel where the map has no
-surface renders black. Coverage: the fraction of those pixels where the map has a surface within
-5 cm of the true depth. The probes are evaluation views (the benchmark knows the ground truth), not
-frames the map was fused from; the views the robot takes on a reinspect mission are other poses.
-This stands in for the mapper's own per-object quality (``mapper.semantics.QualityTracker``, over the
-Gaussians' renders at its recent views); its PSNR uses that module's ``masked_sse`` / ``psnr_from_sse``.
+Frames reach the mapper as a ``mapper.FrameStream``:
+
+* ROS 2: ``mapper.ros2.Ros2Source`` itself (the live ingest of ``cogreal map ros2``) subscribed to the
+  peer's ``camera/*`` topics over DDS (colour, 32FC1 depth, CameraInfo, the camera's ``PoseStamped``);
+* the simulator and the VDA 5050 vehicle (VDA 5050 carries no camera): ``HostFrames``, frames the
+  benchmark renders at the pose the robot reports.
+
+Segmentation is the simulated robot's ground truth (``GroundTruthSegmenter``: the renderer's instance mask
+at the frame's pose; over ROS 2 it is rendered here at the pose the frame was fused with, ``TruthFrames``),
+so the quality numbers measure the map, not a detector. Quality is the mapper's own
+(``mapper.semantics.QualityTracker``): PSNR of the current map's rendering against the observed pixels of
+the object, pooled over its up to 8 viewpoint-diverse segmented views. The live mapper's objects have its
+own ids; each is matched to a ground-truth layout object (same label, nearest centre) and through the
+corpus's ``gt_of`` to the benchmark scene's objects, whose ``quality`` / ``coverage`` it then sets
+(``reset`` first clears the corpus's recorded quality: an object the live map never measured has none).
 """
 
 from __future__ import annotations
 
 import math
 import queue
+import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from mapper import FusionConfig, TSDFFusion
-from mapper.semantics import masked_sse, psnr_from_sse
-from scene_model import ObjectQuality, SceneLayout, SceneModel, SceneStoreAPI
-from tools._planning import Footprint, pose_collisions
+from mapper import ExternalPoses
+from mapper.datasets import Frame, Intrinsics, PoseSample
+from mapper.semantics import (
+    GroundTruthSegmenter,
+    LiveConfig,
+    PublishConfig,
+    SemanticsConfig,
+    start_live_mapping,
+)
+from scene_model import ObjectQuality, SceneLayout, SceneModel, SceneObject, SceneStoreAPI, open_store
 from tools.robots._camera import RobotCamera
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
 F32 = npt.NDArray[np.float32]
+I32 = npt.NDArray[np.int32]
+
+LIVE_SCENE = "robot-live"
 
 
-@dataclass
-class CameraFrame:
-    color: U8
-    depth: F32
-    T_world_cam: F64
-    stamp: float  # host seconds (time.monotonic) when it was taken
-    instance: npt.NDArray[np.int32] | None = None  # the renderer's instance mask, when at hand
+class HostFrames:
+    """A ``FrameStream`` of frames the benchmark renders (the simulator's / VDA 5050 vehicle's camera):
+    ``add`` a view with its camera pose; the pose goes into the stream's ``ExternalPoses`` at the frame's
+    time, so the mapper fuses it at exactly that pose."""
+
+    name = "robot-camera"
+
+    def __init__(self, K: Intrinsics) -> None:
+        self.K = K
+        self._poses = ExternalPoses(max_gap=1e9)
+        self._q: queue.Queue[Frame | None] = queue.Queue(maxsize=4)  # a live map fuses the newest views
+        self._t0 = time.monotonic()
+        self._last_t = -math.inf
+        self._n = 0
+        self._closed = threading.Event()
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        return None
+
+    def wait_ready(self, stop: threading.Event | None = None) -> Intrinsics:
+        return self.K
+
+    def external_poses(self) -> ExternalPoses:
+        return self._poses
+
+    def add(self, color: U8, depth: F32, T_world_cam: F64, instance: I32 | None) -> None:
+        with self._lock:
+            t = max(time.monotonic() - self._t0, self._last_t + 1e-3)
+            self._last_t = t
+            self._poses.push(PoseSample(timestamp=t, T=np.asarray(T_world_cam, np.float64)))
+            f = Frame(
+                index=self._n,
+                timestamp=t,
+                color=color,
+                depth=depth,
+                intrinsics=self.K,
+                T_world_cam=np.asarray(T_world_cam, np.float64),
+                instance=instance,
+            )
+            self._n += 1
+        try:
+            self._q.put_nowait(f)
+        except queue.Full:  # the mapper fell behind: drop the oldest, as the ROS 2 ingest does
+            try:
+                self._q.get_nowait()
+            except queue.Empty:
+                pass
+            self._q.put_nowait(f)
+
+    def frames(self, stop: threading.Event | None = None) -> Iterator[Frame]:
+        while not self._closed.is_set() and not (stop is not None and stop.is_set()):
+            try:
+                f = self._q.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if f is None:
+                return
+            yield f
+
+    def close(self) -> None:
+        self._closed.set()
 
 
-@dataclass
-class Measured:
-    psnr_db: float | None
-    coverage: float
+class TruthFrames:
+    """A ``FrameStream`` over another (``Ros2Source``) whose frames get the ground-truth instance mask
+    rendered at the pose the mapper will fuse them with (the stream's ``ExternalPoses`` at the frame's
+    time): the simulated robot's segmentation."""
+
+    def __init__(self, inner: Any, camera: RobotCamera) -> None:
+        self.inner, self.camera = inner, camera
+        self.name = f"{inner.name}+truth"
+
+    def start(self) -> None:
+        self.inner.start()
+
+    def wait_ready(self, stop: threading.Event | None = None) -> Intrinsics:
+        K: Intrinsics = self.inner.wait_ready(stop)
+        return K
+
+    def external_poses(self) -> ExternalPoses | None:
+        p: ExternalPoses | None = self.inner.external_poses()
+        return p
+
+    def frames(self, stop: threading.Event | None = None) -> Iterator[Frame]:
+        poses = self.inner.external_poses()
+        for f in self.inner.frames(stop):
+            T = None if poses is None else poses.pose_at(f.timestamp)
+            if T is None:
+                inst = np.zeros(f.depth.shape, np.int32)  # not fused without a pose anyway
+            else:
+                inst = self.camera.render_at(T, f.intrinsics)[2]
+            yield f.model_copy(update={"instance": inst})
+
+    def close(self) -> None:
+        self.inner.close()
 
 
-class LiveMap:
-    """Fuse frames (``add``, any thread) on a worker thread; ``measure`` and ``publish`` quality."""
+def match_layout(objects: tuple[SceneObject, ...], layout: SceneLayout) -> dict[int, SceneObject]:
+    """Layout id -> the live object that is it: same label, centre within the object's half extent +
+    0.3 m (floor plane), nearest pairs first, one to one. The benchmark knows the ground truth."""
+    pairs: list[tuple[float, int, int]] = []
+    for i, o in enumerate(objects):
+        for g in layout.objects:
+            if g.label != o.label:
+                continue
+            d = math.hypot(o.centroid[0] - g.center[0], o.centroid[1] - g.center[1])
+            if d <= max(g.size[0], g.size[1]) / 2 + 0.3:
+                pairs.append((d, i, g.id))
+    out: dict[int, SceneObject] = {}
+    used: set[int] = set()
+    for _, i, lid in sorted(pairs):
+        if i in used or lid in out:
+            continue
+        used.add(i)
+        out[lid] = objects[i]
+    return out
+
+
+class ProjectMap:
+    """The project's live mapper over ``stream`` in its own thread, publishing into a private store;
+    ``sync`` copies the newest live version's per-object quality onto the benchmark's scene."""
 
     def __init__(
         self,
+        stream: Any,
         layout: SceneLayout,
         gt_of: dict[int, int | None],
-        camera: RobotCamera,
-        obstacles: list[Footprint],
-        bounds: tuple[float, float, float, float],
-        radius_m: float,
         *,
-        probes: int = 3,
-        probe_standoff_m: float = 1.0,
-        voxel_m: float = 0.04,
+        publish_interval_s: float = 1.0,
+        voxel_m: float = 0.03,
     ) -> None:
-        self.layout = layout
-        self.gt_of = gt_of
-        self.camera = camera
-        self.fusion = TSDFFusion(
-            FusionConfig(voxel_size=voxel_m, depth_max=6.0, device="CPU:0", block_count=8000)
+        self.stream, self.layout, self.gt_of = stream, layout, gt_of
+        self._dir = Path(tempfile.mkdtemp(prefix="robot_live_map_"))
+        self.url = f"sqlite:///{self._dir / 'live.db'}"
+        cfg = LiveConfig(
+            preset="synthetic",
+            pace=None,
+            gaussians=False,
+            fusion_voxel=voxel_m,
+            mapper_overrides={"pose": {"source": "external"}},
+            # every robot frame (2 per second) is segmented and integrated before the next one is fused
+            # (the mapper's synchronous mode, ``cogreal map ros2 --semantic-sync``): in the background mode
+            # a loaded 2-core host integrated 21 of 298 frames, and a reinspect view rarely reached the
+            # per-object quality at all
+            semantics=SemanticsConfig(
+                background_integration=False, synchronous=True, rate_hz=10.0, quality_refresh_views=4
+            ),
+            publish=PublishConfig(
+                clock="wall", interval_s=publish_interval_s, scene_id=LIVE_SCENE, artifacts_interval_s=None
+            ),
         )
-        self._obstacles, self._bounds, self._radius = obstacles, bounds, radius_m
-        self._probes_n, self._standoff = probes, probe_standoff_m
-        self.probe_K = camera.K.scaled(camera.K.width // 2, camera.K.height // 2)
-        self._probes: dict[int, list[tuple[F64, U8, F32, npt.NDArray[np.bool_]]]] = {}
-        self._views: dict[int, int] = {}  # scene id -> fused frames that saw it
-        self._last_seen: dict[int, float] = {}
-        self._q: queue.Queue[CameraFrame | None] = queue.Queue()
-        self._lock = threading.Lock()
-        self.frames = 0
-        self.fused_stamp = -math.inf  # the newest fused frame's stamp
-        self._thread = threading.Thread(target=self._run, name="live-map", daemon=True)
-        self._thread.start()
+        stream.start()  # the caller starts a live source (as cogreal map ros2 does)
+        self.handle = start_live_mapping(stream, self.url, cfg, segmenter=GroundTruthSegmenter(layout))
+        self._live = open_store(self.url)
+        self.synced_version = 0
+        self.synced_at = -math.inf  # time.monotonic() of the last sync that published
 
-    # -- fusion ---------------------------------------------------------------------------------
-    def add(self, frame: CameraFrame) -> None:
-        self._q.put(frame)
+    def latest(self) -> SceneModel | None:
+        if self._live.latest_version(LIVE_SCENE) is None:  # nothing published yet
+            return None
+        return self._live.latest(LIVE_SCENE)
 
-    def close(self) -> None:
-        self._q.put(None)
-        self._thread.join(10)
-
-    def wait_fused(self, stamp: float, timeout_s: float) -> bool:
-        """Until a frame taken at or after ``stamp`` is fused."""
+    def wait_version(self, after: float, timeout_s: float) -> bool:
+        """Until the live mapper has published a version after monotonic time ``after``."""
         end = time.monotonic() + timeout_s
+        seen = self.handle.versions[-1] if self.handle.versions else 0
         while time.monotonic() < end:
-            if self.fused_stamp >= stamp:
+            if self.handle.error is not None:
+                raise self.handle.error
+            if self.handle.versions and self.handle.versions[-1] != seen and time.monotonic() > after:
                 return True
-            time.sleep(0.02)
+            time.sleep(0.05)
         return False
 
-    def _run(self) -> None:
-        scene_ids: dict[int, list[int]] = {}  # layout id -> the scene ids of it (fragments share one)
-        for sid, lid in self.gt_of.items():
-            if lid is not None:
-                scene_ids.setdefault(lid, []).append(sid)
-        while True:
-            f = self._q.get()
-            if f is None:
-                return
-            with self._lock:
-                self.fusion.integrate(f.depth, f.color, self.camera.K, f.T_world_cam)
-                self.frames += 1
-                inst = f.instance
-                if inst is None:  # which objects the frame saw
-                    inst = self.camera.render_at(f.T_world_cam)[2]
-                ids, counts = np.unique(inst, return_counts=True)
-                for lid1, n in zip(ids.tolist(), counts.tolist(), strict=True):
-                    if n < 30:
-                        continue
-                    for sid in scene_ids.get(lid1 - 1, []):
-                        self._views[sid] = self._views.get(sid, 0) + 1
-                        self._last_seen[sid] = f.stamp
-                self.fused_stamp = max(self.fused_stamp, f.stamp)
+    def reset(self, store: SceneStoreAPI, scene_id: str) -> None:
+        """Publish the benchmark scene's next version with no quality on any object: from here on every
+        number is the live mapper's (the corpus's own recorded quality is not this robot's map)."""
+        last = store.latest(scene_id)
+        objs = tuple(o.model_copy(update={"quality": ObjectQuality(), "coverage": 0.0}) for o in last.objects)
+        store.publish(
+            last.model_copy(
+                update={"version": last.version + 1, "timestamp": last.timestamp + 1.0, "objects": objs}
+            )
+        )
 
-    # -- quality --------------------------------------------------------------------------------
-    def _probe_poses(self, sid: int) -> list[tuple[F64, U8, F32, npt.NDArray[np.bool_]]]:
-        if sid in self._probes:
-            return self._probes[sid]
-        lid = self.gt_of.get(sid)
-        out: list[tuple[F64, U8, F32, npt.NDArray[np.bool_]]] = []
-        if lid is not None:
-            obj = next(o for o in self.layout.objects if o.id == lid)
-            cx, cy = obj.center[0], obj.center[1]
-            half = max(obj.size[0], obj.size[1]) / 2
-            for k in range(24):
-                a = 2 * math.pi * k / 24
-                r = half + self._standoff
-                x, y = cx + r * math.cos(a), cy + r * math.sin(a)
-                if pose_collisions([(x, y)], self._obstacles, self._bounds, self._radius):
-                    continue
-                if any(math.hypot(x - p[0][0, 3], y - p[0][1, 3]) < 0.8 for p in out):
-                    continue
-                T = self.camera.pose(x, y, math.atan2(cy - y, cx - x))
-                color, depth, inst = self.camera.render_at(T, self.probe_K)
-                mask = inst == lid + 1
-                if mask.sum() >= 10:
-                    out.append((T, color, depth, mask))
-                if len(out) >= self._probes_n:
-                    break
-        self._probes[sid] = out
-        return out
-
-    def measure(self, sid: int) -> Measured:
-        probes = self._probe_poses(sid)
-        sse, n, covered = 0.0, 0, 0
-        with self._lock:
-            for T, color, depth, mask in probes:
-                r = self.fusion.raycast(self.probe_K, T)
-                rendered = np.clip(np.round(r.color * 255), 0, 255).astype(np.uint8)
-                s, k = masked_sse(rendered, color, mask)
-                sse, n = sse + s, n + k
-                covered += int((mask & (r.depth > 0) & (np.abs(r.depth - depth) < 0.05)).sum())
-        return Measured(psnr_from_sse(sse, n), covered / n if n else 0.0)
-
-    def publish(
-        self, store: SceneStoreAPI, scene_id: str, ids: list[int]
-    ) -> tuple[SceneModel, dict[int, Measured]]:
-        """Measure ``ids`` and publish the next version with their quality; the others keep theirs."""
-        got = {sid: self.measure(sid) for sid in ids}
+    def sync(self, store: SceneStoreAPI, scene_id: str) -> SceneModel | None:
+        """When the live mapper published a newer version: the benchmark scene's next version with every
+        matched object's quality / coverage from it (the others keep theirs). Returns it (None: nothing new)."""
+        if self.handle.error is not None:
+            raise self.handle.error
+        live = self.latest()
+        if live is None or live.version <= self.synced_version:
+            return None
+        self.synced_version = live.version
+        by_layout = match_layout(live.active_objects, self.layout)
         last = store.latest(scene_id)
         objs = []
         for o in last.objects:
-            m = got.get(o.id)
+            lid = self.gt_of.get(o.id)
+            m = by_layout.get(lid) if lid is not None else None
             if m is None:
                 objs.append(o)
                 continue
-            q = ObjectQuality(
-                psnr_db=None if m.psnr_db is None else round(m.psnr_db, 3),
-                views=self._views.get(o.id, 0),
-                pixels=int(sum(p[3].sum() for p in self._probes.get(o.id, []))),
-                last_observed=self._last_seen.get(o.id),
-            )
-            objs.append(o.model_copy(update={"quality": q, "coverage": round(min(1.0, m.coverage), 4)}))
+            objs.append(o.model_copy(update={"quality": m.quality, "coverage": m.coverage}))
         nxt = last.model_copy(
             update={"version": last.version + 1, "timestamp": last.timestamp + 1.0, "objects": tuple(objs)}
         )
         store.publish(nxt)
-        return nxt, got
+        self.synced_at = time.monotonic()
+        return nxt
+
+    def close(self) -> dict[str, Any]:
+        """Stop the mapper (its final version is published) and return its result counters."""
+        self.handle.stop()
+        err: BaseException | None = None
+        try:
+            self.handle.join(60)
+        except BaseException as exc:  # reported, not raised: the benchmark's numbers still come out
+            err = exc
+        inner = getattr(self.stream, "inner", None)
+        ingest = inner.stats().model_dump(mode="json") if inner is not None else None
+        self.stream.close()
+        self._live.close()
+        r = self.handle.result
+        return {
+            "ingest": ingest,
+            "frames": None if r is None else r.frames,
+            "versions": None if r is None else len(r.versions),
+            "objects": None if r is None else r.objects,
+            "segmenter": None if r is None or r.segmenter is None else r.segmenter.model_dump(mode="json"),
+            "error": None if err is None else repr(err),
+        }

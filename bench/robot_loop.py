@@ -51,14 +51,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(1, str(Path(__file__).resolve().parent))  # bench/_live_map.py
 
-from _live_map import CameraFrame, LiveMap  # noqa: E402
+from _live_map import HostFrames, ProjectMap, TruthFrames  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
 from scene_model import SceneLayout, SceneModel, open_store  # noqa: E402
@@ -145,62 +143,27 @@ def _requests(last: SceneModel, tc: ToolConfig, n: int, rng: random.Random) -> l
     return out
 
 
-def _ros_camera(dom: int, live: LiveMap, stop: threading.Event) -> threading.Thread:
-    """Subscribe to the ROS 2 peer's camera topics and fuse every frame (colour, depth, camera pose
-    matched by their shared stamp)."""
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import Image
+def _ros_frames(dom: int, cam: RobotCamera) -> TruthFrames:
+    """The project's ROS 2 ingest (``mapper.ros2.Ros2Source``, what ``cogreal map ros2`` runs) on the
+    peer's camera topics: colour, 32FC1 depth, CameraInfo and the camera's own ``PoseStamped`` (one stamp
+    on all four); the ground-truth instance mask is added at the pose each frame is fused with."""
+    from mapper.ros2 import Ros2IngestConfig, Ros2Source
 
-    from tools.robots.ros2 import matrix_from_pose
-
-    c = Context()
-    rclpy.init(context=c, domain_id=dom)
-    node = rclpy.create_node("bench_camera", context=c)
-    parts: dict[tuple[int, int], dict[str, Any]] = {}
-
-    def put(key: str, msg: Any) -> None:
-        st = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        d = parts.setdefault(st, {})
-        d[key] = msg
-        if len(d) == 3:
-            del parts[st]
-            col, dep, cp = d["color"], d["depth"], d["pose"]
-            h, w = col.height, col.width
-            pp, q = cp.pose.position, cp.pose.orientation
-            T = np.array(matrix_from_pose(pp.x, pp.y, pp.z, q.x, q.y, q.z, q.w))
-            live.add(
-                CameraFrame(
-                    color=np.frombuffer(bytes(col.data), np.uint8).reshape(h, w, 3).copy(),
-                    depth=np.frombuffer(bytes(dep.data), np.float32).reshape(h, w).copy(),
-                    T_world_cam=T,
-                    stamp=time.monotonic(),
-                )
-            )
-        for k in [k for k in parts if k < st][:-10]:
-            del parts[k]
-
-    node.create_subscription(Image, "camera/color/image_raw", lambda m: put("color", m), 10)
-    node.create_subscription(Image, "camera/depth/image_raw", lambda m: put("depth", m), 10)
-    node.create_subscription(PoseStamped, "camera/pose", lambda m: put("pose", m), 10)
-    ex = SingleThreadedExecutor(context=c)
-    ex.add_node(node)
-
-    def spin() -> None:
-        while not stop.is_set():
-            ex.spin_once(timeout_sec=0.05)
-        node.destroy_node()
-        rclpy.shutdown(context=c)
-
-    t = threading.Thread(target=spin, daemon=True)
-    t.start()
-    return t
+    cfg = Ros2IngestConfig(
+        domain_id=dom,
+        node_name="bench_mapper",
+        color_topic="camera/color/image_raw",
+        depth_topic="camera/depth/image_raw",
+        info_topic="camera/color/camera_info",
+        pose_topic="camera/pose",
+        pose_type="pose",
+        wait_info_s=120.0,
+    )
+    return TruthFrames(Ros2Source(cfg), cam)
 
 
 def _host_camera(
-    gw: AdapterGateway, cam: RobotCamera, live: LiveMap, stop: threading.Event
+    gw: AdapterGateway, cam: RobotCamera, frames: HostFrames, stop: threading.Event
 ) -> threading.Thread:
     """The simulator's / the VDA 5050 vehicle's camera: the renderer at the pose the robot reports,
     every 0.5 s and at every waypoint it reaches."""
@@ -216,7 +179,7 @@ def _host_camera(
                 p = gw.pose()
                 if p is not None:
                     color, depth, inst, T = cam.render(p.x, p.y, p.yaw)
-                    live.add(CameraFrame(color=color, depth=depth, T_world_cam=T, stamp=last, instance=inst))
+                    frames.add(color, depth, T, inst)
 
     t = threading.Thread(target=loop, daemon=True)
     t.start()
@@ -254,7 +217,8 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
     bounds = (bb.min[0], bb.min[1], bb.max[0], bb.max[1])
     radius = tc.safety.robot_radius_m
     cam = RobotCamera(SceneLayout.model_validate_json(gt_layout.read_text()))
-    live = LiveMap(cam.layout, gt_of, cam, truth, bounds, radius)
+    live: ProjectMap | None = None
+    live_stats: dict[str, Any] = {}
     out: dict[str, Any] = {"adapter": kind, "time_scale": scale, "scene": scene, "seed": seed}
     trails: list[list[tuple[float, float]]] = []
     stop = threading.Event()
@@ -334,9 +298,12 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
         if not adapter.connected():
             raise RuntimeError(f"the {kind} peer never connected")
         if dom is not None:
-            _ros_camera(dom, live, stop)
+            live = ProjectMap(_ros_frames(dom, cam), cam.layout, gt_of)
         else:
-            _host_camera(gw, cam, live, stop)
+            host = HostFrames(cam.K)
+            live = ProjectMap(host, cam.layout, gt_of)
+            _host_camera(gw, cam, host, stop)
+        live.reset(store, last.scene_id)
         app = create_app(ServerSettings(tools=tc, tick_s=0.01), ctx=ctx)
         threading.Thread(target=sample, daemon=True).start()
         with TestClient(app, base_url="http://127.0.0.1:8765") as c:
@@ -351,15 +318,19 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
                 else:
                     counts["no_path" if what == "refused:no_path" else "other"] += 1
             nav_s = time.perf_counter() - t_start
-            # quality of every object the map can be measured on, after the frames of the nav phase
-            live.wait_fused(time.monotonic() - 0.6, 30.0)
-            ids = sorted(
-                o.id for o in store.latest(last.scene_id).active_objects if gt_of.get(o.id) is not None
+            # the project mapper's quality of every object it has seen, after the frames of the nav phase
+            if not live.wait_version(time.monotonic() + 1.0, 60.0):
+                raise RuntimeError("the live mapper published no version after the navigation phase")
+            live.sync(store, last.scene_id)
+            ranked = sorted(
+                (o.quality.psnr_db, o.id)
+                for o in store.latest(last.scene_id).active_objects
+                if gt_of.get(o.id) is not None and o.quality.psnr_db is not None
             )
-            _, measured = live.publish(store, last.scene_id, ids)
-            ranked = sorted((m.psnr_db, sid) for sid, m in measured.items() if m.psnr_db is not None)
             targets = [sid for _, sid in ranked][:n_reobs]
             for sid in targets:
+                live.wait_version(time.monotonic(), 10.0)  # "before" is the map of every frame so far
+                live.sync(store, last.scene_id)
                 what, m = request(c, f"reinspect object {sid}")
                 row: dict[str, Any] = {"object_id": sid, "request": what}
                 if what != "mission":
@@ -368,15 +339,12 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
                     continue
                 row["mission"] = m.status if m.cause is None else f"{m.status}:{m.cause}"
                 rep = None
-                published = time.monotonic()  # frames taken after the arrival
                 end = time.monotonic() + 60
-                while time.monotonic() < end:  # the map publishes each time it fused new frames
+                while time.monotonic() < end:  # the live mapper publishes every second while it fuses
                     rep = ctx.reinspect.report(m.mission_id)
                     if rep is not None and rep.outcome != "awaiting_views":
                         break
-                    if m.status == "arrived" and live.fused_stamp > published:
-                        published = live.fused_stamp
-                        live.publish(store, last.scene_id, [sid])
+                    live.sync(store, last.scene_id)
                     time.sleep(0.05)
                 if rep is not None:
                     t = rep.targets[0] if rep.targets else None
@@ -398,7 +366,8 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
     finally:
         stop.set()
         adapter.close()
-        live.close()
+        if live is not None:
+            live_stats = live.close()
         if proc is not None:
             proc.kill()
             proc.wait(5)
@@ -429,7 +398,7 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
             "goal_latency_ms_p50": round(statistics.median(lat) * 1000, 2) if lat else None,
             "goal_latency_ms_max": round(lat[-1] * 1000, 2) if lat else None,
             "adapter_stats": adapter.stats().model_dump(),
-            "frames_fused": live.frames,
+            "live_map": live_stats,
             "nav_phase_s": round(nav_s, 1),
             "wall_s": round(time.perf_counter() - t_start, 1),
             "load_start": load_start,
