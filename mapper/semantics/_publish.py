@@ -153,7 +153,10 @@ class ScenePublisher:
             objects: dict[int, SceneObject] = {}
             # lineage first: an event is published only once both ends have a published state
             for m in inst.pending_merges[merges_done:]:
-                if m.survivor_id not in current and m.survivor_id not in published:
+                # a survivor absorbed in turn since (a chain A -> B -> C pending at once): the event names
+                # the final survivor, the one that is active in this snapshot
+                survivor = inst.resolve(m.survivor_id) if m.survivor_id in inst.instances else m.survivor_id
+                if survivor not in current and survivor not in published:
                     break
                 if m.absorbed_id not in published:
                     merges_done += 1  # never published: nothing to explain
@@ -161,7 +164,7 @@ class ScenePublisher:
                 merges.append(
                     MergeEvent(
                         absorbed_id=m.absorbed_id,
-                        survivor_id=m.survivor_id,
+                        survivor_id=survivor,
                         version=version,
                         evidence=m.evidence,
                     )

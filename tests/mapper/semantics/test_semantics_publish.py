@@ -207,3 +207,25 @@ def test_published_objects_carry_measured_attributes(store, sem_synthetic) -> No
             agree += col.name == want
     print(f"colour agreement {agree}/{total}")
     assert total >= 3 and agree / total >= 0.6, (agree, total)
+
+
+def test_a_merge_chain_pending_at_once_names_the_final_survivor(store, sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    ds = sem_synthetic
+    sm = SemanticMapper(GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=5, synchronous=True))
+    pub = ScenePublisher(store, PublishConfig(interval_s=1.0))
+    try:
+        for f in ds:
+            sm.add(f)
+        v0 = pub.maybe_publish(sm, 4.0, MapState(BOX), force=True)
+        a, b, c = sorted(i.id for i in sm.instances.active())[:3]
+        sm.instances.merge(a, b, 0.8, 4.1)  # a -> b, then b -> c before anything is published
+        sm.instances.merge(b, c, 0.8, 4.2)
+        v = pub.maybe_publish(sm, 4.3, MapState(BOX), force=True)  # raised LineageError (b absorbed)
+    finally:
+        sm.close()
+    snap = store.latest()
+    assert v0 is not None and v == snap.version == v0 + 1
+    assert snap.object(a).status is snap.object(b).status is ObjectStatus.ABSORBED
+    events = {(m.absorbed_id, m.survivor_id) for m in snap.merges if m.version == v}
+    assert events == {(a, c), (b, c)}
+    assert store.resolve(a, at_version=v0, mode=ResolveMode.CAUSAL).resolved_id == c
