@@ -112,6 +112,17 @@ class EventLog:
             ).all()
         return [_record(r) for r in rows]
 
+    def last_key(self, prefix: str) -> str | None:
+        """The ``dedupe`` key starting with ``prefix`` of the newest event that has one."""
+        with mapped_db_errors("read events"), self._state._rd() as conn:
+            v = conn.execute(
+                text(
+                    "SELECT dedupe FROM agent_event WHERE substr(dedupe, 1, :n) = :p ORDER BY seq DESC LIMIT 1"
+                ),
+                {"n": len(prefix), "p": prefix},
+            ).scalar()
+        return None if v is None else str(v)
+
     def bounds(self) -> tuple[int | None, int | None, int]:
         """(oldest seq, newest seq, stored bytes)."""
         with mapped_db_errors("read events"), self._state._rd() as conn:

@@ -246,6 +246,8 @@ class LiveHub:
     def _on_event(self, event: Event) -> None:
         if event.type != "scene_version" or self._loop is None or self._queue is None:
             return
+        if not event.concerns_scene(self.ctx.config.scene_id):
+            return  # another scene's version (every scene of the store shares the event log)
         version = event.data.get("version")
         if isinstance(version, int):
             self._loop.call_soon_threadsafe(self._queue.put_nowait, version)

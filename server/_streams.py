@@ -108,7 +108,11 @@ class EventStreams:
         queue: asyncio.Queue[Event | None] = asyncio.Queue(maxsize=self.settings.sse_queue_events)
         overflowed = False
 
+        scene_id = self.ctx.config.scene_id
+
         def wanted(e: Event) -> bool:
+            if not e.concerns_scene(scene_id):
+                return False  # another scene of the store (another server serves it)
             if session_id is not None and e.session_id is not None and e.session_id != session_id:
                 return False
             return self.sessions.may_see(principal, e.session_id)

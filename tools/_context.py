@@ -50,6 +50,7 @@ from ._view import SceneView
 from .robots import sim_gateway
 
 IDENTITY_VERSIONS = 16  # map versions whose object identities first_seen_at keeps
+_CATCH_UP = 1000  # at most this many versions announced in one poll (the newest)
 
 
 class ToolContext:
@@ -401,18 +402,36 @@ class ToolContext:
                 pass  # no readable view now: the next tick measures
 
     def poll_scene(self) -> int | None:
-        """Announce a new scene version on the event bus (called from the server's timer)."""
+        """Announce the scene's new versions on the event bus, each one, oldest first (called from the
+        server's timer). Every worker polls: the key makes the N announcements of one version one
+        event, and since each worker announces every version after the last one the log holds (not
+        just the newest it sees), a version's event always comes before the next version's."""
+        sid = self.config.scene_id
         try:
-            latest = self.store.latest_version(self.config.scene_id)
+            latest = self.store.latest_version(sid)
+            if self._last_announced is None:
+                self._last_announced = self._announced_upto(sid, latest)
+            last = self._last_announced
+            if latest is None or latest <= last:
+                return latest
+            new = [latest] if latest == last + 1 else [v for v in self.store.versions(sid) if v > last]
+            for v in new[-_CATCH_UP:]:
+                self.events.publish(
+                    "scene_version", {"scene_id": sid, "version": v}, key=f"scene_version:{sid}:{v}"
+                )
+                self._last_announced = v
         except StoreRuntimeError:
-            return None
-        if latest is not None and latest != self._last_announced:
-            self._last_announced = latest
-            # every worker polls: the key makes the announcements of one version one event
-            self.events.publish(
-                "scene_version", {"version": latest}, key=f"scene_version:{self.config.scene_id}:{latest}"
-            )
+            return None  # the next tick retries from the last version announced
         return latest
+
+    def _announced_upto(self, sid: str, latest: int | None) -> int:
+        """Where this process's announcements start: after the newest version of the scene the event
+        log announced (another worker, an earlier run), else before the newest one (0: none yet)."""
+        prefix = f"scene_version:{sid}:"
+        key = self.events.last_key(prefix)
+        if key is not None and key[len(prefix) :].isdigit():
+            return int(key[len(prefix) :])
+        return 0 if latest is None else latest - 1
 
     # -- events -------------------------------------------------------------------------------
     def _proposal_changed(self, p: Proposal) -> None:

@@ -22,6 +22,12 @@ class Event(BaseModel):
     timestamp: float
     data: dict[str, object]
 
+    def concerns_scene(self, scene_id: str) -> bool:
+        """False for an event about another scene of the store (a ``scene_version`` names its scene):
+        a server streams its own scene's versions only, though every scene's land in one log."""
+        named = self.data.get("scene_id")
+        return named is None or named == scene_id
+
 
 class EventSource(Protocol):
     """What the tools, the SSE streams and the MCP hub use: ``EventBus`` (one process, memory) or
@@ -44,6 +50,10 @@ class EventSource(Protocol):
 
     def oldest_seq(self) -> int | None: ...
 
+    def last_key(self, prefix: str) -> str | None:
+        """The de-duplication key starting with ``prefix`` of the newest event that has one."""
+        ...
+
     def limit_bytes(self, max_bytes: int | None) -> None: ...
 
     @property
@@ -54,14 +64,15 @@ class EventSource(Protocol):
 
 class EventBus:
     """Thread-safe fan-out of ``Event``s to subscribers, with a short replay buffer (one process:
-    ``ToolContext(store)`` alone, tests, the sandbox). ``key`` is accepted for the ``EventSource``
-    interface; one process publishes a fact once, so nothing is de-duplicated here."""
+    ``ToolContext(store)`` alone, tests, the sandbox). One process publishes a fact once, so nothing
+    is de-duplicated here; the keys are kept for ``last_key``."""
 
     def __init__(self, clock: Clock, keep: int = 1000, max_bytes: int | None = None) -> None:
         self._clock = clock
         self._lock = threading.Lock()
         self._seq = 0
         self._recent: deque[Event] = deque(maxlen=keep)
+        self._keys: deque[str] = deque(maxlen=keep)
         self._sizes: deque[int] = deque()
         self._bytes = 0
         self._max_bytes = max_bytes
@@ -76,8 +87,9 @@ class EventBus:
         *,
         key: str | None = None,
     ) -> Event:
-        del key
         with self._lock:
+            if key is not None:
+                self._keys.append(key)
             self._seq += 1
             event = Event(
                 seq=self._seq, type=type_, session_id=session_id, timestamp=self._clock.now(), data=data
@@ -139,6 +151,10 @@ class EventBus:
     def oldest_seq(self) -> int | None:
         with self._lock:
             return self._recent[0].seq if self._recent else None
+
+    def last_key(self, prefix: str) -> str | None:
+        with self._lock:
+            return next((k for k in reversed(self._keys) if k.startswith(prefix)), None)
 
     def close(self) -> None:
         with self._lock:

@@ -108,6 +108,9 @@ class DurableEventBus:
     def oldest_seq(self) -> int | None:
         return self._log.bounds()[0]
 
+    def last_key(self, prefix: str) -> str | None:
+        return self._log.last_key(prefix)
+
     def subscribe(self, callback: Callable[[Event], None]) -> int:
         """Call ``callback(event)`` for each new event of any worker (from the feed thread)."""
         with self._lock:

@@ -188,7 +188,7 @@ def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
 
     def announced(version: int) -> bool:
         return any(
-            e.type == "scene_version" and e.data == {"version": version} for e in live.ctx.events.since(0)
+            e.type == "scene_version" and e.data.get("version") == version for e in live.ctx.events.since(0)
         )
 
     wait_until(lambda: announced(2))  # the server's timer announced version 2 before the stream opens
@@ -203,7 +203,7 @@ def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
         assert op.post(f"/v1/proposals/{pid}/accept").json()["status"] == "executed"
     th.join(10)
     kinds = [k for k, _ in got]
-    assert kinds[0] == "scene_version" and got[0][1]["data"] == {"version": 3}
+    assert kinds[0] == "scene_version" and got[0][1]["data"] == {"scene_id": "default", "version": 3}
     assert "proposal" in kinds and "mission" in kinds
     mission = next(d for k, d in got if k == "mission")
     assert mission["data"]["status"] == "accepted"  # type: ignore[index]

@@ -11,10 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
+from scene_fixture import FAST, scene
 from sqlalchemy import create_engine, text
 
 from scene_model import STORE_SCHEMA_VERSION, AgentStateStore, open_store
-from tools import DurableEventBus, Event, WallClock
+from tools import DurableEventBus, Event, ToolContext, WallClock, server_context
 
 ROOT = Path(__file__).resolve().parents[2]
 PUBLISHER = Path(__file__).with_name("event_publisher.py")
@@ -174,3 +175,34 @@ def test_concurrent_publishers_in_two_processes_are_seen_gap_free_in_commit_orde
     finally:
         bus.close()
         state.close()
+
+
+def test_workers_announce_every_version_of_their_scene_once_in_order(url: str) -> None:
+    """Several versions between two polls are each announced (oldest first), with their scene; a
+    worker that starts later continues from the log's last announcement, and another scene's
+    versions are not this server's."""
+    store = open_store(url)
+    a = server_context(store, FAST)
+    assert a.poll_scene() is None  # nothing published yet: it announces from version 1 on
+    for v in (1, 2, 3):
+        store.publish(scene(v) if v < 3 else scene(2).model_copy(update={"version": 3}))
+    assert a.poll_scene() == 3
+    store.publish(scene(2).model_copy(update={"version": 4}))
+    store.publish(scene(2).model_copy(update={"version": 5}))
+    store.publish(scene(1).model_copy(update={"scene_id": "other"}))
+    b = server_context(store, FAST)  # starts now: the log announced up to 3
+    assert b.poll_scene() == 5
+    assert a.poll_scene() == 5  # its 4 and 5 are the same events
+    events = [e for e in a.events.since(0) if e.type == "scene_version"]
+    assert [(e.data["scene_id"], e.data["version"]) for e in events] == [("default", v) for v in range(1, 6)]
+    other = server_context(store, FAST.model_copy(update={"scene_id": "other"}))
+    assert other.poll_scene() == 1
+    last = a.events.since(0)[-1]
+    assert last.data == {"scene_id": "other", "version": 1}
+    assert not last.concerns_scene("default") and last.concerns_scene("other")
+    for ctx in (a, b, other):
+        ctx.close_state()
+    alone = ToolContext(store, FAST)  # a first poll with versions stored announces the newest
+    assert alone.poll_scene() == 5
+    assert [e.data["version"] for e in alone.events.since(0)] == [5]
+    store.close()
