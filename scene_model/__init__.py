@@ -1,6 +1,6 @@
 """The Scene Model: typed, versioned map state, its SQL store and merge lineage."""
 
-from ._agent_records import MissionRecord, OutboxRecord, ProposalRecord, SessionRecord
+from ._agent_records import MissionRecord, MissionWrite, OutboxRecord, ProposalRecord, SessionRecord
 from ._agent_store import AgentStateStore
 from ._annotate import with_attributes
 from ._api import SceneStoreAPI
@@ -29,7 +29,7 @@ from ._errors import (
     VersionConflictError,
     WriterConflictError,
 )
-from ._event_log import EventListener, EventLog, EventRecord
+from ._event_log import EventDraft, EventListener, EventLog, EventRecord
 from ._layout import LAYOUT_SCHEMA_VERSION, LayoutObject, NamedPlace, Primitive, SceneLayout
 from ._memory import MemoryKind, MemoryRecord, MemoryRecordIn
 from ._models import (
@@ -75,6 +75,7 @@ __all__ = [
     "ColorAttribute",
     "DeltaHeader",
     "DispatchLease",
+    "EventDraft",
     "EventListener",
     "EventLog",
     "EventRecord",
@@ -87,6 +88,7 @@ __all__ = [
     "MemoryRecordIn",
     "MergeEvent",
     "MissionRecord",
+    "MissionWrite",
     "NamedPlace",
     "ObjectAttributes",
     "ObjectQuality",

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+from ._event_log import EventDraft
 
 MISSION_TERMINAL = frozenset({"arrived", "failed", "timed_out", "cancelled"})
 PROPOSAL_STATES = ("pending", "accepted", "declined", "expired", "superseded")
@@ -44,7 +47,9 @@ class OutboxRecord:
 
 
 @dataclass(frozen=True)
-class MissionRecord:
+class MissionWrite:
+    """A mission's state as a dispatcher records it (``AgentStateStore.record_mission``)."""
+
     proposal_id: str
     mission_id: str
     robot_id: str
@@ -52,8 +57,17 @@ class MissionRecord:
     worker: str
     state: str
     cause: str | None
-    history: list[dict[str, Any]]
     body: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class MissionRecord(MissionWrite):
+    """A stored mission: what was written last and its status history (``{t, state, cause}``)."""
+
+    history: list[dict[str, Any]]
+
+
+Emit = Callable[[ProposalRecord], EventDraft]  # a changed proposal -> the event that reports it
 
 
 @dataclass(frozen=True)

@@ -26,9 +26,10 @@ from sqlalchemy.pool import StaticPool
 from ._agent_records import (
     _O_COLS,
     _P_COLS,
-    MISSION_TERMINAL,
     PROPOSAL_STATES,
+    Emit,
     MissionRecord,
+    MissionWrite,
     OutboxRecord,
     ProposalRecord,
     SessionRecord,
@@ -36,10 +37,11 @@ from ._agent_records import (
     _proposal,
     proposal_key,
 )
+from ._agent_sql import _CLAIM, _FAIL, _SET_STATE, _json, _record_mission, _where
 from ._db import mapped_db_errors, store_backend
 from ._dispatch_lease import DispatchLease
 from ._errors import StoreRuntimeError
-from ._event_log import EventLog
+from ._event_log import EventDraft, EventLog
 from ._migrate import ensure_schema, stored_schema_version
 from ._tables import STORE_SCHEMA_VERSION
 
@@ -52,6 +54,7 @@ class AgentStateStore:
         self.backend, self.in_memory = store_backend(url)  # the same URL rules as SceneStore
         self._lock_timeout_s = lock_timeout_s
         self._mem_lock = threading.Lock()
+        self._event_log: EventLog | None = None
         with mapped_db_errors("open agent state"):
             self._engine = self._make_engine(url)
             self._reader = self._make_reader(url)
@@ -137,6 +140,29 @@ class AgentStateStore:
         if self._reader is not self._engine:
             self._reader.dispose()
 
+    @contextlib.contextmanager
+    def _change(self, what: str) -> Iterator[tuple[Connection, list[EventDraft]]]:
+        """One write transaction whose events (the drafts the body appends) are written in it, last:
+        the change and the events that report it commit together or not at all."""
+        drafts: list[EventDraft] = []
+        log = self.event_log()
+        with mapped_db_errors(what), self._tx() as conn:
+            yield conn, drafts
+            new = sum(log.append_in(conn, d)[1] for d in drafts)
+        if new:
+            log.appended(new)
+
+    @staticmethod
+    def _proposals(
+        conn: Connection, sql: str, args: dict[str, Any], drafts: list[EventDraft], emit: Emit | None
+    ) -> list[ProposalRecord]:
+        """The proposals an ``UPDATE/INSERT ... RETURNING`` changed; their events (``emit``) drafted."""
+        recs = [_proposal(r) for r in conn.execute(text(sql + f" RETURNING {_P_COLS}"), args).all()]
+        recs.sort(key=lambda r: (r.created_at, int(r.proposal_id[1:])))
+        if emit is not None:
+            drafts.extend(emit(r) for r in recs)
+        return recs
+
     # -- proposals ------------------------------------------------------------------------------
     def create_proposal(
         self,
@@ -148,25 +174,24 @@ class AgentStateStore:
         expires_at: float,
         message: str,
         body: dict[str, Any],
+        emit: Emit | None = None,
     ) -> tuple[ProposalRecord, list[ProposalRecord]]:
         """Insert a pending proposal; the session's older pending ones become ``superseded`` in the
-        same transaction. Returns (the new one, the superseded ones)."""
-        with mapped_db_errors("create proposal"), self._tx() as conn:
-            sup = conn.execute(
-                text(
-                    "UPDATE agent_proposal SET state = 'superseded', message = :m, updated_at = :t, "
-                    "row_version = row_version + 1 WHERE session_id = :s AND state = 'pending' "
-                    f"RETURNING {_P_COLS}"
-                ),
-                {"m": "replaced by a newer proposal", "t": created_at, "s": session_id},
-            ).all()
-            row = conn.execute(
-                text(
-                    "INSERT INTO agent_proposal (scene_id, session_id, state, message, scene_version, "
-                    "created_at, expires_at, updated_at, mission_id, row_version, body_json) VALUES "
-                    "(:sc, :s, 'pending', :m, :v, :c, :e, :c, NULL, 1, :b) "
-                    f"RETURNING {_P_COLS}"
-                ),
+        same transaction. Returns (the new one, the superseded ones). ``emit``: each changed
+        proposal's event, written in the same transaction (the superseded ones first)."""
+        with self._change("create proposal") as (conn, drafts):
+            sup = self._proposals(
+                conn,
+                _SET_STATE + "WHERE session_id = :s AND state = 'pending'",
+                {"to": "superseded", "m": "replaced by a newer proposal", "t": created_at, "s": session_id},
+                drafts,
+                emit,
+            )
+            (rec,) = self._proposals(
+                conn,
+                "INSERT INTO agent_proposal (scene_id, session_id, state, message, scene_version, "
+                "created_at, expires_at, updated_at, mission_id, row_version, body_json) VALUES "
+                "(:sc, :s, 'pending', :m, :v, :c, :e, :c, NULL, 1, :b)",
                 {
                     "sc": scene_id,
                     "s": session_id,
@@ -174,10 +199,12 @@ class AgentStateStore:
                     "v": scene_version,
                     "c": created_at,
                     "e": expires_at,
-                    "b": json.dumps(body, separators=(",", ":")),
+                    "b": _json(body),
                 },
-            ).one()
-        return _proposal(row), sorted((_proposal(r) for r in sup), key=lambda r: r.created_at)
+                drafts,
+                emit,
+            )
+        return rec, sup
 
     def get_proposal(self, proposal_id: str) -> ProposalRecord | None:
         key = proposal_key(proposal_id)
@@ -190,31 +217,31 @@ class AgentStateStore:
         return None if row is None else _proposal(row)
 
     def list_proposals(self, session_id: str | None = None, state: str | None = None) -> list[ProposalRecord]:
-        where, args = [], {}
-        if session_id is not None:
-            where.append("session_id = :s")
-            args["s"] = session_id
-        if state is not None:
-            where.append("state = :st")
-            args["st"] = state
-        clause = (" WHERE " + " AND ".join(where)) if where else ""
+        clause, args = _where(session_id=session_id, state=state)
         with mapped_db_errors("list proposals"), self._rd() as conn:
             rows = conn.execute(text(f"SELECT {_P_COLS} FROM agent_proposal{clause} ORDER BY id"), args).all()
         return [_proposal(r) for r in rows]
 
     def move_proposal(
-        self, proposal_id: str, to_state: str, message: str, now: float, *, unexpired: bool = False
+        self,
+        proposal_id: str,
+        to_state: str,
+        message: str,
+        now: float,
+        *,
+        unexpired: bool = False,
+        emit: Emit | None = None,
     ) -> ProposalRecord | None:
         """``pending`` -> ``to_state`` if it is still pending (and, with ``unexpired``, not past its
         expiry at ``now``); None when another writer moved it first."""
-        return self._move(proposal_id, to_state, message, now, unexpired=unexpired, robot_id=None)
+        return self._move(proposal_id, to_state, message, now, unexpired=unexpired, robot_id=None, emit=emit)
 
     def accept_proposal(
-        self, proposal_id: str, message: str, now: float, robot_id: str
+        self, proposal_id: str, message: str, now: float, robot_id: str, *, emit: Emit | None = None
     ) -> ProposalRecord | None:
-        """``pending`` -> ``accepted`` and the outbox row, in one transaction; None when it was not
-        pending (or had expired at ``now``): then nothing is queued."""
-        return self._move(proposal_id, "accepted", message, now, unexpired=True, robot_id=robot_id)
+        """``pending`` -> ``accepted``, the outbox row and the event, in one transaction; None when it
+        was not pending (or had expired at ``now``): then nothing is queued."""
+        return self._move(proposal_id, "accepted", message, now, unexpired=True, robot_id=robot_id, emit=emit)
 
     def _move(
         self,
@@ -225,6 +252,7 @@ class AgentStateStore:
         *,
         unexpired: bool,
         robot_id: str | None,
+        emit: Emit | None,
     ) -> ProposalRecord | None:
         if to_state not in PROPOSAL_STATES or to_state == "pending":
             raise StoreRuntimeError(f"no proposal move to {to_state!r}", field="state")
@@ -232,16 +260,15 @@ class AgentStateStore:
         if key is None:
             return None
         cond = " AND expires_at > :t" if unexpired else ""
-        with mapped_db_errors("move proposal"), self._tx() as conn:
-            row = conn.execute(
-                text(
-                    "UPDATE agent_proposal SET state = :to, message = :m, updated_at = :t, "
-                    f"row_version = row_version + 1 WHERE id = :i AND state = 'pending'{cond} "
-                    f"RETURNING {_P_COLS}"
-                ),
+        with self._change("move proposal") as (conn, drafts):
+            got = self._proposals(
+                conn,
+                _SET_STATE + f"WHERE id = :i AND state = 'pending'{cond}",
                 {"to": to_state, "m": message, "t": now, "i": key},
-            ).first()
-            if row is not None and robot_id is not None:
+                drafts,
+                emit,
+            )
+            if got and robot_id is not None:
                 conn.execute(
                     text(
                         "INSERT INTO dispatch_outbox (proposal_id, robot_id, state, created_at) "
@@ -249,52 +276,42 @@ class AgentStateStore:
                     ),
                     {"p": proposal_id, "r": robot_id, "t": now},
                 )
-        return None if row is None else _proposal(row)
+        return got[0] if got else None
 
     def update_pending_body(
-        self, proposal_id: str, body: dict[str, Any], scene_version: int, now: float
+        self,
+        proposal_id: str,
+        body: dict[str, Any],
+        scene_version: int,
+        now: float,
+        *,
+        emit: Emit | None = None,
     ) -> ProposalRecord | None:
         """Replace a pending proposal's body (re-validation); None when it is no longer pending."""
         key = proposal_key(proposal_id)
         if key is None:
             return None
-        with mapped_db_errors("update proposal"), self._tx() as conn:
-            row = conn.execute(
-                text(
-                    "UPDATE agent_proposal SET body_json = :b, scene_version = :v, updated_at = :t, "
-                    "row_version = row_version + 1 WHERE id = :i AND state = 'pending' "
-                    f"RETURNING {_P_COLS}"
-                ),
-                {"b": json.dumps(body, separators=(",", ":")), "v": scene_version, "t": now, "i": key},
-            ).first()
-        return None if row is None else _proposal(row)
+        with self._change("update proposal") as (conn, drafts):
+            got = self._proposals(
+                conn,
+                "UPDATE agent_proposal SET body_json = :b, scene_version = :v, updated_at = :t, "
+                "row_version = row_version + 1 WHERE id = :i AND state = 'pending'",
+                {"b": _json(body), "v": scene_version, "t": now, "i": key},
+                drafts,
+                emit,
+            )
+        return got[0] if got else None
 
-    def set_proposal_mission(self, proposal_id: str, mission_id: str, now: float) -> ProposalRecord | None:
-        key = proposal_key(proposal_id)
-        if key is None:
-            return None
-        with mapped_db_errors("set mission"), self._tx() as conn:
-            row = conn.execute(
-                text(
-                    "UPDATE agent_proposal SET mission_id = :mi, updated_at = :t, row_version = row_version + 1 "
-                    f"WHERE id = :i AND state = 'accepted' RETURNING {_P_COLS}"
-                ),
-                {"mi": mission_id, "t": now, "i": key},
-            ).first()
-        return None if row is None else _proposal(row)
-
-    def expire_due(self, now: float, message: str) -> list[ProposalRecord]:
+    def expire_due(self, now: float, message: str, *, emit: Emit | None = None) -> list[ProposalRecord]:
         """Every pending proposal past its expiry becomes ``expired`` (one statement)."""
-        with mapped_db_errors("expire proposals"), self._tx() as conn:
-            rows = conn.execute(
-                text(
-                    "UPDATE agent_proposal SET state = 'expired', message = :m, updated_at = :t, "
-                    "row_version = row_version + 1 WHERE state = 'pending' AND expires_at <= :t "
-                    f"RETURNING {_P_COLS}"
-                ),
-                {"m": message, "t": now},
-            ).all()
-        return sorted((_proposal(r) for r in rows), key=lambda r: r.created_at)
+        with self._change("expire proposals") as (conn, drafts):
+            return self._proposals(
+                conn,
+                _SET_STATE + "WHERE state = 'pending' AND expires_at <= :t",
+                {"to": "expired", "m": message, "t": now},
+                drafts,
+                emit,
+            )
 
     def next_expiry(self) -> float | None:
         with mapped_db_errors("read proposals"), self._rd() as conn:
@@ -320,26 +337,23 @@ class AgentStateStore:
 
     # -- outbox ---------------------------------------------------------------------------------
     def outbox(self, proposal_id: str) -> OutboxRecord | None:
-        with mapped_db_errors("read outbox"), self._rd() as conn:
-            row = conn.execute(
-                text(f"SELECT {_O_COLS} FROM dispatch_outbox WHERE proposal_id = :p"), {"p": proposal_id}
-            ).first()
-        return None if row is None else _outbox(row)
+        rows = self.outbox_rows(proposal_id=proposal_id)
+        return rows[0] if rows else None
 
-    def outbox_rows(self, robot_id: str | None = None, state: str | None = None) -> list[OutboxRecord]:
-        where, args = [], {}
-        if robot_id is not None:
-            where.append("robot_id = :r")
-            args["r"] = robot_id
-        if state is not None:
-            where.append("state = :s")
-            args["s"] = state
-        clause = (" WHERE " + " AND ".join(where)) if where else ""
+    def outbox_rows(
+        self, robot_id: str | None = None, state: str | None = None, *, proposal_id: str | None = None
+    ) -> list[OutboxRecord]:
+        clause, args = _where(robot_id=robot_id, state=state, proposal_id=proposal_id)
         with mapped_db_errors("read outbox"), self._rd() as conn:
             rows = conn.execute(
                 text(f"SELECT {_O_COLS} FROM dispatch_outbox{clause} ORDER BY id"), args
             ).all()
         return [_outbox(r) for r in rows]
+
+    def _outbox_update(self, what: str, sql: str, args: dict[str, Any]) -> list[OutboxRecord]:
+        with mapped_db_errors(what), self._tx() as conn:
+            rows = conn.execute(text(sql + f" RETURNING {_O_COLS}"), args).all()
+        return sorted((_outbox(r) for r in rows), key=lambda r: r.outbox_id)
 
     def claim_queued(
         self, robot_id: str, worker: str, now: float, limit: int = 64, *, not_before: float | None = None
@@ -347,227 +361,118 @@ class AgentStateStore:
         """Claim this robot's queued rows for ``worker`` (``queued`` -> ``sending``), oldest first;
         with ``not_before``, only rows queued at or after it."""
         cond = "" if not_before is None else " AND created_at >= :nb"
-        with mapped_db_errors("claim outbox"), self._tx() as conn:
-            rows = conn.execute(
-                text(
-                    "UPDATE dispatch_outbox SET state = 'sending', claimed_by = :w, claimed_at = :t "
-                    f"WHERE id IN (SELECT id FROM dispatch_outbox WHERE robot_id = :r AND state = 'queued'{cond} "
-                    f"ORDER BY id LIMIT :n) AND state = 'queued' RETURNING {_O_COLS}"
-                ),
-                {"w": worker, "t": now, "r": robot_id, "n": limit, "nb": not_before},
-            ).all()
-        return sorted((_outbox(r) for r in rows), key=lambda r: r.outbox_id)
-
-    def fail_queued_one(self, proposal_id: str, now: float, reason: str) -> bool:
-        """One proposal's row, if still queued, becomes ``failed``; False when it was claimed first."""
-        with mapped_db_errors("expire outbox"), self._tx() as conn:
-            n = conn.execute(
-                text(
-                    "UPDATE dispatch_outbox SET state = 'failed', finished_at = :t, error = :e "
-                    "WHERE proposal_id = :p AND state = 'queued'"
-                ),
-                {"t": now, "e": reason, "p": proposal_id},
-            ).rowcount
-        return bool(n)
-
-    def fail_stale_queued(self, robot_id: str, before: float, now: float, reason: str) -> list[OutboxRecord]:
-        """Queued rows older than ``before`` become ``failed`` (never sent)."""
-        with mapped_db_errors("expire outbox"), self._tx() as conn:
-            rows = conn.execute(
-                text(
-                    "UPDATE dispatch_outbox SET state = 'failed', finished_at = :t, error = :e "
-                    f"WHERE robot_id = :r AND state = 'queued' AND created_at < :b RETURNING {_O_COLS}"
-                ),
-                {"t": now, "e": reason, "r": robot_id, "b": before},
-            ).all()
-        return [_outbox(r) for r in rows]
+        return self._outbox_update(
+            "claim outbox",
+            _CLAIM
+            + f"WHERE id IN (SELECT id FROM dispatch_outbox WHERE robot_id = :r AND state = 'queued'{cond} "
+            "ORDER BY id LIMIT :n) AND state = 'queued'",
+            {"w": worker, "t": now, "r": robot_id, "n": limit, "nb": not_before},
+        )
 
     def claim_queued_one(self, proposal_id: str, worker: str, now: float) -> OutboxRecord | None:
         """Claim one proposal's queued row; None when it is not queued (claimed or sent already)."""
-        with mapped_db_errors("claim outbox"), self._tx() as conn:
-            row = conn.execute(
-                text(
-                    "UPDATE dispatch_outbox SET state = 'sending', claimed_by = :w, claimed_at = :t "
-                    f"WHERE proposal_id = :p AND state = 'queued' RETURNING {_O_COLS}"
-                ),
-                {"w": worker, "t": now, "p": proposal_id},
-            ).first()
-        return None if row is None else _outbox(row)
+        got = self._outbox_update(
+            "claim outbox",
+            _CLAIM + "WHERE proposal_id = :p AND state = 'queued'",
+            {"w": worker, "t": now, "p": proposal_id},
+        )
+        return got[0] if got else None
 
-    def finish_outbox(
-        self,
-        outbox_id: int,
-        *,
-        sent: bool,
-        now: float,
-        mission_id: str | None = None,
-        error: str | None = None,
-    ) -> None:
-        with mapped_db_errors("finish outbox"), self._tx() as conn:
-            conn.execute(
-                text(
-                    "UPDATE dispatch_outbox SET state = :s, finished_at = :t, mission_id = :m, error = :e "
-                    "WHERE id = :i AND state = 'sending'"
-                ),
-                {"s": "sent" if sent else "failed", "t": now, "m": mission_id, "e": error, "i": outbox_id},
+    def fail_queued_one(self, proposal_id: str, now: float, reason: str) -> bool:
+        """One proposal's row, if still queued, becomes ``failed``; False when it was claimed first."""
+        return bool(
+            self._outbox_update(
+                "expire outbox",
+                _FAIL + "WHERE proposal_id = :p AND state = 'queued'",
+                {"t": now, "e": reason, "p": proposal_id},
             )
+        )
+
+    def fail_stale_queued(self, robot_id: str, before: float, now: float, reason: str) -> list[OutboxRecord]:
+        """Queued rows older than ``before`` become ``failed`` (never sent)."""
+        return self._outbox_update(
+            "expire outbox",
+            _FAIL + "WHERE robot_id = :r AND state = 'queued' AND created_at < :b",
+            {"t": now, "e": reason, "r": robot_id, "b": before},
+        )
+
+    def fail_in_flight(self, robot_id: str, now: float, reason: str) -> list[OutboxRecord]:
+        """Rows a dead dispatcher had claimed but not finished become ``failed`` (never re-sent: the
+        robot may have received them). Called by a dispatcher when it takes the lease."""
+        return self._outbox_update(
+            "recover outbox",
+            _FAIL + "WHERE robot_id = :r AND state = 'sending'",
+            {"t": now, "e": reason, "r": robot_id},
+        )
+
+    def fail_sending(self, outbox_id: int, now: float, error: str) -> None:
+        """A claimed row whose send failed (the robot refused it) becomes ``failed``."""
+        self._outbox_update(
+            "finish outbox",
+            _FAIL + "WHERE id = :i AND state = 'sending'",
+            {"t": now, "e": error, "i": outbox_id},
+        )
 
     def complete_release(
         self,
         outbox_id: int,
         *,
         now: float,
-        mission_id: str,
-        robot_id: str,
-        adapter: str,
-        worker: str,
-        state: str,
-        cause: str | None,
-        body: dict[str, Any],
-        proposal_id: str,
+        mission: MissionWrite,
+        emit: Emit | None = None,
+        event: EventDraft | None = None,
     ) -> ProposalRecord | None:
-        """One transaction: the row is ``sent``, the mission recorded, the proposal names its mission."""
-        key = proposal_key(proposal_id)
-        with mapped_db_errors("complete release"), self._tx() as conn:
+        """One transaction: the row is ``sent``, the mission recorded, the proposal names its mission,
+        and their events (``event``: the mission's, ``emit``: the proposal's) written."""
+        key = proposal_key(mission.proposal_id)
+        with self._change("complete release") as (conn, drafts):
             conn.execute(
                 text(
                     "UPDATE dispatch_outbox SET state = 'sent', finished_at = :t, mission_id = :m "
                     "WHERE id = :i AND state = 'sending'"
                 ),
-                {"t": now, "m": mission_id, "i": outbox_id},
+                {"t": now, "m": mission.mission_id, "i": outbox_id},
             )
-            self._record_mission(
+            if _record_mission(conn, mission, now) and event is not None:
+                drafts.append(event)
+            got = self._proposals(
                 conn,
-                proposal_id=proposal_id,
-                mission_id=mission_id,
-                robot_id=robot_id,
-                adapter=adapter,
-                worker=worker,
-                state=state,
-                cause=cause,
-                now=now,
-                body=body,
+                "UPDATE agent_proposal SET mission_id = :mi, updated_at = :t, row_version = row_version + 1 "
+                "WHERE id = :i AND state = 'accepted'",
+                {"mi": mission.mission_id, "t": now, "i": key},
+                drafts,
+                emit,
             )
-            row = conn.execute(
-                text(
-                    "UPDATE agent_proposal SET mission_id = :mi, updated_at = :t, row_version = row_version + 1 "
-                    f"WHERE id = :i AND state = 'accepted' RETURNING {_P_COLS}"
-                ),
-                {"mi": mission_id, "t": now, "i": key},
-            ).first()
-        return None if row is None else _proposal(row)
-
-    def fail_in_flight(self, robot_id: str, now: float, reason: str) -> list[OutboxRecord]:
-        """Rows a dead dispatcher had claimed but not finished become ``failed`` (never re-sent: the
-        robot may have received them). Called by a dispatcher when it takes the lease."""
-        with mapped_db_errors("recover outbox"), self._tx() as conn:
-            rows = conn.execute(
-                text(
-                    "UPDATE dispatch_outbox SET state = 'failed', finished_at = :t, error = :e "
-                    f"WHERE robot_id = :r AND state = 'sending' RETURNING {_O_COLS}"
-                ),
-                {"t": now, "e": reason, "r": robot_id},
-            ).all()
-        return [_outbox(r) for r in rows]
-
-    # -- missions -------------------------------------------------------------------------------
-    def record_mission(
-        self,
-        *,
-        proposal_id: str,
-        mission_id: str,
-        robot_id: str,
-        adapter: str,
-        worker: str,
-        state: str,
-        cause: str | None,
-        now: float,
-        body: dict[str, Any],
-    ) -> None:
-        """Insert or update the mission of ``proposal_id``, appending a history entry on a state change."""
-        with mapped_db_errors("record mission"), self._tx() as conn:
-            self._record_mission(
-                conn,
-                proposal_id=proposal_id,
-                mission_id=mission_id,
-                robot_id=robot_id,
-                adapter=adapter,
-                worker=worker,
-                state=state,
-                cause=cause,
-                now=now,
-                body=body,
-            )
-
-    @staticmethod
-    def _record_mission(
-        conn: Connection,
-        *,
-        proposal_id: str,
-        mission_id: str,
-        robot_id: str,
-        adapter: str,
-        worker: str,
-        state: str,
-        cause: str | None,
-        now: float,
-        body: dict[str, Any],
-    ) -> None:
-        entry = {"t": now, "state": state, "cause": cause}
-        b = json.dumps(body, separators=(",", ":"))
-        args = {
-            "p": proposal_id,
-            "mi": mission_id,
-            "r": robot_id,
-            "a": adapter,
-            "w": worker,
-            "s": state,
-            "c": cause,
-            "t": now,
-            "h": json.dumps([entry]),
-            "b": b,
-        }
-        inserted = conn.execute(
-            text(
-                "INSERT INTO agent_mission (proposal_id, mission_id, robot_id, adapter, worker, state, "
-                "cause, started_at, updated_at, row_version, history_json, body_json) VALUES "
-                "(:p, :mi, :r, :a, :w, :s, :c, :t, :t, 1, :h, :b) "
-                "ON CONFLICT (proposal_id) DO NOTHING RETURNING proposal_id"
-            ),
-            args,
-        ).first()
-        if inserted is not None:
-            return
-        lock = " FOR UPDATE" if conn.dialect.name == "postgresql" else ""
-        row = conn.execute(
-            text(f"SELECT state, history_json FROM agent_mission WHERE proposal_id = :p{lock}"),
-            {"p": proposal_id},
-        ).one()
-        if row[0] in MISSION_TERMINAL and state not in MISSION_TERMINAL:
-            return  # a late report of an earlier state never reopens an ended mission
-        hist = json.loads(row[1])
-        if row[0] != state:
-            hist.append(entry)
-        conn.execute(
-            text(
-                "UPDATE agent_mission SET state = :s, cause = :c, updated_at = :t, "
-                "row_version = row_version + 1, history_json = :h, body_json = :b WHERE proposal_id = :p"
-            ),
-            {"s": state, "c": cause, "t": now, "h": json.dumps(hist), "b": b, "p": proposal_id},
-        )
-
-    def missions(
-        self, robot_id: str | None = None, states: Sequence[str] | None = None
-    ) -> list[MissionRecord]:
-        return self._missions("", {}, robot_id, states)
-
-    def mission_of(self, proposal_id: str) -> MissionRecord | None:
-        got = self._missions(" WHERE proposal_id = :p", {"p": proposal_id}, None, None)
         return got[0] if got else None
 
-    def _missions(
-        self, where: str, args: dict[str, Any], robot_id: str | None, states: Sequence[str] | None
+    # -- missions -------------------------------------------------------------------------------
+    def record_mission(self, mission: MissionWrite, now: float, *, event: EventDraft | None = None) -> bool:
+        """Insert or update a proposal's mission, appending a history entry on a state change, and
+        write ``event`` in the same transaction; False (and no event) when the report was ignored: a
+        late report of an earlier state never reopens an ended mission."""
+        with self._change("record mission") as (conn, drafts):
+            done = _record_mission(conn, mission, now)
+            if done and event is not None:
+                drafts.append(event)
+        return done
+
+    def missions(
+        self,
+        robot_id: str | None = None,
+        states: Sequence[str] | None = None,
+        *,
+        mission_id: str | None = None,
     ) -> list[MissionRecord]:
+        """Stored missions, oldest first (a mission id can name several: ids count per dispatcher)."""
+        clause, args = _where(robot_id=robot_id, mission_id=mission_id)
+        out = self._missions(clause, args)
+        return [m for m in out if states is None or m.state in states]
+
+    def mission_of(self, proposal_id: str) -> MissionRecord | None:
+        got = self._missions(*_where(proposal_id=proposal_id))
+        return got[0] if got else None
+
+    def _missions(self, where: str, args: dict[str, Any]) -> list[MissionRecord]:
         with mapped_db_errors("read missions"), self._rd() as conn:
             rows = conn.execute(
                 text(
@@ -576,14 +481,9 @@ class AgentStateStore:
                 ),
                 args,
             ).all()
-        out = [
-            MissionRecord(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]), json.loads(r[8]))
-            for r in rows
-        ]
         return [
-            m
-            for m in out
-            if (robot_id is None or m.robot_id == robot_id) and (states is None or m.state in states)
+            MissionRecord(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[8]), json.loads(r[7]))
+            for r in rows
         ]
 
     # -- sessions -------------------------------------------------------------------------------
@@ -591,7 +491,7 @@ class AgentStateStore:
         self, session_id: str, *, scene_id: str, owner: str | None, now: float, body: dict[str, Any]
     ) -> int:
         """Write the session; returns its new ``row_version``."""
-        b = json.dumps(body, separators=(",", ":"))
+        b = _json(body)
         args = {"sc": scene_id, "o": owner, "t": now, "b": b, "s": session_id}
         with mapped_db_errors("save session"), self._tx() as conn:
             v = conn.execute(
@@ -646,5 +546,8 @@ class AgentStateStore:
 
     # -- events ---------------------------------------------------------------------------------
     def event_log(self) -> EventLog:
-        """The durable event sequence in this database (``agent_event``)."""
-        return EventLog(self)
+        """The durable event sequence in this database (``agent_event``); one per store, so that its
+        ``watch`` callbacks hear of the events the state changes write."""
+        if self._event_log is None:
+            self._event_log = EventLog(self)
+        return self._event_log

@@ -9,6 +9,11 @@ commit order the ``seq`` order (the lock is released after the commit is visible
 write lock (``BEGIN IMMEDIATE``) does the same. Readers ask for ``seq > last`` and see every event once,
 in order.
 
+A state change reports itself in its own transaction (the outbox pattern): ``append_in(conn, draft)``
+writes the event row on the change's connection, last, so the change and its event commit together
+or not at all (``AgentStateStore`` does this for proposals and missions); ``watch`` callbacks hear
+of every committed append of this process (a feed to wake).
+
 ``EventListener`` is the PostgreSQL wake-up: ``LISTEN`` on a dedicated connection; ``wait(timeout)``
 returns as soon as a notification arrives (any process), else after ``timeout``.
 """
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +35,14 @@ if TYPE_CHECKING:
     from ._agent_store import AgentStateStore
 
 _COLS = "seq, type, session_id, timestamp, body_json"
+_INSERT = "INSERT INTO agent_event (type, session_id, timestamp, dedupe, size, body_json) "
+_PG_INSERT = (
+    _INSERT + "SELECT CAST(:ty AS VARCHAR), CAST(:s AS VARCHAR), CAST(:t AS DOUBLE PRECISION), "
+    "CAST(:d AS VARCHAR), CAST(:n AS INTEGER), CAST(:b AS TEXT) FROM (SELECT "
+    "pg_advisory_xact_lock(hashtext(current_schema() || ':cogreal:events'))) AS lock "
+    "ON CONFLICT (dedupe) DO NOTHING RETURNING seq, pg_notify(:c, CAST(seq AS TEXT))"
+)
+_SQLITE_INSERT = _INSERT + "VALUES (:ty, :s, :t, :d, :n, :b) ON CONFLICT (dedupe) DO NOTHING RETURNING seq"
 
 
 @dataclass(frozen=True)
@@ -40,6 +54,17 @@ class EventRecord:
     data: dict[str, Any]
 
 
+@dataclass(frozen=True)
+class EventDraft:
+    """An event to be written in the transaction of the change it reports (``append_in``)."""
+
+    type: str
+    data: dict[str, Any]
+    session_id: str | None
+    timestamp: float
+    dedupe: str | None = None
+
+
 def _record(row: Any) -> EventRecord:
     return EventRecord(int(row[0]), str(row[1]), row[2], float(row[3]), json.loads(row[4]))
 
@@ -48,18 +73,27 @@ class EventLog:
     """The ``agent_event`` table of an ``AgentStateStore``'s database."""
 
     def __init__(self, state: AgentStateStore) -> None:
-        self._state = state
+        self.state = state
         self.backend = state.backend
         self._channel: str | None = None
+        self._watchers: list[Callable[[int], None]] = []
 
     @property
     def channel(self) -> str:
         """The NOTIFY channel: one per PostgreSQL schema (a store), at most 63 bytes."""
         if self._channel is None:
-            with mapped_db_errors("event channel"), self._state._rd() as conn:
+            with mapped_db_errors("event channel"), self.state._rd() as conn:
                 schema = str(conn.execute(text("SELECT current_schema()")).scalar())
             self._channel = f"cogreal_event:{schema}"[:63]
         return self._channel
+
+    def watch(self, callback: Callable[[int], None]) -> None:
+        """Call ``callback(n)`` after every commit of this process that wrote ``n`` new events."""
+        self._watchers.append(callback)
+
+    def appended(self, n: int) -> None:
+        for callback in list(self._watchers):
+            callback(n)
 
     def append(
         self,
@@ -70,42 +104,38 @@ class EventLog:
         timestamp: float,
         dedupe: str | None = None,
     ) -> tuple[int, bool]:
-        """Insert one event; returns (its seq, True) or, when ``dedupe`` names a stored event, (that
-        event's seq, False) and nothing new is written or notified."""
-        body = json.dumps(data, separators=(",", ":"))
-        pg = self.backend == "postgresql"
-        channel = self.channel if pg else ""
-        args = {"ty": type_, "s": session_id, "t": timestamp, "d": dedupe, "n": len(body), "b": body}
-        with mapped_db_errors("publish event"), self._state._tx() as conn:
-            if pg:  # one statement: the lock (taken before the insert draws its seq), the row, NOTIFY
-                seq = conn.execute(
-                    text(
-                        "INSERT INTO agent_event (type, session_id, timestamp, dedupe, size, body_json) "
-                        "SELECT CAST(:ty AS VARCHAR), CAST(:s AS VARCHAR), CAST(:t AS DOUBLE PRECISION), "
-                        "CAST(:d AS VARCHAR), CAST(:n AS INTEGER), CAST(:b AS TEXT) FROM (SELECT "
-                        "pg_advisory_xact_lock(hashtext(current_schema() || ':cogreal:events'))) AS lock "
-                        "ON CONFLICT (dedupe) DO NOTHING RETURNING seq, pg_notify(:c, CAST(seq AS TEXT))"
-                    ),
-                    {**args, "c": channel},
-                ).scalar()
-            else:
-                seq = conn.execute(
-                    text(
-                        "INSERT INTO agent_event (type, session_id, timestamp, dedupe, size, body_json) "
-                        "VALUES (:ty, :s, :t, :d, :n, :b) ON CONFLICT (dedupe) DO NOTHING RETURNING seq"
-                    ),
-                    args,
-                ).scalar()
-            if seq is None:
-                old = conn.execute(
-                    text("SELECT seq FROM agent_event WHERE dedupe = :d"), {"d": dedupe}
-                ).scalar_one()
-                return int(old), False
+        """Insert one event in a transaction of its own; returns (its seq, True) or, when ``dedupe``
+        names a stored event, (that event's seq, False) and nothing new is written or notified."""
+        draft = EventDraft(type_, data, session_id, timestamp, dedupe)
+        with mapped_db_errors("publish event"), self.state._tx() as conn:
+            seq, new = self.append_in(conn, draft)
+        if new:
+            self.appended(1)
+        return seq, new
+
+    def append_in(self, conn: Connection, d: EventDraft) -> tuple[int, bool]:
+        """Insert one event inside the caller's transaction (its last statement: on PostgreSQL it takes
+        the publish lock, held to the commit)."""
+        body = json.dumps(d.data, separators=(",", ":"))
+        args = {"ty": d.type, "s": d.session_id, "t": d.timestamp, "d": d.dedupe, "n": len(body), "b": body}
+        if (
+            self.backend == "postgresql"
+        ):  # one statement: the lock (before the insert draws its seq), the row, NOTIFY
+            sql = _PG_INSERT
+            args["c"] = self.channel
+        else:
+            sql = _SQLITE_INSERT
+        seq = conn.execute(text(sql), args).scalar()
+        if seq is None:
+            old = conn.execute(
+                text("SELECT seq FROM agent_event WHERE dedupe = :d"), {"d": d.dedupe}
+            ).scalar_one()
+            return int(old), False
         return int(seq), True
 
     def since(self, seq: int, limit: int = 1000) -> list[EventRecord]:
         """Stored events after ``seq``, oldest first, at most ``limit``."""
-        with mapped_db_errors("read events"), self._state._rd() as conn:
+        with mapped_db_errors("read events"), self.state._rd() as conn:
             rows = conn.execute(
                 text(f"SELECT {_COLS} FROM agent_event WHERE seq > :s ORDER BY seq LIMIT :n"),
                 {"s": seq, "n": limit},
@@ -114,7 +144,7 @@ class EventLog:
 
     def last_key(self, prefix: str) -> str | None:
         """The ``dedupe`` key starting with ``prefix`` of the newest event that has one."""
-        with mapped_db_errors("read events"), self._state._rd() as conn:
+        with mapped_db_errors("read events"), self.state._rd() as conn:
             v = conn.execute(
                 text(
                     "SELECT dedupe FROM agent_event WHERE substr(dedupe, 1, :n) = :p ORDER BY seq DESC LIMIT 1"
@@ -125,7 +155,7 @@ class EventLog:
 
     def bounds(self) -> tuple[int | None, int | None, int]:
         """(oldest seq, newest seq, stored bytes)."""
-        with mapped_db_errors("read events"), self._state._rd() as conn:
+        with mapped_db_errors("read events"), self.state._rd() as conn:
             row = conn.execute(
                 text("SELECT min(seq), max(seq), coalesce(sum(size), 0) FROM agent_event")
             ).one()
@@ -138,7 +168,7 @@ class EventLog:
     def prune(self, keep: int, max_bytes: int | None) -> int:
         """Delete the oldest events beyond the newest ``keep`` and beyond ``max_bytes`` of bodies (the
         newest event is always kept, so the sequence never restarts); returns how many went."""
-        with mapped_db_errors("prune events"), self._state._tx() as conn:
+        with mapped_db_errors("prune events"), self.state._tx() as conn:
             cut = _cut(conn, keep, max_bytes)
             if cut is None:
                 return 0
@@ -179,7 +209,7 @@ class EventListener:
         if log.backend == "postgresql":
             channel = log.channel
             with mapped_db_errors("listen for events"):
-                fairy = log._state._engine.raw_connection()
+                fairy = log.state._engine.raw_connection()
                 fairy.detach()  # ours until close(): the pool never hands it out again
                 conn = fairy.dbapi_connection
                 assert conn is not None

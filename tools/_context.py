@@ -10,6 +10,7 @@ from typing import Literal
 
 from scene_model import (
     AgentStateStore,
+    EventDraft,
     MemoryKind,
     MemoryRecord,
     ObjectStatus,
@@ -80,6 +81,9 @@ class ToolContext:
         # the agent's state: the server passes the store's database (``agent_state_for``); alone, a
         # private in-memory SQLite database runs the same statements
         self.state = state or AgentStateStore("sqlite://")
+        # a durable bus is the state store's own event log: each change writes its event in its own
+        # transaction (a crash between the two cannot lose one); the in-memory bus publishes after
+        in_tx = self.events.writes_to(self.state)
         self.proposals = ProposalBook(
             self.state,
             self.clock.now,
@@ -87,6 +91,7 @@ class ToolContext:
             self._proposal_changed,
             scene_id=self.config.scene_id,
             robot_id=self.config.robot_id,
+            in_tx=in_tx,
         )
         self.dispatcher = Dispatcher(
             self.state,
@@ -96,6 +101,8 @@ class ToolContext:
             proposal=self.proposals.get,
             released=self.proposals.released,
             wait_s=self.config.dispatch_wait_s,
+            proposal_event=self.proposals.emit,
+            mission_event=self._mission_event if in_tx else None,
         )
         self._sessions: dict[str, SessionState] = {}
         # several server processes share a PostgreSQL store: a cached session is checked against the
@@ -444,11 +451,15 @@ class ToolContext:
         except ToolError:
             return None
 
+    def _mission_event(self, info: MissionInfo) -> EventDraft:
+        return EventDraft("mission", info.model_dump(mode="json"), None, self.clock.now())
+
     def _mission_changed(self, info: MissionInfo) -> None:
-        self.dispatcher.record(info)
+        self.dispatcher.record(info)  # with its event, when the bus is the store's log
         if info.mission == "reinspect":
             try:
                 self.reinspect.changed(info, self.view(), self.clock.now())
             except (StoreRuntimeError, ToolError):
                 pass  # no readable view: the report starts at the next update
-        self.events.publish("mission", info.model_dump(mode="json"))
+        if self.dispatcher.mission_event is None:
+            self.events.publish("mission", info.model_dump(mode="json"))

@@ -12,6 +12,10 @@ claimed once, so it is sent at most once; a row a dead holder claimed but never 
 When a process takes the lease, missions of this robot that another (dead) dispatcher left running
 are failed with cause ``server_restarted``: the simulated robot cannot re-attach to a goal it did
 not start (a robot adapter that reports its goals could re-attach them instead).
+
+With ``mission_event`` (the server: events are rows of the store's event log) every recorded
+mission state carries its ``mission`` event in the same transaction, and a release its proposal's
+(``proposal_event``); a state the store did not record is not announced.
 """
 
 from __future__ import annotations
@@ -24,10 +28,18 @@ import time
 import uuid
 from collections.abc import Callable
 
-from scene_model import AgentStateStore, MissionRecord, OutboxRecord, ProposalRecord, StoreRuntimeError
+from scene_model import (
+    AgentStateStore,
+    EventDraft,
+    MissionRecord,
+    MissionWrite,
+    OutboxRecord,
+    ProposalRecord,
+    StoreRuntimeError,
+)
 
 from ._errors import RobotUnavailableError, ToolError, UnknownMissionError
-from ._results import MissionInfo, Proposal
+from ._results import MissionInfo, Proposal, RobotState
 from ._robot import RobotGateway
 
 _log = logging.getLogger(__name__)
@@ -63,6 +75,8 @@ class Dispatcher:
         released: Callable[[ProposalRecord], object],
         wait_s: float = 5.0,
         worker: str | None = None,
+        proposal_event: Callable[[ProposalRecord], EventDraft] | None = None,
+        mission_event: Callable[[MissionInfo], EventDraft] | None = None,
     ) -> None:
         self.state = state
         self.robot = robot
@@ -72,6 +86,8 @@ class Dispatcher:
         self._now = now
         self._proposal = proposal
         self._released = released
+        self._proposal_event = proposal_event
+        self.mission_event = mission_event
         self._sending: set[str] = set()
         self.wait_s = wait_s
         self._lease = state.lease(robot_id)
@@ -97,19 +113,16 @@ class Dispatcher:
         for m in self.state.missions(self.robot_id, _ACTIVE):
             if m.worker == self.worker:
                 continue
-            body = {**m.body, "status": "failed", "cause": RESTARTED, "updated_at": now}
-            body["message"] = "the server that dispatched it stopped; the mission's outcome is unknown"
-            self.state.record_mission(
-                proposal_id=m.proposal_id,
-                mission_id=m.mission_id,
-                robot_id=m.robot_id,
-                adapter=m.adapter,
-                worker=m.worker,
-                state="failed",
-                cause=RESTARTED,
-                now=now,
-                body=body,
+            info = MissionInfo.model_validate(
+                {
+                    **m.body,
+                    "status": "failed",
+                    "cause": RESTARTED,
+                    "updated_at": now,
+                    "message": "the server that dispatched it stopped; the mission's outcome is unknown",
+                }
             )
+            self._store(info, worker=m.worker, adapter=m.adapter)
 
     def close(self) -> None:
         with self._lock:
@@ -151,7 +164,7 @@ class Dispatcher:
                 raise RobotUnavailableError(f"proposal {pid} is {p.status}; nothing was sent")
             info = self.robot.start(p, now)
         except ToolError as exc:
-            self.state.finish_outbox(row.outbox_id, sent=False, now=self._now(), error=exc.reason)
+            self.state.fail_sending(row.outbox_id, self._now(), exc.reason)
             raise
         finally:
             with self._lock:
@@ -160,14 +173,9 @@ class Dispatcher:
         rec = self.state.complete_release(
             row.outbox_id,
             now=self._now(),
-            mission_id=info.mission_id,
-            robot_id=self.robot_id,
-            adapter=self.adapter,
-            worker=self.worker,
-            state=info.status,
-            cause=info.cause,
-            body=info.model_dump(mode="json"),
-            proposal_id=pid,
+            mission=self._write(info),
+            emit=self._proposal_event,
+            event=None if self.mission_event is None else self.mission_event(info),
         )
         if rec is not None:
             self._released(rec)
@@ -198,29 +206,38 @@ class Dispatcher:
             time.sleep(0.01)
 
     # -- missions --------------------------------------------------------------------------------
-    def record(self, info: MissionInfo) -> None:
+    def record(self, info: MissionInfo) -> bool:
         """Store a mission's state (called on every robot update in the dispatching process; the
-        release itself records the mission it starts in its own transaction)."""
+        release itself records the mission it starts in its own transaction); False when it was not
+        recorded (the release records it, the store refused it, or it was a late report)."""
         with self._lock:
             if info.proposal_id in self._sending:
-                return
+                return False
         try:
-            self._record(info)
+            return self._store(info)
         except StoreRuntimeError as exc:  # a robot update must not fail because the store is down
             self.unrecorded += 1
             _log.warning("mission %s: state %s not recorded: %s", info.mission_id, info.status, exc.reason)
+            return False
 
-    def _record(self, info: MissionInfo) -> None:
-        self.state.record_mission(
+    def _write(
+        self, info: MissionInfo, *, worker: str | None = None, adapter: str | None = None
+    ) -> MissionWrite:
+        return MissionWrite(
             proposal_id=info.proposal_id,
             mission_id=info.mission_id,
             robot_id=self.robot_id,
-            adapter=self.adapter,
-            worker=self.worker,
+            adapter=adapter or self.adapter,
+            worker=worker or self.worker,
             state=info.status,
             cause=info.cause,
-            now=self._now(),
             body=info.model_dump(mode="json"),
+        )
+
+    def _store(self, info: MissionInfo, *, worker: str | None = None, adapter: str | None = None) -> bool:
+        event = None if self.mission_event is None else self.mission_event(info)
+        return self.state.record_mission(
+            self._write(info, worker=worker, adapter=adapter), self._now(), event=event
         )
 
     def mission(self, proposal: Proposal) -> MissionInfo:
@@ -239,3 +256,33 @@ class Dispatcher:
         if m is None:
             raise UnknownMissionError(f"proposal {proposal.proposal_id} has no mission", field="proposal_id")
         return MissionInfo.model_validate(m.body)
+
+    def status(self, mission_id: str | None = None) -> tuple[RobotState, list[MissionInfo]]:
+        """The robot's state and its missions (one by id, else the running one, else all, newest
+        last). The dispatcher (or the one process of a SQLite store) answers from its gateway, the
+        live record; another worker from the store's mission rows, which the dispatcher writes on
+        every robot update: the pose is not among them (None here), and a mission id names the
+        newest mission of that id (ids count per dispatcher, so after a failover one id can name two)."""
+        if self.lead():
+            state = self.robot.state()
+            if mission_id is not None:
+                return state, [self.robot.mission(mission_id)]
+            return state, [
+                self.robot.mission(state.mission_id)
+            ] if state.mission_id else self.robot.missions()
+        stored = [MissionInfo.model_validate(m.body) for m in self.state.missions(self.robot_id)]
+        active = [m for m in stored if m.status in _ACTIVE]
+        state = RobotState(
+            pose=None,
+            connected=True,  # another process holds the robot's lease: it is the one connected to it
+            moving=bool(active),
+            mission_id=active[-1].mission_id if active else None,
+            max_speed_mps=self.robot.max_speed_mps,
+            max_turn_rps=self.robot.max_turn_rps,
+        )
+        if mission_id is not None:
+            named = [m for m in stored if m.mission_id == mission_id]
+            if not named:
+                raise UnknownMissionError(f"no mission {mission_id!r}", field="mission_id")
+            return state, named[-1:]
+        return state, active[-1:] or stored

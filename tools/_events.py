@@ -10,6 +10,8 @@ from typing import Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict
 
+from scene_model import AgentStateStore
+
 EventType = Literal["scene_version", "highlights", "viewpoint", "memory", "proposal", "mission", "robot"]
 
 
@@ -54,12 +56,44 @@ class EventSource(Protocol):
         """The de-duplication key starting with ``prefix`` of the newest event that has one."""
         ...
 
+    def writes_to(self, state: AgentStateStore) -> bool:
+        """Whether the events are rows of ``state``'s event log: then a state change writes the event
+        that reports it in its own transaction (``scene_model.EventDraft``) instead of publishing."""
+        ...
+
     def limit_bytes(self, max_bytes: int | None) -> None: ...
 
     @property
     def buffered_bytes(self) -> int: ...
 
     def close(self) -> None: ...
+
+
+class Subscribers:
+    """A bus's callbacks (thread-safe): ``add`` returns the handle ``remove`` takes."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._by_handle: dict[int, Callable[[Event], None]] = {}
+        self._next = 0
+
+    def add(self, callback: Callable[[Event], None]) -> int:
+        with self._lock:
+            self._next += 1
+            self._by_handle[self._next] = callback
+            return self._next
+
+    def remove(self, handle: int) -> None:
+        with self._lock:
+            self._by_handle.pop(handle, None)
+
+    def now(self) -> list[Callable[[Event], None]]:
+        with self._lock:
+            return list(self._by_handle.values())
+
+    def clear(self) -> None:
+        with self._lock:
+            self._by_handle.clear()
 
 
 class EventBus:
@@ -76,8 +110,7 @@ class EventBus:
         self._sizes: deque[int] = deque()
         self._bytes = 0
         self._max_bytes = max_bytes
-        self._subscribers: dict[int, Callable[[Event], None]] = {}
-        self._next_sub = 0
+        self._subscribers = Subscribers()
 
     def publish(
         self,
@@ -95,8 +128,7 @@ class EventBus:
                 seq=self._seq, type=type_, session_id=session_id, timestamp=self._clock.now(), data=data
             )
             self._keep(event)
-            subscribers = list(self._subscribers.values())
-        for callback in subscribers:
+        for callback in self._subscribers.now():
             callback(event)
         return event
 
@@ -135,14 +167,10 @@ class EventBus:
 
     def subscribe(self, callback: Callable[[Event], None]) -> int:
         """Call ``callback(event)`` for each new event (from the publishing thread); returns a handle."""
-        with self._lock:
-            self._next_sub += 1
-            self._subscribers[self._next_sub] = callback
-            return self._next_sub
+        return self._subscribers.add(callback)
 
     def unsubscribe(self, handle: int) -> None:
-        with self._lock:
-            self._subscribers.pop(handle, None)
+        self._subscribers.remove(handle)
 
     def since(self, seq: int) -> list[Event]:
         with self._lock:
@@ -152,13 +180,16 @@ class EventBus:
         with self._lock:
             return self._recent[0].seq if self._recent else None
 
+    def writes_to(self, state: AgentStateStore) -> bool:
+        del state
+        return False
+
     def last_key(self, prefix: str) -> str | None:
         with self._lock:
             return next((k for k in reversed(self._keys) if k.startswith(prefix)), None)
 
     def close(self) -> None:
-        with self._lock:
-            self._subscribers.clear()
+        self._subscribers.clear()
 
 
 class Clock(Protocol):

@@ -17,12 +17,19 @@ import logging
 import threading
 from collections.abc import Callable
 
-from scene_model import EventListener, EventLog, EventRecord, SceneStoreAPI, StoreRuntimeError
+from scene_model import (
+    AgentStateStore,
+    EventListener,
+    EventLog,
+    EventRecord,
+    SceneStoreAPI,
+    StoreRuntimeError,
+)
 
 from ._config import ToolConfig
 from ._context import ToolContext
 from ._dispatch import agent_state_for
-from ._events import Clock, Event, EventType, WallClock
+from ._events import Clock, Event, EventType, Subscribers, WallClock
 from ._robot import RobotGateway
 
 log = logging.getLogger(__name__)
@@ -56,13 +63,13 @@ class DurableEventBus:
         self._fallback_s = fallback_s
         self._prune_every = prune_every
         self._lock = threading.Lock()
-        self._subscribers: dict[int, Callable[[Event], None]] = {}
-        self._next_sub = 0
+        self._subscribers = Subscribers()
         self._published = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.delivered = 0  # events this process's feed has handed to its subscribers
         self._last = events.bounds()[1] or 0  # live subscribers get what comes after now
+        events.watch(self._appended)  # this process's commits, publishes and state changes alike
         self._thread = threading.Thread(target=self._feed, name="event-feed", daemon=True)
         self._thread.start()
 
@@ -76,15 +83,21 @@ class DurableEventBus:
         key: str | None = None,
     ) -> Event:
         now = self._clock.now()
-        seq, new = self._log.append(type_, data, session_id=session_id, timestamp=now, dedupe=key)
-        if new:
-            self._wake.set()
-            with self._lock:
-                self._published += 1
-                due = self._published % self._prune_every == 0
-            if due:
-                self.prune()
+        seq, _ = self._log.append(type_, data, session_id=session_id, timestamp=now, dedupe=key)
         return Event(seq=seq, type=type_, session_id=session_id, timestamp=now, data=data)
+
+    def _appended(self, n: int) -> None:
+        """After a commit of this process that wrote ``n`` events: wake the feed, prune now and then."""
+        self._wake.set()
+        with self._lock:
+            before = self._published
+            self._published += n
+            due = before // self._prune_every != self._published // self._prune_every
+        if due:
+            self.prune()
+
+    def writes_to(self, state: AgentStateStore) -> bool:
+        return self._log.state is state
 
     def prune(self) -> int:
         try:
@@ -113,14 +126,10 @@ class DurableEventBus:
 
     def subscribe(self, callback: Callable[[Event], None]) -> int:
         """Call ``callback(event)`` for each new event of any worker (from the feed thread)."""
-        with self._lock:
-            self._next_sub += 1
-            self._subscribers[self._next_sub] = callback
-            return self._next_sub
+        return self._subscribers.add(callback)
 
     def unsubscribe(self, handle: int) -> None:
-        with self._lock:
-            self._subscribers.pop(handle, None)
+        self._subscribers.remove(handle)
 
     # -- the feed -------------------------------------------------------------------------------
     def _feed(self) -> None:
@@ -150,9 +159,7 @@ class DurableEventBus:
             listener.close()
 
     def _deliver(self, event: Event) -> None:
-        with self._lock:
-            subscribers = list(self._subscribers.values())
-        for callback in subscribers:
+        for callback in self._subscribers.now():
             try:
                 callback(event)
             except Exception:  # one broken subscriber must not stop the feed for the others
@@ -163,8 +170,7 @@ class DurableEventBus:
         self._stop.set()
         self._wake.set()
         self._thread.join(timeout=self._fallback_s + 2.0)
-        with self._lock:
-            self._subscribers.clear()
+        self._subscribers.clear()
 
 
 def server_context(

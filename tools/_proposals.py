@@ -5,6 +5,11 @@ Transitions: pending -> accepted | declined | expired | superseded. Only ``pendi
 a conditional update in the database, so several server processes sharing one store agree: of two
 acceptances of one proposal, wherever they run, exactly one succeeds. Accepting also queues the
 release (the outbox row) in the same transaction; ``tools._dispatch`` sends it once.
+
+Every change is announced with a ``proposal`` event. With ``in_tx`` (the server: the event bus is the
+store's own event log) the event row is written in the transaction of the change it reports, so a
+crash between the two cannot lose it; otherwise (one process, the in-memory bus) ``on_change``
+publishes it after the commit.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ from __future__ import annotations
 import builtins
 from collections.abc import Callable
 
-from scene_model import AgentStateStore, ProposalRecord
+from scene_model import AgentStateStore, EventDraft, ProposalRecord
 
 from ._errors import ProposalStateError, UnknownProposalError
 from ._results import Proposal, ProposalStatus, Waypoint
@@ -61,6 +66,7 @@ class ProposalBook:
         *,
         scene_id: str = "default",
         robot_id: str = "robot",
+        in_tx: bool = False,
     ) -> None:
         self.state = state
         self._now = now
@@ -68,6 +74,20 @@ class ProposalBook:
         self._on_change = on_change
         self.scene_id = scene_id
         self.robot_id = robot_id
+        self.emit: Callable[[ProposalRecord], EventDraft] | None = self._draft if in_tx else None
+
+    def _draft(self, r: ProposalRecord) -> EventDraft:
+        """The ``proposal`` event of a changed row, written in the change's transaction."""
+        p = _to_proposal(r)
+        return EventDraft("proposal", p.model_dump(mode="json"), p.session_id, self._now())
+
+    def _changed(self, recs: builtins.list[ProposalRecord]) -> builtins.list[Proposal]:
+        """The changed proposals; announced here unless their events went with the change."""
+        out = [_to_proposal(r) for r in recs]
+        if self.emit is None:
+            for p in out:
+                self._on_change(p)
+        return out
 
     def create(
         self,
@@ -107,11 +127,9 @@ class ProposalBook:
             expires_at=now + self.ttl_s,
             message=message,
             body=_body(draft),
+            emit=self.emit,
         )
-        proposal = _to_proposal(rec)
-        changed = [_to_proposal(r) for r in sup]
-        for p in [*changed, proposal]:
-            self._on_change(p)
+        *changed, proposal = self._changed([*sup, rec])
         return proposal, [p.proposal_id for p in changed]
 
     def _read(self, proposal_id: str) -> Proposal:
@@ -153,9 +171,9 @@ class ProposalBook:
         now = self._now()
         msg = message or p.message
         if status == "accepted":
-            rec = self.state.accept_proposal(proposal_id, msg, now, self.robot_id)
+            rec = self.state.accept_proposal(proposal_id, msg, now, self.robot_id, emit=self.emit)
         else:
-            rec = self.state.move_proposal(proposal_id, status, msg, now)
+            rec = self.state.move_proposal(proposal_id, status, msg, now, emit=self.emit)
         if rec is None:  # moved by another writer (or it expired) since it was read
             self.expire_due()
             got = self._read(proposal_id)
@@ -166,43 +184,31 @@ class ProposalBook:
             raise ProposalStateError(
                 f"proposal {proposal_id} is {got.status}; it cannot become {status}", field="proposal_id"
             )
-        out = _to_proposal(rec)
-        self._on_change(out)
-        return out
+        return self._changed([rec])[0]
 
     def update(self, proposal_id: str, **fields: object) -> Proposal:
         """Replace fields of a pending proposal (the gate's re-validation: redirected targets, new
         waypoints); a proposal that is no longer pending is returned unchanged."""
         p = self._read(proposal_id)
         out = Proposal.model_validate({**p.model_dump(), **fields})
-        rec = self.state.update_pending_body(proposal_id, _body(out), out.scene_version, self._now())
+        rec = self.state.update_pending_body(
+            proposal_id, _body(out), out.scene_version, self._now(), emit=self.emit
+        )
         if rec is None:
             return self._read(proposal_id)
-        out = _to_proposal(rec)
-        self._on_change(out)
-        return out
+        return self._changed([rec])[0]
 
     def released(self, rec: ProposalRecord) -> Proposal:
-        """Announce a proposal whose release the dispatcher just recorded."""
-        out = _to_proposal(rec)
-        self._on_change(out)
-        return out
-
-    def set_mission(self, proposal_id: str, mission_id: str) -> Proposal:
-        rec = self.state.set_proposal_mission(proposal_id, mission_id, self._now())
-        out = _to_proposal(rec) if rec is not None else self._read(proposal_id)
-        self._on_change(out)
-        return out
+        """A proposal whose release the dispatcher just recorded (announced, unless its event went
+        with the release's transaction)."""
+        return self._changed([rec])[0]
 
     def expire_due(self) -> builtins.list[Proposal]:
         now = self._now()
         due = self.state.next_expiry()  # a read: the timer calls this every tick, writers stay free
         if due is None or now < due:
             return []
-        changed = [_to_proposal(r) for r in self.state.expire_due(now, EXPIRED_MESSAGE)]
-        for p in changed:
-            self._on_change(p)
-        return changed
+        return self._changed(self.state.expire_due(now, EXPIRED_MESSAGE, emit=self.emit))
 
     def prune(self, before: float) -> builtins.list[str]:
         """Forget finished (not pending) proposals created before ``before``; returns their ids.

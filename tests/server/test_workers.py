@@ -202,7 +202,14 @@ def test_kill_9_of_the_dispatchers_worker_during_20_missions(pg_url: str, tmp_pa
                 killed = int(m.worker.split(":")[1])
                 servers[killed].kill()
                 continue
-            _ended(state, pid)
+            m = _ended(state, pid)
+            if i == 0:  # mission_status on the worker that does not drive the robot: from the store
+                other = next(s for p, s in servers.items() if p != int(m.worker.split(":")[1]))
+                for args in ({"mission_id": m.mission_id}, {}):
+                    r = httpx.post(f"{other.url}/v1/tools/mission_status", json=args, headers=OP, timeout=30)
+                    assert r.status_code == 200, r.text
+                    got = r.json()["missions"]
+                    assert [(x["mission_id"], x["status"]) for x in got] == [(m.mission_id, "arrived")], got
         assert killed is not None
         missions = {p: _ended(state, p) for p in pids}
         survivor = next(p for p in servers if p != killed)
