@@ -19,8 +19,15 @@ GAUSSIANS_TYPE = "application/x-ply; format=3dgs"
 DELTA_KEEP = 64  # splat deltas kept in the store (a chain of this many versions)
 
 
-def mesh_ply(vertices: np.ndarray, triangles: np.ndarray, colors: np.ndarray | None = None) -> bytes:
-    """Binary PLY of a triangle mesh (``colors`` in [0, 1], default grey)."""
+def mesh_ply(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    colors: np.ndarray | None = None,
+    block_m: float | None = None,
+) -> bytes:
+    """Binary PLY of a triangle mesh (``colors`` in [0, 1], default grey); ``block_m``: the TSDF block
+    side (voxel size x block resolution), written as ``comment block_m`` so the scene stream can send the
+    mesh per block."""
     v = np.ascontiguousarray(vertices, dtype="<f4").reshape(-1, 3)
     t = np.ascontiguousarray(triangles, dtype="<i4").reshape(-1, 3)
     c = np.full((len(v), 3), 0.7) if colors is None or len(colors) != len(v) else np.asarray(colors)
@@ -29,9 +36,11 @@ def mesh_ply(vertices: np.ndarray, triangles: np.ndarray, colors: np.ndarray | N
     vert["p"], vert["c"] = v, rgb
     face = np.empty(len(t), dtype=[("n", "u1"), ("i", "<i4", 3)])
     face["n"], face["i"] = 3, t
+    comment = "" if block_m is None else f"comment block_m {block_m:.6f}\n"
     header = (
         "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
+        + comment
+        + f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
         "property uchar red\nproperty uchar green\nproperty uchar blue\n"
         f"element face {len(t)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
@@ -68,6 +77,7 @@ def publish_artifacts(
             np.asarray(mesh.vertices),
             np.asarray(mesh.triangles),
             np.asarray(mesh.vertex_colors) if mesh.has_vertex_colors() else None,
+            mapper.fusion.config.voxel_size * mapper.fusion.config.block_resolution,
         )
         store.put_artifact(version, "mesh", data, MESH_TYPE, scene_id)
         written.append("mesh")

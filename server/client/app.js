@@ -254,7 +254,11 @@ function startStream() {
   const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/v1/stream`;
   stream = new SceneStream({
     url, token: sessionStorage.getItem("cogreal.token"),
-    onMesh: (bytes, version) => showMesh(bytes, version),
+    onMesh: (group, version) => {  // the stream's mesh: one THREE.Mesh per TSDF block, updated in place
+      if (group.parent !== layers.mesh) { layers.mesh.clear(); layers.mesh.add(group); }
+      state.meshVersion = version;
+      window.cogreal.redraw();
+    },
     onChange: () => {
       if (!stream.group.parent) {
         for (const old of [...layers.gaussians.children]) { layers.gaussians.remove(old); old.dispose?.(); }

@@ -1,6 +1,6 @@
 // The scene stream (/v1/stream): a snapshot of the Gaussians (a real .spz file that Spark loads, plus the
-// persistent ids and object ids), then deltas applied to Spark's PackedSplats in place; the TSDF mesh as
-// PLY frames. A sequence gap (a lost frame) or a delta for another base version asks for a resync.
+// persistent ids and object ids), then deltas applied to Spark's PackedSplats in place; the TSDF mesh per
+// TSDF block (a block's geometry is replaced when it changed, removed when it went away). A sequence gap (a lost frame) or a delta for another base version asks for a resync.
 // Layouts: scene_model/_splats.py and server/streaming/_hub.py (docs/streaming.md).
 import * as THREE from "three";
 import { PackedSplats, SplatMesh } from "@sparkjsdev/spark";
@@ -9,9 +9,39 @@ const FRAME_BYTES = 20;  // kind u8, flags u8, reserved u16, seq u32, version u3
 const KIND = { SNAPSHOT: 1, DELTA: 2, MESH: 3 };
 const POSE_MS = 250, POSE_STEP_M = 0.1;  // the head's position goes out at most 4 times a second, when it moved
 const RESYNC_RETRY_MS = 2000;  // a resync still unanswered at an idle tick this long after it is asked for again
-const SPLATS_HEADER = 24, DELTA_HEADER = 32;
+const SPLATS_HEADER = 24, DELTA_HEADER = 32, MESH_HEADER = 24, BLOCK_HEAD = 20;
 const SH_C0 = 0.28209479177387814;
 const HIGHLIGHT = new THREE.Color(1.0, 0.8, 0.2);
+
+// one "CRM1" mesh frame (server/streaming/_mesh_blocks.py) applied to blocks: Map key -> { bytes, mesh }
+function applyMeshBlocks(body, blocks, group, material) {
+  const dv = new DataView(body.buffer, body.byteOffset, body.byteLength);
+  if (dv.getUint32(0, true) !== 0x314d5243) throw new Error("not a CRM1 mesh frame");
+  const version = dv.getUint32(4, true), base = dv.getUint32(8, true), n = dv.getUint32(12, true), nRem = dv.getUint32(16, true);
+  const drop = (key) => { const b = blocks.get(key); if (b) { group.remove(b.mesh); b.mesh.geometry.dispose(); blocks.delete(key); } };
+  if (base === 0) for (const key of [...blocks.keys()]) drop(key);
+  let at = MESH_HEADER;
+  for (let k = 0; k < n; k++) {
+    const key = `${dv.getInt32(at, true)},${dv.getInt32(at + 4, true)},${dv.getInt32(at + 8, true)}`;
+    const nv = dv.getUint32(at + 12, true), nt = dv.getUint32(at + 16, true), wide = nv > 0xffff;
+    const size = BLOCK_HEAD + 15 * nv + 3 * nt * (wide ? 4 : 2);
+    const bytes = body.slice(at, at + size);
+    const copy = (off, len) => bytes.buffer.slice(bytes.byteOffset + off, bytes.byteOffset + off + len);
+    const geo = new THREE.BufferGeometry();
+    geo.setAttribute("position", new THREE.BufferAttribute(new Float32Array(copy(BLOCK_HEAD, 12 * nv)), 3));
+    geo.setAttribute("color", new THREE.BufferAttribute(new Uint8Array(copy(BLOCK_HEAD + 12 * nv, 3 * nv)), 3, true));
+    const idx = copy(BLOCK_HEAD + 15 * nv, 3 * nt * (wide ? 4 : 2));
+    geo.setIndex(new THREE.BufferAttribute(wide ? new Uint32Array(idx) : new Uint16Array(idx), 1));
+    geo.computeVertexNormals();
+    drop(key);
+    const mesh = new THREE.Mesh(geo, material);
+    blocks.set(key, { bytes, mesh });
+    group.add(mesh);
+    at += size;
+  }
+  for (let k = 0; k < nRem; k++, at += 12) drop(`${dv.getInt32(at, true)},${dv.getInt32(at + 4, true)},${dv.getInt32(at + 8, true)}`);
+  return { version, base };
+}
 
 async function gunzip(bytes) {
   const s = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
@@ -55,6 +85,10 @@ export class SceneStream {
   constructor({ url, token, onMesh, onChange, onState }) {
     Object.assign(this, { url, token, onMesh, onChange: onChange || (() => {}), onState: onState || (() => {}) });
     this.group = new THREE.Group();
+    this.meshGroup = new THREE.Group();  // the TSDF mesh, one THREE.Mesh per TSDF block
+    this.meshBlocks = new Map();
+    this.meshMaterial = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.9 });
+    this.meshVersion = null;
     this.resident = new Map();  // id -> { rec: Uint8Array, inst, index }
     this.byIndex = [];  // Spark index -> id (or -1 when free)
     this.free = [];
@@ -131,7 +165,14 @@ export class SceneStream {
     const gap = seq !== this.seq + 1;
     this.seq = seq;
     const body = new Uint8Array(buf, FRAME_BYTES);
-    if (kind === KIND.MESH) { this.stats.meshes += 1; this.meshVersion = frameVersion; this.onMesh?.(body, frameVersion); return; }
+    if (kind === KIND.MESH) {
+      const { base } = applyMeshBlocks(body, this.meshBlocks, this.meshGroup, this.meshMaterial);
+      this.stats.meshes += 1;
+      this.stats.meshBlocksBase = base;
+      this.meshVersion = frameVersion;
+      this.onMesh?.(this.meshGroup, frameVersion);
+      return;
+    }
     if (gap && kind !== KIND.SNAPSHOT) {
       this.stats.gaps += 1;
       if (!this.awaitingSnapshot) this.resync();
@@ -247,6 +288,25 @@ export class SceneStream {
       if (Math.abs(c.r - 0.8) < 0.2 && c.b < 0.5 && this.highlights.has(e.inst)) n += 1;
     }
     return n;
+  }
+
+  // every triangle of the mesh blocks held, each as its corners (x, y, z, r, g, b) rotated to start at the
+  // smallest, sorted (tests compare it with the server's mesh)
+  meshTriangles() {
+    const out = [];
+    for (const { mesh } of this.meshBlocks.values()) {
+      const p = mesh.geometry.getAttribute("position").array, c = mesh.geometry.getAttribute("color").array;
+      const ix = mesh.geometry.getIndex().array;
+      for (let t = 0; t < ix.length; t += 3) {
+        const corners = [0, 1, 2].map((k) => { const i = ix[t + k]; return [p[3 * i], p[3 * i + 1], p[3 * i + 2], c[3 * i], c[3 * i + 1], c[3 * i + 2]]; });
+        const less = (a, b) => { for (let k = 0; k < 6; k++) if (a[k] !== b[k]) return a[k] < b[k]; return false; };
+        let m = 0;
+        for (const k of [1, 2]) if (less(corners[k], corners[m])) m = k;
+        out.push([...corners.slice(m), ...corners.slice(0, m)].flat());
+      }
+    }
+    const cmp = (a, b) => { for (let k = 0; k < a.length; k++) if (a[k] !== b[k]) return a[k] - b[k]; return 0; };
+    return out.sort(cmp);
   }
 
   // FNV-1a over the resident set sorted by id: id u32 LE, record, object id i32 LE (mapper checksum())

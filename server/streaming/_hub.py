@@ -27,6 +27,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from mapper.gaussians import SplatState
 from scene_model import Artifact, DeltaHeader, SceneStoreAPI, SnapshotValidationError, SplatsHeader
 
+from .._errors import BadRequestError
+from ._mesh_blocks import MeshBlocks, block_m_of, mesh_frame, split_mesh
+from ._mesh_raster import parse_mesh_ply
 from ._resident import Ranked, choose, decode_state, subset_delta, subset_snapshot
 
 # A frame (20 bytes): kind u8, flags u8, reserved u16, seq u32, version u32 (the Scene Model version of the
@@ -82,7 +85,8 @@ class StreamClient:
     position: np.ndarray | None = None  # [3] metres, map frame: the operator's, from its pose messages
     held: SplatState | None = None  # capped: the Gaussians it holds (what it was last sent)
     chose_at: np.ndarray | None = None  # the position ``held`` was chosen from
-    resident_queued: bool = False
+    mesh_version: int | None = None  # the mesh version it holds (what it was sent)
+    markers: set[int] = field(default_factory=set)  # KIND_MESH / KIND_RESIDENT queued
 
     def want_snapshot(self) -> None:
         """Drop what is queued and send the newest snapshot next (a skip or a resync)."""
@@ -90,17 +94,34 @@ class StreamClient:
             return
         while not self.queue.empty():
             self.queue.get_nowait()
+        mesh = KIND_MESH in self.markers
+        self.markers.clear()
+        if mesh:
+            self._mark(KIND_MESH)
         self.snapshot_queued = True
         self.queue.put_nowait((KIND_SNAPSHOT, None))
 
-    def offer_resident(self) -> None:
-        """Queue the delta to its newest choice (once; a queued snapshot already carries it)."""
-        if self.snapshot_queued or self.resident_queued:
-            return
+    def _mark(self, kind: int) -> bool:
+        """Queue the marker ``kind`` once (what it sends is decided when it is sent); False: queue full."""
+        if kind in self.markers:
+            return True
         try:
-            self.queue.put_nowait((KIND_RESIDENT, None))
-            self.resident_queued = True
+            self.queue.put_nowait((kind, None))
         except asyncio.QueueFull:
+            return False
+        self.markers.add(kind)
+        return True
+
+    def offer_mesh(self) -> None:
+        """Queue the newest mesh: the blocks changed since the one it holds, or all of it."""
+        if not self._mark(KIND_MESH):
+            self.stats.skipped += 1
+            self.want_snapshot()
+            self._mark(KIND_MESH)
+
+    def offer_resident(self) -> None:
+        """Queue the delta to its newest choice (a queued snapshot already carries it)."""
+        if not self.snapshot_queued and not self._mark(KIND_RESIDENT):
             self.stats.skipped += 1
             self.want_snapshot()
 
@@ -125,6 +146,10 @@ class SplatHub:
         self.snapshot: Artifact | None = None
         self.ranked: Ranked | None = None  # the newest snapshot decoded, while it exceeds resident_cap
         self.mesh: Artifact | None = None
+        self.mesh_blocks: MeshBlocks | None = None  # the newest mesh cut into TSDF blocks
+        self._mesh_prev: MeshBlocks | None = None
+        self._mesh_full = b""  # frame bodies: the whole newest mesh, and the blocks changed since _mesh_prev
+        self._mesh_delta: bytes | None = None
         self.broken_chains = 0
         self._task: asyncio.Task[None] | None = None
         self._wake = asyncio.Event()
@@ -136,8 +161,8 @@ class SplatHub:
     def join(self, principal: str) -> StreamClient:
         c = StreamClient(principal, asyncio.Queue(self.settings.client_queue))
         self.clients.add(c)
-        if self.mesh is not None:
-            c.offer(KIND_MESH, self.mesh)
+        if self.mesh_blocks is not None:
+            c.offer_mesh()
         c.want_snapshot()
         if self._task is None or self._task.done():
             self._task = asyncio.create_task(self.run())
@@ -167,7 +192,17 @@ class SplatHub:
         if mesh is not None and (self.mesh is None or mesh.sha256 != self.mesh.sha256):
             art = self.store.get_artifact("mesh", mesh.version, self.scene_id)
             if art is not None:
-                self._call(self._publish_mesh, art)
+                try:
+                    blocks = split_mesh(parse_mesh_ply(art.data), art.version, block_m_of(art.data))
+                except BadRequestError:
+                    blocks = None
+                if blocks is None:  # a mesh this server cannot read: keep the last good one
+                    self.broken_chains += 1
+                    self.mesh = art
+                else:
+                    prev = self.mesh_blocks
+                    delta = mesh_frame(blocks, prev) if prev is not None else None
+                    self._call(self._publish_mesh, art, blocks, mesh_frame(blocks, None), delta)
         info = self.store.artifact_info("splats", None, self.scene_id)
         have = self.snapshot.version if self.snapshot is not None else None
         if info is None or (have is not None and info.version <= have):
@@ -202,10 +237,22 @@ class SplatHub:
             raise RuntimeError("the hub polls only from its own task")
         return self._task.get_loop()
 
-    def _publish_mesh(self, art: Artifact) -> None:
-        self.mesh = art
+    def _publish_mesh(self, art: Artifact, blocks: MeshBlocks, full: bytes, delta: bytes | None) -> None:
+        self.mesh, self._mesh_prev, self.mesh_blocks = art, self.mesh_blocks, blocks
+        self._mesh_full, self._mesh_delta = full, delta
         for c in self.clients:
-            c.offer(KIND_MESH, art)
+            c.offer_mesh()
+
+    def _mesh_body(self, c: StreamClient) -> bytes | None:
+        """What takes ``c`` to the newest mesh: the changed blocks when it holds the one before, else all."""
+        c.markers.discard(KIND_MESH)
+        cur, prev = self.mesh_blocks, self._mesh_prev
+        if cur is None or c.mesh_version == cur.version:
+            return None
+        use_delta = prev is not None and c.mesh_version == prev.version and self._mesh_delta is not None
+        body = self._mesh_delta if use_delta else self._mesh_full
+        c.mesh_version = cur.version
+        return body
 
     def _publish(self, snap: Artifact, chain: list[Artifact] | None, ranked: Ranked | None = None) -> None:
         self.snapshot, self.ranked = snap, ranked
@@ -243,7 +290,7 @@ class SplatHub:
         if kind == KIND_SNAPSHOT:
             c.snapshot_queued = False
         else:
-            c.resident_queued = False
+            c.markers.discard(KIND_RESIDENT)
         ranked, snap, pos = self.ranked, self.snapshot, c.position
         held = c.held if kind == KIND_RESIDENT else None
         if ranked is None or snap is None:  # the map fits again: _publish queued its snapshot
@@ -292,8 +339,11 @@ class SplatHub:
             c.version = art.version
             c.stats.deltas += 1
         else:
-            assert art is not None
+            body, mesh = self._mesh_body(c), self.mesh
+            if body is None or mesh is None:
+                return None
             c.stats.meshes += 1
+            return self._frame(c, kind, c.mesh_version or mesh.version, mesh.created_at, body)
         return self._frame(c, kind, art.version, art.created_at, art.data)
 
     def resync(self, c: StreamClient) -> None:

@@ -7,7 +7,8 @@ import numpy as np
 
 from mapper.gaussians import GaussianArrays, SplatPublisher, checksum, decode_spz
 from scene_model import DELTA_TYPE, SPLATS_TYPE, DeltaHeader, SceneStoreAPI, SplatsHeader
-from server.streaming import FRAME, KIND_DELTA, KIND_SNAPSHOT
+from server.streaming import FRAME, KIND_DELTA, KIND_MESH, KIND_SNAPSHOT
+from server.streaming._mesh_blocks import BLOCK_HEAD, MESH_HEADER, MESH_MAGIC
 
 
 class Mapper:
@@ -77,6 +78,9 @@ class Mirror:
         self.version: int | None = None
         self.seq = 0
         self.kinds: list[int] = []
+        self.blocks: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.mesh_version: int | None = None
+        self.mesh_bytes: list[int] = []  # each mesh frame's size
 
     def apply(self, frame: bytes) -> None:
         kind, _, _, seq, version, published = FRAME.unpack_from(frame)
@@ -84,7 +88,9 @@ class Mirror:
         self.seq = seq
         self.kinds.append(kind)
         body = frame[FRAME.size :]
-        if kind == KIND_SNAPSHOT:
+        if kind == KIND_MESH:
+            self._mesh(body)
+        elif kind == KIND_SNAPSHOT:
             h = SplatsHeader.parse(body)
             recs = decode_spz(SplatsHeader.spz_of(body)).records
             at = h.SIZE + h.spz_bytes
@@ -110,8 +116,47 @@ class Mirror:
                 at += 8
             self.version = d.version
 
+    def _mesh(self, body: bytes) -> None:
+        magic, version, base, n, n_removed, _ = MESH_HEADER.unpack_from(body)
+        assert magic == MESH_MAGIC and (base == 0 or base == self.mesh_version)
+        self.mesh_bytes.append(len(body))
+        if base == 0:
+            self.blocks = {}
+        at = MESH_HEADER.size
+        for _ in range(n):
+            x, y, z, nv, nt = BLOCK_HEAD.unpack_from(body, at)
+            at += BLOCK_HEAD.size
+            pos = np.frombuffer(body, "<f4", 3 * nv, at).reshape(nv, 3)
+            at += 12 * nv
+            rgb = np.frombuffer(body, np.uint8, 3 * nv, at).reshape(nv, 3)
+            at += 3 * nv
+            it = "<u2" if nv <= 0xFFFF else "<u4"
+            tri = np.frombuffer(body, it, 3 * nt, at).reshape(nt, 3)
+            at += tri.nbytes
+            self.blocks[(x, y, z)] = (pos, rgb, tri)
+        for k in np.frombuffer(body, "<i4", 3 * n_removed, at).reshape(-1, 3).tolist():
+            del self.blocks[(k[0], k[1], k[2])]
+        self.mesh_version = version
+
+    def triangles(self) -> list[tuple[float, ...]]:
+        """Every triangle held, as its three (x, y, z, r, g, b) corners rotated to start at the smallest."""
+        out = []
+        for pos, rgb, tri in self.blocks.values():
+            out += soup(pos, rgb, tri)
+        return sorted(out)
+
     def checksum(self) -> int:
         ids = np.array(sorted(self.resident), np.uint32)
         recs = np.array([list(self.resident[int(i)][0]) for i in ids], np.uint8).reshape(len(ids), -1)
         inst = np.array([self.resident[int(i)][1] for i in ids], np.int32)
         return checksum(ids, recs, inst)
+
+
+def soup(pos: np.ndarray, rgb: np.ndarray, tri: np.ndarray) -> list[tuple[float, ...]]:
+    """Triangles as corner tuples, each rotated (winding kept) to start at its smallest corner."""
+    out = []
+    for t in tri.tolist():
+        c = [(*pos[i].tolist(), *rgb[i].tolist()) for i in t]
+        k = c.index(min(c))
+        out.append(tuple(x for corner in c[k:] + c[:k] for x in corner))
+    return out

@@ -127,3 +127,35 @@ def test_snapshot_and_100_deltas_with_drops_match_the_mapper(live: Live) -> None
             assert not page.errors, page.errors  # type: ignore[attr-defined]
         finally:
             browser.close()
+
+
+def test_the_pages_mesh_blocks_equal_the_servers_mesh_after_updates(live: Live) -> None:
+    from test_stream_mesh import BLOCK_M, _box, _mesh, _publish_mesh, _server_triangles
+
+    from server.streaming._mesh_blocks import split_mesh
+    from server.streaming._mesh_raster import parse_mesh_ply
+
+    a = _box((2.25, 2.25, 0.25), 0.2, (0.8, 0.2, 0.2))
+    b = _box((4.25, 2.25, 0.25), 0.2, (0.2, 0.8, 0.2))
+    c = _box((3.25, 4.25, 0.75), 0.2, (0.2, 0.2, 0.8))
+    b2 = (b[0] + [0.05, 0.0, 0.0], b[1], b[2])
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=GL_ARGS)
+        try:
+            page = _page(browser, live)
+            page.wait_for_function(
+                "window.cogreal.stream && window.cogreal.stream.meshVersion !== null", timeout=120_000
+            )
+            for boxes, base_is_full in (((a, b), None), ((a, b2, c), False), ((a, c), False)):
+                v = _publish_mesh(live, ply := _mesh(*boxes))
+                page.wait_for_function(f"window.cogreal.stream.meshVersion === {v}", timeout=60_000)
+                got = [tuple(t) for t in page.evaluate("window.cogreal.stream.meshTriangles()")]
+                assert got == _server_triangles(ply)
+                blocks = split_mesh(parse_mesh_ply(ply), v, BLOCK_M).blocks
+                assert page.evaluate("window.cogreal.stream.meshBlocks.size") == len(blocks)
+                if base_is_full is False:  # it held the previous mesh: only the changed blocks came
+                    assert page.evaluate("window.cogreal.stream.stats.meshBlocksBase") == v - 1
+            assert page.evaluate("window.cogreal.state.meshVersion") == v
+            assert not page.errors, page.errors  # type: ignore[attr-defined]
+        finally:
+            browser.close()

@@ -41,9 +41,12 @@ def _auth(ws: ClientConnection, token: str = "dev-viewer") -> dict[str, object]:
     return dict(hello)
 
 
-def _until(ws: ClientConnection, m: Mirror, version: int, timeout: float = 10.0) -> None:
+def _until(
+    ws: ClientConnection, m: Mirror, version: int, timeout: float = 10.0, attr: str = "version"
+) -> None:
+    """Apply frames until the mirror's ``attr`` (``version`` or ``mesh_version``) is ``version``."""
     deadline = time.monotonic() + timeout
-    while m.version != version:
+    while getattr(m, attr) != version:
         msg = ws.recv(timeout=max(0.01, deadline - time.monotonic()))
         if isinstance(msg, bytes):
             m.apply(msg)
