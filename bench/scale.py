@@ -6,7 +6,8 @@ event bus (cost per publish, fan-out to an SSE client on another worker).
         --proposals 1000 --out out/scale.json
 
 Runs in a fresh schema of its own (dropped afterwards). Keys: ``accept_ms_p50`` / ``accept_ms_p99``
-(one process, ``ConfirmationGate.accept`` with the release, re-validation off), ``accept_race_releases``,
+(one process, ``ConfirmationGate.accept`` with the release, re-validation off; ``_durable``: with the
+server's event bus, the events written in the changes' transactions), ``accept_race_releases``,
 ``accept_race_duplicates``, ``accept_race_lost`` and ``accept_race_s`` (two worker processes accept
 every proposal at the same instant), ``failover_s`` (``kill -9`` of the lease holder until another
 process holds the robot's dispatcher lease); ``calls_per_s_by_workers`` / ``p99_ms_by_workers`` /
@@ -49,7 +50,7 @@ from scale_serve import event_fanout, publish_cost, redis_xadd, serve_throughput
 
 from router import ConfirmationGate  # noqa: E402
 from scene_model import AgentStateStore, open_store  # noqa: E402
-from tools import Pose2D, ToolConfig, ToolContext, WallClock  # noqa: E402
+from tools import DurableEventBus, Pose2D, ToolConfig, ToolContext, WallClock  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HOLDER = """
@@ -67,10 +68,14 @@ def _pct(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))]
 
 
-def accept_latency(url: str, n: int) -> list[float]:
+def accept_latency(url: str, n: int, *, durable: bool = False) -> list[float]:
+    """``durable``: the server's event bus (the store's log), so each acceptance and release also
+    writes its proposal and mission events in its own transactions."""
     state = AgentStateStore(url)
     ids = stage(state, n, ttl_s=3600.0)
-    ctx = ToolContext(open_store(url), ToolConfig(), clock=WallClock(), state=state)
+    clock = WallClock()
+    bus = DurableEventBus(state.event_log(), clock) if durable else None
+    ctx = ToolContext(open_store(url), ToolConfig(), clock=clock, state=state, events=bus)
     ctx.robot.set_pose(Pose2D(x=0.0, y=0.0, yaw=0.0))
     gate = ConfirmationGate(ctx, revalidate=False)
     out = []
@@ -157,9 +162,14 @@ def main() -> int:
         }
         if not args.skip_race:
             lat = accept_latency(url, args.latency_n)
+            dur = accept_latency(url, args.latency_n, durable=True)
             with tempfile.TemporaryDirectory() as d:
                 r = race_keys(url, args.proposals, Path(d))
             res |= {"accept_ms_p50": round(_pct(lat, 50), 2), "accept_ms_p99": round(_pct(lat, 99), 2), **r}
+            res |= {
+                "accept_ms_p50_durable": round(_pct(dur, 50), 2),
+                "accept_ms_p99_durable": round(_pct(dur, 99), 2),
+            }
         res["failover_s"] = round(failover(url), 3)
         res |= publish_cost(url, args.events)
         with tempfile.TemporaryDirectory() as d:

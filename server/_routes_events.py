@@ -24,7 +24,8 @@ async def events(
     last_event_id: Annotated[str | None, Header(max_length=20)] = None,
     robot: Annotated[bool, Query(description="also the robot's pose ('robot' events)")] = False,
 ) -> StreamingResponse:
-    """Server-sent events: scene_version, highlights, viewpoint, memory, proposal, mission; with
+    """Server-sent events: scene_version, highlights, viewpoint, memory, proposal, mission,
+    cancel_request (a stop taken by a worker that does not drive the robot, for its dispatcher); with
     ``robot=true`` also ``robot``: the robot's pose whenever it moved, at most ``robot_event_hz`` a
     second (``{"pose": {"x", "y", "yaw"}, "moving", "mission_id"}``; never replayed: the next sample
     supersedes it).

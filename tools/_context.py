@@ -33,13 +33,14 @@ from ._errors import (
     SceneEmptyError,
     StoreFailureError,
     ToolError,
+    UnknownMissionError,
     UnknownObjectIdError,
     UnknownPlaceError,
     UnknownSceneVersionError,
     UnresolvableObjectError,
     ViewpointUnavailableError,
 )
-from ._events import Clock, EventBus, EventSource, SimClock
+from ._events import Clock, Event, EventBus, EventSource, SimClock
 from ._geometry import initial_robot_pose
 from ._proposals import ProposalBook
 from ._reinspect import ReinspectTracker
@@ -118,6 +119,7 @@ class ToolContext:
         self._identities: dict[int, dict[int, float]] = {}  # version -> {object id: first_seen}
         self.reinspect = ReinspectTracker(self._current_object, self.config.reinspect_wait_s)
         self.robot.on_update(self._mission_changed)
+        self.events.subscribe(self._on_event)  # another worker's cancel_request (tools._events)
 
     # -- sessions -----------------------------------------------------------------------------
     def session(self, session_id: str = "default", *, create: bool = True) -> SessionState:
@@ -387,7 +389,45 @@ class ToolContext:
         return self.dispatcher.mission(proposal)
 
     def cancel_all(self, mission_id: str | None = None) -> list[str]:
-        return self.robot.cancel(mission_id, self.clock.now())
+        """Cancel one running mission, or every one; returns the ids cancelled. The dispatcher cancels
+        through its gateway; another worker (whose gateway drives nothing) asks the dispatcher with a
+        ``cancel_request`` event and waits, at most ``dispatch_wait_s``, for the stored outcome."""
+        if self.dispatcher.lead():
+            return self.robot.cancel(mission_id, self.clock.now())
+        if mission_id is not None:
+            targets = self.dispatcher.status(mission_id)[1]  # UnknownMissionError for an id no mission has
+        else:
+            targets = self.dispatcher.stored()
+        targets = [m for m in targets if m.status in ("accepted", "running")]
+        if not targets:
+            return []
+        ids = {m.proposal_id: m.mission_id for m in targets}
+        self.events.publish(
+            "cancel_request", {"missions": [{"mission_id": v, "proposal_id": k} for k, v in ids.items()]}
+        )
+        deadline = time.monotonic() + self.config.dispatch_wait_s
+        done: dict[str, str] = {}
+        while len(done) < len(ids) and time.monotonic() < deadline:
+            for pid in ids.keys() - done.keys():
+                m = self.state.mission_of(pid)
+                if m is not None and m.state not in ("accepted", "running"):
+                    done[pid] = m.state
+            time.sleep(0.02)
+        return [ids[p] for p in ids if done.get(p) == "cancelled"]
+
+    def _on_event(self, e: Event) -> None:
+        """The dispatcher cancels the missions another worker's ``cancel_request`` names (when they
+        are still this process's: mission ids count per dispatcher, so the proposal must match)."""
+        if e.type != "cancel_request" or not self.dispatcher.lead():
+            return
+        wanted = e.data.get("missions")
+        for want in wanted if isinstance(wanted, list) else []:
+            try:
+                live = self.robot.mission(str(want["mission_id"]))
+            except UnknownMissionError:
+                continue
+            if live.proposal_id == want["proposal_id"]:
+                self.robot.cancel(live.mission_id, self.clock.now())
 
     def advance(self, dt: float | None = None) -> None:
         """Step the simulated clock by ``dt`` (SimClock only), then the robot, expiries and scene polling."""

@@ -270,7 +270,7 @@ class Dispatcher:
             return state, [
                 self.robot.mission(state.mission_id)
             ] if state.mission_id else self.robot.missions()
-        stored = [MissionInfo.model_validate(m.body) for m in self.state.missions(self.robot_id)]
+        stored = self.stored()
         active = [m for m in stored if m.status in _ACTIVE]
         state = RobotState(
             pose=None,
@@ -286,3 +286,7 @@ class Dispatcher:
                 raise UnknownMissionError(f"no mission {mission_id!r}", field="mission_id")
             return state, named[-1:]
         return state, active[-1:] or stored
+
+    def stored(self) -> list[MissionInfo]:
+        """The robot's missions as the store has them (the dispatcher writes every update), oldest first."""
+        return [MissionInfo.model_validate(m.body) for m in self.state.missions(self.robot_id)]

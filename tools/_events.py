@@ -12,7 +12,9 @@ from pydantic import BaseModel, ConfigDict
 
 from scene_model import AgentStateStore
 
-EventType = Literal["scene_version", "highlights", "viewpoint", "memory", "proposal", "mission", "robot"]
+EventType = Literal[
+    "scene_version", "highlights", "viewpoint", "memory", "proposal", "mission", "robot", "cancel_request"
+]
 
 
 class Event(BaseModel):

@@ -284,8 +284,7 @@ def mission_status(scope: CallScope, a: MissionStatusArgs) -> MissionStatusResul
     """The robot's state (pose, moving, connected, speed limits) and its missions: one by id, else
     the running one, else all (newest last): accepted, running, arrived, failed, timed_out or
     cancelled, with the waypoint being driven to; a reinspect mission also reports its targets'
-    quality before and after the new views were fused. On a worker that does not drive the robot the
-    missions come from the store (the robot's pose is then unknown)."""
+    quality before and after the new views were fused."""
     state, missions = scope.ctx.dispatcher.status(a.mission_id)
     reports = [r for r in (scope.ctx.reinspect.report(m.mission_id) for m in missions) if r is not None]
     return MissionStatusResult(robot=state, missions=missions, reinspect=reports)

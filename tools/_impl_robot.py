@@ -57,7 +57,7 @@ def cancel_mission(scope: CallScope, a: CancelMissionArgs) -> CancelResult:
         for p in ctx.proposals.find(session_id=scope.session_id, status="pending"):
             ctx.proposals.mark(p.proposal_id, "declined", "cancelled by a stop request")
             declined.append(p.proposal_id)
-    return CancelResult(cancelled=cancelled, declined_proposals=declined, robot=ctx.robot.state())
+    return CancelResult(cancelled=cancelled, declined_proposals=declined, robot=ctx.dispatcher.status()[0])
 
 
 TOOLS = (navigate_to, start_mission, cancel_mission)

@@ -4,6 +4,7 @@ contexts on one PostgreSQL store (two workers' state in one test process; the HT
 
 from __future__ import annotations
 
+import threading
 import time
 
 import pytest
@@ -48,6 +49,42 @@ def test_mission_status_on_the_other_worker_reads_the_store(pg_url: str) -> None
         with pytest.raises(UnknownMissionError):
             execute(b, "mission_status", {"mission_id": "m999"}, "s")
     finally:
+        for c in (a, b):
+            c.close_state()
+        store.close()
+
+
+@pytest.mark.postgres
+def test_cancel_on_the_other_worker_stops_the_dispatchers_mission(pg_url: str) -> None:
+    """The stop request reaches the robot whichever worker takes it: the other worker asks the
+    dispatcher through the event log and reports what the store then says."""
+    store = open_store(pg_url)
+    publish(store, 1)
+    a, b = server_context(store, FAST), server_context(store, FAST)
+    stop = threading.Event()
+
+    def tick() -> None:  # a's server timer
+        while not stop.is_set():
+            a.advance()
+            time.sleep(0.02)
+
+    ticker = threading.Thread(target=tick, daemon=True)
+    try:
+        assert a.dispatcher.lead() and not b.dispatcher.lead()
+        pid = execute(b, "navigate_to", {"object_id": 1}, "s").proposal.proposal_id  # type: ignore[attr-defined]
+        info = ConfirmationGate(a).accept(pid, role="operator").mission
+        assert info is not None
+        ticker.start()
+        got = execute(b, "cancel_mission", {"mission_id": info.mission_id}, "s")
+        assert got.cancelled == [info.mission_id]  # type: ignore[attr-defined]
+        m = a.state.mission_of(pid)
+        assert m is not None and m.state == "cancelled"
+        assert a.robot.state().mission_id is None and not a.robot.state().moving
+        assert execute(b, "cancel_mission", {}, "s").cancelled == []  # type: ignore[attr-defined]
+    finally:
+        stop.set()
+        if ticker.is_alive():
+            ticker.join(5)
         for c in (a, b):
             c.close_state()
         store.close()
