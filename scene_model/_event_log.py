@@ -46,15 +46,6 @@ _SQLITE_INSERT = _INSERT + "VALUES (:ty, :s, :t, :d, :n, :b) ON CONFLICT (dedupe
 
 
 @dataclass(frozen=True)
-class EventRecord:
-    seq: int
-    type: str
-    session_id: str | None
-    timestamp: float
-    data: dict[str, Any]
-
-
-@dataclass(frozen=True)
 class EventDraft:
     """An event to be written in the transaction of the change it reports (``append_in``)."""
 
@@ -65,8 +56,17 @@ class EventDraft:
     dedupe: str | None = None
 
 
+@dataclass(frozen=True)
+class EventRecord(EventDraft):
+    """A stored event: the draft and the ``seq`` the database gave it."""
+
+    seq: int = 0
+
+
 def _record(row: Any) -> EventRecord:
-    return EventRecord(int(row[0]), str(row[1]), row[2], float(row[3]), json.loads(row[4]))
+    return EventRecord(
+        seq=int(row[0]), type=str(row[1]), session_id=row[2], timestamp=float(row[3]), data=json.loads(row[4])
+    )
 
 
 class EventLog:
