@@ -9,8 +9,13 @@ volume (which, as in the CLI, fuses every frame, held-out ones included: the bas
 the Gaussians do not).
 
 Modes:
-  online   the CLI's pipeline: optimiser thread during ingest (ingest never blocks; frames may be dropped),
-           then ``--budget`` seconds of extra optimisation. Wall time = ingest + budget.
+  recording  the CLI's pipeline (``cogreal map``, ``eval.schedule='recording'``): no thread; after each
+           frame the optimiser takes the view in with ``steps_per_view`` steps, then the preset's
+           ``final_optimise_steps`` (``--steps``) steps: the result does not depend on the machine's load
+           (``--budget`` adds a wall-clock cap, which does).
+  online   the live pipeline's schedule: optimiser thread during ingest (ingest never blocks; frames may be
+           dropped), then ``--budget`` seconds (default 120) of extra optimisation. Wall time = ingest +
+           budget.
   offline  ceiling diagnosis: ingest without the thread, every supervision frame kept, then optimise for
            ``--budget`` seconds / ``--steps`` steps, evaluating every ``--eval-every`` steps.
 
@@ -18,9 +23,10 @@ Per held-out view the gain (Gaussians over TSDF minus TSDF alone, dB) is reporte
 over all pixels and over surface pixels.
 
 Usage:
-  .venv/bin/python bench/gaussians.py --res 320x240 --mode online --budget 120 --images docs/images
-  .venv/bin/python bench/gaussians.py --scene synthetic --res 160x120 --budget 10
-  .venv/bin/python bench/gaussians.py --scene textured --res 160x120 --budget 10
+  .venv/bin/python bench/gaussians.py --res 320x240 --images docs/images
+  .venv/bin/python bench/gaussians.py --scene synthetic --res 160x120
+  .venv/bin/python bench/gaussians.py --scene textured --res 160x120
+  .venv/bin/python bench/gaussians.py --res 320x240 --mode online --budget 120
   .venv/bin/python bench/gaussians.py --res 160x120 --mode offline --steps 3000 --eval-every 500
   --set key=value overrides GaussianConfig fields (JSON values), e.g. --set max_gaussians=40000
 """
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -86,9 +93,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.perf_counter()
     if args.mode == "online":
         m.start()
+    feed = m.ingest_recorded if args.mode == "recording" else m.ingest
     n = len(ds) if args.frames is None else args.frames
     for i in range(n):
-        m.ingest(ds[i])
+        feed(ds[i])
     m.stop()
     t_ingest = time.perf_counter() - t0
     steps_ingest = g.stats.steps
@@ -114,6 +122,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         print(json.dumps(row), flush=True)
         return row
 
+    if args.budget is None:
+        args.budget = math.inf if args.mode == "recording" else 120.0
+    if args.steps is None and args.mode == "recording":
+        args.steps = cfg.eval.final_optimise_steps
     t1 = time.perf_counter()
     g.process_pending()
     t_prepare = time.perf_counter() - t1
@@ -171,6 +183,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "views": s.views,
         "dropped_frames": s.dropped_frames,
         "ingest_s": round(t_ingest, 1),
+        "of_which_take_in_s": round(m.timings.gaussians_s, 1),
         "optimise_s": round(t_opt, 1),
         "of_which_prepare_s": round(t_prepare, 1),
         "wall_s": round(t_ingest + t_opt, 1),
@@ -187,9 +200,13 @@ def main() -> int:
     ap.add_argument("--scene", choices=["icl", "synthetic", "textured"], default="icl")
     ap.add_argument("--data", type=Path, default=DATA, help="the ICL scene's folder")
     ap.add_argument("--res", default="320x240", help="evaluation = render resolution, WxH")
-    ap.add_argument("--mode", choices=["online", "offline"], default="online")
-    ap.add_argument("--budget", type=float, default=120.0, help="optimisation seconds after ingest")
-    ap.add_argument("--steps", type=int, default=None, help="stop after this many steps")
+    ap.add_argument("--mode", choices=["recording", "online", "offline"], default="recording")
+    ap.add_argument(
+        "--budget", type=float, default=None, help="optimisation seconds after ingest (online: 120)"
+    )
+    ap.add_argument(
+        "--steps", type=int, default=None, help="stop after this many steps (recording: the preset's)"
+    )
     ap.add_argument("--eval-every", type=int, default=0, help="steps between evaluations (curve)")
     ap.add_argument("--frames", type=int, default=None)
     ap.add_argument("--voxel", type=float, default=0.02)

@@ -4,7 +4,7 @@ integrated in line), then the per-object table, coverage, centroids, mIoU and th
 published per-object PSNR with an offline evaluation on the held-out views.
 
     .venv/bin/python bench/semantic_quality.py [--preset synthetic] [--frames 240] [--rate 2]
-        [--out out/bench_semantic_quality.json]
+        [--layout eval_corpus/scenes/office/layout.json --size 160x120] [--out out/bench_semantic_quality.json]
 
 Per object (label#layout id): coverage, centroid errors, segmented views and pixels, Label Splats; the
 published ``quality.psnr_db`` (what ``quality_report`` serves, read after the run) beside the offline
@@ -44,12 +44,13 @@ from mapper.semantics._evaluate import format_table, quality_agreement, score_se
 def run(a: argparse.Namespace) -> dict[str, Any]:
     cfg = load_preset(a.preset)
     d = cfg.dataset
+    size = tuple(int(v) for v in a.size.split("x")) if a.size else (d.synthetic_width, d.synthetic_height)
     ds: Any = open_dataset(
-        "synthetic",
+        str(a.layout) if a.layout else "synthetic",
         kind="synthetic",
         intrinsics=cfg.camera.intrinsics,
         synthetic_frames=a.frames or d.synthetic_frames,
-        synthetic_size=(d.synthetic_width, d.synthetic_height),
+        synthetic_size=size,
         synthetic_noise=d.synthetic_noise,
     )
     fcfg = cfg.fusion.model_copy(update={"raycast_weight_threshold": 0.01})
@@ -134,6 +135,10 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="synthetic")
     ap.add_argument("--frames", type=int, default=0, help="0 = the preset's")
+    ap.add_argument(
+        "--layout", type=Path, default=None, help="a scene's layout.json (default: the bundled room)"
+    )
+    ap.add_argument("--size", default=None, help="WxH of the synthetic frames (default: the preset's)")
     ap.add_argument("--rate", type=float, default=2.0)
     ap.add_argument("--splat-voxel", type=float, default=0.02)
     ap.add_argument("--reobserve", action="store_true")
@@ -145,6 +150,8 @@ def main() -> int:
     row["wall_s"] = round(time.perf_counter() - t0, 1)
     row["config"] = {
         "preset": a.preset,
+        "layout": None if a.layout is None else f"{a.layout.parent.name}/{a.layout.name}",
+        "size": a.size,
         "frames": row["frames"],
         "rate_hz": a.rate,
         "splat_voxel": a.splat_voxel,

@@ -1,7 +1,7 @@
 """Semantic mapping benchmark on the bundled synthetic living room (ground truth from its layout).
 
     .venv/bin/python bench/semantics.py [--size 160x120] [--frames 240] [--fps 10] [--rate 2]
-        [--fps-repeats 10] [--fps-pace 2] [--out out/bench_semantics.json]
+        [--fps-repeats 10] [--fps-pace 2] [--fps-only] [--out out/bench_semantics.json]
 
 Prints a table and writes JSON: mIoU/mAcc/f-mIoU/f-Acc (k=5 label transfer to the ground-truth
 surface), semantic coverage with and without Label Splats, centroid errors (box centre vs the layout
@@ -20,6 +20,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -27,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset  # noqa: E402
 from mapper.semantics import GroundTruthSegmenter, LabelSplatConfig, SemanticsConfig  # noqa: E402
 from mapper.semantics._evaluate import evaluate_semantics  # noqa: E402
+from mapper.semantics._ingest_fps import measure_ingest_fps  # noqa: E402
 
 
 def main() -> int:
@@ -41,6 +43,7 @@ def main() -> int:
     ap.add_argument(
         "--fps-pace", type=float, default=2.0, help="x the dataset clock; 0 = as fast as possible"
     )
+    ap.add_argument("--fps-only", action="store_true", help="only the ingest frame rate with / without")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_semantics.json")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))
@@ -48,15 +51,22 @@ def main() -> int:
     ds = SyntheticDataset(intrinsics=K, trajectory=OrbitTrajectory(frames=a.frames, fps=a.fps))
     cfg = SemanticsConfig(rate_hz=a.rate, label_splats=LabelSplatConfig(splat_voxel=a.splat_voxel))
     load0 = os.getloadavg()
-    m = evaluate_semantics(
-        ds,
-        GroundTruthSegmenter(ds.layout),
-        cfg,
-        gaussian_steps=a.steps,
-        fps_repeats=a.fps_repeats,
-        fps_pace=a.fps_pace or None,
-    )
-    row = m.model_dump()
+    row: dict[str, Any]
+    if a.fps_only:  # the frame-rate half alone (measure_ingest_fps), without the quality pipeline
+        speed = measure_ingest_fps(
+            ds, GroundTruthSegmenter(ds.layout), cfg, repeats=a.fps_repeats, pace=a.fps_pace or None
+        )
+        row = speed.model_dump()
+    else:
+        m = evaluate_semantics(
+            ds,
+            GroundTruthSegmenter(ds.layout),
+            cfg,
+            gaussian_steps=a.steps,
+            fps_repeats=a.fps_repeats,
+            fps_pace=a.fps_pace or None,
+        )
+        row = m.model_dump()
     row["config"] = {
         "size": a.size,
         "frames": a.frames,
@@ -70,7 +80,7 @@ def main() -> int:
     row["load_avg_start"] = [round(x, 2) for x in load0]
     row["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
     for k, v in row.items():
-        if k not in ("per_class_iou", "config", "centroid_errors_cm"):
+        if k not in ("per_class_iou", "config", "centroid_errors_cm", "passes"):
             print(f"{k:36s} {v:.2f}" if isinstance(v, float) else f"{k:36s} {v}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(row, indent=2) + "\n")

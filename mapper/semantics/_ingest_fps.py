@@ -46,6 +46,10 @@ class IngestPass(BaseModel):
     overlapped: int = Field(default=0, description="frames whose ingest began while a semantic stage ran")
     frame_ms_median: float = Field(default=0.0, description="median per-frame time on the ingest thread")
     frame_ms_p90: float = 0.0
+    frame_ms_overlapped: float = Field(
+        default=0.0, description="median frame time of the ingests that began while a semantic stage ran"
+    )
+    frame_ms_clear: float = Field(default=0.0, description="median frame time of the other ingests")
     cpu_ms: float = Field(default=0.0, description="mean CPU time of the ingest thread per frame")
     late: int = Field(default=0, description="paced: frames whose work ended after the next frame arrived")
     sustained_fps: float = Field(
@@ -68,6 +72,11 @@ class IngestFps(BaseModel):
         description="median paired ratio of the median frame times (with / without)"
     )
     cpu_ratio: float = Field(description="median paired ratio of the ingest thread's CPU time per frame")
+    frame_ms_overlapped: float = Field(
+        description="semantic passes: median of the passes' median time of ingests overlapping a stage"
+    )
+    frame_ms_clear: float = Field(description="semantic passes: the same for the other ingests")
+    frame_ms_no_semantics: float = Field(description="median of the passes' median frame time without")
     late: int = Field(description="late frames over the semantic passes (paced)")
     late_no_semantics: int
     sustained_fps: float = Field(description="median frames / wall time over the semantic passes")
@@ -133,6 +142,7 @@ def _one_pass(
     K = mapper.K.matrix()  # the camera the mapper fuses with, built once (not per frame on the ingest thread)
     load0 = _load()
     times: list[float] = []
+    overlapped: list[bool] = []  # per frame: its ingest began while a semantic stage ran
     cpu = 0.0
     ends: list[float] = []  # when each frame's work ended, seconds from the start
     t_wall = time.perf_counter()
@@ -147,6 +157,7 @@ def _one_pass(
                     time.sleep(ahead)
             c0 = time.thread_time()
             t0 = time.perf_counter()
+            before = sem.overlapped_ingests if sem is not None else 0
             if sem is not None:
                 with sem.ingesting():  # the semantic threads start when the frame is done
                     res = mapper.ingest(f)
@@ -164,6 +175,7 @@ def _one_pass(
                 res = mapper.ingest(f)
             t1 = time.perf_counter()
             times.append(t1 - t0)
+            overlapped.append(sem is not None and sem.overlapped_ingests > before)
             cpu += time.thread_time() - c0
             ends.append(t1 - t_wall)
         wall = time.perf_counter() - t_wall
@@ -193,12 +205,18 @@ def _one_pass(
         wall_s=wall,
         frame_ms_median=1000 * float(np.median(times)) if times else 0.0,
         frame_ms_p90=1000 * float(np.percentile(times, 90)) if times else 0.0,
+        frame_ms_overlapped=_median_ms([t for t, o in zip(times, overlapped, strict=True) if o]),
+        frame_ms_clear=_median_ms([t for t, o in zip(times, overlapped, strict=True) if not o]),
         cpu_ms=1000 * cpu / max(1, n),
         late=late_frames(ends, [(f.timestamp - ts0) / speed for f in frames]) if speed else 0,
         sustained_fps=n / wall if wall > 0 else 0.0,
         load_avg_1min=(load0 + _load()) / 2,
         **extra,
     )
+
+
+def _median_ms(seconds: list[float]) -> float:
+    return 1000 * float(np.median(seconds)) if seconds else 0.0
 
 
 def _bootstrap_mean_ci(values: list[float], *, draws: int = 4000, seed: int = 0) -> tuple[float, float]:
@@ -267,6 +285,9 @@ def measure_ingest_fps(
         ratio_ci95=_bootstrap_mean_ci(ratios),
         frame_ms_ratio=statistics.median(frame_ratios) if frame_ratios else nan,
         cpu_ratio=statistics.median(cpu_ratios) if cpu_ratios else nan,
+        frame_ms_overlapped=statistics.median(p.frame_ms_overlapped for p in with_sem_passes),
+        frame_ms_clear=statistics.median(p.frame_ms_clear for p in with_sem_passes),
+        frame_ms_no_semantics=statistics.median(p.frame_ms_median for p in without),
         late=sum(p.late for p in with_sem_passes),
         late_no_semantics=sum(p.late for p in without),
         sustained_fps=statistics.median(p.sustained_fps for p in with_sem_passes),

@@ -93,6 +93,11 @@ def test_ingest_fps_measurement_alternates_and_counts(sem_synthetic) -> None:  #
         p.frame_ms_median > 0 and p.cpu_ms > 0 and p.late == 0 for p in r.passes
     )  # unpaced: never late
     assert r.frame_ms_ratio > 0 and r.cpu_ratio > 0
+    # frame times split by whether a semantic stage was running when the ingest began (none without)
+    assert all(p.frame_ms_overlapped == 0 and p.frame_ms_clear == p.frame_ms_median for p in r.passes
+               if not p.semantics)  # fmt: skip
+    assert all(p.frame_ms_clear > 0 for p in sem)  # the first frame has no stage before it
+    assert r.frame_ms_no_semantics > 0 and r.frame_ms_clear > 0
 
 
 def test_a_frame_is_late_when_its_work_ends_after_the_next_one_arrives() -> None:
