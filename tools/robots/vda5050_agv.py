@@ -175,14 +175,21 @@ class AgvSim:
         done = self.drive.step(dt)
         reached = before - len(self.drive.points)
         for _ in range(reached):
-            n = self.nodes.pop(0)
-            self.last_node, self.last_seq = n["nodeId"], n["sequenceId"]
-            if self.edges:
-                self.edges.pop(0)
-            self.dirty = True
+            if len(self.nodes) == 1 and not done:
+                break  # the goal node is traversed only once the vehicle also has its theta (still turning)
+            self._traverse()
         if done:
-            self.nodes, self.edges = [], []
+            while self.nodes:
+                self._traverse()
+            self.edges = []
             self.dirty = True
+
+    def _traverse(self) -> None:
+        n = self.nodes.pop(0)
+        self.last_node, self.last_seq = n["nodeId"], n["sequenceId"]
+        if self.edges:
+            self.edges.pop(0)
+        self.dirty = True
 
     def _state(self) -> str:
         self.headers += 1
