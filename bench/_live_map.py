@@ -184,7 +184,7 @@ class ProjectMap:
         gt_of: dict[int, int | None],
         *,
         publish_interval_s: float = 1.0,
-        voxel_m: float = 0.03,
+        voxel_m: float = 0.04,
     ) -> None:
         self.stream, self.layout, self.gt_of = stream, layout, gt_of
         self._dir = Path(tempfile.mkdtemp(prefix="robot_live_map_"))
@@ -200,7 +200,7 @@ class ProjectMap:
             # a loaded 2-core host integrated 21 of 298 frames, and a reinspect view rarely reached the
             # per-object quality at all
             semantics=SemanticsConfig(
-                background_integration=False, synchronous=True, rate_hz=10.0, quality_refresh_views=4
+                background_integration=False, synchronous=True, rate_hz=10.0, quality_refresh_views=2
             ),
             publish=PublishConfig(
                 clock="wall", interval_s=publish_interval_s, scene_id=LIVE_SCENE, artifacts_interval_s=None

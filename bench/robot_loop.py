@@ -203,7 +203,7 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
     store = open_store(f"sqlite:///{tmp / 'loop.db'}")
     for s in scenes:
         store.publish(s)
-    tc = ToolConfig(scene_id=last.scene_id, search=SearchConfig(embeddings=False), reinspect_wait_s=20.0)
+    tc = ToolConfig(scene_id=last.scene_id, search=SearchConfig(embeddings=False), reinspect_wait_s=60.0)
     adapter, proc, dom = _adapter(kind, layout, last, scale, gt_layout)
     adapter.start()
     gw = AdapterGateway(adapter, GatewayConfig(time_scale=scale))
@@ -339,7 +339,7 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
                     continue
                 row["mission"] = m.status if m.cause is None else f"{m.status}:{m.cause}"
                 rep = None
-                end = time.monotonic() + 60
+                end = time.monotonic() + tc.reinspect_wait_s + 15  # the report's own verdict comes first
                 while time.monotonic() < end:  # the live mapper publishes every second while it fuses
                     rep = ctx.reinspect.report(m.mission_id)
                     if rep is not None and rep.outcome != "awaiting_views":
