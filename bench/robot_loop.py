@@ -15,14 +15,14 @@ peer's map): ``--nav`` requests (two thirds "go to object N" over the scene's ob
 app (ASGI, in process) as the operator; a staged proposal is accepted by two operators at once
 (``POST /v1/proposals/{id}/accept`` from two threads) and the mission is followed to its end.
 
-Then ``--reobs`` re-observation requests ("reinspect object N", the same way) on the objects with the
-lowest quality. Every camera frame the robot takes is fused into the benchmark's live map
-(``bench/_live_map.py``: ``mapper.TSDFFusion``; quality = PSNR / coverage at fixed probe views against
-the renderer's ground truth, published as Scene Model versions): over ROS 2 the peer renders and
-publishes the RGB-D its camera sees (``camera/*`` topics, subscribed here); the simulator and the
-VDA 5050 vehicle (VDA 5050 has no camera channel) are filmed by the same renderer here, at the pose
-the robot reports, every 0.5 s and at every waypoint it reaches. The reinspect mission's own
-before / after report (``mission_status``'s ``reinspect``) is what is counted.
+Then ``--reobs`` re-observation requests ("reinspect object N", the same way) on the measured objects
+with the lowest quality. Every camera frame the robot takes is mapped by the project's live mapper
+(``bench/_live_map.py``: ``mapper.semantics.run_live_mapping`` with ground-truth segmentation; quality =
+the mapper's per-object PSNR, ``QualityTracker``, copied onto the benchmark scene): over ROS 2 the peer
+renders and publishes the RGB-D its camera sees and ``mapper.ros2.Ros2Source`` takes it (``camera/*``
+topics); the simulator and the VDA 5050 vehicle (VDA 5050 has no camera channel) are filmed by the same
+renderer here, at the pose the robot reports, every 0.5 s and at every waypoint it reaches. The
+reinspect mission's own before / after report (``mission_status``'s ``reinspect``) is what is counted.
 
 Keys: ``nav_requests``, ``nav_proposed``, ``nav_arrived``, ``nav_refused_no_path``, ``nav_other``
 (clarify / other refusals), ``failures`` (cause -> count), ``collisions`` (planned path segments
@@ -30,7 +30,8 @@ within the robot radius of a ground-truth obstacle footprint), ``trail_collision
 positions within the radius less 2 cm of a footprint), ``duplicate_dispatch`` (missions beyond one per
 accepted proposal), ``goal_latency_ms_p50`` (accept -> the robot acknowledges the goal),
 ``reobs_requests``, ``reobs_quality_rose`` (reinspect reports whose PSNR rose), ``reobs_psnr_gain_db_median``,
-``reobs_outcomes`` (report outcome / refusal -> count), ``reobs`` (one row per request), ``frames_fused``,
+``reobs_outcomes`` (report outcome / refusal -> count), ``reobs`` (one row per request), ``live_map``
+(the live mapper's frames, versions, objects, segmenter and, over ROS 2, ingest counters),
 ``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start).
 
 A benchmark, not a test: it asserts nothing.
