@@ -10,7 +10,8 @@ Gaussians take an Adam-sized step (means by ``--step`` metres, colours, opacitie
 pruned and as many seeded. Remote stereo (RSIS): the client's remote-stereo mode with the view turning by
 itself (``#orbit``), the host rendering both eyes of the same map at ``--eye`` pixels with the mapper's CPU
 rasterizer (gsplat on CUDA), JPEG over a WebRTC data channel; latency is pose sent -> the right eye's
-frame decoded in the page.
+frame decoded in the page. ``--parts ingest``: the mapper's ingest rate in ``cogreal demo``'s layout with
+and without one RSIS and one 3SLR client connected (``bench/_stream_ingest.py``).
 """
 
 from __future__ import annotations
