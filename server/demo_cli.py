@@ -100,6 +100,17 @@ def _interrupt(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _show_version(store: Any, seen: int) -> int:
+    """Print the newest version's line when it is not ``seen``; the newest version."""
+    v = store.latest_version() or 0
+    if v != seen:
+        snap = store.latest()
+        print(
+            f"  v{v}: {len(snap.active_objects)} objects, {snap.mapper.frames} frames, {snap.gaussian_count} Gaussians"
+        )
+    return v
+
+
 def _pose(p: Any) -> str:
     return "unknown" if p is None else f"({p.x:.2f}, {p.y:.2f}) yaw {p.yaw:.2f} rad"
 
@@ -173,17 +184,14 @@ def run(args: argparse.Namespace) -> int:
         seen = 0
         while (
             handle.thread.is_alive()
-            and (args.duration is None or time.monotonic() - t_start < args.duration / 2)
+            # half the run watches the map grow, counted from the first version (a slow start does not
+            # eat it: on a loaded machine the first version can take longer than that half)
+            and (args.duration is None or time.monotonic() - t_first < args.duration / 2)
             and (source is None or time.monotonic() - t_first < args.ros2_warmup)  # a live map never ends
         ):
-            v = store.latest_version() or 0
-            if v != seen:
-                seen = v
-                snap = store.latest()
-                print(
-                    f"  v{v}: {len(snap.active_objects)} objects, {snap.mapper.frames} frames, {snap.gaussian_count} Gaussians"
-                )
+            seen = _show_version(store, seen)
             time.sleep(0.2)
+        seen = _show_version(store, seen)  # the mapper's last publish (it may land as its thread ends)
         if handle.error is not None:
             raise handle.error
         agent = Agent(Router(RouterConfig(), tools=ctx), ctx, gate=gate)

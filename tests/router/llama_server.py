@@ -71,5 +71,6 @@ def llama_server(n_ctx: int = 4096, threads: int = 2, log: Path | None = None) -
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
+            proc.wait()  # reaped: a still-running Popen warns (ResourceWarning) when collected
         if log is not None and hasattr(out, "close"):
             out.close()

@@ -150,6 +150,7 @@ def browser(speech: Path) -> Iterator[Any]:
 def _open(browser: Any, server: LiveServer, token: str, session: str) -> Any:
     ctx = browser.new_context(viewport={"width": 1100, "height": 640}, permissions=["microphone"])
     page = ctx.new_page()
+    page.set_default_timeout(120_000)  # the module scripts build the page: slow on a loaded machine
     page.errors = []  # type: ignore[attr-defined]
     page.on("pageerror", lambda e: page.errors.append(str(e)))  # type: ignore[attr-defined]
     page.add_init_script(f"sessionStorage.setItem('cogreal.session', {json.dumps(session)})")

@@ -232,7 +232,7 @@ def test_serve_on_a_public_address_without_tokens_exits_at_once(tmp_path: Path) 
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60, check=False,
     )  # fmt: skip
     assert out.returncode != 0 and "COGREAL_TOKENS" in out.stderr
-    assert time.monotonic() - t0 < 5.0
+    assert time.monotonic() - t0 < 30.0  # it refuses before serving (a server would run until the timeout)
     env["COGREAL_TOKENS"] = "dev-operator:operator"  # a dev token by name is refused too
     out = subprocess.run(
         [sys.executable, "-m", "server.cli", "serve", "--host", "0.0.0.0"],
