@@ -1,13 +1,23 @@
 """The LLM router's path against a real local model server: ``cogreal bench agent --router llm``.
 
-    python bench/llm_path.py --limit 50 --out out/llm_path
+    python bench/llm_path.py --limit 50 --out out/llm_path            # start (or resume) the run
+    python bench/llm_path.py --summarize --out out/llm_path           # the numbers of what is measured
 
-Starts ``llama_cpp.server`` with the 270M Gemma 3 GGUF from PyPI (tests/router/llama_server.py; both
-installed by ``make setup``), points ``COGREAL_LLM_*`` at it and runs the agent benchmark on the main
-suite. At 270M the routing accuracy means nothing; what this reports is the *path*: how many cases
-the LLM decided vs fell back to the rules and why (timeout, transport, off-schema, context overflow),
-and the latency. Writes ``OUT/llm_path.json`` beside the benchmark's own report. A benchmark, not a
-test: it asserts nothing.
+Starts ``llama_cpp.server`` with the 270M Gemma 3 GGUF (tests/router/llama_server.py; both installed
+by ``make setup``), runs the agent benchmark on the main suite against it with the LLM timeout and
+retries given here (``--llm-timeout`` / ``--llm-retries`` of ``cogreal bench agent``), and stops the
+server. Each case's row is appended to ``OUT/cases.journal.jsonl`` as soon as it is scored: a killed
+run keeps what it measured and the next run resumes after it (``--fresh`` starts over).
+``OUT/llm_path.json`` is written from the journal at the end (also after a kill by SIGTERM/SIGINT):
+
+- per case, what the path did: ``llm_decided``, ``post_validator_repaired``, ``post_validator_rejected``,
+  ``fallback:<cause>`` (the rules answered; cause of the last request: ``timeout``, ``schema_invalid``,
+  ``context_overflow``, ``http_error``), ``pre_router`` (no request made);
+- per request (each attempt): its outcome and latency p50 / p90;
+- the load average sampled every 30 s while it ran.
+
+At 270M the routing accuracy means nothing (it is not reported); this measures the path. A benchmark,
+not a test: it asserts nothing.
 """
 
 from __future__ import annotations
@@ -15,80 +25,163 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "router"))
 
 from llama_server import MODEL_ALIAS, available, llama_server  # noqa: E402
 
+JOURNAL = "cases.journal.jsonl"
 
-def _pct(xs: list[float], q: float) -> float:
+
+def _pct(xs: list[float], q: float) -> float | None:
     if not xs:
-        return float("nan")
+        return None
     s = sorted(xs)
-    return s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))]
+    return round(s[min(len(s) - 1, max(0, round(q / 100 * (len(s) - 1))))], 1)
+
+
+def summarize(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """The path's numbers from the journal (what was measured, even if the run was cut short)."""
+    rows: list[dict[str, Any]] = []
+    path = out / JOURNAL
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    paths = [r.get("extra", {}).get("llm") or {} for r in rows]
+    calls = [c for p in paths for c in p.get("calls", [])]
+    classes = Counter(str(p.get("case", "no_llm_record")) for p in paths)
+    case_ms = [float(r["latency_ms"]) for r in rows]
+    with_call = [float(r["latency_ms"]) for r, p in zip(rows, paths, strict=True) if p.get("calls")]
+    return {
+        **meta,
+        "cases_measured": len(rows),
+        "per_case": dict(sorted(classes.items())),
+        "fallback_used": sum(n for k, n in classes.items() if k.startswith("fallback:")),
+        "context_budget_overflow": sum(bool(p.get("context_budget_overflow")) for p in paths),
+        "requests": len(calls),
+        "per_request": dict(sorted(Counter(c["outcome"] for c in calls).items())),
+        "request_ms": {
+            "p50": _pct([c["ms"] for c in calls], 50),
+            "p90": _pct([c["ms"] for c in calls], 90),
+            "max": _pct([c["ms"] for c in calls], 100),
+        },
+        "request_ok_ms": {
+            "p50": _pct([c["ms"] for c in calls if c["outcome"] == "ok"], 50),
+            "p90": _pct([c["ms"] for c in calls if c["outcome"] == "ok"], 90),
+        },
+        "case_ms": {"p50": _pct(case_ms, 50), "p90": _pct(case_ms, 90)},
+        "case_with_request_ms": {"p50": _pct(with_call, 50), "p90": _pct(with_call, 90)},
+        "note": "routing accuracy at 270M is meaningless and not reported; these are the path's outcomes "
+        "and latency",
+    }
+
+
+class _Load:
+    """The 1-minute load average every ``every`` seconds, on a thread."""
+
+    def __init__(self, every: float = 30.0) -> None:
+        self.samples: list[float] = [round(os.getloadavg()[0], 1)]
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, args=(every,), daemon=True)
+        self._t.start()
+
+    def _run(self, every: float) -> None:
+        while not self._stop.wait(every):
+            self.samples.append(round(os.getloadavg()[0], 1))
+
+    def stop(self) -> dict[str, Any]:
+        self._stop.set()
+        self.samples.append(round(os.getloadavg()[0], 1))
+        s = self.samples
+        return {"start": s[0], "end": s[-1], "min": min(s), "max": max(s), "mean": round(sum(s) / len(s), 1)}
+
+
+def _stop(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--limit", type=int, default=50)
-    ap.add_argument("--suites", default="main")
-    ap.add_argument(
-        "--workers", type=int, default=1, help="benchmark workers (the model server has 2 threads)"
-    )
+    ap.add_argument("--limit", type=int, default=50, help="main-suite cases (an even sample)")
+    ap.add_argument("--llm-timeout", type=float, default=120.0, help="seconds per model request")
+    ap.add_argument("--llm-retries", type=int, default=1, help="retries after a failed or off-schema answer")
+    ap.add_argument("--llm-max-tokens", type=int, default=384)
+    ap.add_argument("--n-ctx", type=int, default=4096, help="the model server's context window")
+    ap.add_argument("--threads", type=int, default=2, help="the model server's threads")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "llm_path")
+    ap.add_argument("--fresh", action="store_true", help="delete the journal first (else resume after it)")
+    ap.add_argument("--summarize", action="store_true", help="only write llm_path.json from the journal")
     args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    meta: dict[str, Any] = {
+        "model": f"gemma3-270m-q4-k-m (llama-cpp-python 0.3.36 server, {args.threads} threads, "
+        f"n_ctx {args.n_ctx})",
+        "machine": f"{os.cpu_count()} cores",
+        "limit": args.limit,
+        "llm_timeout_s": args.llm_timeout,
+        "llm_retries": args.llm_retries,
+        "llm_max_tokens": args.llm_max_tokens,
+    }
+    if args.summarize:
+        result = summarize(args.out, meta)
+        (args.out / "llm_path.json").write_text(json.dumps(result, indent=2) + "\n")
+        print(json.dumps(result, indent=2))
+        return 0
     why = available()
     if why is not None:
         print(f"skipped: {why}", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    load0 = os.getloadavg()[0]
-    with llama_server(n_ctx=4096, log=args.out / "llama_server.log") as url:
-        env = {
-            **os.environ,
-            "COGREAL_LLM_BASE_URL": url,
-            "COGREAL_LLM_MODEL": MODEL_ALIAS,
-            "COGREAL_LLM_RESPONSE_FORMAT": "json_object",  # llama-cpp-python refuses {type: json_schema}
-            "PYTHONPATH": str(ROOT),
-        }
-        cmd = [sys.executable, "-m", "server.cli", "bench", "agent", "--router", "llm", "--limit", str(args.limit),
-               "--suites", args.suites, "--workers", str(args.workers), "--no-progress", "--out", str(args.out)]  # fmt: skip
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        print(proc.stdout[-2000:], proc.stderr[-3000:], file=sys.stderr)
-        return proc.returncode
-    rows = [json.loads(line) for line in (args.out / "cases.jsonl").read_text().splitlines() if line.strip()]
-    stages = Counter(str(r.get("stage")) for r in rows)
-    reasons = Counter(str(r.get("fallback")).split(":")[0] for r in rows if r.get("fallback"))
-    lat = [float(r["latency_ms"]) for r in rows if "latency_ms" in r]
-    llm_lat = [float(r["latency_ms"]) for r in rows if r.get("stage") == "llm"]
-    result = {
-        "model": "gemma3-270m-q4-k-m (llama-cpp-python server, 2 threads, n_ctx 4096)",
-        "cases": len(rows),
-        "stages": dict(stages),
-        "fallbacks": dict(reasons),
-        "llm_decided_share": round(stages.get("llm", 0) / len(rows), 3) if rows else None,
-        "latency_ms": {
-            "p50": round(_pct(lat, 50), 1),
-            "p90": round(_pct(lat, 90), 1),
-            "max": round(max(lat), 1) if lat else None,
-        },
-        "llm_latency_ms": {"p50": round(_pct(llm_lat, 50), 1), "p90": round(_pct(llm_lat, 90), 1)},
-        "wall_s": round(wall, 1),
-        "loadavg_1m": [round(load0, 1), round(os.getloadavg()[0], 1)],
-        "note": "accuracy at 270M is meaningless; these are the path's failures and latency",
-    }
-    (args.out / "llm_path.json").write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
-    return 0
+    if args.fresh:
+        (args.out / JOURNAL).unlink(missing_ok=True)
+    signal.signal(signal.SIGTERM, _stop)
+    load = _Load()
+    t0 = time.perf_counter()
+    rc, status = 1, "interrupted"
+    proc: subprocess.Popen[bytes] | None = None
+    try:
+        with llama_server(n_ctx=args.n_ctx, threads=args.threads, log=args.out / "llama_server.log") as url:
+            env = {
+                **os.environ,
+                "COGREAL_LLM_BASE_URL": url,
+                "COGREAL_LLM_MODEL": MODEL_ALIAS,
+                "COGREAL_LLM_RESPONSE_FORMAT": "json_object",  # llama-cpp-python refuses {type: json_schema}
+                "PYTHONPATH": str(ROOT),
+            }
+            cmd = [sys.executable, "-m", "server.cli", "bench", "agent", "--router", "llm",
+                   "--limit", str(args.limit), "--suites", "main", "--workers", "1", "--baselines", "none",
+                   "--plots", "none", "--no-progress", "--out", str(args.out),
+                   "--journal", str(args.out / JOURNAL), "--llm-timeout", str(args.llm_timeout),
+                   "--llm-retries", str(args.llm_retries), "--llm-max-tokens", str(args.llm_max_tokens)]  # fmt: skip
+            with (args.out / "bench_agent.log").open("ab") as log:
+                proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+                rc = proc.wait()
+            status = "complete" if rc == 0 else f"bench agent exited {rc}"
+    except KeyboardInterrupt:
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            proc.wait(30)
+    finally:
+        meta.update(
+            status=status,
+            wall_s_this_run=round(time.perf_counter() - t0, 1),
+            loadavg_1m=load.stop(),
+        )
+        result = summarize(args.out, meta)
+        (args.out / "llm_path.json").write_text(json.dumps(result, indent=2) + "\n")
+        print(json.dumps(result, indent=2))
+    return rc
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ from ._gate import ConfirmationGate, GateOutcome, GateStatus, Redirect
 from ._grounding import GroundedReference, Grounding, Ray, RayHit, cast_ray, cast_ray_reference, ground
 from ._inputs import HistoryTurn, RouteResult, RouterInput, ValidationIssue, ValidationReport
 from ._lexicon import normalize
-from ._llm import LLMOutput, LLMRouter, load_prompt
+from ._llm import LLMCall, LLMOutput, LLMRouter, load_prompt
 from ._prerouter import policy_check, pre_route
 from ._router import Router
 from ._serialize import SceneContext, serialize_scene
@@ -70,6 +70,7 @@ __all__ = [
     "GroundedReference",
     "Grounding",
     "HistoryTurn",
+    "LLMCall",
     "LLMConfig",
     "LLMContextOverflowError",
     "LLMError",

@@ -13,12 +13,13 @@ from __future__ import annotations
 import json
 import re
 import time
+from collections import deque
 from functools import lru_cache
 from importlib import resources
-from typing import Any
+from typing import Any, Literal
 
 import httpx
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from scene_model import SceneModel
 
@@ -42,6 +43,29 @@ _VISUAL_HINT = re.compile(
     r"\b(?:colou?r|look(?:s)? like|see|visible|written|read|open|closed|broken|damaged|material|made of|shape|"
     r"texture|condition|image|picture|view|what kind|what type)\b"
 )
+
+
+CallOutcome = Literal["ok", "schema_invalid", "timeout", "context_overflow", "http_error"]
+
+
+class LLMCall(BaseModel):
+    """One HTTP request to the model server (an attempt of a routed call) and how it ended."""
+
+    model_config = ConfigDict(frozen=True)
+
+    ms: float = Field(ge=0.0)
+    outcome: CallOutcome
+    detail: str = ""
+
+
+def _outcome(exc: LLMError) -> CallOutcome:
+    if isinstance(exc, LLMTimeoutError):
+        return "timeout"
+    if isinstance(exc, LLMContextOverflowError):
+        return "context_overflow"
+    if isinstance(exc, LLMResponseError):
+        return "schema_invalid"
+    return "http_error"
 
 
 class LLMOutput(BaseModel):
@@ -108,6 +132,14 @@ class LLMRouter:
             client if client is not None else httpx.Client(timeout=config.timeout_s, headers=headers)
         )
         self.system_prompt = load_prompt(config.prompt_version).replace("{tools}", tool_catalogue())
+        # the requests since the last take_calls() (bounded: a server that never reads them keeps the last few)
+        self.calls: deque[LLMCall] = deque(maxlen=256)
+
+    def take_calls(self) -> list[LLMCall]:
+        """The requests made since the last take_calls() (each attempt of each routed call), forgotten."""
+        out = list(self.calls)
+        self.calls.clear()
+        return out
 
     def close(self) -> None:
         self._client.close()
@@ -219,16 +251,20 @@ class LLMRouter:
             t_req = time.perf_counter()
             try:
                 data = self._post(body)
-            except LLMContextOverflowError:
-                raise  # the same prompt cannot fit on a retry: the router falls back to the rules at once
             except LLMError as exc:
-                model_ms += (time.perf_counter() - t_req) * 1000
+                ms = (time.perf_counter() - t_req) * 1000
+                model_ms += ms
+                self.calls.append(LLMCall(ms=ms, outcome=_outcome(exc), detail=exc.reason[:200]))
+                if isinstance(exc, LLMContextOverflowError):
+                    raise  # the same prompt cannot fit on a retry: the router falls back to the rules at once
                 last = exc
                 continue
-            model_ms += (time.perf_counter() - t_req) * 1000
+            ms = (time.perf_counter() - t_req) * 1000
+            model_ms += ms
             try:
                 decision = self._decision(data, tool)
             except LLMResponseError as exc:
+                self.calls.append(LLMCall(ms=ms, outcome="schema_invalid", detail=exc.reason[:200]))
                 last = exc
                 messages = [
                     *messages,
@@ -239,6 +275,7 @@ class LLMRouter:
                     },
                 ]
                 continue
+            self.calls.append(LLMCall(ms=ms, outcome="ok"))
             return LLMOutput(
                 decision=decision,
                 overflow=ctx.overflow,

@@ -68,11 +68,22 @@ def router_input(utterance: str, grounding: Grounding, history: History, scene_v
 class RouterAgent:
     """The deployed router (``router.Router``) with the tools' context of the case's world."""
 
-    def __init__(self, mode: str = "rules", validate: bool = True, config: Any = None) -> None:
-        from router._config import RouterConfig
+    def __init__(
+        self,
+        mode: str = "rules",
+        validate: bool = True,
+        config: Any = None,
+        llm: dict[str, Any] | None = None,
+    ) -> None:
+        from router._config import LLMConfig, RouterConfig
 
         base = config if config is not None else RouterConfig.from_env()
-        self.config = base.model_copy(update={"mode": mode, "validate_decisions": validate})
+        update: dict[str, Any] = {"mode": mode, "validate_decisions": validate}
+        if (
+            llm
+        ):  # LLMConfig fields set by the benchmark's command line, validated (a typed error names the field)
+            update["llm"] = LLMConfig.model_validate({**base.llm.model_dump(), **llm})
+        self.config = base.model_copy(update=update)
         self.name = f"{mode}{'' if validate else '-novalidate'}"
         self._llm: Any = None
 
@@ -86,6 +97,8 @@ class RouterAgent:
 
             self._llm = LLMRouter(self.config.llm)
         t0 = time.perf_counter()
+        if self._llm is not None:
+            self._llm.take_calls()
         try:
             inp = router_input(utterance, grounding, history, scene_version)
             router = Router(self.config, tools=world.ctx, llm=self._llm)
@@ -118,7 +131,27 @@ class RouterAgent:
             stage=res.stage,
             fallback=res.fallback,
             latency_ms=ms,
+            extra={"llm": self._path(res)} if self._llm is not None else {},
         )
+
+    def _path(self, res: Any) -> dict[str, Any]:
+        """What the LLM path did on this case: each request (ms, outcome) and the case's class."""
+        calls = self._llm.take_calls()
+        if res.stage == "pre":
+            what = "pre_router"  # decided before the LLM (a confirmation, a stop): no request
+        elif res.fallback is not None:
+            what = "fallback:" + (calls[-1].outcome if calls else "http_error")
+        elif res.stage == "llm" and not res.validation.ok:
+            what = "post_validator_rejected"
+        elif res.stage == "llm" and res.validation.repairs:
+            what = "post_validator_repaired"
+        else:
+            what = "llm_decided"
+        return {
+            "case": what,
+            "calls": [c.model_dump(mode="json") for c in calls],
+            "context_budget_overflow": res.context_overflow,
+        }
 
 
 class ReplayAgent:

@@ -9,7 +9,9 @@ row files read: the only place they become dicts."""
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
+import os
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -228,7 +230,7 @@ def evaluate_case(case: Case, agent: Agent, bank: SceneBank) -> CaseOutcome:
         stage=reply.stage,
         latency_ms=round(reply.latency_ms, 2),
         fallback=reply.fallback,
-        extra={"gate_message": applied.message[:300]} if applied.gate_status else {},
+        extra={**reply.extra, **({"gate_message": applied.message[:300]} if applied.gate_status else {})},
     )
 
 
@@ -335,9 +337,113 @@ def run_cases(
     embeddings: bool = False,
     bank_dir: Path | None = None,
     revalidate: bool = True,
+    journal: Path | None = None,
 ) -> tuple[list[Outcome], float]:
     """Evaluate every work item; returns one outcome per item, in input order, and the wall time.
-    ``bank_dir``: keep the template stores there, so that later runs (the baselines) reuse them."""
+    ``bank_dir``: keep the template stores there, so that later runs (the baselines) reuse them.
+    ``journal``: a JSONL file each case's row is appended to (flushed) as soon as it is scored; the
+    cases already in it are not run again (a killed run resumes where it stopped)."""
+    done = read_journal(journal) if journal is not None else {}
+    todo = [c for c in cases if not (isinstance(c, Case) and c.id in done)]
+    if journal is not None:
+        out, wall = _run_journaled(
+            todo,
+            journal,
+            scenes,
+            make_agent,
+            workers,
+            progress,
+            workdir,
+            desc,
+            embeddings,
+            bank_dir,
+            revalidate,
+        )
+        results: list[Outcome] = [*done.values(), *out]
+        pos = {item_key(c): i for i, c in enumerate(cases)}
+        results = [r for r in results if outcome_key(r) in pos]
+        results.sort(key=lambda r: pos[outcome_key(r)])
+        return results, wall
+    return _run_items(
+        cases, scenes, make_agent, workers, progress, workdir, chunk, desc, embeddings, bank_dir, revalidate
+    )
+
+
+def read_journal(path: Path) -> dict[str, CaseOutcome]:
+    """The case outcomes already in a journal (a torn last line, from a killed run, is ignored)."""
+    out: dict[str, CaseOutcome] = {}
+    if not path.is_file():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(row, dict) and "kind" not in row:
+            try:
+                out[str(row["id"])] = CaseOutcome(**row)
+            except TypeError:
+                continue  # a row of another layout: run that case again
+    return out
+
+
+def _run_journaled(
+    cases: Sequence[WorkItem],
+    journal: Path,
+    scenes: dict[str, EvalScene],
+    make_agent: Callable[[], Agent],
+    workers: int,
+    progress: bool,
+    workdir: Path | None,
+    desc: str,
+    embeddings: bool,
+    bank_dir: Path | None,
+    revalidate: bool,
+) -> tuple[list[Outcome], float]:
+    """One item per chunk, each outcome appended to ``journal`` when it arrives."""
+    journal.parent.mkdir(parents=True, exist_ok=True)
+    torn = journal.is_file() and journal.stat().st_size > 0 and not journal.read_bytes().endswith(b"\n")
+    with journal.open("a", encoding="utf-8") as f:
+        if torn:  # a killed run's half line stays a line of its own (read_journal skips it)
+            f.write("\n")
+
+        def sink(outs: list[Outcome]) -> None:
+            for o in outs:
+                if isinstance(o, CaseOutcome):
+                    f.write(json.dumps(outcome_row(o)) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+        return _run_items(
+            cases,
+            scenes,
+            make_agent,
+            workers,
+            progress,
+            workdir,
+            1,
+            desc,
+            embeddings,
+            bank_dir,
+            revalidate,
+            sink,
+        )
+
+
+def _run_items(
+    cases: Sequence[WorkItem],
+    scenes: dict[str, EvalScene],
+    make_agent: Callable[[], Agent],
+    workers: int,
+    progress: bool,
+    workdir: Path | None,
+    chunk: int,
+    desc: str,
+    embeddings: bool,
+    bank_dir: Path | None,
+    revalidate: bool,
+    sink: Callable[[list[Outcome]], None] | None = None,
+) -> tuple[list[Outcome], float]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="cogreal-bench-", dir=workdir) as own:
         tmp = str(bank_dir) if bank_dir is not None else own
@@ -357,7 +463,10 @@ def run_cases(
         if workers <= 1:
             _init(scenes, tmp, make_agent, embeddings, revalidate)
             for ch in chunks:
-                results.extend(_run_chunk(ch))
+                got = _run_chunk(ch)
+                if sink is not None:
+                    sink(got)
+                results.extend(got)
                 bar.update(len(ch))
             _W["bank"].close()
             _W.clear()
@@ -371,7 +480,10 @@ def run_cases(
             ) as pool:
                 futs = {pool.submit(_run_chunk, ch): len(ch) for ch in chunks}
                 for fut in as_completed(futs):
-                    results.extend(fut.result())
+                    got = fut.result()
+                    if sink is not None:
+                        sink(got)
+                    results.extend(got)
                     bar.update(futs[fut])
         bar.close()
         bank.close()

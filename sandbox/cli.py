@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 import eval_corpus
 from eval_corpus import CorpusError, EvalScene, load_scenes
 from eval_corpus._cases import (
@@ -182,6 +184,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="trivial baselines (and the oracle) to run beside the router: all (default), none, or a "
         "comma-separated subset of " + ",".join(BASELINES),
     )
+    a.add_argument(
+        "--llm-timeout",
+        type=float,
+        default=None,
+        help="--router llm: seconds to wait for one model request (LLMConfig.timeout_s; default its own)",
+    )
+    a.add_argument(
+        "--llm-retries",
+        type=int,
+        default=None,
+        help="--router llm: retries after a failed or off-schema answer (LLMConfig.max_retries, 0-5)",
+    )
+    a.add_argument(
+        "--llm-max-tokens",
+        type=int,
+        default=None,
+        help="--router llm: the answer's token cap (LLMConfig.max_tokens)",
+    )
+    a.add_argument(
+        "--journal",
+        type=Path,
+        default=None,
+        help="append each main/policy case's row to this JSONL as soon as it is scored; cases already in it "
+        "are not run again (a killed run resumes; delete the file to start over)",
+    )
     c = sub.add_parser("compare", help="paired comparison of two runs (McNemar + bootstrap CI)")
     c.add_argument("a", type=Path, help="A/report.json")
     c.add_argument("b", type=Path, help="B/report.json")
@@ -200,9 +227,32 @@ def _agent_factory(args: argparse.Namespace) -> Any:
         path = args.decisions
         ReplayAgent(path)  # validate now, in the parent
         return lambda: ReplayAgent(path)
-    mode, validate = args.router, not args.no_validate
-    RouterAgent(mode, validate)  # fail early on a bad configuration
-    return lambda: RouterAgent(mode, validate)
+    mode, validate, llm = args.router, not args.no_validate, _llm_overrides(args)
+    try:
+        RouterAgent(mode, validate, llm=llm)  # fail early on a bad configuration
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        flag = {
+            "timeout_s": "--llm-timeout",
+            "max_retries": "--llm-retries",
+            "max_tokens": "--llm-max-tokens",
+        }
+        name = flag.get(str(first["loc"][0]), str(first["loc"][0]))
+        raise BenchInputError(f"{name}: {first['msg']}") from exc
+    return lambda: RouterAgent(mode, validate, llm=llm)
+
+
+def _llm_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The LLMConfig fields the command line sets (only with --router llm)."""
+    given = {
+        "timeout_s": args.llm_timeout,
+        "max_retries": args.llm_retries,
+        "max_tokens": args.llm_max_tokens,
+    }
+    out = {k: v for k, v in given.items() if v is not None}
+    if out and args.router != "llm":
+        raise BenchInputError("--llm-timeout / --llm-retries / --llm-max-tokens need --router llm")
+    return out
 
 
 def run_agent(args: argparse.Namespace) -> int:
@@ -243,7 +293,7 @@ def run_agent(args: argparse.Namespace) -> int:
     shared = tempfile.TemporaryDirectory(prefix="cogreal-bench-bank-")
     bank_dir = Path(shared.name)
     case_rows, replay_rows, t_cases, t_replay = _run_all(
-        [*main, *policy], eps, refs, scenes, make_agent, args, progress, bank_dir
+        [*main, *policy], eps, refs, scenes, make_agent, args, progress, bank_dir, journal=args.journal
     )
     base_rows: dict[str, tuple[list[dict[str, Any]], list[dict[str, Any]]]] = {}
     t_base = time.perf_counter()
@@ -358,6 +408,7 @@ def _run_all(
     args: argparse.Namespace,
     progress: bool,
     bank_dir: Path | None = None,
+    journal: Path | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], float, float]:
     from ._replay import CONDITIONS
     from ._run import OBJECT_LISTS, EpisodeItem, ReferringItem, WorkItem, outcome_row, run_cases
@@ -373,6 +424,7 @@ def _run_all(
             embeddings=args.embeddings,
             bank_dir=bank_dir,
             revalidate=not getattr(args, "no_revalidate", False),
+            journal=journal,
         )
         if cases
         else ([], 0.0)
