@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "router"))
 
 from llama_server import MODEL_ALIAS, available, llama_server  # noqa: E402
@@ -118,8 +119,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--llm-timeout", type=float, default=120.0, help="seconds per model request")
     ap.add_argument("--llm-retries", type=int, default=1, help="retries after a failed or off-schema answer")
     ap.add_argument("--llm-max-tokens", type=int, default=384)
-    ap.add_argument("--n-ctx", type=int, default=4096, help="the model server's context window")
-    ap.add_argument("--threads", type=int, default=2, help="the model server's threads")
+    ap.add_argument(
+        "--n-ctx",
+        type=int,
+        default=8192,
+        help="the model server's context window (the prompt is ~4k Gemma tokens: at 4096 llama.cpp cuts the "
+        "answer to a few tokens)",
+    )
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="the model server's threads (on a loaded machine 2 threads on 2 cores wait on each other: "
+        "requests of minutes)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "llm_path")
     ap.add_argument("--fresh", action="store_true", help="delete the journal first (else resume after it)")
     ap.add_argument("--summarize", action="store_true", help="only write llm_path.json from the journal")
@@ -166,12 +179,15 @@ def main(argv: list[str] | None = None) -> int:
                    "--llm-retries", str(args.llm_retries), "--llm-max-tokens", str(args.llm_max_tokens)]  # fmt: skip
             with (args.out / "bench_agent.log").open("ab") as log:
                 proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-                rc = proc.wait()
+                try:
+                    rc = proc.wait()
+                finally:  # the benchmark stops before the server does (else its last cases meet no server)
+                    if proc.poll() is None:
+                        proc.terminate()
+                        proc.wait(60)
             status = "complete" if rc == 0 else f"bench agent exited {rc}"
     except KeyboardInterrupt:
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            proc.wait(30)
+        pass
     finally:
         meta.update(
             status=status,

@@ -77,3 +77,9 @@ class RouterRuntimeError(RouterError, RuntimeError):
 
     code = "router_runtime_error"
     http_status = 500
+
+
+class LLMModelError(RouterRuntimeError):
+    """The local model server's weights are missing or do not match their pinned hashes (install time)."""
+
+    code = "llm_model_unavailable"

@@ -56,6 +56,8 @@ class LLMCall(BaseModel):
     ms: float = Field(ge=0.0)
     outcome: CallOutcome
     detail: str = ""
+    prompt_tokens: int | None = Field(default=None, ge=0, description="the server's usage, when it says")
+    completion_tokens: int | None = Field(default=None, ge=0)
 
 
 def _outcome(exc: LLMError) -> CallOutcome:
@@ -66,6 +68,19 @@ def _outcome(exc: LLMError) -> CallOutcome:
     if isinstance(exc, LLMResponseError):
         return "schema_invalid"
     return "http_error"
+
+
+def _usage(data: dict[str, Any]) -> dict[str, int]:
+    """``usage.prompt_tokens`` / ``completion_tokens`` when the server reports them (non-negative ints)."""
+    usage = data.get("usage") if isinstance(data, dict) else None
+    if not isinstance(usage, dict):
+        return {}
+    out = {}
+    for k in ("prompt_tokens", "completion_tokens"):
+        v = usage.get(k)
+        if isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 10_000_000:
+            out[k] = v
+    return out
 
 
 class LLMOutput(BaseModel):
@@ -261,10 +276,17 @@ class LLMRouter:
                 continue
             ms = (time.perf_counter() - t_req) * 1000
             model_ms += ms
+            tokens = _usage(data)
             try:
+                self._check_finish(data, tokens)
                 decision = self._decision(data, tool)
+            except LLMContextOverflowError as exc:
+                self.calls.append(
+                    LLMCall(ms=ms, outcome="context_overflow", detail=exc.reason[:200], **tokens)
+                )
+                raise  # a longer prompt (the error fed back) would be cut sooner: fall back at once
             except LLMResponseError as exc:
-                self.calls.append(LLMCall(ms=ms, outcome="schema_invalid", detail=exc.reason[:200]))
+                self.calls.append(LLMCall(ms=ms, outcome="schema_invalid", detail=exc.reason[:200], **tokens))
                 last = exc
                 messages = [
                     *messages,
@@ -275,7 +297,7 @@ class LLMRouter:
                     },
                 ]
                 continue
-            self.calls.append(LLMCall(ms=ms, outcome="ok"))
+            self.calls.append(LLMCall(ms=ms, outcome="ok", **tokens))
             return LLMOutput(
                 decision=decision,
                 overflow=ctx.overflow,
@@ -310,6 +332,27 @@ class LLMRouter:
         except ValueError as exc:
             raise LLMResponseError("the completion is not JSON", field="llm") from exc
         return data
+
+    def _check_finish(self, data: dict[str, Any], tokens: dict[str, int]) -> None:
+        """An answer the server cut short (``finish_reason: length``): by the context window when it got
+        fewer tokens than ``max_tokens`` asked for (llama.cpp shortens the answer to fit the window
+        instead of refusing the prompt; a retry's longer prompt cannot help), else by ``max_tokens``."""
+        try:
+            finish = data["choices"][0].get("finish_reason")
+        except (KeyError, IndexError, TypeError, AttributeError):
+            return  # _decision names the missing choice
+        if finish != "length":
+            return
+        got = tokens.get("completion_tokens")
+        if got is not None and got < self.config.max_tokens:
+            raise LLMContextOverflowError(
+                f"the context window cut the answer at {got} tokens (prompt {tokens.get('prompt_tokens', '?')} "
+                f"tokens, max_tokens {self.config.max_tokens})",
+                field="context",
+            )
+        raise LLMResponseError(
+            f"the answer was cut at max_tokens ({self.config.max_tokens})", field="max_tokens"
+        )
 
     @staticmethod
     def _decision(data: dict[str, Any], tool: str | None) -> Decision:

@@ -134,6 +134,12 @@ class RouterAgent:
             extra={"llm": self._path(res)} if self._llm is not None else {},
         )
 
+    def close(self) -> None:
+        """Close the LLM client (if one was opened)."""
+        if self._llm is not None:
+            self._llm.close()
+            self._llm = None
+
     def _path(self, res: Any) -> dict[str, Any]:
         """What the LLM path did on this case: each request (ms, outcome) and the case's class."""
         calls = self._llm.take_calls()

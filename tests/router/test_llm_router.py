@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -14,9 +15,13 @@ from fastapi.responses import JSONResponse
 from router_scenes import room
 from test_ptt import _Server
 
+import eval_corpus
+from eval_corpus import load_scenes
+from eval_corpus._cases import load_cases
 from router import (
     Grounding,
     LLMConfig,
+    LLMRouter,
     Ray,
     Router,
     RouterConfig,
@@ -26,6 +31,7 @@ from router import (
 )
 from router._grounding import GroundedReference
 from router._linking import LabelIndex
+from sandbox import RouterAgent, run_cases
 from scene_model import make_snapshot
 
 MODEL = "Qwen/Qwen3-VL-8B-Instruct"
@@ -75,14 +81,19 @@ def openai_app(s: Scripted) -> FastAPI:
         if isinstance(answer, tuple) and answer[0] == "sleep":
             time.sleep(answer[1])
             answer = answer[2]
+        finish, usage = "stop", {"prompt_tokens": 900, "completion_tokens": 20}
+        if isinstance(answer, tuple) and answer[0] == "cut":  # ('cut', completion_tokens, message)
+            finish, usage = "length", {"prompt_tokens": 4090, "completion_tokens": answer[1]}
+            answer = answer[2]
         return JSONResponse(
             content={
                 "id": "x",
                 "object": "chat.completion",
                 "model": MODEL,
                 "choices": [
-                    {"index": 0, "message": {"role": "assistant", **answer}, "finish_reason": "stop"}
+                    {"index": 0, "message": {"role": "assistant", **answer}, "finish_reason": finish}
                 ],
+                "usage": {**usage, "total_tokens": sum(usage.values())},
             }
         )
 
@@ -287,3 +298,85 @@ def test_serialization_budget_and_overflow() -> None:
         sum(1 for i in chairs.object_ids if scene.object(i).label == "chair") < n_chairs
     )  # type: ignore[union-attr]
     assert chairs.overflow
+
+
+def test_each_request_is_recorded_with_its_outcome(server: tuple[str, Scripted]) -> None:
+    """The benchmark's per-request record: every attempt's outcome and time, taken once."""
+    url, s = server
+    s.answers.clear()
+    s.requests.clear()
+    cfg = LLMConfig(base_url=url, timeout_s=5.0, max_retries=2)
+    lr = LLMRouter(cfg)
+    s.answers += [
+        {"content": '{"kind": "teleport"}'},
+        ("status", 503),
+        content({"kind": "tool_call", "name": "navigate_to", "arguments": {"object_id": 20}}),
+    ]
+    with Router(RouterConfig(mode="llm", llm=cfg), llm=lr) as r:
+        res = r.route(RouterInput(utterance="go to the sofa"), scene=room())
+        assert res.stage == "llm"
+        calls = lr.take_calls()
+        assert [c.outcome for c in calls] == ["schema_invalid", "http_error", "ok"]
+        assert all(c.ms > 0 for c in calls) and "teleport" not in calls[1].detail
+        assert lr.take_calls() == []  # taken once
+        s.answers += [("status", 400, "Requested tokens (5000) exceed context window of 4096")]
+        res = r.route(RouterInput(utterance="go to the sofa"), scene=room())
+        assert res.fallback is not None
+        assert [c.outcome for c in lr.take_calls()] == ["context_overflow"]
+
+
+def test_bench_rows_name_the_path_of_each_case(server: tuple[str, Scripted]) -> None:
+    """``cogreal bench agent --router llm``: each case's row says what the LLM path did and carries its
+    requests; the LLM settings come from the typed overrides, not the environment."""
+    url, s = server
+    s.answers.clear()
+    s.requests.clear()
+    root = Path(eval_corpus.__file__).parent
+    scenes = load_scenes(root / "scenes")
+    cases = load_cases(root / "cases.jsonl")[::97][:4]
+    llm = {"base_url": url, "model": MODEL, "timeout_s": 5.0, "max_retries": 1}
+    agents: list[RouterAgent] = []
+
+    def agent() -> RouterAgent:
+        agents.append(RouterAgent("llm", llm=llm))
+        return agents[-1]
+
+    try:
+        outs, _ = run_cases(cases, scenes, agent, workers=1, progress=False)
+    finally:
+        for a in agents:
+            a.close()
+    seen = set()
+    for o in outs:
+        path = o.extra["llm"]  # type: ignore[union-attr]
+        seen.add(path["case"])
+        if path["case"] == "pre_router":
+            assert path["calls"] == []
+        else:  # nothing scripted: every answer is 'garbage', retried once, then the rules answer
+            assert path["case"] == "fallback:schema_invalid", o
+            assert [c["outcome"] for c in path["calls"]] == ["schema_invalid"] * 2
+    assert "fallback:schema_invalid" in seen
+    assert s.requests and all(r["model"] == MODEL for r in s.requests)
+
+
+def test_an_answer_cut_by_the_context_window_is_an_overflow(server: tuple[str, Scripted]) -> None:
+    """llama.cpp shortens the answer to what is left of the window rather than refusing the prompt:
+    finish_reason 'length' with fewer tokens than max_tokens is a context overflow (no retry); cut at
+    max_tokens, it is an off-schema answer (retried)."""
+    url, s = server
+    s.answers.clear()
+    s.requests.clear()
+    cfg = LLMConfig(base_url=url, timeout_s=5.0, max_retries=1, max_tokens=384)
+    lr = LLMRouter(cfg)
+    with Router(RouterConfig(mode="llm", llm=cfg), llm=lr) as r:
+        s.answers += [("cut", 3, {"content": "[ {"})]
+        res = r.route(RouterInput(utterance="go to the sofa"), scene=room())
+        assert res.stage == "rules" and res.fallback is not None and "LLMContextOverflowError" in res.fallback
+        calls = lr.take_calls()
+        assert [c.outcome for c in calls] == ["context_overflow"] and len(s.requests) == 1
+        assert (calls[0].prompt_tokens, calls[0].completion_tokens) == (4090, 3)
+        ok = content({"kind": "tool_call", "name": "navigate_to", "arguments": {"object_id": 20}})
+        s.answers += [("cut", 384, {"content": '{"kind": "tool_call", "name": "navigate_to", "argu'}), ok]
+        res = r.route(RouterInput(utterance="go to the sofa"), scene=room())
+        assert res.stage == "llm" and res.decision.kind == "tool_call"
+        assert [c.outcome for c in lr.take_calls()] == ["schema_invalid", "ok"]
