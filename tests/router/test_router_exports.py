@@ -5,7 +5,7 @@ import router
 ROUTER_EXPORTS = {
     "ASRConfig", "ASRError", "ASRNotConfiguredError", "Agent", "AgentResult", "ClarifyDecision", "ClarifyReason",
     "ConfirmDecision", "ConfirmationGate", "DECISION_KINDS", "Decision", "GateOutcome", "GateStatus",
-    "GroundedReference", "Grounding", "HistoryTurn", "LLMConfig", "LLMError", "LLMOutput",
+    "GroundedReference", "Grounding", "HistoryTurn", "LLMCall", "LLMConfig", "LLMError", "LLMOutput",
     "LLMContextOverflowError", "LLMResponseError", "LLMRouter", "LLMTimeoutError", "MISSION_NAMES", "MissionArguments", "MissionDecision",
     "NoCallDecision", "PRESETS", "PostValidator", "Ray", "RayHit", "Redirect", "RefuseDecision", "RouteResult",
     "Router", "RouterConfig", "RouterError", "RouterInput", "RouterInputError", "RouterRuntimeError",
