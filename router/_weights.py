@@ -6,8 +6,11 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import shutil
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
+
+from ._errors import RouterError
 
 
 def sha256_file(path: Path) -> str:
@@ -37,3 +40,14 @@ def concat_verified(parts: Sequence[tuple[Path, str]], target: Path, sha256: str
                 shutil.copyfileobj(f, out, 1 << 20)
     got = sha256_file(target)
     return None if got == sha256 else f"the assembled {target.name} has SHA-256 {got}, not the pinned one"
+
+
+def install(label: str, assemble: Callable[[], Path]) -> int:
+    """An install-time step of ``python -m router.fetch_*``: assemble, print where; a router error's
+    reason on stderr and exit status 1."""
+    try:
+        print(f"{label}: {assemble()}")
+    except RouterError as exc:
+        print(f"error: {exc.reason}", file=sys.stderr)
+        return 1
+    return 0

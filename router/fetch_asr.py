@@ -3,10 +3,12 @@ into ``$COGREAL_MODEL_DIR`` or ``var/models`` (install time, pinned hashes; noth
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Sequence
 
-from ._whisper import WHISPER_MODELS, ASRModelError, assemble_whisper
+from ._weights import install
+from ._whisper import WHISPER_MODELS, assemble_whisper
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -15,11 +17,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if size not in WHISPER_MODELS:
             print(f"error: unknown model {size!r} (known: {', '.join(WHISPER_MODELS)})", file=sys.stderr)
             return 2
-        try:
-            print(f"whisper-{size}: {assemble_whisper(size)}")
-        except ASRModelError as exc:
-            print(f"error: {exc.reason}", file=sys.stderr)
-            return 1
+        rc = install(f"whisper-{size}", functools.partial(assemble_whisper, size))
+        if rc:
+            return rc
     return 0
 
 

@@ -7,20 +7,15 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from ._errors import LLMModelError
 from ._gguf import assemble_gguf
+from ._weights import install
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     if list(sys.argv[1:] if argv is None else argv):
         print("usage: python -m router.fetch_llm", file=sys.stderr)
         return 2
-    try:
-        print(f"gemma3-270m: {assemble_gguf()}")
-    except LLMModelError as exc:
-        print(f"error: {exc.reason}", file=sys.stderr)
-        return 1
-    return 0
+    return install("gemma3-270m", assemble_gguf)
 
 
 if __name__ == "__main__":

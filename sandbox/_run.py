@@ -9,16 +9,17 @@ row files read: the only place they become dicts."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TypeAlias
+from typing import Any, Literal, TextIO, TypeAlias
 
 from eval_corpus import EvalScene
 from eval_corpus._cases import Case, Episode, FloorPointGrounding, ReferringCase
@@ -345,28 +346,32 @@ def run_cases(
     cases already in it are not run again (a killed run resumes where it stopped)."""
     done = read_journal(journal) if journal is not None else {}
     todo = [c for c in cases if not (isinstance(c, Case) and c.id in done)]
-    if journal is not None:
-        out, wall = _run_journaled(
+    with contextlib.ExitStack() as stack:
+        sink = None
+        if journal is not None:
+            sink = _journal_sink(stack.enter_context(_open_journal(journal)))
+            chunk = 1  # each case is written as soon as it is scored
+        out, wall = _run_items(
             todo,
-            journal,
             scenes,
             make_agent,
             workers,
             progress,
             workdir,
+            chunk,
             desc,
             embeddings,
             bank_dir,
             revalidate,
+            sink,
         )
-        results: list[Outcome] = [*done.values(), *out]
-        pos = {item_key(c): i for i, c in enumerate(cases)}
-        results = [r for r in results if outcome_key(r) in pos]
-        results.sort(key=lambda r: pos[outcome_key(r)])
-        return results, wall
-    return _run_items(
-        cases, scenes, make_agent, workers, progress, workdir, chunk, desc, embeddings, bank_dir, revalidate
-    )
+    if not done:
+        return out, wall
+    results: list[Outcome] = [*done.values(), *out]
+    pos = {item_key(c): i for i, c in enumerate(cases)}
+    results = [r for r in results if outcome_key(r) in pos]
+    results.sort(key=lambda r: pos[outcome_key(r)])
+    return results, wall
 
 
 def read_journal(path: Path) -> dict[str, CaseOutcome]:
@@ -387,47 +392,25 @@ def read_journal(path: Path) -> dict[str, CaseOutcome]:
     return out
 
 
-def _run_journaled(
-    cases: Sequence[WorkItem],
-    journal: Path,
-    scenes: dict[str, EvalScene],
-    make_agent: Callable[[], Agent],
-    workers: int,
-    progress: bool,
-    workdir: Path | None,
-    desc: str,
-    embeddings: bool,
-    bank_dir: Path | None,
-    revalidate: bool,
-) -> tuple[list[Outcome], float]:
-    """One item per chunk, each outcome appended to ``journal`` when it arrives."""
-    journal.parent.mkdir(parents=True, exist_ok=True)
-    torn = journal.is_file() and journal.stat().st_size > 0 and not journal.read_bytes().endswith(b"\n")
-    with journal.open("a", encoding="utf-8") as f:
+@contextlib.contextmanager
+def _open_journal(path: Path) -> Iterator[TextIO]:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torn = path.is_file() and path.stat().st_size > 0 and not path.read_bytes().endswith(b"\n")
+    with path.open("a", encoding="utf-8") as f:
         if torn:  # a killed run's half line stays a line of its own (read_journal skips it)
             f.write("\n")
+        yield f
 
-        def sink(outs: list[Outcome]) -> None:
-            for o in outs:
-                if isinstance(o, CaseOutcome):
-                    f.write(json.dumps(outcome_row(o)) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
 
-        return _run_items(
-            cases,
-            scenes,
-            make_agent,
-            workers,
-            progress,
-            workdir,
-            1,
-            desc,
-            embeddings,
-            bank_dir,
-            revalidate,
-            sink,
-        )
+def _journal_sink(f: TextIO) -> Callable[[list[Outcome]], None]:
+    def sink(outs: list[Outcome]) -> None:
+        for o in outs:
+            if isinstance(o, CaseOutcome):
+                f.write(json.dumps(outcome_row(o)) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+    return sink
 
 
 def _run_items(

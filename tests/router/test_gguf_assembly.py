@@ -9,8 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from router import fetch_llm
 from router._errors import LLMModelError
 from router._gguf import GEMMA3_270M, GGUFSpec, assemble_gguf, gguf_missing, gguf_path
+from router._weights import install
 
 
 def _packages(tmp: Path, monkeypatch: pytest.MonkeyPatch, chunks: list[bytes]) -> GGUFSpec:
@@ -58,3 +60,13 @@ def test_a_bad_or_missing_part_leaves_nothing(tmp_path: Path, monkeypatch: pytes
 def test_the_pinned_model() -> None:
     assert GEMMA3_270M.filename == "gemma-3-270m-q4_k_m.gguf" and len(GEMMA3_270M.parts) == 4
     assert all(len(sha) == 64 for _, _, sha in GEMMA3_270M.parts) and GEMMA3_270M.size > 200_000_000
+
+
+def test_the_install_step_reports_a_failure(capsys: pytest.CaptureFixture[str]) -> None:
+    def broken() -> Path:
+        raise LLMModelError("part 2 does not match its pinned SHA-256", field="model")
+
+    assert install("gemma3-270m", broken) == 1
+    assert "part 2 does not match" in capsys.readouterr().err
+    assert install("x", lambda: Path("/m/x.gguf")) == 0 and "x: /m/x.gguf" in capsys.readouterr().out
+    assert fetch_llm.main(["extra"]) == 2
