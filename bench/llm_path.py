@@ -13,7 +13,8 @@ run keeps what it measured and the next run resumes after it (``--fresh`` starts
 - per case, what the path did: ``llm_decided``, ``post_validator_repaired``, ``post_validator_rejected``,
   ``fallback:<cause>`` (the rules answered; cause of the last request: ``timeout``, ``schema_invalid``,
   ``context_overflow``, ``http_error``), ``pre_router`` (no request made);
-- per request (each attempt): its outcome and latency p50 / p90;
+- per request (each attempt): its outcome (``schema_invalid`` split into cut at ``max_tokens`` and
+  off-schema), latency p50 / p90 and the prompt's tokens as the server counted them;
 - the load average sampled every 30 s while it ran.
 
 At 270M the routing accuracy means nothing (it is not reported); this measures the path. A benchmark,
@@ -73,6 +74,17 @@ def summarize(out: Path, meta: dict[str, Any]) -> dict[str, Any]:
         "context_budget_overflow": sum(bool(p.get("context_budget_overflow")) for p in paths),
         "requests": len(calls),
         "per_request": dict(sorted(Counter(c["outcome"] for c in calls).items())),
+        "schema_invalid_kinds": dict(
+            Counter(
+                "cut_at_max_tokens" if "cut at max_tokens" in c["detail"] else "off_schema"
+                for c in calls
+                if c["outcome"] == "schema_invalid"
+            )
+        ),
+        "prompt_tokens": {
+            "p50": _pct([c["prompt_tokens"] for c in calls if c.get("prompt_tokens") is not None], 50),
+            "max": _pct([c["prompt_tokens"] for c in calls if c.get("prompt_tokens") is not None], 100),
+        },
         "request_ms": {
             "p50": _pct([c["ms"] for c in calls], 50),
             "p90": _pct([c["ms"] for c in calls], 90),

@@ -43,8 +43,11 @@ def _port() -> int:
 
 
 @contextlib.contextmanager
-def llama_server(n_ctx: int = 4096, threads: int = 2, log: Path | None = None) -> Iterator[str]:
-    """Start the server; yields its ``/v1`` base URL."""
+def llama_server(n_ctx: int = 8192, threads: int = 1, log: Path | None = None) -> Iterator[str]:
+    """Start the server; yields its ``/v1`` base URL. One thread: on a machine loaded beyond its cores,
+    two threads on two cores wait on each other at every step (requests of minutes, measured); 8192
+    tokens of context: the router's prompts measure 2-4k Gemma tokens, and at 4096 llama.cpp cuts the
+    answer to what is left."""
     port = _port()
     cmd = [
         sys.executable, "-m", "llama_cpp.server", "--model", str(model_path()), "--model_alias", MODEL_ALIAS,

@@ -54,7 +54,7 @@ def _warm_up(url: str) -> None:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     log = Path(tmp_path_factory.mktemp("llama")) / "server.log"
-    with llama_server(n_ctx=4096, log=log) as url:
+    with llama_server(log=log) as url:
         _warm_up(url)
         yield url
 
