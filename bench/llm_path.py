@@ -159,7 +159,10 @@ def main(argv: list[str] | None = None) -> int:
         "llm_retries": args.llm_retries,
         "llm_max_tokens": args.llm_max_tokens,
     }
-    if args.summarize:
+    if args.summarize:  # keeps the last run's status, wall time and load average
+        old = args.out / "llm_path.json"
+        last = json.loads(old.read_text()) if old.is_file() else {}
+        meta.update({k: last[k] for k in ("status", "wall_s_this_run", "loadavg_1m") if k in last})
         result = summarize(args.out, meta)
         (args.out / "llm_path.json").write_text(json.dumps(result, indent=2) + "\n")
         print(json.dumps(result, indent=2))
