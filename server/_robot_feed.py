@@ -13,10 +13,9 @@ pose that ends a motion is always sent, one interval late at most.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 
-from tools import Event, ToolContext
+from tools import Event, Subscribers, ToolContext
 
 _MIN_MOVE_M = 0.005  # below this (and a milliradian of turn) the pose did not move
 _MIN_TURN_RAD = 0.001
@@ -33,20 +32,14 @@ class RobotPoseFeed:
         self._sent: tuple[float, float, float, bool] | None = None
         self._sent_at = -math.inf
         self.published = 0
-        self._lock = threading.Lock()
-        self._subscribers: dict[int, Callable[[Event], None]] = {}
-        self._next = 0
+        self._subscribers = Subscribers()
 
     def subscribe(self, callback: Callable[[Event], None]) -> int:
         """``callback(event)`` for each sample (``seq`` 0: not an event-log entry); a handle."""
-        with self._lock:
-            self._next += 1
-            self._subscribers[self._next] = callback
-            return self._next
+        return self._subscribers.add(callback)
 
     def unsubscribe(self, handle: int) -> None:
-        with self._lock:
-            self._subscribers.pop(handle, None)
+        self._subscribers.remove(handle)
 
     def tick(self) -> bool:
         """Publish the pose if it changed and the interval has passed; whether it published."""
@@ -70,9 +63,7 @@ class RobotPoseFeed:
             "mission_id": state.mission_id,
         }
         event = Event(seq=0, type="robot", session_id=None, timestamp=now, data=data)
-        with self._lock:
-            subscribers = list(self._subscribers.values())
-        for callback in subscribers:
+        for callback in self._subscribers.now():
             callback(event)
         self._sent, self._sent_at = cur, now
         self.published += 1

@@ -53,7 +53,7 @@ from ._errors import (
     VLMError,
     VLMNotConfiguredError,
 )
-from ._events import Clock, Event, EventBus, EventSource, SimClock, WallClock
+from ._events import Clock, Event, EventBus, EventSource, SimClock, Subscribers, WallClock
 from ._events_durable import DurableEventBus, server_context
 from ._execute import execute, run_validated, validate_arguments
 from ._mission_plan import revalidate_proposal
@@ -158,6 +158,7 @@ __all__ = [
     "SpatialQueryResult",
     "StartMissionArgs",
     "StoreFailureError",
+    "Subscribers",
     "ToolAnnotations",
     "ToolArgumentError",
     "ToolConfig",

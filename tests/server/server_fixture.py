@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,3 +57,13 @@ def serve(app: FastAPI, ctx: ToolContext, loop: str = "auto") -> Iterator[Live]:
             yield Live(url=url, app=app, ctx=ctx)
     finally:
         ctx.store.close()
+
+
+def sse_events(lines: Iterable[str]) -> Iterator[tuple[str, dict[str, object]]]:
+    """(event name, decoded data) for each ``data:`` line of a server-sent event stream."""
+    event = ""
+    for line in lines:
+        if line.startswith("event: "):
+            event = line[7:]
+        elif line.startswith("data: "):
+            yield event, json.loads(line[6:])

@@ -8,7 +8,7 @@ import threading
 
 import pytest
 from live_http import wait_until
-from server_fixture import AGENT, OPERATOR, VIEWER, Live
+from server_fixture import AGENT, OPERATOR, VIEWER, Live, sse_events
 
 import tools
 from router import RouterInputError, RouterRuntimeError
@@ -133,12 +133,8 @@ def test_session_state_is_the_owners_and_streamed_as_events(live: Live) -> None:
             c.stream("GET", "/v1/events", params={"session_id": "vr", "limit": 2}) as r,
         ):
             opened.set()  # the answer's headers are back: the server has subscribed this stream
-            event = None
-            for line in r.iter_lines():
-                if line.startswith("event: "):
-                    event = line[7:]
-                elif line.startswith("data: "):
-                    got.append({"event": event, **json.loads(line[6:])})
+            for event, data in sse_events(r.iter_lines()):  # each as it arrives (others poll got)
+                got.append({"event": event, **data})
 
     opened = threading.Event()
     th = threading.Thread(target=listen)
@@ -179,12 +175,8 @@ def test_scene_versions_and_mission_updates_are_streamed(live: Live) -> None:
     def listen() -> None:
         with live.client(OPERATOR) as c, c.stream("GET", "/v1/events", params={"limit": 6}) as r:
             opened.set()
-            event = ""
-            for line in r.iter_lines():
-                if line.startswith("event: "):
-                    event = line[7:]
-                elif line.startswith("data: "):
-                    got.append((event, json.loads(line[6:])))
+            for item in sse_events(r.iter_lines()):  # each as it arrives (others poll got)
+                got.append(item)
 
     def announced(version: int) -> bool:
         return any(

@@ -4,7 +4,6 @@ that may open the stream, only when asked for (``robot=true``)."""
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import threading
 from pathlib import Path
@@ -13,7 +12,7 @@ import httpx
 import pytest
 from live_http import wait_until
 from scene_fixture import publish
-from server_fixture import OPERATOR, VIEWER, Live
+from server_fixture import OPERATOR, VIEWER, Live, sse_events
 
 from scene_model import open_store
 from server._robot_feed import RobotPoseFeed
@@ -75,12 +74,8 @@ def test_a_pose_that_is_not_finite_is_never_sent(ctx: ToolContext, monkeypatch: 
 def _stream(live: Live, headers: dict[str, str], params: dict[str, object], got: list[tuple[str, dict[str, object]]], opened: threading.Event) -> None:  # fmt: skip
     with live.client(headers) as c, c.stream("GET", "/v1/events", params=params) as r:
         opened.set()
-        event = ""
-        for line in r.iter_lines():
-            if line.startswith("event: "):
-                event = line[7:]
-            elif line.startswith("data: "):
-                got.append((event, json.loads(line[6:])))
+        for item in sse_events(r.iter_lines()):  # each as it arrives
+            got.append(item)
 
 
 def test_robot_events_reach_a_viewer_over_http_only_when_asked(live: Live) -> None:

@@ -15,7 +15,7 @@ TOOLS_EXPORTS = {
     "ResolvedRef", "ResultModel", "RobotGateway", "RobotState", "RobotUnavailableError", "SafetyConfig", "SceneEmptyError",
     "SceneSummaryArgs", "SceneSummaryResult", "SceneView", "SearchConfig", "SessionState",
     "SetViewpointArgs", "SimClock", "SimRobotConfig", "SpatialQueryArgs",
-    "SpatialQueryResult", "StartMissionArgs", "StoreFailureError", "ToolAnnotations", "ToolArgumentError",
+    "SpatialQueryResult", "StartMissionArgs", "StoreFailureError", "Subscribers", "ToolAnnotations", "ToolArgumentError",
     "ToolConfig", "ToolContext", "ToolError", "ToolKind", "ToolRuntimeError", "ToolSpec",
     "UnknownMemoryError", "UnknownMissionError", "UnknownObjectIdError", "UnknownPlaceError",
     "UnknownProposalError", "UnknownSceneVersionError", "UnknownToolError", "UnresolvableObjectError",
