@@ -14,7 +14,6 @@ from typing import Any
 from ._args import NavigateToArgs, StartMissionArgs
 from ._context import ToolContext
 from ._errors import (
-    NoFreeGoalError,
     NoPathError,
     NotLocalizedError,
     ProposalStateError,
@@ -26,6 +25,7 @@ from ._planning import grid_for, plan_path, reachable, start_cells
 from ._results import PathPoint, Proposal, Waypoint
 from ._types import Pose2D, ResolvedRef
 from ._view import SceneView
+from ._viewpoints import viewpoints
 
 _INSPECT_VIEWS = 3
 _REINSPECT_STANDOFF_M = 0.9
@@ -135,18 +135,20 @@ def plan(
             cur = goal
         else:
             standoff = cfg.default_standoff_m if args.mission == "inspect" else _REINSPECT_STANDOFF_M
-            views = _views_around(obj, standoff, view, ctx, cur, field, legs)
-            for k, g in enumerate(views):
+            views = viewpoints(
+                obj, standoff, view, cfg, cur, count=_INSPECT_VIEWS, field=field, accept=legs.reachable
+            )
+            for k, v in enumerate(views):
                 waypoints.append(
                     legs.object_goal(
-                        g,
+                        v.pose,
                         field,
                         target=ref,
-                        standoff_m=standoff,
+                        standoff_m=round(v.standoff_m, 3),
                         note=f"{args.mission} {obj.label} {obj.id}: view {k + 1}/{len(views)}",
                     )
                 )
-            cur = views[-1]
+            cur = views[-1].pose
     if args.mission == "patrol" and start is not None:
         home, note = _home(legs, start)
         waypoints.append(legs.object_goal(home, "target_ids", note=note))
@@ -173,36 +175,6 @@ def _home(legs: _Legs, start: Pose2D) -> tuple[Pose2D, str]:
     x, y = grid.center(best)
     d = math.hypot(x - start.x, y - start.y)
     return Pose2D(x=x, y=y, yaw=start.yaw), f"back next to the start ({d:.2f} m from it, on free floor)"
-
-
-def _views_around(
-    obj: Any, standoff: float, view: SceneView, ctx: ToolContext, cur: Pose2D | None, field: str, legs: _Legs
-) -> list[Pose2D]:
-    """Up to three free, reachable viewpoints spread around the object (at least one, else
-    NoFreeGoalError / NoPathError)."""
-    cx, cy = obj.centroid[0], obj.centroid[1]
-    base = math.atan2(cur.y - cy, cur.x - cx) if cur is not None else 0.0
-    out: list[Pose2D] = []
-    unreachable: NoPathError | None = None
-    for k in range(_INSPECT_VIEWS):
-        a = base + 2 * math.pi * k / _INSPECT_VIEWS
-        hint = Pose2D(x=cx + 10 * math.cos(a), y=cy + 10 * math.sin(a), yaw=0.0)
-        try:
-            g = standoff_goal(
-                obj, standoff, view, ctx.config, hint, angles=8, field=field, accept=legs.reachable
-            )
-        except NoPathError as exc:
-            unreachable = exc
-            continue
-        except NoFreeGoalError:
-            continue
-        if all(math.hypot(g.x - o.x, g.y - o.y) > 0.3 for o in out):
-            out.append(g)
-    if not out:
-        if unreachable is not None:
-            raise unreachable
-        raise NoFreeGoalError(f"no free viewpoint around object {obj.id} at {standoff} m", field=field)
-    return out
 
 
 def replan(ctx: ToolContext, p: Proposal) -> tuple[list[Waypoint], list[ResolvedRef], list[str], int]:

@@ -13,26 +13,21 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import BaseModel, ConfigDict, Field
 
 from mapper._geometry import look_at
 from mapper.datasets import Intrinsics, SyntheticRenderer
 from scene_model import SceneLayout
 
+from .._config import CameraSpec
+
 F64 = npt.NDArray[np.float64]
 
 
-class CameraConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    width: int = Field(default=160, ge=16, le=1920)
-    height: int = Field(default=120, ge=12, le=1080)
-    hfov_deg: float = Field(default=75.0, gt=10.0, lt=170.0)
-    height_m: float = Field(default=1.0, gt=0.05, le=3.0, description="above the floor")
-    pitch_deg: float = Field(default=20.0, ge=-45.0, le=80.0, description="down from horizontal")
+class CameraConfig(CameraSpec):
+    """The camera the peers render (``tools._config.CameraSpec``: what the tools' viewpoint planner assumes)."""
 
     def intrinsics(self) -> Intrinsics:
-        f = self.width / 2 / math.tan(math.radians(self.hfov_deg) / 2)
+        f = self.focal_px
         return Intrinsics(
             width=self.width,
             height=self.height,
