@@ -1,12 +1,21 @@
 """Reinspect missions' before / after: the object's per-object quality (the Scene Model's
 ``quality.psnr_db``, ``quality.views``, ``coverage``, computed by the mapper) when the mission
-starts, and again in the first Scene Model version that fused views taken after the robot arrived.
+starts, and again in the map that holds the frames the robot took at the mission's viewpoints.
 
-"Fused views taken after it arrived" is read from the Scene Model alone: a version newer than the
-one current at arrival whose object has a newer ``quality.last_observed`` (or a different view
-count) than at the start. Nothing is retried: a mission that ends other than ``arrived`` reports
-``mission_failed`` with the mission's cause; no such version within ``wait_s`` of arrival reports
-``not_remeasured`` (the views were taken but the map did not show them: our stack's).
+"The map that holds them" is read from the Scene Model: the mapper stamps a version's robot pose
+with the capture time of the newest frame it has fused, so the first version whose
+``robot.timestamp`` is at or after the mission's end (its arrival at the last viewpoint, on the
+tools' clock) has fused every frame up to it (``after_rule`` ``fused_to_mission_end``). Its target
+must also show the views (a newer ``quality.last_observed`` or another view count than at the start),
+else the frames did not re-observe it (``not_remeasured`` / ``not_reobserved``). A map whose robot
+pose is missing or is not stamped on the tools' clock (more than ``_SAME_CLOCK_S`` from it at arrival)
+cannot say that; the report then takes the first version after arrival with a newer view of each
+target (``after_rule`` ``first_new_view``: possibly before the mission's last views are fused).
+
+Nothing is retried: a mission that ends other than ``arrived`` reports ``mission_failed`` with the
+mission's cause; no qualifying version within ``wait_s`` of arrival reports ``not_remeasured``
+(``map_behind``: the map had not fused frames up to the mission's end; ``map_unchanged`` under the
+fallback rule: our stack's, the mapper's).
 """
 
 from __future__ import annotations
@@ -21,6 +30,14 @@ from ._results import MissionInfo, ReinspectReport, ReinspectTarget
 from ._view import SceneView
 
 Lookup = Callable[[SceneView, int], SceneObject | None]
+
+_SAME_CLOCK_S = 3600.0  # a map stamp this close to the tools' clock at arrival is on that clock
+
+
+def fused_until(view: SceneView) -> float | None:
+    """The capture time of the newest frame the map has fused (its robot pose's stamp), if any."""
+    r = view.scene.robot
+    return None if r is None else r.timestamp
 
 
 def _target_ids(info: MissionInfo) -> list[int]:
@@ -72,7 +89,13 @@ class ReinspectTracker:
                 return
             if info.status == "arrived":
                 p.arrived_version = view.version
-                p.report = p.report.model_copy(update={"arrived_at": now})
+                stamp = fused_until(view)
+                rule = (
+                    "fused_to_mission_end"
+                    if stamp is not None and abs(now - stamp) <= _SAME_CLOCK_S
+                    else "first_new_view"
+                )
+                p.report = p.report.model_copy(update={"arrived_at": now, "after_rule": rule})
             elif info.status in ("failed", "timed_out", "cancelled"):
                 p.report = p.report.model_copy(
                     update={"outcome": "mission_failed", "cause": info.cause or info.status}
@@ -115,43 +138,50 @@ class ReinspectTracker:
         return p
 
     def _measure(self, p: _Pending, view: SceneView, now: float) -> None:
-        assert p.arrived_version is not None
-        targets = []
-        for t in p.report.targets:
-            if t.version_after is not None:
-                targets.append(t)
-                continue
-            o = self._lookup(view, t.object_id)
-            b = p.before[t.object_id]
-            fresh = (
-                o is not None
-                and view.version > p.arrived_version
-                and (
-                    (o.quality.last_observed or -1.0) > (b.quality.last_observed or -1.0)
-                    or o.quality.views != b.quality.views
-                )
-            )
-            if not fresh or o is None:
-                targets.append(t)
-                continue
-            after = o.quality.psnr_db
-            gain = None if after is None or t.psnr_before_db is None else after - t.psnr_before_db
-            rose = None if after is None else (t.psnr_before_db is None or after > t.psnr_before_db)
-            targets.append(
-                t.model_copy(
-                    update={
-                        "psnr_after_db": after,
-                        "coverage_after": o.coverage,
-                        "views_after": o.quality.views,
-                        "version_after": view.version,
-                        "gain_db": gain,
-                        "rose": rose,
-                    }
-                )
-            )
-        upd: dict[str, object] = {"targets": targets}
+        rep = p.report
+        arrived_at = rep.arrived_at
+        assert p.arrived_version is not None and arrived_at is not None
+        current = rep.after_rule == "fused_to_mission_end"
+        stamp = fused_until(view)
+        if current and (stamp is None or stamp < arrived_at):
+            if now - arrived_at > self.wait_s:  # the map never caught up with the mission's frames
+                p.report = rep.model_copy(update={"outcome": "not_remeasured", "cause": "map_behind"})
+            return
+        targets = [t if t.version_after is not None else self._after(p, t, view) for t in rep.targets]
+        upd: dict[str, object] = {"targets": targets, "fused_until": stamp if current else None}
         if all(t.version_after is not None for t in targets):
             upd["outcome"] = "measured"
-        elif p.report.arrived_at is not None and now - p.report.arrived_at > self.wait_s:
+        elif current:  # the map holds the mission's frames, and they did not show a target again
+            upd["outcome"], upd["cause"] = "not_remeasured", "not_reobserved"
+        elif now - arrived_at > self.wait_s:
             upd["outcome"], upd["cause"] = "not_remeasured", "map_unchanged"
-        p.report = p.report.model_copy(update=upd)
+        p.report = rep.model_copy(update=upd)
+
+    def _after(self, p: _Pending, t: ReinspectTarget, view: SceneView) -> ReinspectTarget:
+        """``t`` measured in ``view`` when the object shows views newer than at the start."""
+        assert p.arrived_version is not None
+        o = self._lookup(view, t.object_id)
+        b = p.before[t.object_id]
+        fresh = (
+            o is not None
+            and view.version > p.arrived_version
+            and (
+                (o.quality.last_observed or -1.0) > (b.quality.last_observed or -1.0)
+                or o.quality.views != b.quality.views
+            )
+        )
+        if not fresh or o is None:
+            return t
+        after = o.quality.psnr_db
+        gain = None if after is None or t.psnr_before_db is None else after - t.psnr_before_db
+        rose = None if after is None else (t.psnr_before_db is None or after > t.psnr_before_db)
+        return t.model_copy(
+            update={
+                "psnr_after_db": after,
+                "coverage_after": o.coverage,
+                "views_after": o.quality.views,
+                "version_after": view.version,
+                "gain_db": gain,
+                "rose": rose,
+            }
+        )

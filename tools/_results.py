@@ -297,7 +297,7 @@ class RecallResult(ResultModel):
 
 class ReinspectTarget(ResultModel):
     """One object of a reinspect mission: its quality (the Scene Model's ``quality`` and ``coverage``)
-    when the mission started and in the first version that fused views taken after it arrived."""
+    when the mission started and in the map that holds the frames taken at its viewpoints."""
 
     object_id: int
     psnr_before_db: float | None
@@ -314,14 +314,25 @@ class ReinspectTarget(ResultModel):
 
 class ReinspectReport(ResultModel):
     """Before / after of a reinspect mission. ``outcome``: ``awaiting_views`` (the robot is on its
-    way or the mapper has not yet published the new views), ``measured`` (every target re-measured),
-    ``not_remeasured`` (no version with new views of a target within the wait: our stack's, the
+    way or the mapper has not yet fused its frames), ``measured`` (every target re-measured in the map
+    that holds the mission's frames), ``not_remeasured`` (``cause``: ``map_behind``, the map had not
+    fused frames up to the mission's end within the wait; ``not_reobserved``, it had, and they did not
+    show a target again; ``map_unchanged``, no new view of a target within the wait: our stack's, the
     mapper's), ``mission_failed`` (the mission ended other than arrived; ``cause`` says whose)."""
 
     mission_id: str
     outcome: Literal["awaiting_views", "measured", "not_remeasured", "mission_failed"]
     cause: str | None = None
     arrived_at: float | None = None
+    after_rule: Literal["fused_to_mission_end", "first_new_view"] | None = Field(
+        default=None,
+        description="how 'after' was chosen: the first version whose map has fused frames up to the "
+        "mission's end (its robot pose stamped at or after the arrival), or, for a map not stamped on "
+        "the tools' clock, the first version after arrival with a newer view of the target",
+    )
+    fused_until: float | None = Field(
+        default=None, description="the capture time of the newest frame fused in the 'after' version"
+    )
     targets: list[ReinspectTarget]
 
     def named_ids(self) -> list[int]:
