@@ -23,7 +23,6 @@ corpus's ``gt_of`` to the benchmark scene's objects, whose ``quality`` / ``cover
 from __future__ import annotations
 
 import math
-import queue
 import tempfile
 import threading
 import time
@@ -57,19 +56,28 @@ LIVE_SCENE = "robot-live"
 class HostFrames:
     """A ``FrameStream`` of frames the benchmark renders (the simulator's / VDA 5050 vehicle's camera):
     ``add`` a view with its camera pose; the pose goes into the stream's ``ExternalPoses`` at the frame's
-    time, so the mapper fuses it at exactly that pose."""
+    time, so the mapper fuses it at exactly that pose.
+
+    Frames wait for the mapper in a queue: the newest ``stream_keep`` of the continuous stream (older
+    ones are dropped when the mapper falls behind, as the ROS 2 ingest does) plus every key frame (the
+    view taken on reaching a waypoint: a reinspect mission's viewpoints are why it drove there, so a
+    deployment keeps them; at most ``key_keep``)."""
 
     name = "robot-camera"
 
-    def __init__(self, K: Intrinsics) -> None:
+    def __init__(self, K: Intrinsics, stream_keep: int = 4, key_keep: int = 16) -> None:
         self.K = K
         self._poses = ExternalPoses(max_gap=1e9)
-        self._q: queue.Queue[Frame | None] = queue.Queue(maxsize=4)  # a live map fuses the newest views
+        self._queue: list[tuple[Frame, bool]] = []
+        self._stream_keep, self._key_keep = stream_keep, key_keep
         self._t0 = time.monotonic()
+        self._t0_wall = time.time()  # stream time t is wall clock t0_wall + t
         self._last_t = -math.inf
         self._n = 0
+        self.dropped = 0
         self._closed = threading.Event()
         self._lock = threading.Lock()
+        self._ready = threading.Condition(self._lock)
 
     def start(self) -> None:
         return None
@@ -80,7 +88,11 @@ class HostFrames:
     def external_poses(self) -> ExternalPoses:
         return self._poses
 
-    def add(self, color: U8, depth: F32, T_world_cam: F64, instance: I32 | None) -> None:
+    def wall_of(self, t: float) -> float:
+        """The wall-clock (``time.time()``) capture time of stream time ``t``."""
+        return self._t0_wall + t
+
+    def add(self, color: U8, depth: F32, T_world_cam: F64, instance: I32 | None, key: bool = False) -> None:
         with self._lock:
             t = max(time.monotonic() - self._t0, self._last_t + 1e-3)
             self._last_t = t
@@ -95,23 +107,21 @@ class HostFrames:
                 instance=instance,
             )
             self._n += 1
-        try:
-            self._q.put_nowait(f)
-        except queue.Full:  # the mapper fell behind: drop the oldest, as the ROS 2 ingest does
-            try:
-                self._q.get_nowait()
-            except queue.Empty:
-                pass
-            self._q.put_nowait(f)
+            self._queue.append((f, key))
+            for kind, keep in ((False, self._stream_keep), (True, self._key_keep)):
+                mine = [i for i, (_, k) in enumerate(self._queue) if k is kind]
+                for i in reversed(mine[: max(0, len(mine) - keep)]):  # the mapper fell behind: oldest first
+                    del self._queue[i]
+                    self.dropped += 1
+            self._ready.notify()
 
     def frames(self, stop: threading.Event | None = None) -> Iterator[Frame]:
         while not self._closed.is_set() and not (stop is not None and stop.is_set()):
-            try:
-                f = self._q.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            if f is None:
-                return
+            with self._lock:
+                if not self._queue:
+                    self._ready.wait(0.05)
+                    continue
+                f, _ = self._queue.pop(0)
             yield f
 
     def close(self) -> None:
@@ -147,6 +157,11 @@ class TruthFrames:
             else:
                 inst = self.camera.render_at(T, f.intrinsics)[2]
             yield f.model_copy(update={"instance": inst})
+
+    def wall_of(self, t: float) -> float | None:
+        """The capture time of stream time ``t`` on the peer's ROS clock (system time, one host)."""
+        origin = self.inner.stats().origin_ns
+        return None if origin is None else origin / 1e9 + t
 
     def close(self) -> None:
         self.inner.close()
@@ -259,12 +274,41 @@ class ProjectMap:
                 objs.append(o)
                 continue
             objs.append(o.model_copy(update={"quality": m.quality, "coverage": m.coverage}))
-        nxt = last.model_copy(
-            update={"version": last.version + 1, "timestamp": last.timestamp + 1.0, "objects": tuple(objs)}
-        )
+        upd: dict[str, Any] = {
+            "version": last.version + 1,
+            "timestamp": last.timestamp + 1.0,
+            "objects": tuple(objs),
+        }
+        fused = self.fused_until(live)
+        if live.robot is not None and fused is not None:
+            # the robot pose of the newest fused frame, stamped with its capture time on the tools' clock:
+            # the reinspect report's "the map holds every frame up to the mission's end"
+            upd["robot"] = live.robot.model_copy(update={"timestamp": fused})
+        nxt = last.model_copy(update=upd)
         store.publish(nxt)
         self.synced_at = time.monotonic()
         return nxt
+
+    def fused_until(self, live: SceneModel | None = None) -> float | None:
+        """The wall-clock capture time of the newest frame the live map has fused (its robot pose's
+        stream time, mapped by the stream)."""
+        live = self.latest() if live is None else live
+        if live is None or live.robot is None:
+            return None
+        wall: float | None = self.stream.wall_of(live.robot.timestamp)
+        return wall
+
+    def wait_fused(self, until: float, timeout_s: float) -> bool:
+        """Until the live map has fused the frames captured up to wall-clock time ``until``."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.handle.error is not None:
+                raise self.handle.error
+            f = self.fused_until()
+            if f is not None and f >= until:
+                return True
+            time.sleep(0.05)
+        return False
 
     def close(self) -> dict[str, Any]:
         """Stop the mapper (its final version is published) and return its result counters."""
@@ -281,6 +325,7 @@ class ProjectMap:
         r = self.handle.result
         return {
             "ingest": ingest,
+            "host_frames_dropped": getattr(self.stream, "dropped", None),
             "frames": None if r is None else r.frames,
             "versions": None if r is None else len(r.versions),
             "objects": None if r is None else r.objects,

@@ -92,7 +92,7 @@ def _spawn(module: str, *args: str) -> subprocess.Popen[bytes]:
 
 
 def _adapter(
-    kind: str, layout: Path, last: SceneModel, scale: float, gt_layout: Path
+    kind: str, layout: Path, last: SceneModel, scale: float, gt_layout: Path, camera_hz: float
 ) -> tuple[RobotAdapter, subprocess.Popen[bytes] | None, int | None]:
     r = last.robot
     start = Pose2D(x=r.position[0], y=r.position[1], yaw=r.yaw) if r else Pose2D(x=1.0, y=1.0, yaw=0.0)
@@ -112,6 +112,8 @@ def _adapter(
             str(scale),
             "--layout",
             str(gt_layout),
+            "--camera-hz",
+            str(camera_hz),
         )
         return (
             Ros2Adapter(Ros2Config(domain_id=dom, connection_timeout_s=10.0, liveliness_lease_s=1.0)),
@@ -164,23 +166,34 @@ def _ros_frames(dom: int, cam: RobotCamera) -> TruthFrames:
 
 
 def _host_camera(
-    gw: AdapterGateway, cam: RobotCamera, frames: HostFrames, stop: threading.Event
+    gw: AdapterGateway, cam: RobotCamera, frames: HostFrames, stop: threading.Event, camera_hz: float
 ) -> threading.Thread:
     """The simulator's / the VDA 5050 vehicle's camera: the renderer at the pose the robot reports,
-    every 0.5 s and at every waypoint it reaches."""
+    ``camera_hz`` frames per second, and a key frame on reaching each waypoint (the mapper's queue keeps
+    key frames; of the stream it keeps the newest, ``HostFrames``)."""
     snap = threading.Event()
-    gw.on_update(lambda m: snap.set())
+    seen: dict[str, tuple[int, str]] = {}
+
+    def updated(m: Any) -> None:
+        was = seen.get(m.mission_id)
+        seen[m.mission_id] = (m.waypoint_index, m.status)
+        arrived = m.status == "arrived" and (was is None or was[1] != "arrived")
+        if arrived or (was is not None and m.waypoint_index != was[0]):
+            snap.set()  # a waypoint reached (the next one is now driven to) or the last one
+
+    gw.on_update(updated)
 
     def loop() -> None:
         last = 0.0
         while not stop.is_set():
-            if snap.wait(0.02) or time.monotonic() - last >= 0.5:
+            key = snap.wait(0.02)
+            if key or time.monotonic() - last >= 1.0 / camera_hz:
                 snap.clear()
                 last = time.monotonic()
                 p = gw.pose()
                 if p is not None:
                     color, depth, inst, T = cam.render(p.x, p.y, p.yaw)
-                    frames.add(color, depth, T, inst)
+                    frames.add(color, depth, T, inst, key=key)
 
     t = threading.Thread(target=loop, daemon=True)
     t.start()
@@ -190,7 +203,9 @@ def _host_camera(
 TERMINAL = ("arrived", "failed", "timed_out", "cancelled")
 
 
-def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) -> dict[str, Any]:
+def run(
+    kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str, camera_hz: float = 2.0
+) -> dict[str, Any]:
     t_start = time.perf_counter()
     load_start = os.getloadavg()
     scenes = _load(scene)
@@ -205,7 +220,7 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
     for s in scenes:
         store.publish(s)
     tc = ToolConfig(scene_id=last.scene_id, search=SearchConfig(embeddings=False), reinspect_wait_s=60.0)
-    adapter, proc, dom = _adapter(kind, layout, last, scale, gt_layout)
+    adapter, proc, dom = _adapter(kind, layout, last, scale, gt_layout, camera_hz)
     adapter.start()
     gw = AdapterGateway(adapter, GatewayConfig(time_scale=scale))
     ctx = ToolContext(store, tc, robot=gw, clock=WallClock())
@@ -220,7 +235,13 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
     cam = RobotCamera(SceneLayout.model_validate_json(gt_layout.read_text()))
     live: ProjectMap | None = None
     live_stats: dict[str, Any] = {}
-    out: dict[str, Any] = {"adapter": kind, "time_scale": scale, "scene": scene, "seed": seed}
+    out: dict[str, Any] = {
+        "adapter": kind,
+        "time_scale": scale,
+        "scene": scene,
+        "seed": seed,
+        "camera_hz": camera_hz,
+    }
     trails: list[list[tuple[float, float]]] = []
     stop = threading.Event()
     current: list[tuple[float, float]] = []
@@ -301,9 +322,9 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
         if dom is not None:
             live = ProjectMap(_ros_frames(dom, cam), cam.layout, gt_of)
         else:
-            host = HostFrames(cam.K)
+            host = HostFrames(cam.K, stream_keep=1)
             live = ProjectMap(host, cam.layout, gt_of)
-            _host_camera(gw, cam, host, stop)
+            _host_camera(gw, cam, host, stop, camera_hz)
         live.reset(store, last.scene_id)
         app = create_app(ServerSettings(tools=tc, tick_s=0.01), ctx=ctx)
         threading.Thread(target=sample, daemon=True).start()
@@ -330,7 +351,7 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
             )
             targets = [sid for _, sid in ranked][:n_reobs]
             for sid in targets:
-                live.wait_version(time.monotonic(), 10.0)  # "before" is the map of every frame so far
+                live.wait_fused(time.time(), 10.0)  # "before" is the map of every frame so far
                 live.sync(store, last.scene_id)
                 what, m = request(c, f"reinspect object {sid}")
                 row: dict[str, Any] = {"object_id": sid, "request": what}
@@ -340,16 +361,19 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
                     continue
                 row["mission"] = m.status if m.cause is None else f"{m.status}:{m.cause}"
                 rep = None
-                end = time.monotonic() + tc.reinspect_wait_s + 15  # the report's own verdict comes first
+                ended = time.monotonic()
+                end = ended + tc.reinspect_wait_s + 15  # the report's own verdict comes first
                 while time.monotonic() < end:  # the live mapper publishes every second while it fuses
                     rep = ctx.reinspect.report(m.mission_id)
                     if rep is not None and rep.outcome != "awaiting_views":
                         break
                     live.sync(store, last.scene_id)
                     time.sleep(0.05)
+                row["verdict_s"] = round(time.monotonic() - ended, 2)  # mission end -> the report's verdict
                 if rep is not None:
                     t = rep.targets[0] if rep.targets else None
-                    row.update({"outcome": rep.outcome, "cause": rep.cause})
+                    row.update({"outcome": rep.outcome, "cause": rep.cause, "after_rule": rep.after_rule})
+                    row["standoffs_m"] = [w.standoff_m for w in m.waypoints]
                     if t is not None:
                         row.update(
                             {
@@ -379,6 +403,7 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
         per_prop[m.proposal_id] = per_prop.get(m.proposal_id, 0) + 1
     lat = sorted(gw.ack_latencies_s)
     gains = [r["gain_db"] for r in reobs if r.get("gain_db") is not None]
+    verdicts = [r["verdict_s"] for r in reobs if "verdict_s" in r]
     out.update(
         {
             "nav_requests": n,
@@ -391,6 +416,8 @@ def run(kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str) ->
             "reobs_quality_rose": sum(1 for r in reobs if r.get("rose") is True),
             "reobs_psnr_gain_db_median": round(statistics.median(gains), 3) if gains else None,
             "reobs_outcomes": reobs_outcomes,
+            "reobs_missions_measured": sum(1 for r in reobs if r.get("outcome") == "measured"),
+            "reobs_verdict_s_median": round(statistics.median(verdicts), 2) if verdicts else None,
             "collisions": collisions,
             "trail_collisions": trail_collisions,
             "duplicate_dispatch": sum(v - 1 for v in per_prop.values()),
@@ -419,8 +446,9 @@ def main() -> int:
     ap.add_argument("--reobs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scene", default="living_room")
+    ap.add_argument("--camera-hz", type=float, default=2.0, help="robot camera frames per real second")
     a = ap.parse_args()
-    res = run(a.adapter, a.time_scale, a.nav, a.reobs, a.seed, a.scene)
+    res = run(a.adapter, a.time_scale, a.nav, a.reobs, a.seed, a.scene, a.camera_hz)
     text = json.dumps(res, indent=2)
     print(text)
     if a.out is not None:

@@ -46,6 +46,15 @@ class _Legs:
     def reachable(self, p: Pose2D) -> bool:
         return reachable(self.grid, self.starts, p.x, p.y)
 
+    def on_free_cell(self, p: Pose2D) -> bool:
+        """Stricter than ``reachable`` for viewpoints: the pose's own grid cell is free (outside the
+        inflation) and in the component the robot drives in. A pose on the inflation's edge is
+        reached from a neighbouring cell, but the robot standing there would start its next leg by
+        "escaping" to whichever component is nearest within ``escape_m``: possibly across furniture,
+        into a pocket it cannot leave."""
+        cell = self.grid.cell(p.x, p.y)
+        return self.grid.is_free(cell) and int(self.grid.labels[cell]) in self.starts
+
     def leg(self, goal: Pose2D, field: str) -> tuple[list[PathPoint], float]:
         """The via points and length of a collision-free leg from the last goal to ``goal``."""
         try:
@@ -136,7 +145,7 @@ def plan(
         else:
             standoff = cfg.default_standoff_m if args.mission == "inspect" else _REINSPECT_STANDOFF_M
             views = viewpoints(
-                obj, standoff, view, cfg, cur, count=_INSPECT_VIEWS, field=field, accept=legs.reachable
+                obj, standoff, view, cfg, cur, count=_INSPECT_VIEWS, field=field, accept=legs.on_free_cell
             )
             for k, v in enumerate(views):
                 waypoints.append(

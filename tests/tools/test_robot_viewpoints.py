@@ -218,3 +218,41 @@ def test_segment_box_test_matches_dense_sampling() -> None:
         got = segment_hits_box(a, c, b, t_max)  # type: ignore[arg-type]
         if got != ref:  # only a graze thinner than one sample step may differ
             assert got and not ref
+
+
+def test_views_stand_on_free_cells_of_the_robots_component(tmp_path: Path) -> None:
+    """On the corpus living room the backpack against the north wall is seen from 1.7 m; that pose once
+    lay on the inflation's edge, and the robot standing there "escaped" to a pocket beside the backpack
+    (a second view 0.4 m from it) it could not leave: every later request was refused no_path."""
+    from tools._planning import grid_for
+
+    root = Path(__file__).resolve().parents[2]
+    lines = (root / "eval_corpus" / "scenes" / "living_room" / "versions.jsonl").read_text().splitlines()
+    last = SceneModel.model_validate_json([x for x in lines if x.strip()][-1])
+    scene = last.model_copy(
+        update={
+            "version": 1,
+            "objects": last.active_objects,
+            "merges": (),
+            "splits": (),
+            "scene_id": "default",
+        }
+    )
+    store = open_store(f"sqlite:///{tmp_path / 'lr.db'}")
+    store.publish(scene)
+    try:
+        for start in ((1.0, 0.75), (3.0, 1.0), (4.5, 4.0)):
+            ctx = ToolContext(
+                store, FAST, robot=AdapterGateway(SimAdapter(Pose2D(x=start[0], y=start[1], yaw=0.0)))
+            )
+            grid = grid_for(ctx.view(), FAST)
+            home = int(grid.labels[grid.cell(*start)])
+            assert home != 0
+            for oid in (9, 18):  # the backpack and the trash can against the north wall
+                r = execute(ctx, "start_mission", {"mission": "reinspect", "target_ids": [oid]})
+                assert isinstance(r, ProposalResult)
+                for w in r.proposal.waypoints:
+                    cell = grid.cell(w.pose.x, w.pose.y)
+                    assert grid.is_free(cell) and int(grid.labels[cell]) == home, (oid, start, w.pose)
+    finally:
+        store.close()
