@@ -14,7 +14,8 @@ capacity is frames / the time spent in ``Mapper.ingest`` (tracking, fusion, hand
 optimiser); passes alternate (without, with, with, without, ...) after one unrecorded warm-up pass with
 clients, and the result keeps every pass, the paired ratios (with / without, back to back) and a bootstrap
 95% interval of their mean. Beside it: the optimiser's steps per second (its thread is the mapper's too),
-frames / wall time (the camera's rate when kept), and what the clients received.
+frames / wall time (the camera's rate when kept), and what the clients received. ``render_in`` is
+``StereoSettings.render_in``: the RSIS session in the render process (the default) or in the server.
 """
 
 from __future__ import annotations
@@ -84,13 +85,15 @@ def _wait(cond: Any, timeout_s: float, what: str) -> None:
         time.sleep(0.05)
 
 
-def one_pass(clients: bool, data: Prerendered, pace: float | None) -> dict[str, Any]:
+def one_pass(
+    clients: bool, data: Prerendered, pace: float | None, render_in: str = "process"
+) -> dict[str, Any]:
     from live_http import serve_in_thread
 
     from mapper.semantics import LiveConfig, run_live_mapping
     from scene_model import open_store
     from server import ServerSettings, create_app
-    from server.streaming import hub_of
+    from server.streaming import StereoSettings, hub_of
     from tools import SearchConfig, ToolConfig
 
     cfg = LiveConfig(pace=pace)
@@ -103,6 +106,7 @@ def one_pass(clients: bool, data: Prerendered, pace: float | None) -> dict[str, 
             db_url=db, preload_models=False, tools=ToolConfig(search=SearchConfig(embeddings=False))
         )
         app = create_app(settings, store=store)
+        app.state.stereo_settings = StereoSettings(render_in=render_in)  # type: ignore[arg-type]
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
             proc = _start_clients(url, (centre[0], centre[1], 1.2)) if clients else None
@@ -147,17 +151,21 @@ def one_pass(clients: bool, data: Prerendered, pace: float | None) -> dict[str, 
     return got
 
 
-def bench_ingest(frames: int, repeats: int, pace: float | None) -> dict[str, object]:
+def bench_ingest(
+    frames: int, repeats: int, pace: float | None, render_in: str = "process"
+) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
-    one_pass(True, Prerendered(min(frames, 60)), pace)  # warm-up: compiled kernels, first loads (unrecorded)
+    one_pass(
+        True, Prerendered(min(frames, 60)), pace, render_in
+    )  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
     steps_ratios: list[float] = []
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(with_clients, data, pace)
+            p = one_pass(with_clients, data, pace, render_in)
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -182,6 +190,7 @@ def bench_ingest(frames: int, repeats: int, pace: float | None) -> dict[str, obj
             "frames": frames,
             "repeats": repeats,
             "pace": pace,
+            "stereo_render_in": render_in,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

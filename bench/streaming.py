@@ -532,6 +532,10 @@ def main() -> int:
     ap.add_argument(
         "--ingest-pace", type=float, default=1.0, help="ingest: x the dataset clock (0: flat out)"
     )
+    ap.add_argument(
+        "--stereo-render-in", choices=["process", "thread"], default="process",
+        help="ingest: where the RSIS session renders (StereoSettings.render_in)",
+    )  # fmt: skip
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -551,7 +555,11 @@ def main() -> int:
     if "reproject" in parts:
         out.update(bench_reproject(p, args))
     if "ingest" in parts:
-        out.update(bench_ingest(args.ingest_frames, args.ingest_repeats, args.ingest_pace or None))
+        out.update(
+            bench_ingest(
+                args.ingest_frames, args.ingest_repeats, args.ingest_pace or None, args.stereo_render_in
+            )
+        )
     if "rsis_py" in parts:
         sub = {k: v[: args.rsis_gaussians] for k, v in p.items()} if args.rsis_gaussians else p
         out.update(bench_rsis_python(sub, args))

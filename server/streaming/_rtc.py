@@ -26,7 +26,7 @@ class StereoSession:
         renderer: StereoRenderer,
         settings: StereoSettings,
         who: str,
-        overlays: Callable[[PoseMessage], Overlays] | None = None,
+        overlays: Callable[[PoseMessage], Overlays | None] | None = None,
     ) -> None:
         self.pc, self.renderer, self.settings, self.principal = pc, renderer, settings, who
         self.overlays = overlays
@@ -105,7 +105,7 @@ async def open_session(
     settings: StereoSettings,
     who: str,
     sessions: set[StereoSession],
-    overlays: Callable[[PoseMessage], Overlays] | None = None,
+    overlays: Callable[[PoseMessage], Overlays | None] | None = None,
 ) -> tuple[StereoSession, str]:
     """A session for ``offer_sdp`` and the answer's SDP (every ICE candidate in it: non-trickle)."""
     pc = RTCPeerConnection(RTCConfiguration(iceServers=[RTCIceServer(urls=u) for u in settings.ice_servers]))

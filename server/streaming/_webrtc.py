@@ -11,6 +11,11 @@ STUN/TURN servers). The client opens two data channels:
 The host renders from the newest pose only (poses that arrive while it renders replace each other) and
 skips a frame while the channel's ``bufferedAmount`` is above ``max_buffered``. Only the operator role may
 open a session (it costs the host a render per frame); one token holds at most ``max_per_principal``.
+
+Where the sessions live (``StereoSettings.render_in``): by default the peer connections and the renders
+run in a render process of their own (``_render_proc``, ``_render_main``), which this route hands only
+offers it admitted; ``"thread"`` keeps them in the server (a render thread and the event loop), as does a
+store another process cannot open (in memory).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from fastapi import APIRouter, FastAPI, Request
 from .._auth import principal_from_header, require_role
 from .._errors import TooManyError
 from .._settings import Role
-from ._webrtc_models import AnswerOut, OfferIn, StereoSettings
+from ._webrtc_models import AnswerOut, OfferIn, StereoSettings, process_url
 
 router = APIRouter(tags=["stream"])
 
@@ -46,6 +51,10 @@ async def close_stereo_sessions(app: FastAPI) -> int:
     if renderer is not None:
         renderer.close()
         app.state.stereo_renderer = None
+    proc = getattr(app.state, "stereo_process", None)
+    if proc is not None:
+        await proc.close()
+        app.state.stereo_process = None
     return len(open_now)
 
 
@@ -63,18 +72,30 @@ async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
         raise TooManyError(f"one token may hold at most {settings.max_per_principal} remote-stereo sessions")
     if offer.session_id is not None:
         app.state.sessions.check_read(principal, offer.session_id, operator_may=True)
-    # aiortc and the renderer (torch) load on the first offer: a server nobody asks for stereo never pays
     from ._overlays import gather, new_trail
+
+    ctx, trail = app.state.ctx, new_trail()
+    url = process_url(ctx.store) if settings.render_in == "process" else None
+    if url is not None:  # the peer and the eyes in the render process (started on the first offer)
+        from ._render_proc import RenderProcess
+
+        proc = getattr(app.state, "stereo_process", None)
+        if proc is None:
+            scene_id = app.state.settings.tools.scene_id
+            proc = app.state.stereo_process = RenderProcess(url, scene_id, settings, sessions)
+        proc.db_url = url  # read when it (re)starts
+        _, sdp = await proc.open(offer.sdp, principal.id, lambda q: gather(ctx, offer.session_id, trail, q))
+        return AnswerOut(sdp=sdp)
+    # aiortc and the renderer (torch) load on the first offer: a server nobody asks for stereo never pays
     from ._rtc import open_session
     from ._stereo import PoseMessage, StereoRenderer
 
     renderer = getattr(app.state, "stereo_renderer", None)
     if renderer is None:
         renderer = app.state.stereo_renderer = StereoRenderer(
-            app.state.ctx.store, app.state.settings.tools.scene_id, settings.eye_width, settings.eye_height,
+            ctx.store, app.state.settings.tools.scene_id, settings.eye_width, settings.eye_height,
             settings.jpeg_quality, settings.render_nice,
         )  # fmt: skip
-    ctx, trail = app.state.ctx, new_trail()
 
     def overlays(pose: PoseMessage) -> Any:
         return gather(ctx, offer.session_id, trail, pose.quality)

@@ -7,6 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .._errors import ServerError
+
 CHUNK = struct.Struct("<IIBBBB")  # frame id, pose id, eye (0 left, 1 right), chunk, chunks, reserved
 MAX_MESSAGE = 64 * 1024
 
@@ -29,6 +31,24 @@ class StereoSettings(BaseModel):
         description="nice steps of the host's render thread: it yields the cores to the mapper's ingest "
         "(as the mapper's own background threads do; 0: the server's priority)",
     )  # fmt: skip
+    render_in: Literal["process", "thread"] = Field(
+        default="process",
+        description="process: the peer connections and the eyes' renders live in a child process of their "
+        "own (the server's GIL stays the mapper's); thread: in the server (a store without a URL, e.g. "
+        "in memory, always renders here)",
+    )  # fmt: skip
+    start_timeout_s: float = Field(default=180.0, gt=0, description="the render process's start (imports)")
+    overlay_period_s: float = Field(
+        default=0.1, gt=0, le=5.0, description="how often the server sends a session's overlays (if changed)"
+    )
+
+
+class StereoUnavailableError(ServerError):
+    """The render process is not there (it failed to start, or died while answering); the next offer
+    starts a fresh one."""
+
+    code = "stereo_unavailable"
+    http_status = 503
 
 
 class OfferIn(BaseModel):
@@ -56,3 +76,11 @@ class OfferIn(BaseModel):
 class AnswerOut(BaseModel):
     sdp: str
     type: Literal["answer"] = "answer"
+
+
+def process_url(store: object) -> str | None:
+    """The URL another process opens ``store`` with, or None when there is none (a store in memory)."""
+    url = getattr(store, "url", None)
+    if not isinstance(url, str) or ":memory:" in url or url.rstrip("/") in ("sqlite:", "sqlite:/"):
+        return None
+    return url

@@ -178,10 +178,12 @@ def test_remote_stereo_in_the_client(live: Live) -> None:
         assert st["errors"] == [] and not errors, (st["errors"], errors)
 
 
-def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Path) -> None:
-    """The aiortc client of ``server.streaming.stereo_client`` against a real server: decoded frames for
-    both eyes that follow the head pose; the app's shutdown closes the session it still holds (render loop,
-    timers, peer connection) instead of leaving pending tasks."""
+@pytest.mark.parametrize("render_in", ["process", "thread"])
+def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Path, render_in: str) -> None:
+    """The aiortc client of ``server.streaming.stereo_client`` against a real server, with the sessions in
+    the render process (the default) and in the server (the fallback): decoded frames for both eyes that
+    follow the head pose; the app's shutdown closes the session it still holds (render loop, timers, peer
+    connection; the render process) instead of leaving pending tasks."""
     import asyncio
     import threading
     import time
@@ -191,7 +193,7 @@ def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Pat
     from server.streaming.stereo_client import StereoClient, orbit_pose
 
     app, ctx = make_app(tmp_path)
-    app.state.stereo_settings = StereoSettings(eye_width=96, eye_height=64)
+    app.state.stereo_settings = StereoSettings(eye_width=96, eye_height=64, render_in=render_in)  # type: ignore[arg-type]
     v = ctx.store.latest_version()
     assert v is not None
     ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
@@ -209,9 +211,15 @@ def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Pat
             assert len(client.frames) >= 4, (client.errors, client.host_stats[-3:])
             sessions = set(app.state.stereo_sessions)
             assert len(sessions) == 1
+            proc = getattr(app.state, "stereo_process", None)
+            assert (proc is not None) == (render_in == "process")
         # the server has stopped: its session is closed, the client saw the channel go
         (session,) = sessions
-        assert session.closed and session.pc.connectionState == "closed"
+        assert session.closed
+        if render_in == "thread":
+            assert session.pc.connectionState == "closed"
+        else:  # the render process was stopped with the app
+            assert proc is not None and not proc.alive and proc.exit_codes == [0]
         assert not app.state.stereo_sessions
         runner.join(15)
         assert not runner.is_alive()
