@@ -79,7 +79,8 @@ class StereoRenderer:
     """The newest map of the store rendered per eye (thread-safe; one render at a time): the TSDF mesh
     (``mesh`` artefact, z-buffered vertex colours) under the Gaussians (``gaussians``), on CUDA with the
     default rasterizer (gsplat), on the CPU with the display renderer (``render_display``: no gradients, the
-    camera-independent part prepared once per model version, early ray termination); then the overlays.
+    camera-independent part prepared once per model version, early ray termination); then the overlays,
+    depth-tested against the mesh's z-buffer.
 
     Object ids per Gaussian come from the same version's ``splats`` snapshot: the mapper keeps its rows in
     id order and the snapshot is sorted by id, so the two agree row for row when their counts do (else the
@@ -178,9 +179,9 @@ class StereoRenderer:
             T_cam_world = torch.from_numpy(T_np.astype(np.float32))
             cam = Camera(K=K, T_cam_world=T_cam_world)
             kv = np.array([K.fx, K.fy, K.cx, K.cy])
-            bg = self._background_np
+            bg, depth = self._background_np, None
             if self._mesh is not None:
-                bg, _ = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
+                bg, depth = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
             if self._params is None or self._params.means.shape[0] == 0:
                 img = (bg * 255 + 0.5).astype(np.uint8)
             elif self.rasterizer is None:
@@ -194,7 +195,7 @@ class StereoRenderer:
                     out = self.rasterizer.render(self._params, cam, torch.from_numpy(bg).to(self.device))
                 img = (out.color.clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
             if overlays is not None:
-                img = draw(np.ascontiguousarray(img), T_np, kv, overlays)
+                img = draw(np.ascontiguousarray(img), T_np, kv, overlays, depth)  # hidden by the mesh
             ms = (time.perf_counter() - t0) * 1000
         buf = io.BytesIO()
         Image.fromarray(img).save(buf, format="JPEG", quality=self.quality)

@@ -20,7 +20,16 @@ from mapper.gaussians import GaussianModel, SplatPublisher, arrays_of
 from scene_model import SceneStoreAPI, open_store
 from server._errors import BadRequestError
 from server.streaming._mesh_raster import parse_mesh_ply, rasterize_mesh, rasterize_mesh_reference
-from server.streaming._overlays import Overlays, Route, draw, gather, new_trail, quality_rgb, tint
+from server.streaming._overlays import (
+    Overlays,
+    Place,
+    Route,
+    draw,
+    gather,
+    new_trail,
+    quality_rgb,
+    tint,
+)
 from server.streaming._stereo import EyePose, StereoRenderer
 from tools import ToolContext
 
@@ -106,6 +115,62 @@ def test_draw_puts_the_route_and_robot_where_they_project() -> None:
     assert behind.sum() == 0  # behind the eye: nothing drawn
 
 
+def _yellow(img: np.ndarray) -> np.ndarray:
+    return (img[..., 0] > 150) & (img[..., 1] > 110) & (img[..., 2] < 120) & (img[..., 0] > img[..., 2] + 60)
+
+
+def _wall_view() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """An eye at (0, 0, 1.8) looking along +x down at ``_box_mesh``'s red wall: (T_cam_world, K, the mesh's
+    colour image as uint8, its depth), 64x64."""
+    mesh = parse_mesh_ply(_box_mesh())
+    T = np.linalg.inv(_look((0.0, 0.0, 1.8), (4.0, 0.0, 0.4)))
+    K = np.array([40.0, 40.0, 31.5, 31.5])
+    colour, depth = rasterize_mesh(mesh, T, K, 64, 64, np.zeros((64, 64, 3), np.float32))
+    return T, K, (colour * 255 + 0.5).astype(np.uint8), depth
+
+
+def test_routes_and_places_behind_the_mesh_are_hidden() -> None:
+    T, K, base, depth = _wall_view()
+    red = (base[..., 0] > 200) & (base[..., 1] < 50)
+    inner = red.copy()  # the wall less 3 px at its border (line width, anti-aliasing)
+    for ax in (0, 1):
+        for d in (-3, 3):
+            inner &= np.roll(red, d, axis=ax)
+    behind = Overlays(routes=[Route(points=[(4.0, -2.0), (4.0, 2.0)], color=(255, 204, 51))])
+    seen = _yellow(draw(base.copy(), T, K, behind, depth))
+    unsorted = _yellow(draw(base.copy(), T, K, behind))  # no depth test: over the wall
+    assert (unsorted & inner).sum() > 10 and (seen & inner).sum() == 0
+    assert (seen & ~red).sum() > 10  # where the wall does not cover it, the route shows
+    far_wall = np.full_like(depth, 50.0)  # a surface behind everything: the same image as no depth test
+    assert np.array_equal(draw(base.copy(), T, K, behind, far_wall), draw(base.copy(), T, K, behind))
+    assert not _yellow(draw(base.copy(), T, K, behind, np.full_like(depth, 1.0))).any()  # all in front
+
+    # a named place: ring and label where it shows, nothing of it behind the wall
+    def place_px(img: np.ndarray) -> np.ndarray:  # PLACE's light cyan, anti-aliased over black
+        c = img.astype(int)
+        return (c[..., 2] > 110) & (c[..., 1] > 90) & (c[..., 0] < c[..., 1])
+
+    near = draw(base.copy(), T, K, Overlays(places=[Place(name="dock", point=(2.0, 0.0, 0.0))]), depth)
+    far = draw(base.copy(), T, K, Overlays(places=[Place(name="dock", point=(4.0, 0.0, 0.0))]), depth)
+    far_unsorted = draw(base.copy(), T, K, Overlays(places=[Place(name="dock", point=(4.0, 0.0, 0.0))]))
+    assert place_px(near).sum() > 30 and place_px(far_unsorted).sum() > 30 and not place_px(far).any()
+    pc = T[:3, :3] @ np.array([2.0, 0.0, 0.3]) + T[:3, 3]  # the label stands on its anchor 0.3 m up
+    v = K[1] * pc[1] / pc[2] + K[3]
+    rows = np.nonzero(place_px(near))[0]
+    assert ((rows > v - 8) & (rows <= v + 1)).sum() > 10  # the text's glyphs, just above the anchor
+
+
+def test_a_segment_crossing_the_eye_plane_is_clipped_not_dropped() -> None:
+    img = np.zeros((64, 64, 3), np.uint8)
+    T = np.linalg.inv(_look((0.0, 0.0, 2.0), (3.0, 0.0, 0.0)))
+    K = np.array([40.0, 40.0, 31.5, 31.5])
+    draw(img, T, K, Overlays(routes=[Route(points=[(-2.0, 0.0), (3.0, 0.0)], color=(255, 204, 51))]))
+    ys, xs = np.nonzero(_yellow(img))
+    assert len(ys) > 20 and ys.max() == 63  # from the goal's end down to the image's bottom edge
+    pc = T[:3, :3] @ np.array([3.0, 0.0, 0.05]) + T[:3, 3]
+    assert np.min(np.hypot(xs - (K[0] * pc[0] / pc[2] + K[2]), ys - (K[1] * pc[1] / pc[2] + K[3]))) < 3
+
+
 def test_gather_reads_the_session_and_the_robot() -> None:
     with tempfile.TemporaryDirectory() as d:
         store = open_store(f"sqlite:///{Path(d) / 'g.db'}")
@@ -117,6 +182,21 @@ def test_gather_reads_the_session_and_the_robot() -> None:
         assert ov.highlights == {3, 5} and ov.robot is not None and len(trail) == 1
         assert set(ov.quality) >= {1, 3, 8} and ov.quality[8][0] > ov.quality[8][1]  # lamp: 15 dB, red
         assert gather(ctx, None, trail, quality=False).highlights == frozenset()
+        assert ov.places == []
+        from scene_model import MemoryKind, MemoryRecordIn
+
+        store.remember(
+            MemoryRecordIn(
+                kind=MemoryKind.PLACE, text="dock", name="dock", point=(1.0, 2.0, 0.0), scene_version=1
+            )
+        )
+        store.remember(
+            MemoryRecordIn(kind=MemoryKind.POINT, text="dusty", point=(0.0, 0.0, 0.0), scene_version=1)
+        )
+        ctx2 = ToolContext(store, FAST)  # a fresh memory cache
+        assert gather(ctx2, None, new_trail(), quality=False).places == [
+            Place(name="dock", point=(1.0, 2.0, 0.0))
+        ]
         store.close()
 
 
