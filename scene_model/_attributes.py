@@ -20,6 +20,8 @@ from collections.abc import Iterable, Sequence
 from statistics import median
 from typing import Literal
 
+import numpy as np
+import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 Unit = float
@@ -41,6 +43,7 @@ COLOR_TABLE: dict[str, RGB] = {
 }
 COLOR_NAMES: tuple[str, ...] = tuple(COLOR_TABLE)
 _ACHROMATIC_CHROMA = 12.0  # CIELAB chroma below which a colour is black / grey / white
+_TINT_PENALTY = 25.0  # CIE76 units added to a chromatic name for a grey sample (and vice versa)
 
 
 class _Frozen(BaseModel):
@@ -126,9 +129,9 @@ def _ranked_names(lab: Sequence[float]) -> list[tuple[float, str]]:
         d = math.dist(lab, ref)
         achromatic = ref_chroma < _ACHROMATIC_CHROMA
         if chroma < _ACHROMATIC_CHROMA and not achromatic:
-            d += 25.0  # a grey sample is not "blue" because of a slight tint
+            d += _TINT_PENALTY  # a grey sample is not "blue" because of a slight tint
         elif chroma >= _ACHROMATIC_CHROMA * 2 and achromatic:
-            d += 25.0
+            d += _TINT_PENALTY
         out.append((d, name))
     out.sort()
     return out
@@ -139,24 +142,77 @@ def color_name(lab: Sequence[float]) -> str:
     return _ranked_names(lab)[0][1]
 
 
-def dominant_color(samples: Iterable[Sequence[float]]) -> ColorAttribute | None:
-    """The dominant colour of an object's sRGB samples (median in CIELAB), or None without samples."""
-    labs = [srgb_to_lab(s) for s in samples]
-    if not labs:
-        return None
-    med = (median(v[0] for v in labs), median(v[1] for v in labs), median(v[2] for v in labs))
+def _attribute(med: tuple[float, float, float], agree: float, samples: int) -> ColorAttribute:
+    """The attribute of a median CIELAB colour whose name ``agree`` of the ``samples`` share."""
     ranked = _ranked_names(med)
     name = ranked[0][1]
     margin = 1.0 if len(ranked) < 2 else min(1.0, (ranked[1][0] - ranked[0][0]) / max(ranked[1][0], 1e-6) * 2)
-    agree = sum(1 for v in labs if color_name(v) == name) / len(labs)
     conf = round(max(0.0, min(1.0, 0.5 * margin + 0.5 * agree)), 4)
     return ColorAttribute(
         name=name,
         rgb=lab_to_srgb(med),
         lab=(round(med[0], 3), round(med[1], 3), round(med[2], 3)),
         confidence=conf,
-        samples=len(labs),
+        samples=samples,
     )
+
+
+def dominant_color_reference(samples: Iterable[Sequence[float]]) -> ColorAttribute | None:
+    """The slow, readable oracle of ``dominant_color``: one sample at a time."""
+    labs = [srgb_to_lab(s) for s in samples]
+    if not labs:
+        return None
+    med = (median(v[0] for v in labs), median(v[1] for v in labs), median(v[2] for v in labs))
+    name = _ranked_names(med)[0][1]
+    agree = sum(1 for v in labs if color_name(v) == name) / len(labs)
+    return _attribute(med, agree, len(labs))
+
+
+F64 = npt.NDArray[np.float64]
+_NAMES_SORTED = tuple(sorted(_TABLE_LAB))  # argmin's first-of-ties = the reference's sort by (d, name)
+_REF_LAB = np.array([_TABLE_LAB[n] for n in _NAMES_SORTED], np.float64)  # [K, 3]
+_REF_ACHROMATIC = np.hypot(_REF_LAB[:, 1], _REF_LAB[:, 2]) < _ACHROMATIC_CHROMA  # [K]
+
+
+def _lab_array(rgb: F64) -> F64:
+    """``srgb_to_lab`` over ``[N, 3]`` sRGB in [0, 1] (clipped) -> ``[N, 3]`` CIELAB."""
+    c = np.clip(rgb, 0.0, 1.0)
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    r, g, b = lin[:, 0], lin[:, 1], lin[:, 2]
+    xyz = (
+        (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047,
+        0.2126 * r + 0.7152 * g + 0.0722 * b,
+        (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883,
+    )
+    fx, fy, fz = (np.where(t > 0.008856, t ** (1 / 3), 7.787 * t + 16 / 116) for t in xyz)
+    out: F64 = np.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)], axis=1)
+    return out
+
+
+def _name_index(lab: F64) -> npt.NDArray[np.intp]:
+    """``color_name`` over ``[N, 3]`` CIELAB: the index into ``_NAMES_SORTED`` of each one's name."""
+    d = np.sqrt(((lab[:, None, :] - _REF_LAB[None, :, :]) ** 2).sum(axis=2))  # [N, K]
+    chroma = np.hypot(lab[:, 1], lab[:, 2])[:, None]
+    tint = ((chroma < _ACHROMATIC_CHROMA) & ~_REF_ACHROMATIC[None, :]) | (
+        (chroma >= _ACHROMATIC_CHROMA * 2) & _REF_ACHROMATIC[None, :]
+    )
+    out: npt.NDArray[np.intp] = np.argmin(d + np.where(tint, _TINT_PENALTY, 0.0), axis=1)
+    return out
+
+
+def dominant_color(samples: Iterable[Sequence[float]] | F64) -> ColorAttribute | None:
+    """The dominant colour of an object's sRGB samples (``[N, 3]`` or an iterable of triples in [0, 1]):
+    their median in CIELAB, named from ``COLOR_TABLE``; None without samples. Vectorised: the same
+    rule as ``dominant_color_reference`` (tested equal), thousands of samples in a millisecond."""
+    rgb = np.asarray(samples if isinstance(samples, np.ndarray) else list(samples), np.float64)
+    if rgb.size == 0:
+        return None
+    lab = _lab_array(rgb[:, :3] if rgb.ndim == 2 else rgb.reshape(-1, 3))
+    m = np.median(lab, axis=0)
+    med = (float(m[0]), float(m[1]), float(m[2]))
+    name = _ranked_names(med)[0][1]
+    agree = float(np.count_nonzero(_name_index(lab) == _NAMES_SORTED.index(name))) / lab.shape[0]
+    return _attribute(med, agree, int(lab.shape[0]))
 
 
 def named_color(name: str, rgb: Sequence[float], confidence: float = 1.0) -> ColorAttribute:

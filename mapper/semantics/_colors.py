@@ -74,7 +74,7 @@ def fused_color(fusion: FusedColor, points: F64) -> ColorAttribute | None:
     good = cols[w > 0]
     if good.shape[0] < MIN_FUSED_SAMPLES:
         return None
-    return dominant_color([(float(r), float(g), float(b)) for r, g, b in good])
+    return dominant_color(good.astype(np.float64))
 
 
 def fused_source(hooks: Any) -> FusedColor | None:

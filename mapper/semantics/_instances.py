@@ -227,6 +227,12 @@ class InstanceMap:
         self._lookup_cache: tuple[int, tuple[I64, I64]] | None = None
 
     # -- queries --------------------------------------------------------------------------
+    @property
+    def revision(self) -> int:
+        """Bumped by every change of the instances (an integrated frame, a merge, a split): an id's
+        ``resolve`` and an instance's voxels are those of the revision they were read at."""
+        return self._revision
+
     def active(self) -> list[Instance]:
         return [i for i in self.instances.values() if i.status is ObjectStatus.ACTIVE]
 

@@ -230,6 +230,19 @@ class LabelSplats:
         ids = self.instance_ids(resolve)
         return self.positions[ids == instance_id] if ids.size else np.zeros((0, 3))
 
+    def points_by_instance(self, resolve: Callable[[int], int] | None = None) -> dict[int, F64]:
+        """``points_of`` of every (resolved) instance at once, each in the same order: one sort instead
+        of one pass over all splats per object."""
+        ids = self.instance_ids(resolve)
+        if ids.size == 0:
+            return {}
+        order = np.argsort(ids, kind="stable")
+        sid = ids[order]
+        cut = np.flatnonzero(sid[1:] != sid[:-1]) + 1
+        pos = self.positions[order]
+        starts = np.concatenate([[0], cut])
+        return {int(sid[a]): p for a, p in zip(starts.tolist(), np.split(pos, cut), strict=True)}
+
 
 class LabelSplatsReference:
     """Slow oracle for ``LabelSplats``: the readable per-cell loop (same rule, same results)."""

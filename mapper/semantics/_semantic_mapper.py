@@ -10,6 +10,7 @@ per-object PSNR).
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
 from collections import OrderedDict
@@ -216,6 +217,8 @@ class SemanticMapper:
         self._views: OrderedDict[int, _View] = OrderedDict()
         self._views_lock = threading.Lock()  # the views buffer only (add_frame never waits on a stage)
         self._merges_seen = 0
+        self._splat_groups: tuple[tuple[int, int], dict[int, F64]] | None = None
+        self._boxes: dict[int, tuple[bytes, OBB]] = {}  # instance -> (points digest, its object_box)
         self.frames = 0
         self.segmentations = 0
         self.segmented_frames: list[int] = []  # frame index of every integrated segmentation (evaluation)
@@ -620,11 +623,31 @@ class SemanticMapper:
     def object_points(self, instance_id: int, use_label_splats: bool = True) -> tuple[F64, bool]:
         """Semantic points of an instance: its Label Splats, else its association voxel centres."""
         if use_label_splats and self.config.label_splats.enabled:
-            p = self.splats.points_of(instance_id, self.instances.resolve)
-            if p.shape[0] >= self.config.min_points:
+            p = self._splat_points().get(instance_id)
+            if p is not None and p.shape[0] >= self.config.min_points:
                 return p, True
         inst = self.instances.instances[instance_id]
         return key_centers(inst.key_array(), self.config.instances.voxel_size), False
+
+    def _splat_points(self) -> dict[int, F64]:
+        """Label Splat positions per resolved instance (``LabelSplats.points_by_instance``), kept until a
+        splat is added or an instance changes (a publish reads every object's points twice)."""
+        key = (len(self.splats), self.instances.revision)
+        got = self._splat_groups
+        if got is None or got[0] != key:
+            got = (key, self.splats.points_by_instance(self.instances.resolve))
+            self._splat_groups = got
+        return got[1]
+
+    def _box(self, instance_id: int, pts: F64) -> OBB:
+        """``object_box`` of an object's points, kept per object while its points are the same (by
+        content): most objects do not change between two publishes."""
+        digest = hashlib.blake2b(np.ascontiguousarray(pts).tobytes(), digest_size=16).digest()
+        got = self._boxes.get(instance_id)
+        if got is None or got[0] != digest:
+            got = (digest, object_box(pts)[0])
+            self._boxes[instance_id] = got
+        return got[1]
 
     def objects(self, use_label_splats: bool = True) -> list[ObjectState]:
         with self.lock:
@@ -637,7 +660,7 @@ class SemanticMapper:
             pts, from_splats = self.object_points(inst.id, use_label_splats)
             if pts.shape[0] < 1:
                 continue
-            box = object_box(pts)[0] if self.config.centroid == "fit" else obb_pca(pts)
+            box = self._box(inst.id, pts) if self.config.centroid == "fit" else obb_pca(pts)
             total = sum(inst.label_votes.values()) or 1.0
             cands = tuple(
                 LabelCandidate(label=lab, confidence=min(1.0, v / total))
