@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -232,20 +232,28 @@ class QualityTracker:
             self._detach(instance_id, index)
 
     # -- rendering ------------------------------------------------------------------------
-    def stale(self, generation: int) -> list[QualityView]:
-        """Views whose latest rendering is older than map ``generation``, least recently rendered first
-        (ties: the oldest view first)."""
+    def stale(self, generation: int, prefer: Collection[int] = ()) -> list[QualityView]:
+        """Views whose latest rendering is older than map ``generation``: first the views of the instances
+        in ``prefer`` (those a just-fused frame observed: the map changed where they are), then the rest;
+        each group least recently rendered first (ties: the oldest view first)."""
+        want = set(prefer)
         out = [v for v in self._views.values() if v.generation < generation]
-        out.sort(key=lambda v: (v.generation, v.timestamp, v.index))
+        out.sort(key=lambda v: (want.isdisjoint(v.members), v.generation, v.timestamp, v.index))
         return out
 
     def refresh(
-        self, render: Render, generation: int, max_views: int | None = None, window: float | None = None
+        self,
+        render: Render,
+        generation: int,
+        max_views: int | None = None,
+        window: float | None = None,
+        prefer: Collection[int] = (),
     ) -> int:
-        """Re-render up to ``max_views`` stale views (all when None) with ``render``; returns how many.
-        ``window``: the rendering searches each needed pixel's surface within this many metres of its
-        sensor depth (None: the whole ray, like a full rendering)."""
-        todo = self.stale(generation)
+        """Re-render up to ``max_views`` stale views (all when None) with ``render``, the views of the
+        instances in ``prefer`` first (``stale``); returns how many. ``window``: the rendering searches each
+        needed pixel's surface within this many metres of its sensor depth (None: the whole ray, like a
+        full rendering)."""
+        todo = self.stale(generation, prefer)
         if max_views is not None:
             todo = todo[:max_views]
         for view in todo:

@@ -14,7 +14,7 @@ import hashlib
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from typing import Literal, Protocol
 
@@ -89,7 +89,8 @@ class SemanticsConfig(BaseModel):
         default=2,
         ge=0,
         description="after each integrated segmentation, render this many of the views whose rendering is "
-        "older than the map (the new view first, then the least recently rendered), so per-object PSNR is "
+        "older than the map (the new view and the other views of the objects it saw first, then the least "
+        "recently rendered), so per-object PSNR is "
         "the current map's; finish() and refresh_quality() render every stale one",
     )
     quality_raycast_window: float | None = Field(
@@ -362,8 +363,9 @@ class SemanticMapper:
             with self._stage(), self.lock:
                 self._place(dets, assigns, view, surface)
             if self.config.quality_refresh_views:
-                with self._stage():
-                    self._refresh_quality(self.config.quality_refresh_views)
+                seen = {a.instance_id for a in assigns if a.instance_id is not None}
+                with self._stage():  # the views of what this frame saw first: the map changed there
+                    self._refresh_quality(self.config.quality_refresh_views, prefer=seen)
             n += 1
         return n
 
@@ -381,13 +383,13 @@ class SemanticMapper:
         with self._process_lock:
             return self._refresh_quality(max_views)
 
-    def _refresh_quality(self, max_views: int | None) -> int:
+    def _refresh_quality(self, max_views: int | None, prefer: Collection[int] = ()) -> int:
         hooks = self.hooks
         if hooks is None:
             return 0
         gen = self.map_generation()
         with self.lock:
-            todo = self.quality.stale(gen)
+            todo = self.quality.stale(gen, prefer)
         if max_views is not None:
             todo = todo[:max_views]
         for v in todo:  # the raycast runs outside the lock (it gives way to the mapper in background mode)

@@ -98,6 +98,30 @@ def test_quality_is_the_current_maps_psnr_over_the_recent_views() -> None:
     assert np.all(prior[need] == depth[i][need]) and np.all(prior[~need] < 0)
 
 
+def test_refresh_renders_the_views_of_what_the_new_frame_saw_first() -> None:
+    """A frame that observed instance 5 changed the map where 5 is: 5's older views are re-rendered before
+    the least recently rendered views of other objects (with no preference, the oldest rendering first)."""
+    obs, depth, _ = _views()
+    m = _Map(obs)
+    q = QualityTracker(window=4, min_pixels=10)
+    left, right = np.zeros((H, W), bool), np.zeros((H, W), bool)
+    left[:, :4], right[:, 4:] = True, True
+    q.add_view(0, 0.0, _pose(0), K, obs[0], depth[0], [(4, left)])  # only object 4
+    q.add_view(2, 1.0, _pose(2), K, obs[2], depth[2], [(4, left)])
+    assert q.refresh(m.render, 1) == 2  # 4's views rendered at generation 1
+    q.add_view(1, 0.5, _pose(1), K, obs[1], depth[1], [(5, right)])  # only object 5
+    assert q.refresh(m.render, 2, max_views=1) == 1  # the new view first: 5's view at generation 2
+    # a new frame of object 5 is fused (generation 3): its view 3 is new; 5's view 1 was rendered last
+    q.add_view(3, 1.5, _pose(3), K, obs[3], depth[3], [(5, right)])
+    assert [v.index for v in q.stale(3)] == [3, 0, 2, 1]  # no preference: the oldest rendering first
+    assert [v.index for v in q.stale(3, prefer={5})] == [3, 1, 0, 2]
+    assert [v.index for v in q.stale(3, prefer={4})] == [0, 2, 3, 1]
+    m.calls.clear()
+    assert q.refresh(m.render, 3, max_views=2, prefer={5}) == 2
+    assert [i for i, _ in m.calls] == [3, 1]  # both of 5's views; 4's wait
+    assert {v.index for v in q.stale(3)} == {0, 2}
+
+
 def test_merge_pools_both_instances_views() -> None:
     obs, depth, masks = _views()
     m = _Map(obs)
