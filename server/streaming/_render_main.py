@@ -91,6 +91,7 @@ async def _serve(out: _Out) -> None:
     overlays: dict[int, Overlays] = {}
     quality: dict[int, bool] = {}
     reported: dict[int, int] = {}
+    dropped: set[int] = set()  # closed by the server while still opening (it gave up waiting)
     out.send(Ready(pid=os.getpid(), device=renderer.device))
 
     async def report() -> None:
@@ -125,6 +126,11 @@ async def _serve(out: _Out) -> None:
                 Refused(sid=sid, message=f"the render process failed: {type(exc).__name__}: {exc}"[:300])
             )
             return
+        if sid in dropped:
+            dropped.discard(sid)
+            sessions.discard(s)
+            await s.close()
+            return
         by_sid[sid] = s
         out.send(Answer(sid=sid, sdp=sdp))
 
@@ -149,6 +155,8 @@ async def _serve(out: _Out) -> None:
                 if s is not None:
                     sessions.discard(s)
                     await s.close()
+                elif any(not t.done() for t in opening):
+                    dropped.add(msg.sid)
     finally:  # the server closed the pipe (or died): close everything and go
         reporter.cancel()
         for t in (reporter, *opening):
