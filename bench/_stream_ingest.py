@@ -15,7 +15,8 @@ optimiser); passes alternate (without, with, with, without, ...) after one unrec
 clients, and the result keeps every pass, the paired ratios (with / without, back to back) and a bootstrap
 95% interval of their mean. Beside it: the optimiser's steps per second (its thread is the mapper's too),
 frames / wall time (the camera's rate when kept), and what the clients received. ``render_in`` is
-``StereoSettings.render_in``: the RSIS session in the render process (the default) or in the server.
+``StereoSettings.render_in``: the RSIS session in the render process (the default) or in the server;
+``idle``: ``StereoSettings.render_idle`` (the render process under SCHED_IDLE).
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ def _wait(cond: Any, timeout_s: float, what: str) -> None:
 
 
 def one_pass(
-    clients: bool, data: Prerendered, pace: float | None, render_in: str = "process"
+    clients: bool, data: Prerendered, pace: float | None, render_in: str = "process", idle: bool = False
 ) -> dict[str, Any]:
     from live_http import serve_in_thread
 
@@ -106,7 +107,7 @@ def one_pass(
             db_url=db, preload_models=False, tools=ToolConfig(search=SearchConfig(embeddings=False))
         )
         app = create_app(settings, store=store)
-        app.state.stereo_settings = StereoSettings(render_in=render_in)  # type: ignore[arg-type]
+        app.state.stereo_settings = StereoSettings(render_in=render_in, render_idle=idle)  # type: ignore[arg-type]
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
             proc = _start_clients(url, (centre[0], centre[1], 1.2)) if clients else None
@@ -152,7 +153,7 @@ def one_pass(
 
 
 def bench_ingest(
-    frames: int, repeats: int, pace: float | None, render_in: str = "process"
+    frames: int, repeats: int, pace: float | None, render_in: str = "process", idle: bool = False
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
@@ -165,7 +166,7 @@ def bench_ingest(
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(with_clients, data, pace, render_in)
+            p = one_pass(with_clients, data, pace, render_in, idle)
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -191,6 +192,7 @@ def bench_ingest(
             "repeats": repeats,
             "pace": pace,
             "stereo_render_in": render_in,
+            "stereo_render_idle": idle,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

@@ -536,6 +536,7 @@ def main() -> int:
         "--stereo-render-in", choices=["process", "thread"], default="process",
         help="ingest: where the RSIS session renders (StereoSettings.render_in)",
     )  # fmt: skip
+    ap.add_argument("--stereo-render-idle", action="store_true", help="ingest: StereoSettings.render_idle")
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -557,7 +558,11 @@ def main() -> int:
     if "ingest" in parts:
         out.update(
             bench_ingest(
-                args.ingest_frames, args.ingest_repeats, args.ingest_pace or None, args.stereo_render_in
+                args.ingest_frames,
+                args.ingest_repeats,
+                args.ingest_pace or None,
+                args.stereo_render_in,
+                args.stereo_render_idle,
             )
         )
     if "rsis_py" in parts:

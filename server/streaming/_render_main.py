@@ -77,6 +77,8 @@ async def _serve(out: _Out) -> None:
     settings = hello.settings
     if settings.render_nice and hasattr(os, "nice"):
         os.nice(settings.render_nice)  # threads started from here on inherit it
+    if settings.render_idle and hasattr(os, "SCHED_IDLE"):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # inherited by later threads too
     from scene_model import open_store
 
     from ._rtc import StereoSession, open_session

@@ -31,6 +31,11 @@ class StereoSettings(BaseModel):
         description="nice steps of the host's render thread: it yields the cores to the mapper's ingest "
         "(as the mapper's own background threads do; 0: the server's priority)",
     )  # fmt: skip
+    render_idle: bool = Field(
+        default=False,
+        description="the render process under SCHED_IDLE (Linux): it runs only on a core nothing else wants, "
+        "so a mapper on the host loses no CPU time to it, and the eyes starve on a busy host",
+    )
     render_in: Literal["process", "thread"] = Field(
         default="process",
         description="process: the peer connections and the eyes' renders live in a child process of their "

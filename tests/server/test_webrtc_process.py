@@ -150,3 +150,28 @@ def test_render_process_dies_with_a_killed_server(tmp_path: Path) -> None:
     assert r.returncode == -9, r.stderr[-2000:]
     pid = int(r.stdout.split()[0])
     assert _wait(lambda: _gone(pid), 15), f"render process {pid} outlived its server"
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="Linux scheduling policies")
+def test_render_process_runs_below_the_server(tmp_path: Path) -> None:
+    """``render_nice`` steps below the server, and under SCHED_IDLE with ``render_idle``."""
+    from scene_model import open_store
+    from server.streaming._render_proc import RenderProcess
+
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    open_store(url).close()
+
+    async def run(settings: StereoSettings) -> tuple[int, int]:
+        rp = RenderProcess(url, "default", settings, set())
+        await rp._start()
+        assert rp.pid is not None
+        try:
+            return os.sched_getscheduler(rp.pid), os.getpriority(os.PRIO_PROCESS, rp.pid)
+        finally:
+            await rp.close()
+
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    policy, nice = asyncio.run(run(StereoSettings(render_nice=3)))
+    assert policy == os.SCHED_OTHER and nice == min(19, mine + 3)
+    policy, nice = asyncio.run(run(StereoSettings(render_nice=0, render_idle=True)))
+    assert policy == os.SCHED_IDLE and nice == mine
