@@ -4,6 +4,7 @@ operator client's frame rate in headless Chromium with the stream applied to Spa
 
     python bench/streaming.py --out out/bench_streaming.json                   # a synthetic map
     python bench/streaming.py --db sqlite:///var/demo.db --out FILE             # the Gaussians cogreal demo mapped
+    python bench/streaming.py --gaussians-ply DIR/gaussians.ply --out FILE     # those of cogreal map --out DIR
 
 Deltas are made the way the online optimiser changes a map between two publishes: ``--moved`` of the
 Gaussians take an Adam-sized step (means by ``--step`` metres, colours, opacities, scales), ``--churn`` are
@@ -50,6 +51,11 @@ def _source(args: argparse.Namespace) -> tuple[dict[str, np.ndarray], str]:
     from mapper.gaussians import GaussianModel, arrays_of
     from scene_model import open_store
 
+    if args.gaussians_ply:  # e.g. the gaussians.ply of `cogreal map <dataset> --out DIR`
+        g = arrays_of(GaussianModel.load_ply(Path(args.gaussians_ply)))
+        return {
+            f: getattr(g, f) for f in ("means", "log_scales", "quats", "opacity_logits", "sh_dc")
+        }, args.gaussians_ply
     if args.db:
         store = open_store(args.db)
         art = store.get_artifact("gaussians")
@@ -340,6 +346,21 @@ def bench_rsis(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, 
     }
 
 
+def _orbit(p: dict[str, np.ndarray], args: argparse.Namespace) -> Callable[[int], dict[str, Any]]:
+    """The head's orbit: the synthetic room's (2 m around (4, 3, 1.2)); for a mapped scene, around the
+    median of its Gaussians at half the spread of their central 80 % (0.5-3 m)."""
+    from server.streaming.stereo_client import orbit_pose
+
+    if not (args.gaussians_ply or args.db):
+        return orbit_pose
+    m = p["means"].astype(np.float64)
+    c = np.median(m, axis=0)
+    spread = np.percentile(m[:, :2], 90, axis=0) - np.percentile(m[:, :2], 10, axis=0)
+    r = float(np.clip(0.5 * spread.max(), 0.5, 3.0))
+    centre = (float(c[0]), float(c[1]), float(c[2]))
+    return lambda i: orbit_pose(i, centre=centre, radius=r)
+
+
 def bench_rsis_python(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str, object]:
     """RSIS host side without a browser on the same cores: the aiortc client of
     ``server.streaming.stereo_client`` sends head poses at 60 Hz and decodes both eyes."""
@@ -348,7 +369,7 @@ def bench_rsis_python(p: dict[str, np.ndarray], args: argparse.Namespace) -> dic
     from server_fixture import make_app, serve_in_thread
 
     from server.streaming import StereoSettings
-    from server.streaming.stereo_client import StereoClient, orbit_pose
+    from server.streaming.stereo_client import StereoClient
 
     w, h = (int(x) for x in args.eye.split("x"))
     with tempfile.TemporaryDirectory() as d:
@@ -359,11 +380,12 @@ def bench_rsis_python(p: dict[str, np.ndarray], args: argparse.Namespace) -> dic
         ctx.store.put_artifact(v, "gaussians", _ply(p), "application/x-ply")
         try:
             with serve_in_thread(app, loop="asyncio") as url:
+                head = _orbit(p, args)
                 warm = StereoClient(url, "dev-operator")  # JIT compile and the first model load
-                asyncio.run(warm.run(orbit_pose, 3.0))
+                asyncio.run(warm.run(head, 3.0))
                 client = StereoClient(url, "dev-operator")
                 t0 = time.perf_counter()
-                frames = asyncio.run(client.run(orbit_pose, float(args.rsis_seconds)))
+                frames = asyncio.run(client.run(head, float(args.rsis_seconds)))
                 dt = time.perf_counter() - t0
         finally:
             ctx.store.close()
@@ -506,6 +528,9 @@ def bench_codec(p: dict[str, np.ndarray], args: argparse.Namespace) -> dict[str,
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--db", default=None, help="a store with a Gaussians artefact (default: synthetic)")
+    ap.add_argument(
+        "--gaussians-ply", default=None, help="a Gaussians PLY (cogreal map --out's gaussians.ply)"
+    )
     ap.add_argument("--out", default="out/bench_streaming.json")
     ap.add_argument("--gaussians", type=int, default=30_000, help="synthetic map size (the mapper's cap)")
     ap.add_argument("--moved", type=float, default=0.05, help="fraction of Gaussians moved per publish")
