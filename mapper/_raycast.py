@@ -26,6 +26,7 @@ kernel, and the whole result against Open3D's ``ray_cast`` on a grid small enoug
 from __future__ import annotations
 
 import os
+import types
 from collections.abc import Callable
 from typing import Any, cast
 
@@ -53,213 +54,203 @@ def _voxel_py(lut: Any, lo: Any, sh: int, gx: int, gy: int, gz: int) -> int:
     return int((((buf << sh) + (gz & m)) << (2 * sh)) + ((gy & m) << sh) + (gx & m))
 
 
-def _make_trilinear(voxel: Any) -> Any:
-    def trilinear(
-        lut: Any, lo: Any, tsdf: Any, weight: Any, sh: int, vs: float, px: float, py: float, pz: float
-    ) -> tuple[float, float]:
-        """(TSDF, sum of ratios) trilinear over the 8 voxels around ``p`` that have weight > 0."""
-        fxv = px / vs
-        fyv = py / vs
-        fzv = pz / vs
-        x0 = np.int64(np.floor(fxv))
-        y0 = np.int64(np.floor(fyv))
-        z0 = np.int64(np.floor(fzv))
-        rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
-        acc = 0.0
-        sum_r = 0.0
-        for k in range(8):
-            ex = k & 1
-            ey = (k >> 1) & 1
-            ez = (k >> 2) & 1
-            lin = voxel(lut, lo, sh, x0 + ex, y0 + ey, z0 + ez)
-            if lin < 0 or not weight[lin] > 0:
-                continue
-            r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
-            acc += r * tsdf[lin]
-            sum_r += r
-        return (acc / sum_r if sum_r > 0 else 1.0), sum_r
+def _trilinear_src(
+    lut: Any, lo: Any, tsdf: Any, weight: Any, sh: int, vs: float, px: float, py: float, pz: float
+) -> tuple[float, float]:
+    """(TSDF, sum of ratios) trilinear over the 8 voxels around ``p`` that have weight > 0."""
+    fxv = px / vs
+    fyv = py / vs
+    fzv = pz / vs
+    x0 = np.int64(np.floor(fxv))
+    y0 = np.int64(np.floor(fyv))
+    z0 = np.int64(np.floor(fzv))
+    rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
+    acc = 0.0
+    sum_r = 0.0
+    for k in range(8):
+        ex = k & 1
+        ey = (k >> 1) & 1
+        ez = (k >> 2) & 1
+        lin = _VOXEL(lut, lo, sh, x0 + ex, y0 + ey, z0 + ez)
+        if lin < 0 or not weight[lin] > 0:
+            continue
+        r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
+        acc += r * tsdf[lin]
+        sum_r += r
+    return (acc / sum_r if sum_r > 0 else 1.0), sum_r
 
-    return trilinear
+
+def _march_src(
+    r0: int,
+    r1: int,
+    lut: Any,  # [dz, dy, dx] int64 buffer index of block (lo + (x, y, z)), -1 if none
+    lo: Any,  # [3] int64 first block coordinate of the lut
+    tsdf: Any,  # [cap * R^3] float32
+    weight: Any,  # [cap * R^3] float32
+    color: Any,  # [cap * R^3, 3] float32 (0..255)
+    cam: Any,  # [12] float64: R (row-major, world-from-camera) then the camera centre
+    intr: Any,  # [4] float64: fx, fy, cx, cy
+    params: Any,  # [7] float64: voxel size, truncation, depth_min, depth_max, weight threshold, R, window
+    prior: Any,  # [H, W] float32 expected depth (0: none) when params[6] > 0, else unused ([1, 1])
+    out_depth: Any,  # [H, W] float32
+    out_color: Any,  # [H, W, 3] float32
+    out_weight: Any,  # [H, W] float32
+) -> int:
+    W = out_depth.shape[1]
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    vs, trunc, dmin, dmax, wthr = params[0], params[1], params[2], params[3], params[4]
+    R = np.int64(params[5])  # a power of two (FusionConfig checks)
+    sh = np.int64(0)
+    while (np.int64(1) << sh) < R:
+        sh += 1
+    window = params[6]
+    bs = vs * R
+    ox, oy, oz = cam[9], cam[10], cam[11]
+    hits = 0
+    for v in range(r0, r1):
+        yc = (v - cy) / fy
+        for u in range(W):
+            xc = (u - cx) / fx
+            dx = cam[0] * xc + cam[1] * yc + cam[2]
+            dy = cam[3] * xc + cam[4] * yc + cam[5]
+            dz = cam[6] * xc + cam[7] * yc + cam[8]
+            idx = 1.0 / dx if dx != 0 else 0.0
+            idy = 1.0 / dy if dy != 0 else 0.0
+            idz = 1.0 / dz if dz != 0 else 0.0
+            t = dmin
+            t_end = dmax
+            if window > 0:  # march only [prior - window, prior + window] where a prior depth is given
+                pz0 = prior[v, u]
+                if pz0 < 0:  # not wanted: left empty
+                    continue
+                if pz0 > 0:
+                    t = max(dmin, pz0 - window)
+                    t_end = min(dmax, pz0 + window)
+            t_prev = t
+            s_prev = -1.0
+            s = 1.0
+            found = False
+            while t < t_end:
+                px = ox + t * dx
+                py = oy + t * dy
+                pz = oz + t * dz
+                gx = np.int64(np.floor(px / vs))
+                gy = np.int64(np.floor(py / vs))
+                gz = np.int64(np.floor(pz / vs))
+                lin = _VOXEL(lut, lo, sh, gx, gy, gz)
+                if lin < 0:
+                    bx = gx >> sh
+                    by = gy >> sh
+                    bz = gz >> sh
+                    # no block: jump to where the ray leaves this block's box (+ a hair)
+                    tx = ((bx + 1) * bs - px) * idx if dx > 0 else ((bx * bs - px) * idx if dx < 0 else dmax)
+                    ty = ((by + 1) * bs - py) * idy if dy > 0 else ((by * bs - py) * idy if dy < 0 else dmax)
+                    tz = ((bz + 1) * bs - pz) * idz if dz > 0 else ((bz * bs - pz) * idz if dz < 0 else dmax)
+                    t_prev = t
+                    t += min(tx, ty, tz) + 1e-4 * vs
+                    s = 1.0  # leaving free (unallocated) space: the next sample may be a front face
+                    continue
+                s_prev = s
+                s = tsdf[lin]
+                w = weight[lin]
+                if s_prev > 0 and w >= wthr and s <= 0:
+                    found = True
+                    break
+                t_prev = t
+                step = s * trunc
+                t += step if step > vs else vs
+            if not found:
+                continue
+            ti = (t * s_prev - t_prev * s) / (s_prev - s)
+            # refine on the trilinear TSDF: the nearest-voxel samples of the march lag the ray by up
+            # to a voxel (a ~half-voxel bias toward the camera, measured); scan [t_prev - vs, t + vs]
+            # in half voxels for the first + -> - change, then two secant steps inside it
+            a = t_prev - vs
+            fa, ra = _TRI(lut, lo, tsdf, weight, sh, vs, ox + a * dx, oy + a * dy, oz + a * dz)
+            b_end = t + vs
+            hstep = 0.5 * vs
+            bracket = False
+            b = a
+            fb = fa
+            while b < b_end:
+                b = a + hstep
+                fb, rb = _TRI(lut, lo, tsdf, weight, sh, vs, ox + b * dx, oy + b * dy, oz + b * dz)
+                if ra > 0.5 and rb > 0.5 and fa > 0 and fb <= 0:
+                    bracket = True
+                    break
+                a, fa, ra = b, fb, rb
+            if bracket:
+                for _ in range(2):
+                    m = a + (b - a) * fa / (fa - fb)
+                    fm, _rm = _TRI(lut, lo, tsdf, weight, sh, vs, ox + m * dx, oy + m * dy, oz + m * dz)
+                    if fm > 0:
+                        a, fa = m, fm
+                    else:
+                        b, fb = m, fm
+                ti = a + (b - a) * fa / (fa - fb)
+            px = ox + ti * dx
+            py = oy + ti * dy
+            pz = oz + ti * dz
+            fxv = px / vs
+            fyv = py / vs
+            fzv = pz / vs
+            x0 = np.int64(np.floor(fxv))
+            y0 = np.int64(np.floor(fyv))
+            z0 = np.int64(np.floor(fzv))
+            rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
+            sum_r = 0.0
+            c0 = 0.0
+            c1 = 0.0
+            c2 = 0.0
+            wsum = 0.0
+            for k in range(8):
+                ex = k & 1
+                ey = (k >> 1) & 1
+                ez = (k >> 2) & 1
+                lin = _VOXEL(lut, lo, sh, x0 + ex, y0 + ey, z0 + ez)
+                if lin < 0:
+                    continue
+                wk = weight[lin]
+                if not wk > 0:
+                    continue
+                r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
+                sum_r += r
+                c0 += r * color[lin, 0]
+                c1 += r * color[lin, 1]
+                c2 += r * color[lin, 2]
+                wsum += r * wk
+            out_depth[v, u] = ti
+            out_weight[v, u] = wsum
+            if sum_r > 0:
+                out_color[v, u, 0] = min(max(c0 / (sum_r * 255.0), 0.0), 1.0)
+                out_color[v, u, 1] = min(max(c1 / (sum_r * 255.0), 0.0), 1.0)
+                out_color[v, u, 2] = min(max(c2 / (sum_r * 255.0), 0.0), 1.0)
+            hits += 1
+    return hits
 
 
 def _jit(fn: Any) -> Any:
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
+def _with_globals(fn: Any, **names: Any) -> Any:
+    """``fn``'s code over this module's globals with ``names`` replaced: the pure-Python reference runs the
+    very source the compiled kernel is built from, calling the Python helpers instead of the compiled ones."""
+    g = dict(globals())
+    g.update(names)
+    return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+
+
+# The compiled kernels are module-level functions calling compiled helpers through module globals
+# (``_VOXEL``, ``_TRI``): numba's on-disk cache then finds them again in the next process. (Closures made by
+# a factory were compiled afresh in every process, ~6 s holding the GIL, and each run added a cache file.)
 _voxel = _jit(_voxel_py)
-_trilinear_py = _make_trilinear(_voxel_py)
-_trilinear = _jit(_make_trilinear(_voxel))
-
-
-def _make_march(tri: Any, voxel: Any) -> Any:
-    def march_rows(
-        r0: int,
-        r1: int,
-        lut: Any,  # [dz, dy, dx] int64 buffer index of block (lo + (x, y, z)), -1 if none
-        lo: Any,  # [3] int64 first block coordinate of the lut
-        tsdf: Any,  # [cap * R^3] float32
-        weight: Any,  # [cap * R^3] float32
-        color: Any,  # [cap * R^3, 3] float32 (0..255)
-        cam: Any,  # [12] float64: R (row-major, world-from-camera) then the camera centre
-        intr: Any,  # [4] float64: fx, fy, cx, cy
-        params: Any,  # [7] float64: voxel size, truncation, depth_min, depth_max, weight threshold, R, window
-        prior: Any,  # [H, W] float32 expected depth (0: none) when params[6] > 0, else unused ([1, 1])
-        out_depth: Any,  # [H, W] float32
-        out_color: Any,  # [H, W, 3] float32
-        out_weight: Any,  # [H, W] float32
-    ) -> int:
-        W = out_depth.shape[1]
-        fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
-        vs, trunc, dmin, dmax, wthr = params[0], params[1], params[2], params[3], params[4]
-        R = np.int64(params[5])  # a power of two (FusionConfig checks)
-        sh = np.int64(0)
-        while (np.int64(1) << sh) < R:
-            sh += 1
-        window = params[6]
-        bs = vs * R
-        ox, oy, oz = cam[9], cam[10], cam[11]
-        hits = 0
-        for v in range(r0, r1):
-            yc = (v - cy) / fy
-            for u in range(W):
-                xc = (u - cx) / fx
-                dx = cam[0] * xc + cam[1] * yc + cam[2]
-                dy = cam[3] * xc + cam[4] * yc + cam[5]
-                dz = cam[6] * xc + cam[7] * yc + cam[8]
-                idx = 1.0 / dx if dx != 0 else 0.0
-                idy = 1.0 / dy if dy != 0 else 0.0
-                idz = 1.0 / dz if dz != 0 else 0.0
-                t = dmin
-                t_end = dmax
-                if window > 0:  # march only [prior - window, prior + window] where a prior depth is given
-                    pz0 = prior[v, u]
-                    if pz0 < 0:  # not wanted: left empty
-                        continue
-                    if pz0 > 0:
-                        t = max(dmin, pz0 - window)
-                        t_end = min(dmax, pz0 + window)
-                t_prev = t
-                s_prev = -1.0
-                s = 1.0
-                found = False
-                while t < t_end:
-                    px = ox + t * dx
-                    py = oy + t * dy
-                    pz = oz + t * dz
-                    gx = np.int64(np.floor(px / vs))
-                    gy = np.int64(np.floor(py / vs))
-                    gz = np.int64(np.floor(pz / vs))
-                    lin = voxel(lut, lo, sh, gx, gy, gz)
-                    if lin < 0:
-                        bx = gx >> sh
-                        by = gy >> sh
-                        bz = gz >> sh
-                        # no block: jump to where the ray leaves this block's box (+ a hair)
-                        tx = (
-                            ((bx + 1) * bs - px) * idx
-                            if dx > 0
-                            else ((bx * bs - px) * idx if dx < 0 else dmax)
-                        )
-                        ty = (
-                            ((by + 1) * bs - py) * idy
-                            if dy > 0
-                            else ((by * bs - py) * idy if dy < 0 else dmax)
-                        )
-                        tz = (
-                            ((bz + 1) * bs - pz) * idz
-                            if dz > 0
-                            else ((bz * bs - pz) * idz if dz < 0 else dmax)
-                        )
-                        t_prev = t
-                        t += min(tx, ty, tz) + 1e-4 * vs
-                        s = 1.0  # leaving free (unallocated) space: the next sample may be a front face
-                        continue
-                    s_prev = s
-                    s = tsdf[lin]
-                    w = weight[lin]
-                    if s_prev > 0 and w >= wthr and s <= 0:
-                        found = True
-                        break
-                    t_prev = t
-                    step = s * trunc
-                    t += step if step > vs else vs
-                if not found:
-                    continue
-                ti = (t * s_prev - t_prev * s) / (s_prev - s)
-                # refine on the trilinear TSDF: the nearest-voxel samples of the march lag the ray by up
-                # to a voxel (a ~half-voxel bias toward the camera, measured); scan [t_prev - vs, t + vs]
-                # in half voxels for the first + -> - change, then two secant steps inside it
-                a = t_prev - vs
-                fa, ra = tri(lut, lo, tsdf, weight, sh, vs, ox + a * dx, oy + a * dy, oz + a * dz)
-                b_end = t + vs
-                hstep = 0.5 * vs
-                bracket = False
-                b = a
-                fb = fa
-                while b < b_end:
-                    b = a + hstep
-                    fb, rb = tri(lut, lo, tsdf, weight, sh, vs, ox + b * dx, oy + b * dy, oz + b * dz)
-                    if ra > 0.5 and rb > 0.5 and fa > 0 and fb <= 0:
-                        bracket = True
-                        break
-                    a, fa, ra = b, fb, rb
-                if bracket:
-                    for _ in range(2):
-                        m = a + (b - a) * fa / (fa - fb)
-                        fm, _rm = tri(lut, lo, tsdf, weight, sh, vs, ox + m * dx, oy + m * dy, oz + m * dz)
-                        if fm > 0:
-                            a, fa = m, fm
-                        else:
-                            b, fb = m, fm
-                    ti = a + (b - a) * fa / (fa - fb)
-                px = ox + ti * dx
-                py = oy + ti * dy
-                pz = oz + ti * dz
-                fxv = px / vs
-                fyv = py / vs
-                fzv = pz / vs
-                x0 = np.int64(np.floor(fxv))
-                y0 = np.int64(np.floor(fyv))
-                z0 = np.int64(np.floor(fzv))
-                rx, ry, rz = fxv - x0, fyv - y0, fzv - z0
-                sum_r = 0.0
-                c0 = 0.0
-                c1 = 0.0
-                c2 = 0.0
-                wsum = 0.0
-                for k in range(8):
-                    ex = k & 1
-                    ey = (k >> 1) & 1
-                    ez = (k >> 2) & 1
-                    lin = voxel(lut, lo, sh, x0 + ex, y0 + ey, z0 + ez)
-                    if lin < 0:
-                        continue
-                    wk = weight[lin]
-                    if not wk > 0:
-                        continue
-                    r = (rx if ex else 1.0 - rx) * (ry if ey else 1.0 - ry) * (rz if ez else 1.0 - rz)
-                    sum_r += r
-                    c0 += r * color[lin, 0]
-                    c1 += r * color[lin, 1]
-                    c2 += r * color[lin, 2]
-                    wsum += r * wk
-                out_depth[v, u] = ti
-                out_weight[v, u] = wsum
-                if sum_r > 0:
-                    out_color[v, u, 0] = min(max(c0 / (sum_r * 255.0), 0.0), 1.0)
-                    out_color[v, u, 1] = min(max(c1 / (sum_r * 255.0), 0.0), 1.0)
-                    out_color[v, u, 2] = min(max(c2 / (sum_r * 255.0), 0.0), 1.0)
-                hits += 1
-        return hits
-
-    return march_rows
-
-
-_march_rows_py = _make_march(_trilinear_py, _voxel_py)
-_march_rows = cast(
-    Callable[..., int],
-    _jit(_make_march(_trilinear, _voxel)),
-)
+_VOXEL = _voxel
+_trilinear = _jit(_trilinear_src)
+_TRI = _trilinear
+_march_rows = cast(Callable[..., int], _jit(_march_src))
+_trilinear_py = _with_globals(_trilinear_src, _VOXEL=_voxel_py)
+_march_rows_py = _with_globals(_march_src, _VOXEL=_voxel_py, _TRI=_trilinear_py)
 
 
 def block_lut(keys: np.ndarray, bufs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

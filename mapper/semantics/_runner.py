@@ -49,9 +49,13 @@ class SegmenterRunner:
         rate_hz: float = 2.0,
         clock: Clock = "dataset",
         max_results: int = 64,
+        background: bool = True,
     ) -> None:
         """``max_results`` bounds the results waiting for ``poll()``: while that many wait, due requests
-        are dropped (and counted) instead of queueing more work behind a slow consumer."""
+        are dropped (and counted) instead of queueing more work behind a slow consumer. ``background``:
+        the worker lowers its OS priority (``background_priority``) so the mapper's ingest goes first;
+        False when the caller waits for every result (a synchronous mapper: the segmentation is then on
+        its critical path, and a niced worker on a loaded host made each frame wait for a time slice)."""
         if not rate_hz > 0:
             raise SemanticsInputError("rate_hz", f"must be > 0, got {rate_hz}")
         if clock not in ("dataset", "wall"):
@@ -67,6 +71,7 @@ class SegmenterRunner:
         if max_results < 1:
             raise SemanticsInputError("max_results", f"must be >= 1, got {max_results}")
         self._max_results = max_results
+        self._background = background
         self._results: deque[Segmentation] = deque()
         self._next_due: float | None = None
         self._offered = self._requested = self._dropped = self._completed = self._errors = 0
@@ -197,7 +202,8 @@ class SegmenterRunner:
 
     # -- worker ---------------------------------------------------------------------------
     def _work(self) -> None:
-        background_priority()
+        if self._background:
+            background_priority()
         while True:
             with self._cv:
                 while not self._closed and (self._pending is None or not self._armed):

@@ -214,6 +214,7 @@ class SemanticMapper:
             rate_hz=self.config.rate_hz,
             clock=self.config.clock,
             max_results=self.config.max_backlog,
+            background=not self.config.synchronous,  # synchronous: add_frame waits for each result
         )
         self._views: OrderedDict[int, _View] = OrderedDict()
         self._views_lock = threading.Lock()  # the views buffer only (add_frame never waits on a stage)

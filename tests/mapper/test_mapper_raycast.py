@@ -213,3 +213,17 @@ def test_block_resolution_must_be_a_power_of_two() -> None:
     with pytest.raises(ValueError, match="power of two"):
         FusionConfig(block_resolution=12)
     assert FusionConfig(block_resolution=16).block_resolution == 16
+
+
+def test_the_reference_is_pure_python_and_the_kernels_cacheable() -> None:
+    """The slow reference runs the compiled kernel's own source with the Python helpers (no compiled call
+    inside it); the compiled kernels are module-level functions (a closure is not found in numba's on-disk
+    cache by the next process: it recompiled for ~6 s at every start)."""
+    from mapper import _raycast as rc
+
+    assert rc._march_rows_py.__code__ is rc._march_rows.py_func.__code__
+    assert rc._march_rows_py.__globals__["_TRI"] is rc._trilinear_py
+    assert rc._march_rows_py.__globals__["_VOXEL"] is rc._voxel_py
+    assert rc._trilinear_py.__globals__["_VOXEL"] is rc._voxel_py
+    for k in (rc._march_rows, rc._trilinear, rc._voxel):
+        assert k.py_func.__closure__ is None and "<locals>" not in k.py_func.__qualname__

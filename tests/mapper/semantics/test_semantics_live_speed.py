@@ -5,8 +5,13 @@ merges)."""
 
 from __future__ import annotations
 
-import numpy as np
+import os
+import threading
 
+import numpy as np
+import pytest
+
+from mapper._threads import background_nice
 from mapper.semantics import (
     GroundTruthSegmenter,
     LabelSplatConfig,
@@ -81,3 +86,24 @@ def test_cached_objects_equal_objects_recomputed_from_scratch(sem_synthetic) -> 
     finally:
         sm.close()
     assert checked > 10
+
+
+@pytest.mark.skipif(not hasattr(os, "getpriority"), reason="no per-thread priority on this platform")
+def test_a_synchronous_mapper_does_not_nice_the_segmenter_it_waits_for(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    me = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    if background_nice() <= 0 or me >= 19:
+        pytest.skip("no background nice increment to see")
+    seg = GroundTruthSegmenter(sem_synthetic.layout)
+    nice = {}
+    for sync in (True, False):
+        sm = SemanticMapper(seg, SemanticsConfig(rate_hz=5.0, synchronous=sync))
+        try:
+            sm.add(sem_synthetic[0])  # the worker has run (and set its priority) once a result is back
+            sm._runner.wait_idle(10.0)
+            tid = sm._runner._thread.native_id
+            assert tid is not None
+            nice[sync] = os.getpriority(os.PRIO_PROCESS, tid)
+        finally:
+            sm.close()
+    assert nice[True] == me  # on the mapper's critical path: the mapper's own priority
+    assert nice[False] == min(19, me + background_nice())
