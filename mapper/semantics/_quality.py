@@ -105,6 +105,19 @@ def viewpoint_distance(T_a: F64, T_b: F64, metres_per_radian: float = 1.0) -> fl
     )
 
 
+def viewpoint_distances(Ts: Sequence[F64], metres_per_radian: float = 1.0) -> F64:
+    """``[n, n]`` ``viewpoint_distance`` of every pair of ``Ts`` (``T_world_cam`` [4, 4] each) at once (the
+    pairwise loop is the reference, tested equal); the diagonal is 0."""
+    T = np.asarray(Ts, np.float64).reshape(-1, 4, 4)
+    c, z = T[:, :3, 3], T[:, :3, 2]
+    d = np.sqrt(((c[:, None, :] - c[None, :, :]) ** 2).sum(axis=2))
+    nz = np.linalg.norm(z, axis=1)
+    cos = (z @ z.T) / np.maximum(1e-12, nz[:, None] * nz[None, :])
+    out: F64 = d + metres_per_radian * np.arccos(np.clip(cos, -1.0, 1.0))
+    np.fill_diagonal(out, 0.0)
+    return out
+
+
 class QualityTracker:
     """Per-instance PSNR of the current map over up to ``window`` viewpoint-diverse segmented views of the
     instance (its newest always among them)."""
@@ -177,11 +190,11 @@ class QualityTracker:
         dq = self._of[iid]
         while len(dq) > self.window:
             ids = list(dq)
-            cams = [self._views[i].T for i in ids]
+            D = viewpoint_distances([self._views[i].T for i in ids])
             best, victim = math.inf, ids[0]
             for a in range(len(ids) - 1):  # never the newest
-                d = sorted(viewpoint_distance(cams[a], cams[b]) for b in range(len(ids)) if b != a)
-                score = d[0] + (d[1] if len(d) > 1 else d[0])
+                d = np.sort(np.delete(D[a], a))
+                score = float(d[0] + (d[1] if len(d) > 1 else d[0]))
                 if score < best - 1e-9:
                     best, victim = score, ids[a]
             dq.remove(victim)

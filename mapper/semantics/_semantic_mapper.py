@@ -532,10 +532,9 @@ class SemanticMapper:
         """``[M, 3]`` completed surface points of one (resolved) instance."""
         if self.completed_ids.size == 0:
             return np.zeros((0, 3), np.float64)
-        ids = np.fromiter(
-            (self.instances.resolve(int(i)) for i in self.completed_ids), np.int64, self.completed_ids.size
-        )
-        out: F64 = self.completed_points[ids == instance_id]
+        uniq, inv = np.unique(self.completed_ids, return_inverse=True)  # resolve each id once, not per point
+        lut = np.fromiter((self.instances.resolve(int(i)) for i in uniq), np.int64, uniq.size)
+        out: F64 = self.completed_points[lut[inv.reshape(-1)] == instance_id]
         return out
 
     def close(self) -> None:

@@ -107,3 +107,86 @@ def test_a_synchronous_mapper_does_not_nice_the_segmenter_it_waits_for(sem_synth
             sm.close()
     assert nice[True] == me  # on the mapper's critical path: the mapper's own priority
     assert nice[False] == min(19, me + background_nice())
+
+
+def test_viewpoint_distances_is_the_pairwise_viewpoint_distance() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from mapper.semantics._quality import viewpoint_distance, viewpoint_distances
+
+    rng = np.random.default_rng(5)
+    Ts = []
+    for _ in range(9):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(rng.normal(0, 1.0, 3)).as_matrix()
+        T[:3, 3] = rng.uniform(-3, 3, 3)
+        Ts.append(T)
+    Ts.append(Ts[2].copy())  # the same viewpoint twice: distance 0 (arccos at the clip)
+    for m in (1.0, 0.3):
+        D = viewpoint_distances(Ts, m)
+        ref = np.array(
+            [
+                [viewpoint_distance(a, b, m) if i != j else 0.0 for j, b in enumerate(Ts)]
+                for i, a in enumerate(Ts)
+            ]
+        )
+        np.testing.assert_allclose(D, ref, atol=1e-9)
+
+
+def test_the_kept_views_are_those_of_the_pairwise_rule() -> None:
+    """``QualityTracker._trim`` (distance matrix) keeps the views the pairwise loop keeps."""
+    import math
+
+    from scipy.spatial.transform import Rotation
+
+    from mapper.semantics._quality import QualityTracker, viewpoint_distance
+
+    class Reference(QualityTracker):
+        def _trim(self, iid: int) -> None:
+            dq = self._of[iid]
+            while len(dq) > self.window:
+                ids = list(dq)
+                cams = [self._views[i].T for i in ids]
+                best, victim = math.inf, ids[0]
+                for a in range(len(ids) - 1):
+                    d = sorted(viewpoint_distance(cams[a], cams[b]) for b in range(len(ids)) if b != a)
+                    score = d[0] + (d[1] if len(d) > 1 else d[0])
+                    if score < best - 1e-9:
+                        best, victim = score, ids[a]
+                dq.remove(victim)
+                self._detach(iid, victim)
+
+    rng = np.random.default_rng(11)
+    fast, ref = QualityTracker(window=4), Reference(window=4)
+    h, w = 12, 16
+    color = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+    depth = np.ones((h, w), np.float32)
+    for k in range(40):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(rng.normal(0, 0.5, 3)).as_matrix()
+        T[:3, 3] = rng.uniform(-1, 1, 3) if k % 7 else np.zeros(3)  # some views share a viewpoint
+        masks = []
+        for iid in rng.choice(5, size=2, replace=False).tolist():
+            m = np.zeros((h, w), bool)
+            m[rng.integers(0, 6) :, rng.integers(0, 8) :] = True
+            masks.append((iid, m))
+        for q in (fast, ref):
+            q.add_view(k, float(k), T, np.eye(3), color, depth, masks)
+        assert {i: list(v) for i, v in fast._of.items()} == {i: list(v) for i, v in ref._of.items()}
+    assert max(len(v) for v in fast._of.values()) == 4
+
+
+def test_completed_points_of_an_object_follow_merges(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    sm = SemanticMapper(GroundTruthSegmenter(sem_synthetic.layout), SemanticsConfig(synchronous=True))
+    try:
+        a, b, c = (sm.instances._new(0.0).id for _ in range(3))
+        sm.instances.merge(b, a, 1.0, 1.0)  # b -> a
+        rng = np.random.default_rng(0)
+        sm.completed_points = rng.normal(size=(50, 3))
+        sm.completed_ids = rng.choice([a, b, c], size=50).astype(np.int64)
+        for iid in (a, c):
+            want = sm.completed_points[[sm.instances.resolve(int(i)) == iid for i in sm.completed_ids]]
+            np.testing.assert_array_equal(sm.completed_of(iid), want)
+        assert sm.completed_of(b).shape == (0, 3)
+    finally:
+        sm.close()
