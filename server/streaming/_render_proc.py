@@ -43,7 +43,7 @@ from ._webrtc_models import StereoSettings, StereoUnavailableError
 
 log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]  # the directory that holds the ``server`` package
-STOP_S = 10.0  # how long a render process may take to close its sessions before it is killed
+STOP_S = 5.0  # how long a render process may take to close its sessions before it is killed
 
 
 class RemoteSession:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -35,6 +36,7 @@ class StereoSession:
         self.pose: PoseMessage | None = None
         self.frame_id = 0
         self.skipped = 0
+        self._last = 0.0  # when the last frame started (monotonic s)
         self._wake = asyncio.Event()
         self.task = asyncio.create_task(self._run())
         self.expiry: asyncio.Task[None] | None = None
@@ -68,6 +70,14 @@ class StereoSession:
                 await asyncio.sleep(0.005)
                 self._wake.set()
                 continue
+            if self.settings.max_fps is not None:  # the cap: wait out the rest of the frame interval
+                wait = self._last + 1.0 / self.settings.max_fps - time.monotonic()
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                    pose, ch = self.pose, self.frames  # the newest pose after the wait
+                    if pose is None or ch is None or ch.readyState != "open":
+                        continue
+            self._last = time.monotonic()
             self.frame_id += 1
             sent, ms = 0, 0.0
             ov = None if self.overlays is None else await anyio.to_thread.run_sync(self.overlays, pose)

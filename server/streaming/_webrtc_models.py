@@ -31,6 +31,11 @@ class StereoSettings(BaseModel):
         description="nice steps of the host's render thread: it yields the cores to the mapper's ingest "
         "(as the mapper's own background threads do; 0: the server's priority)",
     )  # fmt: skip
+    max_fps: float | None = Field(
+        default=None, gt=0, le=240, allow_inf_nan=False,
+        description="at most this many frames a second per session (None: as fast as the host renders): "
+        "on a host that also maps, the eyes' CPU is what the mapper's ingest loses",
+    )  # fmt: skip
     render_idle: bool = Field(
         default=False,
         description="the render process under SCHED_IDLE (Linux): it runs only on a core nothing else wants, "

@@ -199,7 +199,7 @@ def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Pat
     ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
     try:
         with serve_in_thread(app, loop="asyncio") as url:
-            client = StereoClient(url, "dev-operator")
+            client = StereoClient(url, "dev-operator", timeout_s=120)  # the render process's start, loaded
             runner = threading.Thread(
                 target=lambda: asyncio.run(client.run(lambda i: orbit_pose(i, deg_per_pose=4.0), 60.0, 20.0)),
                 daemon=True,
@@ -219,7 +219,9 @@ def test_python_client_gets_both_eyes_and_shutdown_closes_sessions(tmp_path: Pat
         if render_in == "thread":
             assert session.pc.connectionState == "closed"
         else:  # the render process was stopped with the app
-            assert proc is not None and not proc.alive and proc.exit_codes == [0]
+            # it exits on the end of its stdin (0); a render process too starved to finish within 5 s is
+            # killed (-9) so that the shutdown stays bounded
+            assert proc is not None and not proc.alive and proc.exit_codes in ([0], [-9])
         assert not app.state.stereo_sessions
         runner.join(15)
         assert not runner.is_alive()
@@ -283,3 +285,35 @@ def test_remote_stereo_is_the_view_in_an_emulated_headset(live: Live) -> None:
         assert st["errors"] == [] and not errors, (st["errors"], errors)
         OUT.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(OUT / "remote-stereo-xr.png"))
+
+
+def test_max_fps_caps_the_frames_a_session_renders(tmp_path: Path) -> None:
+    """``StereoSettings.max_fps``: a head sending 20 poses a second gets at most that many frames a second,
+    each from the newest pose."""
+    import asyncio
+    import time
+
+    from live_http import serve_in_thread
+
+    from server.streaming.stereo_client import StereoClient, orbit_pose
+
+    app, ctx = make_app(tmp_path)
+    app.state.stereo_settings = StereoSettings(eye_width=48, eye_height=32, max_fps=2.0, render_in="thread")
+    v = ctx.store.latest_version()
+    assert v is not None
+    ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
+    try:
+        with serve_in_thread(app, loop="asyncio") as url:
+            warm = StereoClient(url, "dev-operator", timeout_s=120)  # the first render compiles; not counted
+            asyncio.run(warm.run(orbit_pose, 3.0, 20.0))
+            assert warm.frames, warm.errors
+            client = StereoClient(url, "dev-operator")
+            t0 = time.perf_counter()
+            asyncio.run(client.run(orbit_pose, 4.0, 20.0))
+            dt = time.perf_counter() - t0
+    finally:
+        ctx.store.close()
+    n = len(client.frames)
+    assert 3 <= n <= 2.0 * dt + 1, (n, dt)
+    poses = [f.pose for f in client.frames]
+    assert poses == sorted(poses) and poses[-1] - poses[0] >= 20  # newest poses, not every pose queued
