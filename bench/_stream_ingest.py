@@ -87,7 +87,12 @@ def _wait(cond: Any, timeout_s: float, what: str) -> None:
 
 
 def one_pass(
-    clients: bool, data: Prerendered, pace: float | None, render_in: str = "process", idle: bool = False
+    clients: bool,
+    data: Prerendered,
+    pace: float | None,
+    render_in: str = "process",
+    idle: bool = False,
+    max_fps: float | None = None,
 ) -> dict[str, Any]:
     from live_http import serve_in_thread
 
@@ -107,7 +112,7 @@ def one_pass(
             db_url=db, preload_models=False, tools=ToolConfig(search=SearchConfig(embeddings=False))
         )
         app = create_app(settings, store=store)
-        app.state.stereo_settings = StereoSettings(render_in=render_in, render_idle=idle)  # type: ignore[arg-type]
+        app.state.stereo_settings = StereoSettings(render_in=render_in, render_idle=idle, max_fps=max_fps)  # type: ignore[arg-type]
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
             proc = _start_clients(url, (centre[0], centre[1], 1.2)) if clients else None
@@ -153,7 +158,12 @@ def one_pass(
 
 
 def bench_ingest(
-    frames: int, repeats: int, pace: float | None, render_in: str = "process", idle: bool = False
+    frames: int,
+    repeats: int,
+    pace: float | None,
+    render_in: str = "process",
+    idle: bool = False,
+    max_fps: float | None = None,
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
@@ -166,7 +176,7 @@ def bench_ingest(
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(with_clients, data, pace, render_in, idle)
+            p = one_pass(with_clients, data, pace, render_in, idle, max_fps)
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -193,6 +203,7 @@ def bench_ingest(
             "pace": pace,
             "stereo_render_in": render_in,
             "stereo_render_idle": idle,
+            "stereo_max_fps": max_fps,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

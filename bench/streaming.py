@@ -562,6 +562,7 @@ def main() -> int:
         help="ingest: where the RSIS session renders (StereoSettings.render_in)",
     )  # fmt: skip
     ap.add_argument("--stereo-render-idle", action="store_true", help="ingest: StereoSettings.render_idle")
+    ap.add_argument("--stereo-max-fps", type=float, default=None, help="ingest: StereoSettings.max_fps")
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -588,6 +589,7 @@ def main() -> int:
                 args.ingest_pace or None,
                 args.stereo_render_in,
                 args.stereo_render_idle,
+                args.stereo_max_fps,
             )
         )
     if "rsis_py" in parts:
