@@ -167,8 +167,9 @@ def bench_ingest(
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
+    warm = Prerendered(min(frames, 60))
     one_pass(
-        True, Prerendered(min(frames, 60)), pace, render_in
+        True, warm, pace, render_in, idle, max_fps
     )  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
