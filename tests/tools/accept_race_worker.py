@@ -102,6 +102,15 @@ def main(url: str, ids_file: str, start_at: float, out: str) -> int:
             statuses[pid] = gate.accept(pid, role="operator").status.value
         except Exception as exc:  # recorded, the test asserts there are none
             errors.append(f"{pid}: {type(exc).__name__}: {exc}")
+    # stay up (ticking) until every proposal is sent: a worker that finished its acceptances first and
+    # closed would hand the lease to the other, which then sends the rest (right, but not the race's
+    # point: on a loaded host one worker can be through all its ids before the other starts)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        rows = state.outbox_rows()
+        if len(rows) >= len(ids) and all(r.state == "sent" for r in rows):
+            break
+        time.sleep(0.05)
     stop.set()
     ticker.join()
     Path(out).write_text(

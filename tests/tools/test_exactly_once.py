@@ -26,7 +26,7 @@ def test_two_workers_race_every_acceptance(pg_url: str, tmp_path: Path) -> None:
     state = AgentStateStore(pg_url)
     try:
         ids = stage(state, n)
-        outs = race(pg_url, ids, tmp_path, timeout_s=50)
+        outs = race(pg_url, ids, tmp_path, timeout_s=150)
         assert outs[0]["errors"] == [] and outs[1]["errors"] == []
         for pid in ids:  # each proposal: one worker released it, the other was told duplicate
             got = sorted(o["statuses"][pid] for o in outs)
