@@ -200,6 +200,7 @@ class ProjectMap:
         *,
         publish_interval_s: float = 1.0,
         voxel_m: float = 0.04,
+        quality_refresh: int = 8,
     ) -> None:
         self.stream, self.layout, self.gt_of = stream, layout, gt_of
         self._dir = Path(tempfile.mkdtemp(prefix="robot_live_map_"))
@@ -214,8 +215,14 @@ class ProjectMap:
             # (the mapper's synchronous mode, ``cogreal map ros2 --semantic-sync``): in the background mode
             # a loaded 2-core host integrated 21 of 298 frames, and a reinspect view rarely reached the
             # per-object quality at all
+            # quality: up to 8 stale views re-rendered per integrated frame (those of the objects the frame
+            # observed first: one object's whole pool of 8), so a reinspected object's PSNR in the version
+            # that fused the mission's frames is that map's on all its views, not old maps' scores
             semantics=SemanticsConfig(
-                background_integration=False, synchronous=True, rate_hz=10.0, quality_refresh_views=2
+                background_integration=False,
+                synchronous=True,
+                rate_hz=10.0,
+                quality_refresh_views=quality_refresh,
             ),
             publish=PublishConfig(
                 clock="wall", interval_s=publish_interval_s, scene_id=LIVE_SCENE, artifacts_interval_s=None

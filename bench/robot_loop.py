@@ -351,15 +351,18 @@ def run(
             )
             targets = [sid for _, sid in ranked][:n_reobs]
             for sid in targets:
+                t_before = time.monotonic()
                 live.wait_fused(time.time(), 10.0)  # "before" is the map of every frame so far
                 live.sync(store, last.scene_id)
+                before_wait = round(time.monotonic() - t_before, 2)
                 what, m = request(c, f"reinspect object {sid}")
-                row: dict[str, Any] = {"object_id": sid, "request": what}
+                row: dict[str, Any] = {"object_id": sid, "request": what, "before_wait_s": before_wait}
                 if what != "mission":
                     reobs_outcomes[what] = reobs_outcomes.get(what, 0) + 1
                     reobs.append(row)
                     continue
                 row["mission"] = m.status if m.cause is None else f"{m.status}:{m.cause}"
+                row["mission_s"] = round(m.updated_at - m.started_at, 2)
                 rep = None
                 ended = time.monotonic()
                 end = ended + tc.reinspect_wait_s + 15  # the report's own verdict comes first
