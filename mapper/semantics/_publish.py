@@ -156,8 +156,14 @@ class ScenePublisher:
                 # a survivor absorbed in turn since (a chain A -> B -> C pending at once): the event names
                 # the final survivor, the one that is active in this snapshot
                 survivor = inst.resolve(m.survivor_id) if m.survivor_id in inst.instances else m.survivor_id
-                if survivor not in current and survivor not in published:
-                    break
+                if survivor not in current:
+                    if survivor not in published:
+                        break  # wait for the survivor's first published state
+                    # the survivor was published but is not active now (split, or no semantic points left):
+                    # a merge needs an active survivor, so this one is never published; the absorbed id
+                    # reads as removed (below). It raised LineageError in the store and stopped the mapper.
+                    merges_done += 1
+                    continue
                 if m.absorbed_id not in published:
                     merges_done += 1  # never published: nothing to explain
                     continue

@@ -229,3 +229,30 @@ def test_a_merge_chain_pending_at_once_names_the_final_survivor(store, sem_synth
     events = {(m.absorbed_id, m.survivor_id) for m in snap.merges if m.version == v}
     assert events == {(a, c), (b, c)}
     assert store.resolve(a, at_version=v0, mode=ResolveMode.CAUSAL).resolved_id == c
+
+
+def test_a_merge_whose_survivor_is_gone_by_the_publish_is_not_published(store, sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    """b merged into a, then a left the active set (split, as the tracker marks it) before the next publish:
+    the merge has no active survivor, so the version publishes without it (b reads as removed) instead of
+    the store refusing the snapshot (LineageError, which stopped a live mapper in the robot loop)."""
+    ds = sem_synthetic
+    sm = SemanticMapper(GroundTruthSegmenter(ds.layout), SemanticsConfig(rate_hz=5, synchronous=True))
+    pub = ScenePublisher(store, PublishConfig(interval_s=1.0))
+    try:
+        for f in ds:
+            sm.add(f)
+        v0 = pub.maybe_publish(sm, 4.0, MapState(BOX), force=True)
+        a, b = sorted(i.id for i in sm.instances.active())[:2]
+        sm.instances.merge(b, a, 0.8, 4.1)
+        sm.instances.instances[a].status = ObjectStatus.REMOVED  # a split / removal of the survivor
+        v = pub.maybe_publish(sm, 4.3, MapState(BOX), force=True)
+        sm.instances.instances[a].status = ObjectStatus.ACTIVE  # back with points: publishes as active
+        v2 = pub.maybe_publish(sm, 4.5, MapState(BOX), force=True)
+    finally:
+        sm.close()
+    assert v0 is not None and v == v0 + 1 and v2 == v0 + 2
+    snap = store.at_version(v)
+    assert snap.object(a).status is ObjectStatus.REMOVED and snap.object(b).status is ObjectStatus.REMOVED
+    assert not [m for m in snap.merges if m.version == v]
+    later = store.latest()
+    assert later.object(a).status is ObjectStatus.ACTIVE and not [m for m in later.merges if m.version == v2]
