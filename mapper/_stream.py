@@ -1,5 +1,8 @@
 """A live frame source (e.g. ``mapper.ros2.Ros2Source``): unlike a ``Dataset`` it has no length and no
-random access; its intrinsics are known once ``wait_ready`` returns and its poses arrive as it runs."""
+random access; its intrinsics are known once ``wait_ready`` returns and its poses arrive as it runs.
+
+A stream may also have ``capture_time(t) -> float | None``: frame time ``t`` on the source's own clock
+(``Ros2Source``: the message stamp); the live mapper stamps the published robot pose with it."""
 
 from __future__ import annotations
 

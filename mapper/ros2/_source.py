@@ -9,7 +9,8 @@ an exception in a callback or in an executor never leaves the ROS threads: the e
 the stream with ``error`` set, the process goes on.
 
 Frame timestamps are seconds since the first message's stamp (any topic), so pose and image stamps stay
-on one clock; ``stats().origin_ns`` is that stamp.
+on one clock; ``stats().origin_ns`` is that stamp, and ``capture_time(t)`` turns a frame time back into
+its stamp (the published robot pose carries it: tools compare it with their own clock).
 """
 
 from __future__ import annotations
@@ -253,6 +254,13 @@ class Ros2Source:
             last = time.monotonic()
             n += 1
             yield f
+
+    def capture_time(self, t: float) -> float | None:
+        """Stream time ``t`` (a frame's ``timestamp``) as the message stamp it came with, in seconds on the
+        robot's clock (since the epoch for a robot on system time); None before the first message."""
+        with self._cv:
+            origin = self._origin
+        return None if origin is None else origin / 1e9 + t
 
     def stats(self) -> Ros2IngestStats:
         with self._cv:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -293,6 +294,7 @@ def run_live_mapping(
         ds: Any = dataset
         n = len(ds) if cfg.max_frames is None else min(len(ds), cfg.max_frames)
         frames_in = (ds[i] for i in range(n))
+    capture_time = getattr(stream, "capture_time", None) if stream is not None else None
     t0 = time.perf_counter()
     frames = 0
     last_ts = 0.0
@@ -302,6 +304,12 @@ def run_live_mapping(
         if not force and not publisher.due(clock_t):
             return
         base = mapper.scene_model(max(1, publisher.version + 1), timestamp=max(0.0, last_ts))
+        if base.robot is not None and capture_time is not None:
+            # the newest fused frame's pose, stamped on the robot's clock (a live source's frame times
+            # start at its first message): a reader on that clock can tell which frames the map holds
+            stamp = capture_time(base.robot.timestamp)
+            if stamp is not None and math.isfinite(stamp) and stamp >= 0.0:
+                base = base.model_copy(update={"robot": base.robot.model_copy(update={"timestamp": stamp})})
         gm = mapper.gaussians
         if sem is not None and gm is not None and len(gm.model):
             with gm.lock:

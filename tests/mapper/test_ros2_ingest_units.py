@@ -250,10 +250,13 @@ def test_source_counts_bad_messages_and_fuses_only_good_ones() -> None:
     assert st.pose_late == 2  # the only good pose is older than both frames (pose_wait_s = 0)
     assert [f.index for f in frames] == [0, 1] and frames[1].timestamp == pytest.approx(2.0)
     assert frames[0].timestamp == pytest.approx(1e-7) and frames[0].depth[0, 0] == pytest.approx(1.0)
+    # frame times start at the first message's stamp (5 s): capture_time gives the stamp back
+    assert src.capture_time(frames[1].timestamp) == pytest.approx(7.0)
     src.close()
 
 
 def test_source_without_camera_info_times_out() -> None:
     src = Ros2Source(Ros2IngestConfig(wait_info_s=0.05))
+    assert src.capture_time(1.0) is None  # no message yet: no clock
     with pytest.raises(StreamError, match="CameraInfo"):
         src.wait_ready()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import pytest
 
 from mapper.datasets import Intrinsics, OrbitTrajectory, SyntheticDataset
 from mapper.semantics import (
@@ -256,3 +257,69 @@ def test_a_merge_whose_survivor_is_gone_by_the_publish_is_not_published(store, s
     assert not [m for m in snap.merges if m.version == v]
     later = store.latest()
     assert later.object(a).status is ObjectStatus.ACTIVE and not [m for m in later.merges if m.version == v2]
+
+
+class _LiveRoom:
+    """A live ``FrameStream`` (no length, poses as a stream) over the bundled room's frames, whose frame
+    times start at 0 like a ROS 2 source's; ``capture_time`` puts them on the robot's clock."""
+
+    name = "live-room"
+
+    def __init__(self, ds, origin: float) -> None:  # type: ignore[no-untyped-def]
+        from mapper._poses import ExternalPoses
+
+        self.ds, self.origin = ds, origin
+        self.poses = ExternalPoses(list(ds.reference_trajectory()))
+
+    def start(self) -> None:
+        pass
+
+    def wait_ready(self, stop=None):  # type: ignore[no-untyped-def]
+        return self.ds.intrinsics
+
+    def external_poses(self):  # type: ignore[no-untyped-def]
+        return self.poses
+
+    def frames(self, stop=None):  # type: ignore[no-untyped-def]
+        for i in range(len(self.ds)):
+            yield self.ds[i]
+
+    def capture_time(self, t: float) -> float:
+        return self.origin + t
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_live_sources_robot_pose_is_stamped_on_the_robots_clock(sqlite_url) -> None:  # type: ignore[no-untyped-def]
+    """The published robot pose of a live source carries the newest fused frame's capture time on the
+    source's clock (``capture_time``), so a reader on that clock (the reinspect report) can tell which
+    frames the map holds; a dataset's stays its own time."""
+    from mapper._stream import FrameStream
+    from mapper.semantics._live import resolve_source
+
+    cfg = LiveConfig(
+        synthetic_size=(160, 120),
+        synthetic_frames=12,
+        pace=None,
+        fusion_voxel=0.05,
+        gaussians=False,
+        publish=PublishConfig(interval_s=0.2),
+    )
+    origin = 1_766_600_000.0
+    live = _LiveRoom(resolve_source(None, cfg), origin)
+    assert isinstance(live, FrameStream)
+    res = run_live_mapping(live, sqlite_url, threading.Event(), cfg)
+    assert res.frames == 12
+    st = open_store(sqlite_url)
+    try:
+        snap = st.latest()
+        assert snap.robot is not None
+        last = live.ds[11].timestamp
+        assert snap.robot.timestamp == pytest.approx(origin + last, abs=1e-3)
+        assert all(
+            st.at_version(v).robot is None or st.at_version(v).robot.timestamp >= origin  # type: ignore[union-attr]
+            for v in st.versions()
+        )
+    finally:
+        st.close()
