@@ -160,8 +160,8 @@ class TruthFrames:
 
     def wall_of(self, t: float) -> float | None:
         """The capture time of stream time ``t`` on the peer's ROS clock (system time, one host)."""
-        origin = self.inner.stats().origin_ns
-        return None if origin is None else origin / 1e9 + t
+        stamp: float | None = self.inner.capture_time(t)
+        return stamp
 
     def close(self) -> None:
         self.inner.close()
