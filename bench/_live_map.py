@@ -201,6 +201,7 @@ class ProjectMap:
         publish_interval_s: float = 1.0,
         voxel_m: float = 0.04,
         quality_refresh: int = 8,
+        quality_predict: bool = True,
     ) -> None:
         self.stream, self.layout, self.gt_of = stream, layout, gt_of
         self._dir = Path(tempfile.mkdtemp(prefix="robot_live_map_"))
@@ -223,6 +224,9 @@ class ProjectMap:
                 synchronous=True,
                 rate_hz=10.0,
                 quality_refresh_views=quality_refresh,
+                # each segmented frame rendered by the map before it fuses it: the reinspect report
+                # compares the same views before and after (ObjectQuality.view_scores)
+                quality_predict=quality_predict,
             ),
             publish=PublishConfig(
                 clock="wall", interval_s=publish_interval_s, scene_id=LIVE_SCENE, artifacts_interval_s=None

@@ -21,7 +21,8 @@ Per stage (wrapped methods, wall time on whichever thread runs them): ``fusion``
 ``ingest`` (``Mapper.ingest``: fusion + pose), ``segmentation`` (the segmenter's ``segment``), ``add_frame``
 (``SemanticMapper.add_frame``: the wait for the segmentation and its whole integration), ``surface_raycast``
 (the Label Splats' surface), ``instances`` (association), ``label_splats`` (``_place``), ``quality_renders``
-(``_refresh_quality``), ``publish`` (a Scene Model version: ``map_state`` = ``Mapper.scene_model``,
+(``_refresh_quality``), ``quality_predict`` (``predict_frame``: the map's rendering of a segmented frame
+before it is fused, on the ingest thread, inside ``ingest``; ``--no-predict`` turns it off), ``publish`` (a Scene Model version: ``map_state`` = ``Mapper.scene_model``,
 ``objects`` = ``ScenePublisher.maybe_publish``). ``--profile PATH``: cProfile of the mapping thread
 (``pstats`` file + the top 40 by cumulative time in the JSON).
 
@@ -204,6 +205,7 @@ def instrument(st: Stages) -> None:
     st.wrap(SemanticMapper, "_associate", "instances")
     st.wrap(SemanticMapper, "_place", "label_splats")
     st.wrap(SemanticMapper, "_refresh_quality", "quality_renders")
+    st.wrap(SemanticMapper, "predict_frame", "quality_predict")
     st.wrap(Mapper, "scene_model", "publish.map_state")
     st.wrap(ScenePublisher, "maybe_publish", "publish.objects")
 
@@ -284,6 +286,9 @@ def main() -> int:
     p.add_argument("--profile", type=Path, default=None, help="cProfile the mapping thread into this file")
     p.add_argument("--compare", type=Path, default=None, help="an earlier run's JSON: diff its objects")
     p.add_argument("--label", default="", help="a note stored in the JSON (e.g. before / after)")
+    p.add_argument(
+        "--no-predict", action="store_true", help="quality_predict off (no rendering before fusion)"
+    )
     p.add_argument("--out", type=Path, default=ROOT / "out" / "live_mapper.json")
     args = p.parse_args()
 
@@ -306,7 +311,7 @@ def main() -> int:
         else:
             stream = BlockingFrames(cam.K, frames)
         t1 = time.perf_counter()
-        pm = ProjectMap(stream, layout, {})
+        pm = ProjectMap(stream, layout, {}, quality_predict=not args.no_predict)
         if args.rate > 0:
             for f in frames:
                 stream.add(f.color, f.depth, f.T_world_cam, f.instance)
@@ -331,6 +336,7 @@ def main() -> int:
         "frames_rendered": len(frames),
         "render_s": round(render_s, 2),
         "rate_hz": args.rate,
+        "quality_predict": not args.no_predict,
         "frames_mapped": n,
         "dropped": len(frames) - n,
         "wall_s": round(wall, 2),

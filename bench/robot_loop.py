@@ -29,8 +29,12 @@ Keys: ``nav_requests``, ``nav_proposed``, ``nav_arrived``, ``nav_refused_no_path
 within the robot radius of a ground-truth obstacle footprint), ``trail_collisions`` (reported robot
 positions within the radius less 2 cm of a footprint), ``duplicate_dispatch`` (missions beyond one per
 accepted proposal), ``goal_latency_ms_p50`` (accept -> the robot acknowledges the goal),
-``reobs_requests``, ``reobs_quality_rose`` (reinspect reports whose PSNR rose), ``reobs_psnr_gain_db_median``,
-``reobs_outcomes`` (report outcome / refusal -> count), ``reobs`` (one row per request), ``live_map``
+``reobs_requests``, ``reobs_quality_rose`` (reinspect reports whose PSNR rose: the report's ``rose``, on
+the same views before and after where the mapper published per-view scores, ``tools/_reinspect.py``),
+``reobs_psnr_gain_db_median`` (its ``gain_db``), ``reobs_rules`` (rule -> count: ``same_views`` /
+``window``), ``reobs_window_psnr_rose`` / ``reobs_window_psnr_gain_db_median`` (the published pooled window
+PSNR before vs after: different views), ``reobs_outcomes`` (report outcome / refusal -> count), ``reobs``
+(one row per request), ``live_map``
 (the live mapper's frames, versions, objects, segmenter and, over ROS 2, ingest counters),
 ``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start).
 
@@ -384,8 +388,20 @@ def run(
                                 "psnr_after_db": t.psnr_after_db,
                                 "coverage_before": t.coverage_before,
                                 "coverage_after": t.coverage_after,
+                                "rule": t.rule,
+                                "psnr_same_views_before_db": t.psnr_same_views_before_db,
+                                "psnr_same_views_after_db": t.psnr_same_views_after_db,
+                                "same_views": t.same_views,
+                                "new_views": t.new_views,
+                                "new_views_unpredicted": t.new_views_unpredicted,
+                                "views_before": t.views_before,
+                                "views_after": t.views_after,
                                 "gain_db": None if t.gain_db is None else round(t.gain_db, 3),
                                 "rose": t.rose,
+                                "window_gain_db": None
+                                if t.window_gain_db is None
+                                else round(t.window_gain_db, 3),
+                                "window_rose": t.window_rose,
                             }
                         )
                 key = row.get("outcome", "no_report")
@@ -406,6 +422,11 @@ def run(
         per_prop[m.proposal_id] = per_prop.get(m.proposal_id, 0) + 1
     lat = sorted(gw.ack_latencies_s)
     gains = [r["gain_db"] for r in reobs if r.get("gain_db") is not None]
+    wgains = [r["window_gain_db"] for r in reobs if r.get("window_gain_db") is not None]
+    rules: dict[str, int] = {}
+    for r in reobs:
+        if r.get("rule") is not None:
+            rules[r["rule"]] = rules.get(r["rule"], 0) + 1
     verdicts = [r["verdict_s"] for r in reobs if "verdict_s" in r]
     out.update(
         {
@@ -418,6 +439,9 @@ def run(
             "reobs_requests": len(targets),
             "reobs_quality_rose": sum(1 for r in reobs if r.get("rose") is True),
             "reobs_psnr_gain_db_median": round(statistics.median(gains), 3) if gains else None,
+            "reobs_rules": rules,
+            "reobs_window_psnr_rose": sum(1 for r in reobs if r.get("window_rose") is True),
+            "reobs_window_psnr_gain_db_median": round(statistics.median(wgains), 3) if wgains else None,
             "reobs_outcomes": reobs_outcomes,
             "reobs_missions_measured": sum(1 for r in reobs if r.get("outcome") == "measured"),
             "reobs_verdict_s_median": round(statistics.median(verdicts), 2) if verdicts else None,

@@ -43,6 +43,7 @@ class Timings:
     ingest_s: float = 0.0
     submit_s: float = 0.0
     gaussians_s: float = 0.0  # a recording: the optimiser's take-in after each frame (not in ingest_s)
+    before_fuse_s: float = 0.0  # the before_fuse hook (e.g. the semantic layer's prediction; not in fusion_s)
     not_localized: int = 0  # frames neither fused nor supervised: no trusted pose
 
 
@@ -119,6 +120,11 @@ class Mapper:
         self.held_out: list[HeldOut] = []
         self.last_timestamp = 0.0
         self._t_start: float | None = None
+        # called with (frame, T_world_cam, K [3, 3]) after the frame's pose is known, before it is fused:
+        # the map still holds only the earlier frames (the semantic layer's novel-view prediction,
+        # ``SemanticMapper.predict_frame``)
+        self.before_fuse: Callable[[Frame, F64, F64], object] | None = None
+        self._K_matrix: F64 = np.asarray(K.matrix(), np.float64)
 
     def start(self) -> None:
         if self.gaussians is not None:
@@ -148,13 +154,18 @@ class Mapper:
             return FrameResult(frame.index, None, False, False)
         self.pose_log.append((frame.index, pose.source, pose.confidence))
         T = pose.T_world_cam
+        hook = 0.0
+        if self.before_fuse is not None:
+            self.before_fuse(frame, T, self._K_matrix)
+            hook = time.perf_counter() - t1
+            self.timings.before_fuse_s += hook
         self.fusion.integrate(frame.depth, frame.color, self.K, T)
         state = (id(self.fusion), self.fusion.frames)
         if state[0] != self._map_state[0] or state[1] < self._map_state[1]:
             self.map_resets += 1
         self._map_state = state
         t2 = time.perf_counter()
-        self.timings.fusion_s += t2 - t1
+        self.timings.fusion_s += t2 - t1 - hook
         self.timings.frames += 1
         self.trajectory.append((frame.index, frame.timestamp, T))
         self.last_timestamp = frame.timestamp

@@ -47,6 +47,7 @@ from ._models import (
     SceneObject,
     SplitEvent,
     Vec3,
+    ViewScore,
     migrate_document,
 )
 from ._resolve import Resolution, ResolveMode, ResolveStatus
@@ -120,6 +121,7 @@ __all__ = [
     "UnknownVersionError",
     "Vec3",
     "VersionConflictError",
+    "ViewScore",
     "WriterConflictError",
     "canonical_snapshot",
     "dominant_color",

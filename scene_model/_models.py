@@ -89,6 +89,44 @@ class ObjectStatus(StrEnum):
     REMOVED = "removed"  # no longer in the map (false positive, object taken away)
 
 
+class ViewScore(_Frozen):
+    """One view of the object's pool: the squared error of the map's latest rendering of the object's
+    pixels in that view and, when the mapper made one, of its rendering of the view before it fused it
+    (a novel-view prediction). Errors are summed over the pixels and the 3 colour channels, colours in
+    [0, 1], so ``0 <= sse <= 3 * pixels``. A reader compares the same views across versions by ``view``."""
+
+    view: int = Field(ge=0, description="the view's frame index (the mapper's)")
+    timestamp: float = Field(description="the view's capture time (s, the mapper's frame clock)")
+    pixels: int = Field(ge=1, description="the object's pixels in the view")
+    sse: float = Field(ge=0.0, description="squared error of the latest rendering over those pixels")
+    generation: int = Field(ge=0, description="frames the map had fused when it rendered the view")
+    predicted_sse: float | None = Field(
+        default=None,
+        ge=0.0,
+        description="squared error of the map's rendering of the view made before it fused the view's "
+        "frame (None: no prediction was made)",
+    )
+    predicted_generation: int | None = Field(
+        default=None, ge=0, description="frames the map had fused when it made that prediction"
+    )
+
+    @model_validator(mode="after")
+    def _bounded(self) -> ViewScore:
+        if not math.isfinite(self.timestamp):
+            raise ValueError(f"timestamp must be finite, got {self.timestamp}")
+        for name in ("sse", "predicted_sse"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v <= 3.0 * self.pixels + 1e-6):
+                raise ValueError(f"{name} must be finite and <= 3 * pixels ({3 * self.pixels}), got {v}")
+        if (self.predicted_sse is None) != (self.predicted_generation is None):
+            raise ValueError("predicted_sse and predicted_generation come together")
+        if self.predicted_generation is not None and self.predicted_generation > self.generation:
+            raise ValueError(
+                f"predicted_generation {self.predicted_generation} is after the rendering's {self.generation}"
+            )
+        return self
+
+
 class ObjectQuality(_Frozen):
     """Rendering quality of the object: PSNR over its pixels in its recent views."""
 
@@ -98,6 +136,33 @@ class ObjectQuality(_Frozen):
     views: int = Field(default=0, ge=0, description="number of views the PSNR was computed from")
     pixels: int = Field(default=0, ge=0, description="number of object pixels those views contained")
     last_observed: float | None = Field(default=None, description="timestamp (s) of the newest view")
+    view_scores: tuple[ViewScore, ...] = Field(
+        default=(),
+        description="the pooled views one by one (empty: not published); when given, one per view "
+        "(``views`` of them, ``pixels`` in all, distinct ``view`` ids)",
+    )
+    generation: int | None = Field(
+        default=None,
+        ge=0,
+        description="frames the map had fused when these scores were read out (None: not published)",
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ObjectQuality:
+        if self.psnr_db is not None and not math.isfinite(self.psnr_db):
+            raise ValueError(f"psnr_db must be finite, got {self.psnr_db}")
+        if self.view_scores:
+            ids = [s.view for s in self.view_scores]
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"view_scores: duplicate view ids {ids}")
+            if len(ids) != self.views or sum(s.pixels for s in self.view_scores) != self.pixels:
+                raise ValueError(
+                    f"view_scores: {len(ids)} views / {sum(s.pixels for s in self.view_scores)} pixels "
+                    f"differ from views {self.views} / pixels {self.pixels}"
+                )
+            if self.generation is not None and any(s.generation > self.generation for s in self.view_scores):
+                raise ValueError(f"view_scores: a rendering is newer than generation {self.generation}")
+        return self
 
 
 class SceneObject(_Frozen):

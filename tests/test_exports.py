@@ -65,6 +65,7 @@ SCENE_MODEL_EXPORTS = {
     "UnknownVersionError",
     "Vec3",
     "VersionConflictError",
+    "ViewScore",
     "WriterConflictError",
     "DEFAULT_URL",
     "STORE_SCHEMA_VERSION",

@@ -12,6 +12,19 @@ pose is missing or is not stamped on the tools' clock (more than ``_SAME_CLOCK_S
 cannot say that; the report then takes the first version after arrival with a newer view of each
 target (``after_rule`` ``first_new_view``: possibly before the mission's last views are fused).
 
+What "rose" compares (``ReinspectTarget.rule``): the object's pooled PSNR is over a window of views that
+the mission's new views enter and push old ones out of, so the published number before and after is
+over different views (a close new view the map renders worse can lower it although the map got
+better). When the mapper publishes its per-view scores (``ObjectQuality.view_scores``) the report pools
+the **same views** before and after (``same_views``): the start window's views still scored after, as
+rendered at the start and by the after map, and the views taken since the start (newer than the start's
+newest view) by the map's prediction of each, made before it fused the view by a map that had fused at
+least every frame the start map had (its ``predicted_generation`` >= the start's ``generation``: so
+"before" is that map's, never worse than the start's for want of frames, and the gain is under-stated,
+not over-stated), against the after map's rendering. A view whose pixel set changed (a merge) and a new
+view with no such prediction are left out (counted). Without per-view scores, the window numbers
+(``rule`` ``window``); both are reported.
+
 Nothing is retried: a mission that ends other than ``arrived`` reports ``mission_failed`` with the
 mission's cause; no qualifying version within ``wait_s`` of arrival reports ``not_remeasured``
 (``map_behind``: the map had not fused frames up to the mission's end; ``map_unchanged`` under the
@@ -20,11 +33,12 @@ fallback rule: our stack's, the mapper's).
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from scene_model import SceneObject
+from scene_model import ObjectQuality, SceneObject
 
 from ._results import MissionInfo, ReinspectReport, ReinspectTarget
 from ._view import SceneView
@@ -38,6 +52,59 @@ def fused_until(view: SceneView) -> float | None:
     """The capture time of the newest frame the map has fused (its robot pose's stamp), if any."""
     r = view.scene.robot
     return None if r is None else r.timestamp
+
+
+def pooled_psnr(sse: float, pixels: int) -> float | None:
+    """PSNR (dB) of a squared error summed over ``pixels`` pixels x 3 channels (colours in [0, 1]); the
+    mapper's ``psnr_from_sse`` (99 dB for no error)."""
+    if pixels <= 0:
+        return None
+    mse = sse / (3 * pixels)
+    return 99.0 if mse <= 1e-10 else 10.0 * math.log10(1.0 / mse)
+
+
+@dataclass(frozen=True)
+class SameViews:
+    """The same views' pooled PSNR before and after (``same_views_psnr``)."""
+
+    before_db: float
+    after_db: float
+    same: int  # views of the start's window still scored after, with the same pixels
+    new: int  # views taken since the start, scored before by their prediction
+    unpredicted: int  # views taken since the start without a usable prediction (left out)
+
+
+def same_views_psnr(before: ObjectQuality, after: ObjectQuality) -> SameViews | None:
+    """Pool the same views before and after (the module's rule); None when there is none to pool (no
+    per-view scores, or none of the views qualifies)."""
+    if not after.view_scores:
+        return None
+    start = {s.view: s for s in before.view_scores}
+    newest = before.last_observed
+    gen0 = before.generation  # the start map's: a prediction by an older map is not 'before'
+    sb = sa = 0.0
+    n = same = new = unpredicted = 0
+    for s in after.view_scores:
+        b = start.get(s.view)
+        if b is not None:
+            if b.pixels != s.pixels:  # another pixel set (a merge): not the same view's score
+                continue
+            sb, sa, n, same = sb + b.sse, sa + s.sse, n + s.pixels, same + 1
+        elif newest is None or s.timestamp > newest:  # taken since the start
+            if (
+                s.predicted_sse is None
+                or s.predicted_generation is None
+                or gen0 is None
+                or s.predicted_generation < gen0
+            ):
+                unpredicted += 1
+                continue
+            sb, sa, n, new = sb + s.predicted_sse, sa + s.sse, n + s.pixels, new + 1
+        # else: an older view that joined the window since (a merged object's): not re-observation
+    pb, pa = pooled_psnr(sb, n), pooled_psnr(sa, n)
+    if pb is None or pa is None:
+        return None
+    return SameViews(pb, pa, same, new, unpredicted)
 
 
 def _target_ids(info: MissionInfo) -> list[int]:
@@ -173,15 +240,30 @@ class ReinspectTracker:
         if not fresh or o is None:
             return t
         after = o.quality.psnr_db
-        gain = None if after is None or t.psnr_before_db is None else after - t.psnr_before_db
-        rose = None if after is None else (t.psnr_before_db is None or after > t.psnr_before_db)
-        return t.model_copy(
-            update={
-                "psnr_after_db": after,
-                "coverage_after": o.coverage,
-                "views_after": o.quality.views,
-                "version_after": view.version,
-                "gain_db": gain,
-                "rose": rose,
-            }
-        )
+        wgain = None if after is None or t.psnr_before_db is None else after - t.psnr_before_db
+        wrose = None if after is None else (t.psnr_before_db is None or after > t.psnr_before_db)
+        upd: dict[str, object] = {
+            "psnr_after_db": after,
+            "coverage_after": o.coverage,
+            "views_after": o.quality.views,
+            "version_after": view.version,
+            "window_gain_db": wgain,
+            "window_rose": wrose,
+        }
+        sv = same_views_psnr(b.quality, o.quality)
+        if sv is None:
+            upd.update({"rule": "window", "gain_db": wgain, "rose": wrose})
+        else:
+            upd.update(
+                {
+                    "rule": "same_views",
+                    "psnr_same_views_before_db": sv.before_db,
+                    "psnr_same_views_after_db": sv.after_db,
+                    "same_views": sv.same,
+                    "new_views": sv.new,
+                    "new_views_unpredicted": sv.unpredicted,
+                    "gain_db": sv.after_db - sv.before_db,
+                    "rose": sv.after_db > sv.before_db,
+                }
+            )
+        return t.model_copy(update=upd)

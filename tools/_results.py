@@ -297,7 +297,15 @@ class RecallResult(ResultModel):
 
 class ReinspectTarget(ResultModel):
     """One object of a reinspect mission: its quality (the Scene Model's ``quality`` and ``coverage``)
-    when the mission started and in the map that holds the frames taken at its viewpoints."""
+    when the mission started and in the map that holds the frames taken at its viewpoints.
+
+    ``psnr_before_db`` / ``psnr_after_db`` are the published pooled numbers (each over the object's
+    window of views at that time: different views before and after). ``rule`` says what ``gain_db`` /
+    ``rose`` compare: ``same_views`` (the object's per-view scores were published): PSNR pooled over
+    the same views before and after, the ``same_views`` of the window at the start still scored after
+    (as rendered then, and by the after map) and the ``new_views`` taken since (before: the map's
+    prediction of each made before it fused it, by a map holding at least every frame the start map
+    held; after: the after map's rendering); ``window``: no per-view scores, the pooled numbers."""
 
     object_id: int
     psnr_before_db: float | None
@@ -308,8 +316,35 @@ class ReinspectTarget(ResultModel):
     coverage_after: float | None = None
     views_after: int | None = None
     version_after: int | None = None
-    gain_db: float | None = Field(default=None, description="psnr_after - psnr_before (None if either is)")
-    rose: bool | None = Field(default=None, description="PSNR rose (or was never measured before and is now)")
+    rule: Literal["same_views", "window"] | None = Field(
+        default=None, description="what gain_db / rose compare (None: not measured yet)"
+    )
+    psnr_same_views_before_db: float | None = Field(
+        default=None, description="PSNR over the same views as the map at the start rendered / predicted them"
+    )
+    psnr_same_views_after_db: float | None = Field(
+        default=None, description="PSNR over the same views as the after map rendered them"
+    )
+    same_views: int | None = Field(
+        default=None, description="views of the start's window still scored after (same pixels)"
+    )
+    new_views: int | None = Field(
+        default=None, description="views taken since the start, scored by their prediction before"
+    )
+    new_views_unpredicted: int | None = Field(
+        default=None,
+        description="views taken since the start left out: no prediction, or one by a map older than the start's",
+    )
+    gain_db: float | None = Field(
+        default=None, description="after - before under ``rule`` (None if either is None)"
+    )
+    rose: bool | None = Field(
+        default=None, description="PSNR rose under ``rule`` (or was never measured before and is now)"
+    )
+    window_gain_db: float | None = Field(
+        default=None, description="psnr_after - psnr_before, the pooled windows (None if either is)"
+    )
+    window_rose: bool | None = Field(default=None, description="the pooled window's PSNR rose")
 
 
 class ReinspectReport(ResultModel):

@@ -284,6 +284,8 @@ def run_live_mapping(
     mapper = build_mapper(dataset, cfg)
     hooks = FusionHooks(mapper.fusion)
     sem = SemanticMapper(seg, cfg.semantics, hooks=hooks) if seg is not None else None
+    if sem is not None and sem.predicts():  # the map renders a segmented frame before fusing it
+        mapper.before_fuse = sem.predict_frame
     store = open_store(store_url)
     publisher = ScenePublisher(store, cfg.publish)
     fps_hint = float(getattr(dataset, "fps", 30.0) or 30.0)

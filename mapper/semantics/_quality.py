@@ -10,6 +10,13 @@ half-empty map: those stale numbers ranked objects against an offline evaluation
 of an object re-observed from new viewpoints is rendered by a map that fused them, so its PSNR rises
 as the object's surface fills in.
 
+Each view's own score is published too (``ObjectQuality.view_scores``: per view its squared error and
+pixel count), with its **prediction** when the mapper made one: the squared error of the map's rendering
+of the view's pose taken *before* the map fused the frame (``add_view(predicted=...)``), a true
+novel-view score. A reader comparing two versions can then pool the same views before and after (the
+window's views change between them: new views push old ones out), and score a view that was new in
+between by its prediction (the map before it) against its rendering after.
+
 ``quality_reference`` is the slow oracle: the same PSNR from full-frame renderings of each view.
 """
 
@@ -22,7 +29,7 @@ from collections.abc import Callable, Collection, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from scene_model import ObjectQuality
+from scene_model import ObjectQuality, ViewScore
 
 from ._errors import SemanticsInputError
 
@@ -60,9 +67,23 @@ def psnr_from_sse(sse: float, pixels: int, channels: int = 3) -> float | None:
 class QualityView:
     """One segmented view as the tracker keeps it: pose, intrinsics, and per object the flat pixel
     indices of its mask with their observed colours; the sensor depth of all those pixels (the
-    rendering's search prior); per object the squared error of the latest rendering."""
+    rendering's search prior); per object the squared error of the latest rendering; per object the
+    colours the map predicted at those pixels before it fused the view (``predicted``, when made)."""
 
-    __slots__ = ("K", "T", "depth", "generation", "height", "index", "members", "sse", "timestamp", "width")
+    __slots__ = (
+        "K",
+        "T",
+        "depth",
+        "generation",
+        "height",
+        "index",
+        "members",
+        "predicted",
+        "predicted_generation",
+        "sse",
+        "timestamp",
+        "width",
+    )
 
     def __init__(
         self, index: int, timestamp: float, T_world_cam: F64, K: F64, depth: F32, width: int, height: int
@@ -74,6 +95,9 @@ class QualityView:
         self.members: dict[int, tuple[I64, U8]] = {}  # instance -> (flat pixel indices, [N, 3] observed)
         self.sse: dict[int, tuple[float, int]] = {}  # instance -> (sse, pixels) of the latest rendering
         self.generation = -1  # the map generation of the latest rendering (-1: never rendered)
+        # instance -> [N, 3] the prediction's colours at the member's pixels (aligned with members' indices)
+        self.predicted: dict[int, U8] = {}
+        self.predicted_generation: int | None = None  # the map generation the prediction was rendered at
 
     def prior(self, window: float | None) -> tuple[F32, float]:
         """The rendering's search prior: -1 (not needed) outside the members' pixels; on them 0 (march the
@@ -94,6 +118,14 @@ class QualityView:
             d = (flat[idx].astype(np.float64) - obs.astype(np.float64)) / 255.0
             self.sse[iid] = (float((d * d).sum()), int(idx.size))
         self.generation = generation
+
+    def predicted_sse(self, instance_id: int) -> float | None:
+        """The member's squared error of the prediction (None: no prediction for it)."""
+        pred = self.predicted.get(instance_id)
+        if pred is None:
+            return None
+        d = (pred.astype(np.float64) - self.members[instance_id][1].astype(np.float64)) / 255.0
+        return float((d * d).sum())
 
 
 def viewpoint_distance(T_a: F64, T_b: F64, metres_per_radian: float = 1.0) -> float:
@@ -143,18 +175,36 @@ class QualityTracker:
         color: U8,
         depth: F32,
         masks: Sequence[tuple[int, Mask]],
+        predicted: tuple[U8, int] | None = None,
     ) -> QualityView | None:
         """Record a segmented view: ``masks`` = (instance id, [H, W] bool mask) of its detections. Masks
-        under ``min_pixels`` are left out. Returns the view (its rendering still to come: ``stale``)."""
+        under ``min_pixels`` are left out. ``predicted`` = (the map's [H, W, 3] rendering of the view made
+        before it fused the frame, that map's generation): kept at the members' pixels, each member's
+        prediction score. Returns the view (its rendering still to come: ``stale``)."""
         if color.ndim != 3 or color.shape[2] != 3:
             raise SemanticsInputError("color", f"must be [H, W, 3], got {color.shape}")
         h, w = color.shape[:2]
         if depth.shape != (h, w):
             raise SemanticsInputError("depth", f"shape {depth.shape} differs from colour {(h, w)}")
+        if predicted is not None:
+            if predicted[0].shape != color.shape or predicted[0].dtype != np.uint8:
+                raise SemanticsInputError(
+                    "predicted",
+                    f"must be {color.shape} uint8 like the colour, got {predicted[0].shape} {predicted[0].dtype}",
+                )
+            if predicted[1] < 0:
+                raise SemanticsInputError("predicted", f"generation must be >= 0, got {predicted[1]}")
         view = self._views.get(index)
         if view is None:
             view = QualityView(index, timestamp, T_world_cam, K, depth, w, h)
             self._views[index] = view
+        if predicted is not None and view.predicted_generation is None and not view.members:
+            view.predicted_generation = int(predicted[1])
+        pflat = (
+            predicted[0].reshape(-1, 3)
+            if predicted is not None and view.predicted_generation == predicted[1]
+            else None
+        )
         flat = color.reshape(-1, 3)
         for iid, mask in masks:
             if mask.shape != (h, w):
@@ -162,9 +212,14 @@ class QualityTracker:
             idx = np.flatnonzero(mask)
             if idx.size < self.min_pixels:
                 continue
-            if iid in view.members:  # two detections of one view went to one instance: one pixel set
+            had = iid in view.members
+            if had:  # two detections of one view went to one instance: one pixel set
                 idx = np.union1d(view.members[iid][0], idx)
             view.members[iid] = (idx.astype(np.int64), flat[idx].copy())
+            if pflat is not None and (not had or iid in view.predicted):
+                view.predicted[iid] = pflat[idx].copy()
+            else:  # a member recorded without the prediction has none
+                view.predicted.pop(iid, None)
             view.sse.pop(iid, None)
             view.generation = -1
             self._attach(iid, index)
@@ -206,6 +261,7 @@ class QualityTracker:
             return
         view.members.pop(iid, None)
         view.sse.pop(iid, None)
+        view.predicted.pop(iid, None)
         if not view.members:
             del self._views[index]
 
@@ -220,17 +276,25 @@ class QualityTracker:
             view = self._views[index]
             idx, obs = view.members.pop(absorbed_id)
             s = view.sse.pop(absorbed_id, None)
+            pred = view.predicted.pop(absorbed_id, None)
             if survivor_id in view.members:
                 sidx, sobs = view.members[survivor_id]
                 allidx, allobs = np.concatenate([sidx, idx]), np.concatenate([sobs, obs])
                 idx, first = np.unique(allidx, return_index=True)
                 obs = allobs[first]
+                spred = view.predicted.pop(survivor_id, None)
+                if pred is not None and spred is not None:  # one prediction per pixel: the union's
+                    view.predicted[survivor_id] = np.concatenate([spred, pred])[first]
+                # until re-rendered: both parts' errors (the pixels both held counted twice), not published
                 old = view.sse.pop(survivor_id, None)
-                if s is not None and old is not None:  # until re-rendered: both parts' errors
+                if s is not None and old is not None:
                     view.sse[survivor_id] = (s[0] + old[0], s[1] + old[1])
                 view.generation = -1
-            elif s is not None:
-                view.sse[survivor_id] = s
+            else:
+                if s is not None:
+                    view.sse[survivor_id] = s
+                if pred is not None:
+                    view.predicted[survivor_id] = pred
             view.members[survivor_id] = (idx, obs)
             if index not in mine:
                 mine.append(index)
@@ -283,18 +347,40 @@ class QualityTracker:
         return [self._views[i] for i in self._of.get(instance_id, ())]
 
     # -- read-out -------------------------------------------------------------------------
-    def quality(self, instance_id: int) -> ObjectQuality:
-        """PSNR pooled over the instance's views that have a rendering (``views``: how many)."""
+    def quality(self, instance_id: int, generation: int | None = None) -> ObjectQuality:
+        """PSNR pooled over the instance's views that have a rendering (``views``: how many), each view's
+        own score in ``view_scores`` (its prediction's too, when made) once every scored view has been
+        rendered since its last change (a merge's pooled error is not one rendering's: no per-view scores
+        until it is re-rendered). ``generation``: the map's, published with them."""
         scored = [(v, v.sse[instance_id]) for v in self.views_of(instance_id) if instance_id in v.sse]
         if not scored:
-            return ObjectQuality()
+            return ObjectQuality(generation=generation)
         sse = sum(s for _, (s, _) in scored)
         n = sum(c for _, (_, c) in scored)
+        per: list[ViewScore] = []
+        if all(v.generation >= 0 and c == v.members[instance_id][0].size for v, (_, c) in scored):
+            for v, (e, c) in scored:
+                p = v.predicted_sse(instance_id)
+                per.append(
+                    ViewScore(
+                        view=v.index,
+                        timestamp=v.timestamp,
+                        pixels=c,
+                        sse=e,
+                        generation=v.generation,
+                        predicted_sse=p,
+                        predicted_generation=None if p is None else v.predicted_generation,
+                    )
+                )
+        if generation is not None and any(v.generation > generation for v, _ in scored):
+            generation = None  # the caller's count is behind a rendering: not published
         return ObjectQuality(
             psnr_db=psnr_from_sse(sse, n),
             views=len(scored),
             pixels=n,
             last_observed=max(v.timestamp for v, _ in scored),
+            view_scores=tuple(per),
+            generation=generation,
         )
 
 

@@ -101,6 +101,14 @@ class SemanticsConfig(BaseModel):
         "of a thin object the map missed black instead of the surface behind it: measured, that broke the "
         "agreement with an offline evaluation, rho 0.49 instead of 0.98)",
     )
+    quality_predict: bool = Field(
+        default=True,
+        description="render each frame due for segmentation at its pose before the geometric mapper fuses "
+        "it (``predict_frame``, the mapper's before_fuse hook; the quality rendering's renderer and prior "
+        "window, the whole frame) and publish that novel-view prediction's error beside the view's score "
+        "(ObjectQuality.view_scores): one raycast per segmented frame on the ingest thread. Not with "
+        "background_integration (the ingest thread would wait for the integration thread's raycast)",
+    )
     centroid: Literal["fit", "box", "mean"] = Field(
         default="fit",
         description="object box and centroid: fit (box, upright cylinder or sphere, whichever the points fit "
@@ -156,13 +164,14 @@ class VocabularyLike(Protocol):
 
 
 class _View:
-    __slots__ = ("K", "T", "color", "depth", "index", "instance", "timestamp")
+    __slots__ = ("K", "T", "color", "depth", "index", "instance", "predicted", "timestamp")
 
     def __init__(
         self, index: int, timestamp: float, color: U8, depth: F32, K: F64, T: F64, instance: I32 | None
     ) -> None:
         self.index, self.timestamp, self.color, self.depth = index, timestamp, color, depth
         self.K, self.T, self.instance = K, T, instance
+        self.predicted: tuple[U8, int] | None = None  # the map's rendering before it fused the frame
 
 
 class ObjectState(BaseModel):
@@ -217,6 +226,10 @@ class SemanticMapper:
             background=not self.config.synchronous,  # synchronous: add_frame waits for each result
         )
         self._views: OrderedDict[int, _View] = OrderedDict()
+        # frame index -> (pose bytes, the map's rendering before it fused the frame, that map's generation)
+        self._predictions: OrderedDict[int, tuple[bytes, U8, int]] = OrderedDict()
+        self.predictions = 0  # predictions rendered (predict_frame)
+        self.prediction_s = 0.0  # time spent rendering them (the ingest thread's)
         self._views_lock = threading.Lock()  # the views buffer only (add_frame never waits on a stage)
         self._merges_seen = 0
         self._splat_groups: tuple[tuple[int, int], dict[int, F64]] | None = None
@@ -251,6 +264,48 @@ class SemanticMapper:
             self._integrator.start()
 
     # -- ingest ---------------------------------------------------------------------------
+    def predicts(self) -> bool:
+        """Whether ``predict_frame`` renders (``quality_predict``, map hooks, not background mode)."""
+        return (
+            self.config.quality_predict
+            and self.hooks is not None
+            and (self.config.synchronous or not self.config.background_integration)
+        )
+
+    def predict_frame(self, frame: object, T_world_cam: F64, K: F64) -> bool:
+        """The geometric mapper's hook before it fuses ``frame`` (a ``mapper.datasets.Frame``, duck-typed)
+        at pose ``T_world_cam``, intrinsics ``K`` [3, 3]: when the frame is due for segmentation, the map's
+        rendering of that pose (the quality refresh's renderer and prior window over the whole frame) is
+        kept until ``add_frame`` of the same frame at the same pose, whose quality view then carries this
+        novel-view prediction. Returns True when it rendered."""
+        hooks = self.hooks
+        if hooks is None or not self.predicts():
+            return False
+        index, timestamp = int(frame.index), float(frame.timestamp)  # type: ignore[attr-defined]
+        depth = np.asarray(frame.depth)  # type: ignore[attr-defined]
+        if depth.ndim != 2:
+            raise SemanticsInputError("depth", f"must be [H, W], got {depth.shape}")
+        if not self._runner.is_due(timestamp):
+            return False
+        T = np.asarray(T_world_cam, np.float64)
+        h, w = depth.shape
+        win = self.config.quality_raycast_window
+        # every pixel (the masks are not known yet): whole rays, as QualityView.prior(None) marks the
+        # members' pixels, or near the sensor depth
+        prior = None if win is None else (np.asarray(depth, np.float32), win)
+        t0 = time.perf_counter()
+        gen = self.map_generation()
+        rendered = hooks.render_color(T, np.asarray(K, np.float64), w, h, prior)
+        self.prediction_s += time.perf_counter() - t0
+        self.predictions += 1
+        if rendered is None:
+            return False
+        with self._views_lock:
+            self._predictions[index] = (T.tobytes(), np.asarray(rendered, np.uint8), gen)
+            while len(self._predictions) > self.config.buffer_frames:
+                self._predictions.popitem(last=False)
+        return True
+
     def add_frame(
         self,
         index: int,
@@ -304,6 +359,9 @@ class SemanticMapper:
             instance,
         )
         with self._views_lock:  # not self.lock: a semantic stage may hold that for ~100 ms
+            pred = self._predictions.pop(index, None)
+            if pred is not None and pred[0] == view.T.tobytes() and pred[1].shape == color.shape:
+                view.predicted = (pred[1], pred[2])  # rendered at this pose before the map fused it
             self._views[index] = view
             while len(self._views) > self.config.buffer_frames:
                 self._views.popitem(last=False)
@@ -617,7 +675,10 @@ class SemanticMapper:
             self.colors.add_view(a.instance_id, view.color, inner)
             masks.append((a.instance_id, det.mask))
         if self.hooks is not None:  # quality needs the map's rendering
-            self.quality.add_view(view.index, view.timestamp, view.T, view.K, view.color, view.depth, masks)
+            self.quality.add_view(
+                view.index, view.timestamp, view.T, view.K, view.color, view.depth, masks, view.predicted
+            )
+            view.predicted = None  # kept at the members' pixels only
         if pts_all:
             self.splats.observe(np.concatenate(pts_all), np.concatenate(ids_all), view.index, view.T)
 
@@ -657,6 +718,7 @@ class SemanticMapper:
 
     def _objects(self, use_label_splats: bool) -> list[ObjectState]:
         out: list[ObjectState] = []
+        gen = self.map_generation() if self.hooks is not None else None
         cell = self.config.label_splats.splat_voxel
         for inst in self.instances.active():
             pts, from_splats = self.object_points(inst.id, use_label_splats)
@@ -682,7 +744,7 @@ class SemanticMapper:
                         if from_splats
                         else 0.0
                     ),
-                    quality=self.quality.quality(inst.id),
+                    quality=self.quality.quality(inst.id, gen),
                     first_seen=inst.first_seen,
                     last_seen=inst.last_seen,
                     status=inst.status,

@@ -7,9 +7,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from scene_model import ObjectQuality, RobotPose, SceneModel, SceneStore
+from scene_model import ObjectQuality, RobotPose, SceneModel, SceneStore, ViewScore
 from tools import MissionStatusResult, ProposalResult, ToolContext, execute
 from tools.robots import AdapterGateway, SimAdapter
 
@@ -167,3 +168,129 @@ def test_a_robot_failure_is_reported_not_retried(room_store: SceneStore) -> None
     r = _status(ctx, mid).reinspect[0]
     assert (r.outcome, r.cause) == ("mission_failed", "aborted")
     assert len(ctx.robot.missions()) == 1  # nothing was sent again
+
+
+def _q(
+    scores: list[tuple[int, float, int, float, float | None, int | None]], generation: int
+) -> ObjectQuality:
+    """An ObjectQuality from (view, timestamp, pixels, sse, predicted_sse, predicted_generation) rows, each
+    rendered at ``generation``; psnr_db pooled as the mapper pools it."""
+    vs = tuple(
+        ViewScore(
+            view=v,
+            timestamp=t,
+            pixels=n,
+            sse=e,
+            generation=generation,
+            predicted_sse=p,
+            predicted_generation=g,
+        )
+        for v, t, n, e, p, g in scores
+    )
+    return ObjectQuality(
+        psnr_db=10 * np.log10(3 * sum(s.pixels for s in vs) / sum(s.sse for s in vs)),
+        views=len(vs),
+        pixels=sum(s.pixels for s in vs),
+        last_observed=max(s.timestamp for s in vs),
+        view_scores=vs,
+        generation=generation,
+    )
+
+
+# at the start: two far views of the object, rendered well (0.3% MSE: 25.2 dB)
+START = _q([(10, 1.0, 400, 3.6, 5.0, 9), (20, 2.0, 400, 3.6, 6.0, 19)], generation=30)
+
+
+def test_same_views_rose_where_the_window_fell() -> None:
+    """The mission's close view enters the window and pushes view 20 out; the map renders it worse than
+    the far views (the pooled window PSNR falls) but far better than it predicted it before fusing it, and
+    view 10 is rendered better too: the same views rose."""
+    from tools._reinspect import same_views_psnr
+
+    after = _q([(10, 1.0, 400, 3.0, 5.0, 9), (41, 6.0, 800, 24.0, 60.0, 40)], generation=45)
+    assert after.psnr_db < START.psnr_db  # type: ignore[operator]  # the window rule: "fell"
+    sv = same_views_psnr(START, after)
+    assert sv is not None and (sv.same, sv.new, sv.unpredicted) == (1, 1, 0)
+    assert sv.before_db == pytest.approx(10 * np.log10(3 * 1200 / (3.6 + 60.0)))
+    assert sv.after_db == pytest.approx(10 * np.log10(3 * 1200 / (3.0 + 24.0)))
+    assert sv.after_db > sv.before_db
+
+
+def test_same_views_that_really_fell_are_reported_as_fell() -> None:
+    from tools._reinspect import same_views_psnr
+
+    # view 10 now rendered worse, the new view rendered worse than predicted: the map got worse there
+    after = _q([(10, 1.0, 400, 8.0, 5.0, 9), (20, 2.0, 400, 3.6, 6.0, 19), (41, 6.0, 400, 9.0, 7.0, 40)], 45)
+    sv = same_views_psnr(START, after)
+    assert sv is not None and (sv.same, sv.new) == (2, 1) and sv.after_db < sv.before_db
+
+
+def test_same_views_leave_out_what_is_not_the_same() -> None:
+    from tools._reinspect import same_views_psnr
+
+    after = _q(
+        [
+            (10, 1.0, 450, 3.0, 5.0, 9),  # its pixel set changed (a merge): left out
+            (5, 0.5, 400, 1.0, None, None),  # an older view that joined the window (a merged object's)
+            (41, 6.0, 400, 4.0, None, None),  # new, no prediction
+            (42, 6.5, 400, 4.0, 9.0, 25),  # new, predicted by a map older than the start's (30)
+            (43, 7.0, 400, 4.0, 8.0, 31),  # new, predicted by a map holding the start's frames
+        ],
+        45,
+    )
+    sv = same_views_psnr(START, after)
+    assert sv is not None and (sv.same, sv.new, sv.unpredicted) == (0, 1, 2)
+    assert sv.before_db == pytest.approx(10 * np.log10(3 * 400 / 8.0))
+    assert sv.after_db == pytest.approx(10 * np.log10(3 * 400 / 4.0))
+    # no per-view scores (an older mapper): nothing to pool, the window rule applies
+    assert same_views_psnr(START, after.model_copy(update={"view_scores": ()})) is None
+    assert same_views_psnr(ObjectQuality(), ObjectQuality()) is None
+
+
+def _republish_quality(store: SceneStore, oid: int, q: ObjectQuality, fused_until: float | None) -> None:
+    last = store.latest()
+    objs = tuple(o.model_copy(update={"quality": q}) if o.id == oid else o for o in last.objects)
+    upd: dict[str, object] = {"version": last.version + 1, "timestamp": last.timestamp + 1, "objects": objs}
+    if fused_until is not None:
+        upd["robot"] = RobotPose(position=(6.0, 1.0, 1.0), yaw=0.0, timestamp=fused_until)
+    store.publish(last.model_copy(update=upd))
+
+
+def test_the_report_counts_the_same_views_and_keeps_the_window_numbers(room_store: SceneStore) -> None:
+    """Fails on the window rule: the pooled window PSNR fell (25.2 -> 21.1 dB), the same views rose."""
+    ctx = ToolContext(room_store, FAST)
+    _republish_quality(room_store, 2, START, fused_until=None)
+    ctx.advance(0.5)
+    mid = _start(ctx, 2)
+    _drive(ctx, mid)
+    end = ctx.clock.now()
+    after = _q([(10, 1.0, 400, 3.0, 5.0, 9), (41, 6.0, 800, 24.0, 60.0, 40)], generation=45)
+    _republish_quality(room_store, 2, after, fused_until=end + 0.2)
+    ctx.advance(0.5)
+    r = _status(ctx, mid).reinspect[0]
+    t = r.targets[0]
+    assert r.outcome == "measured" and t.rule == "same_views"
+    assert t.psnr_before_db == pytest.approx(START.psnr_db) and t.psnr_after_db == pytest.approx(
+        after.psnr_db
+    )
+    assert t.window_rose is False and t.window_gain_db == pytest.approx(after.psnr_db - START.psnr_db)  # type: ignore[operator]
+    assert (t.same_views, t.new_views, t.new_views_unpredicted) == (1, 1, 0)
+    assert t.rose is True and t.gain_db == pytest.approx(
+        t.psnr_same_views_after_db - t.psnr_same_views_before_db  # type: ignore[operator]
+    )
+    assert t.gain_db > 3.0  # type: ignore[operator]
+
+
+def test_without_view_scores_the_report_uses_the_window(room_store: SceneStore) -> None:
+    ctx = ToolContext(room_store, FAST)
+    before = ctx.view().by_id[2].quality
+    mid = _start(ctx, 2)
+    _drive(ctx, mid)
+    end = ctx.clock.now()
+    _republish(
+        room_store, 2, (before.psnr_db or 0.0) - 1.0, before.views + 2, end + 0.2, fused_until=end + 0.2
+    )
+    ctx.advance(0.5)
+    t = _status(ctx, mid).reinspect[0].targets[0]
+    assert t.rule == "window" and t.rose is False and t.window_rose is False
+    assert t.gain_db == pytest.approx(-1.0) and t.same_views is None

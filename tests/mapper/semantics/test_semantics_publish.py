@@ -323,3 +323,64 @@ def test_a_live_sources_robot_pose_is_stamped_on_the_robots_clock(sqlite_url) ->
         )
     finally:
         st.close()
+
+
+def test_the_prediction_is_the_maps_full_frame_rendering_before_it_fused_the_frame(sqlite_url) -> None:  # type: ignore[no-untyped-def]
+    """The real TSDF: the mapper's before_fuse hook (``SemanticMapper.predict_frame``, wired by
+    ``run_live_mapping``) keeps, per quality view and object, exactly the colours of a full-frame raycast
+    of the map taken before that frame was fused (the slow reference); the live loop publishes them as
+    ``view_scores`` with a prediction older than the view's latest rendering."""
+    from mapper.semantics._live import build_mapper, resolve_source
+
+    cfg = LiveConfig(
+        synthetic_size=(160, 120),
+        synthetic_frames=14,
+        pace=None,
+        fusion_voxel=0.05,
+        gaussians=False,
+        semantics=SemanticsConfig(synchronous=True, rate_hz=10, quality_refresh_views=8),
+        publish=PublishConfig(interval_s=0.3, clock="dataset"),
+    )
+    ds = resolve_source(None, cfg)
+    mapper = build_mapper(ds, cfg)
+    sem = SemanticMapper(GroundTruthSegmenter(ds.layout), cfg.semantics, hooks=FusionHooks(mapper.fusion))
+    ref: dict[int, tuple[np.ndarray, int]] = {}
+
+    def before_fuse(frame, T, K) -> None:  # type: ignore[no-untyped-def]
+        c = mapper.fusion.raycast(mapper.K, T).color  # full frame, whole rays: the reference
+        ref[frame.index] = (np.round(np.clip(c, 0, 1) * 255).astype(np.uint8), mapper.fusion.frames)
+        sem.predict_frame(frame, T, K)
+
+    mapper.before_fuse = before_fuse
+    try:
+        for i in range(len(ds)):
+            f = ds[i]
+            with sem.ingesting():
+                res = mapper.ingest(f)
+                assert res.pose is not None
+                T = res.pose.T_world_cam
+                sem.add_frame(f.index, f.timestamp, f.color, f.depth, mapper.K.matrix(), T, f.instance)
+        sem.finish()
+        checked = 0
+        for view in sem.quality.views():
+            img, gen = ref[view.index]
+            assert view.predicted_generation == gen == view.index  # the map of the frames before it
+            for iid, (idx, _) in view.members.items():
+                np.testing.assert_array_equal(view.predicted[iid], img.reshape(-1, 3)[idx])
+                checked += 1
+        assert checked >= 5 and sem.predictions == sem.segmentations >= 4  # the segmented frames only
+    finally:
+        sem.close()
+    # the live loop wires the hook and publishes the scores
+    res = run_live_mapping(None, sqlite_url, threading.Event(), cfg)
+    assert res.frames == 14
+    st = open_store(sqlite_url)
+    try:
+        objs = [o for o in st.latest().active_objects if o.quality.view_scores]
+        assert objs
+        for o in objs:
+            for s in o.quality.view_scores:
+                assert s.predicted_generation is not None and s.predicted_sse is not None
+                assert s.predicted_generation <= s.view < s.generation <= o.quality.generation  # type: ignore[operator]
+    finally:
+        st.close()

@@ -251,3 +251,135 @@ def test_surface_completion_matches_its_reference_and_its_rule() -> None:
         assert np.all(np.abs(p - c) <= 0.2 + 0.02 + 1e-9)
         assert ids[cKDTree(splats).query(p)[1]] == o
     assert set(owner.tolist()) == {1, 2}
+
+
+def test_view_scores_and_predictions_match_full_frame_references() -> None:
+    """Each published view score is the latest rendering's masked error, its prediction the error of the
+    rendering made before the view was fused: both against full-frame renders (``masked_sse``); the pooled
+    PSNR is the view scores' pooled; a member recorded without a prediction has none."""
+    from mapper.semantics._quality import masked_sse, psnr_from_sse
+
+    obs, depth, masks = _views()
+    m = _Map(obs)
+    q = QualityTracker(window=4, min_pixels=10)
+    predictions = {}
+    for i in range(3):
+        m.generation = i  # the map before it fused frame i
+        predictions[i] = m.full(i)
+        q.add_view(i, 0.5 * i, _pose(i), K, obs[i], depth[i], masks[i], predicted=(predictions[i], i))
+    q.add_view(3, 1.5, _pose(3), K, obs[3], depth[3], masks[3])  # no prediction made
+    m.generation = 6
+    q.refresh(m.render, 6)
+    for iid in (1, 2):
+        got = q.quality(iid, generation=6)
+        assert got.generation == 6 and len(got.view_scores) == got.views == 4
+        assert sum(s.pixels for s in got.view_scores) == got.pixels
+        for s in got.view_scores:
+            mask = dict(masks[s.view])[iid]
+            ref_sse, ref_n = masked_sse(m.full(s.view), obs[s.view], mask)
+            assert (s.pixels, s.generation, s.timestamp) == (ref_n, 6, 0.5 * s.view)
+            assert s.sse == pytest.approx(ref_sse, rel=1e-12)
+            if s.view == 3:
+                assert s.predicted_sse is None and s.predicted_generation is None
+            else:
+                pred_sse, _ = masked_sse(predictions[s.view], obs[s.view], mask)
+                assert s.predicted_sse == pytest.approx(pred_sse, rel=1e-12)
+                assert s.predicted_generation == s.view
+                assert s.predicted_sse > s.sse  # the map before the view renders it worse (error / (1 + g))
+        pooled = psnr_from_sse(sum(s.sse for s in got.view_scores), got.pixels)
+        assert got.psnr_db == pytest.approx(pooled, abs=1e-9)
+    # a caller whose generation is behind a rendering publishes none
+    assert q.quality(1, generation=5).generation is None
+    # the prediction must be the colour image's shape
+    with pytest.raises(SemanticsInputError) as e:
+        q.add_view(9, 9.0, _pose(9), K, obs[0], depth[0], masks[0], predicted=(obs[0][:, :4], 0))
+    assert e.value.field == "predicted"
+
+
+def test_a_merge_keeps_one_prediction_per_pixel_and_withholds_scores_until_re_rendered() -> None:
+    from mapper.semantics._quality import masked_sse
+
+    obs, depth, _ = _views()
+    m = _Map(obs)
+    q = QualityTracker(window=8, min_pixels=10)
+    m.generation = 1
+    pred = m.full(2)
+    a = np.zeros((H, W), bool)
+    a[:, :5] = True
+    b = np.zeros((H, W), bool)
+    b[:, 3:] = True  # overlaps a in columns 3-4
+    q.add_view(2, 1.0, _pose(2), K, obs[2], depth[2], [(1, a), (2, b)], predicted=(pred, 1))
+    m.generation = 2
+    q.refresh(m.render, 2)
+    q.merge(2, 1)
+    merged = q.quality(1, generation=2)
+    assert merged.views == 1 and merged.view_scores == ()  # the pooled error of two parts: not a view's
+    q.refresh(m.render, 3)
+    got = q.quality(1, generation=3).view_scores
+    assert len(got) == 1 and got[0].pixels == int((a | b).sum())
+    ref, _ = masked_sse(pred, obs[2], a | b)
+    assert got[0].predicted_sse == pytest.approx(ref, rel=1e-12) and got[0].predicted_generation == 1
+
+
+class _FusingMap(_CountingMap):
+    """``_CountingMap`` that records every rendering with the fused count it was made at."""
+
+    def __init__(self, ds) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(ds)
+        self.rendered: list[tuple[int, np.ndarray]] = []
+
+    def render_color(self, T_world_cam, K, width, height, prior=None):  # type: ignore[no-untyped-def]
+        out = super().render_color(T_world_cam, K, width, height, prior)
+        self.rendered.append((self.fused, out))
+        return out
+
+
+def test_the_semantic_mapper_predicts_each_segmented_frame_before_it_is_fused(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    """``predict_frame`` (the geometric mapper's before_fuse hook) renders a due frame by the map that has
+    not fused it; the frame's quality view publishes that prediction's error beside its later renderings'."""
+    ds = sem_synthetic
+    hooks = _FusingMap(ds)
+    sm = SemanticMapper(
+        GroundTruthSegmenter(ds.layout),
+        SemanticsConfig(rate_hz=5, synchronous=True, quality_refresh_views=2),
+        hooks=hooks,
+    )
+    frames = [ds[i] for i in range(12)]
+    try:
+        assert sm.predicts()
+        predicted: dict[int, int] = {}
+        for f in frames:
+            K_ = f.intrinsics.matrix()
+            n = len(hooks.rendered)
+            if sm.predict_frame(f, f.T_world_cam, K_):
+                assert hooks.rendered[n][0] == hooks.fused  # rendered by the map before the frame
+                predicted[f.index] = hooks.fused
+            sent = sm.add(f, process=False)
+            assert sent == (f.index in predicted)  # exactly the frames due for segmentation
+            hooks.fused += 1
+            sm.process_ready()
+        sm.finish()
+        assert len(predicted) >= 5 and sm.predictions == len(predicted)
+        objs = [o for o in sm.objects() if o.quality.view_scores]
+        assert objs
+        seen = 0
+        for o in objs:
+            assert o.quality.generation == hooks.fused
+            for s in o.quality.view_scores:
+                assert s.predicted_generation == predicted[s.view]
+                # the map's error falls as it fuses (+60 // (1 + fused) grey levels): prediction worse
+                assert s.predicted_sse is not None and s.predicted_sse > s.sse
+                seen += 1
+        assert seen >= len(objs)
+        # off: nothing rendered before fusion, no prediction published
+        off = SemanticMapper(
+            GroundTruthSegmenter(ds.layout),
+            SemanticsConfig(rate_hz=5, synchronous=True, quality_predict=False),
+            hooks=_FusingMap(ds),
+        )
+        try:
+            assert not off.predicts() and not off.predict_frame(frames[0], frames[0].T_world_cam, K)
+        finally:
+            off.close()
+    finally:
+        sm.close()
