@@ -34,7 +34,8 @@ the same views before and after where the mapper published per-view scores, ``to
 ``reobs_psnr_gain_db_median`` (its ``gain_db``), ``reobs_rules`` (rule -> count: ``same_views`` /
 ``window``), ``reobs_window_psnr_rose`` / ``reobs_window_psnr_gain_db_median`` (the published pooled window
 PSNR before vs after: different views), ``reobs_outcomes`` (report outcome / refusal -> count), ``reobs``
-(one row per request), ``live_map``
+(one row per request; ``views``: each view of the object's window after the mission with its PSNR before
+and after, ``bench/reinspect_views.py``), ``store`` (the run's store, left in a temporary directory), ``live_map``
 (the live mapper's frames, versions, objects, segmenter and, over ROS 2, ingest counters),
 ``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start).
 
@@ -63,6 +64,7 @@ sys.path.insert(1, str(Path(__file__).resolve().parent))  # bench/_live_map.py
 
 from _live_map import HostFrames, ProjectMap, TruthFrames  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
+from reinspect_views import view_rows  # noqa: E402
 
 from scene_model import SceneLayout, SceneModel, open_store  # noqa: E402
 from server import ServerSettings, create_app  # noqa: E402
@@ -402,8 +404,15 @@ def run(
                                 if t.window_gain_db is None
                                 else round(t.window_gain_db, 3),
                                 "window_rose": t.window_rose,
+                                "version_before": t.version_before,
+                                "version_after": t.version_after,
                             }
                         )
+                        if t.version_after is not None:  # each view's before / after (same-views rule)
+                            b = store.at_version(t.version_before, last.scene_id).object(sid)
+                            a = store.at_version(t.version_after, last.scene_id).object(sid)
+                            if b is not None and a is not None:
+                                row["views"] = view_rows(b.quality, a.quality)
                 key = row.get("outcome", "no_report")
                 reobs_outcomes[key] = reobs_outcomes.get(key, 0) + 1
                 reobs.append(row)
@@ -456,6 +465,7 @@ def run(
             "live_map": live_stats,
             "nav_phase_s": round(nav_s, 1),
             "wall_s": round(time.perf_counter() - t_start, 1),
+            "store": str(tmp / "loop.db"),
             "load_start": load_start,
             "load": os.getloadavg(),
             "reobs": reobs,

@@ -37,6 +37,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 from scene_model import ObjectQuality, SceneObject
 
@@ -64,6 +65,60 @@ def pooled_psnr(sse: float, pixels: int) -> float | None:
 
 
 @dataclass(frozen=True)
+class ViewPair:
+    """One view of the object's window after the mission, as the same-views rule sees it: ``kind``
+    ``same`` (in the start's window too, same pixels), ``new`` (taken since the start, predicted by a map
+    holding the start's frames), or left out: ``changed`` (its pixel set changed: a merge),
+    ``unpredicted`` (new, no usable prediction), ``joined`` (older than the start's newest view: a merged
+    object's). ``before_sse`` / ``before_generation``: the start's rendering (``same``) or the prediction
+    (``new``); None for the left out."""
+
+    view: int
+    kind: Literal["same", "new", "changed", "unpredicted", "joined"]
+    pixels: int
+    after_sse: float
+    after_generation: int
+    before_sse: float | None = None
+    before_generation: int | None = None
+
+
+def view_pairs(before: ObjectQuality, after: ObjectQuality) -> list[ViewPair]:
+    """Every view of ``after``'s window, classified against ``before`` (the module's rule)."""
+    start = {s.view: s for s in before.view_scores}
+    newest = before.last_observed
+    gen0 = before.generation  # the start map's: a prediction by an older map is not 'before'
+    out: list[ViewPair] = []
+    for s in after.view_scores:
+        b = start.get(s.view)
+        common = {"view": s.view, "pixels": s.pixels, "after_sse": s.sse, "after_generation": s.generation}
+        if b is not None:
+            if b.pixels != s.pixels:  # another pixel set (a merge): not the same view's score
+                out.append(ViewPair(kind="changed", **common))  # type: ignore[arg-type]
+            else:
+                out.append(ViewPair(kind="same", before_sse=b.sse, before_generation=b.generation, **common))  # type: ignore[arg-type]
+        elif newest is None or s.timestamp > newest:  # taken since the start
+            if (
+                s.predicted_sse is None
+                or s.predicted_generation is None
+                or gen0 is None
+                or s.predicted_generation < gen0
+            ):
+                out.append(ViewPair(kind="unpredicted", **common))  # type: ignore[arg-type]
+            else:
+                out.append(
+                    ViewPair(
+                        kind="new",
+                        before_sse=s.predicted_sse,
+                        before_generation=s.predicted_generation,
+                        **common,  # type: ignore[arg-type]
+                    )
+                )
+        else:  # an older view that joined the window since (a merged object's): not re-observation
+            out.append(ViewPair(kind="joined", **common))  # type: ignore[arg-type]
+    return out
+
+
+@dataclass(frozen=True)
 class SameViews:
     """The same views' pooled PSNR before and after (``same_views_psnr``)."""
 
@@ -77,34 +132,20 @@ class SameViews:
 def same_views_psnr(before: ObjectQuality, after: ObjectQuality) -> SameViews | None:
     """Pool the same views before and after (the module's rule); None when there is none to pool (no
     per-view scores, or none of the views qualifies)."""
-    if not after.view_scores:
-        return None
-    start = {s.view: s for s in before.view_scores}
-    newest = before.last_observed
-    gen0 = before.generation  # the start map's: a prediction by an older map is not 'before'
-    sb = sa = 0.0
-    n = same = new = unpredicted = 0
-    for s in after.view_scores:
-        b = start.get(s.view)
-        if b is not None:
-            if b.pixels != s.pixels:  # another pixel set (a merge): not the same view's score
-                continue
-            sb, sa, n, same = sb + b.sse, sa + s.sse, n + s.pixels, same + 1
-        elif newest is None or s.timestamp > newest:  # taken since the start
-            if (
-                s.predicted_sse is None
-                or s.predicted_generation is None
-                or gen0 is None
-                or s.predicted_generation < gen0
-            ):
-                unpredicted += 1
-                continue
-            sb, sa, n, new = sb + s.predicted_sse, sa + s.sse, n + s.pixels, new + 1
-        # else: an older view that joined the window since (a merged object's): not re-observation
-    pb, pa = pooled_psnr(sb, n), pooled_psnr(sa, n)
+    pairs = view_pairs(before, after)
+    use = [p for p in pairs if p.before_sse is not None]
+    n = sum(p.pixels for p in use)
+    pb = pooled_psnr(sum(p.before_sse or 0.0 for p in use), n)
+    pa = pooled_psnr(sum(p.after_sse for p in use), n)
     if pb is None or pa is None:
         return None
-    return SameViews(pb, pa, same, new, unpredicted)
+    return SameViews(
+        pb,
+        pa,
+        sum(p.kind == "same" for p in pairs),
+        sum(p.kind == "new" for p in pairs),
+        sum(p.kind == "unpredicted" for p in pairs),
+    )
 
 
 def _target_ids(info: MissionInfo) -> list[int]:
