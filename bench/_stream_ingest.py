@@ -93,9 +93,11 @@ def one_pass(
     render_in: str = "process",
     idle: bool = False,
     max_fps: float | None = None,
+    beacon: bool = False,
 ) -> dict[str, Any]:
     from live_http import serve_in_thread
 
+    from mapper import IngestBeacon
     from mapper.semantics import LiveConfig, run_live_mapping
     from scene_model import open_store
     from server import ServerSettings, create_app
@@ -112,7 +114,13 @@ def one_pass(
             db_url=db, preload_models=False, tools=ToolConfig(search=SearchConfig(embeddings=False))
         )
         app = create_app(settings, store=store)
-        app.state.stereo_settings = StereoSettings(render_in=render_in, render_idle=idle, max_fps=max_fps)  # type: ignore[arg-type]
+        light = IngestBeacon.create() if beacon else None  # both passes of a pair light it alike
+        app.state.stereo_settings = StereoSettings(
+            render_in=render_in,  # type: ignore[arg-type]
+            render_idle=idle,
+            max_fps=max_fps,
+            ingest_beacon=None if light is None else str(light.path),
+        )
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
             proc = _start_clients(url, (centre[0], centre[1], 1.2)) if clients else None
@@ -131,7 +139,7 @@ def one_pass(
                     res["optimiser_steps"] = gm.stats.steps if gm is not None else 0
 
                 def run() -> None:
-                    res["result"] = run_live_mapping(data, db, config=cfg, on_done=done)
+                    res["result"] = run_live_mapping(data, db, config=cfg, on_done=done, beacon=light)
 
                 th = threading.Thread(target=run, name="live-mapping")
                 th.start()
@@ -154,6 +162,8 @@ def one_pass(
                 if proc is not None:
                     got["received"] = _stop_clients(proc)
         store.close()
+        if light is not None:
+            light.close()
     return got
 
 
@@ -164,12 +174,13 @@ def bench_ingest(
     render_in: str = "process",
     idle: bool = False,
     max_fps: float | None = None,
+    beacon: bool = False,
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
     warm = Prerendered(min(frames, 60))
     one_pass(
-        True, warm, pace, render_in, idle, max_fps
+        True, warm, pace, render_in, idle, max_fps, beacon
     )  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
@@ -177,7 +188,7 @@ def bench_ingest(
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(with_clients, data, pace, render_in, idle, max_fps)
+            p = one_pass(with_clients, data, pace, render_in, idle, max_fps, beacon)
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -205,6 +216,7 @@ def bench_ingest(
             "stereo_render_in": render_in,
             "stereo_render_idle": idle,
             "stereo_max_fps": max_fps,
+            "stereo_ingest_beacon": beacon,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

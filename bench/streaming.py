@@ -563,6 +563,10 @@ def main() -> int:
     )  # fmt: skip
     ap.add_argument("--stereo-render-idle", action="store_true", help="ingest: StereoSettings.render_idle")
     ap.add_argument("--stereo-max-fps", type=float, default=None, help="ingest: StereoSettings.max_fps")
+    ap.add_argument(
+        "--stereo-beacon", action="store_true",
+        help="ingest: the mapper lights an IngestBeacon, the eyes wait on it (StereoSettings.ingest_beacon)",
+    )  # fmt: skip
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -590,6 +594,7 @@ def main() -> int:
                 args.stereo_render_in,
                 args.stereo_render_idle,
                 args.stereo_max_fps,
+                beacon=args.stereo_beacon,
             )
         )
     if "rsis_py" in parts:

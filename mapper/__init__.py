@@ -1,6 +1,7 @@
 """CognitiveReality mapper: RGB-D inputs, pose sources, TSDF fusion, Gaussians, evaluation, and the
 hook that turns the mapper's state into a Scene Model version (:meth:`Mapper.scene_model`)."""
 
+from ._beacon import IngestBeacon
 from ._config import (
     CameraConfig,
     DatasetConfig,
@@ -52,6 +53,7 @@ __all__ = [
     "FusionError",
     "GateConfig",
     "HeldOut",
+    "IngestBeacon",
     "Mapper",
     "MapperConfig",
     "MapperError",

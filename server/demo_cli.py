@@ -116,6 +116,7 @@ def _pose(p: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from mapper import IngestBeacon
     from mapper.semantics import LiveConfig, start_live_mapping
     from router import Agent, Router, RouterConfig, RouterInput
     from scene_model import open_store
@@ -124,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     from ._exposure import DEV_TOKENS, ExposureError, check_exposure, env_tokens
     from ._settings import ServerSettings
     from .client_static import client_url
+    from .streaming import StereoSettings
 
     try:  # before mapping anything: the demo never exposes the public dev tokens
         tokens = env_tokens()
@@ -152,7 +154,9 @@ def run(args: argparse.Namespace) -> int:
     # open (and so create) the store before the mapper thread does: two first opens of a new SQLite
     # file race on creating its schema
     store = open_store(args.db)
-    handle = start_live_mapping(source if source is not None else args.data, args.db, cfg)
+    # lit while the mapper works on a frame: the remote-stereo eyes render between frames
+    beacon = IngestBeacon.create()
+    handle = start_live_mapping(source if source is not None else args.data, args.db, cfg, beacon=beacon)
     served: list[tuple[Any, threading.Thread]] = []
     code = 0
     try:
@@ -172,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
 
         settings = ServerSettings.from_env(db_url=args.db, host=args.host, port=args.port)
         app = create_app(settings, store=store)
+        app.state.stereo_settings = StereoSettings(ingest_beacon=str(beacon.path))
         server, thread = _serve(app, args.host, args.port)
         served.append((server, thread))
         port = _bound_port(server)
@@ -253,6 +258,7 @@ def run(args: argparse.Namespace) -> int:
             thread.join(timeout=3)
         handle.thread.join(timeout=3)  # a frame in flight may not finish: its version is not published
         store.close()
+        beacon.close()
     # a model still loading in a background thread (C++: it cannot be interrupted) must not keep the
     # process alive or abort its exit; the store is closed and SQLite's WAL keeps it consistent
     sys.stdout.flush()

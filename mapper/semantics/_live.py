@@ -8,6 +8,7 @@ dataset's poses, semantics beside it at ``rate_hz``) and publishes a Scene Model
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import math
@@ -22,6 +23,7 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 from mapper._artifacts import publish_artifacts
+from mapper._beacon import IngestBeacon
 from mapper._stream import FrameStream
 from mapper.datasets._align import GravityAlignConfig, gravity_align
 from scene_model import SceneLayout, open_store
@@ -258,6 +260,7 @@ def run_live_mapping(
     segmenter: Segmenter | None = None,
     on_version: Callable[[int], None] | None = None,
     on_done: Callable[[Any], None] | None = None,
+    beacon: IngestBeacon | None = None,
 ) -> LiveMappingResult:
     """Map ``source`` and publish Scene Model versions into ``store_url`` as it goes (blocking).
 
@@ -273,6 +276,10 @@ def run_live_mapping(
     it is mapped as its frames arrive (no pacing, no gravity alignment: a robot's map frame is already z
     up) until it ends or ``stop_event`` is set; the caller closes it. ``on_done(mapper)`` runs after the
     final version, before the mapper stops (to save its mesh, trajectory, ...).
+
+    ``beacon`` (the writer's side of a ``mapper.IngestBeacon``) is lit while the mapper works on a frame
+    (its ingest and the semantic layer's ``add_frame``), so that work of other processes that reads it
+    (the remote-stereo render process: ``StereoSettings.ingest_beacon``) waits meanwhile.
     """
     import torch
 
@@ -335,14 +342,15 @@ def run_live_mapping(
         for i, f in enumerate(frames_in):
             if stop.is_set() or (n is not None and i >= n):
                 break
-            if sem is not None:
-                with sem.ingesting():  # the semantic threads fill the mapper's idle time after the frame
+            with beacon.frame() if beacon is not None else contextlib.nullcontext():
+                if sem is not None:
+                    with sem.ingesting():  # the semantic threads fill the mapper's idle time after the frame
+                        res = mapper.ingest(f)
+                        if res.pose is not None:
+                            T = res.pose.T_world_cam
+                            sem.add_frame(f.index, f.timestamp, f.color, f.depth, K, T, f.instance)
+                else:
                     res = mapper.ingest(f)
-                    if res.pose is not None:
-                        T = res.pose.T_world_cam
-                        sem.add_frame(f.index, f.timestamp, f.color, f.depth, K, T, f.instance)
-            else:
-                res = mapper.ingest(f)
             frames += 1
             last_ts = f.timestamp
             wall = time.perf_counter() - t0
@@ -416,6 +424,7 @@ def start_live_mapping(
     config: LiveConfig | None = None,
     *,
     segmenter: Segmenter | None = None,
+    beacon: IngestBeacon | None = None,
 ) -> LiveMappingHandle:
     """``run_live_mapping`` in a daemon thread."""
     stop = threading.Event()
@@ -425,7 +434,13 @@ def start_live_mapping(
         h = holder["h"]
         try:
             h.result = run_live_mapping(
-                source, store_url, stop, config, segmenter=segmenter, on_version=h.versions.append
+                source,
+                store_url,
+                stop,
+                config,
+                segmenter=segmenter,
+                on_version=h.versions.append,
+                beacon=beacon,
             )
         except BaseException as exc:  # handed to join()
             h.error = exc

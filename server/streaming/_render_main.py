@@ -82,12 +82,13 @@ async def _serve(out: _Out) -> None:
     from scene_model import open_store
 
     from ._rtc import StereoSession, open_session
-    from ._stereo import PoseMessage, StereoRenderer
+    from ._stereo import PoseMessage, StereoRenderer, open_beacon
 
     store = open_store(hello.db_url)
     renderer = StereoRenderer(
-        store, hello.scene_id, settings.eye_width, settings.eye_height, settings.jpeg_quality, 0
-    )
+        store, hello.scene_id, settings.eye_width, settings.eye_height, settings.jpeg_quality, 0,
+        open_beacon(settings), settings.beacon_max_wait_s,
+    )  # fmt: skip
     sessions: set[StereoSession] = set()
     by_sid: dict[int, StereoSession] = {}
     overlays: dict[int, Overlays] = {}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import concurrent.futures
 import io
 import math
+import sys
 import tempfile
 import threading
 import time
@@ -22,7 +23,7 @@ import torch
 from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from mapper import background_priority
+from mapper import ConfigError, IngestBeacon, background_priority
 from mapper.datasets import Intrinsics
 from mapper.gaussians import (
     Camera,
@@ -38,6 +39,7 @@ from .._bounds import COORD_LIMIT_M
 from .._errors import BadRequestError
 from ._mesh_raster import MeshArrays, parse_mesh_ply, rasterize_mesh
 from ._overlays import Overlays, draw, tint
+from ._webrtc_models import StereoSettings
 
 Entry = Annotated[float, Field(allow_inf_nan=False, ge=-COORD_LIMIT_M, le=COORD_LIMIT_M)]
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -75,6 +77,19 @@ class PoseMessage(BaseModel):
     quality: bool = Field(default=False, description="colour objects by their per-object quality")
 
 
+def open_beacon(settings: StereoSettings) -> IngestBeacon | None:
+    """The reader's side of ``settings.ingest_beacon``; None when unset or when it cannot be read (the
+    mapper has ended and removed it, or the path is not a beacon: said on stderr): the eyes then render
+    without waiting, and a mapper's fault never stops remote stereo."""
+    if settings.ingest_beacon is None:
+        return None
+    try:
+        return IngestBeacon.open(settings.ingest_beacon)
+    except ConfigError as exc:
+        print(f"remote stereo: ingest_beacon: {exc.reason}; rendering without it", file=sys.stderr)
+        return None
+
+
 class StereoRenderer:
     """The newest map of the store rendered per eye (thread-safe; one render at a time): the TSDF mesh
     (``mesh`` artefact, z-buffered vertex colours) under the Gaussians (``gaussians``), on CUDA with the
@@ -87,7 +102,9 @@ class StereoRenderer:
     version is drawn without object colours).
 
     ``executor`` is the one thread that renders (``render_nice`` steps below the server: on a host that
-    also maps, the mapper's ingest gets the cores first and the eyes what is left)."""
+    also maps, the mapper's ingest gets the cores first and the eyes what is left). With ``beacon`` (the
+    live mapper's ``IngestBeacon``) each stage of an eye (mesh, Gaussians, overlays, JPEG) first waits while
+    the mapper works on a frame, at most ``beacon_max_wait_s``: the eyes render between frames."""
 
     def __init__(
         self,
@@ -97,8 +114,12 @@ class StereoRenderer:
         height: int,
         quality: int = 80,
         render_nice: int = 10,
+        beacon: IngestBeacon | None = None,
+        beacon_max_wait_s: float = 0.1,
     ) -> None:
         self.store = store
+        self.beacon, self.beacon_max_wait_s = beacon, beacon_max_wait_s
+        self.yielded_s = 0.0  # seconds the stages waited for the mapper's frames
         self.scene_id = scene_id
         self.width, self.height, self.quality = width, height, quality
         self.device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -119,6 +140,13 @@ class StereoRenderer:
 
     def close(self) -> None:
         self.executor.shutdown(wait=False, cancel_futures=True)
+        if self.beacon is not None:
+            self.beacon.close()
+
+    def _step(self) -> None:
+        """A stage boundary: wait while the mapper is inside a frame (``beacon``)."""
+        if self.beacon is not None:
+            self.yielded_s += self.beacon.wait_dark(self.beacon_max_wait_s)
 
     def refresh(self, every_s: float = 1.0) -> None:
         now = time.monotonic()
@@ -168,10 +196,12 @@ class StereoRenderer:
         self._mesh_sha = art.sha256
 
     def render(self, eye: EyePose, overlays: Overlays | None = None) -> tuple[bytes, float]:
-        """(JPEG bytes, render milliseconds) of one eye, with ``overlays`` drawn."""
+        """(JPEG bytes, render milliseconds: the work, without waits for the mapper) of one eye, with
+        ``overlays`` drawn."""
         with self._lock:
+            self._step()
             self.refresh()
-            t0 = time.perf_counter()
+            t0, y0 = time.perf_counter(), self.yielded_s
             w, h = self.width, self.height
             f = 0.5 * h / math.tan(math.radians(eye.fov_y_deg) / 2)
             K = Intrinsics(width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2)
@@ -182,6 +212,7 @@ class StereoRenderer:
             bg, depth = self._background_np, None
             if self._mesh is not None:
                 bg, depth = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
+            self._step()
             if self._params is None or self._params.means.shape[0] == 0:
                 img = (bg * 255 + 0.5).astype(np.uint8)
             elif self.rasterizer is None:
@@ -195,8 +226,10 @@ class StereoRenderer:
                     out = self.rasterizer.render(self._params, cam, torch.from_numpy(bg).to(self.device))
                 img = (out.color.clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
             if overlays is not None:
+                self._step()
                 img = draw(np.ascontiguousarray(img), T_np, kv, overlays, depth)  # hidden by the mesh
-            ms = (time.perf_counter() - t0) * 1000
+            ms = (time.perf_counter() - t0 - (self.yielded_s - y0)) * 1000  # the work, not the waits
+        self._step()
         buf = io.BytesIO()
         Image.fromarray(img).save(buf, format="JPEG", quality=self.quality)
         return buf.getvalue(), ms

@@ -47,6 +47,17 @@ class StereoSettings(BaseModel):
         "own (the server's GIL stays the mapper's); thread: in the server (a store without a URL, e.g. "
         "in memory, always renders here)",
     )  # fmt: skip
+    ingest_beacon: str | None = Field(
+        default=None, min_length=1, max_length=4096,
+        description="path of the live mapper's IngestBeacon (mapper._beacon; cogreal demo sets it): each "
+        "stage of an eye waits while the mapper works on a frame, so the eyes render between frames and "
+        "the mapper's ingest keeps its CPU (None: no waiting)",
+    )  # fmt: skip
+    beacon_max_wait_s: float = Field(
+        default=0.1, ge=0.0, le=2.0, allow_inf_nan=False,
+        description="the longest one stage waits for the mapper (a mapper that never leaves a frame still "
+        "lets the eyes render a stage this often)",
+    )  # fmt: skip
     start_timeout_s: float = Field(default=180.0, gt=0, description="the render process's start (imports)")
     overlay_period_s: float = Field(
         default=0.1, gt=0, le=5.0, description="how often the server sends a session's overlays (if changed)"

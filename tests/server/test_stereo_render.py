@@ -304,3 +304,46 @@ def test_no_overlays_before_the_first_version_and_a_lower_priority_render_thread
         r.close()
     finally:
         store.close()
+
+
+def test_the_eyes_wait_while_the_mapper_is_inside_a_frame(tmp_path: Path) -> None:
+    import threading
+    import time
+
+    from mapper import IngestBeacon
+    from server.streaming import StereoSettings
+    from server.streaming._stereo import open_beacon
+
+    store = _host_store(tmp_path)
+    w = IngestBeacon.create(tmp_path / "beacon")
+    eye = EyePose(
+        matrix=(_look((0.0, 0.0, 1.0), (4.0, 0.0, 1.0)) @ GL_TO_CV).T.reshape(-1).tolist(), fov_y_deg=90
+    )
+    settings = StereoSettings(ingest_beacon=str(tmp_path / "beacon"), beacon_max_wait_s=2.0)
+    r = StereoRenderer(store, "default", 96, 64, beacon=open_beacon(settings), beacon_max_wait_s=2.0)
+    free, _ = r.render(eye)  # the beacon dark: no wait
+    assert r.yielded_s == 0.0
+    lit, done = threading.Event(), threading.Event()
+
+    def frame() -> None:
+        with w.frame():
+            lit.set()
+            time.sleep(0.5)
+        done.set()
+
+    t = threading.Thread(target=frame)
+    t.start()
+    lit.wait(5)
+    t0 = time.monotonic()
+    jpeg, ms = r.render(eye)
+    took = time.monotonic() - t0
+    t.join()
+    assert done.is_set() and took > 0.3  # it rendered after the mapper's frame, not beside it
+    assert r.yielded_s > 0.3 and ms < 1000 * took - 300  # the render time is the work, not the wait
+    assert jpeg == free  # the same image
+    r.close()
+    w.close()
+    # a beacon the mapper already removed: the eyes render without one
+    assert open_beacon(StereoSettings(ingest_beacon=str(tmp_path / "beacon"))) is None
+    assert open_beacon(StereoSettings()) is None
+    store.close()
