@@ -15,6 +15,7 @@ on random and mapped scenes.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -207,9 +208,13 @@ def render_display(
     t_min: float = T_MIN,
     threads: int = 0,
     rgb: np.ndarray | None = None,
+    between: Callable[[], None] | None = None,
+    chunks: int = 1,
 ) -> np.ndarray:
     """One view of ``model`` as an ``[H, W, 3]`` uint8 image (``background`` [H, W, 3] float in [0, 1];
-    ``rgb`` [N, 3] float32: colours that replace the model's, e.g. highlighted objects)."""
+    ``rgb`` [N, 3] float32: colours that replace the model's, e.g. highlighted objects). The tiles are
+    composited in ``chunks`` rounds (rows of tiles, top to bottom) with ``between()`` called before each:
+    a caller that must step aside for other work (the remote-stereo eyes for the mapper) waits there."""
     K = cam.K
     H, W = K.height, K.width
     if background is None:
@@ -245,8 +250,11 @@ def render_display(
     )
     out = np.empty((H, W, 3), np.uint8)
     bg = np.ascontiguousarray(background, dtype=np.float32)
-    _parallel(
-        _composite, tw * th, (start, ids, box, xy, conic, model.opacity, rgb, bg, H, W, tw, np.float32(t_min), out),
-        threads,
-    )  # fmt: skip
+    if chunks < 1:
+        raise RasterizerError(f"chunks: must be >= 1, got {chunks}")
+    args = (start, ids, box, xy, conic, model.opacity, rgb, bg, H, W, tw, np.float32(t_min), out)
+    for part in np.array_split(np.arange(tw * th, dtype=np.int64), min(chunks, tw * th)):
+        if between is not None:
+            between()
+        _parallel(_composite, part, args, threads)
     return out

@@ -308,12 +308,13 @@ _POOL_LOCK = threading.Lock()
 THREADS = max(1, os.cpu_count() or 1)
 
 
-def _parallel(kernel: Any, n_tiles: int, args: tuple[Any, ...], threads: int = 0) -> None:
+def _parallel(kernel: Any, n_tiles: int | np.ndarray, args: tuple[Any, ...], threads: int = 0) -> None:
     """Run a serial, GIL-free tile kernel on ``threads`` threads (0: one per core), tiles dealt round-robin
-    (no OpenMP pool: one per process, and it fought Open3D's and torch's pools on this 2-core machine)."""
+    (no OpenMP pool: one per process, and it fought Open3D's and torch's pools on this 2-core machine).
+    ``n_tiles``: tiles 0 .. n_tiles - 1, or the int64 array of the tile indices to run."""
     global _POOL
-    tiles = np.arange(n_tiles, dtype=np.int64)
-    k = min(threads if threads > 0 else THREADS, THREADS, n_tiles)
+    tiles = np.arange(n_tiles, dtype=np.int64) if isinstance(n_tiles, (int, np.integer)) else n_tiles
+    k = min(threads if threads > 0 else THREADS, THREADS, len(tiles))
     if k <= 1:
         kernel(tiles, *args)
         return

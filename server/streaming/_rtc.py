@@ -89,6 +89,7 @@ class StereoSession:
                 ms += render_ms
                 step = MAX_MESSAGE - CHUNK.size
                 parts = [jpeg[i : i + step] for i in range(0, len(jpeg), step)]
+                await self.renderer.dark()  # SCTP + DTLS of the chunks between the mapper's frames
                 for k, part in enumerate(parts):
                     ch.send(CHUNK.pack(self.frame_id, pose.id, eye, k, len(parts), 0) + part)
                 sent += len(jpeg)

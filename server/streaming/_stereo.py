@@ -8,6 +8,7 @@ An eye pose is what a WebXR view gives: the camera-to-map matrix (column-major, 
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures
 import io
 import math
@@ -43,6 +44,7 @@ from ._webrtc_models import StereoSettings
 
 Entry = Annotated[float, Field(allow_inf_nan=False, ge=-COORD_LIMIT_M, le=COORD_LIMIT_M)]
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+BEACON_CHUNKS = 4  # with a beacon, an eye's Gaussians are composited in this many rounds (a wait before each)
 
 
 class EyePose(BaseModel):
@@ -119,7 +121,8 @@ class StereoRenderer:
     ) -> None:
         self.store = store
         self.beacon, self.beacon_max_wait_s = beacon, beacon_max_wait_s
-        self.yielded_s = 0.0  # seconds the stages waited for the mapper's frames
+        self.yielded_s = 0.0  # seconds the render stages waited for the mapper's frames (render thread)
+        self.send_waited_s = 0.0  # seconds the sends waited (event loop)
         self.scene_id = scene_id
         self.width, self.height, self.quality = width, height, quality
         self.device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -142,6 +145,17 @@ class StereoRenderer:
         self.executor.shutdown(wait=False, cancel_futures=True)
         if self.beacon is not None:
             self.beacon.close()
+
+    async def dark(self) -> None:
+        """On the event loop: wait while the mapper is inside a frame (``beacon``), at most
+        ``beacon_max_wait_s`` (a frame's chunks go out between the mapper's frames too)."""
+        b = self.beacon
+        if b is None or not b.lit():
+            return
+        t0 = time.monotonic()
+        while b.lit() and time.monotonic() - t0 < self.beacon_max_wait_s:
+            await asyncio.sleep(0.001)
+        self.send_waited_s += time.monotonic() - t0
 
     def _step(self) -> None:
         """A stage boundary: wait while the mapper is inside a frame (``beacon``)."""
@@ -220,7 +234,8 @@ class StereoRenderer:
                 rgb = self._display.rgb
                 if overlays is not None and rgb is not None:
                     rgb = tint(rgb, self._object_ids, overlays)
-                img = render_display(self._display, cam, bg, rgb=rgb)
+                chunks = 1 if self.beacon is None else BEACON_CHUNKS
+                img = render_display(self._display, cam, bg, rgb=rgb, between=self._step, chunks=chunks)
             else:  # CUDA: the object colours are not applied (gsplat takes SH, not per-frame colours)
                 with torch.no_grad():
                     out = self.rasterizer.render(self._params, cam, torch.from_numpy(bg).to(self.device))

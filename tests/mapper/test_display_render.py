@@ -60,6 +60,20 @@ def test_display_matches_dense_reference(degree: int, opacity: float | None, yaw
     assert np.abs(early / 255.0 - ref).max() <= 0.5 / 255 + 2e-4
 
 
+def test_compositing_in_chunks_gives_the_same_image_and_calls_between_per_chunk() -> None:
+    from mapper import RasterizerError
+
+    g = _params(60, 0, seed=4)
+    cam = _cam(K_TILES)
+    bg = np.random.default_rng(2).random((K_TILES.height, K_TILES.width, 3)).astype(np.float32)
+    whole = render_display(DisplayModel.of(g), cam, bg)
+    calls: list[int] = []
+    parts = render_display(DisplayModel.of(g), cam, bg, between=lambda: calls.append(1), chunks=3)
+    assert np.array_equal(whole, parts) and len(calls) == 3
+    with pytest.raises(RasterizerError, match="chunks"):
+        render_display(DisplayModel.of(g), cam, bg, chunks=0)
+
+
 def test_display_matches_tiled_on_a_room_cloud() -> None:
     r = np.random.default_rng(0)
     n = 4000
