@@ -21,6 +21,7 @@ frames / wall time (the camera's rate when kept), and what the clients received.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import statistics
@@ -60,10 +61,13 @@ def _bootstrap_ci(values: list[float], draws: int = 4000) -> tuple[float, float]
     return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
 
 
-def _start_clients(url: str, centre: tuple[float, float, float]) -> subprocess.Popen[str]:
+def _start_clients(url: str, centre: tuple[float, float, float], nice: int = 0) -> subprocess.Popen[str]:
+    """The stand-in headset; ``nice`` > 0 runs it that many steps below the host (a real headset is a
+    device of its own: on this one machine its CPU is the benchmark's, not the host's)."""
     cmd = [sys.executable, str(ROOT / "bench" / "_stream_clients.py"), url,
            "--centre", ",".join(f"{c:.3f}" for c in centre)]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    pre = (lambda: os.nice(nice)) if nice > 0 else None
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=pre)
     assert proc.stdout is not None
     line = proc.stdout.readline()
     if not line or not json.loads(line).get("ready"):
@@ -94,6 +98,7 @@ def one_pass(
     idle: bool = False,
     max_fps: float | None = None,
     beacon: bool = False,
+    clients_nice: int = 0,
 ) -> dict[str, Any]:
     from live_http import serve_in_thread
 
@@ -123,7 +128,7 @@ def one_pass(
         )
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
-            proc = _start_clients(url, (centre[0], centre[1], 1.2)) if clients else None
+            proc = _start_clients(url, (centre[0], centre[1], 1.2), clients_nice) if clients else None
             try:
                 if proc is not None:  # both connected before the first frame
                     _wait(lambda: any(s.frame_id > 0 for s in getattr(app.state, "stereo_sessions", ())),
@@ -142,8 +147,11 @@ def one_pass(
                     res["result"] = run_live_mapping(data, db, config=cfg, on_done=done, beacon=light)
 
                 th = threading.Thread(target=run, name="live-mapping")
+                cpu0 = _cpu_by_role()
                 th.start()
                 th.join()
+                cpu1 = _cpu_by_role()
+                got["cpu_s"] = {k: round(cpu1.get(k, 0.0) - cpu0.get(k, 0.0), 3) for k in cpu1}
                 if "result" not in res:
                     raise RuntimeError("the live mapping failed")
                 r = res["result"]
@@ -167,6 +175,30 @@ def one_pass(
     return got
 
 
+def _cpu_by_role() -> dict[str, float]:
+    """CPU seconds (user + system) so far of this process (server + mapper), its render process and the
+    stand-in headset's process (the clients: on this one machine they take the host's CPU too, which a
+    real headset would not)."""
+    import psutil
+
+    me = psutil.Process()
+    t = me.cpu_times()
+    out = {"host_process": t.user + t.system, "render_process": 0.0, "clients_process": 0.0, "other": 0.0}
+    for c in me.children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            cmd = " ".join(c.cmdline())
+            ct = c.cpu_times()
+            role = (
+                "render_process"
+                if "_render_main" in cmd
+                else "clients_process"
+                if "_stream_clients" in cmd
+                else "other"
+            )
+            out[role] += ct.user + ct.system
+    return out
+
+
 def bench_ingest(
     frames: int,
     repeats: int,
@@ -175,12 +207,13 @@ def bench_ingest(
     idle: bool = False,
     max_fps: float | None = None,
     beacon: bool = False,
+    clients_nice: int = 0,
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
     warm = Prerendered(min(frames, 60))
     one_pass(
-        True, warm, pace, render_in, idle, max_fps, beacon
+        True, warm, pace, render_in, idle, max_fps, beacon, clients_nice
     )  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
@@ -188,7 +221,7 @@ def bench_ingest(
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(with_clients, data, pace, render_in, idle, max_fps, beacon)
+            p = one_pass(with_clients, data, pace, render_in, idle, max_fps, beacon, clients_nice)
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -217,6 +250,7 @@ def bench_ingest(
             "stereo_render_idle": idle,
             "stereo_max_fps": max_fps,
             "stereo_ingest_beacon": beacon,
+            "clients_nice": clients_nice,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

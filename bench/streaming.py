@@ -567,6 +567,10 @@ def main() -> int:
         "--stereo-beacon", action="store_true",
         help="ingest: the mapper lights an IngestBeacon, the eyes wait on it (StereoSettings.ingest_beacon)",
     )  # fmt: skip
+    ap.add_argument(
+        "--clients-nice", type=int, default=0,
+        help="ingest: run the stand-in headset this many nice steps below the host (0: the host's priority)",
+    )  # fmt: skip
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -595,6 +599,7 @@ def main() -> int:
                 args.stereo_render_idle,
                 args.stereo_max_fps,
                 beacon=args.stereo_beacon,
+                clients_nice=args.clients_nice,
             )
         )
     if "rsis_py" in parts:

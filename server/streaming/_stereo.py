@@ -168,19 +168,24 @@ class StereoRenderer:
             return
         self._checked = now
         self._refresh_mesh()
+        self._step()
         info = self.store.artifact_info("gaussians", None, self.scene_id)
         if info is None or info.sha256 == self._sha:
             return
         art = self.store.get_artifact("gaussians", info.version, self.scene_id)
         if art is None:
             return
+        self._step()  # a new version's load is stages too (parse, activate, prepare)
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "g.ply"
             path.write_bytes(art.data)
             model = GaussianModel.load_ply(path, self.device)
+        self._step()
         with torch.no_grad():
             self._params = model.activated()
+        self._step()
         self._display = DisplayModel.of(self._params) if self.rasterizer is None else None
+        self._step()
         self._object_ids = self._objects_of(info.version, len(model))
         self._sha = art.sha256
 
@@ -203,6 +208,7 @@ class StereoRenderer:
         art = self.store.get_artifact("mesh", info.version, self.scene_id)
         if art is None:
             return
+        self._step()
         try:
             self._mesh = parse_mesh_ply(art.data)
         except BadRequestError:
