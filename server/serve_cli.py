@@ -47,6 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-embeddings", action="store_true", help="find_objects without the MiniLM embeddings"
     )
+    parser.add_argument(
+        "--ingest-beacon",
+        default=None,
+        help="the live mapper's ingest beacon (`cogreal map ros2 --ingest-beacon PATH` on this host): the "
+        "remote-stereo eyes render between its frames (docs/streaming.md)",
+    )
     robot = parser.add_argument_group("robot (docs/robots.md)")
     robot.add_argument(
         "--robot", choices=["sim", "ros2", "vda5050"], default="sim", help="the robot gateway (default sim)"
@@ -137,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"cogreal serve: robot over {args.robot} ({adapter.name})")
     else:
         app = create_app(settings)
+    if getattr(args, "ingest_beacon", None):
+        from .streaming import StereoSettings
+
+        app.state.stereo_settings = StereoSettings(ingest_beacon=args.ingest_beacon)
     print(
         f"cogreal serve: http://{settings.host}:{settings.port} (docs /docs, MCP /mcp), store {settings.db_url}, "
         f"scene {settings.tools.scene_id!r}"

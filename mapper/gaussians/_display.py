@@ -252,9 +252,9 @@ def render_display(
     bg = np.ascontiguousarray(background, dtype=np.float32)
     if chunks < 1:
         raise RasterizerError(f"chunks: must be >= 1, got {chunks}")
-    args = (start, ids, box, xy, conic, model.opacity, rgb, bg, H, W, tw, np.float32(t_min), out)
+    cargs = (start, ids, box, xy, conic, model.opacity, rgb, bg, H, W, tw, np.float32(t_min), out)
     for part in np.array_split(np.arange(tw * th, dtype=np.int64), min(chunks, tw * th)):
         if between is not None:
             between()
-        _parallel(_composite, part, args, threads)
+        _parallel(_composite, part, cargs, threads)
     return out

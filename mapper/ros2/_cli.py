@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .._beacon import IngestBeacon
 from .._errors import ConfigError, MapperError
 from ._config import QoSConfig, Ros2IngestConfig
 from ._source import Ros2Source
@@ -74,6 +75,13 @@ def add_arguments(parser: argparse.ArgumentParser, *, for_demo: bool = False) ->
             "--semantic-sync",
             action="store_true",
             help="wait for each due segmentation (deterministic, blocks the mapper; tests)",
+        )
+        g.add_argument(
+            "--ingest-beacon",
+            type=Path,
+            default=None,
+            help="light an ingest beacon at this path while a frame is mapped (give `cogreal serve "
+            "--ingest-beacon` the same path: the remote-stereo eyes then render between frames)",
         )
 
 
@@ -170,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path | None = args.out
     stop = threading.Event()
     source: Ros2Source | None = None
+    beacon: IngestBeacon | None = None
     try:
         cfg = ingest_config(args)
         live = live_config(args, cfg)
@@ -197,8 +206,10 @@ def run(args: argparse.Namespace) -> int:
             if out is not None:
                 extra["mesh_triangles"] = write_outputs(out, mapper, source)  # type: ignore[arg-type]
 
+        if getattr(args, "ingest_beacon", None) is not None:
+            beacon = IngestBeacon.create(args.ingest_beacon)
         t0 = time.perf_counter()
-        result = run_live_mapping(source, db, stop, live, on_done=done)
+        result = run_live_mapping(source, db, stop, live, on_done=done, beacon=beacon)
         wall = time.perf_counter() - t0
         st = source.stats()
         metrics = {
@@ -221,5 +232,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if source is not None:
             source.close()
+        if beacon is not None:
+            beacon.close()
     print(json.dumps({k: metrics[k] for k in ("frames", "versions", "objects", "fps")}))
     return 0 if source is None or source.error is None else 1

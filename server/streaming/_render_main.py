@@ -39,6 +39,7 @@ from ._render_proto import (
 )
 
 REPORT_S = 0.25  # how often frame counters and ended sessions go to the server
+LOOP_POLL_S = 0.002  # with an ingest beacon: how often the loop looks whether the mapper is in a frame
 
 
 def _die_with_parent() -> None:
@@ -82,12 +83,12 @@ async def _serve(out: _Out) -> None:
     from scene_model import open_store
 
     from ._rtc import StereoSession, open_session
-    from ._stereo import PoseMessage, StereoRenderer, open_beacon
+    from ._stereo import PoseMessage, StereoRenderer, beacon_link
 
     store = open_store(hello.db_url)
     renderer = StereoRenderer(
         store, hello.scene_id, settings.eye_width, settings.eye_height, settings.jpeg_quality, 0,
-        open_beacon(settings), settings.beacon_max_wait_s,
+        beacon_link(settings),
     )  # fmt: skip
     sessions: set[StereoSession] = set()
     by_sid: dict[int, StereoSession] = {}
@@ -137,7 +138,19 @@ async def _serve(out: _Out) -> None:
         by_sid[sid] = s
         out.send(Answer(sid=sid, sdp=sdp))
 
+    async def step_aside() -> None:
+        # the process's own loop (aiortc's SCTP and DTLS of every session, the pose messages) steps aside
+        # for the mapper too: while its beacon is lit this task holds the loop (a blocking wait, at most
+        # the link's max_wait_s), so none of that runs beside the mapper's frame either
+        link = renderer.beacon
+        assert link is not None
+        while True:
+            await asyncio.sleep(LOOP_POLL_S)
+            if link.lit():
+                link.wait_dark()
+
     reporter = asyncio.create_task(report())
+    aside = asyncio.create_task(step_aside()) if renderer.beacon is not None else None
     opening: set[asyncio.Task[None]] = set()
     try:
         while raw := await reader.readline():
@@ -162,7 +175,9 @@ async def _serve(out: _Out) -> None:
                     dropped.add(msg.sid)
     finally:  # the server closed the pipe (or died): close everything and go
         reporter.cancel()
-        for t in (reporter, *opening):
+        if aside is not None:
+            aside.cancel()
+        for t in (reporter, *opening, *([aside] if aside is not None else [])):
             t.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await t

@@ -79,17 +79,60 @@ class PoseMessage(BaseModel):
     quality: bool = Field(default=False, description="colour objects by their per-object quality")
 
 
-def open_beacon(settings: StereoSettings) -> IngestBeacon | None:
-    """The reader's side of ``settings.ingest_beacon``; None when unset or when it cannot be read (the
-    mapper has ended and removed it, or the path is not a beacon: said on stderr): the eyes then render
-    without waiting, and a mapper's fault never stops remote stereo."""
+class BeaconLink:
+    """The reader's side of the live mapper's ``IngestBeacon`` at ``path``, opened on first use and, while
+    the mapper has not made it yet (or after it removed it), tried again at most once a second; until then
+    the eyes do not wait (a mapper's fault never stops remote stereo; the first failure is said on stderr).
+    """
+
+    def __init__(self, path: str, max_wait_s: float) -> None:
+        self.path, self.max_wait_s = path, max_wait_s
+        self._beacon: IngestBeacon | None = None
+        self._tried = -1e9
+        self._told = False
+
+    def get(self) -> IngestBeacon | None:
+        if self._beacon is None and time.monotonic() - self._tried >= 1.0:
+            self._tried = time.monotonic()
+            try:
+                self._beacon = IngestBeacon.open(self.path)
+            except ConfigError as exc:
+                if not self._told:
+                    self._told = True
+                    print(
+                        f"remote stereo: ingest_beacon: {exc.reason}; not waiting for the mapper",
+                        file=sys.stderr,
+                    )
+        return self._beacon
+
+    def lit(self) -> bool:
+        b = self.get()
+        return b is not None and b.lit()
+
+    def wait_dark(self) -> float:
+        b = self.get()
+        return 0.0 if b is None else b.wait_dark(self.max_wait_s)
+
+    async def dark(self) -> float:
+        """``wait_dark`` on an event loop (awaiting, not blocking it)."""
+        if not self.lit():
+            return 0.0
+        t0 = time.monotonic()
+        while self.lit() and time.monotonic() - t0 < self.max_wait_s:
+            await asyncio.sleep(0.001)
+        return time.monotonic() - t0
+
+    def close(self) -> None:
+        if self._beacon is not None:
+            self._beacon.close()
+            self._beacon = None
+
+
+def beacon_link(settings: StereoSettings) -> BeaconLink | None:
+    """``settings.ingest_beacon``'s link (None when unset)."""
     if settings.ingest_beacon is None:
         return None
-    try:
-        return IngestBeacon.open(settings.ingest_beacon)
-    except ConfigError as exc:
-        print(f"remote stereo: ingest_beacon: {exc.reason}; rendering without it", file=sys.stderr)
-        return None
+    return BeaconLink(settings.ingest_beacon, settings.beacon_max_wait_s)
 
 
 class StereoRenderer:
@@ -104,9 +147,10 @@ class StereoRenderer:
     version is drawn without object colours).
 
     ``executor`` is the one thread that renders (``render_nice`` steps below the server: on a host that
-    also maps, the mapper's ingest gets the cores first and the eyes what is left). With ``beacon`` (the
-    live mapper's ``IngestBeacon``) each stage of an eye (mesh, Gaussians, overlays, JPEG) first waits while
-    the mapper works on a frame, at most ``beacon_max_wait_s``: the eyes render between frames."""
+    also maps, the mapper's ingest gets the cores first and the eyes what is left). With ``beacon`` (a link
+    to the live mapper's ``IngestBeacon``) each stage of an eye (mesh, Gaussians in rounds, overlays, JPEG)
+    first waits while the mapper works on a frame, at most the link's ``max_wait_s``: the eyes render
+    between frames."""
 
     def __init__(
         self,
@@ -116,11 +160,10 @@ class StereoRenderer:
         height: int,
         quality: int = 80,
         render_nice: int = 10,
-        beacon: IngestBeacon | None = None,
-        beacon_max_wait_s: float = 0.1,
+        beacon: BeaconLink | None = None,
     ) -> None:
         self.store = store
-        self.beacon, self.beacon_max_wait_s = beacon, beacon_max_wait_s
+        self.beacon = beacon
         self.yielded_s = 0.0  # seconds the render stages waited for the mapper's frames (render thread)
         self.send_waited_s = 0.0  # seconds the sends waited (event loop)
         self.scene_id = scene_id
@@ -147,20 +190,15 @@ class StereoRenderer:
             self.beacon.close()
 
     async def dark(self) -> None:
-        """On the event loop: wait while the mapper is inside a frame (``beacon``), at most
-        ``beacon_max_wait_s`` (a frame's chunks go out between the mapper's frames too)."""
-        b = self.beacon
-        if b is None or not b.lit():
-            return
-        t0 = time.monotonic()
-        while b.lit() and time.monotonic() - t0 < self.beacon_max_wait_s:
-            await asyncio.sleep(0.001)
-        self.send_waited_s += time.monotonic() - t0
+        """On the event loop: wait while the mapper is inside a frame (``beacon``), at most its
+        ``max_wait_s`` (a frame's chunks go out between the mapper's frames too)."""
+        if self.beacon is not None:
+            self.send_waited_s += await self.beacon.dark()
 
     def _step(self) -> None:
         """A stage boundary: wait while the mapper is inside a frame (``beacon``)."""
         if self.beacon is not None:
-            self.yielded_s += self.beacon.wait_dark(self.beacon_max_wait_s)
+            self.yielded_s += self.beacon.wait_dark()
 
     def refresh(self, every_s: float = 1.0) -> None:
         now = time.monotonic()

@@ -88,13 +88,13 @@ async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
         return AnswerOut(sdp=sdp)
     # aiortc and the renderer (torch) load on the first offer: a server nobody asks for stereo never pays
     from ._rtc import open_session
-    from ._stereo import PoseMessage, StereoRenderer, open_beacon
+    from ._stereo import PoseMessage, StereoRenderer, beacon_link
 
     renderer = getattr(app.state, "stereo_renderer", None)
     if renderer is None:
         renderer = app.state.stereo_renderer = StereoRenderer(
             ctx.store, app.state.settings.tools.scene_id, settings.eye_width, settings.eye_height,
-            settings.jpeg_quality, settings.render_nice, open_beacon(settings), settings.beacon_max_wait_s,
+            settings.jpeg_quality, settings.render_nice, beacon_link(settings),
         )  # fmt: skip
 
     def overlays(pose: PoseMessage) -> Any:

@@ -312,7 +312,7 @@ def test_the_eyes_wait_while_the_mapper_is_inside_a_frame(tmp_path: Path) -> Non
 
     from mapper import IngestBeacon
     from server.streaming import StereoSettings
-    from server.streaming._stereo import open_beacon
+    from server.streaming._stereo import BeaconLink, beacon_link
 
     store = _host_store(tmp_path)
     w = IngestBeacon.create(tmp_path / "beacon")
@@ -320,7 +320,7 @@ def test_the_eyes_wait_while_the_mapper_is_inside_a_frame(tmp_path: Path) -> Non
         matrix=(_look((0.0, 0.0, 1.0), (4.0, 0.0, 1.0)) @ GL_TO_CV).T.reshape(-1).tolist(), fov_y_deg=90
     )
     settings = StereoSettings(ingest_beacon=str(tmp_path / "beacon"), beacon_max_wait_s=2.0)
-    r = StereoRenderer(store, "default", 96, 64, beacon=open_beacon(settings), beacon_max_wait_s=2.0)
+    r = StereoRenderer(store, "default", 96, 64, beacon=beacon_link(settings))
     free, _ = r.render(eye)  # the beacon dark: no wait
     assert r.yielded_s == 0.0
     lit, done = threading.Event(), threading.Event()
@@ -343,7 +343,16 @@ def test_the_eyes_wait_while_the_mapper_is_inside_a_frame(tmp_path: Path) -> Non
     assert jpeg == free  # the same image
     r.close()
     w.close()
-    # a beacon the mapper already removed: the eyes render without one
-    assert open_beacon(StereoSettings(ingest_beacon=str(tmp_path / "beacon"))) is None
-    assert open_beacon(StereoSettings()) is None
+    assert beacon_link(StereoSettings()) is None
+    # the mapper removed its beacon (or has not made it yet): no waits; tried again once a second
+    link = BeaconLink(str(tmp_path / "beacon"), 0.5)
+    assert link.get() is None and link.wait_dark() == 0.0 and not link.lit()
+    w2 = IngestBeacon.create(tmp_path / "beacon")
+    with w2.frame():
+        assert not link.lit()  # not tried again yet
+        time.sleep(1.05)
+        assert link.lit()  # the new beacon, opened on the next try
+    assert not link.lit()
+    link.close()
+    w2.close()
     store.close()

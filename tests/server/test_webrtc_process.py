@@ -175,3 +175,37 @@ def test_render_process_runs_below_the_server(tmp_path: Path) -> None:
     assert policy == os.SCHED_OTHER and nice == min(19, mine + 3)
     policy, nice = asyncio.run(run(StereoSettings(render_nice=0, render_idle=True)))
     assert policy == os.SCHED_IDLE and nice == mine
+
+
+@pytest.mark.timeout(600)
+def test_the_render_process_steps_aside_while_the_mapper_is_in_a_frame(tmp_path: Path) -> None:
+    """With ``ingest_beacon``, the render process renders between the mapper's frames: while the beacon is
+    lit its eyes advance one stage per ``beacon_max_wait_s`` at most (a stuck mapper slows them, never stops
+    them); dark, they render at full rate."""
+    from mapper import IngestBeacon
+
+    beacon = IngestBeacon.create(tmp_path / "ingest.beacon")
+    app, ctx = make_app(tmp_path)
+    app.state.stereo_settings = StereoSettings(
+        eye_width=64, eye_height=48, ingest_beacon=str(beacon.path), beacon_max_wait_s=0.3
+    )
+    v = ctx.store.latest_version()
+    assert v is not None
+    ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
+    try:
+        with serve_in_thread(app, loop="asyncio") as url:
+            c = _Client(url)
+            assert c.frames(3), c.error
+            n0 = len(c.client.frames)
+            time.sleep(3.0)
+            dark = len(c.client.frames) - n0
+            n1 = len(c.client.frames)
+            t_end = time.monotonic() + 3.0
+            while time.monotonic() < t_end:  # a mapper always in a frame (re-lit: never stale)
+                with beacon.frame():
+                    time.sleep(0.5)
+            lit = len(c.client.frames) - n1
+            assert dark >= 8 and lit <= 3, (dark, lit)
+            assert c.frames(len(c.client.frames) + 3, 60)  # dark again: on it goes
+    finally:
+        beacon.close()
