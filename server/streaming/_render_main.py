@@ -39,7 +39,6 @@ from ._render_proto import (
 )
 
 REPORT_S = 0.25  # how often frame counters and ended sessions go to the server
-LOOP_POLL_S = 0.002  # with an ingest beacon: how often the loop looks whether the mapper is in a frame
 
 
 def _die_with_parent() -> None:
@@ -138,19 +137,7 @@ async def _serve(out: _Out) -> None:
         by_sid[sid] = s
         out.send(Answer(sid=sid, sdp=sdp))
 
-    async def step_aside() -> None:
-        # the process's own loop (aiortc's SCTP and DTLS of every session, the pose messages) steps aside
-        # for the mapper too: while its beacon is lit this task holds the loop (a blocking wait, at most
-        # the link's max_wait_s), so none of that runs beside the mapper's frame either
-        link = renderer.beacon
-        assert link is not None
-        while True:
-            await asyncio.sleep(LOOP_POLL_S)
-            if link.lit():
-                link.wait_dark()
-
     reporter = asyncio.create_task(report())
-    aside = asyncio.create_task(step_aside()) if renderer.beacon is not None else None
     opening: set[asyncio.Task[None]] = set()
     try:
         while raw := await reader.readline():
@@ -175,9 +162,7 @@ async def _serve(out: _Out) -> None:
                     dropped.add(msg.sid)
     finally:  # the server closed the pipe (or died): close everything and go
         reporter.cancel()
-        if aside is not None:
-            aside.cancel()
-        for t in (reporter, *opening, *([aside] if aside is not None else [])):
+        for t in (reporter, *opening):
             t.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await t
