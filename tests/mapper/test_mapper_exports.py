@@ -8,7 +8,7 @@ import mapper.gaussians
 PINNED = {
     "CameraConfig", "ConfigError", "DatasetConfig", "DatasetError", "DatasetNotFoundError",
     "DepthNoise", "EvalConfig", "EvalResult", "ExternalPoses", "FrameResult", "FusionConfig",
-    "FusionError", "GateConfig", "HeldOut", "Mapper", "MapperConfig", "MapperError", "NoiseModel",
+    "FusionError", "GateConfig", "IngestBeacon", "HeldOut", "Mapper", "MapperConfig", "MapperError", "NoiseModel",
     "ORBTracker", "OdometryTracker", "PlyError", "PoseConfig", "PoseError", "PoseEstimate",
     "PoseManager", "PoseSourceKind", "RasterizerError", "RaycastResult", "SupervisionGate",
     "TSDFFusion", "Timings", "TrackResult", "TrackerConfig", "ate_rmse", "background_priority", "interpolate_poses",
