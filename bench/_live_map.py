@@ -36,6 +36,7 @@ import numpy.typing as npt
 from mapper import ExternalPoses
 from mapper.datasets import Frame, Intrinsics, PoseSample
 from mapper.semantics import (
+    BaselineConfig,
     GroundTruthSegmenter,
     LiveConfig,
     PublishConfig,
@@ -202,6 +203,8 @@ class ProjectMap:
         voxel_m: float = 0.04,
         quality_refresh: int = 8,
         quality_predict: bool = True,
+        missions: Any = None,
+        missions_scene: str | None = None,
     ) -> None:
         self.stream, self.layout, self.gt_of = stream, layout, gt_of
         self._dir = Path(tempfile.mkdtemp(prefix="robot_live_map_"))
@@ -231,9 +234,15 @@ class ProjectMap:
             publish=PublishConfig(
                 clock="wall", interval_s=publish_interval_s, scene_id=LIVE_SCENE, artifacts_interval_s=None
             ),
+            # a baseline of the map per running reinspect mission of the benchmark's scene (``missions``:
+            # the tools' agent state), so a mission's new views are also rendered by the map as it was when
+            # the mission started (the reinspect report's "before" for them)
+            baselines=BaselineConfig(enabled=missions is not None, scene_id=missions_scene),
         )
         stream.start()  # the caller starts a live source (as cogreal map ros2 does)
-        self.handle = start_live_mapping(stream, self.url, cfg, segmenter=GroundTruthSegmenter(layout))
+        self.handle = start_live_mapping(
+            stream, self.url, cfg, segmenter=GroundTruthSegmenter(layout), missions=missions
+        )
         self._live = open_store(self.url)
         self.synced_version = 0
         self.synced_at = -math.inf  # time.monotonic() of the last sync that published
@@ -341,5 +350,10 @@ class ProjectMap:
             "versions": None if r is None else len(r.versions),
             "objects": None if r is None else r.objects,
             "segmenter": None if r is None or r.segmenter is None else r.segmenter.model_dump(mode="json"),
+            "baselines_held": None if r is None else len(r.baselines_held),
+            "baseline_renders": None if r is None else r.baseline_renders,
+            "baseline_s": None if r is None else round(r.baseline_s, 2),
+            "baseline_skipped": None if r is None else r.baseline_skipped,
+            "baseline_errors": None if r is None else r.baseline_errors,
             "error": None if err is None else repr(err),
         }

@@ -1,7 +1,8 @@
 """Per-view rows of ``bench/robot_loop.py``'s re-observation missions: for each measured mission, every
 view of the object's window in the "after" version, classified by the reinspect report's same-views rule
 (``tools._reinspect.view_pairs``: ``same`` / ``new`` / left out) with its PSNR before (the start's
-rendering, or the prediction for a new view) and after, and the map generation of each rendering.
+rendering; for a new view the mission's baseline rendering, else the prediction) and after, and the map
+generation of each rendering.
 
     python bench/reinspect_views.py --run out/robot_loop_sim.json --db /tmp/robot_loop_XXXX/loop.db
         [--out out/robot_loop_sim.json]
@@ -28,23 +29,38 @@ from scene_model import ObjectQuality, SceneStoreAPI, open_store  # noqa: E402
 from tools._reinspect import pooled_psnr, view_pairs  # noqa: E402
 
 
-def view_rows(before: ObjectQuality, after: ObjectQuality) -> list[dict[str, Any]]:
-    """One row per view of ``after``'s window (``view_pairs``), PSNRs rounded to 0.01 dB."""
+def _db(sse: float | None, pixels: int) -> float | None:
+    v = None if sse is None else pooled_psnr(sse, pixels)
+    return None if v is None else round(v, 2)
+
+
+def view_rows(
+    before: ObjectQuality, after: ObjectQuality, baseline: str | None = None
+) -> list[dict[str, Any]]:
+    """One row per view of ``after``'s window (``view_pairs``; ``baseline``: the mission's baseline key),
+    PSNRs rounded to 0.01 dB; ``before_from`` says which "before" was used; a new view also shows its
+    prediction's PSNR and its baseline's, whichever were published."""
+    scores = {s.view: s for s in after.view_scores}
     out = []
-    for p in view_pairs(before, after):
-        b = None if p.before_sse is None else pooled_psnr(p.before_sse, p.pixels)
-        a = pooled_psnr(p.after_sse, p.pixels)
-        out.append(
-            {
-                "view": p.view,
-                "kind": p.kind,
-                "pixels": p.pixels,
-                "before_db": None if b is None else round(b, 2),
-                "after_db": None if a is None else round(a, 2),
-                "before_generation": p.before_generation,
-                "after_generation": p.after_generation,
-            }
-        )
+    for p in view_pairs(before, after, baseline):
+        row: dict[str, Any] = {
+            "view": p.view,
+            "kind": p.kind,
+            "pixels": p.pixels,
+            "before_db": _db(p.before_sse, p.pixels),
+            "after_db": _db(p.after_sse, p.pixels),
+            "before_generation": p.before_generation,
+            "after_generation": p.after_generation,
+            "before_from": p.before_from,
+        }
+        s = scores[p.view]
+        if p.kind in ("new", "unpredicted"):
+            row["predicted_db"] = _db(s.predicted_sse, p.pixels)
+            row["predicted_generation"] = s.predicted_generation
+            mine = [b for b in s.baselines if b.key == baseline]
+            row["baseline_db"] = _db(mine[0].sse, p.pixels) if mine else None
+            row["baseline_generation"] = mine[0].generation if mine else None
+        out.append(row)
     return out
 
 

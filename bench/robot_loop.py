@@ -33,7 +33,10 @@ accepted proposal), ``goal_latency_ms_p50`` (accept -> the robot acknowledges th
 the same views before and after where the mapper published per-view scores, ``tools/_reinspect.py``),
 ``reobs_psnr_gain_db_median`` (its ``gain_db``), ``reobs_rules`` (rule -> count: ``same_views`` /
 ``window``), ``reobs_window_psnr_rose`` / ``reobs_window_psnr_gain_db_median`` (the published pooled window
-PSNR before vs after: different views), ``reobs_outcomes`` (report outcome / refusal -> count), ``reobs``
+PSNR before vs after: different views), ``reobs_new_views_baseline`` / ``reobs_new_views_predicted`` (the
+new views scored before by the mission's baseline, the map the live mapper froze when it saw the mission
+start in the tools' agent state, / by their prediction), ``reobs_outcomes`` (report outcome / refusal ->
+count), ``reobs``
 (one row per request; ``views``: each view of the object's window after the mission with its PSNR before
 and after, ``bench/reinspect_views.py``), ``store`` (the run's store, left in a temporary directory), ``live_map``
 (the live mapper's frames, versions, objects, segmenter and, over ROS 2, ingest counters),
@@ -325,11 +328,14 @@ def run(
             time.sleep(0.05)
         if not adapter.connected():
             raise RuntimeError(f"the {kind} peer never connected")
+        # the mapper holds a baseline of its map per running reinspect mission, read from the tools' agent
+        # state (the store's agent tables in a deployment; here the tool context's, in process)
+        watch = {"missions": ctx.state, "missions_scene": last.scene_id}
         if dom is not None:
-            live = ProjectMap(_ros_frames(dom, cam), cam.layout, gt_of)
+            live = ProjectMap(_ros_frames(dom, cam), cam.layout, gt_of, **watch)
         else:
             host = HostFrames(cam.K, stream_keep=1)
-            live = ProjectMap(host, cam.layout, gt_of)
+            live = ProjectMap(host, cam.layout, gt_of, **watch)
             _host_camera(gw, cam, host, stop, camera_hz)
         live.reset(store, last.scene_id)
         app = create_app(ServerSettings(tools=tc, tick_s=0.01), ctx=ctx)
@@ -396,6 +402,8 @@ def run(
                                 "same_views": t.same_views,
                                 "new_views": t.new_views,
                                 "new_views_unpredicted": t.new_views_unpredicted,
+                                "new_views_baseline": t.new_views_baseline,
+                                "new_views_predicted": t.new_views_predicted,
                                 "views_before": t.views_before,
                                 "views_after": t.views_after,
                                 "gain_db": None if t.gain_db is None else round(t.gain_db, 3),
@@ -412,7 +420,7 @@ def run(
                             b = store.at_version(t.version_before, last.scene_id).object(sid)
                             a = store.at_version(t.version_after, last.scene_id).object(sid)
                             if b is not None and a is not None:
-                                row["views"] = view_rows(b.quality, a.quality)
+                                row["views"] = view_rows(b.quality, a.quality, m.proposal_id)
                 key = row.get("outcome", "no_report")
                 reobs_outcomes[key] = reobs_outcomes.get(key, 0) + 1
                 reobs.append(row)
@@ -450,6 +458,9 @@ def run(
             "reobs_psnr_gain_db_median": round(statistics.median(gains), 3) if gains else None,
             "reobs_rules": rules,
             "reobs_window_psnr_rose": sum(1 for r in reobs if r.get("window_rose") is True),
+            # the new views' "before": the mission's baseline (the map as the mission started) / a prediction
+            "reobs_new_views_baseline": sum(r.get("new_views_baseline") or 0 for r in reobs),
+            "reobs_new_views_predicted": sum(r.get("new_views_predicted") or 0 for r in reobs),
             "reobs_window_psnr_gain_db_median": round(statistics.median(wgains), 3) if wgains else None,
             "reobs_outcomes": reobs_outcomes,
             "reobs_missions_measured": sum(1 for r in reobs if r.get("outcome") == "measured"),

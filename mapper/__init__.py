@@ -21,7 +21,7 @@ from ._errors import (
     PoseError,
     RasterizerError,
 )
-from ._fusion import FusionConfig, NoiseModel, RaycastResult, TSDFFusion
+from ._fusion import FusionConfig, NoiseModel, RaycastResult, TSDFFusion, TSDFSnapshot
 from ._geometry import ate_rmse, interpolate_poses, look_at, umeyama_rigid
 from ._mapper import EvalResult, FrameResult, HeldOut, Mapper, Timings
 from ._metrics import psnr, ssim, ssim_reference
@@ -70,6 +70,7 @@ __all__ = [
     "RaycastResult",
     "SupervisionGate",
     "TSDFFusion",
+    "TSDFSnapshot",
     "Timings",
     "TrackResult",
     "TrackerConfig",

@@ -16,6 +16,7 @@ colour and the trilinearly interpolated TSDF weight (confidence).
 from __future__ import annotations
 
 import threading
+import time
 from typing import Literal, Protocol
 
 import numpy as np
@@ -442,6 +443,37 @@ class TSDFFusion:
             )
         return RaycastResult(depth=depth, color=color, weight=weight)
 
+    def snapshot(self) -> TSDFSnapshot:
+        """A frozen copy of the map as it is now (``TSDFSnapshot``): the active blocks' TSDF, weight and
+        colour, their block table, the raycast parameters and the generation (``frames``). It renders
+        what ``raycast`` renders now (the compiled raycaster over the same voxels, tested equal on the
+        CPU) and keeps doing so while this map fuses more frames. Copies only the active blocks
+        (``block_resolution**3 * 5 * 4`` bytes each), under the lock."""
+        t0 = time.perf_counter()
+        c = self.config
+        r3 = c.block_resolution**3
+        with self.lock:
+            hm = self.vbg.hashmap()
+            bufs = hm.active_buf_indices().cpu().numpy().astype(np.int64)
+            keys = hm.key_tensor().cpu().numpy()[bufs]
+            tsdf, weight, color = (
+                self.vbg.attribute(name).cpu().numpy().reshape(-1, r3 * ch)[bufs].reshape(-1, ch)
+                for name, ch in (("tsdf", 1), ("weight", 1), ("color", 3))
+            )
+            frames = self.frames
+            params = self._raycast_params()
+        lut, lo = block_lut(keys, np.arange(len(bufs), dtype=np.int64))
+        return TSDFSnapshot(
+            lut=lut,
+            lo=lo,
+            tsdf=np.ascontiguousarray(tsdf.reshape(-1)),
+            weight=np.ascontiguousarray(weight.reshape(-1)),
+            color=np.ascontiguousarray(color),
+            params=params,
+            frames=frames,
+            copy_s=time.perf_counter() - t0,
+        )
+
     def _raycast_open3d(self, K: Intrinsics, T_world_cam: F64) -> RaycastResult:
         """Open3D's ``ray_cast`` (the CUDA path; on the CPU its range map can overflow, see ``_raycast.py``)."""
         c = self.config
@@ -559,3 +591,66 @@ class TSDFFusion:
     def active_blocks(self) -> int:
         with self.lock:
             return int(self.vbg.hashmap().size())
+
+
+class TSDFSnapshot:
+    """A frozen copy of a ``TSDFFusion`` map (``TSDFFusion.snapshot()``): its active blocks' voxels packed
+    in block order, their block table, the raycast parameters and the generation (frames fused) at the
+    copy. ``raycast`` renders through the same compiled raycaster as the live map's CPU path, so it shows
+    exactly what the map showed when it was taken, however many frames the map fuses after. Nothing
+    writes its buffers (they are not flagged read-only: numba would compile the raycaster again for
+    read-only arrays), so any thread may render it."""
+
+    __slots__ = ("color", "copy_s", "frames", "lo", "lut", "params", "tsdf", "weight")
+
+    def __init__(
+        self,
+        *,
+        lut: np.ndarray,
+        lo: np.ndarray,
+        tsdf: np.ndarray,
+        weight: np.ndarray,
+        color: np.ndarray,
+        params: tuple[float, float, float, float, float, int],
+        frames: int,
+        copy_s: float = 0.0,
+    ) -> None:
+        n = tsdf.shape[0]
+        if weight.shape != (n,) or color.shape != (n, 3) or tsdf.ndim != 1:
+            raise FusionError(
+                f"snapshot buffers disagree: tsdf {tsdf.shape}, weight {weight.shape}, color {color.shape}"
+            )
+        if frames < 0:
+            raise FusionError(f"snapshot frames must be >= 0, got {frames}")
+        self.lut, self.lo, self.tsdf, self.weight, self.color = lut, lo, tsdf, weight, color
+        self.params = params
+        self.frames = frames  # the map's generation when the copy was taken
+        self.copy_s = copy_s  # how long the copy took (under the map's lock)
+
+    @property
+    def blocks(self) -> int:
+        return int((self.lut >= 0).sum())
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held: the voxel buffers and the block table."""
+        return int(self.tsdf.nbytes + self.weight.nbytes + self.color.nbytes + self.lut.nbytes)
+
+    def raycast(
+        self, K: Intrinsics, T_world_cam: F64, prior: tuple[F32, float] | None = None
+    ) -> RaycastResult:
+        """Depth, colour and TSDF weight of the frozen surface seen from ``T_world_cam`` at ``K``'s size
+        (``TSDFFusion.raycast``'s compiled path; ``prior`` likewise)."""
+        depth, color, weight = raycast_grid(
+            self.lut,
+            self.lo,
+            self.tsdf,
+            self.weight,
+            self.color,
+            np.asarray(T_world_cam, np.float64),
+            (K.fx, K.fy, K.cx, K.cy),
+            (K.width, K.height),
+            self.params,
+            prior=prior,
+        )
+        return RaycastResult(depth=depth, color=color, weight=weight)

@@ -1,6 +1,13 @@
 """The Scene Model: typed, versioned map state, its SQL store and merge lineage."""
 
-from ._agent_records import MissionRecord, MissionWrite, OutboxRecord, ProposalRecord, SessionRecord
+from ._agent_records import (
+    MissionBrief,
+    MissionRecord,
+    MissionWrite,
+    OutboxRecord,
+    ProposalRecord,
+    SessionRecord,
+)
 from ._agent_store import AgentStateStore
 from ._annotate import with_attributes
 from ._api import SceneStoreAPI
@@ -36,6 +43,7 @@ from ._models import (
     AABB,
     OBB,
     SCHEMA_VERSION,
+    BaselineScore,
     LabelCandidate,
     MapperStats,
     MergeEvent,
@@ -73,6 +81,7 @@ __all__ = [
     "AgentStateStore",
     "Artifact",
     "ArtifactInfo",
+    "BaselineScore",
     "ColorAttribute",
     "DeltaHeader",
     "DispatchLease",
@@ -88,6 +97,7 @@ __all__ = [
     "MemoryRecord",
     "MemoryRecordIn",
     "MergeEvent",
+    "MissionBrief",
     "MissionRecord",
     "MissionWrite",
     "NamedPlace",

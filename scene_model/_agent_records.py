@@ -10,6 +10,7 @@ from typing import Any
 from ._event_log import EventDraft
 
 MISSION_TERMINAL = frozenset({"arrived", "failed", "timed_out", "cancelled"})
+MISSION_ACTIVE = ("accepted", "running")  # a mission not yet ended
 PROPOSAL_STATES = ("pending", "accepted", "declined", "expired", "superseded")
 _P_COLS = (
     "id, scene_id, session_id, state, message, scene_version, created_at, expires_at, updated_at, "
@@ -65,6 +66,48 @@ class MissionRecord(MissionWrite):
     """A stored mission: what was written last and its status history (``{t, state, cause}``)."""
 
     history: list[dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class MissionBrief:
+    """What a reader outside the tools needs of a stored mission that has not ended (``AgentStateStore.
+    active_missions``): its keys, its kind (``navigate``, ``approach``, ``inspect``, ``reinspect``,
+    ``patrol``), the object ids its waypoints target, and the scene of its proposal. The mapper holds a
+    baseline of its map for each active reinspect mission (``mapper.semantics``, ``docs/semantics.md``)."""
+
+    proposal_id: str
+    mission_id: str
+    robot_id: str
+    state: str
+    kind: str
+    target_ids: tuple[int, ...]
+    scene_id: str | None
+    started_at: float
+
+
+def mission_brief(
+    proposal_id: str,
+    mission_id: str,
+    robot_id: str,
+    state: str,
+    started_at: float,
+    body: Any,
+    scene_id: str | None,
+) -> MissionBrief | None:
+    """The brief of a mission row whose body is the tools' ``MissionInfo`` JSON (``mission``: the kind;
+    ``waypoints[i].target.resolved_id``: the targets); None when the body is not such an object (a reader
+    skips it, it never fails on one)."""
+    if not isinstance(body, dict) or not isinstance(body.get("mission"), str):
+        return None
+    targets: list[int] = []
+    for w in body.get("waypoints") or ():
+        t = w.get("target") if isinstance(w, dict) else None
+        rid = t.get("resolved_id") if isinstance(t, dict) else None
+        if isinstance(rid, int) and not isinstance(rid, bool) and rid not in targets:
+            targets.append(rid)
+    return MissionBrief(
+        proposal_id, mission_id, robot_id, state, body["mission"], tuple(targets), scene_id, float(started_at)
+    )
 
 
 Emit = Callable[[ProposalRecord], EventDraft]  # a changed proposal -> the event that reports it

@@ -26,8 +26,10 @@ from sqlalchemy.pool import StaticPool
 from ._agent_records import (
     _O_COLS,
     _P_COLS,
+    MISSION_ACTIVE,
     PROPOSAL_STATES,
     Emit,
+    MissionBrief,
     MissionRecord,
     MissionWrite,
     OutboxRecord,
@@ -35,6 +37,7 @@ from ._agent_records import (
     SessionRecord,
     _outbox,
     _proposal,
+    mission_brief,
     proposal_key,
 )
 from ._agent_sql import _CLAIM, _FAIL, _SET_STATE, _json, _record_mission, _where
@@ -467,6 +470,39 @@ class AgentStateStore:
         clause, args = _where(robot_id=robot_id, mission_id=mission_id)
         out = self._missions(clause, args)
         return [m for m in out if states is None or m.state in states]
+
+    def active_missions(self, kind: str | None = None, scene_id: str | None = None) -> list[MissionBrief]:
+        """The missions that have not ended (``accepted``, ``running``), oldest first, as briefs (kind,
+        target ids, the scene of their proposal), optionally only of ``kind`` and of ``scene_id``. One read
+        of the active rows (an ended mission's body is not read); a body that is not a mission's JSON is
+        skipped. For readers outside the tools (the live mapper polls it)."""
+        marks = ", ".join(f":s{i}" for i in range(len(MISSION_ACTIVE)))
+        args: dict[str, Any] = {f"s{i}": s for i, s in enumerate(MISSION_ACTIVE)}
+        with mapped_db_errors("read active missions"), self._rd() as conn:
+            rows = conn.execute(
+                text(
+                    "SELECT m.proposal_id, m.mission_id, m.robot_id, m.state, m.started_at, m.body_json, "
+                    "p.scene_id FROM agent_mission m LEFT JOIN agent_proposal p ON "
+                    "m.proposal_id = 'p' || CAST(p.id AS TEXT) "
+                    f"WHERE m.state IN ({marks}) ORDER BY m.started_at, m.proposal_id"
+                ),
+                args,
+            ).all()
+        out: list[MissionBrief] = []
+        for r in rows:
+            try:
+                body = json.loads(r[5])
+            except ValueError:
+                continue
+            b = mission_brief(r[0], r[1], r[2], r[3], r[4], body, r[6])
+            if (
+                b is None
+                or (kind is not None and b.kind != kind)
+                or (scene_id is not None and b.scene_id != scene_id)
+            ):
+                continue
+            out.append(b)
+        return out
 
     def mission_of(self, proposal_id: str) -> MissionRecord | None:
         got = self._missions(*_where(proposal_id=proposal_id))

@@ -89,6 +89,25 @@ class ObjectStatus(StrEnum):
     REMOVED = "removed"  # no longer in the map (false positive, object taken away)
 
 
+class BaselineScore(_Frozen):
+    """A view's rendering by a map the mapper held since before it took the view (a **baseline**: a
+    frozen copy of the map, e.g. as it was when a reinspect mission started), over the same pixels as the
+    view's score."""
+
+    key: str = Field(
+        min_length=1, max_length=200, description="what the baseline was held for (a reinspect mission's id)"
+    )
+    sse: float = Field(ge=0.0, description="squared error of the baseline map's rendering of the view")
+    generation: int = Field(ge=0, description="frames the map had fused when the baseline was taken")
+
+    @field_validator("sse")
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError(f"must be finite, got {v}")
+        return v
+
+
 class ViewScore(_Frozen):
     """One view of the object's pool: the squared error of the map's latest rendering of the object's
     pixels in that view and, when the mapper made one, of its rendering of the view before it fused it
@@ -109,6 +128,12 @@ class ViewScore(_Frozen):
     predicted_generation: int | None = Field(
         default=None, ge=0, description="frames the map had fused when it made that prediction"
     )
+    baselines: tuple[BaselineScore, ...] = Field(
+        default=(),
+        max_length=8,
+        description="the view rendered by each baseline map the mapper held when it took the view (distinct "
+        "keys; empty: none held)",
+    )
 
     @model_validator(mode="after")
     def _bounded(self) -> ViewScore:
@@ -124,6 +149,18 @@ class ViewScore(_Frozen):
             raise ValueError(
                 f"predicted_generation {self.predicted_generation} is after the rendering's {self.generation}"
             )
+        keys = [b.key for b in self.baselines]
+        if len(set(keys)) != len(keys):
+            raise ValueError(f"baselines: duplicate keys {keys}")
+        newest = self.generation if self.predicted_generation is None else self.predicted_generation
+        for i, b in enumerate(self.baselines):
+            if b.sse > 3.0 * self.pixels + 1e-6:
+                raise ValueError(f"baselines[{i}].sse must be <= 3 * pixels ({3 * self.pixels}), got {b.sse}")
+            if b.generation > newest:
+                raise ValueError(
+                    f"baselines[{i}].generation {b.generation} is after the view's map ({newest}): a baseline "
+                    "is taken before the view"
+                )
         return self
 
 

@@ -18,12 +18,18 @@ over different views (a close new view the map renders worse can lower it althou
 better). When the mapper publishes its per-view scores (``ObjectQuality.view_scores``) the report pools
 the **same views** before and after (``same_views``): the start window's views still scored after, as
 rendered at the start and by the after map, and the views taken since the start (newer than the start's
-newest view) by the map's prediction of each, made before it fused the view by a map that had fused at
-least every frame the start map had (its ``predicted_generation`` >= the start's ``generation``: so
-"before" is that map's, never worse than the start's for want of frames, and the gain is under-stated,
-not over-stated), against the after map's rendering. A view whose pixel set changed (a merge) and a new
-view with no such prediction are left out (counted). Without per-view scores, the window numbers
-(``rule`` ``window``); both are reported.
+newest view) against the after map's rendering. A new view's "before" is the map as it was when the
+mission started: the mapper holds a baseline (a frozen copy of its map) per active reinspect mission,
+keyed by the mission's proposal id (``mapper/semantics/_baselines.py``), and renders every view it takes
+meanwhile with it too (``ViewScore.baselines``); that score is used when its baseline's generation is >=
+the start's ``generation`` (it holds every frame the start map held, and perhaps a second or two of the
+approach: the gain may be under-stated, never over-stated; ``before_from`` ``baseline``). Without one
+(a mapper that did not see the mission, a baseline older than the start) the view's prediction stands
+in: the map's rendering made just before it fused the view, by a map that had fused at least every
+frame the start map had (``predicted_generation`` >= the start's ``generation``; ``before_from``
+``prediction``): a map that already holds the mission's earlier frames, so the gain is under-stated
+more. A view whose pixel set changed (a merge) and a new view with neither are left out (counted).
+Without per-view scores, the window numbers (``rule`` ``window``); both are reported.
 
 Nothing is retried: a mission that ends other than ``arrived`` reports ``mission_failed`` with the
 mission's cause; no qualifying version within ``wait_s`` of arrival reports ``not_remeasured``
@@ -67,11 +73,12 @@ def pooled_psnr(sse: float, pixels: int) -> float | None:
 @dataclass(frozen=True)
 class ViewPair:
     """One view of the object's window after the mission, as the same-views rule sees it: ``kind``
-    ``same`` (in the start's window too, same pixels), ``new`` (taken since the start, predicted by a map
-    holding the start's frames), or left out: ``changed`` (its pixel set changed: a merge),
-    ``unpredicted`` (new, no usable prediction), ``joined`` (older than the start's newest view: a merged
-    object's). ``before_sse`` / ``before_generation``: the start's rendering (``same``) or the prediction
-    (``new``); None for the left out."""
+    ``same`` (in the start's window too, same pixels), ``new`` (taken since the start, scored before by
+    the mission's baseline or a prediction, each by a map holding the start's frames), or left out:
+    ``changed`` (its pixel set changed: a merge), ``unpredicted`` (new, neither), ``joined`` (older than
+    the start's newest view: a merged object's). ``before_sse`` / ``before_generation``: the start's
+    rendering (``same``), the baseline's or the prediction (``new``); None for the left out;
+    ``before_from`` says which."""
 
     view: int
     kind: Literal["same", "new", "changed", "unpredicted", "joined"]
@@ -80,13 +87,15 @@ class ViewPair:
     after_generation: int
     before_sse: float | None = None
     before_generation: int | None = None
+    before_from: Literal["start", "baseline", "prediction"] | None = None
 
 
-def view_pairs(before: ObjectQuality, after: ObjectQuality) -> list[ViewPair]:
-    """Every view of ``after``'s window, classified against ``before`` (the module's rule)."""
+def view_pairs(before: ObjectQuality, after: ObjectQuality, baseline: str | None = None) -> list[ViewPair]:
+    """Every view of ``after``'s window, classified against ``before`` (the module's rule); ``baseline``:
+    the key of the mission's baseline (its proposal id), whose scores are a new view's "before"."""
     start = {s.view: s for s in before.view_scores}
     newest = before.last_observed
-    gen0 = before.generation  # the start map's: a prediction by an older map is not 'before'
+    gen0 = before.generation  # the start map's: a baseline / prediction by an older map is not 'before'
     out: list[ViewPair] = []
     for s in after.view_scores:
         b = start.get(s.view)
@@ -95,9 +104,38 @@ def view_pairs(before: ObjectQuality, after: ObjectQuality) -> list[ViewPair]:
             if b.pixels != s.pixels:  # another pixel set (a merge): not the same view's score
                 out.append(ViewPair(kind="changed", **common))  # type: ignore[arg-type]
             else:
-                out.append(ViewPair(kind="same", before_sse=b.sse, before_generation=b.generation, **common))  # type: ignore[arg-type]
+                out.append(
+                    ViewPair(
+                        kind="same",
+                        before_sse=b.sse,
+                        before_generation=b.generation,
+                        before_from="start",
+                        **common,  # type: ignore[arg-type]
+                    )
+                )
         elif newest is None or s.timestamp > newest:  # taken since the start
-            if (
+            held = next(
+                (
+                    x
+                    for x in s.baselines
+                    if baseline is not None
+                    and x.key == baseline
+                    and gen0 is not None
+                    and x.generation >= gen0
+                ),
+                None,
+            )
+            if held is not None:  # the map as it was when the mission started
+                out.append(
+                    ViewPair(
+                        kind="new",
+                        before_sse=held.sse,
+                        before_generation=held.generation,
+                        before_from="baseline",
+                        **common,  # type: ignore[arg-type]
+                    )
+                )
+            elif (
                 s.predicted_sse is None
                 or s.predicted_generation is None
                 or gen0 is None
@@ -110,6 +148,7 @@ def view_pairs(before: ObjectQuality, after: ObjectQuality) -> list[ViewPair]:
                         kind="new",
                         before_sse=s.predicted_sse,
                         before_generation=s.predicted_generation,
+                        before_from="prediction",
                         **common,  # type: ignore[arg-type]
                     )
                 )
@@ -125,14 +164,18 @@ class SameViews:
     before_db: float
     after_db: float
     same: int  # views of the start's window still scored after, with the same pixels
-    new: int  # views taken since the start, scored before by their prediction
-    unpredicted: int  # views taken since the start without a usable prediction (left out)
+    new: int  # views taken since the start, scored before by the baseline or their prediction
+    unpredicted: int  # views taken since the start with neither (left out)
+    baseline: int = 0  # of the new views, scored before by the mission's baseline
+    predicted: int = 0  # of the new views, scored before by their prediction
 
 
-def same_views_psnr(before: ObjectQuality, after: ObjectQuality) -> SameViews | None:
-    """Pool the same views before and after (the module's rule); None when there is none to pool (no
-    per-view scores, or none of the views qualifies)."""
-    pairs = view_pairs(before, after)
+def same_views_psnr(
+    before: ObjectQuality, after: ObjectQuality, baseline: str | None = None
+) -> SameViews | None:
+    """Pool the same views before and after (the module's rule; ``baseline``: the mission's baseline key);
+    None when there is none to pool (no per-view scores, or none of the views qualifies)."""
+    pairs = view_pairs(before, after, baseline)
     use = [p for p in pairs if p.before_sse is not None]
     n = sum(p.pixels for p in use)
     pb = pooled_psnr(sum(p.before_sse or 0.0 for p in use), n)
@@ -145,6 +188,8 @@ def same_views_psnr(before: ObjectQuality, after: ObjectQuality) -> SameViews | 
         sum(p.kind == "same" for p in pairs),
         sum(p.kind == "new" for p in pairs),
         sum(p.kind == "unpredicted" for p in pairs),
+        sum(p.before_from == "baseline" for p in pairs),
+        sum(p.before_from == "prediction" for p in pairs),
     )
 
 
@@ -161,6 +206,7 @@ class _Pending:
     report: ReinspectReport
     before: dict[int, SceneObject] = field(default_factory=dict)
     arrived_version: int | None = None
+    baseline: str | None = None  # the key of the mapper's baseline for the mission (its proposal id)
 
 
 class ReinspectTracker:
@@ -236,6 +282,7 @@ class ReinspectTracker:
         p = _Pending(
             report=ReinspectReport(mission_id=info.mission_id, outcome="awaiting_views", targets=targets),
             before=before,
+            baseline=info.proposal_id,
         )
         self._pending[info.mission_id] = p
         if len(self._pending) > self._keep:  # forget the oldest finished reports
@@ -291,7 +338,7 @@ class ReinspectTracker:
             "window_gain_db": wgain,
             "window_rose": wrose,
         }
-        sv = same_views_psnr(b.quality, o.quality)
+        sv = same_views_psnr(b.quality, o.quality, p.baseline)
         if sv is None:
             upd.update({"rule": "window", "gain_db": wgain, "rose": wrose})
         else:
@@ -303,6 +350,8 @@ class ReinspectTracker:
                     "same_views": sv.same,
                     "new_views": sv.new,
                     "new_views_unpredicted": sv.unpredicted,
+                    "new_views_baseline": sv.baseline,
+                    "new_views_predicted": sv.predicted,
                     "gain_db": sv.after_db - sv.before_db,
                     "rose": sv.after_db > sv.before_db,
                 }

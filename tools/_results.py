@@ -303,9 +303,11 @@ class ReinspectTarget(ResultModel):
     window of views at that time: different views before and after). ``rule`` says what ``gain_db`` /
     ``rose`` compare: ``same_views`` (the object's per-view scores were published): PSNR pooled over
     the same views before and after, the ``same_views`` of the window at the start still scored after
-    (as rendered then, and by the after map) and the ``new_views`` taken since (before: the map's
-    prediction of each made before it fused it, by a map holding at least every frame the start map
-    held; after: the after map's rendering); ``window``: no per-view scores, the pooled numbers."""
+    (as rendered then, and by the after map) and the ``new_views`` taken since (before: the mission's
+    baseline rendering of each, the map the mapper froze when the mission started, ``new_views_baseline``;
+    without one the map's prediction made before it fused the view, ``new_views_predicted``; either by a
+    map holding at least every frame the start map held; after: the after map's rendering); ``window``: no
+    per-view scores, the pooled numbers."""
 
     object_id: int
     psnr_before_db: float | None
@@ -334,6 +336,15 @@ class ReinspectTarget(ResultModel):
     new_views_unpredicted: int | None = Field(
         default=None,
         description="views taken since the start left out: no prediction, or one by a map older than the start's",
+    )
+    new_views_baseline: int | None = Field(
+        default=None,
+        description="of the new views, those scored before by the mission's baseline (the map the mapper "
+        "froze when it saw the mission start, holding at least every frame the start map held)",
+    )
+    new_views_predicted: int | None = Field(
+        default=None,
+        description="of the new views, those scored before by the map's prediction (no usable baseline)",
     )
     gain_db: float | None = Field(
         default=None, description="after - before under ``rule`` (None if either is None)"

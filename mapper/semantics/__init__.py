@@ -11,6 +11,7 @@ from ._auditor import (
     Verdict,
     VLMAuditor,
 )
+from ._baselines import BaselineConfig, ReinspectBaselines
 from ._errors import (
     AuditorError,
     AuditorResponseError,
@@ -32,6 +33,7 @@ from ._learned import LearnedSegmenter
 from ._learned_config import COCO_LABELS, LearnedSegmenterConfig, reported_labels
 from ._lift import backproject, backproject_reference, key_centers, voxel_keys
 from ._live import (
+    FrozenHooks,
     FusionHooks,
     LiveConfig,
     LiveMappingHandle,
@@ -59,7 +61,7 @@ from ._segmenter import (
     encode_png_b64,
     segmentation_response,
 )
-from ._semantic_mapper import MapHooks, ObjectState, SemanticMapper, SemanticsConfig
+from ._semantic_mapper import BaselineMap, MapHooks, ObjectState, SemanticMapper, SemanticsConfig
 from ._vocabulary import (
     MiniLMEmbedder,
     SynonymGate,
@@ -79,9 +81,12 @@ __all__ = [
     "AuditorResponseError",
     "AuditorStats",
     "AuditorUnavailableError",
+    "BaselineConfig",
+    "BaselineMap",
     "ColorKeySegmenter",
     "Detection",
     "EmbeddingError",
+    "FrozenHooks",
     "FusionHooks",
     "GroundTruthSegmenter",
     "HttpSegmenter",
@@ -109,6 +114,7 @@ __all__ = [
     "Proposal",
     "PublishConfig",
     "QualityTracker",
+    "ReinspectBaselines",
     "RunnerStats",
     "ScenePublisher",
     "SegmentInput",

@@ -26,8 +26,9 @@ from mapper._artifacts import publish_artifacts
 from mapper._beacon import IngestBeacon
 from mapper._stream import FrameStream
 from mapper.datasets._align import GravityAlignConfig, gravity_align
-from scene_model import SceneLayout, open_store
+from scene_model import AgentStateStore, SceneLayout, SceneModelError, open_store
 
+from ._baselines import BaselineConfig, MissionSource, ReinspectBaselines
 from ._errors import SemanticsInputError
 from ._learned import LearnedSegmenter
 from ._learned_config import LearnedSegmenterConfig
@@ -78,6 +79,11 @@ class LiveConfig(BaseModel):
         "(off by default: on ICL it did not raise the mapper's frame rate, see docs/semantics.md)",
     )
     max_frames: int | None = Field(default=None, gt=0)
+    baselines: BaselineConfig = Field(
+        default_factory=BaselineConfig,
+        description="a map baseline held per active reinspect mission (read from the store's agent tables) "
+        "while the semantic layer predicts (``mapper/semantics/_baselines.py``)",
+    )
     gravity_align: GravityAlignConfig = Field(
         default_factory=GravityAlignConfig,
         description="real data: rotate the dataset's world to z up, floor at z = 0 (mode='off': keep it)",
@@ -98,6 +104,13 @@ class LiveMappingResult(BaseModel):
     alignment: str = Field(
         default="none", description="how the dataset was gravity-aligned: imu/floor/camera/fixed/none"
     )
+    baselines_held: dict[str, int] = Field(
+        default_factory=dict, description="reinspect baselines held during the run: key -> generation"
+    )
+    baseline_renders: int = Field(default=0, description="frames rendered by a held baseline")
+    baseline_s: float = Field(default=0.0, description="seconds spent copying and rendering baselines")
+    baseline_skipped: int = Field(default=0, description="polls at which a mission found no free place")
+    baseline_errors: int = Field(default=0, description="polls whose read of the missions failed")
 
 
 class FusionHooks:
@@ -161,9 +174,40 @@ class FusionHooks:
     def render_color(
         self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
     ) -> U8 | None:
-        c = self._raycast(T_world_cam, K, width, height, prior).color
-        out: U8 = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
-        return out
+        return _to_u8(self._raycast(T_world_cam, K, width, height, prior).color)
+
+    def snapshot(self) -> FrozenHooks:
+        """The map frozen as it is now (``TSDFFusion.snapshot``), rendering like ``render_color``: a
+        semantic baseline (``SemanticMapper.hold_baseline``)."""
+        return FrozenHooks(self.fusion.snapshot())
+
+
+def _to_u8(c: F32) -> U8:
+    out: U8 = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
+    return out
+
+
+def _intrinsics(K: F64, width: int, height: int) -> Any:
+    from mapper.datasets import Intrinsics
+
+    return Intrinsics(width=width, height=height, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+
+
+class FrozenHooks:
+    """``render_color`` over a frozen ``TSDFSnapshot`` (``FusionHooks.snapshot()``) and its ``generation``:
+    what the semantic layer renders a held baseline with."""
+
+    def __init__(self, snapshot: Any) -> None:
+        self.snap = snapshot
+
+    @property
+    def generation(self) -> int:
+        return int(self.snap.frames)
+
+    def render_color(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
+    ) -> U8 | None:
+        return _to_u8(self.snap.raycast(_intrinsics(K, width, height), T_world_cam, prior).color)
 
 
 def resolve_source(source: SceneLayout | str | Path | Any | None, config: LiveConfig) -> Any:
@@ -261,6 +305,7 @@ def run_live_mapping(
     on_version: Callable[[int], None] | None = None,
     on_done: Callable[[Any], None] | None = None,
     beacon: IngestBeacon | None = None,
+    missions: MissionSource | None = None,
 ) -> LiveMappingResult:
     """Map ``source`` and publish Scene Model versions into ``store_url`` as it goes (blocking).
 
@@ -280,6 +325,11 @@ def run_live_mapping(
     ``beacon`` (the writer's side of a ``mapper.IngestBeacon``) is lit while the mapper works on a frame
     (its ingest and the semantic layer's ``add_frame``), so that work of other processes that reads it
     (the remote-stereo render process: ``StereoSettings.ingest_beacon``) waits meanwhile.
+
+    Reinspect baselines (``config.baselines``, when the semantic layer predicts): before each frame (at most
+    every ``poll_s``) the scene's active reinspect missions are read from ``missions`` (default: the agent
+    tables of the store at ``store_url``, where ``cogreal serve`` on the same store keeps them; an
+    in-memory store has none) and a baseline of the map is held per mission (``ReinspectBaselines``).
     """
     import torch
 
@@ -295,6 +345,7 @@ def run_live_mapping(
         mapper.before_fuse = sem.predict_frame
     store = open_store(store_url)
     publisher = ScenePublisher(store, cfg.publish)
+    watch, own_missions = _baseline_watch(sem, cfg, store_url, missions)
     fps_hint = float(getattr(dataset, "fps", 30.0) or 30.0)
     if stream is not None:
         frames_in: Any = stream.frames(stop)
@@ -342,6 +393,8 @@ def run_live_mapping(
         for i, f in enumerate(frames_in):
             if stop.is_set() or (n is not None and i >= n):
                 break
+            if watch is not None:  # a reinspect mission started since: the map as it is now is its baseline
+                watch.poll()
             with beacon.frame() if beacon is not None else contextlib.nullcontext():
                 if sem is not None:
                     with sem.ingesting():  # the semantic threads fill the mapper's idle time after the frame
@@ -368,6 +421,10 @@ def run_live_mapping(
             on_done(mapper)
     finally:
         mapper.stop()
+        if watch is not None:
+            watch.close()
+        if own_missions is not None:
+            own_missions.close()
         if sem is not None:
             sem.close()
         if segmenter is None and isinstance(seg, ProcessSegmenter):
@@ -384,7 +441,33 @@ def run_live_mapping(
         wall_s=wall,
         stopped=stop.is_set(),
         alignment=getattr(getattr(dataset, "alignment", None), "method", "none"),
+        baselines_held=dict(watch.held) if watch is not None else {},
+        baseline_renders=sem.baseline_renders if sem is not None else 0,
+        baseline_s=sem.baseline_s if sem is not None else 0.0,
+        baseline_skipped=watch.skipped if watch is not None else 0,
+        baseline_errors=watch.errors if watch is not None else 0,
     )
+
+
+def _baseline_watch(
+    sem: SemanticMapper | None, cfg: LiveConfig, store_url: str, missions: MissionSource | None
+) -> tuple[ReinspectBaselines | None, AgentStateStore | None]:
+    """The reinspect baselines' watch (None when off or without the prediction) and the agent store it
+    opened on ``store_url`` (to close; None when ``missions`` was given)."""
+    if sem is None or not cfg.baselines.enabled or not sem.predicts() or cfg.semantics.quality_baselines == 0:
+        return None, None
+    own: AgentStateStore | None = None
+    if missions is None:
+        try:
+            own = AgentStateStore(store_url)
+        except SceneModelError:
+            return None, None
+        if own.in_memory:  # a private database: no tool server writes missions into it
+            own.close()
+            return None, None
+        missions = own
+    scene = cfg.baselines.scene_id or cfg.publish.scene_id
+    return ReinspectBaselines(sem, missions, scene, cfg.baselines), own
 
 
 class _Empty:
@@ -425,6 +508,7 @@ def start_live_mapping(
     *,
     segmenter: Segmenter | None = None,
     beacon: IngestBeacon | None = None,
+    missions: MissionSource | None = None,
 ) -> LiveMappingHandle:
     """``run_live_mapping`` in a daemon thread."""
     stop = threading.Event()
@@ -441,6 +525,7 @@ def start_live_mapping(
                 segmenter=segmenter,
                 on_version=h.versions.append,
                 beacon=beacon,
+                missions=missions,
             )
         except BaseException as exc:  # handed to join()
             h.error = exc

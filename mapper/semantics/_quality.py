@@ -29,7 +29,7 @@ from collections.abc import Callable, Collection, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from scene_model import ObjectQuality, ViewScore
+from scene_model import BaselineScore, ObjectQuality, ViewScore
 
 from ._errors import SemanticsInputError
 
@@ -73,6 +73,7 @@ class QualityView:
     __slots__ = (
         "K",
         "T",
+        "baselines",
         "depth",
         "generation",
         "height",
@@ -98,6 +99,9 @@ class QualityView:
         # instance -> [N, 3] the prediction's colours at the member's pixels (aligned with members' indices)
         self.predicted: dict[int, U8] = {}
         self.predicted_generation: int | None = None  # the map generation the prediction was rendered at
+        # baseline key -> (its generation, instance -> [N, 3] its rendering's colours at the member's pixels):
+        # the view rendered by each map held since before it (``SemanticMapper.hold_baseline``)
+        self.baselines: dict[str, tuple[int, dict[int, U8]]] = {}
 
     def prior(self, window: float | None) -> tuple[F32, float]:
         """The rendering's search prior: -1 (not needed) outside the members' pixels; on them 0 (march the
@@ -121,10 +125,21 @@ class QualityView:
 
     def predicted_sse(self, instance_id: int) -> float | None:
         """The member's squared error of the prediction (None: no prediction for it)."""
-        pred = self.predicted.get(instance_id)
-        if pred is None:
+        return self._sse(self.predicted.get(instance_id), instance_id)
+
+    def baseline_sse(self, instance_id: int) -> list[tuple[str, float, int]]:
+        """(key, squared error, generation) of each baseline's rendering of the member."""
+        out: list[tuple[str, float, int]] = []
+        for key, (gen, cols) in self.baselines.items():
+            e = self._sse(cols.get(instance_id), instance_id)
+            if e is not None:
+                out.append((key, e, gen))
+        return out
+
+    def _sse(self, colours: U8 | None, instance_id: int) -> float | None:
+        if colours is None:
             return None
-        d = (pred.astype(np.float64) - self.members[instance_id][1].astype(np.float64)) / 255.0
+        d = (colours.astype(np.float64) - self.members[instance_id][1].astype(np.float64)) / 255.0
         return float((d * d).sum())
 
 
@@ -176,11 +191,15 @@ class QualityTracker:
         depth: F32,
         masks: Sequence[tuple[int, Mask]],
         predicted: tuple[U8, int] | None = None,
+        *,
+        baselines: Sequence[tuple[str, U8, int]] = (),
     ) -> QualityView | None:
         """Record a segmented view: ``masks`` = (instance id, [H, W] bool mask) of its detections. Masks
         under ``min_pixels`` are left out. ``predicted`` = (the map's [H, W, 3] rendering of the view made
         before it fused the frame, that map's generation): kept at the members' pixels, each member's
-        prediction score. Returns the view (its rendering still to come: ``stale``)."""
+        prediction score. ``baselines`` = (key, [H, W, 3] rendering, generation) of the view by each held
+        baseline map: kept likewise (``ViewScore.baselines``). Returns the view (its rendering still to
+        come: ``stale``)."""
         if color.ndim != 3 or color.shape[2] != 3:
             raise SemanticsInputError("color", f"must be [H, W, 3], got {color.shape}")
         h, w = color.shape[:2]
@@ -194,12 +213,30 @@ class QualityTracker:
                 )
             if predicted[1] < 0:
                 raise SemanticsInputError("predicted", f"generation must be >= 0, got {predicted[1]}")
+        for i, (key, img, gen) in enumerate(baselines):
+            if not isinstance(key, str) or not key:
+                raise SemanticsInputError(f"baselines[{i}]", f"key must be a non-empty string, got {key!r}")
+            if img.shape != color.shape or img.dtype != np.uint8:
+                raise SemanticsInputError(
+                    f"baselines[{i}]",
+                    f"must be {color.shape} uint8 like the colour, got {img.shape} {img.dtype}",
+                )
+            if gen < 0:
+                raise SemanticsInputError(f"baselines[{i}]", f"generation must be >= 0, got {gen}")
         view = self._views.get(index)
         if view is None:
             view = QualityView(index, timestamp, T_world_cam, K, depth, w, h)
             self._views[index] = view
         if predicted is not None and view.predicted_generation is None and not view.members:
             view.predicted_generation = int(predicted[1])
+        if not view.members:
+            for key, _, gen in baselines:
+                view.baselines.setdefault(key, (int(gen), {}))
+        bflat = {
+            key: img.reshape(-1, 3)
+            for key, img, gen in baselines
+            if key in view.baselines and view.baselines[key][0] == gen
+        }
         pflat = (
             predicted[0].reshape(-1, 3)
             if predicted is not None and view.predicted_generation == predicted[1]
@@ -220,6 +257,12 @@ class QualityTracker:
                 view.predicted[iid] = pflat[idx].copy()
             else:  # a member recorded without the prediction has none
                 view.predicted.pop(iid, None)
+            for key, (_, cols) in view.baselines.items():  # likewise each baseline's rendering
+                bf = bflat.get(key)
+                if bf is not None and (not had or iid in cols):
+                    cols[iid] = bf[idx].copy()
+                else:
+                    cols.pop(iid, None)
             view.sse.pop(iid, None)
             view.generation = -1
             self._attach(iid, index)
@@ -262,6 +305,8 @@ class QualityTracker:
         view.members.pop(iid, None)
         view.sse.pop(iid, None)
         view.predicted.pop(iid, None)
+        for _, cols in view.baselines.values():
+            cols.pop(iid, None)
         if not view.members:
             del self._views[index]
 
@@ -277,6 +322,7 @@ class QualityTracker:
             idx, obs = view.members.pop(absorbed_id)
             s = view.sse.pop(absorbed_id, None)
             pred = view.predicted.pop(absorbed_id, None)
+            bpred = {key: cols.pop(absorbed_id, None) for key, (_, cols) in view.baselines.items()}
             if survivor_id in view.members:
                 sidx, sobs = view.members[survivor_id]
                 allidx, allobs = np.concatenate([sidx, idx]), np.concatenate([sobs, obs])
@@ -285,6 +331,10 @@ class QualityTracker:
                 spred = view.predicted.pop(survivor_id, None)
                 if pred is not None and spred is not None:  # one prediction per pixel: the union's
                     view.predicted[survivor_id] = np.concatenate([spred, pred])[first]
+                for key, (_, cols) in view.baselines.items():  # each baseline's likewise
+                    sb, ab = cols.pop(survivor_id, None), bpred[key]
+                    if sb is not None and ab is not None:
+                        cols[survivor_id] = np.concatenate([sb, ab])[first]
                 # until re-rendered: both parts' errors (the pixels both held counted twice), not published
                 old = view.sse.pop(survivor_id, None)
                 if s is not None and old is not None:
@@ -295,6 +345,10 @@ class QualityTracker:
                     view.sse[survivor_id] = s
                 if pred is not None:
                     view.predicted[survivor_id] = pred
+                for key, (_, cols) in view.baselines.items():
+                    ab = bpred[key]
+                    if ab is not None:
+                        cols[survivor_id] = ab
             view.members[survivor_id] = (idx, obs)
             if index not in mine:
                 mine.append(index)
@@ -370,6 +424,10 @@ class QualityTracker:
                         generation=v.generation,
                         predicted_sse=p,
                         predicted_generation=None if p is None else v.predicted_generation,
+                        baselines=tuple(
+                            BaselineScore(key=k, sse=e, generation=g)
+                            for k, e, g in v.baseline_sse(instance_id)
+                        ),
                     )
                 )
         if generation is not None and any(v.generation > generation for v, _ in scored):

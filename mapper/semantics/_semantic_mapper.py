@@ -109,6 +109,14 @@ class SemanticsConfig(BaseModel):
         "(ObjectQuality.view_scores): one raycast per segmented frame on the ingest thread. Not with "
         "background_integration (the ingest thread would wait for the integration thread's raycast)",
     )
+    quality_baselines: int = Field(
+        default=4,
+        ge=0,
+        le=8,
+        description="baselines (frozen copies of the map, ``hold_baseline``) that may be held at once; while "
+        "one is held every frame ``predict_frame`` renders is also rendered by it, and the view's score "
+        "carries that rendering's error (``ViewScore.baselines``): one more raycast per segmented frame each",
+    )
     centroid: Literal["fit", "box", "mean"] = Field(
         default="fit",
         description="object box and centroid: fit (box, upright cylinder or sphere, whichever the points fit "
@@ -157,6 +165,18 @@ class MapHooks(Protocol):
     ) -> U8 | None: ...
 
 
+class BaselineMap(Protocol):
+    """A frozen map a baseline renders with (``FusionHooks.snapshot()``): its generation (frames fused when
+    it was taken) and ``render_color`` like ``MapHooks.render_color``."""
+
+    @property
+    def generation(self) -> int: ...
+
+    def render_color(
+        self, T_world_cam: F64, K: F64, width: int, height: int, prior: tuple[F32, float] | None = None
+    ) -> U8 | None: ...
+
+
 class VocabularyLike(Protocol):
     def classes(self) -> tuple[str, ...]: ...
 
@@ -164,7 +184,7 @@ class VocabularyLike(Protocol):
 
 
 class _View:
-    __slots__ = ("K", "T", "color", "depth", "index", "instance", "predicted", "timestamp")
+    __slots__ = ("K", "T", "baselines", "color", "depth", "index", "instance", "predicted", "timestamp")
 
     def __init__(
         self, index: int, timestamp: float, color: U8, depth: F32, K: F64, T: F64, instance: I32 | None
@@ -172,6 +192,9 @@ class _View:
         self.index, self.timestamp, self.color, self.depth = index, timestamp, color, depth
         self.K, self.T, self.instance = K, T, instance
         self.predicted: tuple[U8, int] | None = None  # the map's rendering before it fused the frame
+        self.baselines: tuple[
+            tuple[str, U8, int], ...
+        ] = ()  # the held baselines' renderings (key, image, gen)
 
 
 class ObjectState(BaseModel):
@@ -226,10 +249,17 @@ class SemanticMapper:
             background=not self.config.synchronous,  # synchronous: add_frame waits for each result
         )
         self._views: OrderedDict[int, _View] = OrderedDict()
-        # frame index -> (pose bytes, the map's rendering before it fused the frame, that map's generation)
-        self._predictions: OrderedDict[int, tuple[bytes, U8, int]] = OrderedDict()
+        # frame index -> (pose bytes, the map's rendering before it fused the frame, that map's generation,
+        # the held baselines' renderings of it)
+        self._predictions: OrderedDict[int, tuple[bytes, U8, int, tuple[tuple[str, U8, int], ...]]] = (
+            OrderedDict()
+        )
         self.predictions = 0  # predictions rendered (predict_frame)
         self.prediction_s = 0.0  # time spent rendering them (the ingest thread's)
+        self._baselines: OrderedDict[str, BaselineMap] = OrderedDict()  # held baselines, oldest first
+        self._baselines_lock = threading.Lock()
+        self.baseline_renders = 0  # frames rendered by a held baseline (predict_frame)
+        self.baseline_s = 0.0  # time spent on them and on taking the copies
         self._views_lock = threading.Lock()  # the views buffer only (add_frame never waits on a stage)
         self._merges_seen = 0
         self._splat_groups: tuple[tuple[int, int], dict[int, F64]] | None = None
@@ -295,16 +325,73 @@ class SemanticMapper:
         prior = None if win is None else (np.asarray(depth, np.float32), win)
         t0 = time.perf_counter()
         gen = self.map_generation()
-        rendered = hooks.render_color(T, np.asarray(K, np.float64), w, h, prior)
+        Km = np.asarray(K, np.float64)
+        rendered = hooks.render_color(T, Km, w, h, prior)
         self.prediction_s += time.perf_counter() - t0
         self.predictions += 1
         if rendered is None:
             return False
+        with self._baselines_lock:
+            held = list(self._baselines.items())
+        base: list[tuple[str, U8, int]] = []
+        t1 = time.perf_counter()
+        for key, b in held:  # the same view, rendered by each map held since before it
+            img = b.render_color(T, Km, w, h, prior)
+            if img is not None:
+                base.append((key, np.asarray(img, np.uint8), int(b.generation)))
+                self.baseline_renders += 1
+        self.baseline_s += time.perf_counter() - t1
         with self._views_lock:
-            self._predictions[index] = (T.tobytes(), np.asarray(rendered, np.uint8), gen)
+            self._predictions[index] = (T.tobytes(), np.asarray(rendered, np.uint8), gen, tuple(base))
             while len(self._predictions) > self.config.buffer_frames:
                 self._predictions.popitem(last=False)
         return True
+
+    # -- baselines -------------------------------------------------------------------------
+    def hold_baseline(self, key: str) -> int:
+        """Freeze the map as it is now under ``key`` (e.g. a reinspect mission's id: the map as it was when
+        the mission started) and, until ``release_baseline(key)``, render every frame ``predict_frame``
+        renders with it too: the frame's quality view then carries that rendering's error per object
+        (``ViewScore.baselines``), so a reader can compare a view taken later with how the map *before*
+        rendered it. Returns the baseline's generation (frames the map had fused). At most
+        ``quality_baselines`` at once; needs the map hooks' ``snapshot()`` and the prediction
+        (``predicts()``)."""
+        if not isinstance(key, str) or not 1 <= len(key) <= 200:
+            raise SemanticsInputError("key", f"must be a string of 1 to 200 characters, got {key!r}")
+        if not self.predicts():
+            raise SemanticsInputError(
+                "quality_predict",
+                "a baseline renders with the prediction: on, with map hooks, not background mode",
+            )
+        snap = getattr(self.hooks, "snapshot", None)
+        if not callable(snap):
+            raise SemanticsInputError("hooks", "the map hooks cannot freeze the map (no snapshot())")
+        limit = self.config.quality_baselines
+        with self._baselines_lock:
+            if key in self._baselines:
+                raise SemanticsInputError("key", f"baseline {key!r} is already held")
+            if len(self._baselines) >= limit:
+                raise SemanticsInputError(
+                    "quality_baselines",
+                    f"at most {limit} baselines held at once ({', '.join(self._baselines) or 'none'} held); "
+                    "release one first",
+                )
+            t0 = time.perf_counter()
+            frozen: BaselineMap = snap()  # under the lock: two callers cannot both take the last place
+            self.baseline_s += time.perf_counter() - t0
+            self._baselines[key] = frozen
+        return int(frozen.generation)
+
+    def release_baseline(self, key: str) -> bool:
+        """Stop rendering with baseline ``key`` and drop its copy; False when none is held under it (the
+        scores already published keep it)."""
+        with self._baselines_lock:
+            return self._baselines.pop(key, None) is not None
+
+    def held_baselines(self) -> dict[str, int]:
+        """The held baselines' keys (oldest first) and generations."""
+        with self._baselines_lock:
+            return {k: int(b.generation) for k, b in self._baselines.items()}
 
     def add_frame(
         self,
@@ -362,6 +449,7 @@ class SemanticMapper:
             pred = self._predictions.pop(index, None)
             if pred is not None and pred[0] == view.T.tobytes() and pred[1].shape == color.shape:
                 view.predicted = (pred[1], pred[2])  # rendered at this pose before the map fused it
+                view.baselines = pred[3]
             self._views[index] = view
             while len(self._views) > self.config.buffer_frames:
                 self._views.popitem(last=False)
@@ -676,9 +764,17 @@ class SemanticMapper:
             masks.append((a.instance_id, det.mask))
         if self.hooks is not None:  # quality needs the map's rendering
             self.quality.add_view(
-                view.index, view.timestamp, view.T, view.K, view.color, view.depth, masks, view.predicted
+                view.index,
+                view.timestamp,
+                view.T,
+                view.K,
+                view.color,
+                view.depth,
+                masks,
+                view.predicted,
+                baselines=view.baselines,
             )
-            view.predicted = None  # kept at the members' pixels only
+            view.predicted, view.baselines = None, ()  # kept at the members' pixels only
         if pts_all:
             self.splats.observe(np.concatenate(pts_all), np.concatenate(ids_all), view.index, view.T)
 

@@ -11,7 +11,7 @@ PINNED = {
     "FusionError", "GateConfig", "IngestBeacon", "HeldOut", "Mapper", "MapperConfig", "MapperError", "NoiseModel",
     "ORBTracker", "OdometryTracker", "PlyError", "PoseConfig", "PoseError", "PoseEstimate",
     "PoseManager", "PoseSourceKind", "RasterizerError", "RaycastResult", "SupervisionGate",
-    "TSDFFusion", "Timings", "TrackResult", "TrackerConfig", "ate_rmse", "background_priority", "interpolate_poses",
+    "TSDFFusion", "TSDFSnapshot", "Timings", "TrackResult", "TrackerConfig", "ate_rmse", "background_priority", "interpolate_poses",
     "load_preset", "look_at", "make_tracker", "preset_names", "psnr", "sharpness", "ssim",
     "ssim_reference", "umeyama_rigid"
 }  # fmt: skip

@@ -227,3 +227,37 @@ def test_the_reference_is_pure_python_and_the_kernels_cacheable() -> None:
     assert rc._trilinear_py.__globals__["_VOXEL"] is rc._voxel_py
     for k in (rc._march_rows, rc._trilinear, rc._voxel):
         assert k.py_func.__closure__ is None and "<locals>" not in k.py_func.__qualname__
+
+
+def test_a_snapshot_renders_the_map_as_it_was_while_the_map_fuses_on() -> None:
+    """``TSDFFusion.snapshot()``: the same rendering as the live map at the copy (compiled noise-weighted
+    fusion, whole rays and a depth prior), and still that rendering after more frames are fused, while the
+    live map's changes; a copy of the active blocks only."""
+    ds = SyntheticDataset(intrinsics=K160, trajectory=OrbitTrajectory(frames=24, revolutions=24 / 120))
+    fus = TSDFFusion(FusionConfig(voxel_size=0.04, raycast_weight_threshold=0.01))
+    for f in list(ds)[:8]:
+        assert f.T_world_cam is not None
+        fus.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    probe = ds[14]  # a view the first 8 frames saw only in part
+    T = probe.T_world_cam
+    assert T is not None
+    prior = (probe.depth.astype(np.float32), 0.2)
+    snap = fus.snapshot()
+    assert snap.frames == 8 and snap.blocks == fus.active_blocks()
+    r3 = fus.config.block_resolution**3
+    assert snap.tsdf.shape == (snap.blocks * r3,) and snap.nbytes >= snap.blocks * r3 * 5 * 4
+    then = [fus.raycast(K160, T), fus.raycast(K160, T, prior=prior)]
+    for live, frozen in zip(then, [snap.raycast(K160, T), snap.raycast(K160, T, prior=prior)], strict=True):
+        np.testing.assert_array_equal(frozen.depth, live.depth)
+        np.testing.assert_array_equal(frozen.color, live.color)
+        np.testing.assert_array_equal(frozen.weight, live.weight)
+    for f in list(ds)[8:]:
+        assert f.T_world_cam is not None
+        fus.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    now = fus.raycast(K160, T)
+    assert fus.frames == 24 and (now.depth > 0).sum() > (then[0].depth > 0).sum()  # the live map changed
+    assert not np.array_equal(now.color, then[0].color)
+    later = snap.raycast(K160, T)
+    np.testing.assert_array_equal(later.depth, then[0].depth)  # the snapshot did not
+    np.testing.assert_array_equal(later.color, then[0].color)
+    np.testing.assert_array_equal(snap.raycast(K160, T, prior=prior).color, then[1].color)

@@ -294,3 +294,106 @@ def test_without_view_scores_the_report_uses_the_window(room_store: SceneStore) 
     t = _status(ctx, mid).reinspect[0].targets[0]
     assert t.rule == "window" and t.rose is False and t.window_rose is False
     assert t.gain_db == pytest.approx(-1.0) and t.same_views is None
+
+
+def _with_baselines(q: ObjectQuality, baselines: dict[int, list[tuple[str, float, int]]]) -> ObjectQuality:
+    """``q`` with view -> [(key, sse, generation)] baseline scores added to its view scores."""
+    from scene_model import BaselineScore
+
+    vs = tuple(
+        s.model_copy(
+            update={
+                "baselines": tuple(
+                    BaselineScore(key=k, sse=e, generation=g) for k, e, g in baselines.get(s.view, [])
+                )
+            }
+        )
+        for s in q.view_scores
+    )
+    return q.model_copy(update={"view_scores": vs})
+
+
+def test_a_new_views_before_is_the_missions_baseline_when_it_holds_the_start() -> None:
+    """A new view's "before" is the mission's baseline (the map the mapper froze when it saw the mission
+    start) when its generation holds the start's; else the prediction, as before. Fails on the old rule:
+    there view 41's before is its prediction (a map that had already fused the approach: 6.0), so the
+    same views fell; against the start map (60.0) they rose."""
+    from tools._reinspect import same_views_psnr, view_pairs
+
+    after = _q([(10, 1.0, 400, 3.6, 5.0, 9), (41, 6.0, 800, 12.0, 6.0, 40)], generation=45)
+    plain = same_views_psnr(START, after, "p7")
+    assert plain is not None and plain.after_db < plain.before_db  # the prediction rule: "fell"
+    assert (plain.baseline, plain.predicted) == (0, 1)
+    held = _with_baselines(after, {41: [("p3", 1.0, 35), ("p7", 60.0, 31)]})
+    sv = same_views_psnr(START, held, "p7")
+    assert sv is not None and (sv.same, sv.new, sv.unpredicted, sv.baseline, sv.predicted) == (1, 1, 0, 1, 0)
+    assert sv.before_db == pytest.approx(10 * np.log10(3 * 1200 / (3.6 + 60.0)))
+    assert sv.after_db == pytest.approx(10 * np.log10(3 * 1200 / (3.6 + 12.0)))
+    assert sv.after_db > sv.before_db
+    pairs = {p.view: p for p in view_pairs(START, held, "p7")}
+    assert (pairs[10].before_from, pairs[41].before_from) == ("start", "baseline")
+    assert (pairs[41].before_sse, pairs[41].before_generation) == (60.0, 31)
+    # another mission's baseline is not this one's; a baseline older than the start map (30) is not "before"
+    for other in ("p9", None):
+        sv2 = same_views_psnr(START, held, other)
+        assert sv2 is not None and (sv2.baseline, sv2.predicted) == (0, 1)
+    old = _with_baselines(after, {41: [("p7", 60.0, 29)]})
+    sv3 = same_views_psnr(START, old, "p7")
+    assert sv3 is not None and (sv3.baseline, sv3.predicted) == (0, 1)
+    # no prediction but a baseline: scored by the baseline, not left out
+    bare = _q([(10, 1.0, 400, 3.6, 5.0, 9), (41, 6.0, 800, 12.0, None, None)], generation=45)
+    sv4 = same_views_psnr(START, _with_baselines(bare, {41: [("p7", 60.0, 31)]}), "p7")
+    assert sv4 is not None and (sv4.new, sv4.unpredicted, sv4.baseline) == (1, 0, 1)
+
+
+def test_the_report_scores_new_views_by_the_missions_baseline(room_store: SceneStore) -> None:
+    """Through the tools: the baseline keyed by the mission's proposal id is the new view's "before";
+    the report counts which "before" each new view had. Fails on the old report (prediction: fell)."""
+    ctx = ToolContext(room_store, FAST)
+    _republish_quality(room_store, 2, START, fused_until=None)
+    ctx.advance(0.5)
+    mid = _start(ctx, 2)
+    pid = ctx.robot.mission(mid).proposal_id
+    _drive(ctx, mid)
+    end = ctx.clock.now()
+    after = _q([(10, 1.0, 400, 3.6, 5.0, 9), (41, 6.0, 800, 12.0, 6.0, 40), (42, 6.5, 400, 6.0, 5.0, 41)], 45)
+    after = _with_baselines(after, {41: [(pid, 60.0, 31)]})  # view 42: no baseline, its prediction stands
+    _republish_quality(room_store, 2, after, fused_until=end + 0.2)
+    ctx.advance(0.5)
+    t = _status(ctx, mid).reinspect[0].targets[0]
+    assert t.rule == "same_views" and (t.same_views, t.new_views, t.new_views_unpredicted) == (1, 2, 0)
+    assert (t.new_views_baseline, t.new_views_predicted) == (1, 1)
+    assert t.psnr_same_views_before_db == pytest.approx(10 * np.log10(3 * 1600 / (3.6 + 60.0 + 5.0)))
+    assert t.psnr_same_views_after_db == pytest.approx(10 * np.log10(3 * 1600 / (3.6 + 12.0 + 6.0)))
+    assert t.rose is True
+
+
+def test_the_mapper_reads_the_running_reinspect_missions_from_the_store(tmp_path: Path) -> None:
+    """The channel to a mapper in another process: the tools' missions in the store's agent tables, read
+    through ``AgentStateStore.active_missions`` on a connection of its own (the tools' MissionInfo JSON
+    read as a brief: kind, targets, the proposal's scene); ended missions are not listed."""
+    from scene_fixture import publish
+
+    from scene_model import AgentStateStore, open_store
+
+    url = f"sqlite:///{tmp_path / 'room.db'}"
+    store = open_store(url)
+    publish(store, 2)
+    ctx = ToolContext(store, FAST, state=AgentStateStore(url))
+    reader = AgentStateStore(url)  # what the mapper opens on the same database
+    try:
+        scene = store.latest().scene_id
+        assert reader.active_missions("reinspect", scene) == []
+        mid = _start(ctx, 2)
+        got = reader.active_missions("reinspect", scene)
+        pid = ctx.robot.mission(mid).proposal_id
+        assert [(b.proposal_id, b.mission_id, b.kind, b.target_ids, b.scene_id) for b in got] == [
+            (pid, mid, "reinspect", (2,), scene)
+        ]
+        assert reader.active_missions("reinspect", "another-scene") == []
+        assert reader.active_missions("patrol", scene) == []
+        _drive(ctx, mid)
+        assert reader.active_missions("reinspect", scene) == []
+    finally:
+        reader.close()
+        store.close()

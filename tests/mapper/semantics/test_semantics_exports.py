@@ -20,6 +20,8 @@ EXPORTS = {
     # the learned segmenter (mapper/semantics/_learned.py and the modules beside it)
     "COCO_LABELS", "LearnedBackendMissingError", "LearnedModelMissingError", "LearnedSegmenter",
     "LearnedSegmenterConfig", "ModelFetchError", "fetch_model", "model_files_present", "reported_labels",
+    # reinspect baselines (mapper/semantics/_baselines.py, SemanticMapper.hold_baseline)
+    "BaselineConfig", "BaselineMap", "FrozenHooks", "ReinspectBaselines",
 }  # fmt: skip
 
 

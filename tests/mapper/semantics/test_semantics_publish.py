@@ -17,6 +17,7 @@ from mapper.semantics import (
     ScenePublisher,
     SemanticMapper,
     SemanticsConfig,
+    SemanticsInputError,
     run_live_mapping,
     start_live_mapping,
 )
@@ -382,5 +383,256 @@ def test_the_prediction_is_the_maps_full_frame_rendering_before_it_fused_the_fra
             for s in o.quality.view_scores:
                 assert s.predicted_generation is not None and s.predicted_sse is not None
                 assert s.predicted_generation <= s.view < s.generation <= o.quality.generation  # type: ignore[operator]
+    finally:
+        st.close()
+
+
+def _tsdf_semantics(frames: int) -> tuple:  # type: ignore[type-arg]
+    from mapper.semantics._live import build_mapper, resolve_source
+
+    cfg = LiveConfig(
+        synthetic_size=(160, 120),
+        synthetic_frames=frames,
+        pace=None,
+        fusion_voxel=0.05,
+        gaussians=False,
+        semantics=SemanticsConfig(
+            synchronous=True, rate_hz=1000, quality_refresh_views=8, quality_baselines=2
+        ),
+        publish=PublishConfig(interval_s=0.3, clock="dataset"),
+    )
+    ds = resolve_source(None, cfg)
+    mapper = build_mapper(ds, cfg)
+    sem = SemanticMapper(GroundTruthSegmenter(ds.layout), cfg.semantics, hooks=FusionHooks(mapper.fusion))
+    mapper.before_fuse = sem.predict_frame
+    return cfg, ds, mapper, sem
+
+
+def _ingest(mapper, sem, f) -> None:  # type: ignore[no-untyped-def]
+    with sem.ingesting():
+        res = mapper.ingest(f)
+        assert res.pose is not None
+        sem.add_frame(
+            f.index, f.timestamp, f.color, f.depth, mapper.K.matrix(), res.pose.T_world_cam, f.instance
+        )
+
+
+def test_a_held_baseline_renders_later_views_as_the_map_was_when_it_was_held() -> None:
+    """``SemanticMapper.hold_baseline``: every frame segmented while it is held carries, per object, exactly
+    the colours of a full-frame raycast of the map as it was at the hold (taken then at those frames'
+    poses: the reference), published as ``ViewScore.baselines`` (key, that generation, the masked error);
+    frames before the hold and after ``release_baseline`` carry none. Bounded, typed errors naming the
+    field. Fails without held baselines."""
+    from mapper.semantics._quality import masked_sse
+    from scene_model import ObjectQuality
+
+    _, ds, mapper, sem = _tsdf_semantics(14)
+    try:
+        for i in range(6):
+            _ingest(mapper, sem, ds[i])
+        ref = {}
+        for i in range(6, 10):  # the map as it is now, at the poses of the frames to come (whole rays)
+            T = ds[i].T_world_cam
+            ref[i] = np.round(np.clip(mapper.fusion.raycast(mapper.K, T).color, 0, 1) * 255).astype(np.uint8)
+        assert sem.hold_baseline("p7") == mapper.fusion.frames == 6
+        assert sem.held_baselines() == {"p7": 6}
+        with pytest.raises(SemanticsInputError) as e:
+            sem.hold_baseline("p7")
+        assert e.value.field == "key"
+        with pytest.raises(SemanticsInputError) as e:
+            sem.hold_baseline("")
+        assert e.value.field == "key"
+        for i in range(6, 10):
+            _ingest(mapper, sem, ds[i])
+        assert sem.release_baseline("p7") and not sem.release_baseline("p7") and sem.held_baselines() == {}
+        for i in range(10, 14):
+            _ingest(mapper, sem, ds[i])
+        sem.finish()
+        held, differs = 0, 0
+        for view in sem.quality.views():
+            if not 6 <= view.index < 10:
+                assert view.baselines == {}, view.index
+                continue
+            np.testing.assert_array_equal(view.T, ds[view.index].T_world_cam)
+            gen, cols = view.baselines["p7"]
+            assert gen == 6 and set(cols) == set(view.members)
+            for iid, (idx, _) in view.members.items():
+                np.testing.assert_array_equal(cols[iid], ref[view.index].reshape(-1, 3)[idx])
+                differs += int(not np.array_equal(cols[iid], view.predicted[iid]))
+                held += 1
+        assert held >= 4 and differs >= 1  # not the live map's prediction (it fused frames 6.. since)
+        published = 0
+        for o in sem.objects():
+            q: ObjectQuality = o.quality
+            for s in q.view_scores:
+                if not 6 <= s.view < 10:
+                    assert s.baselines == ()
+                    continue
+                (b,) = s.baselines
+                mask = np.zeros(ds[s.view].depth.size, bool)
+                view = next(v for v in sem.quality.views() if v.index == s.view)
+                mask[view.members[o.id][0]] = True
+                want, _ = masked_sse(ref[s.view], ds[s.view].color, mask.reshape(ds[s.view].depth.shape))
+                assert (b.key, b.generation) == ("p7", 6) and b.sse == pytest.approx(want, rel=1e-9)
+                published += 1
+        assert published >= 2
+        # at most quality_baselines (2) at once
+        sem.hold_baseline("a")
+        sem.hold_baseline("b")
+        with pytest.raises(SemanticsInputError) as e:
+            sem.hold_baseline("c")
+        assert e.value.field == "quality_baselines"
+    finally:
+        sem.close()
+        mapper.stop()
+
+
+def test_a_baseline_needs_a_map_that_can_freeze_and_the_prediction(sem_synthetic) -> None:  # type: ignore[no-untyped-def]
+    class NoSnapshot:
+        def surface_depth(self, T_world_cam, K, width, height, prior=None):  # type: ignore[no-untyped-def]
+            return None
+
+        def render_color(self, T_world_cam, K, width, height, prior=None):  # type: ignore[no-untyped-def]
+            return None
+
+    for cfg, field in (
+        (SemanticsConfig(synchronous=True), "hooks"),
+        (SemanticsConfig(synchronous=True, quality_predict=False), "quality_predict"),
+    ):
+        sm = SemanticMapper(GroundTruthSegmenter(sem_synthetic.layout), cfg, hooks=NoSnapshot())
+        try:
+            with pytest.raises(SemanticsInputError) as e:
+                sm.hold_baseline("p1")
+            assert e.value.field == field
+        finally:
+            sm.close()
+
+
+class _Fed:
+    """A live ``FrameStream`` the test feeds frame by frame; ``wait_taken(n)`` returns once the loop asks
+    for frame ``n`` (so frames ``< n`` are fused and integrated: the loop finishes a frame first)."""
+
+    name = "fed"
+
+    def __init__(self, ds) -> None:  # type: ignore[no-untyped-def]
+        from mapper._poses import ExternalPoses
+
+        self.ds = ds
+        self.poses = ExternalPoses(list(ds.reference_trajectory()))
+        self.cv = threading.Condition()
+        self.given = 0  # frames handed to the test's feed
+        self.asked = 0  # frames the loop asked for
+
+    def start(self) -> None:
+        pass
+
+    def wait_ready(self, stop=None):  # type: ignore[no-untyped-def]
+        return self.ds.intrinsics
+
+    def external_poses(self):  # type: ignore[no-untyped-def]
+        return self.poses
+
+    def feed(self, upto: int) -> None:
+        with self.cv:
+            self.given = upto
+            self.cv.notify_all()
+
+    def wait_taken(self, n: int) -> None:
+        with self.cv:
+            assert self.cv.wait_for(lambda: self.asked > n, 60.0), (self.asked, n)
+
+    def frames(self, stop=None):  # type: ignore[no-untyped-def]
+        i = 0
+        while i < len(self.ds):
+            with self.cv:
+                self.asked = i + 1
+                self.cv.notify_all()
+                self.cv.wait_for(lambda i=i: self.given > i or (stop is not None and stop.is_set()), 60.0)
+                if self.given <= i:
+                    return
+            yield self.ds[i]
+            i += 1
+        with self.cv:
+            self.asked = i + 1
+            self.cv.notify_all()
+
+    def close(self) -> None:
+        pass
+
+
+def _mission_body(pid: str, mid: str, kind: str, target: int) -> dict:  # type: ignore[type-arg]
+    """The tools' MissionInfo JSON, the fields the mapper reads (tests/tools/test_reinspect.py reads the
+    tools' own)."""
+    wp = {"pose": {"x": 1.0, "y": 1.0, "yaw": 0.0}, "target": {"resolved_id": target}}
+    return {"mission_id": mid, "proposal_id": pid, "mission": kind, "waypoints": [wp]}
+
+
+def test_the_live_loop_holds_a_baseline_while_a_reinspect_mission_runs_in_the_store(sqlite_url) -> None:  # type: ignore[no-untyped-def]
+    """The tools' side in another connection (as ``cogreal serve`` beside ``cogreal map ros2``): a
+    reinspect mission recorded in the store's agent tables makes the live loop hold a baseline of its map
+    before the next frame (keyed by the mission's proposal id, at the frames fused so far), published with
+    every view taken while it runs; a patrol and another scene's mission do not; once the mission ended
+    (and ``linger_s`` passed) it is released. Fails without the watch."""
+    from mapper.semantics._live import resolve_source
+    from scene_model import AgentStateStore, MissionWrite
+
+    cfg = LiveConfig(
+        synthetic_size=(160, 120),
+        synthetic_frames=14,
+        pace=None,
+        fusion_voxel=0.05,
+        gaussians=False,
+        semantics=SemanticsConfig(synchronous=True, rate_hz=1000, quality_refresh_views=8),
+        publish=PublishConfig(interval_s=0.2),
+        baselines={"poll_s": 0.001, "linger_s": 0.0},
+    )
+    open_store(sqlite_url).close()  # the schema first (two first opens of a file race)
+    tools = AgentStateStore(sqlite_url)  # the tool server's connection
+    fed = _Fed(resolve_source(None, cfg))
+    handle = start_live_mapping(fed, sqlite_url, cfg)
+
+    def mission(scene: str, kind: str, state: str, mid: str) -> str:
+        rec = tools.get_proposal(mid_to_pid[mid]) if mid in mid_to_pid else None
+        if rec is None:
+            rec, _ = tools.create_proposal(
+                scene_id=scene, session_id=mid, scene_version=1, created_at=1.0, expires_at=1e12,
+                message="", body={},
+            )  # fmt: skip
+            mid_to_pid[mid] = rec.proposal_id
+        pid = rec.proposal_id
+        tools.record_mission(
+            MissionWrite(pid, mid, "robot", "sim", "w", state, None, _mission_body(pid, mid, kind, 3)), 2.0
+        )
+        return pid
+
+    mid_to_pid: dict[str, str] = {}
+    try:
+        fed.feed(4)
+        fed.wait_taken(4)  # frames 0..3 mapped
+        mission("other-scene", "reinspect", "running", "m0")
+        mission("default", "patrol", "running", "m1")
+        pid = mission("default", "reinspect", "accepted", "m2")
+        fed.feed(8)
+        fed.wait_taken(8)  # frames 4..7 mapped with the baseline held
+        mission("default", "reinspect", "arrived", "m2")
+        fed.feed(14)
+        res = handle.join(120)
+    finally:
+        fed.feed(14)
+        handle.stop()
+        tools.close()
+    assert res is not None and res.frames == 14
+    assert res.baselines_held == {pid: 4} and res.baseline_renders >= 4 and res.baseline_errors == 0
+    st = open_store(sqlite_url)
+    try:
+        seen = 0
+        for o in st.latest().active_objects:
+            for s in o.quality.view_scores:
+                if s.view < 4 or s.view >= 10:  # before the mission / released (linger 0: by frame 10)
+                    assert s.baselines == (), s.view
+                elif 4 <= s.view < 8:
+                    assert [(b.key, b.generation) for b in s.baselines] == [(pid, 4)]
+                    seen += 1
+        assert seen >= 2
     finally:
         st.close()

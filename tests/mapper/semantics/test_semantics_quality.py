@@ -383,3 +383,60 @@ def test_the_semantic_mapper_predicts_each_segmented_frame_before_it_is_fused(se
             off.close()
     finally:
         sm.close()
+
+
+def test_baseline_scores_match_full_frame_references_and_merge_per_pixel() -> None:
+    """A view recorded with held baselines' renderings publishes each one's masked error
+    (``ViewScore.baselines``, against ``masked_sse`` of the full frame), keyed and with its generation; a
+    view recorded without one has none; a merge keeps one colour per pixel of the union; bad input is named."""
+    from mapper.semantics._quality import masked_sse
+
+    obs, depth, masks = _views()
+    m = _Map(obs)
+    q = QualityTracker(window=4, min_pixels=10)
+    base: dict[int, dict[str, np.ndarray]] = {}
+    for i in range(3):
+        m.generation = 1  # the map frozen at generation 1 ("m1"); view 2 also by one frozen at 2 ("m2")
+        base[i] = {"m1": m.full(i)}
+        held = [("m1", base[i]["m1"], 1)]
+        if i == 2:
+            m.generation = 2
+            base[i]["m2"] = m.full(i)
+            held.append(("m2", base[i]["m2"], 2))
+        m.generation = 2 + i
+        q.add_view(i, 0.5 * i, _pose(i), K, obs[i], depth[i], masks[i], (m.full(i), 2 + i), baselines=held)
+    q.add_view(3, 1.5, _pose(3), K, obs[3], depth[3], masks[3])  # no baseline held
+    m.generation = 9
+    q.refresh(m.render, 9)
+    for iid in (1, 2):
+        got = q.quality(iid, generation=9)
+        assert len(got.view_scores) == 4
+        for s in got.view_scores:
+            mask = dict(masks[s.view])[iid]
+            want = base.get(s.view, {})
+            assert [b.key for b in s.baselines] == sorted(want)
+            for b in s.baselines:
+                ref, _ = masked_sse(want[b.key], obs[s.view], mask)
+                assert b.sse == pytest.approx(ref, rel=1e-12) and b.generation == int(b.key[1])
+    # a merge: one baseline colour per pixel of the union
+    q2 = QualityTracker(window=8, min_pixels=10)
+    a = np.zeros((H, W), bool)
+    a[:, :5] = True
+    b = np.zeros((H, W), bool)
+    b[:, 3:] = True
+    m.generation = 1
+    img = m.full(2)
+    q2.add_view(2, 1.0, _pose(2), K, obs[2], depth[2], [(1, a), (2, b)], baselines=[("m1", img, 1)])
+    q2.merge(2, 1)
+    q2.refresh(m.render, 3)
+    (s,) = q2.quality(1, generation=3).view_scores
+    ref, n = masked_sse(img, obs[2], a | b)
+    assert s.pixels == n and len(s.baselines) == 1 and s.baselines[0].sse == pytest.approx(ref, rel=1e-12)
+    q2.forget(1)
+    assert q2.views() == []
+    with pytest.raises(SemanticsInputError) as e:
+        q.add_view(9, 9.0, _pose(9), K, obs[0], depth[0], masks[0], baselines=[("m1", obs[0][:, :4], 0)])
+    assert e.value.field == "baselines[0]"
+    with pytest.raises(SemanticsInputError) as e:
+        q.add_view(9, 9.0, _pose(9), K, obs[0], depth[0], masks[0], baselines=[("", obs[0], 0)])
+    assert e.value.field == "baselines[0]"
