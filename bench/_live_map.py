@@ -17,7 +17,8 @@ so the quality numbers measure the map, not a detector. Quality is the mapper's 
 the object, pooled over its up to 8 viewpoint-diverse segmented views. The live mapper's objects have its
 own ids; each is matched to a ground-truth layout object (same label, nearest centre) and through the
 corpus's ``gt_of`` to the benchmark scene's objects, whose ``quality`` / ``coverage`` it then sets
-(``reset`` first clears the corpus's recorded quality: an object the live map never measured has none).
+(``reset`` first clears the corpus's recorded quality: an object the live map never measured has none; an
+object no live object is any more, merged into a neighbour or removed, has none again: ``synced_objects``).
 """
 
 from __future__ import annotations
@@ -189,6 +190,30 @@ def match_layout(objects: tuple[SceneObject, ...], layout: SceneLayout) -> dict[
     return out
 
 
+def synced_objects(
+    objects: tuple[SceneObject, ...],
+    live_objects: tuple[SceneObject, ...],
+    layout: SceneLayout,
+    gt_of: dict[int, int | None],
+) -> tuple[SceneObject, ...]:
+    """The benchmark scene's ``objects`` with each ground-truth object's ``quality`` / ``coverage`` from the
+    active live object that is it now (``match_layout``), and with none when no live object is it now
+    (never seen, or its live instance was merged into a neighbour's or removed since: a number kept from a
+    live instance that no longer exists is not the live map's, and made such an object a re-observation
+    target that no mission could re-measure). Objects without a ground-truth id keep theirs."""
+    by_layout = match_layout(live_objects, layout)
+    out = []
+    for o in objects:
+        lid = gt_of.get(o.id)
+        if lid is None:
+            out.append(o)
+            continue
+        m = by_layout.get(lid)
+        q, c = (ObjectQuality(), 0.0) if m is None else (m.quality, m.coverage)
+        out.append(o.model_copy(update={"quality": q, "coverage": c}))
+    return tuple(out)
+
+
 class ProjectMap:
     """The project's live mapper over ``stream`` in its own thread, publishing into a private store;
     ``sync`` copies the newest live version's per-object quality onto the benchmark's scene."""
@@ -277,27 +302,19 @@ class ProjectMap:
 
     def sync(self, store: SceneStoreAPI, scene_id: str) -> SceneModel | None:
         """When the live mapper published a newer version: the benchmark scene's next version with every
-        matched object's quality / coverage from it (the others keep theirs). Returns it (None: nothing new)."""
+        ground-truth object's quality / coverage from it (``synced_objects``: none for an object no live
+        object is now). Returns it (None: nothing new)."""
         if self.handle.error is not None:
             raise self.handle.error
         live = self.latest()
         if live is None or live.version <= self.synced_version:
             return None
         self.synced_version = live.version
-        by_layout = match_layout(live.active_objects, self.layout)
         last = store.latest(scene_id)
-        objs = []
-        for o in last.objects:
-            lid = self.gt_of.get(o.id)
-            m = by_layout.get(lid) if lid is not None else None
-            if m is None:
-                objs.append(o)
-                continue
-            objs.append(o.model_copy(update={"quality": m.quality, "coverage": m.coverage}))
         upd: dict[str, Any] = {
             "version": last.version + 1,
             "timestamp": last.timestamp + 1.0,
-            "objects": tuple(objs),
+            "objects": synced_objects(last.objects, live.active_objects, self.layout, self.gt_of),
         }
         fused = self.fused_until(live)
         if live.robot is not None and fused is not None:

@@ -84,6 +84,10 @@ class MissionBrief:
     scene_id: str | None
     started_at: float
 
+    @property
+    def active(self) -> bool:
+        return self.state in MISSION_ACTIVE
+
 
 def mission_brief(
     proposal_id: str,

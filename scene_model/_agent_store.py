@@ -471,20 +471,31 @@ class AgentStateStore:
         out = self._missions(clause, args)
         return [m for m in out if states is None or m.state in states]
 
-    def active_missions(self, kind: str | None = None, scene_id: str | None = None) -> list[MissionBrief]:
+    def active_missions(
+        self, kind: str | None = None, scene_id: str | None = None, *, ended_within_s: float = 0.0
+    ) -> list[MissionBrief]:
         """The missions that have not ended (``accepted``, ``running``), oldest first, as briefs (kind,
-        target ids, the scene of their proposal), optionally only of ``kind`` and of ``scene_id``. One read
-        of the active rows (an ended mission's body is not read); a body that is not a mission's JSON is
-        skipped. For readers outside the tools (the live mapper polls it)."""
+        target ids, the scene of their proposal), optionally only of ``kind`` and of ``scene_id``.
+        ``ended_within_s`` > 0: also those that ended within that many seconds of the newest mission
+        update in the store (the tools' clock, whatever it is: no comparison with the reader's), so a
+        reader that polls sees a short mission that started and ended between two of its polls. One read
+        of those rows; a body that is not a mission's JSON is skipped. For readers outside the tools (the
+        live mapper polls it)."""
+        if not (ended_within_s >= 0.0 and ended_within_s < float("inf")):
+            raise ValueError(f"ended_within_s must be finite and >= 0, got {ended_within_s}")
         marks = ", ".join(f":s{i}" for i in range(len(MISSION_ACTIVE)))
         args: dict[str, Any] = {f"s{i}": s for i, s in enumerate(MISSION_ACTIVE)}
+        recent = ""
+        if ended_within_s > 0.0:
+            recent = " OR m.updated_at >= (SELECT MAX(updated_at) FROM agent_mission) - :w"
+            args["w"] = ended_within_s
         with mapped_db_errors("read active missions"), self._rd() as conn:
             rows = conn.execute(
                 text(
                     "SELECT m.proposal_id, m.mission_id, m.robot_id, m.state, m.started_at, m.body_json, "
                     "p.scene_id FROM agent_mission m LEFT JOIN agent_proposal p ON "
                     "m.proposal_id = 'p' || CAST(p.id AS TEXT) "
-                    f"WHERE m.state IN ({marks}) ORDER BY m.started_at, m.proposal_id"
+                    f"WHERE m.state IN ({marks}){recent} ORDER BY m.started_at, m.proposal_id"
                 ),
                 args,
             ).all()

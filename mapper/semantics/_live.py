@@ -467,7 +467,7 @@ def _baseline_watch(
             return None, None
         missions = own
     scene = cfg.baselines.scene_id or cfg.publish.scene_id
-    return ReinspectBaselines(sem, missions, scene, cfg.baselines), own
+    return ReinspectBaselines(sem, missions, scene, cfg.baselines, limit=cfg.semantics.quality_baselines), own
 
 
 class _Empty:

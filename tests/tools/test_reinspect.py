@@ -370,8 +370,9 @@ def test_the_report_scores_new_views_by_the_missions_baseline(room_store: SceneS
 
 def test_the_mapper_reads_the_running_reinspect_missions_from_the_store(tmp_path: Path) -> None:
     """The channel to a mapper in another process: the tools' missions in the store's agent tables, read
-    through ``AgentStateStore.active_missions`` on a connection of its own (the tools' MissionInfo JSON
-    read as a brief: kind, targets, the proposal's scene); ended missions are not listed."""
+        through ``AgentStateStore.active_missions`` on a connection of its own (the tools' MissionInfo JSON
+        read as a brief: kind, targets, the proposal's scene); ended missions are not listed, unless they ended
+    within ``ended_within_s`` of the newest update."""
     from scene_fixture import publish
 
     from scene_model import AgentStateStore, open_store
@@ -394,6 +395,11 @@ def test_the_mapper_reads_the_running_reinspect_missions_from_the_store(tmp_path
         assert reader.active_missions("patrol", scene) == []
         _drive(ctx, mid)
         assert reader.active_missions("reinspect", scene) == []
+        # a poller also asks for what ended a moment ago (on the tools' clock): a mission between two polls
+        (ended,) = reader.active_missions("reinspect", scene, ended_within_s=1.0)
+        assert (ended.proposal_id, ended.state, ended.active) == (pid, "arrived", False)
+        with pytest.raises(ValueError):
+            reader.active_missions("reinspect", scene, ended_within_s=-1.0)
     finally:
         reader.close()
         store.close()

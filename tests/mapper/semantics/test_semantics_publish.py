@@ -571,8 +571,10 @@ def test_the_live_loop_holds_a_baseline_while_a_reinspect_mission_runs_in_the_st
     """The tools' side in another connection (as ``cogreal serve`` beside ``cogreal map ros2``): a
     reinspect mission recorded in the store's agent tables makes the live loop hold a baseline of its map
     before the next frame (keyed by the mission's proposal id, at the frames fused so far), published with
-    every view taken while it runs; a patrol and another scene's mission do not; once the mission ended
-    (and ``linger_s`` passed) it is released. Fails without the watch."""
+    every view taken while it runs; one that started and ended between two frames gets one too (its last
+    frames are still to be fused); a patrol, another scene's mission and one that had ended before the
+    loop started do not; once a mission ended (and ``linger_s`` passed) its baseline is released. Fails
+    without the watch."""
     from mapper.semantics._live import resolve_source
     from scene_model import AgentStateStore, MissionWrite
 
@@ -588,33 +590,34 @@ def test_the_live_loop_holds_a_baseline_while_a_reinspect_mission_runs_in_the_st
     )
     open_store(sqlite_url).close()  # the schema first (two first opens of a file race)
     tools = AgentStateStore(sqlite_url)  # the tool server's connection
-    fed = _Fed(resolve_source(None, cfg))
-    handle = start_live_mapping(fed, sqlite_url, cfg)
+    pids: dict[str, str] = {}
 
-    def mission(scene: str, kind: str, state: str, mid: str) -> str:
-        rec = tools.get_proposal(mid_to_pid[mid]) if mid in mid_to_pid else None
-        if rec is None:
+    def mission(mid: str, state: str, t: float, scene: str = "default", kind: str = "reinspect") -> str:
+        if mid not in pids:
             rec, _ = tools.create_proposal(
-                scene_id=scene, session_id=mid, scene_version=1, created_at=1.0, expires_at=1e12,
+                scene_id=scene, session_id=mid, scene_version=1, created_at=t, expires_at=1e12,
                 message="", body={},
             )  # fmt: skip
-            mid_to_pid[mid] = rec.proposal_id
-        pid = rec.proposal_id
-        tools.record_mission(
-            MissionWrite(pid, mid, "robot", "sim", "w", state, None, _mission_body(pid, mid, kind, 3)), 2.0
-        )
+            pids[mid] = rec.proposal_id
+        pid = pids[mid]
+        body = _mission_body(pid, mid, kind, 3)
+        tools.record_mission(MissionWrite(pid, mid, "robot", "sim", "w", state, None, body), t)
         return pid
 
-    mid_to_pid: dict[str, str] = {}
+    mission("m-old", "arrived", 1.0)  # ended before the mapper started: not its business
+    fed = _Fed(resolve_source(None, cfg))
+    handle = start_live_mapping(fed, sqlite_url, cfg)
     try:
         fed.feed(4)
         fed.wait_taken(4)  # frames 0..3 mapped
-        mission("other-scene", "reinspect", "running", "m0")
-        mission("default", "patrol", "running", "m1")
-        pid = mission("default", "reinspect", "accepted", "m2")
+        mission("m0", "running", 2.0, scene="other-scene")
+        mission("m1", "running", 2.0, kind="patrol")
+        p2 = mission("m2", "accepted", 2.0)
         fed.feed(8)
-        fed.wait_taken(8)  # frames 4..7 mapped with the baseline held
-        mission("default", "reinspect", "arrived", "m2")
+        fed.wait_taken(8)  # frames 4..7 mapped with m2's baseline held
+        mission("m2", "arrived", 3.0)
+        p3 = mission("m3", "accepted", 3.0)  # a short one: started and ended before the next frame
+        mission("m3", "arrived", 3.1)
         fed.feed(14)
         res = handle.join(120)
     finally:
@@ -622,17 +625,21 @@ def test_the_live_loop_holds_a_baseline_while_a_reinspect_mission_runs_in_the_st
         handle.stop()
         tools.close()
     assert res is not None and res.frames == 14
-    assert res.baselines_held == {pid: 4} and res.baseline_renders >= 4 and res.baseline_errors == 0
+    assert res.baselines_held == {p2: 4, p3: 8} and res.baseline_renders >= 5 and res.baseline_errors == 0
     st = open_store(sqlite_url)
     try:
         seen = 0
         for o in st.latest().active_objects:
             for s in o.quality.view_scores:
-                if s.view < 4 or s.view >= 10:  # before the mission / released (linger 0: by frame 10)
-                    assert s.baselines == (), s.view
-                elif 4 <= s.view < 8:
-                    assert [(b.key, b.generation) for b in s.baselines] == [(pid, 4)]
+                got = sorted((b.key, b.generation) for b in s.baselines)
+                if 4 <= s.view < 8:
+                    assert got == [(p2, 4)], s.view
                     seen += 1
+                elif s.view == 8:  # m2 ended at this frame's poll (lingers until the next), m3 seen ended
+                    assert got == sorted([(p2, 4), (p3, 8)])
+                    seen += 1
+                else:  # before the missions / released (linger 0: at the next frame's poll)
+                    assert got == [], s.view
         assert seen >= 2
     finally:
         st.close()
