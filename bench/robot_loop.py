@@ -37,7 +37,8 @@ PSNR before vs after: different views), ``reobs_new_views_baseline`` / ``reobs_n
 new views scored before by the mission's baseline, the map the live mapper froze when it saw the mission
 start in the tools' agent state, / by their prediction), ``reobs_outcomes`` (report outcome / refusal ->
 count), ``reobs``
-(one row per request; ``views``: each view of the object's window after the mission with its PSNR before
+(one row per request; a refused one carries the reply, ``refusal``, and the robot's pose then, ``robot``;
+``views``: each view of the object's window after the mission with its PSNR before
 and after, ``bench/reinspect_views.py``), ``store`` (the run's store, left in a temporary directory), ``live_map``
 (the live mapper's frames, versions, objects, segmenter and, over ROS 2, ingest counters),
 ``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start).
@@ -268,6 +269,7 @@ def run(
     trail_collisions = 0
     reobs: list[dict[str, Any]] = []
     reobs_outcomes: dict[str, int] = {}
+    refusals: list[str] = []  # the reply of each refused request
 
     def request(c: TestClient, text: str) -> tuple[str, Any]:
         """Say ``text``; accept its proposal as two operators at once; follow the mission to its end.
@@ -281,6 +283,7 @@ def run(
             gate_pol = ((r.get("gate") or {}).get("refuse") or {}).get("policy")
             if os.environ.get("ROBOT_LOOP_DEBUG"):
                 print(text, "->", d, r.get("error"), r.get("reply", "")[:160], file=sys.stderr)
+            refusals.append(str(r.get("reply") or d.get("reason") or "")[:400])  # why, for the row
             return ("refused:no_path" if "no_path" in (pol, gate_pol) else "other"), None
         pid = prop["proposal_id"]
         got: list[dict[str, Any]] = []
@@ -370,6 +373,9 @@ def run(
                 what, m = request(c, f"reinspect object {sid}")
                 row: dict[str, Any] = {"object_id": sid, "request": what, "before_wait_s": before_wait}
                 if what != "mission":
+                    row["refusal"] = refusals[-1] if refusals else None
+                    p = gw.pose()
+                    row["robot"] = None if p is None else [round(p.x, 3), round(p.y, 3), round(p.yaw, 3)]
                     reobs_outcomes[what] = reobs_outcomes.get(what, 0) + 1
                     reobs.append(row)
                     continue

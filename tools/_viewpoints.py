@@ -14,8 +14,10 @@ Candidates are taken cheapest first: the cost is the standoff's distance from th
 robot's side for the first view, then evenly around the object); later views keep
 ``min_separation_deg`` from earlier ones. So an object against a wall is viewed from its free side, and
 an object boxed in at the mission's standoff is viewed from nearer or farther where the camera still
-resolves it. Raises ``NoFreeGoalError`` (no free pose that sees the object) or ``NoPathError`` (free
-views exist but none is reachable).
+resolves it. When no direction gives a view, twice and then four times as many directions are tried
+before refusing (a narrow free stretch of floor otherwise depends on where the robot stands). Raises
+``NoFreeGoalError`` (no free pose that sees the object) or ``NoPathError`` (free views exist but none is
+reachable).
 """
 
 from __future__ import annotations
@@ -148,7 +150,50 @@ def viewpoints(
     field: str = "target_ids",
     accept: Callable[[Pose2D], bool] | None = None,
 ) -> list[Viewpoint]:
-    """Up to ``count`` views of ``target`` (at least one, else ``NoFreeGoalError`` / ``NoPathError``)."""
+    """Up to ``count`` views of ``target`` (at least one, else ``NoFreeGoalError`` / ``NoPathError``).
+
+    The directions are ``ViewpointConfig.directions`` evenly around the object, counted from the robot's
+    side; when none of them gives a view, the search is repeated with twice and four times as many (the
+    same standoffs) before refusing: a free, reachable stretch of floor narrower than the step between two
+    directions was found or missed depending on where the robot stood (the living room's backpack was
+    refused ``no_path`` from one in ten bearings)."""
+    counts = {"free": 0, "unreachable": 0}
+    for refine in _REFINE:
+        got = _search(target, preferred_m, view, config, start, count, accept, refine, counts)
+        if got:
+            return got
+    standoffs = standoff_range(target, preferred_m, config.viewpoints)
+    lo, hi = standoffs[0], standoffs[-1]
+    n = config.viewpoints.directions * _REFINE[-1]
+    if counts["unreachable"]:
+        raise NoPathError(
+            f"object {target.id} ({target.label}) has {counts['unreachable']} free viewpoints {lo:.1f}-{hi:.1f} m "
+            f"from it (in up to {n} directions), but the robot has no collision-free path to any of them",
+            field=field,
+        )
+    raise NoFreeGoalError(
+        f"no free floor pose {lo:.1f}-{hi:.1f} m from object {target.id} ({target.label}) in {n} "
+        "directions from which the camera sees it",
+        field=field,
+    )
+
+
+_REFINE = (1, 2, 4)  # direction counts tried, as multiples of ViewpointConfig.directions
+
+
+def _search(
+    target: SceneObject,
+    preferred_m: float,
+    view: SceneView,
+    config: ToolConfig,
+    start: Pose2D | None,
+    count: int,
+    accept: Callable[[Pose2D], bool] | None,
+    refine: int,
+    counts: dict[str, int],
+) -> list[Viewpoint]:
+    """The views ``viewpoints`` takes with ``refine`` times the configured directions (``counts``: free /
+    unreachable candidates seen, summed over the calls; each pose is counted once)."""
     vc = config.viewpoints
     cam = vc.camera
     cx, cy = target.centroid[0], target.centroid[1]
@@ -158,9 +203,9 @@ def viewpoints(
     r = config.safety.robot_radius_m
     eye_z = view.scene.bounds.floor_z + cam.height_m
     standoffs = standoff_range(target, preferred_m, vc)
-    dirs = [base + 2 * math.pi * k / vc.directions for k in range(vc.directions)]
+    nd = vc.directions * refine
+    dirs = [base + 2 * math.pi * k / nd for k in range(nd)]
     memo: dict[tuple[int, int], Viewpoint | str] = {}
-    counts = {"free": 0, "unreachable": 0}
 
     def evaluate(i: int, k: int) -> Viewpoint | str:
         """The view at standoff i, direction k, or why not (blocked / unreachable / unseen)."""
@@ -179,10 +224,12 @@ def viewpoints(
             if not sees((x, y, eye_z), yaw, target, occluders, cam):
                 out = "unseen"
             else:
-                counts["free"] += 1
+                # each pass doubles the directions: its even ones were the previous passes' (counted there)
+                fresh = refine == 1 or k % 2 == 1
+                counts["free"] += fresh
                 pose = Pose2D(x=x, y=y, yaw=yaw)
                 if accept is not None and not accept(pose):
-                    counts["unreachable"] += 1
+                    counts["unreachable"] += fresh
                     out = "unreachable"
                 else:
                     out = Viewpoint(pose=pose, standoff_m=s)
@@ -195,7 +242,7 @@ def viewpoints(
         order = sorted(
             (abs(standoffs[i] - preferred_m) + vc.angle_weight_m_per_rad * _angle(dirs[k], ideal), i, k)
             for i in range(len(standoffs))
-            for k in range(vc.directions)
+            for k in range(nd)
             if all(_angle(dirs[k], dirs[j]) >= math.radians(vc.min_separation_deg) - 1e-9 for j, _ in chosen)
         )
         for _, i, k in order:
@@ -207,17 +254,4 @@ def viewpoints(
                 break
         else:
             break  # no further view keeps its distance from the ones taken
-    if chosen:
-        return [v for _, v in chosen]
-    lo, hi = standoffs[0], standoffs[-1]
-    if counts["unreachable"]:
-        raise NoPathError(
-            f"object {target.id} ({target.label}) has {counts['unreachable']} free viewpoints {lo:.1f}-{hi:.1f} m "
-            "from it, but the robot has no collision-free path to any of them",
-            field=field,
-        )
-    raise NoFreeGoalError(
-        f"no free floor pose {lo:.1f}-{hi:.1f} m from object {target.id} ({target.label}) in {vc.directions} "
-        "directions from which the camera sees it",
-        field=field,
-    )
+    return [v for _, v in chosen]

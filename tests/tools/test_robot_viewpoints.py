@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from scene_model import AABB, RobotPose, SceneBounds, SceneModel, SceneObject, SceneStore, open_store
-from tools import ProposalResult, ToolContext, execute
+from tools import ProposalResult, ToolConfig, ToolContext, execute
 from tools._boxes import footprint_distance
 from tools._config import CameraSpec, ViewpointConfig
 from tools._types import Pose2D
@@ -256,3 +256,53 @@ def test_views_stand_on_free_cells_of_the_robots_component(tmp_path: Path) -> No
                     assert grid.is_free(cell) and int(grid.labels[cell]) == home, (oid, start, w.pose)
     finally:
         store.close()
+
+
+def test_a_narrow_free_stretch_is_found_from_every_bearing() -> None:
+    """The corpus living room's backpack (against the north wall) is seen only from a narrow stretch of
+    the robot's floor 1.8 m away. The directions tried are counted from the robot's side, so with 36 of
+    them (10 degrees apart) that stretch fell between two directions from about one start bearing in ten
+    and the mission was refused ``no_path`` (seen in the robot loop on sim and ROS 2). Finer directions
+    are tried before refusing: a view from every bearing. Fails on the old planner."""
+    import tools._viewpoints as vp
+    from tools._errors import NoFreeGoalError, NoPathError
+    from tools._planning import grid_for
+    from tools._view import SceneView
+
+    root = Path(__file__).resolve().parents[2]
+    lines = (root / "eval_corpus" / "scenes" / "living_room" / "versions.jsonl").read_text().splitlines()
+    view = SceneView(SceneModel.model_validate_json([x for x in lines if x.strip()][-1]))
+    cfg = ToolConfig()  # the robot loop's planner (FAST's coarser grid has other stretches)
+    grid = grid_for(view, cfg)
+    home = int(grid.labels[grid.cell(3.0, 1.0)])  # the floor the robot drives on
+
+    def on_home(p: Pose2D) -> bool:
+        c = grid.cell(p.x, p.y)
+        return grid.is_free(c) and int(grid.labels[c]) == home
+
+    bag = view.by_id[9]
+    cx, cy = bag.centroid[0], bag.centroid[1]
+
+    def refused(bearings: range, first: bool = False) -> list[int]:
+        out: list[int] = []
+        for deg in bearings:
+            if first and out:
+                break
+            a = math.radians(deg)
+            start = Pose2D(x=cx + 3 * math.cos(a), y=cy + 3 * math.sin(a), yaw=0.0)
+            try:
+                got = vp.viewpoints(bag, 0.9, view, cfg, start, count=3, accept=on_home)
+            except (NoPathError, NoFreeGoalError):
+                out.append(deg)
+                continue
+            assert got and all(on_home(v.pose) for v in got)
+            assert all(vp.sees((v.pose.x, v.pose.y, 1.0), v.pose.yaw, bag, [], CAM) for v in got)
+        return out
+
+    assert refused(range(0, 360, 3)) == []
+    old = vp._REFINE
+    try:
+        vp._REFINE = (1,)  # the directions of the old planner only: some bearings miss the stretch
+        assert refused(range(0, 360, 3), first=True)
+    finally:
+        vp._REFINE = old
