@@ -99,6 +99,8 @@ def one_pass(
     max_fps: float | None = None,
     beacon: bool = False,
     clients_nice: int = 0,
+    render_nice: int = 19,
+    overlay_period_s: float = 0.1,
 ) -> dict[str, Any]:
     from live_http import serve_in_thread
 
@@ -124,6 +126,8 @@ def one_pass(
             render_in=render_in,  # type: ignore[arg-type]
             render_idle=idle,
             max_fps=max_fps,
+            render_nice=render_nice,
+            overlay_period_s=overlay_period_s,
             ingest_beacon=None if light is None else str(light.path),
         )
         load0 = os.getloadavg()[0]
@@ -137,6 +141,7 @@ def one_pass(
                 res: dict[str, Any] = {}
 
                 def done(mapper: Any) -> None:
+                    res["threads"] = _cpu_by_thread()  # while the mapper's threads are alive
                     t = mapper.timings
                     res["ingest_s"] = t.tracking_s + t.fusion_s + t.submit_s
                     res["frames_fused"] = t.frames
@@ -147,11 +152,12 @@ def one_pass(
                     res["result"] = run_live_mapping(data, db, config=cfg, on_done=done, beacon=light)
 
                 th = threading.Thread(target=run, name="live-mapping")
-                cpu0 = _cpu_by_role()
+                cpu0, thr0 = _cpu_by_role(), _cpu_by_thread()
                 th.start()
                 th.join()
                 cpu1 = _cpu_by_role()
                 got["cpu_s"] = {k: round(cpu1.get(k, 0.0) - cpu0.get(k, 0.0), 3) for k in cpu1}
+                got["host_threads_cpu_s"] = _thread_delta(thr0, res.get("threads", {}))
                 if "result" not in res:
                     raise RuntimeError("the live mapping failed")
                 r = res["result"]
@@ -173,6 +179,36 @@ def one_pass(
         if light is not None:
             light.close()
     return got
+
+
+def _cpu_by_thread() -> dict[str, tuple[str, int, float]]:
+    """This process's threads: tid -> (name, nice, CPU seconds so far), from /proc (Linux; else empty); a
+    Python thread by its ``threading`` name, a native one (torch's, numba's, Open3D's pools) by ``comm``."""
+    out: dict[str, tuple[str, int, float]] = {}
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    named = {str(t.native_id): t.name for t in threading.enumerate() if t.native_id is not None}
+    for d in Path("/proc/self/task").glob("*") if Path("/proc/self/task").is_dir() else ():
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            stat = (d / "stat").read_text()
+            fields = stat[stat.rindex(")") + 2 :].split()
+            # after the name: state(0) ... utime(11) stime(12) ... nice(16)
+            cpu = (int(fields[11]) + int(fields[12])) / tick
+            name = named.get(d.name) or "native:" + stat[stat.index("(") + 1 : stat.rindex(")")]
+            out[d.name] = (name, int(fields[16]), cpu)
+    return out
+
+
+def _thread_delta(
+    a: dict[str, tuple[str, int, float]], b: dict[str, tuple[str, int, float]]
+) -> dict[str, float]:
+    """CPU seconds per (thread name, nice) between two ``_cpu_by_thread`` readings (threads summed)."""
+    out: dict[str, float] = {}
+    for tid, (name, nice, cpu) in b.items():
+        d = cpu - a.get(tid, (name, nice, 0.0))[2]
+        if d > 0.005:
+            key = f"{name}@nice{nice}"
+            out[key] = round(out.get(key, 0.0) + d, 3)
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 def _cpu_by_role() -> dict[str, float]:
@@ -208,12 +244,14 @@ def bench_ingest(
     max_fps: float | None = None,
     beacon: bool = False,
     clients_nice: int = 0,
+    render_nice: int = 19,
+    overlay_period_s: float = 0.1,
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
     warm = Prerendered(min(frames, 60))
     one_pass(
-        True, warm, pace, render_in, idle, max_fps, beacon, clients_nice
+        True, warm, pace, render_in, idle, max_fps, beacon, clients_nice, render_nice, overlay_period_s
     )  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
@@ -221,7 +259,18 @@ def bench_ingest(
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(with_clients, data, pace, render_in, idle, max_fps, beacon, clients_nice)
+            p = one_pass(
+                with_clients,
+                data,
+                pace,
+                render_in,
+                idle,
+                max_fps,
+                beacon,
+                clients_nice,
+                render_nice,
+                overlay_period_s,
+            )
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -251,6 +300,8 @@ def bench_ingest(
             "stereo_max_fps": max_fps,
             "stereo_ingest_beacon": beacon,
             "clients_nice": clients_nice,
+            "stereo_render_nice": render_nice,
+            "stereo_overlay_period_s": overlay_period_s,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

@@ -571,6 +571,15 @@ def main() -> int:
         "--clients-nice", type=int, default=0,
         help="ingest: run the stand-in headset this many nice steps below the host (0: the host's priority)",
     )  # fmt: skip
+    ap.add_argument(
+        "--stereo-render-nice",
+        type=int,
+        default=19,
+        help="ingest: StereoSettings.render_nice (0-19; its default 19)",
+    )
+    ap.add_argument(
+        "--stereo-overlay-period", type=float, default=0.1, help="ingest: StereoSettings.overlay_period_s"
+    )
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -600,6 +609,8 @@ def main() -> int:
                 args.stereo_max_fps,
                 beacon=args.stereo_beacon,
                 clients_nice=args.clients_nice,
+                render_nice=args.stereo_render_nice,
+                overlay_period_s=args.stereo_overlay_period,
             )
         )
     if "rsis_py" in parts:

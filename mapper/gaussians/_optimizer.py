@@ -25,6 +25,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from .._fusion import TSDFFusion
+from .._threads import background_priority
 from ..datasets._frame import F32, F64, U8, Intrinsics
 from ._adam import RowAdam
 from ._model import GaussianModel
@@ -230,6 +231,9 @@ class GaussianMapper:
             self.process_pending()
 
     def _run(self) -> None:
+        # background work (mapper._threads): the ingest thread gets the cores first, and the raster pool's
+        # threads this thread starts inherit the lower priority
+        background_priority()
         torch.set_num_threads(self.config.threads)
         while not self._stop.is_set():
             did = self.process_pending(max_views=1)

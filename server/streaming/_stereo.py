@@ -159,7 +159,7 @@ class StereoRenderer:
         width: int,
         height: int,
         quality: int = 80,
-        render_nice: int = 10,
+        render_nice: int = 19,
         beacon: BeaconLink | None = None,
     ) -> None:
         self.store = store

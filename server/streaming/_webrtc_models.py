@@ -27,9 +27,10 @@ class StereoSettings(BaseModel):
     max_buffered: int = Field(default=1_000_000, ge=65536, description="bytes queued before frames skip")
     connect_timeout_s: float = Field(default=30.0, gt=0, description="a session not connected by then closes")
     render_nice: int = Field(
-        default=10, ge=0, le=19,
-        description="nice steps of the host's render thread: it yields the cores to the mapper's ingest "
-        "(as the mapper's own background threads do; 0: the server's priority)",
+        default=19, ge=0, le=19,
+        description="nice steps of the host's render process (or thread): below the mapper's ingest and "
+        "below its own background work (the optimiser, the semantic layer: 10 steps down), so on a host "
+        "that maps the eyes take what the map leaves (0: the server's priority)",
     )  # fmt: skip
     max_fps: float | None = Field(
         default=None, gt=0, le=240, allow_inf_nan=False,
