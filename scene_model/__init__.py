@@ -64,7 +64,14 @@ from ._splats import DELTA_TYPE, SPLATS_TYPE, DeltaHeader, SplatsHeader, record_
 from ._store import DEFAULT_URL, SceneStore, open_store
 from ._synthetic import evolve_snapshot, make_snapshot
 from ._tables import STORE_SCHEMA_VERSION
-from ._watch import PublishWatcher, unwatch_publishes, watch_publishes
+from ._watch import (
+    ArtifactWatcher,
+    PublishWatcher,
+    unwatch_artifacts,
+    unwatch_publishes,
+    watch_artifacts,
+    watch_publishes,
+)
 
 __all__ = [
     "AABB",
@@ -81,6 +88,7 @@ __all__ = [
     "AgentStateStore",
     "Artifact",
     "ArtifactInfo",
+    "ArtifactWatcher",
     "BaselineScore",
     "ColorAttribute",
     "DeltaHeader",
@@ -144,7 +152,9 @@ __all__ = [
     "record_bytes",
     "scene_model_json_schema",
     "srgb_to_lab",
+    "unwatch_artifacts",
     "unwatch_publishes",
+    "watch_artifacts",
     "watch_publishes",
     "with_attributes",
 ]

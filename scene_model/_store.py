@@ -48,7 +48,7 @@ from ._resolution import resolve_reference
 from ._resolve import Resolution, ResolveMode
 from ._retention import check_keep_last, compact_scene, postgres_bytes, sqlite_bytes
 from ._tables import OPEN_END, STORE_SCHEMA_VERSION, ObjectStateRow, VersionRow, table_of
-from ._watch import announce
+from ._watch import announce, announce_artifact
 
 DEFAULT_URL = "sqlite:///cogreal.db"
 _ROW_CACHE_MAX = 200_000
@@ -510,7 +510,9 @@ class SceneStore:
         check_artifact(kind, data, content_type)
         with mapped_db_errors("put_artifact"), self._write_tx(scene_id) as conn:
             self._require_version(conn, scene_id, version, "version")
-            return write_artifact(conn, scene_id, version, kind, data, content_type, keep)
+            info = write_artifact(conn, scene_id, version, kind, data, content_type, keep)
+        announce_artifact(self.url, scene_id, kind, version)  # after the commit (scene_model._watch)
+        return info
 
     def get_artifact(
         self, kind: str, version: int | None = None, scene_id: str = "default"

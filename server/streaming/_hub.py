@@ -25,7 +25,15 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from mapper.gaussians import SplatState
-from scene_model import Artifact, DeltaHeader, SceneStoreAPI, SnapshotValidationError, SplatsHeader
+from scene_model import (
+    Artifact,
+    DeltaHeader,
+    SceneStoreAPI,
+    SnapshotValidationError,
+    SplatsHeader,
+    unwatch_artifacts,
+    watch_artifacts,
+)
 
 from .._errors import BadRequestError
 from ._mesh_blocks import MeshBlocks, block_m_of, mesh_frame, split_mesh
@@ -37,6 +45,7 @@ from ._resident import Ranked, choose, decode_state, subset_delta, subset_snapsh
 FRAME = struct.Struct("<BBHIId")
 KIND_SNAPSHOT, KIND_DELTA, KIND_MESH = 1, 2, 3
 KIND_RESIDENT = 4  # queued only (never on the wire): send the delta to the client's newest choice
+STREAMED = frozenset({"splats", "splat_delta", "mesh"})  # the artefact kinds the hub reads
 
 
 class StreamSettings(BaseModel):
@@ -45,6 +54,11 @@ class StreamSettings(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     poll_s: float = Field(default=0.1, gt=0, le=10, description="how often the store is read")
+    fallback_poll_s: float = Field(
+        default=1.0, gt=0, le=60,
+        description="how often it is read once a writer in this process announces its artefacts (they "
+        "wake the reader at once; this is for a writer elsewhere)",
+    )  # fmt: skip
     client_queue: int = Field(default=16, ge=1, le=4096, description="frames queued per client")
     max_clients: int = Field(default=32, ge=1, description="stream connections at once, all tokens")
     max_per_principal: int = Field(default=4, ge=1, description="stream connections per token")
@@ -151,6 +165,7 @@ class SplatHub:
         self._mesh_full = b""  # frame bodies: the whole newest mesh, and the blocks changed since _mesh_prev
         self._mesh_delta: bytes | None = None
         self.broken_chains = 0
+        self.polls = 0  # store reads (poll_once) so far
         self._task: asyncio.Task[None] | None = None
         self._wake = asyncio.Event()
 
@@ -179,12 +194,35 @@ class SplatHub:
 
     # -- polling -------------------------------------------------------------------------------------
     async def run(self) -> None:
-        while self.clients:
-            try:
-                await anyio.to_thread.run_sync(self.poll_once)
-            except SnapshotValidationError:
-                self.broken_chains += 1  # a malformed artefact: skip it, keep serving the last good one
-            await asyncio.sleep(self.settings.poll_s)
+        """Read the store while anyone is connected: at once when a writer in this process announces one
+        of the streamed artefacts (``scene_model.watch_artifacts``: a mapper in the server's process, as
+        ``cogreal demo`` runs it), else every ``poll_s``; once such an announcement has come, every
+        ``fallback_poll_s`` (a writer in another process). The reads are the server's work for its
+        clients, on the host's cores and under the mapper's GIL: 2 queries ten times a second before."""
+        loop = asyncio.get_running_loop()
+        news = asyncio.Event()
+        url = self.store.url
+
+        def on_artifact(u: str, scene_id: str, kind: str, version: int) -> None:
+            if u == url and scene_id == self.scene_id and kind in STREAMED:
+                loop.call_soon_threadsafe(news.set)
+
+        handle = watch_artifacts(on_artifact)
+        heard = False
+        try:
+            while self.clients:
+                news.clear()  # before the read: an announcement while it reads makes the next one
+                try:
+                    await anyio.to_thread.run_sync(self.poll_once)
+                    self.polls += 1
+                except SnapshotValidationError:
+                    self.broken_chains += 1  # a malformed artefact: skip it, keep serving the last good one
+                wait = self.settings.fallback_poll_s if heard else self.settings.poll_s
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(news.wait(), max(wait, self.settings.poll_s))
+                heard = heard or news.is_set()
+        finally:
+            unwatch_artifacts(handle)
 
     def poll_once(self) -> None:
         """Read what is new in the store (in a worker thread) and hand it to the loop."""

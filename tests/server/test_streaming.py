@@ -178,3 +178,34 @@ def test_a_slow_client_skips_to_the_newest_snapshot(live: Live) -> None:
     sent = asyncio.run(run())
     assert sent[0] == (KIND_SNAPSHOT, firsts[0])
     assert sent[-1][1] == mp.version and (KIND_SNAPSHOT, sent[-1][1]) in sent[1:]
+
+
+@pytest.mark.parametrize("poll_s", [5.0, 0.02])
+def test_the_hub_reads_at_once_when_this_process_writes_an_artefact_and_seldom_after(
+    tmp_path: Path, poll_s: float
+) -> None:
+    """A writer in the server's process (the demo's mapper) announces its artefacts: the hub reads them at
+    once, whatever ``poll_s``, and from then on polls only every ``fallback_poll_s`` (for writers in other
+    processes). Before, it read the store every ``poll_s`` (2 queries, ten times a second by default),
+    the server's work for its stream clients under the mapper's GIL."""
+    app, ctx = make_app(tmp_path)
+    app.state.stream_settings = StreamSettings(poll_s=poll_s, fallback_poll_s=5.0, tick_s=0.3)
+    for live in serve(app, ctx):
+        mp = Mapper(live.ctx.store)
+        mp.publish()
+        with _ws(live) as ws:
+            _auth(ws)
+            m = Mirror()
+            _until(ws, m, mp.version, timeout=3.0)  # a client that joins gets a read at once
+            for _ in range(3):
+                mp.evolve()
+                mp.publish()
+                t0 = time.monotonic()
+                _until(ws, m, mp.version, timeout=2.0)
+                assert time.monotonic() - t0 < 1.5
+            assert m.checksum() == mp.checksum()
+            hub = hub_of(live.app)
+            before = hub.polls
+            time.sleep(0.6)  # nothing written: no announcement, and the fallback is 5 s away
+            assert hub.polls - before <= 1
+        break
