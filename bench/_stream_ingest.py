@@ -101,6 +101,7 @@ def one_pass(
     clients_nice: int = 0,
     render_nice: int = 19,
     overlay_period_s: float = 0.1,
+    stream_fallback_poll_s: float | None = None,
 ) -> dict[str, Any]:
     from live_http import serve_in_thread
 
@@ -108,7 +109,7 @@ def one_pass(
     from mapper.semantics import LiveConfig, run_live_mapping
     from scene_model import open_store
     from server import ServerSettings, create_app
-    from server.streaming import StereoSettings, hub_of
+    from server.streaming import StereoSettings, StreamSettings, hub_of
     from tools import SearchConfig, ToolConfig
 
     cfg = LiveConfig(pace=pace)
@@ -130,6 +131,8 @@ def one_pass(
             overlay_period_s=overlay_period_s,
             ingest_beacon=None if light is None else str(light.path),
         )
+        if stream_fallback_poll_s is not None:  # the 3SLR hub's reads once a writer here announced one
+            app.state.stream_settings = StreamSettings(fallback_poll_s=stream_fallback_poll_s)
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
             proc = _start_clients(url, (centre[0], centre[1], 1.2), clients_nice) if clients else None
@@ -246,12 +249,23 @@ def bench_ingest(
     clients_nice: int = 0,
     render_nice: int = 19,
     overlay_period_s: float = 0.1,
+    stream_fallback_poll_s: float | None = None,
 ) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
     warm = Prerendered(min(frames, 60))
     one_pass(
-        True, warm, pace, render_in, idle, max_fps, beacon, clients_nice, render_nice, overlay_period_s
+        True,
+        warm,
+        pace,
+        render_in,
+        idle,
+        max_fps,
+        beacon,
+        clients_nice,
+        render_nice,
+        overlay_period_s,
+        stream_fallback_poll_s,
     )  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
@@ -302,6 +316,7 @@ def bench_ingest(
             "clients_nice": clients_nice,
             "stereo_render_nice": render_nice,
             "stereo_overlay_period_s": overlay_period_s,
+            "stream_fallback_poll_s": stream_fallback_poll_s,
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

@@ -580,6 +580,11 @@ def main() -> int:
     ap.add_argument(
         "--stereo-overlay-period", type=float, default=0.1, help="ingest: StereoSettings.overlay_period_s"
     )
+    ap.add_argument(
+        "--stream-fallback-poll", type=float, default=None,
+        help="ingest: StreamSettings.fallback_poll_s (0.1: the 3SLR hub reads the store ten times a second "
+        "as it did before it listened to this process's artefact writes)",
+    )  # fmt: skip
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -611,6 +616,7 @@ def main() -> int:
                 clients_nice=args.clients_nice,
                 render_nice=args.stereo_render_nice,
                 overlay_period_s=args.stereo_overlay_period,
+                stream_fallback_poll_s=args.stream_fallback_poll,
             )
         )
     if "rsis_py" in parts:
