@@ -20,7 +20,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import anyio.to_thread
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -39,6 +38,7 @@ from .._errors import BadRequestError
 from ._mesh_blocks import MeshBlocks, block_m_of, mesh_frame, split_mesh
 from ._mesh_raster import parse_mesh_ply
 from ._resident import Ranked, choose, decode_state, subset_delta, subset_snapshot
+from ._workers import run_for_clients
 
 # A frame (20 bytes): kind u8, flags u8, reserved u16, seq u32, version u32 (the Scene Model version of the
 # artefact), published_at f64 (its store time, Unix seconds); then the artefact's bytes as written.
@@ -213,7 +213,7 @@ class SplatHub:
             while self.clients:
                 news.clear()  # before the read: an announcement while it reads makes the next one
                 try:
-                    await anyio.to_thread.run_sync(self.poll_once)
+                    await run_for_clients(self.poll_once)
                     self.polls += 1
                 except SnapshotValidationError:
                     self.broken_chains += 1  # a malformed artefact: skip it, keep serving the last good one
@@ -336,7 +336,7 @@ class SplatHub:
         if kind == KIND_RESIDENT and held is None:
             return None
         cap = self.settings.resident_cap
-        chosen, data = await anyio.to_thread.run_sync(_resident_bytes, ranked, pos, cap, held)
+        chosen, data = await run_for_clients(_resident_bytes, ranked, pos, cap, held)
         if data is None:
             return None
         if kind == KIND_RESIDENT and c.held is not held:

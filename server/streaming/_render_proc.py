@@ -20,7 +20,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import anyio.to_thread
 from pydantic import ValidationError
 
 from .._errors import BadRequestError
@@ -40,6 +39,7 @@ from ._render_proto import (
     line,
 )
 from ._webrtc_models import StereoSettings, StereoUnavailableError
+from ._workers import run_for_clients
 
 log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]  # the directory that holds the ``server`` package
@@ -64,7 +64,7 @@ class RemoteSession:
             failed = False
             while not self.closed:
                 try:
-                    ov = await anyio.to_thread.run_sync(gather, self.quality)
+                    ov = await run_for_clients(gather, self.quality)
                 except Exception as exc:  # the eyes keep the last overlays; logged once
                     if not failed:
                         log.warning("remote stereo: overlays of session %s failed: %s", self.sid, exc)

@@ -10,7 +10,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import anyio.to_thread
 from aiortc import RTCConfiguration, RTCIceServer, RTCPeerConnection, RTCSessionDescription
 from pydantic import ValidationError
 
@@ -18,6 +17,7 @@ from .._errors import BadRequestError
 from ._overlays import Overlays
 from ._stereo import PoseMessage, StereoRenderer
 from ._webrtc_models import CHUNK, MAX_MESSAGE, StereoSettings
+from ._workers import run_for_clients
 
 
 class StereoSession:
@@ -80,7 +80,7 @@ class StereoSession:
             self._last = time.monotonic()
             self.frame_id += 1
             sent, ms = 0, 0.0
-            ov = None if self.overlays is None else await anyio.to_thread.run_sync(self.overlays, pose)
+            ov = None if self.overlays is None else await run_for_clients(self.overlays, pose)
             for eye, e in enumerate(pose.eyes):
                 render = self.renderer.render
                 jpeg, render_ms = await asyncio.get_running_loop().run_in_executor(

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -209,3 +211,31 @@ def test_the_hub_reads_at_once_when_this_process_writes_an_artefact_and_seldom_a
             time.sleep(0.6)  # nothing written: no announcement, and the fallback is 5 s away
             assert hub.polls - before <= 1
         break
+
+
+@pytest.mark.skipif(not hasattr(os, "getpriority"), reason="no per-thread priority on this platform")
+def test_the_hubs_store_reads_run_below_the_servers_priority(
+    live: Live, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The server's work for its stream clients (here the hub's store reads) yields the cores to a mapper
+    in the same process: ``background_nice`` steps below the server's threads (it ran at their priority,
+    on AnyIO's default worker threads)."""
+    from mapper._threads import background_nice
+
+    me = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    if background_nice() <= 0 or me >= 19:
+        pytest.skip("no background nice increment to see")
+    seen: list[int] = []
+    original = SplatHub.poll_once
+
+    def poll_once(self: SplatHub) -> None:
+        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+        original(self)
+
+    monkeypatch.setattr(SplatHub, "poll_once", poll_once)
+    mp = Mapper(live.ctx.store)
+    mp.publish()
+    with _ws(live) as ws:
+        _auth(ws)
+        _until(ws, Mirror(), mp.version)
+    assert seen and set(seen) == {min(19, me + background_nice())}
