@@ -30,6 +30,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -90,19 +91,22 @@ def _wait(cond: Any, timeout_s: float, what: str) -> None:
         time.sleep(0.05)
 
 
-def one_pass(
-    clients: bool,
-    data: Prerendered,
-    pace: float | None,
-    render_in: str = "process",
-    idle: bool = False,
-    max_fps: float | None = None,
-    beacon: bool = False,
-    clients_nice: int = 0,
-    render_nice: int = 19,
-    overlay_period_s: float = 0.1,
-    stream_fallback_poll_s: float | None = None,
-) -> dict[str, Any]:
+@dataclass(frozen=True)
+class PassConfig:
+    """What every pass of a run shares (the stand-in headset connected or not is the pass's own)."""
+
+    pace: float | None = 1.0
+    render_in: str = "process"
+    idle: bool = False
+    max_fps: float | None = None
+    beacon: bool = False
+    clients_nice: int = 0
+    render_nice: int = 19
+    overlay_period_s: float = 0.1
+    stream_fallback_poll_s: float | None = None
+
+
+def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]:
     from live_http import serve_in_thread
 
     from mapper import IngestBeacon
@@ -112,7 +116,7 @@ def one_pass(
     from server.streaming import StereoSettings, StreamSettings, hub_of
     from tools import SearchConfig, ToolConfig
 
-    cfg = LiveConfig(pace=pace)
+    cfg = LiveConfig(pace=pc.pace)
     centre = data.layout.room.center
     got: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as d:
@@ -122,20 +126,20 @@ def one_pass(
             db_url=db, preload_models=False, tools=ToolConfig(search=SearchConfig(embeddings=False))
         )
         app = create_app(settings, store=store)
-        light = IngestBeacon.create() if beacon else None  # both passes of a pair light it alike
+        light = IngestBeacon.create() if pc.beacon else None  # both passes of a pair light it alike
         app.state.stereo_settings = StereoSettings(
-            render_in=render_in,  # type: ignore[arg-type]
-            render_idle=idle,
-            max_fps=max_fps,
-            render_nice=render_nice,
-            overlay_period_s=overlay_period_s,
+            render_in=pc.render_in,  # type: ignore[arg-type]
+            render_idle=pc.idle,
+            max_fps=pc.max_fps,
+            render_nice=pc.render_nice,
+            overlay_period_s=pc.overlay_period_s,
             ingest_beacon=None if light is None else str(light.path),
         )
-        if stream_fallback_poll_s is not None:  # the 3SLR hub's reads once a writer here announced one
-            app.state.stream_settings = StreamSettings(fallback_poll_s=stream_fallback_poll_s)
+        if pc.stream_fallback_poll_s is not None:  # the 3SLR hub's reads once a writer here announced one
+            app.state.stream_settings = StreamSettings(fallback_poll_s=pc.stream_fallback_poll_s)
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
-            proc = _start_clients(url, (centre[0], centre[1], 1.2), clients_nice) if clients else None
+            proc = _start_clients(url, (centre[0], centre[1], 1.2), pc.clients_nice) if clients else None
             try:
                 if proc is not None:  # both connected before the first frame
                     _wait(lambda: any(s.frame_id > 0 for s in getattr(app.state, "stereo_sessions", ())),
@@ -238,53 +242,18 @@ def _cpu_by_role() -> dict[str, float]:
     return out
 
 
-def bench_ingest(
-    frames: int,
-    repeats: int,
-    pace: float | None,
-    render_in: str = "process",
-    idle: bool = False,
-    max_fps: float | None = None,
-    beacon: bool = False,
-    clients_nice: int = 0,
-    render_nice: int = 19,
-    overlay_period_s: float = 0.1,
-    stream_fallback_poll_s: float | None = None,
-) -> dict[str, object]:
+def bench_ingest(frames: int, repeats: int, pc: PassConfig) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
     data = Prerendered(frames)
     warm = Prerendered(min(frames, 60))
-    one_pass(
-        True,
-        warm,
-        pace,
-        render_in,
-        idle,
-        max_fps,
-        beacon,
-        clients_nice,
-        render_nice,
-        overlay_period_s,
-        stream_fallback_poll_s,
-    )  # warm-up: compiled kernels, first loads (unrecorded)
+    one_pass(True, warm, pc)  # warm-up: compiled kernels, first loads (unrecorded)
     passes: list[dict[str, Any]] = []
     ratios: list[float] = []
     steps_ratios: list[float] = []
     for r in range(max(1, repeats)):
         pair: dict[bool, dict[str, Any]] = {}
         for with_clients in (False, True) if r % 2 == 0 else (True, False):
-            p = one_pass(
-                with_clients,
-                data,
-                pace,
-                render_in,
-                idle,
-                max_fps,
-                beacon,
-                clients_nice,
-                render_nice,
-                overlay_period_s,
-            )
+            p = one_pass(with_clients, data, pc)
             print(json.dumps(p), flush=True)
             pair[with_clients] = p
             passes.append(p)
@@ -308,15 +277,7 @@ def bench_ingest(
         "ingest_config": {
             "frames": frames,
             "repeats": repeats,
-            "pace": pace,
-            "stereo_render_in": render_in,
-            "stereo_render_idle": idle,
-            "stereo_max_fps": max_fps,
-            "stereo_ingest_beacon": beacon,
-            "clients_nice": clients_nice,
-            "stereo_render_nice": render_nice,
-            "stereo_overlay_period_s": overlay_period_s,
-            "stream_fallback_poll_s": stream_fallback_poll_s,
+            **asdict(pc),
             "layout": "cogreal demo: server + live mapping threads in one process, clients in another",
         },
     }

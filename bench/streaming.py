@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "server"))
 sys.path.insert(0, str(ROOT / "tests" / "tools"))
 
-from _stream_ingest import bench_ingest  # noqa: E402
+from _stream_ingest import PassConfig, bench_ingest  # noqa: E402
 
 GL_ARGS = [
     "--use-gl=angle",
@@ -608,15 +608,17 @@ def main() -> int:
             bench_ingest(
                 args.ingest_frames,
                 args.ingest_repeats,
-                args.ingest_pace or None,
-                args.stereo_render_in,
-                args.stereo_render_idle,
-                args.stereo_max_fps,
-                beacon=args.stereo_beacon,
-                clients_nice=args.clients_nice,
-                render_nice=args.stereo_render_nice,
-                overlay_period_s=args.stereo_overlay_period,
-                stream_fallback_poll_s=args.stream_fallback_poll,
+                PassConfig(
+                    pace=args.ingest_pace or None,
+                    render_in=args.stereo_render_in,
+                    idle=args.stereo_render_idle,
+                    max_fps=args.stereo_max_fps,
+                    beacon=args.stereo_beacon,
+                    clients_nice=args.clients_nice,
+                    render_nice=args.stereo_render_nice,
+                    overlay_period_s=args.stereo_overlay_period,
+                    stream_fallback_poll_s=args.stream_fallback_poll,
+                ),
             )
         )
     if "rsis_py" in parts:
