@@ -185,6 +185,9 @@ def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]
         store.close()
         if light is not None:
             light.close()
+    # threads of this process left running after the pass (the server and the mapper stopped): a thread
+    # that outlives its pass costs every later pass
+    got["threads_left"] = sorted(t.name for t in threading.enumerate() if t is not threading.main_thread())
     return got
 
 

@@ -76,7 +76,12 @@ def _flat_routes(routes: Iterable[BaseRoute]) -> list[BaseRoute]:
     return out
 
 
-def _lifespan(settings: ServerSettings, mcp: RegistryMCPServer, owns_store: bool) -> Any:
+def _lifespan(settings: ServerSettings, mcp: RegistryMCPServer, owns_ctx: bool, owns_store: bool) -> Any:
+    """The app's start and shutdown. At shutdown it stops what it started, and closes the tool context
+    it built (``owns_ctx``: its dispatcher lease, event feed thread and agent state store, also over a
+    store the caller handed in) and the store it opened (``owns_store``); a caller's ``ctx`` or store
+    stays open."""
+
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state = app.state
@@ -104,8 +109,9 @@ def _lifespan(settings: ServerSettings, mcp: RegistryMCPServer, owns_store: bool
                     await t
             await streaming.close_stereo_sessions(app)
             state.tool_pool.shutdown(wait=False, cancel_futures=True)
-            if owns_store:
+            if owns_ctx:
                 ctx.close_state()
+            if owns_store:
                 ctx.store.close()
 
     return lifespan
@@ -143,7 +149,8 @@ def create_app(
     (default: ``RouterConfig.from_env()``, read once here) configures push-to-talk."""
     settings = settings or ServerSettings()
     check_exposure(settings.host, settings.tokens)  # settings built with model_copy skip the validator
-    owns_store = ctx is None and store is None
+    owns_ctx = ctx is None
+    owns_store = owns_ctx and store is None
     if ctx is None:
         scene_store = store or open_store(settings.db_url)
         ctx = server_context(scene_store, settings.tools, replay_bytes=settings.event_replay_bytes)
@@ -180,7 +187,7 @@ def create_app(
             "(read), agent (read, session, propose), operator (everything, and accepting proposals)."
             f"{dev_note} MCP (streamable HTTP) at /mcp."
         ),
-        lifespan=_lifespan(settings, mcp, owns_store),
+        lifespan=_lifespan(settings, mcp, owns_ctx, owns_store),
     )
     state = app.state
     state.ctx = tool_ctx
