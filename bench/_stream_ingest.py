@@ -104,6 +104,7 @@ class PassConfig:
     render_nice: int = 19
     overlay_period_s: float = 0.1
     stream_fallback_poll_s: float | None = None
+    gil_switch_ms: float | None = None  # sys.setswitchinterval of the host process (None: Python's 5 ms)
 
 
 def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]:
@@ -151,6 +152,10 @@ def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]
                     res["threads"] = _cpu_by_thread()  # while the mapper's threads are alive
                     t = mapper.timings
                     res["ingest_s"] = t.tracking_s + t.fusion_s + t.submit_s
+                    res["ingest_parts_s"] = {  # where the ingest's time went (before_fuse: not in ingest_s)
+                        "tracking": round(t.tracking_s, 3), "fusion": round(t.fusion_s, 3),
+                        "submit": round(t.submit_s, 3), "before_fuse": round(t.before_fuse_s, 3),
+                    }  # fmt: skip
                     res["frames_fused"] = t.frames
                     gm = mapper.gaussians
                     res["optimiser_steps"] = gm.stats.steps if gm is not None else 0
@@ -173,6 +178,7 @@ def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]
                     fps=r.frames / res["ingest_s"],
                     frames=r.frames,
                     ingest_s=round(res["ingest_s"], 3),
+                    ingest_parts_s=res["ingest_parts_s"],
                     sustained_fps=round(r.fps, 3),
                     wall_s=round(r.wall_s, 2),
                     optimiser_steps_per_s=round(res["optimiser_steps"] / r.wall_s, 3),
@@ -247,6 +253,8 @@ def _cpu_by_role() -> dict[str, float]:
 
 def bench_ingest(frames: int, repeats: int, pc: PassConfig) -> dict[str, object]:
     sys.path.insert(0, str(ROOT / "tests"))
+    if pc.gil_switch_ms is not None:  # how long a thread that wants the GIL waits for its holder at most
+        sys.setswitchinterval(pc.gil_switch_ms / 1000.0)
     data = Prerendered(frames)
     warm = Prerendered(min(frames, 60))
     one_pass(True, warm, pc)  # warm-up: compiled kernels, first loads (unrecorded)

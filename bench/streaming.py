@@ -585,6 +585,10 @@ def main() -> int:
         help="ingest: StreamSettings.fallback_poll_s (0.1: the 3SLR hub reads the store ten times a second "
         "as it did before it listened to this process's artefact writes)",
     )  # fmt: skip
+    ap.add_argument(
+        "--gil-switch-ms", type=float, default=None,
+        help="ingest: the host process's GIL switch interval (sys.setswitchinterval; Python's default 5 ms)",
+    )  # fmt: skip
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -618,6 +622,7 @@ def main() -> int:
                     render_nice=args.stereo_render_nice,
                     overlay_period_s=args.stereo_overlay_period,
                     stream_fallback_poll_s=args.stream_fallback_poll,
+                    gil_switch_ms=args.gil_switch_ms,
                 ),
             )
         )
