@@ -210,11 +210,14 @@ def render_display(
     rgb: np.ndarray | None = None,
     between: Callable[[], None] | None = None,
     chunks: int = 1,
+    project_chunk: int | None = None,
 ) -> np.ndarray:
     """One view of ``model`` as an ``[H, W, 3]`` uint8 image (``background`` [H, W, 3] float in [0, 1];
     ``rgb`` [N, 3] float32: colours that replace the model's, e.g. highlighted objects). The tiles are
     composited in ``chunks`` rounds (rows of tiles, top to bottom) with ``between()`` called before each:
-    a caller that must step aside for other work (the remote-stereo eyes for the mapper) waits there."""
+    a caller that must step aside for other work (the remote-stereo eyes for the mapper) waits there.
+    ``project_chunk``: the Gaussians are projected in slices of at most this many, ``between()`` before
+    each slice too (the same image: each Gaussian's projection is its own)."""
     K = cam.K
     H, W = K.height, K.width
     if background is None:
@@ -229,11 +232,19 @@ def render_display(
     conic = np.zeros((n, 3), np.float32)
     depth = np.zeros(n, np.float32)
     box = np.zeros((n, 4), np.int64)
+    if project_chunk is not None and project_chunk < 1:
+        raise RasterizerError(f"project_chunk: must be >= 1, got {project_chunk}")
     if n:
         R, t = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
         kv = np.array([K.fx, K.fy, K.cx, K.cy], np.float64)
         args = (model.means, model.cov3, R, t, kv, W, H, xy, conic, depth, box)
-        _parallel(_project, n, args, threads)  # index slices, GIL-free
+        if project_chunk is None:
+            _parallel(_project, n, args, threads)  # index slices, GIL-free
+        else:
+            for a in range(0, n, project_chunk):
+                if between is not None:
+                    between()
+                _parallel(_project, np.arange(a, min(n, a + project_chunk), dtype=np.int64), args, threads)
     if rgb is not None and rgb.shape != (n, 3):
         raise RasterizerError(f"rgb: expected shape {(n, 3)}, got {rgb.shape}")
     rgb = model.rgb if rgb is None else np.ascontiguousarray(rgb, dtype=np.float32)

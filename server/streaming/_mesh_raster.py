@@ -11,6 +11,7 @@ wall for long), the nearest depth wins.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -58,9 +59,11 @@ def parse_mesh_ply(data: bytes) -> MeshArrays:
     )
 
 
-def _camera_space(mesh: MeshArrays, T_cam_world: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _camera_space(
+    vertices: np.ndarray, T_cam_world: np.ndarray, K: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per vertex (u, v) pixel and camera z (``K`` = fx, fy, cx, cy)."""
-    pc = mesh.vertices.astype(np.float64) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    pc = vertices.astype(np.float64) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
     z = pc[:, 2]
     zs = np.where(z > NEAR, z, 1.0)
     uv = np.stack([K[0] * pc[:, 0] / zs + K[2], K[1] * pc[:, 1] / zs + K[3]], 1)
@@ -115,14 +118,35 @@ def _raster(
 
 
 def rasterize_mesh(
-    mesh: MeshArrays, T_cam_world: np.ndarray, K: np.ndarray, W: int, H: int, background: np.ndarray
+    mesh: MeshArrays,
+    T_cam_world: np.ndarray,
+    K: np.ndarray,
+    W: int,
+    H: int,
+    background: np.ndarray,
+    between: Callable[[], None] | None = None,
+    chunk: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(colour [H, W, 3] float32 over ``background``, depth [H, W] float64, inf where no triangle)."""
-    uv, z = _camera_space(mesh, T_cam_world, K)
+    """(colour [H, W, 3] float32 over ``background``, depth [H, W] float64, inf where no triangle).
+
+    ``chunk``: the vertices are projected and the triangles drawn in slices of at most this many, in
+    order, with ``between()`` called before each (a caller that must step aside for other work waits
+    there; the image is the same: the slices go through one z-buffer in the triangles' order)."""
+    if chunk is not None and chunk < 1:
+        raise BadRequestError(f"chunk: must be >= 1, got {chunk}", field="chunk")
+    nv, nt = len(mesh.vertices), len(mesh.triangles)
+    step_v, step_t = (max(nv, 1), max(nt, 1)) if chunk is None else (chunk, chunk)
+    uv, z = np.empty((nv, 2)), np.empty(nv)
+    for a in range(0, nv, step_v):
+        if between is not None:
+            between()
+        uv[a : a + step_v], z[a : a + step_v] = _camera_space(mesh.vertices[a : a + step_v], T_cam_world, K)
     zbuf = np.full((H, W), np.inf)
     out = np.array(background, np.float32, copy=True)
-    if len(mesh.triangles):
-        _raster(mesh.triangles, uv, z, mesh.colors, W, H, zbuf, out)  # serial, GIL-free
+    for a in range(0, nt, step_t):
+        if between is not None:
+            between()
+        _raster(mesh.triangles[a : a + step_t], uv, z, mesh.colors, W, H, zbuf, out)  # serial, GIL-free
     return out, zbuf
 
 
@@ -130,7 +154,7 @@ def rasterize_mesh_reference(
     mesh: MeshArrays, T_cam_world: np.ndarray, K: np.ndarray, W: int, H: int, background: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Slow reference: every pixel against every triangle in Python."""
-    uv, z = _camera_space(mesh, T_cam_world, K)
+    uv, z = _camera_space(mesh.vertices, T_cam_world, K)
     zbuf = np.full((H, W), np.inf)
     out = np.array(background, np.float32, copy=True)
     for py in range(H):

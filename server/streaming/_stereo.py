@@ -44,7 +44,12 @@ from ._webrtc_models import StereoSettings
 
 Entry = Annotated[float, Field(allow_inf_nan=False, ge=-COORD_LIMIT_M, le=COORD_LIMIT_M)]
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
-BEACON_CHUNKS = 4  # with a beacon, an eye's Gaussians are composited in this many rounds (a wait before each)
+# With a beacon, the work of an eye is cut into stages that each wait first while the mapper is inside a
+# frame; a stage that has begun runs to its end, beside the mapper's next frame if one arrives meanwhile, so
+# the stages are kept short (a few milliseconds each on a 2-core CPU; docs/streaming.md):
+BEACON_CHUNKS = 4  # an eye's Gaussians are composited in this many rounds
+MESH_CHUNK = 16_384  # the mesh: vertices projected and triangles drawn in slices of this many
+PROJECT_CHUNK = 16_384  # the Gaussians projected in slices of this many
 
 
 class EyePose(BaseModel):
@@ -269,7 +274,12 @@ class StereoRenderer:
             kv = np.array([K.fx, K.fy, K.cx, K.cy])
             bg, depth = self._background_np, None
             if self._mesh is not None:
-                bg, depth = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
+                if self.beacon is None:
+                    bg, depth = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
+                else:
+                    bg, depth = rasterize_mesh(
+                        self._mesh, T_np, kv, w, h, bg, between=self._step, chunk=MESH_CHUNK
+                    )
             self._step()
             if self._params is None or self._params.means.shape[0] == 0:
                 img = (bg * 255 + 0.5).astype(np.uint8)
@@ -278,8 +288,13 @@ class StereoRenderer:
                 rgb = self._display.rgb
                 if overlays is not None and rgb is not None:
                     rgb = tint(rgb, self._object_ids, overlays)
-                chunks = 1 if self.beacon is None else BEACON_CHUNKS
-                img = render_display(self._display, cam, bg, rgb=rgb, between=self._step, chunks=chunks)
+                if self.beacon is None:
+                    img = render_display(self._display, cam, bg, rgb=rgb)
+                else:
+                    img = render_display(
+                        self._display, cam, bg, rgb=rgb, between=self._step, chunks=BEACON_CHUNKS,
+                        project_chunk=PROJECT_CHUNK,
+                    )  # fmt: skip
             else:  # CUDA: the object colours are not applied (gsplat takes SH, not per-frame colours)
                 with torch.no_grad():
                     out = self.rasterizer.render(self._params, cam, torch.from_numpy(bg).to(self.device))

@@ -72,6 +72,14 @@ def test_compositing_in_chunks_gives_the_same_image_and_calls_between_per_chunk(
     assert np.array_equal(whole, parts) and len(calls) == 3
     with pytest.raises(RasterizerError, match="chunks"):
         render_display(DisplayModel.of(g), cam, bg, chunks=0)
+    # the projection in slices too: the same image, a call before each of ceil(60 / 7) slices
+    calls.clear()
+    sliced = render_display(
+        DisplayModel.of(g), cam, bg, between=lambda: calls.append(1), chunks=3, project_chunk=7
+    )
+    assert np.array_equal(whole, sliced) and len(calls) == 9 + 3
+    with pytest.raises(RasterizerError, match="project_chunk"):
+        render_display(DisplayModel.of(g), cam, bg, project_chunk=0)
 
 
 def test_display_matches_tiled_on_a_room_cloud() -> None:

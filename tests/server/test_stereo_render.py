@@ -73,6 +73,22 @@ def test_mesh_raster_matches_reference_and_keeps_the_nearest() -> None:
     assert abs(zf[10, 12] - 3.0) < 1e-6
 
 
+def test_mesh_raster_in_slices_gives_the_same_image_and_calls_between_per_slice() -> None:
+    mesh = parse_mesh_ply(_box_mesh())  # 8 vertices, 4 triangles
+    T = np.linalg.inv(_look((0.0, 0.5, 1.0), (4.0, 0.5, 1.0)))
+    K = np.array([12.0, 12.0, 11.5, 9.5])
+    bg = np.full((20, 24, 3), 0.1, np.float32)
+    whole, zw = rasterize_mesh(mesh, T, K, 24, 20, bg)
+    calls: list[int] = []
+    for chunk, calls_expected in ((1, 8 + 4), (3, 3 + 2), (100, 1 + 1)):
+        calls.clear()
+        part, zp = rasterize_mesh(mesh, T, K, 24, 20, bg, between=lambda: calls.append(1), chunk=chunk)
+        assert np.array_equal(whole, part) and np.array_equal(zw, zp)
+        assert len(calls) == calls_expected
+    with pytest.raises(BadRequestError, match="chunk"):
+        rasterize_mesh(mesh, T, K, 24, 20, bg, chunk=0)
+
+
 def test_mesh_parse_refuses_what_it_cannot_read() -> None:
     good = _box_mesh()
     for bad, why in [(b"not a ply", "not a PLY"), (good[:-3], "size"), (good.replace(b"binary_little_endian", b"ascii"), "binary")]:  # fmt: skip
