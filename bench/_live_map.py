@@ -225,7 +225,8 @@ class ProjectMap:
         gt_of: dict[int, int | None],
         *,
         publish_interval_s: float = 1.0,
-        voxel_m: float = 0.04,
+        voxel_m: float = 0.02,  # bench/robot_loop.py --voxel: why 2 cm
+        gaussians: bool = False,
         quality_refresh: int = 8,
         quality_predict: bool = True,
         missions: Any = None,
@@ -237,7 +238,7 @@ class ProjectMap:
         cfg = LiveConfig(
             preset="synthetic",
             pace=None,
-            gaussians=False,
+            gaussians=gaussians,
             fusion_voxel=voxel_m,
             mapper_overrides={"pose": {"source": "external"}},
             # every robot frame (2 per second) is segmented and integrated before the next one is fused

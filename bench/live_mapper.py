@@ -4,7 +4,7 @@
         [--out out/live_mapper.json]
 
 ``bench/robot_loop.py`` maps its robot camera with ``bench/_live_map.py``'s ``ProjectMap`` (the project's
-``mapper.semantics.run_live_mapping``: preset ``synthetic``, 4 cm TSDF voxels, Gaussians off, the semantic
+``mapper.semantics.run_live_mapping``: preset ``synthetic``, 2 cm TSDF voxels (``--voxel``), Gaussians off, the semantic
 layer synchronous, ground-truth segmentation, per-object quality over up to 8 views with 2 stale views
 re-rendered per integrated frame, a version published every wall second). This benchmark runs that same
 ``ProjectMap`` (the same ``LiveConfig``, by construction) over frames rendered beforehand with the robot's
@@ -289,6 +289,7 @@ def main() -> int:
     p.add_argument(
         "--no-predict", action="store_true", help="quality_predict off (no rendering before fusion)"
     )
+    p.add_argument("--voxel", type=float, default=0.02, help="the live mapper's TSDF voxel, metres")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "live_mapper.json")
     args = p.parse_args()
 
@@ -311,7 +312,7 @@ def main() -> int:
         else:
             stream = BlockingFrames(cam.K, frames)
         t1 = time.perf_counter()
-        pm = ProjectMap(stream, layout, {}, quality_predict=not args.no_predict)
+        pm = ProjectMap(stream, layout, {}, quality_predict=not args.no_predict, voxel_m=args.voxel)
         if args.rate > 0:
             for f in frames:
                 stream.add(f.color, f.depth, f.T_world_cam, f.instance)

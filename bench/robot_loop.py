@@ -41,7 +41,16 @@ count), ``reobs``
 ``views``: each view of the object's window after the mission with its PSNR before
 and after, ``bench/reinspect_views.py``), ``store`` (the run's store, left in a temporary directory), ``live_map``
 (the live mapper's frames, versions, objects, segmenter and, over ROS 2, ingest counters),
-``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start).
+``time_scale``, ``wall_s``, ``load`` (1/5/15 min load average at the end; ``load_start`` at the start),
+``voxel_m`` / ``gaussians`` (the live mapper's settings).
+
+``--voxel`` (default 0.02 m): the live mapper's TSDF voxel. The per-object quality is the TSDF raycast's
+PSNR on the object's views, and the living room's textures vary on a 3 cm scale: under a 4 cm voxel a
+mission's close views re-average colours the far views then render worse, so a re-observation hardly
+raises the number (median +0.6 dB against +1.8 dB at 2 cm, back to back on sim, docs/robots.md); at load
+~2 the mapper fuses as many frames at 2 cm as at 4 cm. ``--gaussians``: the live mapper's Gaussians on
+(a background optimiser beside the TSDF; the quality stays the TSDF's, see
+``bench/robot_loop_gaussians.py`` for the quality rendered from them).
 
 A benchmark, not a test: it asserts nothing.
 """
@@ -214,7 +223,15 @@ TERMINAL = ("arrived", "failed", "timed_out", "cancelled")
 
 
 def run(
-    kind: str, scale: float, n: int, n_reobs: int, seed: int, scene: str, camera_hz: float = 2.0
+    kind: str,
+    scale: float,
+    n: int,
+    n_reobs: int,
+    seed: int,
+    scene: str,
+    camera_hz: float = 2.0,
+    voxel_m: float = 0.02,
+    gaussians: bool = False,
 ) -> dict[str, Any]:
     t_start = time.perf_counter()
     load_start = os.getloadavg()
@@ -251,6 +268,8 @@ def run(
         "scene": scene,
         "seed": seed,
         "camera_hz": camera_hz,
+        "voxel_m": voxel_m,
+        "gaussians": gaussians,
     }
     trails: list[list[tuple[float, float]]] = []
     stop = threading.Event()
@@ -333,7 +352,12 @@ def run(
             raise RuntimeError(f"the {kind} peer never connected")
         # the mapper holds a baseline of its map per running reinspect mission, read from the tools' agent
         # state (the store's agent tables in a deployment; here the tool context's, in process)
-        watch = {"missions": ctx.state, "missions_scene": last.scene_id}
+        watch: dict[str, Any] = {
+            "missions": ctx.state,
+            "missions_scene": last.scene_id,
+            "voxel_m": voxel_m,
+            "gaussians": gaussians,
+        }
         if dom is not None:
             live = ProjectMap(_ros_frames(dom, cam), cam.layout, gt_of, **watch)
         else:
@@ -501,8 +525,12 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scene", default="living_room")
     ap.add_argument("--camera-hz", type=float, default=2.0, help="robot camera frames per real second")
+    ap.add_argument(
+        "--voxel", type=float, default=0.02, help="the live mapper's TSDF voxel, metres (see the docstring)"
+    )
+    ap.add_argument("--gaussians", action="store_true", help="the live mapper's Gaussians on")
     a = ap.parse_args()
-    res = run(a.adapter, a.time_scale, a.nav, a.reobs, a.seed, a.scene, a.camera_hz)
+    res = run(a.adapter, a.time_scale, a.nav, a.reobs, a.seed, a.scene, a.camera_hz, a.voxel, a.gaussians)
     text = json.dumps(res, indent=2)
     print(text)
     if a.out is not None:
