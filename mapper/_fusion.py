@@ -27,7 +27,7 @@ import torch.utils.dlpack
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ._errors import ConfigError, FusionError
-from ._kernels import integrate_blocks, touch_blocks
+from ._kernels import integrate_blocks, surface_crossings, touch_blocks
 from ._raycast import block_lut, march_args, march_rows, raycast_grid, warm_up
 from .datasets._frame import F32, F64, I32, U8, Intrinsics
 
@@ -542,6 +542,34 @@ class TSDFFusion:
             pc.point.colors.cpu().numpy().astype(np.float64) if "colors" in pc.point else np.zeros_like(pts)
         )
         return pts, cols
+
+    def surface_positions(self) -> F64:
+        """``[N, 3]`` the positions of ``surface_points`` (Open3D's ``extract_point_cloud``: the TSDF's
+        zero crossings between neighbouring voxels whose weight is above ``raycast_weight_threshold``),
+        without their colours, by the compiled kernel on the grid's own buffers (CPU; elsewhere Open3D's
+        extraction): the same points (its order aside), for the map's bounds (``Mapper.scene_model``), at
+        a fraction of the extraction's cost and time under the lock."""
+        if self._tdev != "cpu":
+            return self.surface_points()[0]
+        c = self.config
+        with self.lock:
+            hm = self.vbg.hashmap()
+            bufs = hm.active_buf_indices().cpu().numpy().astype(np.int64)
+            keys = hm.key_tensor().cpu().numpy()[bufs]
+            lut, lo = self._block_table()
+            tsdf, weight, _ = self._buffers()
+            out: F64 = surface_crossings(
+                keys,
+                bufs,
+                lut,
+                lo,
+                tsdf,
+                weight,
+                c.raycast_weight_threshold,
+                c.block_resolution,
+                c.voxel_size,
+            )
+        return out
 
     def _voxels(self, points: F32) -> tuple[np.ndarray, np.ndarray]:
         """Flat voxel index [M] of the voxel nearest to each point and whether its block exists [M]

@@ -249,3 +249,87 @@ def touch_blocks(
     nx, ny = int(dims[0]), int(dims[1])
     out = np.stack([idx % nx, (idx // nx) % ny, idx // (nx * ny)], 1) + lo
     return np.ascontiguousarray(out, dtype=np.int32)
+
+
+def _surface_crossings_py(
+    keys: Any,  # [B, 3] int32 block coordinates
+    bufs: Any,  # [B] int64 buffer index of each block
+    lut: Any,  # [Z, Y, X] int64 buffer index of the block at (key - lo), -1: none
+    lo: Any,  # [3] int64
+    tsdf: Any,  # [N * R^3] float32
+    weight: Any,  # [N * R^3] float32
+    wmin: float,  # a voxel counts when its weight is above this
+    res: int,
+    voxel: float,
+    out: Any,  # [M, 3] float64, written from row 0 when ``fill`` (else only counted)
+    fill: bool,
+) -> int:
+    n = 0
+    r3 = res * res * res
+    nz, ny, nx = lut.shape
+    for b in range(keys.shape[0]):
+        base = bufs[b] * r3
+        kx, ky, kz = keys[b, 0], keys[b, 1], keys[b, 2]
+        for lz in range(res):
+            for ly in range(res):
+                for lx in range(res):
+                    i = base + lx + ly * res + lz * res * res
+                    w0 = weight[i]
+                    if not w0 > wmin:
+                        continue
+                    t0 = tsdf[i]
+                    for ax in range(3):  # the neighbour at +1 along each axis, across a block face too
+                        x, y, z = lx + (ax == 0), ly + (ax == 1), lz + (ax == 2)
+                        j = base
+                        if x == res or y == res or z == res:
+                            bx = kx + (x == res) - lo[0]
+                            by = ky + (y == res) - lo[1]
+                            bz = kz + (z == res) - lo[2]
+                            if bx >= nx or by >= ny or bz >= nz:
+                                continue
+                            nb = lut[bz, by, bx]
+                            if nb < 0:
+                                continue
+                            j = nb * r3
+                            x, y, z = x % res, y % res, z % res
+                        j += x + y * res + z * res * res
+                        if not weight[j] > wmin:
+                            continue
+                        t1 = tsdf[j]
+                        if t0 * t1 < 0:
+                            if fill:
+                                r = t0 / (t0 - t1)
+                                out[n, 0] = (kx * res + lx + (r if ax == 0 else 0.0)) * voxel
+                                out[n, 1] = (ky * res + ly + (r if ax == 1 else 0.0)) * voxel
+                                out[n, 2] = (kz * res + lz + (r if ax == 2 else 0.0)) * voxel
+                            n += 1
+    return n
+
+
+_crossings = cast(
+    Callable[..., int], numba.njit(cache=True, nogil=True, error_model="numpy")(_surface_crossings_py)
+)
+
+
+def surface_crossings(
+    keys: np.ndarray,
+    bufs: np.ndarray,
+    lut: np.ndarray,
+    lo: np.ndarray,
+    tsdf: np.ndarray,
+    weight: np.ndarray,
+    wmin: float,
+    res: int,
+    voxel: float,
+) -> np.ndarray:
+    """``[M, 3]`` float64 world positions of the TSDF's zero crossings, by Open3D's
+    ``VoxelBlockGrid.extract_point_cloud`` rule: for each voxel of ``keys``' blocks whose weight is above
+    ``wmin`` and each axis, where the voxel at +1 along it (in the next block across a face, ``lut`` /
+    ``lo`` from ``_raycast.block_lut``) has a weight above ``wmin`` and the other sign, the point where the
+    TSDF interpolates linearly to 0 between the two voxels' positions. ``TSDFFusion.surface_positions``;
+    Open3D's extraction (``TSDFFusion.surface_points``) is its oracle. The caller holds the grid's lock."""
+    args = (keys, bufs, lut, lo, tsdf, weight, np.float32(wmin), res, float(voxel))
+    n = _crossings(*args, np.empty((0, 3), np.float64), False)  # count, then fill exactly that many rows
+    out = np.empty((n, 3), np.float64)
+    _crossings(*args, out, True)
+    return out

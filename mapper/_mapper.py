@@ -290,9 +290,10 @@ class Mapper:
         self, version: int, timestamp: float | None = None, scene_id: str = "default"
     ) -> SceneModel:
         """The mapper's current state as a Scene Model version (no objects yet: the semantic layer adds
-        them). Bounds: the fused surface's box, widened in x/y to the camera's path; floor: its 2nd-percentile
-        z; robot: the newest camera pose."""
-        pts, _ = self.fusion.surface_points()
+        them). Bounds: the fused surface's box (0.5 / 99.5th percentiles of its points, the compiled
+        ``surface_positions``), widened in x/y to the camera's path; floor: its 2nd-percentile z; robot:
+        the newest camera pose."""
+        pts = self.fusion.surface_positions()
         if len(pts):
             lo = np.percentile(pts, 0.5, axis=0)
             hi = np.percentile(pts, 99.5, axis=0)

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from mapper import FusionConfig, FusionError, NoiseModel, TSDFFusion
 from mapper.datasets import SyntheticDataset
@@ -150,3 +151,24 @@ def test_compiled_block_selection_equals_open3d(tiny_synthetic: SyntheticDataset
         assert set(map(tuple, ours.tolist())) == set(map(tuple, ref.tolist()))
     empty = np.zeros_like(tiny_synthetic[0].depth)
     assert len(fu.touched_blocks(empty, tiny_synthetic[0].intrinsics, np.eye(4))) == 0
+
+
+def test_compiled_surface_positions_equal_open3ds_extracted_points(tiny_synthetic: SyntheticDataset) -> None:
+    """``TSDFFusion.surface_positions`` (compiled, the map's bounds in ``Mapper.scene_model``): the points
+    of Open3D's ``extract_point_cloud`` (``surface_points``), as a set, at two voxel sizes and weight
+    thresholds (0: the allocated voxels no view reached have weight 0 and are not surface); crossings
+    across block faces included (the 8-voxel blocks of a 3 cm grid put many on faces)."""
+    for voxel, wmin in ((0.05, 0.01), (0.03, 0.01), (0.03, 0.0)):
+        f = TSDFFusion(FusionConfig(voxel_size=voxel, device="CPU:0", raycast_weight_threshold=wmin))
+        assert f.surface_positions().shape == (0, 3)  # an empty map
+        for i in range(0, 12, 2):
+            fr = tiny_synthetic[i]
+            assert fr.T_world_cam is not None
+            f.integrate(fr.depth, fr.color, fr.intrinsics, fr.T_world_cam)
+        fast = f.surface_positions()
+        ref, _ = f.surface_points()
+        assert fast.dtype == np.float64 and len(fast) > 1000
+        assert fast.shape == ref.shape
+        for a, b in ((fast, ref), (ref, fast)):  # each point's nearest in the other set is it
+            d, _ = cKDTree(b).query(a, k=1)
+            assert d.max() < 1e-5
