@@ -46,9 +46,10 @@ and after, ``bench/reinspect_views.py``), ``store`` (the run's store, left in a 
 
 ``--voxel`` (default 0.02 m): the live mapper's TSDF voxel. The per-object quality is the TSDF raycast's
 PSNR on the object's views, and the living room's textures vary on a 3 cm scale: under a 4 cm voxel a
-mission's close views re-average colours the far views then render worse, so a re-observation hardly
-raises the number (median +0.6 dB against +1.8 dB at 2 cm, back to back on sim, docs/robots.md); at load
-~2 the mapper fuses as many frames at 2 cm as at 4 cm. ``--gaussians``: the live mapper's Gaussians on
+mission's close views re-average colours the far views then render worse, so a re-observation raises
+the number less (back to back on sim, 2026-12-25 06:00 / 06:07 UTC: median +0.45 dB at 4 cm, +0.72 dB at
+2 cm; docs/robots.md has the table); at load ~2 the mapper fuses about as many frames at 2 cm as at 4 cm
+(381 vs 377 on sim, 24 vs 4 stream frames dropped). ``--gaussians``: the live mapper's Gaussians on
 (a background optimiser beside the TSDF; the quality stays the TSDF's, see
 ``bench/robot_loop_gaussians.py`` for the quality rendered from them).
 
