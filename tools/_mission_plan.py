@@ -144,8 +144,17 @@ def plan(
             cur = goal
         else:
             standoff = cfg.default_standoff_m if args.mission == "inspect" else _REINSPECT_STANDOFF_M
+            # a reinspect's views are new ones: not where the robot stands seeing it (the map has that view)
             views = viewpoints(
-                obj, standoff, view, cfg, cur, count=_INSPECT_VIEWS, field=field, accept=legs.on_free_cell
+                obj,
+                standoff,
+                view,
+                cfg,
+                cur,
+                count=_INSPECT_VIEWS,
+                field=field,
+                accept=legs.on_free_cell,
+                avoid=start if args.mission == "reinspect" and i == 0 else None,
             )
             for k, v in enumerate(views):
                 waypoints.append(

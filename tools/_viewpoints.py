@@ -149,14 +149,30 @@ def viewpoints(
     count: int,
     field: str = "target_ids",
     accept: Callable[[Pose2D], bool] | None = None,
+    avoid: Pose2D | None = None,
 ) -> list[Viewpoint]:
     """Up to ``count`` views of ``target`` (at least one, else ``NoFreeGoalError`` / ``NoPathError``).
+
+    ``avoid``: the robot's pose when a reinspect mission is planned. When its camera sees the object from
+    there (``sees``) the map has fused that view already: no view is taken within ``_SAME_SPOT_M`` of it
+    (the views keep that distance from each other too) unless no other view exists, when the views are
+    chosen as without it (no refusal for it).
 
     The directions are ``ViewpointConfig.directions`` evenly around the object, counted from the robot's
     side; when none of them gives a view, the search is repeated with twice and four times as many (the
     same standoffs) before refusing: a free, reachable stretch of floor narrower than the step between two
     directions was found or missed depending on where the robot stood (the living room's backpack was
     refused ``no_path`` from one in ten bearings)."""
+    cam = config.viewpoints.camera
+    eye = None if avoid is None else (avoid.x, avoid.y, view.scene.bounds.floor_z + cam.height_m)
+    others = [o for o in view.scene.active_objects if o.id != target.id]
+    if avoid is not None and eye is not None and sees(eye, avoid.yaw, target, others, cam):
+        for refine in _REFINE:
+            got = _search(
+                target, preferred_m, view, config, start, count, accept, refine, {}, (avoid.x, avoid.y)
+            )
+            if got:
+                return got
     counts = {"free": 0, "unreachable": 0}
     for refine in _REFINE:
         got = _search(target, preferred_m, view, config, start, count, accept, refine, counts)
@@ -179,6 +195,7 @@ def viewpoints(
 
 
 _REFINE = (1, 2, 4)  # direction counts tried, as multiples of ViewpointConfig.directions
+_SAME_SPOT_M = 0.3  # two views closer than this are one view (between a mission's views, and to ``avoid``)
 
 
 def _search(
@@ -191,9 +208,11 @@ def _search(
     accept: Callable[[Pose2D], bool] | None,
     refine: int,
     counts: dict[str, int],
+    avoid: tuple[float, float] | None = None,
 ) -> list[Viewpoint]:
     """The views ``viewpoints`` takes with ``refine`` times the configured directions (``counts``: free /
-    unreachable candidates seen, summed over the calls; each pose is counted once)."""
+    unreachable candidates seen, summed over the calls; each pose is counted once), none within
+    ``_SAME_SPOT_M`` of ``avoid``."""
     vc = config.viewpoints
     cam = vc.camera
     cx, cy = target.centroid[0], target.centroid[1]
@@ -226,10 +245,10 @@ def _search(
             else:
                 # each pass doubles the directions: its even ones were the previous passes' (counted there)
                 fresh = refine == 1 or k % 2 == 1
-                counts["free"] += fresh
+                counts["free"] = counts.get("free", 0) + fresh
                 pose = Pose2D(x=x, y=y, yaw=yaw)
                 if accept is not None and not accept(pose):
-                    counts["unreachable"] += fresh
+                    counts["unreachable"] = counts.get("unreachable", 0) + fresh
                     out = "unreachable"
                 else:
                     out = Viewpoint(pose=pose, standoff_m=s)
@@ -247,8 +266,9 @@ def _search(
         )
         for _, i, k in order:
             got = evaluate(i, k)
+            taken = [(v.pose.x, v.pose.y) for _, v in chosen] + ([avoid] if avoid is not None else [])
             if isinstance(got, Viewpoint) and all(
-                math.hypot(got.pose.x - v.pose.x, got.pose.y - v.pose.y) > 0.3 for _, v in chosen
+                math.hypot(got.pose.x - x, got.pose.y - y) > _SAME_SPOT_M for x, y in taken
             ):
                 chosen.append((k, got))
                 break

@@ -306,3 +306,43 @@ def test_a_narrow_free_stretch_is_found_from_every_bearing() -> None:
         assert refused(range(0, 360, 3), first=True)
     finally:
         vp._REFINE = old
+
+
+def test_a_reinspect_takes_no_view_where_the_robot_already_stands(tmp_path: Path) -> None:
+    """A reinspect mission's views are new ones: with the robot standing at the view the planner would
+    take first and facing the object (the map has fused what the camera sees there), no view is within
+    0.3 m of it; facing away (the camera has not seen it from there) it is taken; where the robot's spot
+    is the only view, the reinspect takes it (no refusal). Fails without ``avoid``."""
+    from tools._context import SceneView
+    from tools._viewpoints import viewpoints
+
+    plant = box(1, "plant", (2.8, 2.8, 0.0), (3.2, 3.2, 0.8))
+    far = _scene([plant], (3.0, 0.5), (6.0, 6.0))
+    first = viewpoints(plant, 0.9, SceneView(far), FAST, Pose2D(x=3.0, y=0.5, yaw=0.0), count=3)[0].pose
+    for yaw, new in ((first.yaw, True), (first.yaw + math.pi, False)):
+        scene = _scene([plant], (first.x, first.y), (6.0, 6.0))
+        assert scene.robot is not None
+        scene = scene.model_copy(update={"robot": scene.robot.model_copy(update={"yaw": yaw})})
+        store = open_store(f"sqlite:///{tmp_path / f'vp{new}.db'}")
+        store.publish(scene)
+        ctx = ToolContext(
+            store, FAST, robot=AdapterGateway(SimAdapter(Pose2D(x=first.x, y=first.y, yaw=yaw)))
+        )
+        try:
+            re = _check_views(ctx, scene, 1, "reinspect")
+            near = min(math.hypot(x - first.x, y - first.y) for x, y, _ in re)
+            assert len(re) == 3 and (near > 0.3 if new else near < 1e-6), (yaw, re)
+        finally:
+            store.close()
+    here = Pose2D(x=first.x, y=first.y, yaw=first.yaw)
+    only = viewpoints(
+        plant,
+        0.9,
+        SceneView(_scene([plant], (first.x, first.y), (6.0, 6.0))),
+        FAST,
+        here,
+        count=3,
+        accept=lambda p: math.hypot(p.x - here.x, p.y - here.y) < 0.05,
+        avoid=here,
+    )
+    assert len(only) == 1 and math.hypot(only[0].pose.x - here.x, only[0].pose.y - here.y) < 0.05
