@@ -99,6 +99,7 @@ class PassConfig:
     render_in: str = "process"
     idle: bool = False
     max_fps: float | None = None
+    mesh_cell_m: float | None = None
     beacon: bool = False
     clients_nice: int = 0
     render_nice: int = 19
@@ -132,6 +133,7 @@ def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]
             render_in=pc.render_in,  # type: ignore[arg-type]
             render_idle=pc.idle,
             max_fps=pc.max_fps,
+            mesh_cell_m=pc.mesh_cell_m,
             render_nice=pc.render_nice,
             overlay_period_s=pc.overlay_period_s,
             ingest_beacon=None if light is None else str(light.path),

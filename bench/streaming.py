@@ -564,6 +564,9 @@ def main() -> int:
     ap.add_argument("--stereo-render-idle", action="store_true", help="ingest: StereoSettings.render_idle")
     ap.add_argument("--stereo-max-fps", type=float, default=None, help="ingest: StereoSettings.max_fps")
     ap.add_argument(
+        "--stereo-mesh-cell", type=float, default=None, help="ingest: StereoSettings.mesh_cell_m (metres)"
+    )
+    ap.add_argument(
         "--stereo-beacon", action="store_true",
         help="ingest: the mapper lights an IngestBeacon, the eyes wait on it (StereoSettings.ingest_beacon)",
     )  # fmt: skip
@@ -617,6 +620,7 @@ def main() -> int:
                     render_in=args.stereo_render_in,
                     idle=args.stereo_render_idle,
                     max_fps=args.stereo_max_fps,
+                    mesh_cell_m=args.stereo_mesh_cell,
                     beacon=args.stereo_beacon,
                     clients_nice=args.clients_nice,
                     render_nice=args.stereo_render_nice,

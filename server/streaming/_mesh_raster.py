@@ -59,6 +59,38 @@ def parse_mesh_ply(data: bytes) -> MeshArrays:
     )
 
 
+def cluster_mesh(mesh: MeshArrays, cell: float) -> MeshArrays:
+    """The mesh at a level of detail for an eye: vertex clustering on a grid of ``cell`` metres (each
+    occupied cell's vertices become one, at their mean position with their mean colour), triangles
+    re-indexed, those that collapsed (two corners in one cell) or repeat another's corners dropped; the
+    kept triangles keep their order and winding. ``cell`` at most the TSDF voxel changes nothing a
+    triangle spans; coarser, an eye's raster draws fewer, larger triangles (``StereoSettings.mesh_cell_m``)."""
+    if not (math.isfinite(cell) and cell > 0):
+        raise BadRequestError(f"cell: must be a finite length > 0, got {cell}", field="cell")
+    v = mesh.vertices.astype(np.float64)
+    if len(v) == 0:
+        return mesh
+    q = np.floor(v / cell).astype(np.int64)
+    q -= q.min(axis=0)
+    dims = q.max(axis=0) + 1
+    key = (q[:, 2] * dims[1] + q[:, 1]) * dims[0] + q[:, 0]
+    _, inv = np.unique(key, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = int(inv.max()) + 1
+    count = np.bincount(inv, minlength=n).astype(np.float64)[:, None]
+    pos = np.stack([np.bincount(inv, v[:, k], n) for k in range(3)], 1) / count
+    col = np.stack([np.bincount(inv, mesh.colors[:, k], n) for k in range(3)], 1) / count
+    tri = inv[mesh.triangles]
+    tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+    corners = np.sort(tri, axis=1)
+    _, first = np.unique(corners, axis=0, return_index=True)
+    return MeshArrays(
+        vertices=pos.astype(np.float32),
+        colors=col.astype(np.float32),
+        triangles=np.ascontiguousarray(tri[np.sort(first)]),
+    )
+
+
 def _camera_space(
     vertices: np.ndarray, T_cam_world: np.ndarray, K: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

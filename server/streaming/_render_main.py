@@ -87,7 +87,7 @@ async def _serve(out: _Out) -> None:
     store = open_store(hello.db_url)
     renderer = StereoRenderer(
         store, hello.scene_id, settings.eye_width, settings.eye_height, settings.jpeg_quality, 0,
-        beacon_link(settings),
+        beacon_link(settings), settings.mesh_cell_m,
     )  # fmt: skip
     sessions: set[StereoSession] = set()
     by_sid: dict[int, StereoSession] = {}

@@ -38,7 +38,7 @@ from scene_model import SceneStoreAPI, SnapshotValidationError, SplatsHeader
 
 from .._bounds import COORD_LIMIT_M
 from .._errors import BadRequestError
-from ._mesh_raster import MeshArrays, parse_mesh_ply, rasterize_mesh
+from ._mesh_raster import MeshArrays, cluster_mesh, parse_mesh_ply, rasterize_mesh
 from ._overlays import Overlays, draw, tint
 from ._webrtc_models import StereoSettings
 
@@ -166,8 +166,10 @@ class StereoRenderer:
         quality: int = 80,
         render_nice: int = 19,
         beacon: BeaconLink | None = None,
+        mesh_cell_m: float | None = None,
     ) -> None:
         self.store = store
+        self.mesh_cell_m = mesh_cell_m
         self.beacon = beacon
         self.yielded_s = 0.0  # seconds the render stages waited for the mapper's frames (render thread)
         self.send_waited_s = 0.0  # seconds the sends waited (event loop)
@@ -253,7 +255,11 @@ class StereoRenderer:
             return
         self._step()
         try:
-            self._mesh = parse_mesh_ply(art.data)
+            mesh = parse_mesh_ply(art.data)
+            if self.mesh_cell_m is not None:
+                self._step()
+                mesh = cluster_mesh(mesh, self.mesh_cell_m)
+            self._mesh = mesh
         except BadRequestError:
             self._mesh = None  # a mesh this renderer cannot read: the Gaussians alone
         self._mesh_sha = art.sha256

@@ -94,7 +94,7 @@ async def webrtc_offer(request: Request, offer: OfferIn) -> AnswerOut:
     if renderer is None:
         renderer = app.state.stereo_renderer = StereoRenderer(
             ctx.store, app.state.settings.tools.scene_id, settings.eye_width, settings.eye_height,
-            settings.jpeg_quality, settings.render_nice, beacon_link(settings),
+            settings.jpeg_quality, settings.render_nice, beacon_link(settings), settings.mesh_cell_m,
         )  # fmt: skip
 
     def overlays(pose: PoseMessage) -> Any:

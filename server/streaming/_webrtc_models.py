@@ -37,6 +37,11 @@ class StereoSettings(BaseModel):
         description="at most this many frames a second per session (None: as fast as the host renders): "
         "on a host that also maps, the eyes' CPU is what the mapper's ingest loses",
     )  # fmt: skip
+    mesh_cell_m: float | None = Field(
+        default=None, gt=0, le=1.0, allow_inf_nan=False,
+        description="the eyes draw the TSDF mesh at this level of detail: its vertices clustered on a grid of "
+        "this many metres, once per mesh version (None: every triangle the mapper wrote)",
+    )  # fmt: skip
     render_idle: bool = Field(
         default=False,
         description="the render process under SCHED_IDLE (Linux): it runs only on a core nothing else wants, "

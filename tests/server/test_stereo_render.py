@@ -19,7 +19,13 @@ from mapper._artifacts import mesh_ply
 from mapper.gaussians import GaussianModel, SplatPublisher, arrays_of
 from scene_model import SceneStoreAPI, open_store
 from server._errors import BadRequestError
-from server.streaming._mesh_raster import parse_mesh_ply, rasterize_mesh, rasterize_mesh_reference
+from server.streaming._mesh_raster import (
+    MeshArrays,
+    cluster_mesh,
+    parse_mesh_ply,
+    rasterize_mesh,
+    rasterize_mesh_reference,
+)
 from server.streaming._overlays import (
     Overlays,
     Place,
@@ -87,6 +93,47 @@ def test_mesh_raster_in_slices_gives_the_same_image_and_calls_between_per_slice(
         assert len(calls) == calls_expected
     with pytest.raises(BadRequestError, match="chunk"):
         rasterize_mesh(mesh, T, K, 24, 20, bg, chunk=0)
+
+
+def _fine_wall(step: float) -> MeshArrays:
+    """A 2 x 2 m wall at x = 3 triangulated on a ``step`` grid, its colour a smooth gradient over y and z."""
+    n = round(2.0 / step) + 1
+    ys, zs = np.meshgrid(np.linspace(-1, 1, n), np.linspace(0, 2, n))
+    v = np.stack([np.full(ys.size, 3.0), ys.ravel(), zs.ravel()], 1)
+    c = np.stack([(ys.ravel() + 1) / 2, zs.ravel() / 2, np.full(ys.size, 0.3)], 1)
+    i = np.arange(n * n).reshape(n, n)
+    a, b, d, e = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
+    t = np.concatenate([np.stack([a, b, e], 1), np.stack([a, e, d], 1)])
+    return parse_mesh_ply(mesh_ply(v, t, c))
+
+
+def test_mesh_clustering_draws_fewer_triangles_for_nearly_the_same_image() -> None:
+    """``cluster_mesh`` (the eyes' level of detail, ``StereoSettings.mesh_cell_m``): a cell finer than the
+    mesh's spacing keeps every triangle and vertex; a coarser one keeps a fraction of the triangles, none
+    collapsed or repeated, and the wall drawn from them covers the same pixels (but its rim) in nearly the
+    same colours."""
+    fine = _fine_wall(0.01)  # 201 x 201 vertices, 80,000 triangles
+    same = cluster_mesh(fine, 0.004)
+    assert len(same.triangles) == len(fine.triangles) and len(same.vertices) == len(fine.vertices)
+    coarse = cluster_mesh(fine, 0.04)
+    tri = coarse.triangles
+    assert len(tri) < len(fine.triangles) / 10
+    assert np.all((tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2]))
+    assert len(np.unique(np.sort(tri, 1), axis=0)) == len(tri)
+    T = np.linalg.inv(_look((1.5, 0.0, 1.0), (3.0, 0.0, 1.0)))  # the wall: 80 px across
+    K = np.array([60.0, 60.0, 63.5, 63.5])
+    bg = np.zeros((128, 128, 3), np.float32)
+    full, zf = rasterize_mesh(fine, T, K, 128, 128, bg)
+    lod, zl = rasterize_mesh(coarse, T, K, 128, 128, bg)
+    hit_f, hit_l = np.isfinite(zf), np.isfinite(zl)
+    assert hit_f.sum() > 4000 and (hit_f ^ hit_l).sum() < 0.05 * hit_f.sum()  # the rim: a cell's mean
+    both = hit_f & hit_l
+    assert np.abs(full[both] - lod[both]).max() < 0.01  # a linear gradient: the cells' means are on it
+    assert np.abs(zf[both] - zl[both]).max() < 0.005
+    with pytest.raises(BadRequestError, match="cell"):
+        cluster_mesh(fine, 0.0)
+    with pytest.raises(BadRequestError, match="cell"):
+        cluster_mesh(fine, float("nan"))
 
 
 def test_mesh_parse_refuses_what_it_cannot_read() -> None:
@@ -266,6 +313,34 @@ def test_renderer_draws_mesh_gaussians_and_highlights(tmp_path: Path) -> None:
     left, right = np.s_[56:72, 82:93], np.s_[56:72, 98:109]  # object 3 is y < 0: the image's right side
     assert np.abs(lit[right] - plain[right]).mean() > 10
     assert np.abs(lit[left] - plain[left]).mean() < 3
+    store.close()
+
+
+def test_renderer_draws_the_mesh_at_its_level_of_detail(tmp_path: Path) -> None:
+    """``mesh_cell_m``: the renderer clusters the mesh artefact once (the fine wall: a tenth of its
+    triangles at 4 cm) and draws it; without it, every triangle."""
+    store = open_store(f"sqlite:///{tmp_path / 'lod.db'}")
+    publish(store, 1)
+    v = store.latest_version()
+    assert v is not None
+    fine = _fine_wall(0.01)
+    store.put_artifact(v, "mesh", mesh_ply(fine.vertices, fine.triangles, fine.colors), "application/x-ply")
+    eye = EyePose(
+        matrix=(_look((0.0, 0.0, 1.0), (3.0, 0.0, 1.0)) @ GL_TO_CV).T.reshape(-1).tolist(), fov_y_deg=90
+    )
+    from io import BytesIO
+
+    from PIL import Image
+
+    images = {}
+    for cell in (None, 0.04):
+        r = StereoRenderer(store, "default", 96, 96, mesh_cell_m=cell)
+        images[cell] = np.asarray(Image.open(BytesIO(r.render(eye)[0])).convert("RGB")).astype(float)
+        assert r._mesh is not None
+        n = len(r._mesh.triangles)
+        assert n == len(fine.triangles) if cell is None else n < len(fine.triangles) / 10
+        r.close()
+    assert np.abs(images[None] - images[0.04])[10:-10, 10:-10].mean() < 3
     store.close()
 
 
