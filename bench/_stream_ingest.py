@@ -76,6 +76,18 @@ def _start_clients(url: str, centre: tuple[float, float, float], nice: int = 0) 
     return proc
 
 
+def _start_burner(kind: str, duty: float, nice: int) -> subprocess.Popen[str]:
+    """``bench/_stream_burner.py``: a process that takes ``duty`` of a core, ``nice`` steps below the host."""
+    cmd = [sys.executable, str(ROOT / "bench" / "_stream_burner.py"), kind, "--duty", str(duty)]
+    pre = (lambda: os.nice(nice)) if nice > 0 else None
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=pre)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    if not line or not json.loads(line).get("ready"):
+        raise RuntimeError("the CPU contender did not start")
+    return proc
+
+
 def _stop_clients(proc: subprocess.Popen[str]) -> dict[str, Any]:
     proc.terminate()
     out, _ = proc.communicate(timeout=60)
@@ -106,6 +118,8 @@ class PassConfig:
     overlay_period_s: float = 0.1
     stream_fallback_poll_s: float | None = None
     gil_switch_ms: float | None = None  # sys.setswitchinterval of the host process (None: Python's 5 ms)
+    contender: str | None = None  # "alu" / "mem": a CPU burner (bench/_stream_burner.py) instead of clients
+    contender_duty: float = 0.3
 
 
 def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]:
@@ -142,9 +156,14 @@ def one_pass(clients: bool, data: Prerendered, pc: PassConfig) -> dict[str, Any]
             app.state.stream_settings = StreamSettings(fallback_poll_s=pc.stream_fallback_poll_s)
         load0 = os.getloadavg()[0]
         with serve_in_thread(app, loop="asyncio") as url:
-            proc = _start_clients(url, (centre[0], centre[1], 1.2), pc.clients_nice) if clients else None
+            if not clients:
+                proc = None
+            elif pc.contender is not None:
+                proc = _start_burner(pc.contender, pc.contender_duty, pc.clients_nice)
+            else:
+                proc = _start_clients(url, (centre[0], centre[1], 1.2), pc.clients_nice)
             try:
-                if proc is not None:  # both connected before the first frame
+                if proc is not None and pc.contender is None:  # both connected before the first frame
                     _wait(lambda: any(s.frame_id > 0 for s in getattr(app.state, "stereo_sessions", ())),
                           60, "the RSIS session's first frame")  # fmt: skip
                     _wait(lambda: len(hub_of(app).clients) == 1, 60, "the 3SLR client")
@@ -246,7 +265,7 @@ def _cpu_by_role() -> dict[str, float]:
                 "render_process"
                 if "_render_main" in cmd
                 else "clients_process"
-                if "_stream_clients" in cmd
+                if "_stream_clients" in cmd or "_stream_burner" in cmd
                 else "other"
             )
             out[role] += ct.user + ct.system
@@ -285,7 +304,9 @@ def bench_ingest(frames: int, repeats: int, pc: PassConfig) -> dict[str, object]
         "optimiser_steps_ratio": statistics.median(steps_ratios) if steps_ratios else None,
         "sustained_fps_clients": statistics.median(p["sustained_fps"] for p in on),
         "sustained_fps_alone": statistics.median(p["sustained_fps"] for p in off),
-        "rsis_fps_during_ingest": statistics.median(p["received"]["rsis"].get("fps", 0.0) for p in on),
+        "rsis_fps_during_ingest": statistics.median(
+            p["received"].get("rsis", {}).get("fps", 0.0) for p in on
+        ),
         "ingest_passes": passes,
         "ingest_config": {
             "frames": frames,

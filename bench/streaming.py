@@ -592,6 +592,12 @@ def main() -> int:
         "--gil-switch-ms", type=float, default=None,
         help="ingest: the host process's GIL switch interval (sys.setswitchinterval; Python's default 5 ms)",
     )  # fmt: skip
+    ap.add_argument(
+        "--contender", choices=["alu", "mem"], default=None,
+        help="ingest: in the passes with clients, a CPU burner (bench/_stream_burner.py) at --clients-nice "
+        "instead of the stand-in headset: what taking that much CPU at that priority costs the ingest",
+    )  # fmt: skip
+    ap.add_argument("--contender-duty", type=float, default=0.3, help="ingest: the burner's share of a core")
     ap.add_argument("--rsis-gaussians", type=int, default=None, help="the first N of the map (default: all)")
     args = ap.parse_args()
     p, source = _source(args)
@@ -627,6 +633,8 @@ def main() -> int:
                     overlay_period_s=args.stereo_overlay_period,
                     stream_fallback_poll_s=args.stream_fallback_poll,
                     gil_switch_ms=args.gil_switch_ms,
+                    contender=args.contender,
+                    contender_duty=args.contender_duty,
                 ),
             )
         )
