@@ -62,30 +62,29 @@ def _bootstrap_ci(values: list[float], draws: int = 4000) -> tuple[float, float]
     return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
 
 
+def _start_peer(cmd: list[str], nice: int, what: str) -> subprocess.Popen[str]:
+    """A benchmark peer process ``nice`` steps below the host (0: its priority), once it printed ready."""
+    pre = (lambda: os.nice(nice)) if nice > 0 else None
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=pre)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    if not line or not json.loads(line).get("ready"):
+        raise RuntimeError(f"{what} did not start")
+    return proc
+
+
 def _start_clients(url: str, centre: tuple[float, float, float], nice: int = 0) -> subprocess.Popen[str]:
     """The stand-in headset; ``nice`` > 0 runs it that many steps below the host (a real headset is a
     device of its own: on this one machine its CPU is the benchmark's, not the host's)."""
     cmd = [sys.executable, str(ROOT / "bench" / "_stream_clients.py"), url,
            "--centre", ",".join(f"{c:.3f}" for c in centre)]  # fmt: skip
-    pre = (lambda: os.nice(nice)) if nice > 0 else None
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=pre)
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    if not line or not json.loads(line).get("ready"):
-        raise RuntimeError("the stream clients did not start")
-    return proc
+    return _start_peer(cmd, nice, "the stream clients")
 
 
 def _start_burner(kind: str, duty: float, nice: int) -> subprocess.Popen[str]:
     """``bench/_stream_burner.py``: a process that takes ``duty`` of a core, ``nice`` steps below the host."""
     cmd = [sys.executable, str(ROOT / "bench" / "_stream_burner.py"), kind, "--duty", str(duty)]
-    pre = (lambda: os.nice(nice)) if nice > 0 else None
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=pre)
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    if not line or not json.loads(line).get("ready"):
-        raise RuntimeError("the CPU contender did not start")
-    return proc
+    return _start_peer(cmd, nice, "the CPU contender")
 
 
 def _stop_clients(proc: subprocess.Popen[str]) -> dict[str, Any]:

@@ -279,13 +279,11 @@ class StereoRenderer:
             cam = Camera(K=K, T_cam_world=T_cam_world)
             kv = np.array([K.fx, K.fy, K.cx, K.cy])
             bg, depth = self._background_np, None
+            staged = self.beacon is not None  # the work in short stages, a wait for the mapper before each
+            between = self._step if staged else None
             if self._mesh is not None:
-                if self.beacon is None:
-                    bg, depth = rasterize_mesh(self._mesh, T_np, kv, w, h, bg)
-                else:
-                    bg, depth = rasterize_mesh(
-                        self._mesh, T_np, kv, w, h, bg, between=self._step, chunk=MESH_CHUNK
-                    )
+                chunk = MESH_CHUNK if staged else None
+                bg, depth = rasterize_mesh(self._mesh, T_np, kv, w, h, bg, between=between, chunk=chunk)
             self._step()
             if self._params is None or self._params.means.shape[0] == 0:
                 img = (bg * 255 + 0.5).astype(np.uint8)
@@ -294,13 +292,10 @@ class StereoRenderer:
                 rgb = self._display.rgb
                 if overlays is not None and rgb is not None:
                     rgb = tint(rgb, self._object_ids, overlays)
-                if self.beacon is None:
-                    img = render_display(self._display, cam, bg, rgb=rgb)
-                else:
-                    img = render_display(
-                        self._display, cam, bg, rgb=rgb, between=self._step, chunks=BEACON_CHUNKS,
-                        project_chunk=PROJECT_CHUNK,
-                    )  # fmt: skip
+                img = render_display(
+                    self._display, cam, bg, rgb=rgb, between=between, chunks=BEACON_CHUNKS if staged else 1,
+                    project_chunk=PROJECT_CHUNK if staged else None,
+                )  # fmt: skip
             else:  # CUDA: the object colours are not applied (gsplat takes SH, not per-frame colours)
                 with torch.no_grad():
                     out = self.rasterizer.render(self._params, cam, torch.from_numpy(bg).to(self.device))
