@@ -15,6 +15,7 @@ evidence; after ``split_min_frames`` such frames the instance splits into one ne
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -40,7 +41,22 @@ class InstanceConfig(BaseModel):
     voxel_size: float = Field(default=0.05, gt=0, description="association voxel, metres")
     stride: int = Field(default=2, ge=1, description="pixel stride when lifting masks")
     erode_px: int = Field(default=2, ge=0, description="mask erosion before lifting (depth-edge bleeding)")
-    min_mask_pixels: int = Field(default=30, ge=1)
+    min_mask_pixels: int = Field(default=30, ge=1, description="pixels a mask must keep to be lifted")
+    small_mask_pixels: int = Field(
+        default=400,
+        ge=0,
+        description="a mask with fewer pixels than this after erosion is lifted at every pixel (stride 1), "
+        "and one that ``erode_px`` would leave under ``min_mask_pixels`` is eroded less (down to none), "
+        "its bleeding pixels dropped by depth instead (``bleed_depth_m``): a small object in a "
+        "low-resolution camera (a cup at 1 m in 160 x 120 is ~90 pixels) is not erased by a fixed erosion",
+    )
+    bleed_depth_m: float = Field(
+        default=0.15,
+        gt=0,
+        le=10,
+        description="a less-eroded mask keeps the pixels within max(this, the mask's own width at its "
+        "depth) of its median depth",
+    )
     min_voxels: int = Field(default=3, ge=1, description="detections lifting to fewer voxels are ignored")
     max_depth: float = Field(default=8.0, gt=0)
     match_score: float = Field(default=0.3, gt=0, le=1)
@@ -286,14 +302,48 @@ class InstanceMap:
         for det in detections:
             if det.mask.shape != depth.shape:
                 raise SemanticsInputError("mask", f"shape {det.mask.shape} differs from depth {depth.shape}")
-            m = _erode(det.mask, cfg.erode_px)
-            if int(m.sum()) < cfg.min_mask_pixels:
+            m = self._lift_mask(det.mask, depth, K)
+            if m is None:
                 out.append(None)
                 continue
-            pts, _ = backproject(depth, K, T_world_cam, m, stride=cfg.stride, max_depth=cfg.max_depth)
+            stride = cfg.stride if int(m.sum()) >= cfg.small_mask_pixels else 1
+            pts, _ = backproject(depth, K, T_world_cam, m, stride=stride, max_depth=cfg.max_depth)
             keys = np.unique(voxel_keys(pts, cfg.voxel_size))
             out.append(_Lifted(det, pts, keys) if keys.size >= cfg.min_voxels else None)
         return out
+
+    def _lift_mask(
+        self, mask: npt.NDArray[np.bool_], depth: npt.NDArray[np.floating], K: F64
+    ) -> npt.NDArray[np.bool_] | None:
+        """The pixels of ``mask`` to lift, or None when too few are left: eroded by ``erode_px``, or, when
+        that leaves fewer than ``min_mask_pixels`` of a mask the image holds whole (a small object, not a
+        sliver at the image's edge), by the largest erosion that does not (down to none), with the pixels
+        off the mask's median depth by more than its bleed tolerance dropped."""
+        cfg = self.config
+        need = cfg.min_mask_pixels
+        m = _erode(mask, cfg.erode_px)
+        if int(m.sum()) >= need:
+            return m
+        if int(mask.sum()) < need or mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
+            return None  # too small before erosion, or cut by the image's edge (a sliver of something larger)
+        for px in range(cfg.erode_px - 1, -1, -1):  # the largest erosion that leaves enough (0: the mask)
+            m = _erode(mask, px)
+            if int(m.sum()) >= need:
+                break
+        rows, cols = np.nonzero(m)
+        d = np.asarray(depth[rows, cols], dtype=np.float64)
+        ok = (d > 0) & (d <= cfg.max_depth) & np.isfinite(d)
+        if int(ok.sum()) < need:
+            return None
+        rows, cols, d = rows[ok], cols[ok], d[ok]
+        z = float(np.median(d))
+        extent_px = math.hypot(float(rows.max() - rows.min() + 1), float(cols.max() - cols.min() + 1))
+        near = np.abs(d - z) <= max(cfg.bleed_depth_m, extent_px * z / float(min(K[0, 0], K[1, 1])))
+        if int(near.sum()) < need:
+            return None
+        keep = np.zeros_like(mask)
+        keep[rows[near], cols[near]] = True
+        return keep
 
     def integrate(
         self,
@@ -315,8 +365,7 @@ class InstanceMap:
         table = VoxelTable(arrays, self._dilations(arrays))
         # score matrix (sparse)
         cand: list[list[tuple[float, int, float]]] = []  # per detection: (score, id, overlap)
-        contact_only: set[tuple[int, int]] = set()  # (detection, instance) matched by contact alone
-        for d, lf in enumerate(lifted):
+        for lf in lifted:
             row: list[tuple[float, int, float]] = []
             if lf is not None:
                 for iid, (ov, near) in table.overlaps(lf.keys).items():
@@ -324,10 +373,13 @@ class InstanceMap:
                     s = ov * (1.0 if same_label else cfg.label_mismatch_factor)
                     if s < cfg.match_score and same_label and near >= cfg.contact_voxels:
                         s = cfg.match_score  # a new strip of a large surface, continuing it
-                        contact_only.add((d, iid))
                     if s >= cfg.match_score:
                         row.append((s, iid, ov))
-                row.sort(reverse=True)
+                if len(row) > 1:
+                    # equal scores (the one-voxel tolerance saturates on stacked small objects): the
+                    # instance that holds more of the mask's own voxels first
+                    exact = {iid: int(np.isin(lf.keys, arrays[iid]).sum()) for _, iid, _ in row}
+                    row.sort(key=lambda c: (c[0], exact[c[1]], c[1]), reverse=True)
             cand.append(row)
 
         # merges: one detection strongly on two same-label instances
@@ -340,9 +392,8 @@ class InstanceMap:
                 for other in ids[1:]:
                     if (survivor, other) in self._no_merge:
                         continue
-                    by_contact = (i, survivor) in contact_only or (i, other) in contact_only
-                    if by_contact and (survivor, other) in self._distinct:
-                        continue
+                    if (survivor, other) in self._distinct:
+                        continue  # two masks of one frame before: one mask over both is under-segmentation
                     ev = min(s for s, iid in same if iid in (survivor, other))
                     self._merge(other, survivor, ev, timestamp)
         if self.pending_merges and any(m.timestamp == timestamp for m in self.pending_merges):
@@ -361,6 +412,7 @@ class InstanceMap:
             if row and row[0][2] >= cfg.split_overlap:
                 best_of.setdefault(row[0][1], []).append(i)
         split_done: set[int] = set()
+        split_pending: set[int] = set()  # same-label disjoint parts inside one instance, evidence short
         for iid, dets in best_of.items():
             if len(dets) < 2:
                 continue
@@ -374,6 +426,7 @@ class InstanceMap:
                 continue
             inst = self.instances[iid]
             inst.split_evidence += 1
+            split_pending.add(iid)
             if inst.split_evidence >= cfg.split_min_frames:
                 new_ids = self._split(inst, [p for p in parts if p is not None], timestamp)
                 split_done.add(iid)
@@ -394,7 +447,11 @@ class InstanceMap:
             contested = False
             for s, iid, _ov in cand[i]:
                 if iid in taken:
-                    contested = contested or (iid in best_of and iid not in split_done)
+                    # a part of an instance that may split waits for it; any other mask that lost its
+                    # instance to another mask of the frame is another object (a book on the table)
+                    contested = contested or (
+                        iid in split_pending and iid not in split_done and labels.get(iid) == lf.label
+                    )
                     continue
                 chosen = (s, iid)
                 break
@@ -503,9 +560,10 @@ class InstanceMap:
                     continue
                 if a.label != b.label or (a.id, b.id) in self._no_merge:
                     continue
+                if (a.id, b.id) in self._distinct:
+                    continue  # seen as two masks of one frame: two objects, however near (stacked books)
                 ov, near = ovs[b.id]
-                touching = near >= cfg.contact_voxels and (a.id, b.id) not in self._distinct
-                if ov >= cfg.merge_overlap or touching:
+                if ov >= cfg.merge_overlap or near >= cfg.contact_voxels:
                     self._merge(b.id, a.id, ov, timestamp)
                     arrays[a.id] = a.key_array()
                     # a grew: its overlaps with the younger ones (their keys are unchanged) again

@@ -254,3 +254,132 @@ def test_a_strip_between_two_fragments_merges_them_with_lineage() -> None:
             assert rugs == [a]
             (m,) = imap.pending_merges
             assert (m.absorbed_id, m.survivor_id) == (b, a) and 0 < m.evidence <= 1
+
+
+# -- small objects in a low-resolution camera, stacked and lying on larger ones ---------------------------
+
+
+def _robot_views_of_the_coffee_table(n: int = 12):  # type: ignore[no-untyped-def]
+    """The robot peers' camera (``tools.robots._camera.RobotCamera``: 160 x 120, 75 degrees, 1 m up,
+    pitched 20 degrees down) on two rings around the corpus living room's coffee table, which holds five
+    books (three of them overlapping), a cup and a vase: ``(layout, K, frames)`` with each frame's depth,
+    instance mask and pose."""
+    import math
+    from pathlib import Path
+
+    from scene_model import SceneLayout
+    from tools.robots._camera import RobotCamera
+
+    root = Path(__file__).resolve().parents[3]
+    layout = SceneLayout.model_validate_json(
+        (root / "eval_corpus" / "scenes" / "living_room" / "layout.json").read_text()
+    )
+    cam = RobotCamera(layout)
+    table = next(o for o in layout.objects if o.label == "coffee table")
+    cx, cy = table.center[0], table.center[1]
+    frames = []
+    for r in (1.4, 0.9):
+        for a in np.linspace(0.0, 2 * math.pi, n, endpoint=False):
+            x, y = cx + r * math.cos(a), cy + r * math.sin(a)
+            _, depth, inst, T = cam.render(x, y, math.atan2(cy - y, cx - x))
+            frames.append((depth, inst, T))
+    return layout, cam.K, frames
+
+
+def test_small_objects_on_a_table_keep_their_own_instances_and_views() -> None:
+    """Each book, the cup and the vase on the coffee table is its own instance, and most frames that see
+    one whole give it a view. The fixed 2-pixel erosion used to erase the cup (~90 pixels at 1 m) and the
+    thin books below ``min_mask_pixels``, a book lying on the table lost the table instance to the table's
+    own mask and waited (for a split that could not come), and the overlapping books merged by overlap
+    although every frame showed them as separate masks."""
+    layout, K, frames = _robot_views_of_the_coffee_table()
+    labels = {o.id + 1: o.label for o in layout.objects}
+    small = {
+        o.id + 1
+        for o in layout.objects
+        if o.label in ("book", "cup", "vase")
+        and o.center[0] > 4.4
+        and o.center[0] < 5.2
+        and 4.5 < o.center[1] < 5.5
+    }
+    assert len(small) == 7
+    imap = InstanceMap()
+    got: dict[int, list[int | None]] = {}
+    for i, (depth, inst, T) in enumerate(frames):
+        vals, counts = np.unique(inst, return_counts=True)
+        dets, gts = [], []
+        for v, n in zip(vals.tolist(), counts.tolist(), strict=True):
+            if v == 0 or n < 20:
+                continue
+            dets.append(Detection(label=labels[v], score=1.0, mask=inst == v))
+            gts.append(v)
+        for a, g in zip(imap.integrate(dets, depth, K.matrix(), T, 0.5 * i), gts, strict=True):
+            got.setdefault(g, []).append(a.instance_id)
+    owner = {}
+    for g in small:
+        ids = [imap.resolve(i) for i in got[g] if i is not None]
+        assert len(ids) >= 0.7 * len(got[g]), (g, labels[g], got[g])  # most detections give a view
+        owner[g] = max(set(ids), key=ids.count)
+    assert len(set(owner.values())) == len(small), owner  # no two of them share an instance
+    for g, iid in owner.items():
+        assert imap.instances[iid].label == labels[g]
+        assert imap.instances[iid].status is ObjectStatus.ACTIVE
+
+
+def test_a_small_whole_mask_is_lifted_less_eroded_a_sliver_at_the_edge_is_not() -> None:
+    imap = InstanceMap(InstanceConfig(erode_px=2, min_mask_pixels=30))
+    K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
+    depth = np.full((120, 160), 4.0, np.float32)
+    depth[50:55, 70:76] = 2.0  # a cup far away: 5 x 6 pixels at 2 m, before a wall 2 m behind it
+    cup = np.zeros((120, 160), bool)
+    cup[50:56, 70:77] = True  # the mask bleeds a pixel onto the wall on two sides: 42 pixels
+    # eroding by 2 or 1 pixel leaves 8 or 20 < 30: not eroded, the wall's 12 pixels dropped by depth
+    (lf,) = imap.lift([Detection(label="cup", score=1.0, mask=cup)], depth, K, np.eye(4))
+    assert lf is not None
+    assert np.allclose(lf.points[:, 2], 2.0)
+    assert len(lf.points) == 30  # every pixel of the cup (stride 1 for a small mask)
+    assert InstanceMap(InstanceConfig(small_mask_pixels=0)).lift(
+        [Detection(label="cup", score=1.0, mask=cup)], depth, K, np.eye(4)
+    )[0].points.shape == (9, 3)  # stride 2 on the same pixels
+    edge = np.zeros((120, 160), bool)
+    edge[50:60, 0:5] = True  # 50 pixels at the image's edge: eroded to 10, not rescued
+    assert imap.lift([Detection(label="cup", score=1.0, mask=edge)], depth, K, np.eye(4)) == [None]
+    tiny = np.zeros((120, 160), bool)
+    tiny[60:65, 60:65] = True  # 25 < 30 pixels before any erosion
+    assert imap.lift([Detection(label="cup", score=1.0, mask=tiny)], depth, K, np.eye(4)) == [None]
+
+
+def test_a_book_on_a_table_in_the_same_frame_gets_its_own_instance() -> None:
+    imap = InstanceMap(InstanceConfig(voxel_size=0.05))
+    xs, ys = np.meshgrid(np.linspace(0.5, 1.5, 40), np.linspace(0.75, 1.25, 20))
+    top = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.45)], axis=1)
+    bx, by = np.meshgrid(np.linspace(0.9, 1.1, 8), np.linspace(0.9, 1.1, 8))
+    book = np.stack([bx.ravel(), by.ravel(), np.full(bx.size, 0.47)], axis=1)
+    (t0,) = imap.integrate_lifted([_lifted_from_points(imap, "table", top)], 0.0)
+    both = imap.integrate_lifted(
+        [_lifted_from_points(imap, "table", top), _lifted_from_points(imap, "book", book)], 0.5
+    )
+    assert both[0].instance_id == t0.instance_id
+    assert both[1].instance_id is not None and both[1].created  # not left waiting for a split
+    assert imap.instances[both[1].instance_id].label == "book"
+
+
+def test_two_masks_of_one_frame_never_merge_by_overlap() -> None:
+    """Two books overlapping on a table (one voxel apart in height) are two masks in every frame: two
+    instances, not merged by their voxel overlap nor by a later mask that covers both."""
+    imap = InstanceMap(InstanceConfig(voxel_size=0.05))
+    ax, ay = np.meshgrid(np.linspace(0.9, 1.1, 8), np.linspace(0.9, 1.1, 8))
+    a = np.stack([ax.ravel(), ay.ravel(), np.full(ax.size, 0.47)], axis=1)
+    b = a + np.array([0.06, 0.04, 0.02])
+    first = imap.integrate_lifted(
+        [_lifted_from_points(imap, "book", a), _lifted_from_points(imap, "book", b)], 0.0
+    )
+    ids = {x.instance_id for x in first}
+    assert len(ids) == 2 and None not in ids
+    for t in (0.5, 1.0):
+        again = imap.integrate_lifted(
+            [_lifted_from_points(imap, "book", a), _lifted_from_points(imap, "book", b)], t
+        )
+        assert [x.instance_id for x in again] == [x.instance_id for x in first]
+    imap.integrate_lifted([_lifted_from_points(imap, "book", np.concatenate([a, b]))], 1.5)
+    assert not imap.pending_merges and len(imap.active()) == 2
