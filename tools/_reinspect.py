@@ -329,7 +329,7 @@ class ReinspectTracker:
             return t
         after = o.quality.psnr_db
         wgain = None if after is None or t.psnr_before_db is None else after - t.psnr_before_db
-        wrose = None if after is None else (t.psnr_before_db is None or after > t.psnr_before_db)
+        wrose = None if wgain is None else wgain > 0
         upd: dict[str, object] = {
             "psnr_after_db": after,
             "coverage_after": o.coverage,
@@ -337,6 +337,7 @@ class ReinspectTracker:
             "version_after": view.version,
             "window_gain_db": wgain,
             "window_rose": wrose,
+            "first_measured": t.psnr_before_db is None and after is not None,
         }
         sv = same_views_psnr(b.quality, o.quality, p.baseline)
         if sv is None:

@@ -350,7 +350,12 @@ class ReinspectTarget(ResultModel):
         default=None, description="after - before under ``rule`` (None if either is None)"
     )
     rose: bool | None = Field(
-        default=None, description="PSNR rose under ``rule`` (or was never measured before and is now)"
+        default=None,
+        description="PSNR rose under ``rule`` (None when either side is unmeasured: see ``first_measured``)",
+    )
+    first_measured: bool = Field(
+        default=False,
+        description="the object had no PSNR when the mission started and has one after (no gain to compare)",
     )
     window_gain_db: float | None = Field(
         default=None, description="psnr_after - psnr_before, the pooled windows (None if either is)"

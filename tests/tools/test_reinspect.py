@@ -403,3 +403,21 @@ def test_the_mapper_reads_the_running_reinspect_missions_from_the_store(tmp_path
     finally:
         reader.close()
         store.close()
+
+
+def test_a_first_measurement_is_not_a_rise(room_store: SceneStore) -> None:
+    """An object with no PSNR when the mission starts (its live instance was merged away and came back)
+    and one after: ``first_measured``, no gain and no ``rose`` (it said True before)."""
+    ctx = ToolContext(room_store, FAST)
+    _republish_quality(room_store, 2, ObjectQuality(), fused_until=None)
+    ctx.advance(0.5)
+    mid = _start(ctx, 2)
+    assert _status(ctx, mid).reinspect[0].targets[0].psnr_before_db is None
+    _drive(ctx, mid)
+    end = ctx.clock.now()
+    _republish(room_store, 2, 24.0, 3, end + 0.2, fused_until=end + 0.2)
+    ctx.advance(0.5)
+    r = _status(ctx, mid).reinspect[0]
+    t = r.targets[0]
+    assert r.outcome == "measured" and t.psnr_after_db == pytest.approx(24.0)
+    assert t.first_measured is True and t.rose is None and t.gain_db is None and t.window_rose is None
