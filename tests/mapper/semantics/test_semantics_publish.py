@@ -518,6 +518,10 @@ class _Fed:
         from mapper._poses import ExternalPoses
 
         self.ds = ds
+        # the scene's layout, so the loop segments with the ground truth (``make_segmenter``): without it
+        # the loop took the learned detector where its weights were installed and ran with no semantic
+        # layer (no objects, no baselines) where they were not (a checkout without ``var/models``)
+        self.layout = ds.layout
         self.poses = ExternalPoses(list(ds.reference_trajectory()))
         self.cv = threading.Condition()
         self.given = 0  # frames handed to the test's feed
