@@ -70,6 +70,15 @@ class FusionConfig(BaseModel):
     )
     device: str = Field(default="auto", description="'auto' (CUDA:0 when present), 'CPU:0' or 'CUDA:0'")
     raycast_weight_threshold: float = Field(default=1.0, ge=0, description="min TSDF weight for a surface")
+    max_weight: float | None = Field(
+        default=None,
+        ge=1.0,
+        le=1e9,
+        allow_inf_nan=False,
+        description="cap on a voxel's accumulated weight (KinectFusion's W_max), in the noise model's units (1 = "
+        "one observation at z_ref; one at 1 m weighs ~137): a capped map keeps following new views (a moved "
+        "object, a closer look) instead of averaging them into everything seen before; None: no cap",
+    )
 
     @field_validator("block_resolution")
     @classmethod
@@ -156,6 +165,10 @@ class TSDFFusion:
         self.frames = 0
         self._lut: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
         self._tdev = "cuda" if self.device.get_type() == o3c.Device.DeviceType.CUDA else "cpu"
+        if c.weighting == "uniform" and c.max_weight is not None:
+            raise ConfigError(
+                "fusion.max_weight", "Open3D's native (uniform) integrate has no weight cap: use noise"
+            )
         if self._tdev == "cuda" and not torch.cuda.is_available() and c.weighting == "noise":
             raise ConfigError("fusion.weighting", "noise weighting on CUDA needs a CUDA build of torch")
         if self._tdev == "cpu" and c.raycaster in ("auto", "compiled"):
@@ -279,7 +292,7 @@ class TSDFFusion:
             tsdf.index_copy_(0, vi, (tsdf.index_select(0, vi) * W + s * w) / Wn)
             a = (W / Wn).unsqueeze(1)
             col.index_copy_(0, vi, col.index_select(0, vi) * a + C * (1 - a))
-            wgt.index_copy_(0, vi, Wn)
+            wgt.index_copy_(0, vi, Wn if c.max_weight is None else Wn.clamp(max=c.max_weight))
 
     def _integrate_compiled(
         self, depth: F32, color: U8, K: Intrinsics, T_world_cam: F64, fixed_weight: float | None
@@ -297,7 +310,8 @@ class TSDFFusion:
         n = c.noise
         fixed = -1.0 if fixed_weight is None else fixed_weight
         sref = n.sigma0 + n.k2 * n.z_ref**2
-        params = [c.voxel_size, self.trunc, c.depth_max, n.sigma0, n.k2, sref, fixed]
+        cap = -1.0 if c.max_weight is None else c.max_weight
+        params = [c.voxel_size, self.trunc, c.depth_max, n.sigma0, n.k2, sref, fixed, cap]
         integrate_blocks(
             keys,
             buf.cpu().numpy().astype(np.int64),

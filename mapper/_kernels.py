@@ -7,7 +7,7 @@ torch reference in ``_fusion.py`` (``TSDFFusion._integrate_weighted``), in float
     x_cam = R x + t;  u = x/z fx + cx;  v = y/z fy + cy;  D = depth[int v, int u]
     valid: z > 0, 0 <= u <= W-1, 0 <= v <= H-1, 0 < D <= depth_max, D - z >= -trunc
     s = min(D - z, trunc) / trunc;  w = fixed_weight if > 0 else (sigma(z_ref) / (sigma0 + k2 D^2))^2
-    tsdf = (tsdf W + s w) / (W + w);  colour = colour W/(W+w) + rgb (1 - W/(W+w));  W += w
+    tsdf = (tsdf W + s w) / (W + w);  colour = colour W/(W+w) + rgb (1 - W/(W+w));  W = min(W + w, max_weight)
 
 ``touch_blocks``: which blocks a depth frame touches, by Open3D's ``compute_unique_block_coordinates`` rule
 (the same blocks), marked in a dense bitmap over the view frustum's box.
@@ -63,6 +63,7 @@ def _block_py(
     H, W = depth.shape
     voxel, trunc, dmax = params[0], params[1], params[2]
     s0, k2, sref, fixed = params[3], params[4], params[5], params[6]
+    cap = params[7]  # <= 0: no cap
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
     r00, r01, r02, r10, r11, r12 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
     r20, r21, r22, t0, t1, t2 = cam[6], cam[7], cam[8], cam[9], cam[10], cam[11]
@@ -108,7 +109,7 @@ def _block_py(
                             color[i, 0] = color[i, 0] * a + np.float32(rgb[vi, ui, 0]) * (one - a)
                             color[i, 1] = color[i, 1] * a + np.float32(rgb[vi, ui, 1]) * (one - a)
                             color[i, 2] = color[i, 2] * a + np.float32(rgb[vi, ui, 2]) * (one - a)
-                            weight[i] = Wn
+                            weight[i] = Wn if cap <= zero or Wn <= cap else cap
                             n += 1
                 i += 1
     return n
@@ -131,7 +132,8 @@ def _integrate_range_py(
     rgb: Any,  # [H, W, 3] uint8
     cam: Any,  # [12] float32: R (row-major 3x3, camera-from-world) then t
     intr: Any,  # [4] float32: fx, fy, cx, cy
-    params: Any,  # [7] float32: voxel, trunc, depth_max, sigma0, k2, sigma_ref, fixed_weight (<= 0: noise)
+    params: Any,  # [8] float32: voxel, trunc, depth_max, sigma0, k2, sigma_ref, fixed_weight (<= 0: noise),
+    # max_weight (<= 0: none)
     res: int,
 ) -> int:
     n = 0

@@ -2,9 +2,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 from scipy.spatial import cKDTree
 
-from mapper import FusionConfig, FusionError, NoiseModel, TSDFFusion
+from mapper import ConfigError, FusionConfig, FusionError, NoiseModel, TSDFFusion
 from mapper.datasets import SyntheticDataset
 
 
@@ -119,6 +120,47 @@ def test_compiled_kernel_matches_torch_reference(tiny_synthetic: SyntheticDatase
     _assert_same_grid(fast, ref)
     w = _grid_values(fast, fast._active_keys())["weight"].reshape(-1)
     assert len(np.unique(np.round(w[w > 0], 3))) > 10  # really weighted (not one per observation)
+
+
+def test_a_weight_cap_bounds_every_voxel_and_keeps_the_map_following_new_views(
+    tiny_synthetic: SyntheticDataset,
+) -> None:
+    """``max_weight``: the kernel and the torch path agree, no voxel's weight passes the cap, and a new view
+    moves a capped voxel's colour further than an uncapped one's (it weighs more against what was seen)."""
+    cfg = {"weighting": "noise", "voxel_size": 0.05, "device": "CPU:0", "max_weight": 50.0}
+    ref = TSDFFusion(FusionConfig(kernel="torch", **cfg))  # type: ignore[arg-type]
+    fast = TSDFFusion(FusionConfig(kernel="compiled", **cfg))  # type: ignore[arg-type]
+    free = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0"))
+    frames = [tiny_synthetic[i] for i in (0, 2, 5, 8, 11)]
+    for f in frames:
+        assert f.T_world_cam is not None
+        for m in (ref, fast, free):
+            m.integrate(f.depth, f.color, f.intrinsics, f.T_world_cam)
+    _assert_same_grid(fast, ref)
+    keys = fast._active_keys()
+    w = _grid_values(fast, keys)["weight"].reshape(-1)
+    wf = _grid_values(free, keys)["weight"].reshape(-1)
+    assert w.max() <= 50.0 and wf.max() > 50.0 and np.any(w == np.float32(50.0))
+    # a view of another colour: the capped map's colour moves toward it more where the uncapped one is heavy
+    f = frames[-1]
+    red = np.zeros_like(f.color)
+    red[..., 0] = 255
+    before = {id(m): _grid_values(m, keys)["color"].reshape(-1, 3).copy() for m in (fast, free)}
+    for m in (fast, free):
+        m.integrate(f.depth, red, f.intrinsics, f.T_world_cam)
+    heavy = wf > 200.0
+    assert heavy.sum() > 50
+    moved = {
+        id(m): np.abs(_grid_values(m, keys)["color"].reshape(-1, 3) - before[id(m)]).sum(1)[heavy]
+        for m in (fast, free)
+    }
+    assert np.median(moved[id(fast)]) > 2 * np.median(moved[id(free)])
+    with pytest.raises(ValidationError):
+        FusionConfig(max_weight=float("nan"))
+    with pytest.raises(ValidationError):
+        FusionConfig(max_weight=0.5)
+    with pytest.raises(ConfigError, match="max_weight"):
+        TSDFFusion(FusionConfig(weighting="uniform", max_weight=10.0, device="CPU:0"))
 
 
 def test_compiled_kernel_with_unit_weight_matches_open3d_native(tiny_synthetic: SyntheticDataset) -> None:
