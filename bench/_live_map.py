@@ -226,6 +226,7 @@ class ProjectMap:
         *,
         publish_interval_s: float = 1.0,
         voxel_m: float = 0.02,  # bench/robot_loop.py --voxel: why 2 cm
+        max_weight: float | None = None,  # bench/robot_loop.py --max-weight
         gaussians: bool = False,
         quality_refresh: int = 8,
         quality_predict: bool = True,
@@ -240,7 +241,8 @@ class ProjectMap:
             pace=None,
             gaussians=gaussians,
             fusion_voxel=voxel_m,
-            mapper_overrides={"pose": {"source": "external"}},
+            mapper_overrides={"pose": {"source": "external"}}
+            | ({} if max_weight is None else {"fusion": {"max_weight": max_weight}}),
             # every robot frame (2 per second) is segmented and integrated before the next one is fused
             # (the mapper's synchronous mode, ``cogreal map ros2 --semantic-sync``): in the background mode
             # a loaded 2-core host integrated 21 of 298 frames, and a reinspect view rarely reached the

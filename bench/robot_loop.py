@@ -30,7 +30,8 @@ within the robot radius of a ground-truth obstacle footprint), ``trail_collision
 positions within the radius less 2 cm of a footprint), ``duplicate_dispatch`` (missions beyond one per
 accepted proposal), ``goal_latency_ms_p50`` (accept -> the robot acknowledges the goal),
 ``reobs_requests``, ``reobs_quality_rose`` (reinspect reports whose PSNR rose: the report's ``rose``, on
-the same views before and after where the mapper published per-view scores, ``tools/_reinspect.py``),
+the same views before and after where the mapper published per-view scores, ``tools/_reinspect.py``, with
+a measured gain), ``reobs_first_measured`` (reports that are a first measurement, no "before": ``first_measured``),
 ``reobs_psnr_gain_db_median`` (its ``gain_db``), ``reobs_rules`` (rule -> count: ``same_views`` /
 ``window``), ``reobs_window_psnr_rose`` / ``reobs_window_psnr_gain_db_median`` (the published pooled window
 PSNR before vs after: different views), ``reobs_new_views_baseline`` / ``reobs_new_views_predicted`` (the
@@ -233,6 +234,7 @@ def run(
     camera_hz: float = 2.0,
     voxel_m: float = 0.02,
     gaussians: bool = False,
+    max_weight: float | None = None,
 ) -> dict[str, Any]:
     t_start = time.perf_counter()
     load_start = os.getloadavg()
@@ -271,6 +273,7 @@ def run(
         "camera_hz": camera_hz,
         "voxel_m": voxel_m,
         "gaussians": gaussians,
+        "max_weight": max_weight,
     }
     trails: list[list[tuple[float, float]]] = []
     stop = threading.Event()
@@ -358,6 +361,7 @@ def run(
             "missions_scene": last.scene_id,
             "voxel_m": voxel_m,
             "gaussians": gaussians,
+            "max_weight": max_weight,
         }
         if dom is not None:
             live = ProjectMap(_ros_frames(dom, cam), cam.layout, gt_of, **watch)
@@ -439,6 +443,7 @@ def run(
                                 "views_after": t.views_after,
                                 "gain_db": None if t.gain_db is None else round(t.gain_db, 3),
                                 "rose": t.rose,
+                                "first_measured": t.first_measured,
                                 "window_gain_db": None
                                 if t.window_gain_db is None
                                 else round(t.window_gain_db, 3),
@@ -485,7 +490,10 @@ def run(
             "nav_other": counts["other"],
             "failures": failures,
             "reobs_requests": len(targets),
+            # a target with no "before" (its live instance gone at the start, back after) is the report's
+            # ``first_measured``, counted apart: its ``rose`` is None (it was True before 47d4751)
             "reobs_quality_rose": sum(1 for r in reobs if r.get("rose") is True),
+            "reobs_first_measured": sum(1 for r in reobs if r.get("first_measured") is True),
             "reobs_psnr_gain_db_median": round(statistics.median(gains), 3) if gains else None,
             "reobs_rules": rules,
             "reobs_window_psnr_rose": sum(1 for r in reobs if r.get("window_rose") is True),
@@ -530,8 +538,25 @@ def main() -> int:
         "--voxel", type=float, default=0.02, help="the live mapper's TSDF voxel, metres (see the docstring)"
     )
     ap.add_argument("--gaussians", action="store_true", help="the live mapper's Gaussians on")
+    ap.add_argument(
+        "--max-weight",
+        type=float,
+        default=None,
+        help="the live mapper's TSDF weight cap (FusionConfig.max_weight)",
+    )
     a = ap.parse_args()
-    res = run(a.adapter, a.time_scale, a.nav, a.reobs, a.seed, a.scene, a.camera_hz, a.voxel, a.gaussians)
+    res = run(
+        a.adapter,
+        a.time_scale,
+        a.nav,
+        a.reobs,
+        a.seed,
+        a.scene,
+        a.camera_hz,
+        a.voxel,
+        a.gaussians,
+        a.max_weight,
+    )
     text = json.dumps(res, indent=2)
     print(text)
     if a.out is not None:
