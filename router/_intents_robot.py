@@ -49,67 +49,150 @@ _MISSION_CUES: tuple[tuple[str, str], ...] = (
 )
 
 
-def _mission(ctx: RuleContext) -> Decision | None:
-    t = ctx.text
+# A repetition of an observation is a reinspect wherever its target sits: "take another look at the vase",
+# "give the bookshelf another scan", "swing by the lamp again", "go back and look at the plant", "get a few
+# more views of the laptop". ``tgt`` (when the frame has one) is the target inside the frame.
+_AGAIN = r"(?:again|once more|one more time|a second time)"
+_ANOTHER = r"(?:another|a second|a fresh|one more|a new)"
+_LOOK_NOUN = r"(?:look|peek|glance|scan|pass|view|sweep|inspection|check|once over|go|shot)"
+_REVISIT_VERB = (
+    r"(?:revisit|visit|swing by|swing past|drop by|pop by|pass by|go by|go past|go back to|head back to|"
+    r"return to|come back to|circle back to|check|check on|inspect|examine|survey|photograph|film|capture|image|map|scan)"
+)
+_REOBSERVE_FRAMES: tuple[re.Pattern[str], ...] = (
+    re.compile(rf"\bgive (?P<tgt>.+?) (?:{_ANOTHER} {_LOOK_NOUN}|a (?:rescan|reinspection|second look))\b"),
+    re.compile(
+        rf"\b(?:take|have|get|grab|do|make|give it) {_ANOTHER} {_LOOK_NOUN}(?: (?:at|of|on|over|around))?\b"
+    ),
+    re.compile(
+        r"\b(?:get|grab|take|capture|collect|shoot|record|gather|acquire) (?:a (?:few|couple(?: of)?) |some |several )?"
+        r"(?:more|extra|additional|new|better|fresh|closer) (?:views|images|pictures|photos|shots|scans|angles|frames|"
+        r"data|coverage|observations)(?: (?:of|on|for|from|around))?\b"
+    ),
+    re.compile(
+        r"\b(?:go|head|come|drive|run) back (?:and |to )?(?:look at|view|see|check|check on|scan|inspect|film|photograph)"
+        rf" (?P<tgt>.+?)(?: {_AGAIN})?$"
+    ),
+    re.compile(
+        r"\b(?:go|head|come|drive|run)(?: and| to)? (?:look at|view|see|check|check on|scan|inspect|film|photograph)"
+        rf" (?P<tgt>.+?) {_AGAIN}\b"
+    ),
+    re.compile(
+        rf"\b{_REVISIT_VERB} (?P<tgt>.+?)(?: (?:and|then) (?:look at|view|see|check|check on|scan|inspect|film|"
+        rf"photograph) (?:it|them|this|that))? {_AGAIN}\b"
+    ),
+)
+# why the operator asks, after the target: "reinspect the sofa, it looks blurry", "... since it is incomplete"
+_REASON = re.compile(
+    r"\s*(?:,\s*|\s)(?:(?:because|since|cause|coz) .*|as (?:it|this|that|they)\b.*|(?:it|this|that|they|he|she)(?: is| are| was| were| looks?|"
+    r" seems?| appears?| got| has| have| came out| turned out)\b.*)$"
+)
+_QUALITY_WORDS = re.compile(
+    r"\b(?:poorly|badly|low quality|blurry|bad|worst|incomplete|under ?scanned|not well|poor|low coverage|weak)\b"
+)
+
+
+def _reobserve_frame(t: str) -> tuple[int, int, str | None] | None:
+    """The leftmost repetition-of-observation frame: (start, end, its inner target or None)."""
+    found: list[tuple[int, int, str | None]] = []
+    for pat in _REOBSERVE_FRAMES:
+        m = pat.search(t)
+        if m is not None:
+            tgt = m.groupdict().get("tgt")
+            found.append((m.start(), m.end(), tgt.strip(" ,") if tgt else None))
+    return min(found, key=lambda f: f[0]) if found else None
+
+
+def _mission_cue(t: str) -> tuple[str, int, int, str | None] | None:
+    """The mission a sentence asks for: (name, cue start, cue end, a target inside the cue or None).
+
+    A question ("what did the robot inspect?") asks for no mission but a patrol ("can you patrol ...").
+    """
+    question = re.match(r"^(?:what|which|how|where|is|are|does|do)\b", t) is not None
+    frame = None if question else _reobserve_frame(t)
     for name, cue in _MISSION_CUES:
+        if question and name != "patrol":
+            continue
         m = re.search(cue, t)
+        if name == "reinspect" and frame is not None and (m is None or frame[0] <= m.start()):
+            return ("reinspect", *frame)
         if m is None:
             continue
-        if name == "inspect" and re.search(r"\b(?:quality|reconstruction) report\b", t):
-            return None
-        if re.match(r"^(?:what|which|how|where|is|are|does|do)\b", t) and name != "patrol":
-            continue
-        rest = t[m.end() :].strip(" ,")
+        inner = None
         if re.search(r"\bagain$", m.group(0)):  # "scan the door again": the target sits inside the cue
-            rest = (re.sub(r"^(?:scan|inspect)\s+|\s*again$", "", m.group(0)) + " " + rest).strip()
-        rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
-        rest = re.sub(r"\b(?:again|for me|with the robot|using the robot)\b", " ", rest).strip()
-        if name in {"reinspect", "inspect"} and re.search(
-            r"\b(?:poorly|badly|low quality|blurry|bad|worst|incomplete|under ?scanned|not well|poor|low coverage|weak)\b",
-            rest,
-        ):
-            bad = _quality_targets(ctx)
-            if re.search(r"\b(?:worst|most blurry|lowest)\b", rest):
-                bad = bad[:1]
-            if not bad:
-                return ClarifyDecision(
-                    question="No object is below the quality threshold. Which object?",
-                    reason=ClarifyReason.MISSING_ARGUMENT,
-                )
-            return MissionDecision(
-                name="reinspect" if name == "reinspect" else name, arguments={"target_ids": bad}
-            )  # type: ignore[arg-type]
-        if name == "patrol":
-            rest = re.sub(r"^(?:(?:the )?(?:room|area|map|scene|place|house|office)\b\s*)", "", rest)
-            rest = re.sub(
-                r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest
-            )
-        parts = _split_id_runs([p for p in re.split(r",|\band then\b|\band\b|\bthen\b", rest) if p.strip()])
-        if (
-            parts
-            and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])
-            and not ctx.linker.deixis().ids
-        ):
-            earlier = ctx.linker.resolve(_clean_np(t[: m.start()]))
-            if earlier.single is not None:  # "the sofa looks blurry, can you rescan it?"
-                return MissionDecision(name=name, arguments={"target_ids": [earlier.single]})  # type: ignore[arg-type]
-        if not parts:
-            d = ctx.linker.deixis()
-            if d.ids:
-                return MissionDecision(name=name, arguments={"target_ids": list(d.ids)})  # type: ignore[arg-type]
+            inner = re.sub(r"^(?:scan|inspect)\s+|\s*again$", "", m.group(0)).strip() or None
+        return name, m.start(), m.end(), inner
+    return None
+
+
+def _mission(ctx: RuleContext) -> Decision | None:
+    t = ctx.text
+    cue = _mission_cue(t)
+    if cue is None:
+        return None
+    name, start, end, inner = cue
+    if name == "inspect" and re.search(r"\b(?:quality|reconstruction) report\b", t):
+        return None
+    rest = t[end:].strip(" ,")
+    if inner is not None:
+        rest = (inner + " " + rest).strip()
+    rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
+    rest = _REASON.sub("", rest)
+    rest = re.sub(r"\b(?:again|once more|one more time|for me|with the robot|using the robot)\b", " ", rest)
+    rest = re.sub(r"\s+", " ", rest).strip(" ,")
+    if name in {"reinspect", "inspect"} and _QUALITY_WORDS.search(rest) and not ctx.linker.index.match(rest):
+        # "rescan the poorly reconstructed objects": the objects below the quality threshold
+        bad = _quality_targets(ctx)
+        if re.search(r"\b(?:worst|most blurry|lowest)\b", rest):
+            bad = bad[:1]
+        if not bad:
             return ClarifyDecision(
-                question=f"Which object{'s' if name == 'patrol' else ''} should the robot {name}?",
+                question="No object is below the quality threshold. Which object?",
                 reason=ClarifyReason.MISSING_ARGUMENT,
             )
-        ids: list[int] = []
-        for part in parts:
-            every = bool(re.search(r"\b(?:all|every|each|both)\b", part))
-            res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol" and not every)
-            if not res.ids or (res.ambiguous and name != "patrol" and not every):
-                return _clarify_target(ctx, res, name)
-            ids.extend(i for i in res.ids if i not in ids)
-        return MissionDecision(name=name, arguments={"target_ids": ids})  # type: ignore[arg-type]
-    return None
+        return MissionDecision(name=name, arguments={"target_ids": bad})  # type: ignore[arg-type]
+    if name == "patrol":
+        rest = re.sub(r"^(?:(?:the )?(?:room|area|map|scene|place|house|office)\b\s*)", "", rest)
+        rest = re.sub(r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest)
+    parts = _split_id_runs(
+        [p for p in re.split(r",|\band then\b|\band\b|\bthen\b|\bas (?=the |that |this )", rest) if p.strip()]
+    )
+    earlier_np = _clean_np(_REASON.sub("", re.split(r"\b(?:looks?|seems?|appears?)\b", t[:start])[0]))
+    if (
+        parts
+        and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])
+        and not ctx.linker.deixis().ids
+    ):
+        earlier = ctx.linker.resolve(earlier_np)
+        if earlier.single is not None:  # "the sofa looks blurry, can you rescan it?"
+            return MissionDecision(name=name, arguments={"target_ids": [earlier.single]})  # type: ignore[arg-type]
+    if not parts:
+        d = ctx.linker.deixis()
+        if d.ids:
+            return MissionDecision(name=name, arguments={"target_ids": list(d.ids)})  # type: ignore[arg-type]
+        before = re.sub(
+            rf"^(?:{_REVISIT_VERB}|go to|head to|drive to)\s+|\s+(?:{_AGAIN}\s*)?(?:and|then)?$",
+            "",
+            earlier_np,
+        )
+        if before and ctx.linker.index.match(before) is not None:
+            # "swing by the lamp and get better views": the target before the cue
+            res = ctx.linker.resolve(before, want_single=name != "patrol")
+            if res.ids and not (res.ambiguous and name != "patrol"):
+                return MissionDecision(name=name, arguments={"target_ids": list(res.ids)})  # type: ignore[arg-type]
+            return _clarify_target(ctx, res, name)
+        return ClarifyDecision(
+            question=f"Which object{'s' if name == 'patrol' else ''} should the robot {name}?",
+            reason=ClarifyReason.MISSING_ARGUMENT,
+        )
+    ids: list[int] = []
+    for part in parts:
+        every = bool(re.search(r"\b(?:all|every|each|both)\b", part))
+        res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol" and not every)
+        if not res.ids or (res.ambiguous and name != "patrol" and not every):
+            return _clarify_target(ctx, res, name)
+        ids.extend(i for i in res.ids if i not in ids)
+    return MissionDecision(name=name, arguments={"target_ids": ids})  # type: ignore[arg-type]
 
 
 _GO = (

@@ -216,6 +216,67 @@ def test_rules(scene: SceneModel, text: str, expected: Any) -> None:
     assert route(scene, text) == expected
 
 
+REINSPECT = MissionDecision(name="reinspect", arguments={"target_ids": [50]})
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        # a repetition of an observation is a reinspect wherever its target sits
+        ("take another look at the lamp", REINSPECT),
+        ("have another look at the lamp please", REINSPECT),
+        ("give the lamp another scan", REINSPECT),
+        ("swing by the lamp again", REINSPECT),
+        ("could you get a few more views of the lamp", REINSPECT),
+        ("grab some extra shots of the lamp", REINSPECT),
+        ("go back and look at the lamp", REINSPECT),
+        ("go back to the lamp and look at it again", REINSPECT),
+        ("the lamp looks blurry, go look at it again", REINSPECT),
+        ("the lamp looks incomplete, take another look", REINSPECT),
+        ("swing past the lamp and get better views", REINSPECT),
+        # why the operator asks names no other target: only the lamp, not every low-quality object
+        ("reinspect the lamp, it looks blurry", REINSPECT),
+        ("rescan the lamp because it is incomplete", REINSPECT),
+        (
+            "inspect the tv since it looks poor",
+            MissionDecision(name="inspect", arguments={"target_ids": [40]}),
+        ),
+        # ... while the quality words alone still pick the objects below the threshold
+        (
+            "rescan the poorly mapped objects, they look blurry",
+            MissionDecision(name="reinspect", arguments={"target_ids": [2, 20]}),
+        ),
+        (
+            "rescan the lamp as well as the tv",
+            MissionDecision(name="reinspect", arguments={"target_ids": [50, 40]}),
+        ),
+        # looking again from the operator's seat moves no robot, and a first closer look is an inspection
+        ("look at the lamp again", call("set_viewpoint", object_id=50)),
+        ("take a closer look at the lamp", MissionDecision(name="inspect", arguments={"target_ids": [50]})),
+    ],
+)
+def test_reobservation_phrasings(scene: SceneModel, text: str, expected: Any) -> None:
+    assert route(scene, text) == expected
+
+
+def test_reobservation_of_an_ambiguous_target_clarifies(scene: SceneModel) -> None:
+    for text in ("swing by the chair again", "take another look at the chair", "get more views of the chair"):
+        d = route(scene, text)
+        assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target", text
+        assert d.candidates == [1, 2, 3], text
+        assert "reinspect" in d.question, text
+
+
+def test_a_question_about_missions_starts_none(scene: SceneModel) -> None:
+    for text in (
+        "what did the robot inspect",
+        "which objects did you rescan",
+        "is the robot going to revisit the lamp",
+    ):
+        d = route(scene, text)
+        assert not isinstance(d, MissionDecision), (text, d)
+
+
 def test_ambiguous_target_clarifies(scene: SceneModel) -> None:
     d = route(scene, "drive to the chair")
     assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target" and d.candidates == [1, 2, 3]
