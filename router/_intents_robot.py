@@ -252,8 +252,18 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         "",
         rest,
     )
+    # "go stand by the sofa", "go and wait next to the tv": a posture verb before a place is no target
     rest = re.sub(
-        r"^(?:to|towards|toward|into|in front of|next to|up to|over to|near|by|in|at|onto)\s+", "", rest
+        r"^(?:and )?(?:stand|wait|sit|stay|park|idle|hang (?:out|around)|be|position (?:yourself|itself))\s+"
+        r"(?=(?:over )?(?:by|next to|near|beside|in front of|at|close to|alongside)\b)",
+        "",
+        rest,
+    )
+    rest = re.sub(
+        r"^(?:over )?(?:to|towards|toward|into|in front of|next to|up to|over to|near|by|in|at|onto|beside|"
+        r"close to|alongside)\s+",
+        "",
+        rest,
     )
     stand = _standoff(t)
     rest = re.sub(r"\b(?:and )?(?:stay|keep|stop|remain|hold)\b.*$", "", rest).strip(" ,")

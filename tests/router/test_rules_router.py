@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+from router_scenes import obj, room, room_objects
 
 from router import (
     ClarifyDecision,
@@ -275,6 +276,23 @@ def test_a_question_about_missions_starts_none(scene: SceneModel) -> None:
     ):
         d = route(scene, text)
         assert not isinstance(d, MissionDecision), (text, d)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "go stand by the sofa",
+        "go and wait next to the sofa",
+        "go stay by the sofa",
+        "head over by the sofa",
+        "go park beside the sofa",
+    ],
+)
+def test_a_posture_verb_names_no_target(text: str) -> None:
+    # with a "tv stand" in the room, "stand" read as a label sent the robot to the tv stand
+    scene = room(objects=[*room_objects(), obj(90, "tv stand", (7.6, 4.0, 0.3), (0.4, 1.2, 0.6))])
+    assert route(scene, text) == call("navigate_to", object_id=20)
+    assert route(scene, "go to the tv stand") == call("navigate_to", object_id=90)
 
 
 def test_ambiguous_target_clarifies(scene: SceneModel) -> None:
