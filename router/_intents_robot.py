@@ -34,16 +34,22 @@ _MISSION_CUES: tuple[tuple[str, str], ...] = (
         "reinspect",
         r"\b(?:reinspect|rescan|rescanning|reobserve|remap|revisit|re ?capture|scan (?:\w+ )*again|look again at|"
         r"inspect (?:\w+ )*again|get (?:more|better|new) (?:views|images|data|coverage|scans?)|improve (?:the )?(?:reconstruction|quality|scan|map|coverage)|"
-        r"(?:refresh|update) (?:the )?(?:scan|reconstruction|views?))\b",
+        r"(?:refresh|update) (?:the )?(?:scan|reconstruction|views?)|"
+        r"redo (?:the |its |that |this )?(?:scan|inspection|capture|reconstruction|views?)(?: of)?|redo (?:it|that|this))\b",
     ),
     (
         "patrol",
-        r"\b(?:patrol|make (?:the )?rounds|do (?:a )?rounds?|tour|circuit|sweep|visit (?=.*(?:,|\band\b|\bthen\b)))\b",
+        r"\b(?:patrol|make (?:the |a )?rounds?|do (?:a |the )?rounds?|tour|circuit|sweep|visit (?=.*(?:,|\band\b|\bthen\b))|"
+        r"(?:do|make|run) (?:a )?(?:lap|loop) (?:of|through|past|via|between))\b",
     ),
     (
         "inspect",
         r"\b(?:inspect|examine|check out|take a (?:closer )?look at|have a (?:closer )?look at|scan|survey|investigate|check on|"
-        r"(?:run|do|perform|start|carry out) an? (?:inspection|examination|survey) (?:of|on)|inspection of)\b",
+        r"(?:run|do|perform|start|carry out) an? (?:inspection|examination|survey) (?:of|on)|inspection of|"
+        # going round one object is an orbit (the inspect mission's viewpoints); round the room is a patrol
+        r"orbit|circle(?! back)|(?:go|walk|drive|move|roll|do (?:a |one )?(?:lap|loop|circle)) (?:all )?(?:a)?round"
+        r"(?! (?:the |this |our )?(?:room|area|house|office|place|space|map|floor|apartment|flat|building)\b)|"
+        r"look (?:more )?closely at|take a close look at|have a close look at|get a close look at)\b",
     ),
     ("approach", r"\b(?:approach|get close to|get closer to|move closer to|go closer to|move up to)\b"),
 )
@@ -65,7 +71,9 @@ _REOBSERVE_FRAMES: tuple[re.Pattern[str], ...] = (
         rf"\b(?:take|have|get|grab|do|make|give it) {_ANOTHER} {_LOOK_NOUN}(?: (?:at|of|on|over|around))?\b"
     ),
     re.compile(
-        r"\b(?:get|grab|take|capture|collect|shoot|record|gather|acquire) (?:a (?:few|couple(?: of)?) |some |several )?"
+        # (the request prefix "i need" / "i want" is stripped before the rules: the frame may open the sentence)
+        r"(?:^|\b(?:get|grab|take|capture|collect|shoot|record|gather|acquire|need|want|would like) )"
+        r"(?:a (?:few|couple(?: of)?) |some |several )?"
         r"(?:more|extra|additional|new|better|fresh|closer) (?:views|images|pictures|photos|shots|scans|angles|frames|"
         r"data|coverage|observations)(?: (?:of|on|for|from|around))?\b"
     ),
@@ -108,7 +116,11 @@ def _mission_cue(t: str) -> tuple[str, int, int, str | None] | None:
 
     A question ("what did the robot inspect?") asks for no mission but a patrol ("can you patrol ...").
     """
-    question = re.match(r"^(?:what|which|how|where|is|are|does|do)\b", t) is not None
+    # "do you ..." asks; "do a lap around the chair" / "do a rescan" is an imperative
+    question = (
+        re.match(r"^(?:what|which|how|where|is|are|does|do(?! (?:a|an|one|another|the rounds)\b))\b", t)
+        is not None
+    )
     frame = None if question else _reobserve_frame(t)
     for name, cue in _MISSION_CUES:
         if question and name != "patrol":
@@ -138,6 +150,17 @@ def _mission(ctx: RuleContext) -> Decision | None:
         rest = (inner + " " + rest).strip()
     rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
     rest = _REASON.sub("", rest)
+    # "walk around the armchair and take pictures": what the robot does there is the mission, not a target
+    rest = re.sub(
+        r"\s*\b(?:and|then|to) (?:take|get|grab|shoot) (?:some |a few )?(?:pictures|photos|images|shots|views|scans)\b.*$|"
+        r"\s*\b(?:and|then) (?:scan|film|photograph|image|capture|map|inspect|look at|check|record)"
+        r"(?: (?:it|them|this|that|everything))?(?: (?:again|once more|from all sides|up close))?\s*$",
+        "",
+        rest,
+    )
+    rest = re.sub(
+        r"\s*\b(?:from all (?:sides|angles)|from every (?:side|angle)|up close|closely)\b", "", rest
+    )
     rest = re.sub(r"\b(?:again|once more|one more time|for me|with the robot|using the robot)\b", " ", rest)
     rest = re.sub(r"\s+", " ", rest).strip(" ,")
     if name in {"reinspect", "inspect"} and _QUALITY_WORDS.search(rest) and not ctx.linker.index.match(rest):
@@ -152,12 +175,19 @@ def _mission(ctx: RuleContext) -> Decision | None:
             )
         return MissionDecision(name=name, arguments={"target_ids": bad})  # type: ignore[arg-type]
     if name == "patrol":
-        rest = re.sub(r"^(?:(?:the )?(?:room|area|map|scene|place|house|office)\b\s*)", "", rest)
+        rest = re.sub(
+            r"^(?:(?:the |this |our |my )?(?:(?:living |dining |meeting |class)?room|kitchen|bedroom|hall(?:way)?|"
+            r"lab|area|map|scene|place|house|office|apartment|flat|floor|building|space)\b\s*)",
+            "",
+            rest,
+        )
         rest = re.sub(r"^(?:between|along|around|over|past|through|visiting|via|covering|among)\s+", "", rest)
     parts = _split_id_runs(
         [p for p in re.split(r",|\band then\b|\band\b|\bthen\b|\bas (?=the |that |this )", rest) if p.strip()]
     )
-    earlier_np = _clean_np(_REASON.sub("", re.split(r"\b(?:looks?|seems?|appears?)\b", t[:start])[0]))
+    earlier_np = _clean_np(
+        _REASON.sub("", re.split(r"\b(?:looks?|seems?|appears?|is|are|was|were|came out)\b", t[:start])[0])
+    )
     if (
         parts
         and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])

@@ -278,6 +278,40 @@ def test_a_question_about_missions_starts_none(scene: SceneModel) -> None:
         assert not isinstance(d, MissionDecision), (text, d)
 
 
+INSPECT_LAMP = MissionDecision(name="inspect", arguments={"target_ids": [50]})
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        # going round one object is the inspect mission's orbit
+        ("orbit the lamp", INSPECT_LAMP),
+        ("do a lap around the lamp", INSPECT_LAMP),
+        ("walk around the lamp and take pictures", INSPECT_LAMP),
+        ("look more closely at the lamp with the robot", INSPECT_LAMP),
+        ("inspect the lamp from all sides", INSPECT_LAMP),
+        (
+            "make a round past the lamp, the plant and the tv",
+            MissionDecision(name="patrol", arguments={"target_ids": [50, 70, 40]}),
+        ),
+        # redoing a scan, and a request for better data with the request prefix stripped
+        ("the lamp scan is bad, redo it", REINSPECT),
+        ("redo the scan of the lamp", REINSPECT),
+        ("i need better images of the lamp", REINSPECT),
+        ("do a rescan of the lamp", REINSPECT),
+    ],
+)
+def test_mission_phrasings(scene: SceneModel, text: str, expected: Any) -> None:
+    assert route(scene, text) == expected
+
+
+def test_round_the_room_is_no_orbit(scene: SceneModel) -> None:
+    d = route(scene, "patrol the living room")
+    assert isinstance(d, ClarifyDecision) and d.reason == "missing_argument" and "patrol" in d.question
+    assert not isinstance(route(scene, "do you see the lamp"), MissionDecision)
+    assert route(scene, "walk around the room") != INSPECT_LAMP
+
+
 @pytest.mark.parametrize(
     "text",
     [
