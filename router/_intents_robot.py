@@ -177,7 +177,8 @@ def _mission(ctx: RuleContext) -> Decision | None:
     if name == "patrol":
         rest = re.sub(
             r"^(?:(?:the |this |our |my )?(?:(?:living |dining |meeting |class)?room|kitchen|bedroom|hall(?:way)?|"
-            r"lab|area|map|scene|place|house|office|apartment|flat|floor|building|space)\b\s*)",
+            r"lab|area|map|scene|place|house|office|apartment|flat|floor|building|space|warehouse|workshop|"
+            r"factory|depot|garage|store|shop|site|facility|plant floor|aisles?)\b\s*)",
             "",
             rest,
         )
@@ -193,9 +194,13 @@ def _mission(ctx: RuleContext) -> Decision | None:
         and re.fullmatch(r"\s*(?:it|this|that|this one|that one|them)\s*", parts[0])
         and not ctx.linker.deixis().ids
     ):
-        earlier = ctx.linker.resolve(earlier_np)
+        earlier = ctx.linker.resolve(earlier_np, want_single=parts[0].strip() != "them")
         if earlier.single is not None:  # "the sofa looks blurry, can you rescan it?"
             return MissionDecision(name=name, arguments={"target_ids": [earlier.single]})  # type: ignore[arg-type]
+        if earlier.ids and not earlier.ambiguous:  # "the cups look blurry, rescan them"
+            return MissionDecision(name=name, arguments={"target_ids": list(earlier.ids)})  # type: ignore[arg-type]
+        if earlier.ambiguous:  # "the lamp looks blurry, rescan it" with three lamps: which one
+            return _clarify_target(ctx, earlier, name)
     if not parts:
         d = ctx.linker.deixis()
         if d.ids:

@@ -720,12 +720,14 @@ class ReferringResolver:
 
     def _ref_failure(self, ref: Reference, text: str) -> ReferringResult:
         if ref.ambiguous:
+            # the candidates are the reference's ("the cup closest to the lamp", three lamps): so is the label
+            labels = {o.label for o in (self.scene.object(i) for i in ref.ids) if o is not None}
             return ReferringResult(
                 status="ambiguous",
                 candidates=[Candidate(i, 0.0) for i in ref.ids],
                 tied=list(ref.ids),
                 notes=[f"the reference '{text}' is ambiguous"],
-                label=None,
+                label=labels.pop() if len(labels) == 1 else "object",
             )
         return ReferringResult(status="none", missing=text)
 

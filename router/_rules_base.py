@@ -102,6 +102,10 @@ def _clarify_target(ctx: RuleContext, res: Resolved, what: str) -> ClarifyDecisi
     if res.ambiguous and res.ids:
         labels = res.label or "object"
         ids = ", ".join(str(i) for i in res.ids[:8])
+        if any(n.startswith("the reference '") for n in res.notes):
+            what = (
+                ""  # the candidates are the relation's reference ("the cup nearest the lamp"), not the goal
+            )
         return ClarifyDecision(
             question=f"Which {labels} do you mean{' to ' + what if what else ''}? I see {len(res.ids)}: {ids}.",
             reason=ClarifyReason.AMBIGUOUS_TARGET,

@@ -305,9 +305,20 @@ def test_mission_phrasings(scene: SceneModel, text: str, expected: Any) -> None:
     assert route(scene, text) == expected
 
 
+def test_an_ambiguous_earlier_target_clarifies(scene: SceneModel) -> None:
+    # "it" refers back to a phrase with three chairs: ask which, with them as the candidates
+    d = route(scene, "the chair looks blurry, rescan it")
+    assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target" and d.candidates == [1, 2, 3]
+    # the relation's reference is the ambiguous one: the question names it, not the goal's class
+    d = route(scene, "go to the table nearest the chair")
+    assert isinstance(d, ClarifyDecision) and d.candidates == [1, 2, 3]
+    assert d.question.startswith("Which chair do you mean?"), d.question
+
+
 def test_round_the_room_is_no_orbit(scene: SceneModel) -> None:
-    d = route(scene, "patrol the living room")
-    assert isinstance(d, ClarifyDecision) and d.reason == "missing_argument" and "patrol" in d.question
+    for text in ("patrol the living room", "patrol the warehouse"):
+        d = route(scene, text)
+        assert isinstance(d, ClarifyDecision) and d.reason == "missing_argument" and "patrol" in d.question
     assert not isinstance(route(scene, "do you see the lamp"), MissionDecision)
     assert route(scene, "walk around the room") != INSPECT_LAMP
 
