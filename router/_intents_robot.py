@@ -13,6 +13,7 @@ from ._decisions import (
     ClarifyReason,
     Decision,
     MissionDecision,
+    NoCallDecision,
     RefuseDecision,
     ToolCallDecision,
 )
@@ -39,7 +40,8 @@ _MISSION_CUES: tuple[tuple[str, str], ...] = (
     ),
     (
         "patrol",
-        r"\b(?:patrol|make (?:the |a )?rounds?|do (?:a |the )?rounds?|tour|circuit|sweep|visit (?=.*(?:,|\band\b|\bthen\b))|"
+        r"\b(?:patrol|make (?:the |a )?rounds?|do (?:a |the )?rounds?|tour|circuit|sweep|"
+        r"visit (?=.*(?:,|\band\b|\bthen\b)|(?:each|every|all)\b)|"
         r"(?:do|make|run) (?:a )?(?:lap|loop) (?:of|through|past|via|between))\b",
     ),
     (
@@ -272,6 +274,27 @@ def _stray_spot(ctx: RuleContext, rest: str) -> bool:
     return all(w.isdigit() for w in left) and not re.search(r"\b(?:object|item|number|id|#)\b", rest)
 
 
+_TURN = re.compile(
+    r"^(?:turn|rotate|spin|pivot|swivel)(?: (?:the robot|yourself|it))?(?: (?:around|left|right|\d+(?:\.\d+)? ?degrees?|"
+    r"to the (?:left|right)|clockwise|counter ?clockwise|anti ?clockwise|in place|on the spot|back))+\s*$"
+)
+_VAGUE_MOVE = re.compile(
+    r"\b(?:back up|back off|back away|move back|go back|step back|reverse|move forward|go forward|inch forward|"
+    r"move (?:to the )?(?:left|right)|go (?:to the )?(?:left|right)|scoot (?:over|back|forward)|move over|come closer)\b"
+    r"(?:\s+(?:a (?:bit|little(?: bit)?|tad|touch|smidge)|slightly|some(?: more)?|a few (?:steps|feet|inches)))?\s*$"
+)
+
+
+def _turn(ctx: RuleContext) -> Decision | None:
+    """ "turn around" / "rotate 90 degrees": the robot takes floor goals and objects, no turn in place."""
+    if _TURN.match(ctx.text) is None:
+        return None
+    return NoCallDecision(
+        reply="I can't turn the robot in place: I send it to a floor point or an object, and it faces "
+        "the object when it gets there. Name the object it should face."
+    )
+
+
 def _navigate(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     m = re.search(_GO, t)
@@ -281,6 +304,13 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         r"^(?:can|could|would)\b", t
     ):
         return None
+    if _VAGUE_MOVE.search(t) and not re.search(r"\d", t) and _relative_point(ctx, t) is None:
+        # "back up a bit": a relative move needs a distance; guessing one moves the robot somewhere unasked
+        if not re.search(r"\b(?:to|towards|toward|into|at|near|by)\b", t):
+            return ClarifyDecision(
+                question="How far should the robot move? Say a distance, e.g. 'half a metre back'.",
+                reason=ClarifyReason.MISSING_ARGUMENT,
+            )
     rest = t[m.end() :].strip(" ,")
     rest = re.sub(
         r"^(?:the robot|robot|yourself|it|back|over|on|ahead|straight|right|directly|quickly|slowly)\s+",

@@ -315,6 +315,23 @@ def test_an_ambiguous_earlier_target_clarifies(scene: SceneModel) -> None:
     assert d.question.startswith("Which chair do you mean?"), d.question
 
 
+def test_vague_and_unsupported_motion(scene: SceneModel) -> None:
+    # a relative move with no distance is asked, never guessed
+    for text in ("back up a bit", "move back a little", "go forward"):
+        d = route(scene, text)
+        assert isinstance(d, ClarifyDecision) and d.reason == "missing_argument", text
+        assert d.question.startswith("How far"), text
+    # the tools take floor goals and objects: a turn in place is said so, and nothing is proposed
+    for text in ("turn around", "rotate 90 degrees to the left", "turn the robot around"):
+        d = route(scene, text)
+        assert isinstance(d, NoCallDecision) and "turn" in d.reply, text
+    assert route(scene, "go back to the sofa") == call("navigate_to", object_id=20)
+    assert route(scene, "turn around and go to the sofa") == call("navigate_to", object_id=20)
+    assert route(scene, "visit each chair") == MissionDecision(
+        name="patrol", arguments={"target_ids": [1, 2, 3]}
+    )
+
+
 def test_round_the_room_is_no_orbit(scene: SceneModel) -> None:
     for text in ("patrol the living room", "patrol the warehouse"):
         d = route(scene, text)
