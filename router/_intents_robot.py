@@ -274,6 +274,36 @@ def _stray_spot(ctx: RuleContext, rest: str) -> bool:
     return all(w.isdigit() for w in left) and not re.search(r"\b(?:object|item|number|id|#)\b", rest)
 
 
+_ROBOT_VERB = (
+    r"(?:go|drive|move|head|navigate|travel|roll|run|walk|come|return|get|approach|visit|revisit|inspect|"
+    r"examine|scan|rescan|reinspect|patrol|circle|orbit|park|bring|send|take)"
+)
+_NEGATED = re.compile(
+    r"^(?:(?:please|robot|and|so|just|ok|okay)\s+)*(?:(?:you |we |i )?(?:do not|never|not|should not|must not|"
+    r"need not|cannot|can not)|(?:can|could|would|will) you (?:please )?not|(?:there is )?no need to|"
+    r"(?:you |we )?do not (?:need|have) to|let us not|please do not)\s+(?:ever\s+)?(?:even\s+)?(?:try to\s+)?"
+    rf"{_ROBOT_VERB}\b"
+)
+_CLAUSES = re.compile(r"\s*(?:,|;|\bbut\b|\binstead\b|\brather\b)\s*")
+
+
+def without_negated_motion(t: str) -> str | None:
+    """ "never go near the tv", "do not go to the sofa, go to the tv", "go to the sofa, not the tv": the
+    request with its negated robot clauses dropped ("" when nothing is left), or None when no clause
+    negates a robot verb or excludes a robot target. A negated clause is never a target: before, "never go
+    near the tv" proposed a goal at the tv, and "go to the sofa, not the tv" one at the tv."""
+    clauses = [c for c in _CLAUSES.split(t) if c.strip()]
+    keep = [c for c in clauses if _NEGATED.match(c) is None]
+    if any(re.search(rf"\b{_ROBOT_VERB}\b", c) for c in keep):
+        # "go to the sofa, not the tv", "inspect the sofa but not the tv": an excluded target is no target
+        keep = [
+            c for c in keep if re.match(r"^(?:and )?not (?:the|a|an|this|that|object|number|#|\d)", c) is None
+        ]
+    if len(keep) == len(clauses):
+        return None
+    return ", ".join(keep).strip()
+
+
 _TURN = re.compile(
     r"^(?:turn|rotate|spin|pivot|swivel)(?: (?:the robot|yourself|it))?(?: (?:around|left|right|\d+(?:\.\d+)? ?degrees?|"
     r"to the (?:left|right)|clockwise|counter ?clockwise|anti ?clockwise|in place|on the spot|back))+\s*$"

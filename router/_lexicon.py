@@ -327,7 +327,9 @@ _FILLERS = re.compile(
 )
 # self-corrections: what follows the marker replaces the last phrase before it
 _CORRECTION = re.compile(
-    r"\s*(?:,\s*no\b\s*,?|\bno\s*,|\b(?:no wait|no no|sorry|i mean|i meant|actually|or rather|correction|scratch that)\b\s*,?)\s*"
+    r"\s*(?:,\s*no\b\s*,?|\bno\s*,|\b(?:no wait|no no|sorry|i mean|i meant|actually|or rather|correction|scratch that)\b\s*,?)"
+    # stacked markers: "actually no, the armchair", "no wait, the tv", "sorry, i mean the lamp"
+    r"(?:\s*\b(?:no|wait|sorry|i mean|i meant|actually|rather)\b\s*,?)*\s*"
 )
 
 

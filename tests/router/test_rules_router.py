@@ -332,6 +332,31 @@ def test_vague_and_unsupported_motion(scene: SceneModel) -> None:
     )
 
 
+@pytest.mark.parametrize(
+    "text",
+    [
+        "never go near the lamp",
+        "do not drive to the lamp",
+        "can you not go to the lamp",
+        "you should not go to the lamp",
+        "please don't rescan the lamp",
+        "there is no need to inspect the lamp",
+    ],
+)
+def test_a_negated_robot_request_sends_nothing(scene: SceneModel, text: str) -> None:
+    # before, "never go near the lamp" proposed a goal at the lamp
+    d = route(scene, text)
+    assert isinstance(d, NoCallDecision), (text, d)
+
+
+def test_the_positive_clause_of_a_negated_request_is_the_request(scene: SceneModel) -> None:
+    assert route(scene, "do not go to the lamp, go to the tv instead") == call("navigate_to", object_id=40)
+    assert route(scene, "go to the sofa, not the tv") == call("navigate_to", object_id=20)
+    assert route(scene, "inspect the lamp but not the tv") == INSPECT_LAMP
+    assert route(scene, "go to the sofa, actually no, the lamp") == call("navigate_to", object_id=50)
+    assert route(scene, "please don't move") == call("cancel_mission")  # a stop stays a stop
+
+
 def test_round_the_room_is_no_orbit(scene: SceneModel) -> None:
     for text in ("patrol the living room", "patrol the warehouse"):
         d = route(scene, text)
