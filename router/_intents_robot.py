@@ -369,6 +369,32 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         rest,
     ).strip(" ,")
     args: dict[str, Any] = {}
+    legs = [
+        p
+        for p in re.split(
+            r"\s*,?\s*\b(?:and then|then|and after that|after that|and finally|finally)\b\s*,?\s*"
+            r"(?:(?:go|head|drive|move|continue|carry on|on)\s+)?(?:(?:on )?(?:to|over to|towards|toward)\s+)?",
+            rest,
+        )
+        if p.strip()
+    ]
+    if len(legs) > 1:
+        # "go to the sofa and then to the tv": one goal would drop the second silently; a patrol visits both
+        ids: list[int] = []
+        for leg in legs:
+            if _coordinates(leg, ctx.scene.bounds.floor_z) is not None or re.match(r"^-?\d", leg.strip()):
+                return ClarifyDecision(
+                    question="A patrol visits objects, and a goal is one point: where should the robot go first?",
+                    reason=ClarifyReason.INVALID_ARGUMENTS,
+                )
+            res = ctx.linker.resolve(_clean_np(leg))
+            if res.ambiguous:
+                return _clarify_target(ctx, res, "go to")
+            if res.single is None:
+                break  # "go to the sofa and then come back": no second object, one goal as before
+            ids.append(res.single)
+        else:
+            return MissionDecision(name="patrol", arguments={"target_ids": ids})  # type: ignore[arg-type]
     rel = _relative_point(ctx, t)
     if rel is not None:
         return ToolCallDecision(name="navigate_to", arguments={"point": list(rel)})

@@ -357,6 +357,18 @@ def test_the_positive_clause_of_a_negated_request_is_the_request(scene: SceneMod
     assert route(scene, "please don't move") == call("cancel_mission")  # a stop stays a stop
 
 
+def test_a_sequence_of_goals_is_a_patrol_never_a_dropped_goal(scene: SceneModel) -> None:
+    # before, one navigate_to went to the first object and the rest was dropped without a word
+    patrol = MissionDecision(name="patrol", arguments={"target_ids": [20, 40]})
+    assert route(scene, "go to the sofa and then to the tv") == patrol
+    assert route(scene, "drive to the sofa, then go to the tv") == patrol
+    d = route(scene, "go to the chair and then to the tv")
+    assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target" and d.candidates == [1, 2, 3]
+    d = route(scene, "go to 2, 3 and then to the tv")  # a patrol takes objects: ask, move nothing
+    assert isinstance(d, ClarifyDecision) and d.reason == "invalid_arguments"
+    assert route(scene, "go to the sofa and then come back") == call("navigate_to", object_id=20)
+
+
 def test_round_the_room_is_no_orbit(scene: SceneModel) -> None:
     for text in ("patrol the living room", "patrol the warehouse"):
         d = route(scene, text)
