@@ -233,7 +233,7 @@ def _mission(ctx: RuleContext) -> Decision | None:
 
 
 _GO = (
-    r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|come|get|return|bring (?:the robot|robot|yourself|it)|send (?:(?:the |a |our |my )?robot|it|him|her|yourself)|"
+    r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|continue|carry on|come|get|return|bring (?:the robot|robot|yourself|it)|send (?:(?:the |a |our |my )?robot|it|him|her|yourself)|"
     r"take (?:the robot|robot|yourself)|park|position (?:yourself|the robot)|back)\b"
 )
 
@@ -322,6 +322,23 @@ def _turn(ctx: RuleContext) -> Decision | None:
     return NoCallDecision(
         reply="I can't turn the robot in place: I send it to a floor point or an object, and it faces "
         "the object when it gets there. Name the object it should face."
+    )
+
+
+_RESUME = re.compile(
+    r"^(?:(?:please|robot|ok|okay|now)\s+)*(?:continue|resume|carry on|keep going|go on|proceed|unpause|restart)"
+    r"(?: (?:the |your |that |this )?(?:mission|patrol|inspection|task|job|route|tour|trip|driving|moving|where you left off|"
+    r"from where you stopped))?(?: please)?\s*$"
+)
+
+
+def _resume(ctx: RuleContext) -> Decision | None:
+    """ "continue" / "resume the patrol": a stopped mission is cancelled, not paused; it is asked again."""
+    if _RESUME.match(ctx.text) is None:
+        return None
+    return NoCallDecision(
+        reply="A stopped mission is cancelled, not paused, so I can't resume it: ask for it again "
+        "(for example 'patrol the lamp and the tv') and confirm the new proposal."
     )
 
 

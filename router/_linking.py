@@ -41,6 +41,7 @@ _COMMON = {
     "should", "tell", "show", "shows", "looks", "look", "color", "colour", "still", "state", "place", "spot",
     "point", "position", "location", "scene", "room", "everything", "anything", "something", "nothing", "thanks",
     "hello", "today", "weather", "plan", "plans", "reconstructed", "reconstruction", "poorly", "badly", "blurry", "views",
+    "continue", "contain", "contains", "alright", "resume",
 }  # fmt: skip
 
 _ID_RE = re.compile(r"(?:\b(?:object|item|id|number|no|instance)\s*#?\s*|#\s*)(\d+)\b")

@@ -27,7 +27,7 @@ from ._intents_grounded import (
     _size_question,
 )
 from ._intents_read import _describe, _find, _list, _quality, _spatial, _summary, _visual
-from ._intents_robot import _mission, _navigate, _turn, without_negated_motion
+from ._intents_robot import _mission, _navigate, _resume, _turn, without_negated_motion
 from ._intents_session import _forget, _highlight, _mission_status, _recall, _remember, _show, _viewpoint
 from ._lexicon import normalize
 from ._rules_base import SMALL_TALK, RuleContext, _query_text, strip_request
@@ -41,6 +41,7 @@ _INTENTS: tuple[Callable[[RuleContext], Decision | None], ...] = (
     _highlight,
     _mission,
     _turn,
+    _resume,
     _quality,
     _camera,
     _viewpoint,

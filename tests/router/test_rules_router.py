@@ -369,6 +369,15 @@ def test_a_sequence_of_goals_is_a_patrol_never_a_dropped_goal(scene: SceneModel)
     assert route(scene, "go to the sofa and then come back") == call("navigate_to", object_id=20)
 
 
+def test_continue_is_no_object_and_no_resume(scene: SceneModel) -> None:
+    # "continue" was read as a misspelt "container" (with a container in the map: find_objects)
+    scene = room(objects=[*room_objects(), obj(91, "container", (7.0, 0.5, 0.3), (0.5, 0.4, 0.6))])
+    for text in ("continue", "resume the mission", "carry on", "keep going"):
+        d = route(scene, text)
+        assert isinstance(d, NoCallDecision) and "resume" in d.reply, (text, d)
+    assert route(scene, "continue to the tv") == call("navigate_to", object_id=40)
+
+
 def test_round_the_room_is_no_orbit(scene: SceneModel) -> None:
     for text in ("patrol the living room", "patrol the warehouse"):
         d = route(scene, text)
