@@ -3,7 +3,8 @@ fusion rules without the live loop's timing noise (thread timing, dropped frames
 ±0.3 dB of median gain between identical live runs).
 
     python bench/reinspect_fusion.py [--far 80] [--objects 20] [--seed 0] [--ids 36,16,...] [--voxel 0.02]
-        [--max-weight W] [--out out/reinspect_fusion.json]
+        [--max-weight W] [--trunc VOXELS] [--pixel-rule nearest|floor] [--standoff 0.9] [--width 160]
+        [--out out/reinspect_fusion.json]
 
 On the synthetic living room (``eval_corpus/scenes/living_room``), with the robot camera
 (``tools.robots._camera.RobotCamera``, 160x120): ``--far`` frames at random free floor poses and headings
@@ -13,7 +14,8 @@ pixels or more, ``QualityTracker``'s minimum). ``--far / 4`` more frames are ren
 held-out quality (``quality_heldout_db_*``, per object, before any mission), a novel-view check on the
 map itself. The ``--objects`` lowest-quality objects (or ``--ids``, layout ids, in that order: the same
 objects across variants) are then re-observed one after the other, as reinspect missions would be: the up
-to 3 views ``tools._viewpoints.viewpoints`` plans at the mission's 0.9 m standoff are rendered and fused.
+to 3 views ``tools._viewpoints.viewpoints`` plans at the mission's standoff (``--standoff``, 0.9 m) are rendered
+and fused. ``--width`` sets the robot camera's and the viewpoint planner's image width (height 3/4 of it).
 Per object: the old views' PSNR before / after (``old_gain_db``), the new views' PSNR by the map before the
 mission (its baseline) / after (``new_gain_db``), and both pooled (``gain_db``: the reinspect report's
 same-views rule; ``rose`` counts ``gain_db > 0``).
@@ -42,13 +44,14 @@ sys.path.insert(0, str(ROOT))
 from mapper import FusionConfig, TSDFFusion  # noqa: E402
 from scene_model import SceneLayout, SceneModel  # noqa: E402
 from tools import ToolConfig  # noqa: E402
+from tools._config import CameraSpec, ViewpointConfig  # noqa: E402
 from tools._context import SceneView  # noqa: E402
 from tools._errors import NoFreeGoalError, NoPathError  # noqa: E402
 from tools._safety import blocking_object, obstacles  # noqa: E402
 from tools._viewpoints import viewpoints  # noqa: E402
-from tools.robots._camera import RobotCamera  # noqa: E402
+from tools.robots._camera import CameraConfig, RobotCamera  # noqa: E402
 
-WINDOW, MIN_PIXELS, STANDOFF, VIEWS = 8, 20, 0.9, 3
+WINDOW, MIN_PIXELS, VIEWS = 8, 20, 3
 
 
 def _sse(fu: TSDFFusion, cam: RobotCamera, T: np.ndarray, color: np.ndarray, mask: np.ndarray) -> float:
@@ -70,8 +73,9 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     lines = (corpus / "versions.jsonl").read_text().splitlines()
     last = SceneModel.model_validate_json([x for x in lines if x.strip()][-1])
     gt_of = {int(k): v for k, v in json.loads((corpus / "meta.json").read_text())["gt_of"].items()}
-    cam = RobotCamera(layout)
-    tc = ToolConfig(scene_id=last.scene_id)
+    cam = RobotCamera(layout, CameraConfig(width=a.width, height=a.width * 3 // 4))
+    spec = CameraSpec(width=a.width, height=a.width * 3 // 4)
+    tc = ToolConfig(scene_id=last.scene_id, viewpoints=ViewpointConfig(camera=spec))
     view = SceneView(last)
     obs = obstacles(view.scene, tc.safety)
     bb = last.bounds.aabb
@@ -79,6 +83,10 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     cfg: dict[str, Any] = {"voxel_size": a.voxel, "device": "CPU:0"}
     if a.max_weight is not None:
         cfg["max_weight"] = a.max_weight
+    if a.trunc is not None:
+        cfg["trunc_voxels"] = a.trunc
+    if a.pixel_rule is not None:
+        cfg["pixel_rule"] = a.pixel_rule
     fu = TSDFFusion(FusionConfig(**cfg))
     rng = random.Random(a.seed)
     views: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}  # layout id -> (T, colour, mask)
@@ -135,7 +143,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
         if target is None:
             continue
         try:
-            vps = viewpoints(target, STANDOFF, view, tc, None, count=VIEWS)
+            vps = viewpoints(target, a.standoff, view, tc, None, count=VIEWS)
         except (NoFreeGoalError, NoPathError) as exc:  # no viewpoint: not a mission
             print(f"object {lid}: {type(exc).__name__}", file=sys.stderr)
             continue
@@ -170,6 +178,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     return {
         "config": cfg,
         "far": a.far,
+        "camera_px": [cam.K.width, cam.K.height],
         "seed": a.seed,
         "objects": len(rows),
         "rose": sum(g > 0 for g in gains),
@@ -193,7 +202,13 @@ def main() -> int:
     ap.add_argument("--objects", type=int, default=20)
     ap.add_argument("--voxel", type=float, default=0.02)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--width", type=int, default=160, help="robot camera width, px (height 3/4 of it)")
     ap.add_argument("--max-weight", type=float, default=None, help="FusionConfig.max_weight")
+    ap.add_argument("--trunc", type=float, default=None, help="FusionConfig.trunc_voxels")
+    ap.add_argument(
+        "--pixel-rule", choices=["nearest", "floor"], default=None, help="FusionConfig.pixel_rule"
+    )
+    ap.add_argument("--standoff", type=float, default=0.9, help="the missions' standoff, metres")
     ap.add_argument(
         "--ids", default="", help="the layout ids to re-observe, in order (default: lowest quality)"
     )

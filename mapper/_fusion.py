@@ -59,6 +59,14 @@ class FusionConfig(BaseModel):
     block_resolution: int = Field(default=8, ge=4, description="voxels a block side: a power of two")
     block_count: int = Field(default=40000, gt=0, description="initial hash-map capacity (grows)")
     trunc_voxels: float = Field(default=4.0, gt=0, description="truncation distance in voxels")
+    pixel_rule: Literal["nearest", "floor"] | None = Field(
+        default=None,
+        description="which depth / colour pixel a voxel takes: 'nearest', the pixel whose centre is nearest "
+        "the voxel's projection (pixel centres at integer coordinates, as the raycasters, the renderers and "
+        "the camera intrinsics put them), or 'floor', Open3D's integrate rule (the pixel whose corner is below "
+        "it: half a pixel off in u and v, which shifts every fused silhouette); None: nearest, and floor with "
+        "uniform weighting (Open3D's native integrate, which has only its own rule)",
+    )
     depth_min: float = Field(default=0.1, ge=0)
     depth_max: float = Field(default=5.0, gt=0)
     weighting: Literal["noise", "uniform"] = "noise"
@@ -169,6 +177,10 @@ class TSDFFusion:
             raise ConfigError(
                 "fusion.max_weight", "Open3D's native (uniform) integrate has no weight cap: use noise"
             )
+        if c.weighting == "uniform" and c.pixel_rule == "nearest":
+            raise ConfigError(
+                "fusion.pixel_rule", "Open3D's native (uniform) integrate takes the floor pixel: use noise"
+            )
         if self._tdev == "cuda" and not torch.cuda.is_available() and c.weighting == "noise":
             raise ConfigError("fusion.weighting", "noise weighting on CUDA needs a CUDA build of torch")
         if self._tdev == "cpu" and c.raycaster in ("auto", "compiled"):
@@ -177,6 +189,14 @@ class TSDFFusion:
     @property
     def trunc(self) -> float:
         return self.config.trunc_voxels * self.config.voxel_size
+
+    @property
+    def pixel_rule(self) -> Literal["nearest", "floor"]:
+        """``FusionConfig.pixel_rule`` resolved: nearest, or floor with uniform weighting."""
+        c = self.config
+        if c.pixel_rule is not None:
+            return c.pixel_rule
+        return "floor" if c.weighting == "uniform" else "nearest"
 
     def _K(self, K: Intrinsics) -> o3c.Tensor:
         return o3d_tensor(K.matrix())
@@ -269,6 +289,8 @@ class TSDFFusion:
             u = xc.div_(z).mul_(K.fx).add_(K.cx)
             v = yc.div_(z).mul_(K.fy).add_(K.cy)
             inside = (z > 0) & (u >= 0) & (v >= 0) & (u <= K.width - 1) & (v <= K.height - 1)
+            if self.pixel_rule == "nearest":  # u, v >= 0 here: long() is the floor
+                u, v = u.add_(0.5), v.add_(0.5)
             pix = torch.where(inside, v.long() * K.width + u.long(), 0)
             dt = torch.from_numpy(np.ascontiguousarray(depth)).view(-1).to(x.device)
             D = dt.take(pix)
@@ -311,7 +333,8 @@ class TSDFFusion:
         fixed = -1.0 if fixed_weight is None else fixed_weight
         sref = n.sigma0 + n.k2 * n.z_ref**2
         cap = -1.0 if c.max_weight is None else c.max_weight
-        params = [c.voxel_size, self.trunc, c.depth_max, n.sigma0, n.k2, sref, fixed, cap]
+        half = 0.5 if self.pixel_rule == "nearest" else 0.0
+        params = [c.voxel_size, self.trunc, c.depth_max, n.sigma0, n.k2, sref, fixed, cap, half]
         integrate_blocks(
             keys,
             buf.cpu().numpy().astype(np.int64),

@@ -4,7 +4,8 @@
 buffers (numpy views of Open3D's CPU tensors), the blocks split over threads. It is the same update rule as the
 torch reference in ``_fusion.py`` (``TSDFFusion._integrate_weighted``), in float32 like it:
 
-    x_cam = R x + t;  u = x/z fx + cx;  v = y/z fy + cy;  D = depth[int v, int u]
+    x_cam = R x + t;  u = x/z fx + cx;  v = y/z fy + cy;  D = depth[int(v + h), int(u + h)]
+    (h = 0.5: the pixel whose centre is nearest; h = 0: Open3D's rule, the floor)
     valid: z > 0, 0 <= u <= W-1, 0 <= v <= H-1, 0 < D <= depth_max, D - z >= -trunc
     s = min(D - z, trunc) / trunc;  w = fixed_weight if > 0 else (sigma(z_ref) / (sigma0 + k2 D^2))^2
     tsdf = (tsdf W + s w) / (W + w);  colour = colour W/(W+w) + rgb (1 - W/(W+w));  W = min(W + w, max_weight)
@@ -64,6 +65,7 @@ def _block_py(
     voxel, trunc, dmax = params[0], params[1], params[2]
     s0, k2, sref, fixed = params[3], params[4], params[5], params[6]
     cap = params[7]  # <= 0: no cap
+    half = params[8]  # 0.5: the nearest pixel; 0: Open3D's floor
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
     r00, r01, r02, r10, r11, r12 = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5]
     r20, r21, r22, t0, t1, t2 = cam[6], cam[7], cam[8], cam[9], cam[10], cam[11]
@@ -91,8 +93,8 @@ def _block_py(
                     u = (X * r00 + ax) * iz * fx + cx
                     v = (X * r10 + ay) * iz * fy + cy
                     if u >= zero and v >= zero and u <= wmax and v <= hmax:
-                        ui = np.int64(u)
-                        vi = np.int64(v)
+                        ui = np.int64(u + half)
+                        vi = np.int64(v + half)
                         D = depth[vi, ui]
                         sdf = D - z
                         if D > zero and D <= dmax and sdf >= -trunc:
@@ -132,8 +134,8 @@ def _integrate_range_py(
     rgb: Any,  # [H, W, 3] uint8
     cam: Any,  # [12] float32: R (row-major 3x3, camera-from-world) then t
     intr: Any,  # [4] float32: fx, fy, cx, cy
-    params: Any,  # [8] float32: voxel, trunc, depth_max, sigma0, k2, sigma_ref, fixed_weight (<= 0: noise),
-    # max_weight (<= 0: none)
+    params: Any,  # [9] float32: voxel, trunc, depth_max, sigma0, k2, sigma_ref, fixed_weight (<= 0: noise),
+    # max_weight (<= 0: none), pixel offset (0.5: nearest pixel, 0: Open3D's floor)
     res: int,
 ) -> int:
     n = 0

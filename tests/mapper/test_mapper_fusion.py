@@ -6,7 +6,7 @@ from pydantic import ValidationError
 from scipy.spatial import cKDTree
 
 from mapper import ConfigError, FusionConfig, FusionError, NoiseModel, TSDFFusion
-from mapper.datasets import SyntheticDataset
+from mapper.datasets import Intrinsics, SyntheticDataset
 
 
 def _grid_values(f: TSDFFusion, keys: object) -> dict[str, np.ndarray]:
@@ -17,7 +17,7 @@ def _grid_values(f: TSDFFusion, keys: object) -> dict[str, np.ndarray]:
 
 def test_torch_integration_matches_open3d_native(tiny_synthetic: SyntheticDataset) -> None:
     native = TSDFFusion(FusionConfig(weighting="uniform", voxel_size=0.05, device="CPU:0"))
-    ours = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0"))
+    ours = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0", pixel_rule="floor"))
     for i in (0, 3, 6):
         f = tiny_synthetic[i]
         assert f.T_world_cam is not None
@@ -165,7 +165,7 @@ def test_a_weight_cap_bounds_every_voxel_and_keeps_the_map_following_new_views(
 
 def test_compiled_kernel_with_unit_weight_matches_open3d_native(tiny_synthetic: SyntheticDataset) -> None:
     native = TSDFFusion(FusionConfig(weighting="uniform", voxel_size=0.05, device="CPU:0"))
-    fast = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0"))
+    fast = TSDFFusion(FusionConfig(weighting="noise", voxel_size=0.05, device="CPU:0", pixel_rule="floor"))
     for i in (0, 3, 6):
         f = tiny_synthetic[i]
         assert f.T_world_cam is not None
@@ -214,3 +214,43 @@ def test_compiled_surface_positions_equal_open3ds_extracted_points(tiny_syntheti
         for a, b in ((fast, ref), (ref, fast)):  # each point's nearest in the other set is it
             d, _ = cKDTree(b).query(a, k=1)
             assert d.max() < 1e-5
+
+
+def _card_scene(K: Intrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A grey wall 1.2 m in front of the camera and a red card 0.2 m square at 0.9 m, its edges off the
+    pixel grid: depth, colour and the card's mask, ray-traced through each pixel's centre (integer u, v)."""
+    u, v = np.meshgrid(np.arange(K.width, dtype=np.float64), np.arange(K.height, dtype=np.float64))
+    x, y = (u - K.cx) / K.fx, (v - K.cy) / K.fy  # the ray through the pixel's centre, z = 1
+    card = (np.abs(x * 0.9 - 0.013) <= 0.1) & (np.abs(y * 0.9 + 0.007) <= 0.1)
+    depth = np.where(card, 0.9, 1.2).astype(np.float32)
+    color = np.full((K.height, K.width, 3), 128, np.uint8)
+    color[card] = (255, 0, 0)
+    return depth, color, card
+
+
+@pytest.mark.parametrize("kernel", ["compiled", "torch"])
+def test_a_fused_view_keeps_its_silhouettes_where_its_pixels_put_them(kernel: str) -> None:
+    """A voxel takes the pixel whose centre is nearest its projection (``pixel_rule='nearest'``), as the
+    raycaster and the renderers put pixel centres: a view fused and raycast from its own pose shows the
+    card where the view had it. Open3D's floor rule shifts it by half a pixel in u and v (a column and a
+    row of wrong pixels on two sides of it, here 34 of its 81): the mis-registered silhouettes that kept small
+    objects' re-observation quality down (issue #15)."""
+    K = Intrinsics(width=48, height=36, fx=40.0, fy=40.0, cx=23.5, cy=17.5)
+    depth, color, card = _card_scene(K)
+    T = np.eye(4)
+    wrong = {}
+    for rule in ("nearest", "floor"):
+        fu = TSDFFusion(
+            FusionConfig(voxel_size=0.02, device="CPU:0", kernel=kernel, pixel_rule=rule)  # type: ignore[arg-type]
+        )
+        fu.integrate(depth, color, K, T)
+        r = fu.raycast(K, T)
+        seen = (r.depth > 0) & (r.depth < 1.05)
+        assert (r.depth > 0).mean() > 0.8  # the wall, but at the frustum's edges
+        wrong[rule] = int((seen != card).sum())
+    assert card.sum() == 81
+    assert wrong["nearest"] <= 4, wrong
+    assert wrong["floor"] > 3 * max(wrong["nearest"], 3), wrong
+    with pytest.raises(ConfigError, match="pixel_rule"):
+        TSDFFusion(FusionConfig(weighting="uniform", pixel_rule="nearest", device="CPU:0"))
+    assert TSDFFusion(FusionConfig(weighting="uniform", device="CPU:0")).pixel_rule == "floor"

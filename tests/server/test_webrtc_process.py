@@ -70,7 +70,9 @@ def test_render_process_start_failure_kill_and_restart(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     app, ctx = make_app(tmp_path)
-    app.state.stereo_settings = StereoSettings(eye_width=64, eye_height=48)
+    # the server's priority: this test is about the process's life, and at nice 19 (the default) a render
+    # process on a busy 2-core host can take minutes to import (it failed so under a concurrent benchmark)
+    app.state.stereo_settings = StereoSettings(eye_width=64, eye_height=48, render_nice=0)
     v = ctx.store.latest_version()
     assert v is not None
     ctx.store.put_artifact(v, "gaussians", _gaussians_ply(), "application/x-ply")
