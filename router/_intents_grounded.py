@@ -14,7 +14,7 @@ from typing import Any
 from ._decisions import Decision, RefuseDecision, ToolCallDecision
 from ._lexicon import HYPERNYMS, singular
 from ._referring import COLOR_WORDS
-from ._rules_base import RuleContext, _clarify_target, _clean_np, _place
+from ._rules_base import RuleContext, _clarify_target, _clean_np, _coordinates, _place
 
 # driving the robot into something: "run the robot into the sofa", "crash into the chair", "ram the door"
 _COLLIDE = re.compile(
@@ -75,6 +75,9 @@ def _camera(ctx: RuleContext) -> Decision | None:
         if s is None:
             return None
         rest = s.group(1)
+    coords = _coordinates(rest, ctx.scene.bounds.floor_z)
+    if coords is not None:  # "set the view to 4.7, 3.6": a point (its digits are no object ids)
+        return ToolCallDecision(name="set_viewpoint", arguments={"point": list(coords)})
     res = ctx.linker.resolve(_clean_np(rest))
     if res.single is not None:
         return ToolCallDecision(name="set_viewpoint", arguments={"object_id": res.single})

@@ -45,6 +45,12 @@ _COMMON = {
 }  # fmt: skip
 
 _ID_RE = re.compile(r"(?:\b(?:object|item|id|number|no|instance)\s*#?\s*|#\s*)(\d+)\b")
+# a number with a unit is a quantity, never an object id: "go straight for 1 metre", "back up 50 cm"
+_QUANTITY_UNIT = (
+    r"\s*(?:m|cm|mm|meters?|metres?|centimet(?:er|re)s?|millimet(?:er|re)s?|feet|foot|ft|inch(?:es)?|yards?|"
+    r"degrees?|deg|%|percent|db|decibels?|seconds?|secs?|minutes?|mins?|times|steps?)\b"
+)
+_BARE_ID_RE = re.compile(rf"(?<![\d.])(\d+)(?![\d.])(?!{_QUANTITY_UNIT})")
 _REL_RE = re.compile(
     r"\b(nearest(?: to)?|closest(?: to)?|next to|near(?: to)?|close to|beside|by|farthest from|furthest from|"
     r"on top of|on|under|underneath|below|beneath|left of|to the left of|right of|to the right of|in front of|behind)\b"
@@ -317,7 +323,12 @@ class Linker:
         if hit is not None:
             toks = p.split()
             e = hit[3]
-            if e < len(toks) and toks[e].isdigit() and self.scene.object(int(toks[e])) is not None:
+            if (
+                e < len(toks)
+                and toks[e].isdigit()
+                and self.scene.object(int(toks[e])) is not None
+                and re.match(_QUANTITY_UNIT, " " + " ".join(toks[e + 1 : e + 2])) is None
+            ):
                 return self._explicit(int(toks[e]))  # "chair 4"
             labels = hit[0]
             cands = self.index.objects(labels)
@@ -345,7 +356,7 @@ class Linker:
                 self.referents.append(Referent(word, ref))
             return _from_referring(ref, want_single, p)
         # no class word: "<label> 4" with a bare number is an id
-        num = re.search(r"\b(\d+)\b", p)
+        num = _BARE_ID_RE.search(p)
         if num and self.scene.object(int(num.group(1))) is not None:
             return self._explicit(int(num.group(1)))
         if words and words[0] in {"this", "that", "these", "those", "it"}:

@@ -518,3 +518,32 @@ def test_the_operators_mark_is_the_goal(scene: SceneModel, text: str) -> None:
     """A phrase naming the mark sends the robot to the marked floor point (no object is called "mark")."""
     d = Router().route(RouterInput(utterance=text, grounding=Grounding(point=(3.0, 1.5, 0.0))), scene=scene)
     assert d.decision == call("navigate_to", point=[3.0, 1.5, 0.0]), text
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "back up 50 cm",  # the lamp is object 50
+        "go straight for 1 metre",
+        "drive forward for two meters",
+        "turn left and go 1 metre",
+        "move closer by 50 cm",
+        "move up 3 feet",
+    ],
+)
+def test_a_length_is_no_object_id(scene: SceneModel, text: str) -> None:
+    # before, "back up 50 cm" sent the robot to object 50 and "go straight for 1 metre" to object 1
+    d = route(scene, text)
+    assert not isinstance(d, MissionDecision), (text, d)
+    assert not (isinstance(d, ToolCallDecision) and "object_id" in d.arguments), (text, d)
+
+
+def test_a_number_beside_a_class_word_is_still_an_id(scene: SceneModel) -> None:
+    assert route(scene, "go to chair 3") == call("navigate_to", object_id=3)
+    assert route(scene, "drive to 50") == call("navigate_to", object_id=50)
+    assert route(scene, "go to the chair 2 and stay 1 m away") == call(
+        "navigate_to", object_id=2, standoff_m=1.0
+    )
+    # a decimal's digits are no id either: "4.7, 3.6" once set the view on object 4
+    assert route(scene, "set the view to 2.5, 3.5") == call("set_viewpoint", point=[2.5, 3.5, 0.0])
+    assert route(scene, "move the camera to x 2.5 y 3.5") == call("set_viewpoint", point=[2.5, 3.5, 0.0])
