@@ -234,30 +234,66 @@ def _mission(ctx: RuleContext) -> Decision | None:
 
 _GO = (
     r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|continue|carry on|come|get|return|bring (?:the robot|robot|yourself|it)|send (?:(?:the |a |our |my )?robot|it|him|her|yourself)|"
-    r"take (?:the robot|robot|yourself)|park|position (?:yourself|the robot)|back)\b"
+    r"take (?:the robot|robot|yourself)|park|position (?:yourself|the robot)|back|reverse|shift|slide|scoot|strafe|step)\b"
 )
+
+
+_LEN = r"(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|millimet(?:er|re)s?|feet|ft|foot)\b"
+# a direction of a relative move, in the robot's frame ("to your left" is the robot's: it is spoken to)
+_REL_DIR = (
+    r"(forwards?|ahead|straight(?: ahead| on)?|back(?:wards?| up)?|backward|in reverse|reverse|"
+    r"(?:to|towards|toward) (?:the |your |its |the robot'?s? )?(?:left|right)(?: side| hand side)?|left|right)"
+)
+_REL_FILL = (
+    r"(?:\s+(?:by|for|about|around|roughly|approximately|another|an extra|a further|further|some))*\s*"
+)
+_REL_AFTER = re.compile(rf"\b{_REL_DIR}\b{_REL_FILL}{_LEN}")
+_REL_BEFORE = re.compile(
+    rf"\b{_LEN}(?:\s+(?:further|more|farther|extra))?\s*(?:to the |towards the |to your |to its )?{_REL_DIR}\b"
+)
+# "back up 50 cm", "reverse two feet", "step back 30 cm": the verb is the direction
+_BACK_VERB = re.compile(
+    rf"\b(?:back up|back off|back away|reverse|step back|move back|go back){_REL_FILL}{_LEN}"
+)
+# whose left: the operator's ("to my left") is not the robot's
+_OPERATOR_SIDE = re.compile(r"\b(?:to|towards|on) (?:my|our) (?:left|right)\b|\bmy (?:left|right)\b")
+
+
+def _relative_move(t: str) -> tuple[float, str] | None:
+    """ "go 2 metres forward", "back up 50 cm", "straight ahead for 1 m", "a metre to your right": the
+    distance in metres and the direction's first letter (f, b, l, r), or None."""
+    m = _BACK_VERB.search(t)
+    if m is not None:
+        val, unit, way = float(m.group(1)), m.group(2), "back"
+    else:
+        m = _REL_AFTER.search(t)
+        if m is not None:
+            way, val, unit = m.group(1), float(m.group(2)), m.group(3)
+        else:
+            m = _REL_BEFORE.search(t)
+            if m is None:
+                return None
+            val, unit, way = float(m.group(1)), m.group(2), m.group(3)
+    if re.match(r"\s*(?:from|of|away|clear|short)\b", t[m.end() :]) or re.search(
+        r"\b(?:stay|keep|stop|remain|hold|standoff|distance|clearance)\b[^,]*$", t[: m.start()]
+    ):
+        return None  # "stay 1 m back from the sofa": a standoff, not a move
+    found = lengths(f"{val} {unit}")
+    dist = found[0][0] if found else val
+    side = re.search(r"\b(left|right)\b", way)
+    if side is not None:
+        return dist, side.group(1)[0]
+    return dist, "b" if re.search(r"\b(?:back|backwards?|backward|reverse)\b", way) else "f"
 
 
 def _relative_point(ctx: RuleContext, t: str) -> Vec3 | None:
     """ "go 2 metres forward" / "move back 50 cm" / "one metre to the left": a floor point from the robot's pose."""
-    m = re.search(
-        r"\b(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b\s*(?:to the |towards the )?"
-        r"(forwards?|ahead|straight|back(?:wards?)?|left|right)\b",
-        t,
-    ) or re.search(
-        r"\b(forwards?|ahead|straight|back(?:wards?)?|left|right)\b(?: by)?\s*(\d+(?:\.\d+)?) ?(m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b",
-        t,
-    )
+    move = _relative_move(t)
     robot = ctx.scene.robot
-    if m is None or robot is None:
+    if move is None or robot is None:
         return None
-    if m.group(1)[0].isdigit():
-        val, unit, way = float(m.group(1)), m.group(2), m.group(3)
-    else:
-        way, val, unit = m.group(1), float(m.group(2)), m.group(3)
-    found = lengths(f"{val} {unit}")
-    dist = found[0][0] if found else val
-    yaw = robot.yaw + {"l": math.pi / 2, "r": -math.pi / 2, "b": math.pi}.get(way[0], 0.0)
+    dist, way = move
+    yaw = robot.yaw + {"l": math.pi / 2, "r": -math.pi / 2, "b": math.pi}.get(way, 0.0)
     x, y, _ = robot.position
     return (round(x + dist * math.cos(yaw), 3), round(y + dist * math.sin(yaw), 3), ctx.scene.bounds.floor_z)
 
@@ -413,6 +449,18 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         else:
             return MissionDecision(name="patrol", arguments={"target_ids": ids})  # type: ignore[arg-type]
     rel = _relative_point(ctx, t)
+    if _OPERATOR_SIDE.search(t) and lengths(t):
+        # "move 1 m to my left": the operator's left is not the robot's; ask instead of guessing a frame
+        return ClarifyDecision(
+            question="Left or right as the robot faces? I move it in its own frame: say 'to the robot's left'.",
+            reason=ClarifyReason.INVALID_ARGUMENTS,
+        )
+    if rel is not None and len(lengths(t)) > 1 and re.search(r"\b(?:then|and|after that)\b", t):
+        # "move left 1 m and then forward 2 m": one goal is one point; the second leg would be dropped
+        return ClarifyDecision(
+            question="I send one relative move at a time: which first?",
+            reason=ClarifyReason.INVALID_ARGUMENTS,
+        )
     if rel is not None:
         return ToolCallDecision(name="navigate_to", arguments={"point": list(rel)})
     coords = _coordinates(rest, ctx.scene.bounds.floor_z)

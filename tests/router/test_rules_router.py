@@ -547,3 +547,34 @@ def test_a_number_beside_a_class_word_is_still_an_id(scene: SceneModel) -> None:
     # a decimal's digits are no id either: "4.7, 3.6" once set the view on object 4
     assert route(scene, "set the view to 2.5, 3.5") == call("set_viewpoint", point=[2.5, 3.5, 0.0])
     assert route(scene, "move the camera to x 2.5 y 3.5") == call("set_viewpoint", point=[2.5, 3.5, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("text", "point"),
+    [
+        ("go straight for 1 metre", [4.0, 1.8, 0.0]),
+        ("drive forward for one and a half meters", [4.0, 2.3, 0.0]),
+        ("move a metre to your right", [5.0, 0.8, 0.0]),
+        ("shift left 50 cm", [3.5, 0.8, 0.0]),
+        ("slide to the right by 30 cm", [4.3, 0.8, 0.0]),
+        ("scoot over to the left 20 centimetres", [3.8, 0.8, 0.0]),
+        ("back up 30 cm", [4.0, 0.5, 0.0]),
+        ("reverse by one foot", [4.0, 0.495, 0.0]),
+    ],
+)
+def test_relative_moves_with_a_distance(scene: SceneModel, text: str, point: list[float]) -> None:
+    # before, "back up 30 cm" and "reverse by one foot" were no request (or an object), "a metre to your right" unknown
+    d = route(scene, text)
+    assert isinstance(d, ToolCallDecision) and d.name == "navigate_to", (text, d)
+    assert d.arguments["point"] == pytest.approx(point, abs=1e-3), (text, d)
+
+
+def test_relative_moves_that_are_asked(scene: SceneModel) -> None:
+    # the operator's left is not the robot's, and one goal holds one leg: ask, move nothing
+    for text in ("move 1 metre to my left", "move left 1 m and then forward 1 m"):
+        d = route(scene, text)
+        assert isinstance(d, ClarifyDecision) and d.reason == "invalid_arguments", (text, d)
+    # a length after "stay" / "keep" is the standoff, not a move back
+    assert route(scene, "go to the sofa and stay 1 m back") == call(
+        "navigate_to", object_id=20, standoff_m=1.0
+    )
