@@ -38,6 +38,27 @@ _REQUEST = re.compile(
     r"(?:tell|show) me (?=(?:what|where|which|how|if|whether|who)\b))"
 )
 
+# "would you mind heading to the tv", "do you mind checking the lamp": a request whose verb is a gerund
+_MIND = re.compile(r"^(?:would|do|could|will) you mind (?:please )?(?:just )?(\w+ing)\b")
+_VERBS = frozenset(
+    """go move drive head navigate travel run roll come get return bring send take park inspect examine scan rescan
+    reinspect check look patrol visit revisit approach highlight show list count find locate tell describe give
+    zoom focus remember note forget mark stop cancel clear remove add set put circle orbit survey make do have
+    swing drop pop pass reverse back shift slide step explain compare measure point save recall label annotate
+    walk center centre frame teleport fly read open close pull search spin turn rotate map capture photograph
+    record report summarise summarize""".split()
+)
+
+
+def _base_verb(gerund: str) -> str | None:
+    """ "heading" -> "head", "driving" -> "drive", "scanning" -> "scan"; None for a word not in ``_VERBS``."""
+    stem = gerund[:-3]
+    for cand in (stem, stem + "e", stem[:-1] if len(stem) > 2 and stem[-1] == stem[-2] else ""):
+        if cand in _VERBS:
+            return cand
+    return None
+
+
 _TRAIL = re.compile(r"(?:\s*,?\s*(?:please|thanks|thank you|for me|now|right now|quickly|\?))+$")
 
 SMALL_TALK = re.compile(
@@ -67,6 +88,10 @@ def strip_request(text: str) -> str:
     t = text
     for _ in range(3):
         t2 = _POLITE.sub("", t).strip()
+        mind = _MIND.match(t2)
+        base = _base_verb(mind.group(1)) if mind is not None else None
+        if mind is not None and base is not None:
+            t2 = base + t2[mind.end() :]
         t2 = _REQUEST.sub("", t2).strip()
         if t2 == t:
             break

@@ -578,3 +578,20 @@ def test_relative_moves_that_are_asked(scene: SceneModel) -> None:
     assert route(scene, "go to the sofa and stay 1 m back") == call(
         "navigate_to", object_id=20, standoff_m=1.0
     )
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("would you mind heading to the tv", call("navigate_to", object_id=40)),
+        ("would you mind driving over to the sofa please", call("navigate_to", object_id=20)),
+        ("do you mind scanning the lamp", INSPECT_LAMP),
+        (
+            "would you mind highlighting the chairs",
+            call("highlight_objects", mode="set", object_ids=[1, 2, 3]),
+        ),
+    ],
+)
+def test_would_you_mind_with_a_gerund_is_a_request(scene: SceneModel, text: str, expected: Any) -> None:
+    # before, "would you mind heading to the tv" was a search for the tv: the robot request was lost
+    assert route(scene, text) == expected
