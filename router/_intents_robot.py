@@ -93,9 +93,14 @@ _REOBSERVE_FRAMES: tuple[re.Pattern[str], ...] = (
     ),
 )
 # why the operator asks, after the target: "reinspect the sofa, it looks blurry", "... since it is incomplete"
+_REASON_VERB = r"(?: is| are| was| were| looks?| seems?| appears?| got| has| have| came out| turned out)\b.*"
+# (without a comma, "that" opens a relative clause that says which objects: "rescan everything that looks bad")
 _REASON = re.compile(
-    r"\s*(?:,\s*|\s)(?:(?:because|since|cause|coz) .*|as (?:it|this|that|they)\b.*|(?:it|this|that|they|he|she)(?: is| are| was| were| looks?|"
-    r" seems?| appears?| got| has| have| came out| turned out)\b.*)$"
+    r"\s*(?:,\s*|\s)(?:(?:because|since|cause|coz) .*|as (?:it|this|that|they)\b.*|(?:it|this|they|he|she)"
+    + _REASON_VERB
+    + r")$|\s*,\s*that"
+    + _REASON_VERB
+    + "$"
 )
 _QUALITY_WORDS = re.compile(
     r"\b(?:poorly|badly|low quality|blurry|bad|worst|incomplete|under ?scanned|not well|poor|low coverage|weak)\b"

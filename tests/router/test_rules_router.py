@@ -595,3 +595,12 @@ def test_relative_moves_that_are_asked(scene: SceneModel) -> None:
 def test_would_you_mind_with_a_gerund_is_a_request(scene: SceneModel, text: str, expected: Any) -> None:
     # before, "would you mind heading to the tv" was a search for the tv: the robot request was lost
     assert route(scene, text) == expected
+
+
+def test_a_relative_clause_says_which_objects_not_why(scene: SceneModel) -> None:
+    # before, "that looks bad" was read as the reason and "rescan everything" asked which of all objects
+    bad = MissionDecision(name="reinspect", arguments={"target_ids": [2, 20]})
+    assert route(scene, "rescan everything that looks bad") == bad
+    assert route(scene, "reinspect anything that is poorly reconstructed") == bad
+    # after a comma it is still the reason: only the named object
+    assert route(scene, "rescan the lamp, that looks blurry") == REINSPECT
