@@ -153,6 +153,15 @@ def _mission(ctx: RuleContext) -> Decision | None:
     if name == "inspect" and re.search(r"\b(?:quality|reconstruction) report\b", t):
         return None
     rest = t[end:].strip(" ,")
+    stand = _standoff(t)
+    if stand is not None:
+        # "approach the armchair, stay half a metre away": the distance clause is no target
+        rest = re.sub(
+            r"\s*,?\s*\b(?:and |but |while |whilst )?(?:stay(?:ing)?|keep(?:ing)?|stop|remain(?:ing)?|hold|leaving|leave)\b.*$|"
+            r"\s*,?\s*\b(?:to |at |within )?\d+(?:\.\d+)? ?(?:m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft|foot)\b.*$",
+            "",
+            rest,
+        ).strip(" ,")
     if inner is not None:
         rest = (inner + " " + rest).strip()
     rest = re.sub(r"^(?:again|the area around|around)\s+", "", rest)
@@ -234,6 +243,9 @@ def _mission(ctx: RuleContext) -> Decision | None:
         if not res.ids or (res.ambiguous and name != "patrol" and not every):
             return _clarify_target(ctx, res, name)
         ids.extend(i for i in res.ids if i not in ids)
+    if name == "approach" and stand is not None and len(ids) == 1:
+        # "approach the vase but keep 1 m distance": the mission has no standoff, a goal does
+        return ToolCallDecision(name="navigate_to", arguments={"object_id": ids[0], "standoff_m": stand})
     return MissionDecision(name=name, arguments={"target_ids": ids})  # type: ignore[arg-type]
 
 
@@ -280,7 +292,8 @@ def _relative_move(t: str) -> tuple[float, str] | None:
                 return None
             val, unit, way = float(m.group(1)), m.group(2), m.group(3)
     if re.match(r"\s*(?:from|of|away|clear|short)\b", t[m.end() :]) or re.search(
-        r"\b(?:stay|keep|stop|remain|hold|standoff|distance|clearance)\b[^,]*$", t[: m.start()]
+        r"\b(?:stay(?:ing)?|keep(?:ing)?|stop|remain|hold|standoff|distance|clearance)\b[^,]*$",
+        t[: m.start()],
     ):
         return None  # "stay 1 m back from the sofa": a standoff, not a move
     found = lengths(f"{val} {unit}")
@@ -383,6 +396,29 @@ def _resume(ctx: RuleContext) -> Decision | None:
     )
 
 
+def _toward(ctx: RuleContext, val: float, unit: str, np_: str) -> Decision:
+    """A floor point ``val unit`` from the robot along the line to the object ``np_`` (the object itself
+    when that is as far as its standoff or farther)."""
+    res = ctx.linker.resolve(_clean_np(np_))
+    robot = ctx.scene.robot
+    target = ctx.scene.object(res.single) if res.single is not None else None
+    if target is None or robot is None:
+        return _clarify_target(ctx, res, "move towards")
+    found = lengths(f"{val} {unit}")
+    dist = found[0][0] if found else val
+    x, y, _ = robot.position
+    dx, dy = target.centroid[0] - x, target.centroid[1] - y
+    gap = math.hypot(dx, dy)
+    if gap - dist <= 1.2:  # as far as the object's default standoff, or past it: the object is the goal
+        return ToolCallDecision(name="navigate_to", arguments={"object_id": target.id})
+    return ToolCallDecision(
+        name="navigate_to",
+        arguments={
+            "point": [round(x + dist * dx / gap, 3), round(y + dist * dy / gap, 3), ctx.scene.bounds.floor_z]
+        },
+    )
+
+
 def _navigate(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     m = re.search(_GO, t)
@@ -399,6 +435,19 @@ def _navigate(ctx: RuleContext) -> Decision | None:
                 question="How far should the robot move? Say a distance, e.g. 'half a metre back'.",
                 reason=ClarifyReason.MISSING_ARGUMENT,
             )
+    toward = re.search(
+        rf"\b{_LEN}\s+(?:further |more |closer )?(?:towards?|toward|in the direction of|closer to|nearer to)\s+(.+)$",
+        t,
+    )
+    if toward is not None and _relative_move(t) is None:
+        # "move 2 metres towards the sofa": that far along the line to it, not all the way
+        return _toward(ctx, float(toward.group(1)), toward.group(2), toward.group(3))
+    if re.search(rf"\b{_LEN}\s+(?:to the )?(?:left|right) of\b|\b{_LEN}\s+behind\b", t):
+        # "go 2 m to the left of the sofa": whose left, and where exactly; a goal is asked, not guessed
+        return ClarifyDecision(
+            question="Where exactly should the robot stop? Point at the spot on the floor, or name an object.",
+            reason=ClarifyReason.INVALID_ARGUMENTS,
+        )
     rest = t[m.end() :].strip(" ,")
     rest = re.sub(
         r"^(?:the robot|robot|yourself|it|back|over|on|ahead|straight|right|directly|quickly|slowly)\s+",
@@ -419,7 +468,9 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         rest,
     )
     stand = _standoff(t)
-    rest = re.sub(r"\b(?:and )?(?:stay|keep|stop|remain|hold)\b.*$", "", rest).strip(" ,")
+    rest = re.sub(
+        r"\b(?:and |while |whilst )?(?:stay(?:ing)?|keep(?:ing)?|stop|remain(?:ing)?|hold)\b.*$", "", rest
+    ).strip(" ,")
     rest = re.sub(r"\b(?:with|at) (?:a )?(?:standoff|distance|clearance) of .*$", "", rest).strip(" ,")
     rest = re.sub(
         r"\b\d+(?:\.\d+)? (?:m|cm|mm|meters?|metres?|centimet(?:er|re)s?|feet|ft)\b (?:away )?(?:from )?",

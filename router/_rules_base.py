@@ -209,7 +209,13 @@ def _standoff(text: str) -> float | None:
         window = text[max(0, s - 40) : s]
         tail = text[_e : _e + 25]
         if re.search(
-            r"\b(?:stay|keep|stop|standoff|distance|away|back|clearance|gap)\b", window + " " + tail
+            r"\b(?:stay(?:ing)?|keep(?:ing)?|stop|standoff|distance|away|back|clearance|gap)\b",
+            window + " " + tail,
+        ):
+            return round(val, 4)
+        # "park two feet from the armchair", "get within 1 metre of the sofa", "stop 1 m short of the tv"
+        if re.match(r"\s*(?:from|short of|clear of|in front of)\b", tail) or (
+            re.search(r"\bwithin\s*$", window) and (re.match(r"\s*of\b", tail) or not tail.strip(" ,"))
         ):
             return round(val, 4)
     return None

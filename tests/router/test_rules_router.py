@@ -604,3 +604,44 @@ def test_a_relative_clause_says_which_objects_not_why(scene: SceneModel) -> None
     assert route(scene, "reinspect anything that is poorly reconstructed") == bad
     # after a comma it is still the reason: only the named object
     assert route(scene, "rescan the lamp, that looks blurry") == REINSPECT
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        # an approach with a distance is a goal with that standoff (the mission has none)
+        ("approach the lamp but keep 1 m distance", call("navigate_to", object_id=50, standoff_m=1.0)),
+        ("approach the lamp, stay half a metre away", call("navigate_to", object_id=50, standoff_m=0.5)),
+        ("approach the lamp to within 50 cm", call("navigate_to", object_id=50, standoff_m=0.5)),
+        # a length "from" / "within ... of" an object is the standoff
+        ("park two feet from the sofa", call("navigate_to", object_id=20, standoff_m=0.6096)),
+        ("go to within 1 metre of the tv", call("navigate_to", object_id=40, standoff_m=1.0)),
+        ("move to 30 cm from the sofa", call("navigate_to", object_id=20, standoff_m=0.3)),
+        # a length towards an object is that far along the line to it; past its standoff, the object
+        ("move 1 metre towards the tv", call("navigate_to", point=[4.765, 1.444, 0.0])),
+        ("get 1 metre closer to the tv", call("navigate_to", point=[4.765, 1.444, 0.0])),
+        ("move 4 metres towards the tv", call("navigate_to", object_id=40)),
+        ("approach the lamp", MissionDecision(name="approach", arguments={"target_ids": [50]})),
+    ],
+)
+def test_distances_to_an_object(scene: SceneModel, text: str, expected: Any) -> None:
+    # before, the distance was dropped (a goal at the default standoff, or the whole way to the tv) or the
+    # clause "stay half a metre away" was read as a second target
+    assert route(scene, text) == expected
+
+
+def test_an_offset_beside_an_object_is_asked(scene: SceneModel) -> None:
+    # before, "go 2 m to the left of the sofa" sent the robot to the sofa itself
+    for text in ("go 2 m to the left of the sofa", "go 1 metre behind the sofa"):
+        d = route(scene, text)
+        assert isinstance(d, ClarifyDecision) and d.reason == "invalid_arguments", (text, d)
+
+
+def test_keeping_a_distance_is_the_standoff(scene: SceneModel) -> None:
+    # before, "keeping at least 1 m away" was read as part of the target's name
+    assert route(scene, "go to the tv, keeping at least 1 m away") == call(
+        "navigate_to", object_id=40, standoff_m=1.0
+    )
+    assert route(scene, "drive to the sofa while keeping a distance of 50 cm") == call(
+        "navigate_to", object_id=20, standoff_m=0.5
+    )
