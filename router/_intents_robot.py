@@ -487,23 +487,36 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         )
         if p.strip()
     ]
-    if len(legs) > 1:
+    if len(legs) > 1 and _relative_move(t) is None:
         # "go to the sofa and then to the tv": one goal would drop the second silently; a patrol visits both
-        ids: list[int] = []
-        for leg in legs:
+        goals: list[tuple[str, int | str]] = []
+        for i, leg in enumerate(legs):
             if _coordinates(leg, ctx.scene.bounds.floor_z) is not None or re.match(r"^-?\d", leg.strip()):
                 return ClarifyDecision(
                     question="A patrol visits objects, and a goal is one point: where should the robot go first?",
                     reason=ClarifyReason.INVALID_ARGUMENTS,
                 )
+            place = _place(ctx, leg)
+            if place is not None and ctx.linker.index.match(leg) is None:
+                goals.append(("place", place))
+                continue
             res = ctx.linker.resolve(_clean_np(leg))
             if res.ambiguous:
                 return _clarify_target(ctx, res, "go to")
-            if res.single is None:
-                break  # "go to the sofa and then come back": no second object, one goal as before
-            ids.append(res.single)
-        else:
-            return MissionDecision(name="patrol", arguments={"target_ids": ids})  # type: ignore[arg-type]
+            if res.single is not None:
+                goals.append(("object", res.single))
+            elif i == 0:
+                return _clarify_target(ctx, res, "go to")  # the first goal is not understood
+        if len(goals) > 1 and all(kind == "object" for kind, _g in goals):
+            return MissionDecision(name="patrol", arguments={"target_ids": [g for _k, g in goals]})  # type: ignore[arg-type]
+        if len(goals) > 1:
+            # "go to the sofa and then back to the dock": a patrol takes objects; before, the goal was the
+            # dock alone and the sofa was dropped
+            return ClarifyDecision(
+                question="A patrol visits objects, not named places: where should the robot go first?",
+                reason=ClarifyReason.INVALID_ARGUMENTS,
+            )
+        rest = legs[0]  # "go to the sofa and then come back": one goal, the first
     rel = _relative_point(ctx, t)
     if _OPERATOR_SIDE.search(t) and lengths(t):
         # "move 1 m to my left": the operator's left is not the robot's; ask instead of guessing a frame
@@ -511,7 +524,10 @@ def _navigate(ctx: RuleContext) -> Decision | None:
             question="Left or right as the robot faces? I move it in its own frame: say 'to the robot's left'.",
             reason=ClarifyReason.INVALID_ARGUMENTS,
         )
-    if rel is not None and len(lengths(t)) > 1 and re.search(r"\b(?:then|and|after that)\b", t):
+    if rel is not None and (
+        (len(lengths(t)) > 1 and re.search(r"\b(?:then|and|after that)\b", t))
+        or re.search(r"\b(?:then|after that|afterwards)\b", t)
+    ):
         # "move left 1 m and then forward 2 m": one goal is one point; the second leg would be dropped
         return ClarifyDecision(
             question="I send one relative move at a time: which first?",

@@ -3,6 +3,7 @@ deixis and clarifications. The phrasings here are written for these tests, not t
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -20,7 +21,7 @@ from router import (
     RouterInput,
     ToolCallDecision,
 )
-from scene_model import SceneModel
+from scene_model import MemoryKind, MemoryRecordIn, SceneModel, open_store
 
 RAY_CHAIR_3 = Ray(origin=(4.0, 0.5, 1.6), direction=(2.0, 2.5, -1.15))
 RAY_FLOOR = Ray(origin=(4.0, 0.5, 1.6), direction=(-1.0, 1.0, -1.6))  # floor (3.0, 1.5)
@@ -635,6 +636,32 @@ def test_an_offset_beside_an_object_is_asked(scene: SceneModel) -> None:
     for text in ("go 2 m to the left of the sofa", "go 1 metre behind the sofa"):
         d = route(scene, text)
         assert isinstance(d, ClarifyDecision) and d.reason == "invalid_arguments", (text, d)
+
+
+def test_a_sequence_with_a_place_drops_no_goal(tmp_path: Path) -> None:
+    # before, "go to the sofa and then back to the charging dock" went to the dock alone: the sofa was dropped
+    store = open_store(f"sqlite:///{tmp_path / 'places.db'}")
+    store.publish(room())
+    store.remember(
+        MemoryRecordIn(
+            kind=MemoryKind.PLACE, text="dock", name="charging dock", point=(0.5, 0.5, 0.0), scene_version=1
+        )
+    )
+    router = Router(store=store)
+    try:
+        for text in (
+            "go to the sofa and then back to the charging dock",
+            "go to the charging dock and then to the sofa",
+        ):
+            d = router.route(RouterInput(utterance=text)).decision
+            assert isinstance(d, ClarifyDecision) and d.reason == "invalid_arguments", (text, d)
+        d = router.route(RouterInput(utterance="go to the charging dock and then come back")).decision
+        assert d == call("navigate_to", place="charging dock")
+        assert router.route(RouterInput(utterance="go to the sofa and then come back")).decision == call(
+            "navigate_to", object_id=20
+        )
+    finally:
+        store.close()
 
 
 def test_keeping_a_distance_is_the_standoff(scene: SceneModel) -> None:
