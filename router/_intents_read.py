@@ -174,7 +174,9 @@ _DESCRIBE = re.compile(
     r"\b(?:describe|tell me (?:more |everything |all |something |anything )?about|details (?:of|on|about|for)|info(?:rmation)? (?:on|about|for)|"
     r"what (?:is|are) (?:this|that|it|these|those)\b|what do you know about|give me (?:the )?details|"
     r"more about|what is (?:object|item|id|number) \d+|what is #\d+|properties of|stats (?:of|for|on)|"
-    r"what is (?:the )?(?:object|thing|item|one)(?: that)? (?=i am (?:pointing|looking|aiming) at))"
+    r"what is (?:the )?(?:object|thing|item|one)(?: that)? (?=i am (?:pointing|looking|aiming) at)|"
+    # "what am i pointing at": the pointed object (deixis)
+    r"what (?:am i|are we) (?:pointing|aiming) at$)"
 )
 _ENDS_DEICTIC = re.compile(r"\b(?:this|that|it|these|those)$")
 _WHAT_IS_ID = ("what is object", "what is item", "what is id", "what is number", "what is #")
@@ -186,6 +188,11 @@ _FIND = re.compile(
 )
 _FIND_FILLER = re.compile(r"\b(?:in the (?:map|scene|room)|around here|anywhere|for me|located|placed|go)\b")
 _LEADING_ME = re.compile(r"^(?:me |us )")
+# "where did you see the vase", "where have you seen a ball": who saw it is no part of the query
+_WHO_SAW = re.compile(
+    r"^(?:(?:did|have|had|do|can) )?(?:you|we|i) (?:last |first |ever )?(?:see|seen|saw|spot|spotted|find|found|notice|noticed|"
+    r"put|leave|left|map|mapped)\b\s*"
+)
 _PLURAL_CUE = re.compile(r"\b(?:all|every|each)\b|\bwhere are\b|\bare there\b")
 _PRONOUNS = {"it", "this", "that", "they", "them"}
 
@@ -510,6 +517,7 @@ def _find(ctx: RuleContext) -> Decision | None:
     rest = t[m.end() :].strip(" ,")
     rest = _FIND_FILLER.sub(" ", rest)
     rest = _LEADING_ME.sub("", rest).strip()
+    rest = _WHO_SAW.sub("", rest).strip()
     q = _query_text(rest)
     if not q or q in _PRONOUNS:
         d = ctx.linker.deixis()

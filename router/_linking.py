@@ -284,7 +284,7 @@ class Linker:
         if m:
             return self._explicit(int(m.group(1)))
         if re.search(
-            r"\b(?:i am|i m|i'm|we are) (?:pointing|looking|aiming|selecting)(?: at)?\b|\bi (?:point|pointed|selected) (?:at)?\b|"
+            r"\b(?:i am|i m|i'm|we are|am i|are we) (?:pointing|looking|aiming|selecting)(?: at)?\b|\bi (?:point|pointed|selected) (?:at)?\b|"
             r"\b(?:under|in) (?:the|my) (?:ray|pointer|cursor)\b|\bthe (?:selected|pointed|highlighted) (?:one|object|thing)\b",
             p,
         ):
@@ -297,7 +297,9 @@ class Linker:
                 return Resolved(ids=keep, source="deixis", point=d.point)
             # the pointed thing is not of the named class: resolve the class words alone
             p = re.sub(
-                r"\b(?:that )?(?:i am|i m|i'm|we are) (?:pointing|looking|aiming|selecting)(?: at)?\b", "", p
+                r"\b(?:that )?(?:i am|i m|i'm|we are|am i|are we) (?:pointing|looking|aiming|selecting)(?: at)?\b",
+                "",
+                p,
             ).strip()
         if re.fullmatch(
             r"(?:all of |each of |both of )?(?:them|those|these|they|those ones|these ones|all of those)", p

@@ -672,3 +672,27 @@ def test_keeping_a_distance_is_the_standoff(scene: SceneModel) -> None:
     assert route(scene, "drive to the sofa while keeping a distance of 50 cm") == call(
         "navigate_to", object_id=20, standoff_m=0.5
     )
+
+
+def test_questions_about_what_the_operator_points_at(scene: SceneModel) -> None:
+    # before, "what am I pointing at" was a no_call and "what am I looking at" asked which of all objects
+    assert route(scene, "what am I pointing at", ray=RAY_CHAIR_3) == call("describe_object", object_id=3)
+    assert route(scene, "what am I looking at", ray=RAY_CHAIR_3) == call(
+        "answer_visual_question", question="what am I looking at", object_id=3
+    )
+    d = route(scene, "what am I pointing at")
+    assert isinstance(d, ClarifyDecision) and d.reason == "missing_argument"
+
+
+@pytest.mark.parametrize(
+    ("text", "query"),
+    [
+        ("where did you see the lamp", "lamp"),
+        ("where have you seen a cup", "cup"),
+        ("where did you last see the extinguisher", "extinguisher"),
+        ("where did we put the plant", "plant"),
+    ],
+)
+def test_who_saw_it_is_no_part_of_the_query(scene: SceneModel, text: str, query: str) -> None:
+    # before, the query was "you see the lamp" / "have you seen a cup"
+    assert route(scene, text) == call("find_objects", query=query)
