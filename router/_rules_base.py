@@ -169,8 +169,10 @@ def _place(ctx: RuleContext, np_: str | None) -> str | None:
     best: tuple[int, str] | None = None
     for p in ctx.places:
         pl = re.sub(r"^the ", "", p.lower().replace("_", " "))
-        if q == pl or q.endswith(" " + pl) or singular_phrase(pl) == q:
+        if q == pl or singular_phrase(pl) == q:
             return p
+        if q.endswith(" " + pl) and ctx.linker.index.match(q[: -len(pl)]) is None:
+            return p  # "the kitchen door"; not "the workbench by the door" (a workbench, near the door)
         pw = set(pl.split()) - {"area", "place", "spot", "zone", "the", "corner", "side", "of"}
         if qw and pw and (qw <= pw or pw <= qw) and ctx.linker.index.match(q) is None:
             score = len(qw & pw)

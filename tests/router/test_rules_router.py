@@ -696,3 +696,22 @@ def test_questions_about_what_the_operator_points_at(scene: SceneModel) -> None:
 def test_who_saw_it_is_no_part_of_the_query(scene: SceneModel, text: str, query: str) -> None:
     # before, the query was "you see the lamp" / "have you seen a cup"
     assert route(scene, text) == call("find_objects", query=query)
+
+
+def test_an_object_by_a_place_is_the_object(tmp_path: Path) -> None:
+    # before, "go to the table by the window" sent the robot to the window (a named place), not the table
+    store = open_store(f"sqlite:///{tmp_path / 'places.db'}")
+    store.publish(room())
+    store.remember(
+        MemoryRecordIn(kind=MemoryKind.PLACE, text="w", name="window", point=(7.9, 3.0, 0.0), scene_version=1)
+    )
+    router = Router(store=store)
+    try:
+        assert router.route(RouterInput(utterance="go to the table by the window")).decision == call(
+            "navigate_to", object_id=11
+        )
+        assert router.route(RouterInput(utterance="go to the window")).decision == call(
+            "navigate_to", place="window"
+        )
+    finally:
+        store.close()
