@@ -144,6 +144,26 @@ def _mission_cue(t: str) -> tuple[str, int, int, str | None] | None:
     return None
 
 
+def _alternatives(ctx: RuleContext, phrase: str, what: str) -> ClarifyDecision | None:
+    """ "the kettle or the printer": the operator offers a choice; which one is asked, never picked."""
+    if not re.search(r"\bor\b", phrase) or re.search(r"\bor (?:so|something|rather|else)\b", phrase):
+        return None
+    ids: list[int] = []
+    for alt in re.split(r"\s*,?\s*\bor\b\s*(?:maybe |perhaps |possibly |else )?", phrase):
+        alt = re.sub(r"^(?:either|maybe|perhaps)\s+", "", alt.strip(" ,"))
+        if not alt:
+            continue
+        res = ctx.linker.resolve(_clean_np(alt))
+        ids.extend(i for i in res.ids if i not in ids)
+    if len(ids) < 2:
+        return None
+    return ClarifyDecision(
+        question=f"Which one should I {what}? You named {len(ids)}: {', '.join(str(i) for i in ids[:8])}.",
+        reason=ClarifyReason.AMBIGUOUS_TARGET,
+        candidates=ids[:20],
+    )
+
+
 def _mission(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     cue = _mission_cue(t)
@@ -238,6 +258,9 @@ def _mission(ctx: RuleContext) -> Decision | None:
         )
     ids: list[int] = []
     for part in parts:
+        alt = _alternatives(ctx, part, name)
+        if alt is not None:
+            return alt
         every = bool(re.search(r"\b(?:all|every|each|both)\b", part))
         res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol" and not every)
         if not res.ids or (res.ambiguous and name != "patrol" and not every):
@@ -338,7 +361,7 @@ _NEGATED = re.compile(
     r"(?:you |we )?do not (?:need|have) to|let us not|please do not)\s+(?:ever\s+)?(?:even\s+)?(?:try to\s+)?"
     rf"{_ROBOT_VERB}\b"
 )
-_CLAUSES = re.compile(r"\s*(?:,|;|\bbut\b|\binstead\b|\brather\b)\s*")
+_CLAUSES = re.compile(r"\s*(?:,|;|\bbut\b|\binstead\b|\brather\b|\band(?= not\b))\s*")
 
 
 def without_negated_motion(t: str) -> str | None:
@@ -568,6 +591,9 @@ def _navigate(ctx: RuleContext) -> Decision | None:
                     policy="no_target",
                 )
         else:
+            alt = _alternatives(ctx, rest, "go to")
+            if alt is not None:  # "go to the kettle or the printer": before, the kettle was the goal
+                return alt
             res = ctx.linker.resolve(_clean_np(rest))
             if res.single is not None:
                 args["object_id"] = res.single

@@ -715,3 +715,17 @@ def test_an_object_by_a_place_is_the_object(tmp_path: Path) -> None:
         )
     finally:
         store.close()
+
+
+def test_and_not_excludes_a_target_and_or_offers_a_choice(scene: SceneModel) -> None:
+    # before, "inspect the lamp and not the tv" inspected both, and "drive to the lamp or the tv" went to the lamp
+    assert route(scene, "inspect the lamp and not the tv") == INSPECT_LAMP
+    assert route(scene, "go to the sofa and not the tv") == call("navigate_to", object_id=20)
+    for text in (
+        "drive to the lamp or the tv",
+        "go to either the lamp or maybe the tv",
+        "inspect the lamp or the tv",
+    ):
+        d = route(scene, text)
+        assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target", (text, d)
+        assert d.candidates == [50, 40], (text, d)
