@@ -137,6 +137,12 @@ def _mission_cue(t: str) -> tuple[str, int, int, str | None] | None:
             return ("reinspect", *frame)
         if m is None:
             continue
+        if (
+            m.start() > 0
+            and re.fullmatch(r"scan|rescan|survey|inspection|tour|sweep|circuit|patrol|orbit", m.group(0))
+            and re.match(r"\s+(?:looks?|is|are|was|were|seems?|appears?|came out|turned out)\b", t[m.end() :])
+        ):
+            continue  # "the printer scan looks bad": a noun in a statement, no request for a mission
         inner = None
         if re.search(r"\bagain$", m.group(0)):  # "scan the door again": the target sits inside the cue
             inner = re.sub(r"^(?:scan|inspect)\s+|\s*again$", "", m.group(0)).strip() or None

@@ -729,3 +729,11 @@ def test_and_not_excludes_a_target_and_or_offers_a_choice(scene: SceneModel) -> 
         d = route(scene, text)
         assert isinstance(d, ClarifyDecision) and d.reason == "ambiguous_target", (text, d)
         assert d.candidates == [50, 40], (text, d)
+
+
+def test_a_statement_about_a_scan_starts_no_mission(scene: SceneModel) -> None:
+    # before, "the lamp scan looks bad" proposed an inspect mission of every low-quality object
+    for text in ("the lamp scan looks bad", "the tv scan is incomplete", "the patrol was fine"):
+        assert not isinstance(route(scene, text), MissionDecision), text
+    assert route(scene, "the lamp scan looks bad, rescan it") == REINSPECT
+    assert route(scene, "scan the lamp") == INSPECT_LAMP
