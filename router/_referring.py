@@ -456,6 +456,8 @@ class ReferringResolver:
                 out.direction = side.group(1)
             else:
                 out.superlative = "leftmost" if side.group(1) == "left" else "rightmost"
+                # "the last chair on the right" is the outermost on the right, not the last counted from it
+                out.last = False
             post = post[: side.start()] + post[side.end() :]
         frm = _FROM_RE.search(post)
         if frm is not None and (out.ordinal is not None or out.last):

@@ -737,3 +737,11 @@ def test_a_statement_about_a_scan_starts_no_mission(scene: SceneModel) -> None:
         assert not isinstance(route(scene, text), MissionDecision), text
     assert route(scene, "the lamp scan looks bad, rescan it") == REINSPECT
     assert route(scene, "scan the lamp") == INSPECT_LAMP
+
+
+def test_the_last_one_on_a_side_is_the_outermost_there(scene: SceneModel) -> None:
+    # before, "the last chair on the right" was the leftmost chair (the last counted from the right)
+    assert route(scene, "go to the last chair on the right") == call("navigate_to", object_id=3)
+    assert route(scene, "go to the last chair on the left") == call("navigate_to", object_id=1)
+    assert route(scene, "go to the last chair from the right") == call("navigate_to", object_id=1)
+    assert route(scene, "go to the second chair from the right") == call("navigate_to", object_id=2)
