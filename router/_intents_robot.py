@@ -387,6 +387,27 @@ def without_negated_motion(t: str) -> str | None:
     return ", ".join(keep).strip()
 
 
+# a robot request and a view / memory request in one sentence: "go to the sofa and highlight the tv"
+_OTHER_VERB = r"(?:highlight|unhighlight|list|count|describe|remember|note down|make a note|zoom (?:in )?(?:on|to)|focus on|show me)"
+_JOINED = re.compile(r"(?:,|\band\b|\bthen\b)\s*(?:then |also |after that |afterwards )?(?:please )?")
+
+
+def two_requests(t: str) -> ClarifyDecision | None:
+    """A robot request joined to a request for another tool: a decision is one call, so one of them would
+    be dropped without a word (before, "go to the sofa and highlight the tv" only highlighted, and
+    "highlight the cups and then go to the sofa" highlighted the sofa too). Which first is asked."""
+    for m in _JOINED.finditer(t):
+        left, right = t[: m.start()], t[m.end() :]
+        robot_first = re.match(rf"^{_ROBOT_VERB}\b", left.strip()) and re.match(rf"^{_OTHER_VERB}\b", right)
+        other_first = re.match(rf"^{_OTHER_VERB}\b", left.strip()) and re.match(rf"^{_ROBOT_VERB}\b", right)
+        if robot_first or other_first:
+            return ClarifyDecision(
+                question="That is two requests and I take one at a time: which should I do first?",
+                reason=ClarifyReason.INVALID_ARGUMENTS,
+            )
+    return None
+
+
 _TURN = re.compile(
     r"^(?:turn|rotate|spin|pivot|swivel)(?: (?:the robot|yourself|it))?(?: (?:around|left|right|\d+(?:\.\d+)? ?degrees?|"
     r"to the (?:left|right)|clockwise|counter ?clockwise|anti ?clockwise|in place|on the spot|back))+\s*$"

@@ -27,7 +27,7 @@ from ._intents_grounded import (
     _size_question,
 )
 from ._intents_read import _describe, _find, _list, _quality, _spatial, _summary, _visual
-from ._intents_robot import _mission, _navigate, _resume, _turn, without_negated_motion
+from ._intents_robot import _mission, _navigate, _resume, _turn, two_requests, without_negated_motion
 from ._intents_session import _forget, _highlight, _mission_status, _recall, _remember, _show, _viewpoint
 from ._lexicon import normalize
 from ._rules_base import SMALL_TALK, RuleContext, _query_text, strip_request
@@ -74,6 +74,9 @@ def rules_route(ctx: RuleContext) -> Decision:
         if not positive:
             return NoCallDecision(reply="Understood: I won't send the robot there.")
         ctx.text = positive  # "do not go to the sofa, go to the tv": the clause that asks for something
+    both = two_requests(ctx.text)
+    if both is not None:
+        return both
     for intent in _INTENTS:
         d = intent(ctx)
         if d is not None:

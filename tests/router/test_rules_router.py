@@ -745,3 +745,35 @@ def test_the_last_one_on_a_side_is_the_outermost_there(scene: SceneModel) -> Non
     assert route(scene, "go to the last chair on the left") == call("navigate_to", object_id=1)
     assert route(scene, "go to the last chair from the right") == call("navigate_to", object_id=1)
     assert route(scene, "go to the second chair from the right") == call("navigate_to", object_id=2)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "go to the sofa and highlight the tv",
+        "highlight the chairs and then go to the sofa",
+        "drive to the lamp, then zoom in on the tv",
+        "show me the sofa and go there",
+    ],
+)
+def test_a_robot_request_joined_to_another_is_asked(scene: SceneModel, text: str) -> None:
+    # before, one of the two was dropped without a word ("go to the sofa and highlight the tv" only
+    # highlighted; "highlight the chairs and then go to the sofa" highlighted the sofa as well)
+    d = route(scene, text)
+    assert isinstance(d, ClarifyDecision) and d.reason == "invalid_arguments", (text, d)
+
+
+def test_one_request_with_two_targets_is_not_two_requests(scene: SceneModel) -> None:
+    assert route(scene, "highlight the lamp and the tv") == call(
+        "highlight_objects", mode="set", object_ids=[50, 40]
+    )
+    assert route(scene, "go to the sofa and then to the tv") == MissionDecision(
+        name="patrol", arguments={"target_ids": [20, 40]}
+    )
+
+
+CHAIRS_TURN = HistoryTurn(
+    utterance="list the chairs",
+    decision=ToolCallDecision(name="list_objects", arguments={"label": "chair"}),
+    object_ids=(1, 2, 3),
+)
