@@ -628,6 +628,8 @@ def _navigate(ctx: RuleContext) -> Decision | None:
                 args["point"] = list(res.point)
             else:
                 if res.source == "none" and not res.unknown_word:
+                    if re.search(r"\b(?:one|ones)\b", rest):
+                        return _clarify_target(ctx, res, "go to")  # "the one on the left" with nothing before
                     if re.search(r"\b(?:this|that|it|there|here|pointing|point|selected)\b", rest):
                         return RefuseDecision(
                             reason="I need a target before the robot moves: point at it or name it.",

@@ -478,7 +478,54 @@ def _one_is_pronoun(words: list[str], i: int) -> bool:
     return bool(
         prev.endswith(("est", "most"))
         or prev in ORDINALS
-        or prev in {"left", "right", "big", "small", "red", "blue", "green", "closest", "far", "near"}
+        or prev
+        in {
+            "left",
+            "right",
+            "big",
+            "small",
+            "red",
+            "blue",
+            "green",
+            "closest",
+            "far",
+            "near",
+            "middle",
+            "center",
+            "centre",
+            "central",
+            "other",
+            "same",
+            "top",
+            "bottom",
+            "front",
+            "back",
+            "tall",
+            "short",
+            "little",
+            "large",
+            "white",
+            "black",
+            "grey",
+            "gray",
+            "yellow",
+            "orange",
+            "brown",
+            "purple",
+            "pink",
+            "dark",
+            "new",
+            "old",
+            "empty",
+            "open",
+            "closed",
+            "wooden",
+            "metal",
+            "round",
+            "square",
+            "upper",
+            "lower",
+        }
     )
 
 

@@ -247,6 +247,7 @@ class Linker:
             operator_position=self.operator_position,
             robot_position=self.reference_point,
         )
+        self.referring.group = self.history_group
 
     def _default_viewer(self) -> Viewer:
         if self.scene.robot is not None:
@@ -351,6 +352,10 @@ class Linker:
         if ref is not None and ref.status != "no_head":
             self.referents.append(Referent(p, ref))
             return _from_referring(ref, want_single, p)
+        if ref is not None and ref.parsed is not None and ref.parsed.head in {"one", "ones"}:
+            # "the one by the sofa" with no earlier objects: a pronoun with nothing to stand for (before,
+            # the sofa itself, or the leftmost object of the map for "the one on the left")
+            return Resolved(ids=[], source="none")
         if hit is not None:  # "any damage on the door": the class word alone
             word = " ".join(p.split()[hit[2] : hit[3]])
             ref = self.referring.resolve(word)

@@ -288,6 +288,9 @@ class ReferringResolver:
         self.operator_position = operator_position if operator_position is not None else viewer.position
         self.robot_position = robot_position if robot_position is not None else viewer.position
         self.objects_of = objects_of
+        # the objects the last turn named or returned: "the one on the left" after "list the chairs" is one of
+        # them, never any object in the map
+        self.group: Sequence[int] = ()
 
     # -- parsing -------------------------------------------------------------------------------
     def parse(self, phrase: str) -> ParsedExpression:
@@ -555,6 +558,17 @@ class ReferringResolver:
         if parsed.head is None:
             return ReferringResult(status="no_head", parsed=parsed)
         pool = self.index.objects(parsed.labels) if parsed.tier != "any" else list(self.scene.active_objects)
+        if parsed.tier == "any" and parsed.head in {"one", "ones"}:
+            # "the one on the left", "the middle one": a pronoun for an earlier noun, one of the objects the
+            # last turn listed; with none, only a relation says which ("the one next to the lamp") and an
+            # order or side alone names none (before, the leftmost object of the whole map)
+            if re.search(r"\b(?:other|another|else|different)\b", phrase):
+                return ReferringResult(status="no_head", parsed=parsed)  # "the other one": which, is asked
+            if len(set(self.group)) >= 2:
+                members = set(self.group)
+                pool = [o for o in pool if o.id in members]
+            elif not parsed.relations:
+                return ReferringResult(status="no_head", parsed=parsed)
         label = self._label(parsed, pool)
         if not pool:
             return ReferringResult(status="none", label=label, missing=f"a {label}", parsed=parsed)
@@ -854,6 +868,7 @@ _NOT_HEADS = {
     "biggest", "smallest", "largest", "tallest", "shortest", "first", "second", "third", "fourth", "fifth",
     "last", "next", "like", "look", "see", "show", "mark", "point", "out", "want", "take", "focus", "highlight",
     "can", "could", "would", "and", "also", "too", "two", "to", "is", "are", "was", "on", "top", "under", "by",
+    "other", "others", "another", "else", "same", "either", "neither", "both",
 }  # fmt: skip
 _NOT_HEADS |= set(COLOR_WORDS)
 

@@ -777,3 +777,31 @@ CHAIRS_TURN = HistoryTurn(
     decision=ToolCallDecision(name="list_objects", arguments={"label": "chair"}),
     object_ids=(1, 2, 3),
 )
+
+
+@pytest.mark.parametrize(
+    ("text", "oid"),
+    [
+        ("go to the one on the left", 1),
+        ("go to the middle one", 2),
+        ("go to the last one", 3),
+        ("go to the one closest to the door", 2),
+    ],
+)
+def test_the_one_after_a_list_is_one_of_them(scene: SceneModel, text: str, oid: int) -> None:
+    # before, "the one on the left" after "list the chairs" was the leftmost object of the whole map (the
+    # extinguisher), "the middle one" object 1 ("one" read as a number) and "the last one" the tv
+    assert route(scene, text, history=(CHAIRS_TURN,)) == call("navigate_to", object_id=oid)
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["go to the one on the left", "go to the middle one", "go to the other one", "go to the one by the sofa"],
+)
+def test_the_one_with_nothing_before_is_asked(scene: SceneModel, text: str) -> None:
+    # before, "the one on the left" went to the extinguisher, "the middle one" to object 1, "the other one"
+    # to the door ("other" heard as "door") and "the one by the sofa" to the sofa itself (now: which of the
+    # two objects by the sofa; a relation alone still says which when one object fits, docs/router.md)
+    for history in ((), (TV_TURN,)):
+        d = route(scene, text, history=history)
+        assert isinstance(d, ClarifyDecision), (text, history, d)
