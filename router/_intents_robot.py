@@ -280,7 +280,13 @@ def _mission(ctx: RuleContext) -> Decision | None:
 
 _GO = (
     r"\b(?:go|goes|move|drive|walk|head|navigate|travel|run|roll|proceed|continue|carry on|come|get|return|bring (?:the robot|robot|yourself|it)|send (?:(?:the |a |our |my )?robot|it|him|her|yourself)|"
-    r"take (?:the robot|robot|yourself)|park|position (?:yourself|the robot)|back|reverse|shift|slide|scoot|strafe|step)\b"
+    r"take (?:the robot|robot|yourself)|park|position (?:yourself|the robot)|back|reverse|shift|slide|scoot|strafe|step)\b|"
+    # idioms of going: "make your way to", "pop over to", "swing by", "drop by", "take a trip to"
+    r"\b(?:(?:make (?:your|its|the robot'?s?) way|(?:pop|hop|nip|zip|swing|run) (?:over|by|round|across|past)|drop by)\b|"
+    r"take a (?:trip|drive|walk|ride) (?=to\b)|"
+    # the robot's place as the request: "i need the robot at the sofa", "the robot needs to be by the tv"
+    r"(?:the )?robot (?:(?:needs? to|has to|should|must|to) )?(?:be )?(?=(?:at|by|near|next to|beside|over by) )|"
+    r"(?:you|it) (?:need to|needs to|have to|has to|should|must) be (?=(?:at|by|near|next to|beside|over by) ))"
 )
 
 

@@ -805,3 +805,26 @@ def test_the_one_with_nothing_before_is_asked(scene: SceneModel, text: str) -> N
     for history in ((), (TV_TURN,)):
         d = route(scene, text, history=history)
         assert isinstance(d, ClarifyDecision), (text, history, d)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "make your way to the tv",
+        "pop over to the tv",
+        "swing by the tv",
+        "drop by the tv",
+        "take a trip to the tv",
+        "I need the robot at the tv",
+        "the robot needs to be by the tv",
+    ],
+)
+def test_idioms_of_going_are_goals(scene: SceneModel, text: str) -> None:
+    # before, each was a search for the tv or a description of it: a clear robot request was lost
+    assert route(scene, text) == call("navigate_to", object_id=40)
+
+
+def test_the_robots_place_in_a_statement_or_question_moves_nothing(scene: SceneModel) -> None:
+    for text in ("the robot is at the tv", "is the robot at the tv", "where is the robot"):
+        d = route(scene, text)
+        assert not (isinstance(d, ToolCallDecision) and d.name == "navigate_to"), (text, d)
