@@ -165,8 +165,16 @@ def _place(ctx: RuleContext, np_: str | None) -> str | None:
     q = _query_text(np_)
     if not q:
         return None
+    # a robot's home is its dock: "go home", "return to base", "back to your charging station"
+    q = re.sub(
+        r"^(?:your |its |the robot s |the )?(?:home(?: base)?|base|home position|charger|charging (?:station|point|base|spot|pad))$",
+        "charging dock",
+        q,
+    )
+    q = re.sub(r"\b(?:docking|charging) station\b|\bdocking (?:point|bay|spot)\b", "charging dock", q)
     qw = set(q.split()) - {"area", "place", "spot", "zone", "the", "corner", "side", "of"}
     best: tuple[int, str] | None = None
+    tied = False
     for p in ctx.places:
         pl = re.sub(r"^the ", "", p.lower().replace("_", " "))
         if q == pl or singular_phrase(pl) == q:
@@ -177,8 +185,10 @@ def _place(ctx: RuleContext, np_: str | None) -> str | None:
         if qw and pw and (qw <= pw or pw <= qw) and ctx.linker.index.match(q) is None:
             score = len(qw & pw)
             if best is None or score > best[0]:
-                best = (score, p)
-    return best[1] if best is not None else None
+                best, tied = (score, p), False
+            elif score == best[0]:
+                tied = True  # "the dock" with a loading dock and a charging dock: which, is asked
+    return best[1] if best is not None and not tied else None
 
 
 _POINT_RE = re.compile(

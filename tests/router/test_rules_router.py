@@ -828,3 +828,30 @@ def test_the_robots_place_in_a_statement_or_question_moves_nothing(scene: SceneM
     for text in ("the robot is at the tv", "is the robot at the tv", "where is the robot"):
         d = route(scene, text)
         assert not (isinstance(d, ToolCallDecision) and d.name == "navigate_to"), (text, d)
+
+
+def test_home_is_the_dock_and_a_shared_word_is_no_pick(tmp_path: Path) -> None:
+    # before, "go home" / "return to base" / "back to your charging station" were unknown targets, and "the
+    # dock" with a loading dock and a charging dock went to whichever place was listed first
+    store = open_store(f"sqlite:///{tmp_path / 'places.db'}")
+    store.publish(room())
+    for name, pt in (("loading dock", (7.5, 5.5, 0.0)), ("charging dock", (0.5, 0.5, 0.0))):
+        store.remember(MemoryRecordIn(kind=MemoryKind.PLACE, text=name, name=name, point=pt, scene_version=1))
+    router = Router(store=store)
+    try:
+        for text in (
+            "go home",
+            "return to base",
+            "go back to your charging station",
+            "head to the docking station",
+        ):
+            assert router.route(RouterInput(utterance=text)).decision == call(
+                "navigate_to", place="charging dock"
+            ), text
+        d = router.route(RouterInput(utterance="go to the dock")).decision
+        assert isinstance(d, ClarifyDecision), d
+        assert router.route(RouterInput(utterance="go to the loading dock")).decision == call(
+            "navigate_to", place="loading dock"
+        )
+    finally:
+        store.close()
