@@ -427,6 +427,8 @@ def _visual(ctx: RuleContext) -> Decision | None:
     t = ctx.text
     if not _VISUAL.search(t) or not _VISUAL_OPENER.match(t):
         return None
+    if re.match(r"^how many\b", t):
+        return None  # "how many chairs do you see": a count, not a question about one object's looks
     args: dict[str, Any] = {"question": ctx.raw.strip()}
     res = None
     if _DEICTIC.search(t):

@@ -25,6 +25,7 @@ from ._rules_base import (
     _clean_np,
     _coordinates,
     _place,
+    _plural_class,
     _quality_targets,
     _split_id_runs,
     _standoff,
@@ -204,6 +205,12 @@ def _mission(ctx: RuleContext) -> Decision | None:
         r"\s*\b(?:from all (?:sides|angles)|from every (?:side|angle)|up close|closely)\b", "", rest
     )
     rest = re.sub(r"\b(?:again|once more|one more time|for me|with the robot|using the robot)\b", " ", rest)
+    # "visit all the chairs one by one": how, not which ("one" was read as object 1)
+    rest = re.sub(
+        r"\b(?:1|one) (?:by (?:1|one)|at a time|after (?:the )?(?:other|another|1|one))\b|\b(?:in turn|in sequence)\b",
+        " ",
+        rest,
+    )
     rest = re.sub(r"\s+", " ", rest).strip(" ,")
     if name in {"reinspect", "inspect"} and _QUALITY_WORDS.search(rest) and not ctx.linker.index.match(rest):
         # "rescan the poorly reconstructed objects": the objects below the quality threshold
@@ -267,7 +274,11 @@ def _mission(ctx: RuleContext) -> Decision | None:
         alt = _alternatives(ctx, part, name)
         if alt is not None:
             return alt
-        every = bool(re.search(r"\b(?:all|every|each|both)\b", part))
+        # "rescan the chairs": a plural class is all of them (before: which chair)
+        every = (
+            bool(re.search(r"\b(?:all|every|each|both)\b", part))
+            or _plural_class(ctx, _clean_np(part)) is not None
+        )
         res = ctx.linker.resolve(_clean_np(part), want_single=name != "patrol" and not every)
         if not res.ids or (res.ambiguous and name != "patrol" and not every):
             return _clarify_target(ctx, res, name)

@@ -855,3 +855,21 @@ def test_home_is_the_dock_and_a_shared_word_is_no_pick(tmp_path: Path) -> None:
         )
     finally:
         store.close()
+
+
+def test_plural_and_manner_words_in_missions_and_counts(scene: SceneModel) -> None:
+    chairs = [1, 2, 3]
+    # before, "one by one" was read as object 1, "the chairs" asked which chair, and "how many chairs do you
+    # see" asked about one chair's looks
+    assert route(scene, "visit all the chairs one by one") == MissionDecision(
+        name="patrol", arguments={"target_ids": chairs}
+    )
+    assert route(scene, "patrol the chairs one at a time") == MissionDecision(
+        name="patrol", arguments={"target_ids": chairs}
+    )
+    assert route(scene, "rescan the chairs") == MissionDecision(
+        name="reinspect", arguments={"target_ids": chairs}
+    )
+    assert route(scene, "how many chairs do you see") == call("list_objects", label="chair")
+    d = route(scene, "rescan the chair")  # one chair of three is still asked
+    assert isinstance(d, ClarifyDecision) and d.candidates == chairs
