@@ -535,6 +535,12 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         rest,
     )
     stand = _standoff(t)
+    # "move to the window and face the tv": the goal is the window (the robot takes no heading)
+    rest = re.sub(
+        r"\s*,?\s*\b(?:and |then |and then )(?:face|look at|look towards?|turn (?:to|towards?)|point (?:at|towards?))\b.*$",
+        "",
+        rest,
+    )
     rest = re.sub(
         r"\b(?:and |while |whilst )?(?:stay(?:ing)?|keep(?:ing)?|stop|remain(?:ing)?|hold)\b.*$", "", rest
     ).strip(" ,")

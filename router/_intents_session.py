@@ -311,6 +311,11 @@ def _viewpoint(ctx: RuleContext) -> Decision | None:
         return None
     if re.search(r"\b(?:robot|send|drive)\b", t[: m.start()]):
         return None
+    if re.search(
+        r"\b(?:go|head|move|navigate|walk|come|get)\b.*\b(?:to|towards?|over to)\b.*\b(?:and|then)\s*$",
+        t[: m.start()],
+    ):
+        return None  # "go to the tv and look at it": a goal (the robot faces what it goes to)
     if _VISUAL.search(t) and not re.search(r"\b(?:view|camera|viewpoint|zoom|focus|teleport)\b", t):
         return None  # "can you see any damage on the door": a visual question
     rest = t[m.end() :].strip(" ,")

@@ -873,3 +873,10 @@ def test_plural_and_manner_words_in_missions_and_counts(scene: SceneModel) -> No
     assert route(scene, "how many chairs do you see") == call("list_objects", label="chair")
     d = route(scene, "rescan the chair")  # one chair of three is still asked
     assert isinstance(d, ClarifyDecision) and d.candidates == chairs
+
+
+def test_a_facing_clause_is_no_second_target(scene: SceneModel) -> None:
+    # before, "drive to the sofa and face the tv" went to the tv and "go to the sofa and look at it" asked
+    assert route(scene, "drive to the sofa and face the tv") == call("navigate_to", object_id=20)
+    assert route(scene, "go to the sofa and look at it") == call("navigate_to", object_id=20)
+    assert route(scene, "look at the sofa") == call("set_viewpoint", object_id=20)
