@@ -310,7 +310,9 @@ class ReferringResolver:
         if hit is None:
             # "the one by the window", "something on the table": a pronoun head, every object is a candidate
             pron = next((w for w in head_part.split() if w in _PRONOUN_HEADS), None)
-            if pron is None and not re.search(r"\b(?:what|anything|something|everything)\b", head_part):
+            if pron is None and not re.search(
+                r"\b(?:what|whatever|anything|something|everything)\b", head_part
+            ):
                 return out
             out.head = pron or "object"
             out.labels = {o.label.lower() for o in self.scene.active_objects}
@@ -868,7 +870,8 @@ _NOT_HEADS = {
     "biggest", "smallest", "largest", "tallest", "shortest", "first", "second", "third", "fourth", "fifth",
     "last", "next", "like", "look", "see", "show", "mark", "point", "out", "want", "take", "focus", "highlight",
     "can", "could", "would", "and", "also", "too", "two", "to", "is", "are", "was", "on", "top", "under", "by",
-    "other", "others", "another", "else", "same", "either", "neither", "both",
+    "other", "others", "another", "else", "same", "either", "neither", "both", "whatever", "whichever",
+    "anything", "something", "everything", "stuff",
 }  # fmt: skip
 _NOT_HEADS |= set(COLOR_WORDS)
 

@@ -179,10 +179,26 @@ def _place(ctx: RuleContext, np_: str | None) -> str | None:
         pl = re.sub(r"^the ", "", p.lower().replace("_", " "))
         if q == pl or singular_phrase(pl) == q:
             return p
-        if q.endswith(" " + pl) and ctx.linker.index.match(q[: -len(pl)]) is None:
+        head = q[: -len(pl)]
+        if (
+            q.endswith(" " + pl)
+            and ctx.linker.index.match(head) is None
+            and not re.search(
+                r"\b(?:near|by|next to|beside|at|closest to|nearest(?: to)?|in front of|behind|of|on|from|"
+                r"under|around|towards?)\s*(?:the |a |my |our )?$",
+                head,
+            )
+        ):
             return p  # "the kitchen door"; not "the workbench by the door" (a workbench, near the door)
         pw = set(pl.split()) - {"area", "place", "spot", "zone", "the", "corner", "side", "of"}
-        if qw and pw and (qw <= pw or pw <= qw) and ctx.linker.index.match(q) is None:
+        if (
+            qw
+            and pw
+            and (qw <= pw or pw <= qw)
+            and ctx.linker.index.match(q) is None
+            and not (qw - pw)
+            & {"near", "by", "next", "beside", "closest", "nearest", "behind", "under", "around"}
+        ):
             score = len(qw & pw)
             if best is None or score > best[0]:
                 best, tied = (score, p), False

@@ -880,3 +880,24 @@ def test_a_facing_clause_is_no_second_target(scene: SceneModel) -> None:
     assert route(scene, "drive to the sofa and face the tv") == call("navigate_to", object_id=20)
     assert route(scene, "go to the sofa and look at it") == call("navigate_to", object_id=20)
     assert route(scene, "look at the sofa") == call("set_viewpoint", object_id=20)
+
+
+def test_pronoun_heads_are_no_misheard_labels(tmp_path: Path) -> None:
+    # before, "whatever is next to the sofa" was heard as the tv ("whatever" one sound from "tv") and
+    # "the object near the window" was the window place itself
+    store = open_store(f"sqlite:///{tmp_path / 'places.db'}")
+    store.publish(room())
+    store.remember(
+        MemoryRecordIn(kind=MemoryKind.PLACE, text="w", name="window", point=(7.9, 3.0, 0.0), scene_version=1)
+    )
+    router = Router(store=store)
+    try:
+        d = router.route(RouterInput(utterance="drive to whatever is next to the sofa")).decision
+        assert not (isinstance(d, ToolCallDecision) and d.arguments.get("object_id") == 40), d
+        d = router.route(RouterInput(utterance="go to the object near the window")).decision
+        assert isinstance(d, ToolCallDecision) and "place" not in d.arguments, d
+        assert router.route(RouterInput(utterance="go to the window")).decision == call(
+            "navigate_to", place="window"
+        )
+    finally:
+        store.close()
