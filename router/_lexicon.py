@@ -424,6 +424,12 @@ def _number_words(t: str) -> str:
     t = re.sub(r"\b(\d+(?:\.\d+)?) ?(?:yards?)\b", lambda m: f"{float(m.group(1)) * 0.9144:.3f} m", t)
     t = re.sub(r"\bhalf a\b", "0.5", t)
     t = re.sub(r"\ba (?=(?:meter|metre|foot|yard)\b)", "1 ", t)
+    # "a metre and a half", "2 feet and a half": the half belongs to the number
+    t = re.sub(
+        r"\b(\d+) (meters?|metres?|feet|foot|centimet(?:er|re)s?|cm|m) and a half\b",
+        lambda m: f"{int(m.group(1)) + 0.5} {m.group(2)}",
+        t,
+    )
     t = re.sub(r"\b(\d+) and a half\b", lambda m: str(int(m.group(1)) + 0.5), t)
     words = t.split()
     out: list[str] = []

@@ -901,3 +901,9 @@ def test_pronoun_heads_are_no_misheard_labels(tmp_path: Path) -> None:
         )
     finally:
         store.close()
+
+
+def test_a_half_after_the_unit_counts(scene: SceneModel) -> None:
+    # before, "a metre and a half" was 1 m
+    assert route(scene, "go forward a metre and a half") == call("navigate_to", point=[4.0, 2.3, 0.0])
+    assert route(scene, "go forward one and a half metres") == call("navigate_to", point=[4.0, 2.3, 0.0])
