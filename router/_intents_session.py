@@ -97,7 +97,7 @@ def _remember(ctx: RuleContext) -> Decision | None:
                 reason=ClarifyReason.MISSING_ARGUMENT,
             )
         return ToolCallDecision(name="remember", arguments=args)
-    ann = re.search(r"\b(?:annotate|tag|label)\b (.+?) (?:with|as|saying) (.+)$", t)
+    ann = re.search(r"\b(?:annotate|tag|label)\b (.+?) (?:with|as|saying) (.+)$", t) or _WRITE_NOTE.search(t)
     if ann:
         res = _target(ctx, ann.group(1))
         note = ann.group(2).strip(" '\"")
@@ -164,8 +164,17 @@ def _described(ctx: RuleContext, phrase: str) -> bool:
     return bool(extra) and not used
 
 
+# writing a note: "put a note on the sofa saying it is dirty", "leave a comment on the tv that it flickers"
+_WRITE_NOTE = re.compile(
+    r"\b(?:put|leave|add|attach|stick|pin|place|make|write|drop) (?:a |an )?(?:note|comment|annotation|memo|remark) "
+    r"(?:on|to|for|about|at|by) (.+?)(?:,? (?:saying|that says|that reads|reading|with the text|that)|\s*:) (.+)$"
+)
+
+
 def _recall(ctx: RuleContext) -> Decision | None:
     t = ctx.text
+    if _WRITE_NOTE.search(t):
+        return None  # a note to write, not to read back (before: "put a note on the sofa ..." was a recall)
     if not (
         re.search(r"\b(?:recall|remind me)\b", t)
         or re.search(

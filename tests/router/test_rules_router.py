@@ -907,3 +907,17 @@ def test_a_half_after_the_unit_counts(scene: SceneModel) -> None:
     # before, "a metre and a half" was 1 m
     assert route(scene, "go forward a metre and a half") == call("navigate_to", point=[4.0, 2.3, 0.0])
     assert route(scene, "go forward one and a half metres") == call("navigate_to", point=[4.0, 2.3, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("text", "note"),
+    [
+        ("put a note on the sofa saying it is dirty", "it is dirty"),
+        ("leave a comment on the sofa that the cushion is torn", "the cushion is torn"),
+        ("add a note to the sofa: needs cleaning", "needs cleaning"),
+    ],
+)
+def test_writing_a_note_on_an_object_is_remember(scene: SceneModel, text: str, note: str) -> None:
+    # before, "put a note on the sofa saying it is dirty" was read as a recall of the sofa's notes
+    assert route(scene, text) == call("remember", text=note, object_id=20)
+    assert route(scene, "any notes on the sofa") == call("recall", object_id=20)
