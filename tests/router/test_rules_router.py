@@ -921,3 +921,10 @@ def test_writing_a_note_on_an_object_is_remember(scene: SceneModel, text: str, n
     # before, "put a note on the sofa saying it is dirty" was read as a recall of the sofa's notes
     assert route(scene, text) == call("remember", text=note, object_id=20)
     assert route(scene, "any notes on the sofa") == call("recall", object_id=20)
+
+
+def test_the_trash_is_the_trash_can() -> None:
+    # before, "go to the trash" was an unknown target
+    scene = room(objects=[*room_objects(), obj(92, "trash can", (7.5, 0.5, 0.3), (0.4, 0.4, 0.6))])
+    for text in ("go to the trash", "drive over to the rubbish", "go to the litter bin"):
+        assert route(scene, text) == call("navigate_to", object_id=92), text
