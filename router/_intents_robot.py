@@ -119,11 +119,21 @@ def _reobserve_frame(t: str) -> tuple[int, int, str | None] | None:
     return min(found, key=lambda f: f[0]) if found else None
 
 
+# a question about what happened: "did you go to the sofa", "have you inspected the lamp" ("have the robot
+# go to the sofa" is a request)
+_PAST_QUESTION = re.compile(
+    r"^(?:did|has|had|was|were)\b|^have (?:you|we|i|they|the robot)\b"
+    r"(?! (?:go|drive|move|head|inspect|scan|rescan|reinspect|patrol|visit|approach)\b)"
+)
+
+
 def _mission_cue(t: str) -> tuple[str, int, int, str | None] | None:
     """The mission a sentence asks for: (name, cue start, cue end, a target inside the cue or None).
 
     A question ("what did the robot inspect?") asks for no mission but a patrol ("can you patrol ...").
     """
+    if _PAST_QUESTION.match(t):
+        return None  # "did you rescan the sofa", "did the robot patrol the cups": a question about the past
     # "do you ..." asks; "do a lap around the chair" / "do a rescan" is an imperative
     question = (
         re.match(r"^(?:what|which|how|where|is|are|does|do(?! (?:a|an|one|another|the rounds)\b))\b", t)
@@ -495,6 +505,8 @@ def _navigate(ctx: RuleContext) -> Decision | None:
         r"^(?:can|could|would)\b", t
     ):
         return None
+    if _PAST_QUESTION.match(t):
+        return None  # "did you go to the sofa", "have you been to the armchair": a question about the past
     if _VAGUE_MOVE.search(t) and not re.search(r"\d", t) and _relative_point(ctx, t) is None:
         # "back up a bit": a relative move needs a distance; guessing one moves the robot somewhere unasked
         if not re.search(r"\b(?:to|towards|toward|into|at|near|by)\b", t):

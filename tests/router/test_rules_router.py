@@ -928,3 +928,26 @@ def test_the_trash_is_the_trash_can() -> None:
     scene = room(objects=[*room_objects(), obj(92, "trash can", (7.5, 0.5, 0.3), (0.4, 0.4, 0.6))])
     for text in ("go to the trash", "drive over to the rubbish", "go to the litter bin"):
         assert route(scene, text) == call("navigate_to", object_id=92), text
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "did you go to the sofa",
+        "did the robot drive to the tv",
+        "has the robot gone to the sofa",
+        "did you rescan the lamp",
+        "did the robot patrol the chairs",
+        "have you inspected the tv",
+    ],
+)
+def test_a_question_about_the_past_moves_nothing(scene: SceneModel, text: str) -> None:
+    # before, "did you go to the sofa" proposed a goal at the sofa and "did you rescan the lamp" a mission
+    d = route(scene, text)
+    assert not isinstance(d, MissionDecision), (text, d)
+    assert not (isinstance(d, ToolCallDecision) and d.name == "navigate_to"), (text, d)
+
+
+def test_have_the_robot_do_it_is_a_request(scene: SceneModel) -> None:
+    assert route(scene, "have the robot go to the sofa") == call("navigate_to", object_id=20)
+    assert route(scene, "have the robot inspect the lamp") == INSPECT_LAMP
